@@ -1,0 +1,13 @@
+"""The ``ravencam`` command line: parses, delegates, reports. Heavy layers are imported lazily.
+
+Each command group lives in its own module and registers itself on :data:`app` when imported below.
+"""
+
+from __future__ import annotations
+
+from ravencam.cli.app import app, main
+
+# Command modules, one line each: importing a module registers its commands on `app`.
+# Keep their top-level imports light (no torch, cv2, serial): `ravencam --help` must start fast.
+
+__all__ = ["app", "main"]

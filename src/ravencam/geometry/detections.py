@@ -1,0 +1,77 @@
+"""Detections of one stereo pair: the contract between perception and geometry."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Detection", "StereoDetections", "reference_points"]
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detected object in one eye, in pixels of the original image.
+
+    ``box`` is ``(x1, y1, x2, y2)`` px with x1 < x2 and y1 < y2; ``point`` the optional reference point
+    ``(x, y)`` px (for graspers the jaw tip); ``mask`` an optional COCO RLE dict, carried, not used here.
+    """
+
+    label: str
+    score: float
+    box: tuple[float, float, float, float]
+    point: tuple[float, float] | None = None
+    mask: dict[str, Any] | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def box_centre(self) -> tuple[float, float]:
+        x1, y1, x2, y2 = self.box
+        return 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+
+    def touches_border(self, width: int, height: int, margin_px: float = 1.0) -> bool:
+        """True when the box touches the image border (its centre is then not the object's centre)."""
+        x1, y1, x2, y2 = self.box
+        return x1 <= margin_px or y1 <= margin_px or x2 >= width - margin_px or y2 >= height - margin_px
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"label": self.label, "score": self.score, "box": list(self.box)}
+        if self.point is not None:
+            out["point"] = list(self.point)
+        if self.mask is not None:
+            out["mask"] = self.mask
+        return out
+
+
+@dataclass(frozen=True)
+class StereoDetections:
+    """Detections of both eyes of one rectified stereo pair."""
+
+    left: tuple[Detection, ...]
+    right: tuple[Detection, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        return {"left": [d.to_json() for d in self.left], "right": [d.to_json() for d in self.right]}
+
+
+def reference_points(
+    detections: tuple[Detection, ...] | list[Detection], width: int, height: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Reference point of each detection and whether it is unusable for triangulation.
+
+    The reference point is ``point`` when present, else the box centre (the paper's choice). A box that
+    touches the image border and carries no ``point`` is ``truncated``: its centre is not the same
+    physical point in both eyes.
+
+    Returns:
+        points ``(N, 2)`` px, truncated ``(N,)`` bool.
+    """
+    pts = np.empty((len(detections), 2), dtype=np.float64)
+    truncated = np.zeros(len(detections), dtype=bool)
+    for i, d in enumerate(detections):
+        if d.point is not None:
+            pts[i] = d.point
+        else:
+            pts[i] = d.box_centre
+            truncated[i] = d.touches_border(width, height)
+    return pts, truncated

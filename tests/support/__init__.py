@@ -1,0 +1,1 @@
+"""Helpers shared by tests (real parts: builds, simulators, ptys); importable as ``support``."""
