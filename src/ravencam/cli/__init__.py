@@ -9,5 +9,6 @@ from ravencam.cli.app import app, main
 
 # Command modules, one line each: importing a module registers its commands on `app`.
 # Keep their top-level imports light (no torch, cv2, serial): `ravencam --help` must start fast.
+from ravencam.cli import propose  # noqa: F401,E402
 
 __all__ = ["app", "main"]

@@ -24,6 +24,9 @@ class PairingConfig(_Section):
     vertical_tolerance_px: float = Field(20.0, gt=0, description="largest row difference of a pair, px")
     min_depth_mm: float = Field(50.0, gt=0, description="nearest depth a pair may imply, mm")
     max_depth_mm: float = Field(1000.0, gt=0, description="farthest depth a pair may imply, mm")
+    use_truncated: bool = Field(
+        False, description="pair boxes touching the border by their centre anyway (the paper did)"
+    )
 
     @model_validator(mode="after")
     def _range(self) -> "PairingConfig":

@@ -60,6 +60,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "paper": {
         "pairing.strategy": "paper",
+        "pairing.use_truncated": True,
         "triangulation.row": "right",
         "control.tolerance_shape": "disk",
         "control.projection": "paper",

@@ -8,7 +8,7 @@ import numpy as np
 
 from ravencam.errors import DegenerateBasisError, GeometryError
 
-__all__ = ["CameraPose", "camera_basis", "VERTICAL_LIMIT"]
+__all__ = ["CameraPose", "camera_basis", "stack_bases", "VERTICAL_LIMIT"]
 
 # |n_y| above this: the camera looks (nearly) straight up or down and h ∝ (−n_z, 0, n_x) is undefined.
 VERTICAL_LIMIT = 0.999
@@ -141,3 +141,10 @@ def _rodrigues(rvec: np.ndarray) -> np.ndarray:
     k = rvec / theta
     kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * (kx @ kx)
+
+
+def stack_bases(poses: list[CameraPose] | tuple[CameraPose, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Positions ``(F, 3)`` mm and bases ``(F, 3, 3)`` (rows h, v, n) of many poses, for batch forms."""
+    positions = np.stack([p.position_mm for p in poses]) if poses else np.zeros((0, 3))
+    bases = np.stack([np.stack(p.basis) for p in poses]) if poses else np.zeros((0, 3, 3))
+    return positions, bases
