@@ -123,9 +123,8 @@ def parse_pose(obj: Any, source: str = "<pose>") -> CameraPose:
         h = _numbers(obj["horizontal"], 3, f"{source}: horizontal")
     try:
         return CameraPose(np.array(c), np.array(n), None if h is None else np.array(h))
-    except GeometryError as err:
-        field = "horizontal" if h is not None else "optical_axis"
-        raise InputError(f"{source}: {field}: {err}") from err
+    except GeometryError as err:  # its message names the field already
+        raise InputError(f"{source}: {err}") from err
 
 
 def load_pose(path: str | Path) -> CameraPose:

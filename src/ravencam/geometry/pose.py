@@ -51,9 +51,9 @@ def camera_basis(
         h = np.asarray(horizontal, dtype=np.float64).reshape(-1)
         if h.shape != (3,) or not np.all(np.isfinite(h)):
             raise GeometryError(f"horizontal must be three finite numbers, got {h.tolist()}")
+        if np.linalg.norm(h - np.dot(h, n) * n) < 1e-9 * max(1.0, np.linalg.norm(h)):
+            raise DegenerateBasisError(f"horizontal {h.tolist()} is parallel to optical_axis {n.tolist()}")
         h = h - np.dot(h, n) * n
-        if np.linalg.norm(h) < 1e-9:
-            raise DegenerateBasisError(f"horizontal {np.asarray(horizontal).tolist()} is parallel to n")
     h = h / np.linalg.norm(h)
     v = np.cross(h, n)
     return h, v, n

@@ -1,0 +1,94 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from ravencam.cli import app
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+runner = CliRunner()
+
+
+def run(*args):
+    return runner.invoke(app, list(args))
+
+
+def write(tmp_path, name, obj):
+    p = tmp_path / name
+    p.write_text(obj if isinstance(obj, str) else json.dumps(obj))
+    return p
+
+
+def test_example_proposal_line_and_json():
+    res = run("propose", "-d", str(EXAMPLES / "detections.json"), "-p", str(EXAMPLES / "pose.json"))
+    assert res.exit_code == 0, res.output
+    assert res.output.startswith("zoom ") and "4 objects" in res.output
+    res = run("propose", "-d", str(EXAMPLES / "detections.json"), "--json")
+    out = json.loads(res.output)
+    assert len(out["pairs"]) == 4 and out["unmatched"] == []
+    assert {"centroid_uv_mm", "mean_radius_mm", "ring_mm", "band_mm", "tolerance_mm", "commands"} <= set(out["proposal"])
+    assert out["commands"] == out["proposal"]["commands"]
+
+
+GOOD = {"label": "red_block", "score": 0.9, "box": [10, 10, 50, 40]}
+
+
+@pytest.mark.parametrize(
+    "payload, message",
+    [
+        ("{nope", "invalid JSON at line 1 column 2"),
+        ({"left": []}, "missing field 'right'"),
+        ({"left": [dict(GOOD, label="scalpel")], "right": []}, "left[0].label: unknown label 'scalpel'; known: left_grasper"),
+        ({"left": [], "right": [dict(GOOD, box=[50, 10, 10, 40])]}, "right[0].box: x2 = 10 < x1 = 50"),
+        ({"left": [dict(GOOD, box=[10, 10, 50, 10])], "right": []}, "left[0].box: zero height (y1 = y2 = 10)"),
+        ({"left": [dict(GOOD, box=[10, 10, 50])], "right": []}, "left[0].box: expected a list of 4 numbers"),
+        ({"left": [dict(GOOD, score=1.5)], "right": []}, "left[0].score: 1.5 must be a number in [0, 1]"),
+        ({"left": [dict(GOOD, colour="red")], "right": []}, "left[0]: unknown field(s) ['colour']"),
+        ([], "expected an object with 'left' and 'right' lists"),
+    ],
+)
+def test_bad_detections_one_line_exit_2(tmp_path, payload, message):
+    path = write(tmp_path, "dets.json", payload)
+    res = run("propose", "-d", str(path))
+    assert res.exit_code == 2
+    assert message in res.output
+    assert str(path) in res.output and "Traceback" not in res.output
+    assert len(res.output.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    "pose, message",
+    [
+        ({"position_mm": [0, 0, 0], "optical_axis": [0, -1, 0]}, "pose.json: optical_axis [0.0, -1.0, 0.0] has |n_y| = 1.000000 > 0.999"),
+        ({"position_mm": [0, 0], "optical_axis": [1, 0, 0]}, "position_mm: expected a list of 3 numbers"),
+        ({"position_mm": [0, 0, 0], "optical_axis": [0, 0, 0]}, "optical_axis: must not be the zero vector"),
+        ({"position_mm": [0, 0, 0]}, "missing field 'optical_axis'"),
+        ({"position_mm": [0, 0, 0], "optical_axis": [1, 0, 0], "horizontal": [1, 0, 0]}, "pose.json: horizontal [1.0, 0.0, 0.0] is parallel to optical_axis [1.0, 0.0, 0.0]"),
+    ],
+)
+def test_bad_pose(tmp_path, pose, message):
+    res = run("propose", "-d", str(EXAMPLES / "detections.json"), "-p", str(write(tmp_path, "pose.json", pose)))
+    assert res.exit_code == 2
+    assert message in res.output and "pose.json" in res.output
+
+
+def test_missing_files_and_options(tmp_path):
+    res = run("propose", "-d", str(tmp_path / "none.json"))
+    assert res.exit_code == 2 and "none.json: detections file not found" in res.output
+    res = run("propose", "-d", str(EXAMPLES / "detections.json"), "-p", str(tmp_path))
+    assert res.exit_code == 2 and "is a directory" in res.output
+    res = run("propose")
+    assert res.exit_code == 2 and "--detections DETS.json" in res.output
+
+
+def test_real_subprocess_error_has_no_traceback(tmp_path):
+    path = write(tmp_path, "dets.json", {"left": [dict(GOOD, label="scalpel")], "right": []})
+    proc = subprocess.run([sys.executable, "-m", "ravencam", "propose", "-d", str(path)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith("error: ") and "unknown label 'scalpel'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    ok = subprocess.run([sys.executable, "-m", "ravencam", "propose", "-d", str(EXAMPLES / "detections.json")], capture_output=True, text=True)
+    assert ok.returncode == 0 and ok.stdout.startswith("zoom ")
