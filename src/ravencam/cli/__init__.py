@@ -12,3 +12,4 @@ from ravencam.cli.app import app, main
 from ravencam.cli import propose  # noqa: F401,E402
 
 __all__ = ["app", "main"]
+from ravencam.cli import config_cmd  # noqa: F401,E402

@@ -3,7 +3,9 @@
 from ravencam.config.camera import CameraMount, EyeCalibration, StereoCalibration, StereoCamera
 from ravencam.config.classes import DEFAULT_CLASSES, GROUPS, ClassList, ObjectClass
 from ravencam.config.rules import ControlRules, PairingConfig, TriangulationConfig
+from ravencam.config.loader import LoadedSettings, load_settings, save_settings, settings_from_options
 from ravencam.config.settings import PRESETS, Settings, preset_values
+from ravencam.config.zed import ZED_RESOLUTIONS, load_zed_conf
 
 __all__ = [
     "StereoCamera",
@@ -20,4 +22,10 @@ __all__ = [
     "Settings",
     "PRESETS",
     "preset_values",
+    "LoadedSettings",
+    "load_settings",
+    "save_settings",
+    "settings_from_options",
+    "ZED_RESOLUTIONS",
+    "load_zed_conf",
 ]

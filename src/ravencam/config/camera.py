@@ -102,5 +102,9 @@ class CameraMount(_Frozen):
     Zero by default, as in the paper.
     """
 
-    translation_mm: Vec3 = (0.0, 0.0, 0.0)
-    rotation_rad: Vec3 = (0.0, 0.0, 0.0)
+    translation_mm: Vec3 = Field(
+        (0.0, 0.0, 0.0), description="offset of the eyes' midpoint from the reported camera point, (h, v, n), mm"
+    )
+    rotation_rad: Vec3 = Field(
+        (0.0, 0.0, 0.0), description="small rotation vector applied to the reported basis, (h, v, n), rad"
+    )

@@ -1,0 +1,103 @@
+"""``ravencam config show | write | keys``: the effective configuration, where each value came from."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ravencam.cli.app import app, fail
+
+__all__ = ["config_app", "CONFIG_OPTION_HELP", "SET_OPTION_HELP"]
+
+CONFIG_OPTION_HELP = "TOML config file (default: $RAVENCAM_CONFIG, else ./ravencam.toml if present)."
+SET_OPTION_HELP = "Override one setting, KEY=VALUE with a dotted key (control.ring=0.4); repeatable."
+
+config_app = typer.Typer(
+    name="config",
+    help="Show, write and list the configuration (flags > env > file > preset > defaults).",
+    no_args_is_help=True,
+)
+app.add_typer(config_app, name="config")
+
+
+@config_app.command("show")
+def show(
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
+    set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
+    as_json: bool = typer.Option(False, "--json", help="Print settings and sources as one JSON object."),
+) -> None:
+    """Print the effective configuration, each value with where it came from (valid TOML)."""
+    from ravencam.config.loader import find_config_file, format_inline, settings_from_options
+
+    settings, sources = settings_from_options(config, set_ or ())
+    if as_json:
+        path = find_config_file(config)
+        payload = {
+            "config_file": str(path) if path is not None else None,
+            "settings": settings.model_dump(mode="json"),
+            "sources": sources,
+        }
+        typer.echo(json.dumps(payload, indent=2, ensure_ascii=False))
+        return
+    flat = _flat_values(settings.model_dump(mode="json"), sources)
+    lines = [f"{key} = {format_inline(value)}" for key, value in flat.items()]
+    width = min(max(len(line) for line in lines), 48)  # a long value does not push every comment away
+    for line, source in zip(lines, sources.values()):
+        typer.echo(f"{line.ljust(width)}  # {source}")
+
+
+@config_app.command("write")
+def write(
+    file: Path = typer.Argument(..., help="TOML file to write.", dir_okay=False),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
+    set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
+    defaults: bool = typer.Option(
+        False, "--defaults", help="Write the built-in defaults, ignoring file, environment and --set."
+    ),
+    force: bool = typer.Option(False, "--force", "-f", help="Overwrite FILE if it exists."),
+) -> None:
+    """Write the effective configuration (or the defaults) as TOML that loads back to the same settings."""
+    from ravencam.config.loader import save_settings, settings_from_options
+    from ravencam.config.settings import Settings
+
+    if file.exists() and not force:
+        fail(f"{file} exists; pass --force to overwrite it")
+    if defaults:
+        if config is not None or set_:
+            fail("--defaults writes the built-in defaults; it takes no --config or --set")
+        settings = Settings()
+    else:
+        settings = settings_from_options(config, set_ or ()).settings
+    save_settings(settings, file)
+    typer.echo(f"wrote {file}")
+
+
+@config_app.command("keys")
+def keys(
+    markdown: bool = typer.Option(False, "--markdown", help="Print the Markdown table of docs/config.md."),
+) -> None:
+    """List every settable key with its environment variable, allowed values, default and meaning."""
+    from ravencam.config.loader import describe_keys, env_name, format_inline, keys_markdown
+
+    if markdown:
+        typer.echo(keys_markdown(), nl=False)
+        return
+    for info in describe_keys():
+        default = "(unset)" if info.default is None else format_inline(info.default)
+        typer.echo(f"{info.key}  [{info.allowed}]  default {default}  ({env_name(info.key)})")
+        if info.description:
+            typer.echo(f"    {info.description}")
+
+
+def _flat_values(nested: dict, sources: dict[str, str]) -> dict[str, object]:
+    """The value of each dotted key of ``sources`` in the dumped settings, in the same order."""
+    out: dict[str, object] = {}
+    for key in sources:
+        node: object = nested
+        for part in key.split("."):
+            node = node[part]  # type: ignore[index]
+        out[key] = node
+    return out
