@@ -1,0 +1,152 @@
+"""Inference: a stereo pair in, per-eye :class:`~ravencam.geometry.detections.Detection` out."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+import cv2
+import numpy as np
+import torch
+from pycocotools import mask as mask_utils
+from torchvision.models.detection import MaskRCNN
+
+from ravencam.config import ClassList
+from ravencam.errors import ConfigError, InputError
+from ravencam.geometry.detections import Detection, StereoDetections
+from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoint
+from ravencam.perception.models import Preprocess
+from ravencam.perception.tips import jaw_tip
+
+__all__ = ["Detector", "detect_pair", "encode_mask", "bgr_to_rgb"]
+
+
+def encode_mask(mask: np.ndarray) -> dict[str, Any]:
+    """A binary mask ``(H, W)`` as a JSON-ready COCO RLE (``counts`` a string)."""
+    rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
+    return {"size": [int(v) for v in rle["size"]], "counts": rle["counts"].decode("ascii")}
+
+
+def bgr_to_rgb(image: np.ndarray, what: str = "image") -> np.ndarray:
+    """An OpenCV image (BGR, BGRA, grayscale; 8 or 16 bit) as ``(H, W, 3)`` uint8 RGB."""
+    if not isinstance(image, np.ndarray) or image.size == 0 or image.ndim not in (2, 3):
+        raise InputError(f"{what}: expected a non-empty (H, W) or (H, W, C) image array")
+    if image.dtype == np.uint16:
+        image = (image // 257).astype(np.uint8)
+    elif image.dtype != np.uint8:
+        raise InputError(f"{what}: unsupported pixel type {image.dtype} (8- or 16-bit images)")
+    if image.ndim == 2 or image.shape[2] == 1:
+        return cv2.cvtColor(image.reshape(image.shape[:2]), cv2.COLOR_GRAY2RGB)
+    if image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
+    if image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    raise InputError(f"{what}: {image.shape[2]} channels; expected 1, 3 or 4")
+
+
+class Detector:
+    """A trained Mask R-CNN that detects in both eyes of a stereo pair with one batched forward pass.
+
+    Args:
+        model: the network (its heads match ``classes``).
+        classes: class list of the model's labels.
+        preprocess: the model's preprocessing (used when ``native_resolution`` is off).
+        device: ``"auto"`` (CUDA when present), ``"cpu"``, ``"cuda:0"``…
+        score_thresh: detections scoring below are dropped.
+        nms_iou: IoU above which the weaker of two same-class detections is suppressed (per class).
+        mask_thresh: mask probability above which a pixel belongs to the object.
+        max_detections: most detections per image.
+        native_resolution: run at the images' own size instead of the training resize (faster at 720p,
+            and the masks need no rescaling).
+        with_masks: attach each detection's mask as COCO RLE.
+    """
+
+    def __init__(
+        self,
+        model: MaskRCNN,
+        classes: ClassList,
+        *,
+        preprocess: Preprocess = Preprocess(),
+        device: str | torch.device = "auto",
+        score_thresh: float = 0.5,
+        nms_iou: float = 0.5,
+        mask_thresh: float = 0.5,
+        max_detections: int = 50,
+        native_resolution: bool = True,
+        with_masks: bool = True,
+    ) -> None:
+        for name, v in (("score_thresh", score_thresh), ("nms_iou", nms_iou), ("mask_thresh", mask_thresh)):
+            if not 0.0 <= v <= 1.0:
+                raise ConfigError(f"{name} = {v} must lie in [0, 1]")
+        if max_detections < 1:
+            raise ConfigError(f"max_detections = {max_detections} must be ≥ 1")
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        self.device = torch.device(device)
+        self.model = model.eval().to(self.device)
+        self.model.roi_heads.score_thresh = score_thresh
+        self.model.roi_heads.nms_thresh = nms_iou
+        self.model.roi_heads.detections_per_img = max_detections
+        self.classes, self.preprocess = classes, preprocess
+        self.mask_thresh, self.native_resolution, self.with_masks = mask_thresh, native_resolution, with_masks
+        self._tip_labels = set(classes.members("grasper"))
+
+    @classmethod
+    def from_checkpoint(
+        cls, path: str | Path, *, classes: ClassList | None = None, **kwargs: Any
+    ) -> "Detector":
+        """Load a ravencam checkpoint; ``classes`` remaps the heads by class id (see
+        :func:`~ravencam.perception.checkpoint.model_from_checkpoint`)."""
+        model, classes, preprocess = model_from_checkpoint(load_checkpoint(path), classes)
+        return cls(model, classes, preprocess=preprocess, **kwargs)
+
+    def detect_pair(self, left_bgr: np.ndarray, right_bgr: np.ndarray) -> StereoDetections:
+        """Detections of both eyes of a rectified pair (OpenCV images, same size), one forward pass."""
+        if left_bgr.shape[:2] != right_bgr.shape[:2]:
+            raise InputError(f"left image is {left_bgr.shape[1]} × {left_bgr.shape[0]} px, right image "
+                             f"{right_bgr.shape[1]} × {right_bgr.shape[0]} px; a stereo pair has one size")
+        left, right = self.detect([bgr_to_rgb(left_bgr, "left image"), bgr_to_rgb(right_bgr, "right image")])
+        return StereoDetections(left=left, right=right)
+
+    @torch.inference_mode()
+    def detect(self, images_rgb: Sequence[np.ndarray]) -> list[tuple[Detection, ...]]:
+        """Detections of each ``(H, W, 3)`` uint8 RGB image, all in one batch."""
+        if not images_rgb:
+            return []
+        tensors = [torch.from_numpy(np.ascontiguousarray(im)).to(self.device).permute(2, 0, 1).float().div_(255)
+                   for im in images_rgb]
+        transform = self.model.transform
+        if self.native_resolution:
+            sizes = {im.shape[:2] for im in images_rgb}
+            if len(sizes) != 1:
+                raise InputError(f"images of one batch must share a size for native resolution, got {sorted(sizes)}")
+            h, w = sizes.pop()
+            # torchvision scales by min(min_size / short side, max_size / long side): 1 here.
+            transform.min_size, transform.max_size = (min(h, w),), max(h, w)
+        else:
+            transform.min_size, transform.max_size = (self.preprocess.min_size,), self.preprocess.max_size
+        outputs = self.model(tensors)
+        return [self._detections(o) for o in outputs]
+
+    def _detections(self, out: dict[str, torch.Tensor]) -> tuple[Detection, ...]:
+        boxes = out["boxes"].cpu().numpy().astype(np.float64)
+        labels = out["labels"].cpu().numpy()
+        scores = out["scores"].cpu().numpy().astype(np.float64)
+        masks = (out["masks"][:, 0] > self.mask_thresh).cpu().numpy() if "masks" in out else None
+        dets = []
+        for k in range(len(boxes)):
+            label = self.classes.ids[int(labels[k]) - 1]
+            x1, y1, x2, y2 = (float(v) for v in boxes[k])
+            if not (x2 > x1 and y2 > y1):
+                continue
+            point = jaw_tip(masks[k]) if masks is not None and label in self._tip_labels else None
+            rle = encode_mask(masks[k]) if masks is not None and self.with_masks else None
+            dets.append(Detection(label=label, score=float(scores[k]), box=(x1, y1, x2, y2), point=point, mask=rle))
+        return tuple(dets)
+
+
+def detect_pair(
+    left_bgr: np.ndarray, right_bgr: np.ndarray, weights: str | Path, **kwargs: Any
+) -> StereoDetections:
+    """One-shot convenience: load ``weights`` and detect in one pair (keep a :class:`Detector` for video)."""
+    return Detector.from_checkpoint(weights, **kwargs).detect_pair(left_bgr, right_bgr)

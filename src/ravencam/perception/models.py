@@ -1,0 +1,244 @@
+"""Mask R-CNN builders: the paper's ResNet-50 FPN, its v2, and a MobileNetV3 FPN for the CPU.
+
+Every builder returns a torchvision :class:`~torchvision.models.detection.MaskRCNN` with heads for our
+classes (``num_classes`` counts the background). Initial weights come from torchvision's weights API
+(``init="coco"``, from the local cache only: nothing is downloaded), from a torchvision-format file
+(``init=PATH``) or nowhere (``init="none"``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal, Union
+from urllib.parse import urlparse
+
+import torch
+from torch import nn
+from torchvision.models import mobilenet_v3_large
+from torchvision.models.detection import (
+    FasterRCNN_MobileNet_V3_Large_FPN_Weights,
+    MaskRCNN,
+    MaskRCNN_ResNet50_FPN_V2_Weights,
+    MaskRCNN_ResNet50_FPN_Weights,
+    maskrcnn_resnet50_fpn,
+    maskrcnn_resnet50_fpn_v2,
+)
+from torchvision.models.detection.anchor_utils import AnchorGenerator
+from torchvision.models.detection.backbone_utils import mobilenet_backbone
+from torchvision.models.detection.faster_rcnn import FastRCNNPredictor
+from torchvision.models.detection.mask_rcnn import MaskRCNNPredictor
+from torchvision.ops import misc as misc_ops
+
+from ravencam.errors import CheckpointError
+
+__all__ = [
+    "ARCHITECTURES",
+    "COCO_WEIGHTS",
+    "Preprocess",
+    "TrainLayers",
+    "build_model",
+    "create_model",
+    "replace_heads",
+    "backbone_stages",
+    "set_trainable_layers",
+    "coco_weights_path",
+    "parse_train_layers",
+]
+
+ARCHITECTURES = ("resnet50_fpn", "resnet50_fpn_v2", "mobilenet_v3_fpn")
+
+COCO_WEIGHTS = {
+    "resnet50_fpn": MaskRCNN_ResNet50_FPN_Weights.COCO_V1,
+    "resnet50_fpn_v2": MaskRCNN_ResNet50_FPN_V2_Weights.COCO_V1,
+    # torchvision has no MobileNet Mask R-CNN: its COCO Faster R-CNN fills all but the mask head.
+    "mobilenet_v3_fpn": FasterRCNN_MobileNet_V3_Large_FPN_Weights.COCO_V1,
+}
+
+TrainLayers = Union[Literal["heads", "all"], int]
+
+
+@dataclass(frozen=True)
+class Preprocess:
+    """What the model does to an image before the backbone; stored in every checkpoint.
+
+    Images are resized so their short side is ``min_size`` px unless the long side would exceed
+    ``max_size`` (torchvision's rule), then normalised with ``image_mean`` / ``image_std`` (RGB in [0, 1]).
+    """
+
+    min_size: int = 800
+    max_size: int = 1333
+    image_mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
+    image_std: tuple[float, float, float] = (0.229, 0.224, 0.225)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["image_mean"], d["image_std"] = list(self.image_mean), list(self.image_std)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "Preprocess":
+        return cls(min_size=int(d["min_size"]), max_size=int(d["max_size"]),
+                   image_mean=tuple(float(v) for v in d["image_mean"]),  # type: ignore[arg-type]
+                   image_std=tuple(float(v) for v in d["image_std"]))  # type: ignore[arg-type]
+
+
+def build_model(
+    arch: str,
+    num_classes: int,
+    *,
+    preprocess: Preprocess = Preprocess(),
+    weights: Any = None,
+    weights_backbone: Any = None,
+    **kwargs: Any,
+) -> MaskRCNN:
+    """A Mask R-CNN of ``arch`` with ``num_classes`` outputs (background included).
+
+    ``weights`` / ``weights_backbone`` are torchvision weight enums or None (tests pass None for both);
+    with ``weights`` the model is built at COCO's 91 classes, loaded, and its heads replaced.
+    ``kwargs`` go to :class:`MaskRCNN` (``box_score_thresh``, ``rpn_batch_size_per_image``, …).
+    """
+    if arch not in ARCHITECTURES:
+        raise CheckpointError(f"unknown architecture {arch!r}; known: {', '.join(ARCHITECTURES)}")
+    if num_classes < 2:
+        raise CheckpointError(f"num_classes = {num_classes} must be ≥ 2 (background and one class)")
+    kw = dict(min_size=preprocess.min_size, max_size=preprocess.max_size,
+              image_mean=list(preprocess.image_mean), image_std=list(preprocess.image_std), **kwargs)
+    n_build = 91 if weights is not None else num_classes
+    if arch == "resnet50_fpn":
+        model = maskrcnn_resnet50_fpn(weights=weights, weights_backbone=weights_backbone, num_classes=n_build,
+                                      progress=False, **kw)
+    elif arch == "resnet50_fpn_v2":
+        model = maskrcnn_resnet50_fpn_v2(weights=weights, weights_backbone=weights_backbone,
+                                         num_classes=n_build, progress=False, **kw)
+    else:
+        model = _maskrcnn_mobilenet_v3(weights, weights_backbone, n_build, kw)
+    if n_build != num_classes:
+        replace_heads(model, num_classes)
+    set_trainable_layers(model, "all")
+    return model
+
+
+def _maskrcnn_mobilenet_v3(weights: Any, weights_backbone: Any, num_classes: int, kw: dict) -> MaskRCNN:
+    # As torchvision's fasterrcnn_mobilenet_v3_large_fpn, plus the standard mask branch.
+    trained = weights is not None or weights_backbone is not None
+    norm_layer = misc_ops.FrozenBatchNorm2d if trained else nn.BatchNorm2d
+    backbone = mobilenet_backbone(backbone_name="mobilenet_v3_large", weights=weights_backbone, fpn=True,
+                                  norm_layer=norm_layer, trainable_layers=6)
+    anchor_sizes = ((32, 64, 128, 256, 512),) * 3
+    anchors = AnchorGenerator(anchor_sizes, ((0.5, 1.0, 2.0),) * len(anchor_sizes))
+    kw = {"rpn_score_thresh": 0.05, **kw}
+    model = MaskRCNN(backbone, num_classes=num_classes, rpn_anchor_generator=anchors, **kw)
+    if weights is not None:
+        state = weights.get_state_dict(progress=False, check_hash=True)
+        missing, unexpected = model.load_state_dict(state, strict=False)
+        if unexpected or any(not k.startswith("roi_heads.mask_") for k in missing):
+            raise CheckpointError(f"{weights} does not fit the MobileNetV3 Mask R-CNN "
+                                  f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
+    return model
+
+
+def replace_heads(model: MaskRCNN, num_classes: int) -> None:
+    """New box and mask predictors for ``num_classes`` (background included), freshly initialised."""
+    box = model.roi_heads.box_predictor
+    model.roi_heads.box_predictor = FastRCNNPredictor(box.cls_score.in_features, num_classes)
+    mask = model.roi_heads.mask_predictor
+    model.roi_heads.mask_predictor = MaskRCNNPredictor(mask.conv5_mask.in_channels, mask.conv5_mask.out_channels,
+                                                       num_classes)
+
+
+def backbone_stages(model: MaskRCNN) -> list[list[nn.Module]]:
+    """The backbone body's stages from the input on (ResNet: stem, layer1…4; MobileNetV3: its strided
+    blocks), the units ``--train-layers N`` counts from the output end."""
+    body = model.backbone.body
+    if hasattr(body, "layer1"):
+        return [[body.conv1, body.bn1]] + [[getattr(body, f"layer{i}")] for i in range(1, 5)]
+    blocks = list(body.children())
+    starts = [0] + [i for i, b in enumerate(blocks) if getattr(b, "_is_cn", False)]
+    ends = starts[1:] + [len(blocks)]
+    return [blocks[a:b] for a, b in zip(starts, ends) if b > a]
+
+
+def set_trainable_layers(model: MaskRCNN, layers: TrainLayers) -> None:
+    """Choose what trains: ``"heads"`` (the paper: FPN, RPN and ROI heads; the backbone body frozen),
+    ``"all"``, or ``N`` — the heads and the last ``N`` backbone stages."""
+    stages = backbone_stages(model)
+    n = {"heads": 0, "all": len(stages)}.get(layers, layers)  # type: ignore[call-overload]
+    if not isinstance(n, int) or not 0 <= n <= len(stages):
+        raise CheckpointError(f"--train-layers {layers!r}: use heads, all or 0..{len(stages)}")
+    for p in model.parameters():
+        p.requires_grad_(True)
+    for stage in stages[: len(stages) - n]:
+        for module in stage:
+            for p in module.parameters():
+                p.requires_grad_(False)
+
+
+def parse_train_layers(text: str) -> TrainLayers:
+    """``heads``, ``all`` or a non-negative integer, as typed on the command line."""
+    if text in ("heads", "all"):
+        return text  # type: ignore[return-value]
+    if text.isdigit():
+        return int(text)
+    raise CheckpointError(f"--train-layers {text!r}: use heads, all or a number of backbone stages")
+
+
+def coco_weights_path(arch: str) -> Path:
+    """Where torchvision's weights API looks for the COCO weights of ``arch`` (its hub cache)."""
+    url = COCO_WEIGHTS[arch].url
+    return Path(torch.hub.get_dir()) / "checkpoints" / Path(urlparse(url).path).name
+
+
+def create_model(
+    arch: str,
+    num_classes: int,
+    *,
+    init: str = "none",
+    preprocess: Preprocess = Preprocess(),
+    **kwargs: Any,
+) -> MaskRCNN:
+    """Build a model for training from ``init``: ``"coco"``, ``"none"`` or the path of a
+    torchvision-format checkpoint (a state dict, or a dict with one under ``"model"``, as torchvision's
+    reference scripts and ravencam write). Heads are replaced when the class count differs."""
+    if arch not in ARCHITECTURES:
+        raise CheckpointError(f"unknown architecture {arch!r}; known: {', '.join(ARCHITECTURES)}")
+    if init == "none":
+        return build_model(arch, num_classes, preprocess=preprocess, **kwargs)
+    if init == "coco":
+        path = coco_weights_path(arch)
+        if not path.is_file():
+            raise CheckpointError(
+                f"COCO weights for {arch} are not on this machine: download {COCO_WEIGHTS[arch].url} "
+                f"elsewhere and put it at {path} (torchvision's cache, $TORCH_HOME), "
+                "or use --init none or --init PATH"
+            )
+        return build_model(arch, num_classes, preprocess=preprocess, weights=COCO_WEIGHTS[arch], **kwargs)
+    state = load_state_dict(Path(init))
+    key = "roi_heads.box_predictor.cls_score.weight"
+    if key not in state:
+        raise CheckpointError(f"{init}: not a torchvision Mask R-CNN state dict (no {key})")
+    model = build_model(arch, int(state[key].shape[0]), preprocess=preprocess, **kwargs)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as err:
+        raise CheckpointError(f"{init}: does not fit a {arch} Mask R-CNN ({str(err).splitlines()[0]}); "
+                              "is it another architecture?") from err
+    if int(state[key].shape[0]) != num_classes:
+        replace_heads(model, num_classes)
+    return model
+
+
+def load_state_dict(path: Path) -> dict[str, torch.Tensor]:
+    """A state dict from ``path`` (bare, or under ``"model"``), loaded without executing code."""
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # pickle errors of many kinds: a file that is not a weights-only checkpoint
+        raise CheckpointError(f"{path}: not a weights-only torch checkpoint ({type(err).__name__}: "
+                              f"{str(err).splitlines()[0] if str(err) else ''})") from err
+    if isinstance(obj, dict) and isinstance(obj.get("model"), dict):
+        obj = obj["model"]
+    if not isinstance(obj, dict) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
+        raise CheckpointError(f"{path}: holds no state dict of tensors")
+    return obj
