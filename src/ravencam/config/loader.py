@@ -129,8 +129,8 @@ class _Section(NamedTuple):
     model: type[BaseModel]
 
 
-def _resolve(model: type[BaseModel], dotted: str, source: str) -> _Leaf | _Section:
-    """Check a dotted key against the model; a leaf, or (section model, prefix) for a whole section."""
+def _resolve(model: type[BaseModel], dotted: str, source: str, table: bool = False) -> _Leaf | _Section:
+    """Check a dotted key against the model; a leaf, or a whole section. ``table``: the value is one."""
     parts = dotted.split(".")
     current: type[BaseModel] = model
     prefix: list[str] = []
@@ -138,8 +138,9 @@ def _resolve(model: type[BaseModel], dotted: str, source: str) -> _Leaf | _Secti
         fields = current.model_fields
         if part not in fields:
             where = f"[{'.'.join(prefix)}]" if prefix else "the top level"
+            what = f"section [{dotted}]" if table and i == len(parts) - 1 else f"setting {dotted!r}"
             raise ConfigError(
-                f"unknown setting {dotted!r} {_where(source)}: {where} has no key {part!r}; "
+                f"unknown {what} {_where(source)}: {where} has no key {part!r}; "
                 f"allowed keys there: {_allowed_keys(current)}"
             )
         prefix.append(part)
@@ -168,21 +169,21 @@ def _resolve(model: type[BaseModel], dotted: str, source: str) -> _Leaf | _Secti
 def _flatten(
     model: type[BaseModel], prefix: str, table: Mapping[str, Any], source: str, out: dict[str, Any]
 ) -> None:
-    """Leaf values of a (TOML) table under ``prefix``, checked against ``model``, into ``out``."""
+    """Leaf values of a (TOML) table under ``prefix``, checked against the root ``model``, into ``out``."""
     for name, value in table.items():
         dotted = f"{prefix}.{name}" if prefix else str(name)
         _put(model, dotted, value, source, out)
 
 
 def _put(model: type[BaseModel], dotted: str, value: Any, source: str, out: dict[str, Any]) -> None:
-    target = _resolve(model, dotted, source)
+    target = _resolve(model, dotted, source, table=isinstance(value, Mapping))
     if isinstance(target, _Section):
         if not isinstance(value, Mapping):
             raise ConfigError(
                 f"{target.key} {_where(source)} is a section and takes a table of keys "
                 f"({_allowed_keys(target.model)}), got {value!r}"
             )
-        _flatten(target.model, target.key, value, source, out)
+        _flatten(model, target.key, value, source, out)
         return
     if _map_value_type(target.annotation) is not None and isinstance(value, Mapping):
         for entry, entry_value in value.items():  # a table of free keys merges entry by entry
