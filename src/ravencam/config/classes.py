@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
 
 __all__ = ["ObjectClass", "ClassList", "DEFAULT_CLASSES", "GROUPS"]
 
@@ -34,12 +34,22 @@ class ClassList(BaseModel):
         min_length=1,
     )
 
+    # id or display name → class; built once because pairing asks for every detection of every frame.
+    _lookup: dict[str, ObjectClass] = PrivateAttr(default_factory=dict)
+    _codes: dict[str, tuple[int, int]] = PrivateAttr(default_factory=dict)
+
     @model_validator(mode="after")
     def _unique(self) -> "ClassList":
         ids = [c.id for c in self.classes]
         if len(set(ids)) != len(ids):
             raise ValueError(f"class ids must be unique, got {ids}")
         return self
+
+    def model_post_init(self, context: object, /) -> None:
+        self._lookup.update({c.name: c for c in self.classes})
+        self._lookup.update({c.id: c for c in self.classes})
+        groups = list(dict.fromkeys(c.group for c in self.classes))
+        self._codes.update({k: (self.classes.index(c), groups.index(c.group)) for k, c in self._lookup.items()})
 
     @property
     def ids(self) -> tuple[str, ...]:
@@ -62,11 +72,19 @@ class ClassList(BaseModel):
     def members(self, group: str) -> tuple[str, ...]:
         return tuple(c.id for c in self.classes if c.group == group)
 
+    def table(self) -> dict[str, ObjectClass]:
+        """Id or display name → class: one dict for hot loops (do not modify it)."""
+        return self._lookup
+
+    def codes(self) -> dict[str, tuple[int, int]]:
+        """Id or display name → (class index, group index), stable integers for vectorised code."""
+        return self._codes
+
     def _by_id(self, label: str) -> ObjectClass:
-        for c in self.classes:
-            if label == c.id or label == c.name:
-                return c
-        raise KeyError(f"unknown label {label!r}; known: {', '.join(self.ids)}")
+        try:
+            return self._lookup[label]
+        except KeyError:
+            raise KeyError(f"unknown label {label!r}; known: {', '.join(self.ids)}") from None
 
 
 DEFAULT_CLASSES = ClassList()

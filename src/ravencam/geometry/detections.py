@@ -55,7 +55,7 @@ class StereoDetections:
 
 
 def reference_points(
-    detections: tuple[Detection, ...] | list[Detection], width: int, height: int
+    detections: tuple[Detection, ...] | list[Detection], width: int, height: int, boxes: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Reference point of each detection and whether it is unusable for triangulation.
 
@@ -63,15 +63,21 @@ def reference_points(
     touches the image border and carries no ``point`` is ``truncated``: its centre is not the same
     physical point in both eyes.
 
+    ``boxes`` ``(N, 4)`` may be passed when the caller has built it already.
+
     Returns:
         points ``(N, 2)`` px, truncated ``(N,)`` bool.
     """
-    pts = np.empty((len(detections), 2), dtype=np.float64)
-    truncated = np.zeros(len(detections), dtype=bool)
+    if boxes is None:
+        boxes = np.array([d.box for d in detections], dtype=np.float64).reshape(-1, 4)
+    pts = 0.5 * (boxes[:, :2] + boxes[:, 2:])
+    has_point = np.zeros(len(boxes), dtype=bool)
     for i, d in enumerate(detections):
         if d.point is not None:
             pts[i] = d.point
-        else:
-            pts[i] = d.box_centre
-            truncated[i] = d.touches_border(width, height)
-    return pts, truncated
+            has_point[i] = True
+    margin = 1.0  # as Detection.touches_border
+    border = (
+        (boxes[:, 0] <= margin) | (boxes[:, 1] <= margin) | (boxes[:, 2] >= width - margin) | (boxes[:, 3] >= height - margin)
+    )
+    return pts, border & ~has_point

@@ -83,94 +83,101 @@ def pair_stereo(
 
     Labels must be known to ``classes`` (ids or display names); the caller validates them.
     """
-    left_pts, left_cut = reference_points(left, camera.width, camera.height)
-    right_pts, right_cut = reference_points(right, camera.width, camera.height)
-    if config.use_truncated:
-        left_cut = np.zeros_like(left_cut)
-        right_cut = np.zeros_like(right_cut)
-    unmatched = [Unmatched("left", i, left[i].label, "truncated") for i in np.flatnonzero(left_cut)]
-    unmatched += [Unmatched("right", j, right[j].label, "truncated") for j in np.flatnonzero(right_cut)]
-    li = [int(i) for i in np.flatnonzero(~left_cut)]
-    ri = [int(j) for j in np.flatnonzero(~right_cut)]
+    table = classes.table()
+    codes = classes.codes()
+    eyes = (_Eye.of(left, codes, camera, config), _Eye.of(right, codes, camera, config))
+    unmatched = [
+        Unmatched(name, int(i), dets[i].label, "truncated")
+        for name, eye, dets in (("left", eyes[0], left), ("right", eyes[1], right))
+        for i in np.flatnonzero(eye.truncated)
+    ]
+    lo, ro = eyes[0].canonical(), eyes[1].canonical()
     if config.strategy == "paper":
-        pairs, rest = _pair_in_order(left, right, left_pts, right_pts, li, ri, classes, config)
+        found, rest = _pair_in_order(eyes[0], eyes[1], lo, ro, config)
     else:
-        pairs, rest = _pair_optimal(left, right, left_pts, right_pts, li, ri, camera, classes, config)
-    unmatched += rest
-    pairs.sort(key=lambda p: (p.left, p.right))
+        found, rest = _pair_optimal(eyes[0], eyes[1], lo, ro, camera, config)
+    left_xy, right_xy = eyes[0].points.tolist(), eyes[1].points.tolist()
+    pairs = []
+    for i, j in sorted(found):
+        a, b = left[i], right[j]
+        label = a.label if (a.label == b.label or a.score >= b.score) else b.label
+        pairs.append(Pair(i, j, table[label].id, tuple(left_xy[i]), tuple(right_xy[j])))
+    unmatched += [Unmatched(eye, i, (left if eye == "left" else right)[i].label, why) for eye, i, why in rest]
     unmatched.sort(key=lambda u: (u.eye, u.index))
     return PairingResult(tuple(pairs), tuple(unmatched))
 
 
-def _canonical(dets: Sequence[Detection], pts: np.ndarray, idx: list[int]) -> list[int]:
-    """Indices in an order that depends only on the detections' content, not their input order."""
-    return sorted(idx, key=lambda i: (pts[i, 0], pts[i, 1], dets[i].label, -dets[i].score, dets[i].box))
+@dataclass(frozen=True)
+class _Eye:
+    """One eye's detections as arrays: reference points ``(N, 2)``, label and group codes, scores, boxes."""
+
+    points: np.ndarray
+    truncated: np.ndarray
+    label: np.ndarray
+    group: np.ndarray
+    score: np.ndarray
+    boxes: np.ndarray
+
+    @classmethod
+    def of(cls, dets: Sequence[Detection], codes: dict, camera: StereoCamera, config: PairingConfig) -> "_Eye":
+        # one array of (box, score, class code, group code) per detection: few numpy calls per frame
+        rows = np.array([(*d.box, d.score, *codes[d.label]) for d in dets], dtype=np.float64).reshape(-1, 7)
+        points, truncated = reference_points(dets, camera.width, camera.height, boxes=rows[:, :4])
+        if config.use_truncated:
+            truncated = np.zeros_like(truncated)
+        return cls(points, truncated, rows[:, 5], rows[:, 6], rows[:, 4], rows[:, :4])
+
+    def canonical(self) -> np.ndarray:
+        """Indices of the usable detections in an order set by their content alone, never by input order:
+        x, then y, label, higher score, box (np.lexsort's last key is the primary one)."""
+        idx = np.flatnonzero(~self.truncated)
+        keys = np.concatenate([self.boxes[idx, ::-1], -self.score[idx, None], self.label[idx, None], self.points[idx, ::-1]], axis=1)
+        return idx[np.lexsort(keys.T)]
 
 
-def _make_pair(left, right, left_pts, right_pts, i: int, j: int) -> Pair:
-    a, b = left[i], right[j]
-    label = a.label if (a.label == b.label or a.score >= b.score) else b.label
-    return Pair(i, j, label, tuple(left_pts[i].tolist()), tuple(right_pts[j].tolist()))
-
-
-def _pair_in_order(left, right, left_pts, right_pts, li, ri, classes, config):
-    lo, ro = _canonical(left, left_pts, li), _canonical(right, right_pts, ri)
-    pairs: list[Pair] = []
-    unmatched: list[Unmatched] = []
-    for i, j in zip(lo, ro):
-        if classes.lookup(left[i].label) != classes.lookup(right[j].label):
+def _pair_in_order(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, config: PairingConfig):
+    found: list[tuple[int, int]] = []
+    rest: list[tuple[str, int, str]] = []
+    for i, j in zip(lo.tolist(), ro.tolist()):
+        if le.label[i] != re.label[j]:
             reason = "class_mismatch"
-        elif abs(left_pts[i, 1] - right_pts[j, 1]) > config.vertical_tolerance_px:
+        elif abs(le.points[i, 1] - re.points[j, 1]) > config.vertical_tolerance_px:
             reason = "row_mismatch"
         else:
-            pairs.append(_make_pair(left, right, left_pts, right_pts, i, j))
+            found.append((i, j))
             continue
-        unmatched += [Unmatched("left", i, left[i].label, reason), Unmatched("right", j, right[j].label, reason)]
+        rest += [("left", i, reason), ("right", j, reason)]
     n = min(len(lo), len(ro))
-    unmatched += [Unmatched("left", i, left[i].label, "no_partner") for i in lo[n:]]
-    unmatched += [Unmatched("right", j, right[j].label, "no_partner") for j in ro[n:]]
-    return pairs, unmatched
+    rest += [("left", i, "no_partner") for i in lo[n:].tolist()]
+    rest += [("right", j, "no_partner") for j in ro[n:].tolist()]
+    return found, rest
 
 
-def _pair_optimal(left, right, left_pts, right_pts, li, ri, camera, classes, config):
-    lo, ro = _canonical(left, left_pts, li), _canonical(right, right_pts, ri)
-    pairs: list[Pair] = []
-    if not lo or not ro:
-        return pairs, [Unmatched("left", i, left[i].label, "no_candidate") for i in lo] + [
-            Unmatched("right", j, right[j].label, "no_candidate") for j in ro
-        ]
-    lp, rp = left_pts[lo], right_pts[ro]
-    l_lab = [classes.lookup(left[i].label) for i in lo]
-    r_lab = [classes.lookup(right[j].label) for j in ro]
-    l_grp = np.array([classes.group_of(x) for x in l_lab])
-    r_grp = np.array([classes.group_of(x) for x in r_lab])
+def _pair_optimal(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: StereoCamera, config: PairingConfig):
+    if len(lo) == 0 or len(ro) == 0:
+        return [], [("left", i, "no_candidate") for i in lo.tolist()] + [("right", j, "no_candidate") for j in ro.tolist()]
+    lp, rp = le.points[lo], re.points[ro]
     dy = np.abs(lp[:, None, 1] - rp[None, :, 1])
     disparity = lp[:, None, 0] - rp[None, :, 0]
     f_s = camera.fx * camera.baseline_mm
     feasible = (
-        (l_grp[:, None] == r_grp[None, :])
+        (le.group[lo][:, None] == re.group[ro][None, :])
         & (dy <= config.vertical_tolerance_px)
         & (disparity >= f_s / config.max_depth_mm)
         & (disparity <= f_s / config.min_depth_mm)
     )
-    same = np.array(l_lab)[:, None] == np.array(r_lab)[None, :]
-    cost = dy / config.vertical_tolerance_px + np.where(same, 0.0, _LABEL_MISMATCH_COST)
-    big = 1e6  # infeasible entries: a finite cost keeps the solver defined, then they are discarded
-    rows, cols = linear_sum_assignment(np.where(feasible, cost, big))
-    taken_l, taken_r = set(), set()
-    for r, c in zip(rows, cols):
-        if feasible[r, c]:
-            pairs.append(_make_pair(left, right, left_pts, right_pts, lo[r], ro[c]))
-            taken_l.add(r)
-            taken_r.add(c)
-    unmatched = [
-        Unmatched("left", lo[r], left[lo[r]].label, "not_assigned" if feasible[r].any() else "no_candidate")
-        for r in range(len(lo))
-        if r not in taken_l
-    ]
-    unmatched += [
-        Unmatched("right", ro[c], right[ro[c]].label, "not_assigned" if feasible[:, c].any() else "no_candidate")
-        for c in range(len(ro))
-        if c not in taken_r
-    ]
-    return pairs, unmatched
+    same_label = le.label[lo][:, None] == re.label[ro][None, :]
+    cost = dy / config.vertical_tolerance_px + np.where(same_label, 0.0, _LABEL_MISMATCH_COST)
+    # Infeasible entries get a cost larger than any feasible assignment's total, so the solver first
+    # maximises the number of feasible pairs; those it still picks are discarded below.
+    rows, cols = linear_sum_assignment(np.where(feasible, cost, 1e6))
+    keep = feasible[rows, cols]
+    found = list(zip(lo[rows[keep]].tolist(), ro[cols[keep]].tolist()))
+    free_l = np.ones(len(lo), dtype=bool)
+    free_l[rows[keep]] = False
+    free_r = np.ones(len(ro), dtype=bool)
+    free_r[cols[keep]] = False
+    any_l, any_r = feasible.any(axis=1), feasible.any(axis=0)
+    rest = [("left", int(lo[r]), "not_assigned" if any_l[r] else "no_candidate") for r in np.flatnonzero(free_l)]
+    rest += [("right", int(ro[c]), "not_assigned" if any_r[c] else "no_candidate") for c in np.flatnonzero(free_r)]
+    return found, rest
