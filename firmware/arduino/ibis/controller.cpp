@@ -1,0 +1,249 @@
+#include "controller.h"
+
+namespace ibis {
+
+const char kFirmwareName[] = "ravencam-ibis/0.1.0";
+
+namespace {
+
+const char* const kStatusNames[] = {
+    "DONE", "CLAMP", "HOLD", "STOP", "SUPER", "PEDAL",
+    "REJ_MOVE", "REJ_STEPS", "REJ_FORMAT", "REJ_PEDAL",
+};
+
+const uint8_t kAckMax = 33;  // the longest acknowledgement frame
+
+// Wrap-safe "a is at or after b" for millisecond clocks.
+bool reached(uint32_t now_ms, uint32_t due_ms) { return (int32_t)(now_ms - due_ms) >= 0; }
+
+// The original firmware's pedal order: zoom in, zoom out, tilt up, tilt down, pan left, pan right.
+const uint8_t kPedalOrder[6] = {kPedalZoomIn, kPedalZoomOut, kPedalTiltUp, kPedalTiltDown,
+                                kPedalPanLeft, kPedalPanRight};
+const char kPedalMoves[6] = {'I', 'O', 'U', 'D', 'L', 'R'};
+
+}  // namespace
+
+Controller::Controller(uint8_t reset_flags)
+    : parser_(rx_body_, kHostBodyMax), joints_(start_joints()), generation_(0),
+      reset_flags_(reset_flags), active_(false), move_(0), seq_(0), left_(0), done_(0),
+      clamps_(0), next_step_ms_(0), have_last_(false), have_move_seq_(false), last_seq_(0),
+      last_status_(kDone), last_steps_(0), last_limits_(0), last_host_ms_(0), pedals_(0),
+      next_pedal_ms_(0), next_telemetry_ms_(0), telemetry_frame_(0), bad_frames_(0) {
+  refresh_pose();
+}
+
+void Controller::begin(uint32_t now_ms, Output& out) {
+  last_host_ms_ = now_ms;
+  next_telemetry_ms_ = now_ms;
+  send_boot(out);
+}
+
+void Controller::on_byte(uint8_t byte, uint32_t now_ms, Output& out) {
+  switch (parser_.push(byte)) {
+    case FrameParser::kFrame:
+      on_frame(parser_.body(), parser_.body_length(), now_ms, out);
+      break;
+    case FrameParser::kDropped:
+      ++bad_frames_;
+      break;
+    case FrameParser::kNone:
+      break;
+  }
+}
+
+void Controller::on_frame(const char* body, uint8_t length, uint32_t now_ms, Output& out) {
+  const HostFrame frame = parse_host_frame(body, length);
+  const bool sequenced = frame.type == HostFrame::kMove || frame.type == HostFrame::kStop;
+  if (frame.type == HostFrame::kUnknown || (sequenced && !frame.has_seq)) {
+    ++bad_frames_;
+    return;
+  }
+  last_host_ms_ = now_ms;
+  if (frame.type == HostFrame::kHeartbeat) return;
+  if (frame.type == HostFrame::kVersion) {
+    send_boot(out);
+    return;
+  }
+  if (have_last_ && frame.seq == last_seq_) {
+    // A retry: never executed twice. A running command answers once, when it ends.
+    if (!(active_ && seq_ == frame.seq)) {
+      acknowledge(last_seq_, last_status_, last_steps_, last_limits_, out);
+    }
+    return;
+  }
+  Status reject = kDone;
+  switch (frame.reject) {
+    case HostFrame::kRejectMove: reject = kRejMove; break;
+    case HostFrame::kRejectSteps: reject = kRejSteps; break;
+    case HostFrame::kRejectFormat: reject = kRejFormat; break;
+    case HostFrame::kNoReject:
+      if (frame.type == HostFrame::kMove && pedals_ != 0) reject = kRejPedal;
+      break;
+  }
+  if (reject != kDone) {
+    have_last_ = true;
+    last_seq_ = frame.seq;
+    acknowledge(frame.seq, reject, 0, 0, out);
+    return;
+  }
+  if (frame.type == HostFrame::kStop) {
+    if (active_) finish(kStop, out);
+    have_last_ = true;
+    last_seq_ = frame.seq;
+    acknowledge(frame.seq, kDone, 0, 0, out);
+    return;
+  }
+  start_move(frame.seq, frame.move, frame.steps, now_ms, out);
+}
+
+void Controller::start_move(uint16_t seq, char move, uint8_t steps, uint32_t now_ms, Output& out) {
+  if (active_) finish(kSuper, out);
+  active_ = true;
+  have_move_seq_ = true;
+  have_last_ = true;
+  last_seq_ = seq;
+  seq_ = seq;
+  move_ = move;
+  left_ = steps;
+  done_ = 0;
+  clamps_ = 0;
+  next_step_ms_ = now_ms + kStepPeriodMs;
+  take_step(out);
+}
+
+void Controller::take_step(Output& out) {
+  const Joints before = joints_;
+  clamps_ |= step(joints_, move_);
+  if (before.base_crad != joints_.base_crad || before.bottom_crad != joints_.bottom_crad ||
+      before.top_rad != joints_.top_rad || before.actuator_pos != joints_.actuator_pos) {
+    refresh_pose();
+  }
+  ++done_;
+  --left_;
+  if (left_ == 0) finish(clamps_ ? kClamp : kDone, out);
+}
+
+void Controller::finish(Status status, Output& out) {
+  active_ = false;
+  acknowledge(seq_, status, done_, clamps_, out);
+}
+
+void Controller::acknowledge(uint16_t seq, Status status, uint8_t steps, uint16_t limits,
+                             Output& out) {
+  if (seq == last_seq_) {
+    last_status_ = status;
+    last_steps_ = steps;
+    last_limits_ = limits;
+  }
+  TextWriter body(body_, sizeof body_);
+  body.str("A,");
+  body.u32(seq);
+  body.put(',');
+  body.str(kStatusNames[status]);
+  body.put(',');
+  body.u32(steps);
+  body.put(',');
+  body.hex(limits, 3);
+  send(body.data(), body.length(), 0, out);
+}
+
+void Controller::send_boot(Output& out) {
+  TextWriter body(body_, sizeof body_);
+  body.str("B,");
+  body.u32(kProtocolVersion);
+  body.put(',');
+  body.str(kFirmwareName);
+  body.put(',');
+  body.hex(reset_flags_, 2);
+  send(body.data(), body.length(), 0, out);
+}
+
+void Controller::poll(uint32_t now_ms, uint8_t pedals, Output& out) {
+  const bool pressed_now = pedals != 0 && pedals_ == 0;
+  pedals_ = pedals;
+  if (pedals_ != 0) {
+    if (active_) finish(kPedalStop, out);
+    if (pressed_now) next_pedal_ms_ = now_ms;
+    if (reached(now_ms, next_pedal_ms_)) {
+      next_pedal_ms_ = now_ms + kPedalPeriodMs;
+      const Joints before = joints_;
+      for (uint8_t i = 0; i < 6; ++i) {
+        if (pedals_ & kPedalOrder[i]) step(joints_, kPedalMoves[i]);
+      }
+      if (before.base_crad != joints_.base_crad || before.bottom_crad != joints_.bottom_crad ||
+          before.top_rad != joints_.top_rad || before.actuator_pos != joints_.actuator_pos) {
+        refresh_pose();
+      }
+    }
+  }
+  if (active_ && (uint32_t)(now_ms - last_host_ms_) >= kHeartbeatTimeoutMs) {
+    finish(kHold, out);
+  }
+  if (active_ && reached(now_ms, next_step_ms_)) {
+    next_step_ms_ += kStepPeriodMs;
+    take_step(out);
+  }
+  if (reached(now_ms, next_telemetry_ms_)) {
+    // After a stall, one frame now; the counter still advances once per period.
+    send_telemetry(now_ms, out);
+    while (reached(now_ms, next_telemetry_ms_)) {
+      next_telemetry_ms_ += kTelemetryPeriodMs;
+      ++telemetry_frame_;
+    }
+  }
+}
+
+void Controller::send_telemetry(uint32_t now_ms, Output& out) {
+  TextWriter body(body_, sizeof body_);
+  body.str("T,");
+  body.u32(telemetry_frame_);
+  body.put(',');
+  body.u32(now_ms);
+  body.put(',');
+  body.fixed(crad_to_rad(joints_.base_crad), 4);
+  body.put(',');
+  body.fixed(crad_to_rad(joints_.bottom_crad), 4);
+  body.put(',');
+  body.fixed(joints_.top_rad, 4);
+  body.put(',');
+  body.u32((uint32_t)joints_.actuator_pos);
+  body.put(',');
+  body.fixed(actuator_z_in(joints_.actuator_pos) * kInchMm, 1);
+  for (uint8_t i = 0; i < 3; ++i) {
+    body.put(',');
+    body.fixed(pose_.cam_mm[i], 1);
+  }
+  for (uint8_t i = 0; i < 3; ++i) {
+    body.put(',');
+    body.fixed(pose_.sight[i], 4);
+  }
+  body.put(',');
+  body.hex(limits_now(joints_), 3);
+  body.put(',');
+  body.hex(pedals_, 2);
+  body.put(',');
+  if (have_move_seq_) {
+    body.u32(seq_);
+  } else {
+    body.put('-');
+  }
+  body.put(',');
+  body.u32(active_ ? left_ : 0);
+  body.put(',');
+  body.u32(bad_frames_);
+  // Leave room for two acknowledgements (a superseded move and the new one) behind it.
+  send(body.data(), body.length(), 2 * kAckMax, out);
+}
+
+void Controller::send(const char* body, uint8_t length, uint16_t reserve, Output& out) {
+  const uint8_t n = encode_frame(body, length, frame_, sizeof frame_);
+  if (n == 0 || out.space() < (uint16_t)n + reserve) return;
+  out.write(frame_, n);
+}
+
+void Controller::refresh_pose() {
+  pose_ = arm_pose(joints_, forward(joints_));
+  ++generation_;
+}
+
+}  // namespace ibis

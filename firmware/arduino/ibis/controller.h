@@ -1,0 +1,109 @@
+// The IBIS protocol state machine (docs/protocol.md): host frames in, acknowledgements and
+// telemetry out, moves stepped in time, heartbeat hold, pedals first.
+//
+// Plain C++ with the clock passed in (now_ms), so the host tests drive it exactly and the sketch
+// only wires it to the UART, the pedal pins and the servo pulses.
+#ifndef IBIS_CONTROLLER_H
+#define IBIS_CONTROLLER_H
+
+#include <stdint.h>
+
+#include "frame.h"
+#include "kinematics.h"
+
+namespace ibis {
+
+// Where the controller's frames go. A frame is written whole or not at all.
+class Output {
+ public:
+  virtual uint16_t space() const = 0;  // bytes that fit now
+  virtual void write(const char* data, uint8_t length) = 0;
+};
+
+enum Pedal : uint8_t {
+  kPedalTiltUp = 0x01,    // A0
+  kPedalTiltDown = 0x02,  // A1
+  kPedalZoomIn = 0x04,    // A2
+  kPedalZoomOut = 0x08,   // A3
+  kPedalPanLeft = 0x10,   // A4
+  kPedalPanRight = 0x20,  // A5
+};
+
+const uint16_t kTelemetryPeriodMs = 20;
+const uint16_t kStepPeriodMs = 20;
+const uint16_t kPedalPeriodMs = 80;
+const uint16_t kHeartbeatTimeoutMs = 250;
+const uint8_t kProtocolVersion = 1;
+extern const char kFirmwareName[];
+
+class Controller {
+ public:
+  explicit Controller(uint8_t reset_flags);
+
+  // Sends the boot frame; telemetry starts at now_ms.
+  void begin(uint32_t now_ms, Output& out);
+  // One received byte; a completed frame is acted on at once.
+  void on_byte(uint8_t byte, uint32_t now_ms, Output& out);
+  // Pedals (Pedal bits), steps due, the heartbeat and telemetry; call every pass of the loop.
+  void poll(uint32_t now_ms, uint8_t pedals, Output& out);
+
+  const Joints& joints() const { return joints_; }
+  // Incremented whenever the joints change, so the caller re-times the servo pulses only then.
+  uint16_t joints_generation() const { return generation_; }
+  uint16_t bad_frames() const { return bad_frames_; }
+  uint8_t steps_left() const { return active_ ? left_ : 0; }
+
+ private:
+  enum Status : uint8_t {
+    kDone, kClamp, kHold, kStop, kSuper, kPedalStop,
+    kRejMove, kRejSteps, kRejFormat, kRejPedal,
+  };
+
+  void on_frame(const char* body, uint8_t length, uint32_t now_ms, Output& out);
+  void start_move(uint16_t seq, char move, uint8_t steps, uint32_t now_ms, Output& out);
+  void take_step(Output& out);
+  void finish(Status status, Output& out);
+  void acknowledge(uint16_t seq, Status status, uint8_t steps, uint16_t limits, Output& out);
+  void send_boot(Output& out);
+  void send_telemetry(uint32_t now_ms, Output& out);
+  void send(const char* body, uint8_t length, uint16_t reserve, Output& out);
+  void refresh_pose();
+
+  FrameParser parser_;
+  char rx_body_[kHostBodyMax];
+  char body_[128];
+  char frame_[136];
+
+  Joints joints_;
+  ArmPose pose_;
+  uint16_t generation_;
+  uint8_t reset_flags_;
+
+  // The running move.
+  bool active_;
+  char move_;
+  uint16_t seq_;
+  uint8_t left_;
+  uint8_t done_;
+  uint16_t clamps_;
+  uint32_t next_step_ms_;
+
+  // The last C/S frame acted on, for retries.
+  bool have_last_;
+  bool have_move_seq_;
+  uint16_t last_seq_;
+  Status last_status_;
+  uint8_t last_steps_;
+  uint16_t last_limits_;
+
+  uint32_t last_host_ms_;
+  uint8_t pedals_;
+  uint32_t next_pedal_ms_;
+  uint32_t next_telemetry_ms_;
+  uint16_t telemetry_frame_;
+  uint16_t bad_frames_;
+};
+
+}  // namespace ibis
+
+#endif
