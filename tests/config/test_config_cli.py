@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import json
-import tomllib
 
+import tomllib
 from typer.testing import CliRunner
+from zed_files import zed_conf_text
 
 from ravencam.cli import app
 from ravencam.config import Settings, load_settings
@@ -21,8 +22,15 @@ def run(*args, env=None):
 def test_show_prints_every_key_with_its_source(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text('preset = "paper"\n[camera]\nfx = 650.0\n')
-    res = run("config", "show", "--config", str(path), "--set", "control.ring=0.4",
-              env={"RAVENCAM_CONTROL__BAND": "0.2"})
+    res = run(
+        "config",
+        "show",
+        "--config",
+        str(path),
+        "--set",
+        "control.ring=0.4",
+        env={"RAVENCAM_CONTROL__BAND": "0.2"},
+    )
     assert res.exit_code == 0, res.output
     lines = {line.split(" = ")[0]: line for line in res.stdout.splitlines()}
     assert set(lines) == {info.key for info in describe_keys()}
@@ -34,13 +42,22 @@ def test_show_prints_every_key_with_its_source(tmp_path):
 
 
 def test_show_output_is_toml_that_loads_back_to_the_same_settings(tmp_path):
-    res = run("config", "show", "-s", "preset=paper", "-s", "class_weights.red_block=2", "-s",
-              "mount.translation_mm=[1, 2, 3]")
+    res = run(
+        "config",
+        "show",
+        "-s",
+        "preset=paper",
+        "-s",
+        "class_weights.red_block=2",
+        "-s",
+        "mount.translation_mm=[1, 2, 3]",
+    )
     assert res.exit_code == 0, res.output
     path = tmp_path / "shown.toml"
     path.write_text(res.stdout)
-    expected = load_settings(env={}, flags={"preset": "paper", "class_weights.red_block": 2,
-                                            "mount.translation_mm": [1, 2, 3]}).settings
+    expected = load_settings(
+        env={}, flags={"preset": "paper", "class_weights.red_block": 2, "mount.translation_mm": [1, 2, 3]}
+    ).settings
     assert Settings.model_validate(tomllib.loads(res.stdout)) == expected
     assert load_settings(path, env={}).settings == expected
 
@@ -63,12 +80,21 @@ def test_show_finds_ravencam_toml_in_the_working_directory(tmp_path):
 
 def test_show_errors_are_one_line_with_exit_code_2(tmp_path):
     cases = [
-        (["--set", "control.ring=-1"], "error: invalid settings: control.ring = -1 from flag: input should be "
-                                       "greater than 0; allowed: float > 0"),
+        (
+            ["--set", "control.ring=-1"],
+            "error: invalid settings: control.ring = -1 from flag: input should be "
+            "greater than 0; allowed: float > 0",
+        ),
         (["--set", "control.ring"], "error: --set 'control.ring': expected KEY=VALUE, e.g. control.ring=0.4"),
-        (["--set", "contrl.ring=1"], "error: unknown setting 'contrl.ring' from flag: the top level has no key "
-                                     "'contrl'; allowed keys there: preset, camera"),
-        (["--config", str(tmp_path / "none.toml")], f"error: config file not found: {tmp_path / 'none.toml'}"),
+        (
+            ["--set", "contrl.ring=1"],
+            "error: unknown setting 'contrl.ring' from flag: the top level has no key "
+            "'contrl'; allowed keys there: preset, camera",
+        ),
+        (
+            ["--config", str(tmp_path / "none.toml")],
+            f"error: config file not found: {tmp_path / 'none.toml'}",
+        ),
     ]
     for args, message in cases:
         res = run("config", "show", *args)
@@ -81,8 +107,8 @@ def test_show_error_from_the_environment():
     res = run("config", "show", env={"RAVENCAM_PAIRING__STRATEGY": "greedy"})
     assert res.exit_code == 2
     assert res.stderr.strip() == (
-        "error: invalid settings: pairing.strategy = 'greedy' from env:RAVENCAM_PAIRING__STRATEGY: input should "
-        "be 'optimal' or 'paper'; allowed: one of 'optimal', 'paper'"
+        "error: invalid settings: pairing.strategy = 'greedy' from env:RAVENCAM_PAIRING__STRATEGY: "
+        "input should be 'optimal' or 'paper'; allowed: one of 'optimal', 'paper'"
     )
 
 
@@ -112,7 +138,9 @@ def test_write_refuses_to_overwrite_without_force(tmp_path):
 def test_write_defaults_takes_no_overrides(tmp_path):
     res = run("config", "write", str(tmp_path / "d.toml"), "--defaults", "--set", "control.ring=0.4")
     assert res.exit_code == 2
-    assert res.stderr.strip() == "error: --defaults writes the built-in defaults; it takes no --config or --set"
+    assert (
+        res.stderr.strip() == "error: --defaults writes the built-in defaults; it takes no --config or --set"
+    )
 
 
 def test_write_into_a_missing_directory(tmp_path):
@@ -132,3 +160,33 @@ def test_keys_lists_every_key_and_the_markdown_table():
 def test_config_without_a_subcommand_shows_help():
     res = run("config")
     assert "show" in res.output and "write" in res.output and "keys" in res.output
+
+
+def test_camera_prints_the_rectified_model_of_a_zed_file(tmp_path):
+    from ravencam.config import load_zed_conf
+    from ravencam.sources import Rectifier
+
+    conf = tmp_path / "SN5.conf"
+    conf.write_text(zed_conf_text())
+    res = run("config", "camera", str(conf), "--resolution", "VGA")
+    assert res.exit_code == 0, res.output
+    assert res.stdout.startswith(f"# rectified from {conf} (VGA, alpha 0.0)\n[camera]\n")
+    toml_file = tmp_path / "ravencam.toml"
+    toml_file.write_text(res.stdout)
+    loaded = load_settings(toml_file, env={}).settings.camera
+    assert loaded == Rectifier(load_zed_conf(conf, "VGA")).camera
+    assert (loaded.width, loaded.height) == (672, 376) and loaded.fx == loaded.fy
+
+
+def test_camera_errors(tmp_path):
+    res = run("config", "camera", str(tmp_path / "SN9.conf"))
+    assert (
+        res.exit_code == 2
+        and res.stderr.strip() == f"error: calibration file not found: {tmp_path / 'SN9.conf'}"
+    )
+    conf = tmp_path / "SN5.conf"
+    conf.write_text("[STEREO]\nBaseline=63\n")
+    res = run("config", "camera", str(conf), "-r", "8K")
+    assert res.exit_code == 2 and res.stderr.startswith("error: unknown ZED resolution '8K'; known: 2K")
+    res = run("config", "camera", str(conf))
+    assert res.exit_code == 2 and "missing section [LEFT_CAM_HD]" in res.stderr

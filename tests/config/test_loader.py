@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import math
-import tomllib
 
 import pytest
+import tomllib
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pydantic import BaseModel, ConfigDict, Field
@@ -56,7 +56,9 @@ def test_paper_preset_fills_the_defaults_layer_and_everything_overrides_it(tmp_p
     path = write(tmp_path, 'preset = "paper"\n[control]\nprojection = "central"\n')
     settings_, sources = load_settings(path, env={"RAVENCAM_PAIRING__STRATEGY": "optimal"})
     assert settings_.preset == "paper" and sources["preset"] == f"file:{path}"
-    assert settings_.control.tolerance_shape == "disk" and sources["control.tolerance_shape"] == "preset:paper"
+    assert (
+        settings_.control.tolerance_shape == "disk" and sources["control.tolerance_shape"] == "preset:paper"
+    )
     assert settings_.control.projection == "central" and sources["control.projection"] == f"file:{path}"
     assert settings_.pairing.strategy == "optimal" and sources["pairing.strategy"].startswith("env:")
     for key in PRESETS["paper"]:
@@ -95,7 +97,8 @@ def test_table_of_free_keys_merges_entry_by_entry(tmp_path):
 
 def test_whole_sections_and_arrays_as_flags_and_env():
     settings_, sources = load_settings(
-        env={"RAVENCAM_MOUNT__TRANSLATION_MM": "[1, 2.5, -3]"}, flags={"control": {"ring": 0.45, "band": 0.05}}
+        env={"RAVENCAM_MOUNT__TRANSLATION_MM": "[1, 2.5, -3]"},
+        flags={"control": {"ring": 0.45, "band": 0.05}},
     )
     assert settings_.mount.translation_mm == (1.0, 2.5, -3.0)
     assert (settings_.control.ring, settings_.control.band) == (0.45, 0.05)
@@ -103,7 +106,12 @@ def test_whole_sections_and_arrays_as_flags_and_env():
 
 
 def test_env_names_are_case_insensitive_and_foreign_variables_are_ignored():
-    env = {"ravencam_control__ring": "0.35", "RAVENCAM_LOG_LEVEL": "debug", "RAVENCAM_CONFIG": "", "HOME": "/"}
+    env = {
+        "ravencam_control__ring": "0.35",
+        "RAVENCAM_LOG_LEVEL": "debug",
+        "RAVENCAM_CONFIG": "",
+        "HOME": "/",
+    }
     settings_, sources = load_settings(env=env)
     assert settings_.control.ring == 0.35 and sources["control.ring"] == "env:ravencam_control__ring"
 
@@ -184,8 +192,11 @@ def test_unknown_section_names_the_file_key_and_allowed_keys(tmp_path):
 
 def test_unknown_key_in_a_section(tmp_path):
     path = write(tmp_path, "[control]\nrign = 0.4\n")
-    with pytest.raises(ConfigError, match=rf"unknown setting 'control.rign' in {path}: \[control\] has no key "
-                       r"'rign'; allowed keys there: ring, band, tolerance"):
+    with pytest.raises(
+        ConfigError,
+        match=rf"unknown setting 'control.rign' in {path}: \[control\] has no key "
+        r"'rign'; allowed keys there: ring, band, tolerance",
+    ):
         load_settings(path, env={})
 
 
@@ -198,8 +209,11 @@ def test_unknown_env_and_flag_keys_name_their_source():
 
 def test_scalar_where_a_section_belongs(tmp_path):
     path = write(tmp_path, "control = 3\n")
-    with pytest.raises(ConfigError, match=rf"control in {path} is a section and takes a table of keys "
-                       r"\(ring, band, .*\), got 3"):
+    with pytest.raises(
+        ConfigError,
+        match=rf"control in {path} is a section and takes a table of keys "
+        r"\(ring, band, .*\), got 3",
+    ):
         load_settings(path, env={})
 
 
@@ -223,14 +237,19 @@ def test_out_of_range_from_env():
 
 
 def test_choice_not_allowed_from_flag():
-    with pytest.raises(ConfigError, match=r"control.tolerance_shape = 'square' from flag: input should be "
-                       r"'axes' or 'disk'; allowed: one of 'axes', 'disk'"):
+    with pytest.raises(
+        ConfigError,
+        match=r"control.tolerance_shape = 'square' from flag: input should be "
+        r"'axes' or 'disk'; allowed: one of 'axes', 'disk'",
+    ):
         load_settings(env={}, flags={"control.tolerance_shape": "square"})
 
 
 def test_unknown_preset_is_a_choice_error(tmp_path):
     path = write(tmp_path, 'preset = "fast"\n')
-    with pytest.raises(ConfigError, match=rf"preset = 'fast' in {path}: .*allowed: one of 'default', 'paper'"):
+    with pytest.raises(
+        ConfigError, match=rf"preset = 'fast' in {path}: .*allowed: one of 'default', 'paper'"
+    ):
         load_settings(path, env={})
 
 
@@ -250,15 +269,21 @@ def test_cross_field_rule_names_the_keys_that_were_set(tmp_path):
 
 
 def test_unknown_class_weight(tmp_path):
-    with pytest.raises(ConfigError, match=r"class_weights names unknown classes \['blue_block'\].*"
-                       r"set: class_weights.blue_block from env:RAVENCAM_CLASS_WEIGHTS__BLUE_BLOCK"):
+    with pytest.raises(
+        ConfigError,
+        match=r"class_weights names unknown classes \['blue_block'\].*"
+        r"set: class_weights.blue_block from env:RAVENCAM_CLASS_WEIGHTS__BLUE_BLOCK",
+    ):
         load_settings(env={"RAVENCAM_CLASS_WEIGHTS__BLUE_BLOCK": "2"})
 
 
 def test_error_inside_an_array_of_tables_names_the_position(tmp_path):
     path = write(tmp_path, '[[classes.classes]]\nid = "Bad Id"\nname = "x"\ngroup = "block"\n')
-    with pytest.raises(ConfigError, match=rf"classes.classes = .* \(at classes.classes.0.id\) in {path}: "
-                       r"string should match pattern"):
+    with pytest.raises(
+        ConfigError,
+        match=rf"classes.classes = .* \(at classes.classes.0.id\) in {path}: "
+        r"string should match pattern",
+    ):
         load_settings(path, env={})
 
 
@@ -303,7 +328,9 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
     shape=st.sampled_from(["axes", "disk"]),
     preset=st.sampled_from(list(PRESETS)),
     mount=st.tuples(finite, finite, finite),
-    weights=st.dictionaries(st.sampled_from(["left_grasper", "red_block", "green_block"]), st.floats(0.0, 1e6)),
+    weights=st.dictionaries(
+        st.sampled_from(["left_grasper", "red_block", "green_block"]), st.floats(0.0, 1e6)
+    ),
 )
 def test_toml_round_trip(tmp_path_factory, ring, band, fov, shape, preset, mount, weights):
     original = Settings(

@@ -9,35 +9,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from zed_files import zed_conf_text
 
 from ravencam.config import ZED_RESOLUTIONS, load_zed_conf
 from ravencam.config.zed import parse_zed_conf, zed_resolution, zed_resolution_of
 from ravencam.errors import CalibrationError
 from ravencam.sources import Rectifier
-
-
-def eye_section(name: str, scale: float, dx: float) -> str:
-    return (
-        f"[{name}]\n"
-        f"fx={700.5 * scale}\nfy={699.8 * scale}\ncx={(640.2 + dx) * scale}\ncy={358.9 * scale}\n"
-        "k1=-0.1721\nk2=0.0253\np1=0.00041\np2=-0.00022\nk3=0\n\n"
-    )
-
-
-def zed_conf_text(baseline_mm: float = 63.0421, legacy_translation: bool = False) -> str:
-    """A factory-style file: every resolution, the rotations per resolution, as the SDK writes it."""
-    text = ""
-    for res, (width, _) in ZED_RESOLUTIONS.items():
-        scale = width / 1280
-        text += eye_section(f"LEFT_CAM_{res}", scale, 0.0) + eye_section(f"RIGHT_CAM_{res}", scale, -7.5)
-    text += f"[STEREO]\nBaseline={baseline_mm}\n"
-    if legacy_translation:
-        text += "TY=0.31\nTZ=-0.12\n"
-    for i, res in enumerate(ZED_RESOLUTIONS):
-        if not legacy_translation:
-            text += f"TY_{res}={0.31 + i / 100}\nTZ_{res}={-0.12 - i / 100}\n"
-        text += f"CV_{res}={0.0021 + i / 1000}\nRX_{res}={-0.0013}\nRZ_{res}={0.0007}\n"
-    return text + "\n[MISC]\nSensor_ID=1\n"
 
 
 @pytest.fixture
@@ -92,11 +69,28 @@ def test_imported_calibration_rectifies_to_positive_disparity_and_true_depth(con
     rectifier = Rectifier(calibration)
     assert rectifier.camera.baseline_mm == pytest.approx(math.dist((0, 0, 0), calibration.translation_mm))
     point = np.array([[12.0, -8.0, 150.0]])  # mm, raw left eye's frame, in front and near the centre
-    k_left = np.array([[calibration.left.fx, 0, calibration.left.cx], [0, calibration.left.fy, calibration.left.cy], [0, 0, 1]])
-    k_right = np.array([[calibration.right.fx, 0, calibration.right.cx], [0, calibration.right.fy, calibration.right.cy], [0, 0, 1]])
-    raw_left, _ = cv2.projectPoints(point, np.zeros(3), np.zeros(3), k_left, np.array(calibration.left.distortion))
+    k_left = np.array(
+        [
+            [calibration.left.fx, 0, calibration.left.cx],
+            [0, calibration.left.fy, calibration.left.cy],
+            [0, 0, 1],
+        ]
+    )
+    k_right = np.array(
+        [
+            [calibration.right.fx, 0, calibration.right.cx],
+            [0, calibration.right.fy, calibration.right.cy],
+            [0, 0, 1],
+        ]
+    )
+    raw_left, _ = cv2.projectPoints(
+        point, np.zeros(3), np.zeros(3), k_left, np.array(calibration.left.distortion)
+    )
     raw_right, _ = cv2.projectPoints(
-        point, np.array(calibration.rotation_rad), np.array(calibration.translation_mm), k_right,
+        point,
+        np.array(calibration.rotation_rad),
+        np.array(calibration.translation_mm),
+        k_right,
         np.array(calibration.right.distortion),
     )
     left = rectifier.rectify_points(raw_left.reshape(1, 2), "left")[0]
@@ -126,13 +120,31 @@ def drop_key(text: str, key: str) -> str:
 @pytest.mark.parametrize(
     "edit, message",
     [
-        (lambda t: t.replace("[RIGHT_CAM_HD]", "[RIGHT_CAM_XX]"), r"missing section \[RIGHT_CAM_HD\] \(sections present: "),
+        (
+            lambda t: t.replace("[RIGHT_CAM_HD]", "[RIGHT_CAM_XX]"),
+            r"missing section \[RIGHT_CAM_HD\] \(sections present: ",
+        ),
         (lambda t: t.replace("[STEREO]", "[STEREOX]"), r"missing section \[STEREO\]"),
-        (lambda t: t.replace("[LEFT_CAM_HD]\nfx=700.5\n", "[LEFT_CAM_HD]\n"), r"\[LEFT_CAM_HD\] is missing key fx"),
-        (lambda t: t.replace("[LEFT_CAM_HD]\nfx=700.5", "[LEFT_CAM_HD]\nfx=seven"), r"\[LEFT_CAM_HD\] fx = 'seven' is not a number"),
-        (lambda t: t.replace("[LEFT_CAM_HD]\nfx=700.5", "[LEFT_CAM_HD]\nfx=nan"), r"\[LEFT_CAM_HD\] fx = 'nan' must be finite"),
-        (lambda t: t.replace("[LEFT_CAM_HD]\nfx=700.5", "[LEFT_CAM_HD]\nfx=-700.5"), r"\[LEFT_CAM_HD\] fx = -700.5 must be > 0"),
-        (lambda t: t.replace("Baseline=63.0421", "Baseline=0"), r"\[STEREO\] Baseline = 0.0 must be > 0 \(mm\)"),
+        (
+            lambda t: t.replace("[LEFT_CAM_HD]\nfx=700.5\n", "[LEFT_CAM_HD]\n"),
+            r"\[LEFT_CAM_HD\] is missing key fx",
+        ),
+        (
+            lambda t: t.replace("[LEFT_CAM_HD]\nfx=700.5", "[LEFT_CAM_HD]\nfx=seven"),
+            r"\[LEFT_CAM_HD\] fx = 'seven' is not a number",
+        ),
+        (
+            lambda t: t.replace("[LEFT_CAM_HD]\nfx=700.5", "[LEFT_CAM_HD]\nfx=nan"),
+            r"\[LEFT_CAM_HD\] fx = 'nan' must be finite",
+        ),
+        (
+            lambda t: t.replace("[LEFT_CAM_HD]\nfx=700.5", "[LEFT_CAM_HD]\nfx=-700.5"),
+            r"\[LEFT_CAM_HD\] fx = -700.5 must be > 0",
+        ),
+        (
+            lambda t: t.replace("Baseline=63.0421", "Baseline=0"),
+            r"\[STEREO\] Baseline = 0.0 must be > 0 \(mm\)",
+        ),
         (lambda t: t.replace("Baseline=63.0421", ""), r"\[STEREO\] is missing key Baseline"),
         (lambda t: drop_key(t, "TY_HD"), r"\[STEREO\] is missing key TY_HD or TY"),
         (lambda t: drop_key(t, "CV_HD"), r"\[STEREO\] is missing key CV_HD"),

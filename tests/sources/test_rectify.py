@@ -19,8 +19,12 @@ WIDTH, HEIGHT = 1280, 720
 CALIBRATION = StereoCalibration(
     width=WIDTH,
     height=HEIGHT,
-    left=EyeCalibration(fx=702.0, fy=699.0, cx=645.0, cy=357.0, k1=-0.17, k2=0.025, p1=0.0008, p2=-0.0005, k3=0.0),
-    right=EyeCalibration(fx=697.0, fy=701.5, cx=633.0, cy=366.0, k1=-0.165, k2=0.022, p1=-0.0004, p2=0.0006, k3=0.001),
+    left=EyeCalibration(
+        fx=702.0, fy=699.0, cx=645.0, cy=357.0, k1=-0.17, k2=0.025, p1=0.0008, p2=-0.0005, k3=0.0
+    ),
+    right=EyeCalibration(
+        fx=697.0, fy=701.5, cx=633.0, cy=366.0, k1=-0.165, k2=0.022, p1=-0.0004, p2=0.0006, k3=0.001
+    ),
     rotation_rad=(0.012, -0.018, 0.006),
     translation_mm=(-63.0, 0.7, -0.4),
 )

@@ -1,4 +1,4 @@
-"""``ravencam config show | write | keys``: the effective configuration, where each value came from."""
+"""``ravencam config show | write | keys | camera``: the effective configuration and where it came from."""
 
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ def show(
     flat = _flat_values(settings.model_dump(mode="json"), sources)
     lines = [f"{key} = {format_inline(value)}" for key, value in flat.items()]
     width = min(max(len(line) for line in lines), 48)  # a long value does not push every comment away
-    for line, source in zip(lines, sources.values()):
+    for line, source in zip(lines, sources.values(), strict=True):
         typer.echo(f"{line.ljust(width)}  # {source}")
 
 
@@ -90,6 +90,25 @@ def keys(
         typer.echo(f"{info.key}  [{info.allowed}]  default {default}  ({env_name(info.key)})")
         if info.description:
             typer.echo(f"    {info.description}")
+
+
+@config_app.command("camera")
+def camera(
+    calibration: Path = typer.Argument(..., help="ZED factory calibration, SN<serial>.conf."),
+    resolution: str = typer.Option("HD", "--resolution", "-r", help="2K, FHD, FHD1200, HD, SVGA or VGA."),
+    alpha: float = typer.Option(
+        0.0, "--alpha", help="0: only valid pixels (default); 1: keep every raw pixel."
+    ),
+) -> None:
+    """Print the rectified camera of a ZED calibration: the camera table for ravencam.toml."""
+    import tomli_w
+
+    from ravencam.config.zed import load_zed_conf
+    from ravencam.sources.rectify import Rectifier
+
+    rectified = Rectifier(load_zed_conf(calibration, resolution), alpha=alpha).camera
+    typer.echo(f"# rectified from {calibration} ({resolution}, alpha {alpha})")
+    typer.echo(tomli_w.dumps({"camera": rectified.model_dump(mode="json")}), nl=False)
 
 
 def _flat_values(nested: dict, sources: dict[str, str]) -> dict[str, object]:

@@ -103,7 +103,8 @@ class CameraMount(_Frozen):
     """
 
     translation_mm: Vec3 = Field(
-        (0.0, 0.0, 0.0), description="offset of the eyes' midpoint from the reported camera point, (h, v, n), mm"
+        (0.0, 0.0, 0.0),
+        description="offset of the eyes' midpoint from the reported camera point, (h, v, n), mm",
     )
     rotation_rad: Vec3 = Field(
         (0.0, 0.0, 0.0), description="small rotation vector applied to the reported basis, (h, v, n), rad"

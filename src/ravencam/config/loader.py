@@ -22,13 +22,13 @@ from __future__ import annotations
 import math
 import os
 import re
-import tomllib
 import types
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, Literal, NamedTuple, Union, get_args, get_origin
 
 import tomli_w
+import tomllib
 from annotated_types import Ge, Gt, Le, Lt, MaxLen, MinLen
 from pydantic import BaseModel, ValidationError
 from pydantic.fields import FieldInfo
@@ -159,8 +159,7 @@ def _resolve(model: type[BaseModel], dotted: str, source: str, table: bool = Fal
             return _Leaf(dotted, annotation)
         if rest:
             raise ConfigError(
-                f"unknown setting {dotted!r} {_where(source)}: {'.'.join(prefix)!r} is a value, "
-                "not a section"
+                f"unknown setting {dotted!r} {_where(source)}: {'.'.join(prefix)!r} is a value, not a section"
             )
         return _Leaf(dotted, annotation)
     raise AssertionError("unreachable")  # pragma: no cover - the loop always returns or raises
