@@ -92,3 +92,16 @@ def test_real_subprocess_error_has_no_traceback(tmp_path):
     assert "Traceback" not in proc.stderr
     ok = subprocess.run([sys.executable, "-m", "ravencam", "propose", "-d", str(EXAMPLES / "detections.json")], capture_output=True, text=True)
     assert ok.returncode == 0 and ok.stdout.startswith("zoom ")
+
+
+def test_settings_reach_propose_through_set_and_config(tmp_path):
+    dets = str(EXAMPLES / "detections.json")
+    default = json.loads(run("propose", "-d", dets, "--json").output)["proposal"]
+    paper = json.loads(run("propose", "-d", dets, "--json", "--set", "preset=paper").output)["proposal"]
+    assert (default["tilt"], paper["tilt"]) == ("none", "down")  # the paper's disk tolerance tilts
+    cfg = tmp_path / "ravencam.toml"
+    cfg.write_text("[control]\nring = 0.2\n")
+    narrow = json.loads(run("propose", "-d", dets, "--json", "--config", str(cfg)).output)["proposal"]
+    assert narrow["zoom"] == "out" and narrow["ring_mm"] == pytest.approx(default["ring_mm"] * 0.4)
+    res = run("propose", "-d", dets, "--set", "control.rung=0.2")
+    assert res.exit_code == 2 and "unknown setting 'control.rung'" in res.output
