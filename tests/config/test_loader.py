@@ -388,3 +388,10 @@ def test_parse_value_examples():
 def test_env_name():
     assert env_name("control.ring") == "RAVENCAM_CONTROL__RING"
     assert env_name("class_weights.red_block") == "RAVENCAM_CLASS_WEIGHTS__RED_BLOCK"
+
+
+def test_missing_field_inside_an_array_of_tables(tmp_path):
+    path = write(tmp_path, '[[classes.classes]]\nid = "needle"\ngroup = "tool"\n')
+    with pytest.raises(ConfigError, match=rf"classes.classes = .* \(at classes.classes.0.name\) in {path}: "
+                       r"field required; allowed: array of tables \(id, name, group\) at least 1 long"):
+        load_settings(path, env={})

@@ -29,7 +29,6 @@ from typing import Any, Literal, NamedTuple, Union, get_args, get_origin
 
 import tomli_w
 import tomllib
-from annotated_types import Ge, Gt, Le, Lt, MaxLen, MinLen
 from pydantic import BaseModel, ValidationError
 from pydantic.fields import FieldInfo
 
@@ -422,7 +421,7 @@ def _explain(
         message = message[:1].lower() + message[1:]
         # the longest prefix of the location that a layer set names the key and its source
         key = next((".".join(loc[:n]) for n in range(len(loc), 0, -1) if ".".join(loc[:n]) in sources), None)
-        if key is not None and item["type"] != "missing":
+        if key is not None:
             allowed = _allowed_at(model, key)
             detail = f"; allowed: {allowed}" if allowed else ""
             at = "" if key == ".".join(loc) else f" (at {'.'.join(loc)})"
@@ -474,6 +473,16 @@ def _type_text(annotation: Any) -> str:
     return getattr(annotation, "__name__", str(annotation))
 
 
+_BOUND_WORDS = (
+    ("gt", "> {}"),
+    ("ge", "≥ {}"),
+    ("lt", "< {}"),
+    ("le", "≤ {}"),
+    ("min_length", "at least {} long"),
+    ("max_length", "at most {} long"),
+)
+
+
 def _plural(text: str) -> str:
     if text in ("int", "float", "str", "bool"):
         return text + "s"
@@ -483,20 +492,13 @@ def _plural(text: str) -> str:
 def describe_field(field: FieldInfo) -> str:
     """What a field accepts, in words: ``float > 0 and < 90``, ``one of 'axes', 'disk'``."""
     text = _type_text(field.annotation)
+    # pydantic keeps constraints as annotated-types objects; read them by attribute (config imports
+    # only pydantic, tomli-w and the standard library)
     bounds = []
     for meta in field.metadata:
-        if isinstance(meta, Gt):
-            bounds.append(f"> {meta.gt}")
-        elif isinstance(meta, Ge):
-            bounds.append(f"≥ {meta.ge}")
-        elif isinstance(meta, Lt):
-            bounds.append(f"< {meta.lt}")
-        elif isinstance(meta, Le):
-            bounds.append(f"≤ {meta.le}")
-        elif isinstance(meta, MinLen):
-            bounds.append(f"at least {meta.min_length} long")
-        elif isinstance(meta, MaxLen):
-            bounds.append(f"at most {meta.max_length} long")
+        for attr, words in _BOUND_WORDS:
+            if getattr(meta, attr, None) is not None:
+                bounds.append(words.format(getattr(meta, attr)))
     if _unwrap_optional(field.annotation) is not field.annotation:
         text += " (or unset)"
     return f"{text} {' and '.join(bounds)}" if bounds else text
