@@ -1,0 +1,126 @@
+"""Convex polyhedra, the one primitive the renderer draws, and their constructors.
+
+Every object of a scene is a union of convex parts. A convex part seen from outside shows its front
+faces without overlap, so the rasteriser can draw one part without sorting its faces and needs the
+depth buffer only between parts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = ["ConvexPart", "prism", "loft", "box", "cylinder", "rotation_about", "frame_from_axis"]
+
+
+@dataclass(frozen=True)
+class ConvexPart:
+    """A convex polyhedron in some frame (mm).
+
+    ``vertices_mm`` is ``(V, 3)``; ``faces`` a tuple of vertex index arrays, one planar convex polygon
+    each (any winding); ``normals`` ``(F, 3)`` unit outward normals and ``face_centres_mm`` ``(F, 3)``,
+    both computed on construction.
+    """
+
+    vertices_mm: np.ndarray
+    faces: tuple[np.ndarray, ...]
+    normals: np.ndarray
+    face_centres_mm: np.ndarray
+
+    @classmethod
+    def from_faces(cls, vertices_mm: np.ndarray, faces: list[list[int]]) -> "ConvexPart":
+        verts = np.asarray(vertices_mm, dtype=np.float64)
+        centre = verts.mean(axis=0)
+        normals = np.empty((len(faces), 3))
+        centres = np.empty((len(faces), 3))
+        for i, face in enumerate(faces):
+            poly = verts[face]
+            # Newell's method: robust for any planar polygon, then flipped to point outward.
+            nxt = np.roll(poly, -1, axis=0)
+            n = np.array(
+                [
+                    np.sum((poly[:, 1] - nxt[:, 1]) * (poly[:, 2] + nxt[:, 2])),
+                    np.sum((poly[:, 2] - nxt[:, 2]) * (poly[:, 0] + nxt[:, 0])),
+                    np.sum((poly[:, 0] - nxt[:, 0]) * (poly[:, 1] + nxt[:, 1])),
+                ]
+            )
+            n /= np.linalg.norm(n)
+            if np.dot(n, poly.mean(axis=0) - centre) < 0:
+                n = -n
+            normals[i] = n
+            centres[i] = poly.mean(axis=0)
+        for arr in (verts, normals, centres):
+            arr.flags.writeable = False  # constructors are cached: parts are shared
+        return cls(verts, tuple(np.asarray(f, dtype=np.intp) for f in faces), normals, centres)
+
+    def transformed(self, rotation: np.ndarray, translation_mm: np.ndarray) -> "ConvexPart":
+        """The part moved by ``x ↦ R x + t`` (``R`` a ``(3, 3)`` rotation)."""
+        rot = np.asarray(rotation, dtype=np.float64)
+        t = np.asarray(translation_mm, dtype=np.float64)
+        return ConvexPart(self.vertices_mm @ rot.T + t, self.faces, self.normals @ rot.T,
+                          self.face_centres_mm @ rot.T + t)
+
+    @property
+    def centroid_mm(self) -> np.ndarray:
+        """Centroid of the solid ``(3,)`` mm (exact for prisms and lofts of similar outlines)."""
+        return self.vertices_mm.mean(axis=0)
+
+
+def loft(outline_a: np.ndarray, outline_b: np.ndarray, z_a_mm: float, z_b_mm: float) -> ConvexPart:
+    """The convex solid between two convex outlines ``(K, 2)`` (x, y) at heights ``z_a`` and ``z_b``.
+
+    Both outlines list corresponding vertices in the same order (a tapered prism).
+    """
+    a = np.asarray(outline_a, dtype=np.float64)
+    b = np.asarray(outline_b, dtype=np.float64)
+    k = len(a)
+    verts = np.vstack([np.column_stack([a, np.full(k, z_a_mm)]), np.column_stack([b, np.full(k, z_b_mm)])])
+    faces = [list(range(k)), list(range(k, 2 * k))]
+    faces += [[i, (i + 1) % k, k + (i + 1) % k, k + i] for i in range(k)]
+    return ConvexPart.from_faces(verts, faces)
+
+
+def prism(outline: np.ndarray, height_mm: float) -> ConvexPart:
+    """A convex outline ``(K, 2)`` extruded along z from ``-height/2`` to ``+height/2``."""
+    return loft(outline, outline, -0.5 * height_mm, 0.5 * height_mm)
+
+
+@lru_cache(maxsize=512)
+def box(size_x_mm: float, size_y_mm: float, size_z_mm: float) -> ConvexPart:
+    """An axis-aligned box centred at the origin (cached: parts are immutable)."""
+    hx, hy = 0.5 * size_x_mm, 0.5 * size_y_mm
+    return prism(np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]]), size_z_mm)
+
+
+@lru_cache(maxsize=512)
+def cylinder(radius_mm: float, z0_mm: float, z1_mm: float, sides: int = 12) -> ConvexPart:
+    """A regular ``sides``-gon prism approximating a cylinder along z from ``z0`` to ``z1`` (cached)."""
+    ang = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)
+    outline = radius_mm * np.column_stack([np.cos(ang), np.sin(ang)])
+    return loft(outline, outline, z0_mm, z1_mm)
+
+
+def rotation_about(axis: np.ndarray, angle_rad: float) -> np.ndarray:
+    """``(3, 3)`` rotation by ``angle_rad`` about the unit ``axis`` (right-handed)."""
+    k = np.asarray(axis, dtype=np.float64)
+    k = k / np.linalg.norm(k)
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle_rad) * kx + (1 - np.cos(angle_rad)) * (kx @ kx)
+
+
+def frame_from_axis(axis: np.ndarray, roll_rad: float = 0.0) -> np.ndarray:
+    """A rotation whose third column is ``axis`` and whose first column is horizontal before ``roll``.
+
+    Used to place parts built along local z (shafts, jaws) in the arm frame (+y up).
+    """
+    z = np.asarray(axis, dtype=np.float64)
+    z = z / np.linalg.norm(z)
+    x = np.cross(np.array([0.0, 1.0, 0.0]), z)
+    if np.linalg.norm(x) < 1e-9:
+        x = np.array([1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    rot = np.column_stack([x, y, z])
+    return rot @ rotation_about(np.array([0.0, 0.0, 1.0]), roll_rad)

@@ -1,0 +1,268 @@
+"""The scene model: a peg board, blocks, graspers and distractors in the arm frame (mm, +y up).
+
+All objects are frozen dataclasses; a scene changes by building a new one (``dataclasses.replace``),
+which is what the scripted motions do. Instances of interest are the graspers then the blocks, in
+that order; their instance ids (1-based) are stable across the frames of a motion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from ravencam.scene.mesh import ConvexPart, box, cylinder, frame_from_axis, prism, rotation_about
+
+__all__ = [
+    "Material",
+    "Board",
+    "Peg",
+    "Block",
+    "Grasper",
+    "Bar",
+    "Glare",
+    "Lighting",
+    "Imaging",
+    "Scene",
+    "RenderPart",
+    "UP",
+]
+
+UP = np.array([0.0, 1.0, 0.0])
+
+
+@dataclass(frozen=True)
+class Material:
+    """Albedo ``(3,)`` RGB in [0, 1], specular strength and Blinn–Phong exponent."""
+
+    albedo: tuple[float, float, float]
+    specular: float = 0.1
+    shininess: float = 20.0
+
+
+@dataclass(frozen=True)
+class Board:
+    """The peg board: a textured rectangle on the horizontal plane ``y = centre_mm[1]``.
+
+    ``texture`` is ``(H, W, 3)`` uint8 RGB covering ``size_mm`` (along the board's u, w axes, which
+    are arm x and z turned by ``yaw_rad`` about +y); outside it lies the drape, ``drape_rgb``.
+    """
+
+    centre_mm: np.ndarray
+    size_mm: tuple[float, float]
+    texture: np.ndarray = field(repr=False)
+    yaw_rad: float = 0.0
+    drape_rgb: tuple[int, int, int] = (40, 46, 60)
+
+    @property
+    def height_mm(self) -> float:
+        return float(self.centre_mm[1])
+
+    @property
+    def axes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The board's in-plane unit axes ``(u, w)`` in the arm frame (along the texture's x and y)."""
+        c, s = np.cos(self.yaw_rad), np.sin(self.yaw_rad)
+        return np.array([c, 0.0, -s]), np.array([s, 0.0, c])
+
+    def point(self, u_mm: float, w_mm: float, height_mm: float = 0.0) -> np.ndarray:
+        """Arm-frame point at board coordinates ``(u, w)`` from the centre, ``height_mm`` above it."""
+        au, aw = self.axes
+        return self.centre_mm + u_mm * au + w_mm * aw + height_mm * UP
+
+
+@dataclass(frozen=True)
+class Peg:
+    """A peg standing on the board at ``base_mm``."""
+
+    base_mm: np.ndarray
+    radius_mm: float = 2.0
+    height_mm: float = 20.0
+    material: Material = Material((0.85, 0.85, 0.8), 0.2, 30.0)
+
+    def parts(self) -> list[ConvexPart]:
+        return [cylinder(float(self.radius_mm), 0.0, float(self.height_mm), 10).transformed(_Z_TO_UP, self.base_mm)]
+
+
+_Z_TO_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # local z → arm +y
+
+
+@lru_cache(maxsize=256)
+def _triangle_prism(side_mm: float, height_mm: float) -> ConvexPart:
+    r = side_mm / np.sqrt(3.0)  # circumradius: the triangle's centroid sits at the origin
+    ang = np.pi / 2 + np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3])
+    return prism(r * np.column_stack([np.cos(ang), np.sin(ang)]), height_mm)
+
+
+@dataclass(frozen=True)
+class Block:
+    """A triangular block (equilateral prism); ``centre_mm`` is the solid's centroid.
+
+    ``rotation`` maps block axes to the arm frame; the prism's axis is block z (resting flat: arm +y).
+    """
+
+    label: str
+    centre_mm: np.ndarray
+    rotation: np.ndarray
+    side_mm: float = 16.0
+    height_mm: float = 9.0
+    material: Material = Material((0.8, 0.1, 0.1))
+
+    @staticmethod
+    def resting(label: str, base_mm: np.ndarray, yaw_rad: float, side_mm: float, height_mm: float,
+                material: Material) -> "Block":
+        """A block lying flat with its bottom face centred on ``base_mm``."""
+        rot = rotation_about(UP, yaw_rad) @ _Z_TO_UP
+        return Block(label, np.asarray(base_mm, float) + 0.5 * height_mm * UP, rot, side_mm, height_mm,
+                     material)
+
+    def parts(self) -> list[ConvexPart]:
+        return [_triangle_prism(float(self.side_mm), float(self.height_mm)).transformed(self.rotation, self.centre_mm)]
+
+
+@dataclass(frozen=True)
+class Grasper:
+    """A laparoscopic grasper: shaft, wrist and two jaws opening about the wrist's pivot.
+
+    ``tip_mm`` is the jaw tip, the midpoint of the two jaws' ends (the point perception localises);
+    ``axis`` the unit direction from the shaft toward the tip; ``roll_rad`` turns the jaws' opening
+    plane about the axis; ``opening_rad`` is the angle between the jaws (0: closed).
+    """
+
+    label: str
+    tip_mm: np.ndarray
+    axis: np.ndarray
+    roll_rad: float = 0.0
+    opening_rad: float = 0.0
+    shaft_radius_mm: float = 4.2
+    shaft_length_mm: float = 400.0
+    wrist_length_mm: float = 9.0
+    jaw_length_mm: float = 14.0
+    jaw_width_mm: float = 4.0
+    jaw_thickness_mm: float = 2.2
+    shaft_material: Material = Material((0.62, 0.64, 0.66), 0.7, 40.0)
+    jaw_material: Material = Material((0.35, 0.36, 0.38), 0.5, 30.0)
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """Grasper frame → arm frame: z along ``axis``, x the jaws' pivot axis."""
+        return frame_from_axis(self.axis, self.roll_rad)
+
+    def _jaw_end_local(self, sign: float) -> np.ndarray:
+        half = 0.5 * self.opening_rad
+        rot = rotation_about(np.array([1.0, 0.0, 0.0]), -sign * half)
+        return rot @ np.array([0.0, sign * 0.5 * self.jaw_thickness_mm, self.jaw_length_mm])
+
+    @property
+    def pivot_mm(self) -> np.ndarray:
+        """The jaws' pivot ``(3,)`` mm: the tip moved back along the axis by the jaws' reach."""
+        tip_local = 0.5 * (self._jaw_end_local(1.0) + self._jaw_end_local(-1.0))
+        return np.asarray(self.tip_mm, float) - self.rotation @ tip_local
+
+    def parts(self) -> list[tuple[ConvexPart, Material]]:
+        rot, pivot = self.rotation, self.pivot_mm
+        r = self.shaft_radius_mm
+        shaft_end = -self.wrist_length_mm
+        local = [
+            (cylinder(float(r), float(shaft_end - self.shaft_length_mm), float(shaft_end), 12), self.shaft_material),
+            (cylinder(float(0.85 * r), float(shaft_end - 0.5), 0.8, 8), self.jaw_material),
+        ]
+        w, t, length = self.jaw_width_mm, self.jaw_thickness_mm, self.jaw_length_mm
+        for sign in (1.0, -1.0):
+            jaw = box(float(w), float(t), float(length)).transformed(np.eye(3), np.array([0.0, sign * 0.5 * t, 0.5 * length]))
+            open_rot = rotation_about(np.array([1.0, 0.0, 0.0]), -sign * 0.5 * self.opening_rad)
+            local.append((jaw.transformed(open_rot, np.zeros(3)), self.jaw_material))
+        return [(part.transformed(rot, pivot), mat) for part, mat in local]
+
+
+@dataclass(frozen=True)
+class Bar:
+    """A distractor: a metal bar of the robot's frame (a box), not an instance of interest."""
+
+    centre_mm: np.ndarray
+    rotation: np.ndarray
+    size_mm: tuple[float, float, float]
+    material: Material = Material((0.55, 0.57, 0.6), 0.6, 30.0)
+
+    def parts(self) -> list[ConvexPart]:
+        return [box(*(float(x) for x in self.size_mm)).transformed(self.rotation, self.centre_mm)]
+
+
+@dataclass(frozen=True)
+class Glare:
+    """A specular highlight on the board: a bright disc of ``radius_mm`` at ``centre_mm``."""
+
+    centre_mm: np.ndarray
+    radius_mm: float
+    strength: float = 0.6
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """A directional key light (``direction`` toward the light), a headlight at the camera, ambient."""
+
+    direction: np.ndarray = field(default_factory=lambda: np.array([0.2, 1.0, 0.3]) / np.linalg.norm([0.2, 1.0, 0.3]))
+    key: float = 0.55
+    headlight: float = 0.45
+    ambient: float = 0.18
+    shadow_strength: float = 0.35
+    shadow_blur_px: float = 4.0
+
+
+@dataclass(frozen=True)
+class Imaging:
+    """Sensor effects applied after shading: gain, white balance, vignetting, blur and noise."""
+
+    exposure: float = 1.0
+    white_balance: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    vignetting: float = 0.25
+    blur_sigma_px: float = 0.0
+    noise_sigma: float = 2.0
+
+
+@dataclass(frozen=True)
+class RenderPart:
+    """One convex part as the renderer sees it: geometry, material and owning instance (0: none)."""
+
+    part: ConvexPart
+    material: Material
+    instance_id: int
+    casts_shadow: bool = True
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A dry-lab peg-transfer scene in the arm frame.
+
+    ``graspers`` then ``blocks`` are the instances of interest (ids ``1..``); ``pegs``, ``bars`` and
+    ``glares`` are background.
+    """
+
+    board: Board
+    pegs: tuple[Peg, ...] = ()
+    blocks: tuple[Block, ...] = ()
+    graspers: tuple[Grasper, ...] = ()
+    bars: tuple[Bar, ...] = ()
+    glares: tuple[Glare, ...] = ()
+    lighting: Lighting = Lighting()
+    imaging: Imaging = Imaging()
+    seed: int | None = None
+
+    @property
+    def instances(self) -> tuple[Grasper | Block, ...]:
+        """Instances of interest in id order: instance ``i`` has id ``i + 1``."""
+        return (*self.graspers, *self.blocks)
+
+    def render_parts(self) -> list[RenderPart]:
+        """Every convex part of the scene, tagged with its instance id."""
+        out: list[RenderPart] = []
+        for peg in self.pegs:
+            out += [RenderPart(p, peg.material, 0) for p in peg.parts()]
+        for bar in self.bars:
+            out += [RenderPart(p, bar.material, 0) for p in bar.parts()]
+        for i, obj in enumerate(self.instances, start=1):
+            if isinstance(obj, Grasper):
+                out += [RenderPart(p, m, i) for p, m in obj.parts()]
+            else:
+                out += [RenderPart(p, obj.material, i) for p in obj.parts()]
+        return out

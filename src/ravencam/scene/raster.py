@@ -1,0 +1,154 @@
+"""Depth-buffered rasterisation of convex parts into a face-id buffer (numpy + OpenCV).
+
+Pixel convention (as COCO and DESIGN.md's ``cx = width / 2``): pixel ``(i, j)`` covers
+``[i, i + 1) × [j, j + 1)`` and its centre is ``(i + 0.5, j + 0.5)``. A point in the eye's OpenCV
+camera coordinates ``(X, Y, Z)`` lands at ``u = fx·X/Z + cx``, ``v = fy·Y/Z + cy``.
+
+Depth test on inverse depth ``1/Z``: on a plane it is affine in ``(u, v)``, so each face carries
+three coefficients and a part's pixels get their exact depth from one gather, with no interpolation
+across vertices. Within one convex part the front faces never overlap, so each part is filled with
+its face labels by ``cv2.fillConvexPoly`` and tested against the buffer once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ravencam.config import StereoCamera
+
+__all__ = ["PartCoverage", "RasterResult", "rasterise", "clip_near", "NEAR_MM"]
+
+NEAR_MM = 2.0
+_SHIFT = 4  # fractional bits of polygon coordinates handed to OpenCV
+_SCALE = float(1 << _SHIFT)
+
+
+@dataclass(frozen=True)
+class PartCoverage:
+    """Where one part would be seen were nothing in front of it: ``mask`` over ``box`` (x0, y0, x1, y1)."""
+
+    box: tuple[int, int, int, int]
+    mask: np.ndarray
+
+
+@dataclass(frozen=True)
+class RasterResult:
+    """``face_ids`` ``(H, W)`` int32 (-1: floor plane, else a global face index), ``instance_map``
+    ``(H, W)`` int16 (the part's instance id, 0 for the floor and background parts), the inverse depth
+    ``inv_depth`` ``(H, W)`` float32 1/mm (0 where nothing is hit); ``coverage`` per part (or None)."""
+
+    face_ids: np.ndarray
+    instance_map: np.ndarray
+    inv_depth: np.ndarray
+    coverage: list[PartCoverage | None]
+
+
+def clip_near(poly_cam: np.ndarray, near_mm: float = NEAR_MM) -> np.ndarray:
+    """Sutherland–Hodgman clip of a convex polygon ``(K, 3)`` (camera coordinates) to ``Z ≥ near``."""
+    out = []
+    k = len(poly_cam)
+    for i in range(k):
+        a, b = poly_cam[i], poly_cam[(i + 1) % k]
+        a_in, b_in = a[2] >= near_mm, b[2] >= near_mm
+        if a_in:
+            out.append(a)
+        if a_in != b_in:
+            t = (near_mm - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    return np.array(out) if out else np.zeros((0, 3))
+
+
+def rasterise(
+    camera: StereoCamera,
+    points_cam: np.ndarray,
+    faces: list[np.ndarray],
+    normals_cam: np.ndarray,
+    part_faces: list[tuple[int, int]],
+    part_instance: list[int],
+    floor_inv_depth: np.ndarray,
+    *,
+    want_coverage: bool = False,
+    near_mm: float = NEAR_MM,
+) -> RasterResult:
+    """Rasterise convex parts over a floor plane.
+
+    Args:
+        points_cam: ``(N, 3)`` mm, all vertices in the eye's OpenCV camera coordinates.
+        faces: global face list, vertex indices into ``points_cam``.
+        normals_cam: ``(F, 3)`` outward unit normals in camera coordinates.
+        part_faces: per part, the ``[start, stop)`` range of its faces.
+        part_instance: per part, its instance id (0: background).
+        floor_inv_depth: ``(H, W)`` float32 1/mm of the floor plane (0 where not hit); copied.
+        want_coverage: also return each part's unoccluded in-image mask.
+    """
+    height, width = camera.height, camera.width
+    fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
+    zbuf = floor_inv_depth.astype(np.float32, copy=True)
+    face_ids = np.full((height, width), -1, dtype=np.int32)
+    instance_map = np.zeros((height, width), dtype=np.int16)
+    coverage: list[PartCoverage | None] = []
+
+    z = points_cam[:, 2]
+    safe_z = np.where(z > near_mm, z, np.inf)
+    # Pixel coordinates shifted by -0.5: OpenCV fills around integer pixel centres.
+    uv = np.column_stack([fx * points_cam[:, 0] / safe_z + cx - 0.5, fy * points_cam[:, 1] / safe_z + cy - 0.5])
+
+    # Plane of each face, n·X = d; front-facing where the eye (origin) is on the outer side (d < 0).
+    first = np.array([f[0] for f in faces], dtype=np.intp) if faces else np.zeros(0, np.intp)
+    d = np.einsum("ij,ij->i", normals_cam, points_cam[first]) if faces else np.zeros(0)
+    front = d < -1e-9
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # 1/Z = (n·r)/d with r = ((u - cx)/fx, (v - cy)/fy, 1), u, v at pixel centres (i + 0.5).
+        coef_u = normals_cam[:, 0] / (fx * d)
+        coef_v = normals_cam[:, 1] / (fy * d)
+        coef_c = (normals_cam[:, 2] - normals_cam[:, 0] * cx / fx - normals_cam[:, 1] * cy / fy) / d
+        coef_c = coef_c + 0.5 * (coef_u + coef_v)
+
+    for (start, stop), instance_id in zip(part_faces, part_instance):
+        idx = [i for i in range(start, stop) if front[i]]
+        polys = []
+        for i in idx:
+            verts = faces[i]
+            if np.all(z[verts] >= near_mm):
+                polys.append((i, uv[verts]))
+            else:
+                clipped = clip_near(points_cam[verts], near_mm)
+                if len(clipped) >= 3:
+                    polys.append((i, np.column_stack([fx * clipped[:, 0] / clipped[:, 2] + cx - 0.5,
+                                                      fy * clipped[:, 1] / clipped[:, 2] + cy - 0.5])))
+        if not polys:
+            coverage.append(None)
+            continue
+        allpts = np.vstack([p for _, p in polys])
+        x0 = max(0, int(np.floor(allpts[:, 0].min())))
+        y0 = max(0, int(np.floor(allpts[:, 1].min())))
+        x1 = min(width, int(np.ceil(allpts[:, 0].max())) + 1)
+        y1 = min(height, int(np.ceil(allpts[:, 1].max())) + 1)
+        if x1 <= x0 or y1 <= y0:
+            coverage.append(None)
+            continue
+        labels = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
+        offset = np.array([x0, y0], dtype=np.float64)
+        for k, (_, pts) in enumerate(polys, start=1):
+            fixed = np.round((pts - offset) * _SCALE).astype(np.int64)
+            np.clip(fixed, -(2**30), 2**30, out=fixed)
+            cv2.fillConvexPoly(labels, fixed.astype(np.int32), k, lineType=cv2.LINE_8, shift=_SHIFT)
+        face_of_label = np.array([-1] + [i for i, _ in polys], dtype=np.int32)
+        lut_u = np.zeros(len(polys) + 1, np.float32)
+        lut_v = np.zeros(len(polys) + 1, np.float32)
+        lut_c = np.zeros(len(polys) + 1, np.float32)
+        ids = face_of_label[1:]
+        lut_u[1:], lut_v[1:], lut_c[1:] = coef_u[ids], coef_v[ids], coef_c[ids]
+        us = np.arange(x0, x1, dtype=np.float32)[None, :]
+        vs = np.arange(y0, y1, dtype=np.float32)[:, None]
+        inv = lut_u[labels] * us + lut_v[labels] * vs + lut_c[labels]
+        zview = zbuf[y0:y1, x0:x1]
+        win = inv > zview
+        np.copyto(zview, inv, where=win)
+        np.copyto(face_ids[y0:y1, x0:x1], face_of_label[labels], where=win)
+        np.copyto(instance_map[y0:y1, x0:x1], np.int16(instance_id), where=win)
+        coverage.append(PartCoverage((x0, y0, x1, y1), labels > 0) if want_coverage else None)
+    return RasterResult(face_ids, instance_map, zbuf, coverage)

@@ -1,0 +1,396 @@
+"""The stereo renderer: a scene seen from a :class:`CameraPose` through a rectified :class:`StereoCamera`.
+
+Left eye at ``C - (S/2)·h``, right eye at ``C + (S/2)·h`` (DESIGN.md), both with the camera's one
+pinhole model and the arm-to-camera rotation ``cam_from_arm`` (rows h, -v, n). Images are RGB uint8.
+
+Per eye: floor plane (board texture by homography, exact inverse depth), depth-buffered convex parts
+(:mod:`ravencam.scene.raster`), flat shading per face (key light, headlight, Blinn–Phong specular),
+projected soft shadows and glare on the board, anti-aliasing of edges from the face-id buffer, then
+sensor effects (exposure, white balance, vignetting, blur, noise).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ravencam.config import StereoCamera
+from ravencam.geometry.pose import CameraPose
+from ravencam.scene.model import UP, RenderPart, Scene
+from ravencam.scene.raster import NEAR_MM, PartCoverage, rasterise
+
+__all__ = ["Renderer", "EyeRender", "StereoRender", "project_points"]
+
+_TEX_SHIFT = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])  # OpenCV index → continuous
+
+
+def project_points(
+    points_arm: np.ndarray, pose: CameraPose, camera: StereoCamera
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels of arm-frame points in both eyes: ``(left (N, 2) px, right (N, 2) px, depth (N,) mm)``.
+
+    ``depth`` is the distance along the optical axis (the same for both eyes of a rectified pair).
+    """
+    pts = np.atleast_2d(np.asarray(points_arm, dtype=np.float64))
+    mid = pose.to_camera(pts)
+    out = []
+    for side in (-0.5, 0.5):  # left eye at C - (S/2)·h: x_left = x_mid + S/2
+        x = mid[:, 0] - side * camera.baseline_mm
+        out.append(np.column_stack([camera.fx * x / mid[:, 2] + camera.cx, camera.fy * mid[:, 1] / mid[:, 2] + camera.cy]))
+    return out[0], out[1], mid[:, 2]
+
+
+@dataclass(frozen=True)
+class EyeRender:
+    """One eye's image and its exact buffers.
+
+    ``image`` ``(H, W, 3)`` uint8 RGB; ``instance_map`` ``(H, W)`` int16 (0: background, k: instance
+    ``k`` of the scene); ``inv_depth`` ``(H, W)`` float32 1/mm along the optical axis (0: nothing hit);
+    ``unoccluded`` per instance id: where it would be seen in this image were nothing in front of it.
+    """
+
+    image: np.ndarray
+    instance_map: np.ndarray
+    inv_depth: np.ndarray
+    unoccluded: dict[int, PartCoverage] = field(repr=False)
+
+    def mask(self, instance_id: int) -> np.ndarray:
+        """``(H, W)`` bool: the visible pixels of one instance."""
+        return self.instance_map == instance_id
+
+    @property
+    def depth_mm(self) -> np.ndarray:
+        """``(H, W)`` float32 depth along the optical axis, mm (inf where nothing is hit)."""
+        with np.errstate(divide="ignore"):
+            return np.where(self.inv_depth > 0, 1.0 / self.inv_depth, np.inf).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class StereoRender:
+    """A rendered stereo pair with the pose and camera it was rendered from."""
+
+    left: EyeRender
+    right: EyeRender
+    pose: CameraPose
+    camera: StereoCamera
+    timings_s: dict[str, float] = field(default_factory=dict, compare=False)
+
+
+@dataclass(frozen=True)
+class _Compiled:
+    parts: list[RenderPart]
+    vertices: np.ndarray  # (N, 3) arm frame
+    faces: list[np.ndarray]  # global vertex indices
+    normals: np.ndarray  # (F, 3) arm frame
+    face_centres: np.ndarray  # (F, 3) arm frame
+    part_faces: list[tuple[int, int]]
+    part_vertices: list[tuple[int, int]]
+    face_albedo: np.ndarray  # (F, 3)
+    face_specular: np.ndarray  # (F,)
+    face_shininess: np.ndarray  # (F,)
+
+
+def _compile(scene: Scene) -> _Compiled:
+    parts = scene.render_parts()
+    verts, faces, normals, centres, pf, pv = [], [], [], [], [], []
+    alb, spec, shin = [], [], []
+    nv = nf = 0
+    for rp in parts:
+        p = rp.part
+        k = len(p.faces)
+        verts.append(p.vertices_mm)
+        faces += [f + nv for f in p.faces]
+        normals.append(p.normals)
+        centres.append(p.face_centres_mm)
+        pf.append((nf, nf + k))
+        pv.append((nv, nv + len(p.vertices_mm)))
+        alb += [rp.material.albedo] * k
+        spec += [rp.material.specular] * k
+        shin += [rp.material.shininess] * k
+        nv += len(p.vertices_mm)
+        nf += k
+    return _Compiled(
+        parts,
+        np.vstack(verts) if verts else np.zeros((0, 3)),
+        faces,
+        np.vstack(normals) if normals else np.zeros((0, 3)),
+        np.vstack(centres) if centres else np.zeros((0, 3)),
+        pf,
+        pv,
+        np.array(alb, dtype=np.float64).reshape(-1, 3),
+        np.array(spec, dtype=np.float64),
+        np.array(shin, dtype=np.float64),
+    )
+
+
+class Renderer:
+    """Renders :class:`Scene` objects as rectified stereo pairs of ``camera``.
+
+    Example::
+
+        renderer = Renderer(StereoCamera())
+        pair = renderer.render(scene, pose)
+        pair.left.image, pair.left.mask(1)
+    """
+
+    def __init__(self, camera: StereoCamera | None = None, *, antialias: bool = True, noise_bank_seed: int = 0):
+        self.camera = camera if camera is not None else StereoCamera()
+        self.antialias = antialias
+        w, h = self.camera.width, self.camera.height
+        self._us = (np.arange(w, dtype=np.float32) + 0.5)[None, :]
+        self._vs = (np.arange(h, dtype=np.float32) + 0.5)[:, None]
+        # Vignetting profile: 0 at the principal point, 1 in the farthest corner (squared radius).
+        r2 = ((self._us - self.camera.cx) / self.camera.fx) ** 2 + ((self._vs - self.camera.cy) / self.camera.fy) ** 2
+        self._radius2 = (r2 / r2.max()).astype(np.float32)
+        # One bank of unit Gaussian noise a little larger than a frame; each image takes a seeded window
+        # of it, ~10× cheaper than drawing fresh noise for every pixel of every frame.
+        bank_rng = np.random.default_rng(noise_bank_seed)
+        self._noise = bank_rng.standard_normal((h + 64, w + 64, 3), dtype=np.float32)
+
+    # -- public -------------------------------------------------------------------------------------
+
+    def render(self, scene: Scene, pose: CameraPose, *, noise_seed: int = 0, want_coverage: bool = True) -> StereoRender:
+        """Both eyes of ``scene`` from ``pose``; ``noise_seed`` picks the sensor noise (deterministic).
+
+        ``want_coverage`` keeps each instance's unoccluded silhouette (the truth needs it; cheap).
+        ``timings_s`` of the result holds seconds per stage.
+        """
+        t0 = time.perf_counter()
+        compiled = _compile(scene)
+        timings = {"compile": time.perf_counter() - t0}
+        eyes = pose.eye_positions_mm(self.camera.baseline_mm)
+        rng = np.random.default_rng(noise_seed)
+        left, right = (self._render_eye(scene, compiled, pose, eye, rng, timings, want_coverage) for eye in eyes)
+        return StereoRender(left, right, pose, self.camera, timings)
+
+    # -- one eye ------------------------------------------------------------------------------------
+
+    def _render_eye(self, scene: Scene, compiled: _Compiled, pose: CameraPose, eye: np.ndarray,
+                    rng: np.random.Generator, timings: dict[str, float], want_coverage: bool) -> EyeRender:
+        cam = self.camera
+        rot = pose.cam_from_arm
+        clock = [time.perf_counter()]
+
+        def lap(stage: str) -> None:
+            now = time.perf_counter()
+            timings[stage] = timings.get(stage, 0.0) + now - clock[0]
+            clock[0] = now
+
+        floor_inv = self._floor_inv_depth(scene, rot, eye)
+        points_cam = (compiled.vertices - eye) @ rot.T
+        normals_cam = compiled.normals @ rot.T
+        raster = rasterise(cam, points_cam, compiled.faces, normals_cam, compiled.part_faces,
+                           [rp.instance_id for rp in compiled.parts], floor_inv, want_coverage=want_coverage)
+        face_ids = raster.face_ids
+        lap("raster")
+
+        colours = self._shade_faces(scene, compiled, rot, eye, normals_cam)
+        image = np.take(np.concatenate([colours, np.zeros((1, 3), np.uint8)]), face_ids, axis=0)
+        floor = (face_ids < 0).view(np.uint8)
+        board = self._board_image(scene, rot, eye, floor_inv)
+        self._shadow(scene, compiled, rot, eye, board)
+        cv2.copyTo(board, floor, image)
+        lap("shade")
+
+        if self.antialias:
+            self._antialias(image, face_ids)
+        self._glare(scene, rot, eye, floor, image)
+        image = self._sensor(scene, image, self._gain_map(scene), rng)
+        lap("post")
+
+        unoccluded = self._instance_coverage(compiled, raster.coverage) if want_coverage else {}
+        return EyeRender(image, raster.instance_map, raster.inv_depth, unoccluded)
+
+    def _floor_inv_depth(self, scene: Scene, rot: np.ndarray, eye: np.ndarray) -> np.ndarray:
+        """``(H, W)`` float32 1/mm of the board's plane (0 above the horizon)."""
+        cam = self.camera
+        n_cam = rot @ UP
+        d = float(n_cam @ (rot @ (scene.board.centre_mm - eye)))
+        if d >= -1e-9:  # the eye is under the board: the floor is never seen from its front
+            return np.zeros((cam.height, cam.width), np.float32)
+        a = n_cam[0] / (cam.fx * d)
+        b = n_cam[1] / (cam.fy * d)
+        c = (n_cam[2] - n_cam[0] * cam.cx / cam.fx - n_cam[1] * cam.cy / cam.fy) / d
+        inv = np.float32(a) * self._us + np.float32(b) * self._vs + np.float32(c)
+        np.maximum(inv, 0.0, out=inv)
+        return inv
+
+    def _homography(self, rot, eye, origin, axis_u, axis_w, px_per_mm) -> np.ndarray:
+        """Board texture pixels (OpenCV indices) → image pixels (OpenCV indices)."""
+        cam = self.camera
+        k = np.array([[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1.0]])
+        cols = np.column_stack([rot @ axis_u / px_per_mm, rot @ axis_w / px_per_mm, rot @ (origin - eye)])
+        return np.linalg.inv(_TEX_SHIFT) @ (k @ cols) @ _TEX_SHIFT
+
+    def _board_image(self, scene: Scene, rot, eye, floor_inv) -> np.ndarray:
+        """The board and drape as seen, lit by one flat shade (the floor is one plane)."""
+        cam, board, light = self.camera, scene.board, scene.lighting
+        tex = board.texture
+        au, aw = board.axes
+        px_per_mm = tex.shape[1] / board.size_mm[0]
+        origin = board.centre_mm - 0.5 * board.size_mm[0] * au - 0.5 * board.size_mm[1] * aw
+        view = -(rot.T @ np.array([0.0, 0.0, 1.0]))
+        shade = light.ambient + light.key * max(0.0, float(UP @ light.direction)) + light.headlight * max(0.0, float(UP @ view))
+        lit = cv2.convertScaleAbs(tex, alpha=shade)
+        drape = tuple(int(min(255, c * shade)) for c in board.drape_rgb)
+        img = cv2.warpPerspective(lit, self._homography(rot, eye, origin, au, aw, px_per_mm), (cam.width, cam.height),
+                                  flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=drape)
+        if floor_inv[0].min() <= 0:  # the horizon is in view: no floor above it
+            img[floor_inv <= 0] = drape
+        return img
+
+    def _project_cv(self, points_arm, rot, eye) -> np.ndarray | None:
+        """``(N, 2)`` OpenCV pixel indices of arm-frame points, or None if any is behind the eye."""
+        pc = (points_arm - eye) @ rot.T
+        if np.any(pc[:, 2] < NEAR_MM):
+            return None
+        cam = self.camera
+        return np.column_stack([cam.fx * pc[:, 0] / pc[:, 2] + cam.cx - 0.5, cam.fy * pc[:, 1] / pc[:, 2] + cam.cy - 0.5])
+
+    def _gain_map(self, scene: Scene) -> np.ndarray:
+        """``(H, W, 3)`` float32 per-pixel gain: exposure × white balance × vignetting.
+
+        Vignetting is smooth, so it is built on a 1/8 grid and resized (a full-size build costs ~5×).
+        """
+        im = scene.imaging
+        small = cv2.resize(self._radius2, (self.camera.width // 8, self.camera.height // 8),
+                           interpolation=cv2.INTER_AREA)
+        wb = np.float32(im.exposure) * np.asarray(im.white_balance, np.float32)
+        small = (1.0 - np.float32(im.vignetting) * small)[..., None] * wb[None, None, :]
+        return cv2.resize(small, (self.camera.width, self.camera.height), interpolation=cv2.INTER_LINEAR)
+
+    def _shadow(self, scene: Scene, compiled: _Compiled, rot, eye, board: np.ndarray) -> None:
+        """Darken the board image under the objects' soft shadows, in place (before compositing)."""
+        shadow = self._shadow_mask(scene, compiled, rot, eye)
+        if shadow is None:
+            return
+        (x0, y0, x1, y1), soft = shadow
+        keep = cv2.convertScaleAbs(soft, alpha=-scene.lighting.shadow_strength, beta=255.0)
+        view = board[y0:y1, x0:x1]
+        cv2.multiply(view, cv2.cvtColor(keep, cv2.COLOR_GRAY2RGB), dst=view, scale=1.0 / 255.0)
+
+    def _shadow_mask(self, scene: Scene, compiled: _Compiled, rot, eye):
+        """Soft shadows on the board plane: ``((x0, y0, x1, y1), (h, w) uint8)`` or None."""
+        light = scene.lighting.direction
+        if light[1] <= 1e-3:
+            return None
+        cam = self.camera
+        y0 = scene.board.height_mm
+        hulls = []
+        for rp, (a, b) in zip(compiled.parts, compiled.part_vertices):
+            if not rp.casts_shadow:
+                continue
+            v = compiled.vertices[a:b]
+            above = v[:, 1] - y0
+            if above.max() <= 0.05:
+                continue
+            # Along the light onto the board plane: a convex part's shadow is the hull of its vertices'.
+            on_board = v - (np.maximum(above, 0.0) / light[1])[:, None] * light[None, :]
+            px = self._project_cv(on_board, rot, eye)
+            if px is not None:
+                hulls.append(cv2.convexHull(px.astype(np.float32)).reshape(-1, 2))
+        if not hulls:
+            return None
+        pad = int(np.ceil(3 * scene.lighting.shadow_blur_px)) + 1
+        allpts = np.vstack(hulls)
+        bx0 = max(0, int(allpts[:, 0].min()) - pad)
+        by0 = max(0, int(allpts[:, 1].min()) - pad)
+        bx1 = min(cam.width, int(np.ceil(allpts[:, 0].max())) + pad + 1)
+        by1 = min(cam.height, int(np.ceil(allpts[:, 1].max())) + pad + 1)
+        if bx1 <= bx0 or by1 <= by0:
+            return None
+        mask = np.zeros((by1 - by0, bx1 - bx0), np.uint8)
+        offset = np.array([bx0, by0], np.float32)
+        for hull in hulls:
+            fixed = np.clip(np.round((hull - offset) * 16), -(2**30), 2**30).astype(np.int32)
+            cv2.fillConvexPoly(mask, fixed, 255, lineType=cv2.LINE_8, shift=4)
+        sigma = scene.lighting.shadow_blur_px
+        if sigma > 0:
+            k = 2 * int(round(1.5 * sigma)) + 1
+            mask = cv2.stackBlur(mask, (k, k))  # cost independent of the kernel's size
+        return (bx0, by0, bx1, by1), mask
+
+    def _glare(self, scene: Scene, rot, eye, floor: np.ndarray, image: np.ndarray) -> None:
+        """Add the scene's specular highlights to the visible board pixels, in place."""
+        cam = self.camera
+        au, aw = scene.board.axes
+        ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+        for g in scene.glares:
+            ring = g.centre_mm + g.radius_mm * (np.cos(ang)[:, None] * au + np.sin(ang)[:, None] * aw)
+            px = self._project_cv(ring, rot, eye)
+            if px is None:
+                continue
+            pad = 8
+            x0, y0 = max(0, int(px[:, 0].min()) - pad), max(0, int(px[:, 1].min()) - pad)
+            x1 = min(cam.width, int(np.ceil(px[:, 0].max())) + pad + 1)
+            y1 = min(cam.height, int(np.ceil(px[:, 1].max())) + pad + 1)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            spot = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            fixed = np.round((px - [x0, y0]) * 16).astype(np.int32)
+            cv2.fillConvexPoly(spot, fixed, int(255 * g.strength), cv2.LINE_AA, 4)
+            spot = cv2.GaussianBlur(spot, (0, 0), 2.5)
+            spot *= floor[y0:y1, x0:x1]
+            view = image[y0:y1, x0:x1]
+            cv2.add(view, cv2.cvtColor(spot, cv2.COLOR_GRAY2RGB), dst=view)
+
+    def _shade_faces(self, scene: Scene, compiled: _Compiled, rot, eye, normals_cam) -> np.ndarray:
+        """``(F, 3)`` uint8 flat colour per face, seen from this eye (camera axes throughout)."""
+        if not compiled.faces:
+            return np.zeros((0, 3), np.uint8)
+        light = scene.lighting
+        centres = (compiled.face_centres - eye) @ rot.T
+        view = -centres / np.linalg.norm(centres, axis=1, keepdims=True)
+        l_cam = rot @ light.direction
+        n_dot_l = np.clip(normals_cam @ l_cam, 0.0, None)
+        n_dot_v = np.clip(np.einsum("ij,ij->i", normals_cam, view), 0.0, None)
+        half = l_cam[None, :] + view
+        half /= np.linalg.norm(half, axis=1, keepdims=True)
+        n_dot_h = np.clip(np.einsum("ij,ij->i", normals_cam, half), 0.0, None)
+        diffuse = light.ambient + light.key * n_dot_l + light.headlight * n_dot_v
+        # Key-light highlight plus a tighter one from the headlight, which endoscope images show.
+        spec = compiled.face_specular * (n_dot_h**compiled.face_shininess + 0.5 * n_dot_v ** (4 * compiled.face_shininess))
+        rgb = compiled.face_albedo * diffuse[:, None] + spec[:, None]
+        return np.clip(rgb * 255.0, 0, 255).astype(np.uint8)
+
+    @staticmethod
+    def _antialias(image: np.ndarray, face_ids: np.ndarray) -> None:
+        """Blend a 3×3 box filter into pixels beside a face or object boundary, in place (edge AA)."""
+        edge = np.zeros(face_ids.shape, np.uint8)
+        edge[:, 1:] = face_ids[:, 1:] != face_ids[:, :-1]
+        edge[1:, :] |= face_ids[1:, :] != face_ids[:-1, :]
+        edge = cv2.dilate(edge, np.ones((2, 2), np.uint8), anchor=(1, 1))
+        cv2.copyTo(cv2.blur(image, (3, 3)), edge, image)
+
+    def _sensor(self, scene: Scene, image: np.ndarray, gain: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Gain map, optical blur and sensor noise, saturating to uint8."""
+        im = scene.imaging
+        out = cv2.multiply(image, gain, dtype=cv2.CV_8U)
+        if im.blur_sigma_px > 0.05:
+            out = cv2.GaussianBlur(out, (0, 0), im.blur_sigma_px)
+        if im.noise_sigma > 0:
+            h, w = out.shape[:2]
+            oy, ox = (int(x) for x in rng.integers(0, 64, size=2))
+            out = cv2.addWeighted(out, 1.0, self._noise[oy:oy + h, ox:ox + w], float(im.noise_sigma), 0.0,
+                                  dtype=cv2.CV_8U)
+        return out
+
+    def _instance_coverage(self, compiled: _Compiled, coverage: list[PartCoverage | None]) -> dict[int, PartCoverage]:
+        by_instance: dict[int, list[PartCoverage]] = {}
+        for rp, cov in zip(compiled.parts, coverage):
+            if rp.instance_id and cov is not None:
+                by_instance.setdefault(rp.instance_id, []).append(cov)
+        out = {}
+        for inst, covs in by_instance.items():
+            x0 = min(c.box[0] for c in covs)
+            y0 = min(c.box[1] for c in covs)
+            x1 = max(c.box[2] for c in covs)
+            y1 = max(c.box[3] for c in covs)
+            mask = np.zeros((y1 - y0, x1 - x0), bool)
+            for c in covs:
+                mask[c.box[1] - y0:c.box[3] - y0, c.box[0] - x0:c.box[2] - x0] |= c.mask
+            out[inst] = PartCoverage((x0, y0, x1, y1), mask)
+        return out

@@ -1,0 +1,158 @@
+"""Exact ground truth of a rendered pair: per instance its 3-D centre, and per eye what is seen of it.
+
+Pixel coordinates are continuous (pixel ``i`` spans ``[i, i + 1)``, its centre at ``i + 0.5``), so a
+projected point and a box from a mask use the same convention as COCO and DESIGN.md's principal point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ravencam.config import StereoCamera
+from ravencam.geometry.pose import CameraPose
+from ravencam.scene.model import Grasper, Scene
+from ravencam.scene.raster import PartCoverage
+from ravencam.scene.render import EyeRender, StereoRender, project_points
+from ravencam.scene.rle import encode_rle
+
+__all__ = ["EyeTruth", "ObjectTruth", "PairTruth", "pair_truth"]
+
+
+@dataclass(frozen=True)
+class EyeTruth:
+    """What one eye sees of one instance.
+
+    ``centre_px`` / ``tip_px``: the exact projections ``(x, y)`` px of the instance's 3-D centre and
+    (graspers) jaw tip, whether or not that point is visible or inside the image. ``box``
+    ``(x1, y1, x2, y2)`` px: the visible mask's bounds (pixel edges, COCO-like), None when nothing is
+    visible. ``visible_px``: visible pixels; ``unoccluded_px``: pixels it would cover in this image with
+    nothing in front of it; ``visible_fraction`` their ratio (0 when out of view); ``truncated``: its
+    silhouette is cut by the image border.
+    """
+
+    centre_px: tuple[float, float]
+    tip_px: tuple[float, float] | None
+    box: tuple[float, float, float, float] | None
+    visible_px: int
+    unoccluded_px: int
+    visible_fraction: float
+    truncated: bool
+    mask_columns: tuple[int, int] | None = None
+
+    @property
+    def in_view(self) -> bool:
+        """At least one pixel of the instance is visible in this eye."""
+        return self.visible_px > 0
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"centre_px": list(self.centre_px)}
+        if self.tip_px is not None:
+            out["tip_px"] = list(self.tip_px)
+        out.update(
+            box=list(self.box) if self.box is not None else None,
+            visible_px=self.visible_px,
+            unoccluded_px=self.unoccluded_px,
+            visible_fraction=self.visible_fraction,
+            truncated=self.truncated,
+        )
+        return out
+
+
+@dataclass(frozen=True)
+class ObjectTruth:
+    """One instance: id (its value in the eyes' ``instance_map``), class, 3-D truth, and both eyes.
+
+    ``centre_mm`` ``(3,)`` arm frame: a block's centroid; for a grasper its jaw tip (the reference
+    point perception localises, DESIGN.md). ``tip_mm`` ``(3,)``: graspers only. The same
+    ``instance_id`` in both eyes is the stereo correspondence.
+    """
+
+    instance_id: int
+    label: str
+    centre_mm: np.ndarray
+    tip_mm: np.ndarray | None
+    left: EyeTruth
+    right: EyeTruth
+
+    def eye(self, name: str) -> EyeTruth:
+        return {"left": self.left, "right": self.right}[name]
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"instance_id": self.instance_id, "label": self.label,
+                               "centre_mm": self.centre_mm.tolist()}
+        if self.tip_mm is not None:
+            out["tip_mm"] = self.tip_mm.tolist()
+        out["left"] = self.left.to_json()
+        out["right"] = self.right.to_json()
+        return out
+
+
+@dataclass(frozen=True)
+class PairTruth:
+    """Ground truth of one stereo pair, objects in instance-id order."""
+
+    pose: CameraPose
+    camera: StereoCamera
+    objects: tuple[ObjectTruth, ...]
+
+    def by_label(self, label: str) -> tuple[ObjectTruth, ...]:
+        return tuple(o for o in self.objects if o.label == label)
+
+    def to_json(self, render: StereoRender | None = None) -> dict[str, Any]:
+        """JSON-ready truth; with ``render``, each eye also carries its visible mask as COCO RLE."""
+        objects = []
+        for obj in self.objects:
+            entry = obj.to_json()
+            if render is not None:
+                for name, eye in (("left", render.left), ("right", render.right)):
+                    et = obj.eye(name)
+                    entry[name]["mask"] = encode_rle(eye.instance_map == obj.instance_id, et.mask_columns)
+            objects.append(entry)
+        return {"camera": self.camera.model_dump(), "pose": self.pose.to_json(), "objects": objects}
+
+
+def _eye_truth(eye: EyeRender, instance_id: int, centre_px, tip_px, width: int, height: int) -> EyeTruth:
+    cov: PartCoverage | None = eye.unoccluded.get(instance_id)
+    if cov is None:
+        return EyeTruth(centre_px, tip_px, None, 0, 0, 0.0, False, None)
+    x0, y0, x1, y1 = cov.box
+    unoccluded = int(cov.mask.sum())
+    # What is visible lies inside the unoccluded silhouette, so look only inside its box.
+    visible = eye.instance_map[y0:y1, x0:x1] == instance_id
+    cols = np.flatnonzero(visible.any(axis=0))
+    truncated = bool(
+        (x0 == 0 and cov.mask[:, 0].any()) or (y0 == 0 and cov.mask[0].any())
+        or (x1 == width and cov.mask[:, -1].any()) or (y1 == height and cov.mask[-1].any())
+    )
+    if cols.size == 0:
+        return EyeTruth(centre_px, tip_px, None, 0, unoccluded, 0.0, truncated, None)
+    rows = np.flatnonzero(visible.any(axis=1))
+    box = (float(x0 + cols[0]), float(y0 + rows[0]), float(x0 + cols[-1] + 1), float(y0 + rows[-1] + 1))
+    n_visible = int(visible.sum())
+    return EyeTruth(centre_px, tip_px, box, n_visible, unoccluded, n_visible / max(1, unoccluded), truncated,
+                    (int(x0 + cols[0]), int(x0 + cols[-1] + 1)))
+
+
+def pair_truth(scene: Scene, render: StereoRender) -> PairTruth:
+    """The truth of ``render``, a pair rendered from ``scene`` (with ``want_coverage``)."""
+    cam = render.camera
+    objects = []
+    for instance_id, obj in enumerate(scene.instances, start=1):
+        if isinstance(obj, Grasper):
+            tip = np.asarray(obj.tip_mm, float)
+            centre = tip
+        else:
+            tip = None
+            centre = np.asarray(obj.centre_mm, float)
+        pts = np.vstack([centre, tip]) if tip is not None else centre[None, :]
+        left_px, right_px, _ = project_points(pts, render.pose, cam)
+        eyes = []
+        for eye, px in ((render.left, left_px), (render.right, right_px)):
+            centre_px = (float(px[0, 0]), float(px[0, 1]))
+            tip_px = (float(px[1, 0]), float(px[1, 1])) if tip is not None else None
+            eyes.append(_eye_truth(eye, instance_id, centre_px, tip_px, cam.width, cam.height))
+        objects.append(ObjectTruth(instance_id, obj.label, centre, tip, eyes[0], eyes[1]))
+    return PairTruth(render.pose, cam, tuple(objects))
