@@ -166,6 +166,11 @@ def test_missing_files(tmp_path):
         load_settings(env={"RAVENCAM_CONFIG": str(tmp_path / "gone.toml")})
 
 
+def test_a_directory_is_not_a_config_file(tmp_path):
+    with pytest.raises(ConfigError, match=r"config file .* \(named by RAVENCAM_CONFIG\) is a directory; expected"):
+        load_settings(env={"RAVENCAM_CONFIG": str(tmp_path)})
+
+
 def test_bad_toml_names_file_line_and_column(tmp_path):
     path = write(tmp_path, "[control]\nring = 0.4\nband = = 1\n")
     with pytest.raises(ConfigError, match=r"ravencam.toml: invalid TOML: .*line 3, column 8") as info:

@@ -264,18 +264,20 @@ def find_config_file(
     Raises :class:`ConfigError` when a file named explicitly (argument or env) does not exist.
     """
     if config_file is not None:
-        path = Path(config_file)
-        if not path.is_file():
-            raise ConfigError(f"config file not found: {path}")
-        return path
+        return _existing_file(Path(config_file), "")
     named = env.get(CONFIG_ENV)
     if named:
-        path = Path(named)
-        if not path.is_file():
-            raise ConfigError(f"config file not found: {path} (named by {CONFIG_ENV})")
-        return path
+        return _existing_file(Path(named), f" (named by {CONFIG_ENV})")
     path = Path(cwd if cwd is not None else ".") / DEFAULT_CONFIG_NAME
     return path if path.is_file() else None
+
+
+def _existing_file(path: Path, named_by: str) -> Path:
+    if path.is_dir():
+        raise ConfigError(f"config file {path}{named_by} is a directory; expected a TOML file")
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}{named_by}")
+    return path
 
 
 def _read_file(model: type[BaseModel], path: Path, out: dict[str, Any]) -> str:
