@@ -1,0 +1,71 @@
+"""``ravencam synth OUT --pairs N --seed S``: write a synthetic stereo dataset (and/or a preview)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ravencam.cli.app import app, fail
+
+__all__ = ["synth_command"]
+
+
+@app.command("synth")
+def synth_command(
+    out: Optional[Path] = typer.Argument(None, help="Dataset folder to write (or resume): left/, right/, "
+                                         "coco.json, via.json, truth.jsonl."),
+    pairs: int = typer.Option(100, "--pairs", "-n", help="Number of stereo pairs."),
+    seed: int = typer.Option(0, "--seed", help="Dataset seed: pair i is drawn from [seed, i]."),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="Scene config TOML (SceneConfig keys, "
+                                          "see docs/scenes.md)."),
+    preview: Optional[Path] = typer.Option(None, "--preview", help="Also draw the first pairs with their "
+                                           "truth into this PNG."),
+    preview_pairs: int = typer.Option(3, "--preview-pairs", help="Pairs in the preview."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
+) -> None:
+    """Render random dry-lab peg-transfer scenes with exact ground truth (deterministic for a seed)."""
+    if out is None and preview is None:
+        fail("give an output folder OUT, --preview OUT.png, or both")
+    if pairs <= 0:
+        fail(f"--pairs must be ≥ 1, got {pairs}")
+    if preview is not None and preview_pairs <= 0:
+        fail(f"--preview-pairs must be ≥ 1, got {preview_pairs}")
+
+    from ravencam.scene.config import SceneConfig, load_scene_config
+
+    cfg = load_scene_config(config) if config is not None else SceneConfig()
+    if out is not None:
+        _write(out, pairs, seed, cfg, progress)
+    if preview is not None:
+        _preview(preview, cfg, seed, min(preview_pairs, pairs))
+
+
+def _write(out: Path, pairs: int, seed: int, cfg, show_progress: bool) -> None:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from ravencam.scene.dataset import write_dataset
+
+    columns = (TextColumn("synth"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    with Progress(*columns, disable=not show_progress, transient=True) as bar:
+        task = bar.add_task("pairs", total=pairs)
+        write_dataset(out, pairs, seed, cfg, progress=lambda done, total: bar.update(task, completed=done))
+    typer.echo(f"wrote {pairs} pairs to {out}")
+
+
+def _preview(path: Path, cfg, seed: int, pairs: int) -> None:
+    import cv2
+
+    from ravencam.errors import SceneError
+    from ravencam.scene.preview import preview_sheet
+
+    sheet = preview_sheet(cfg, seed, pairs)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ok = cv2.imwrite(str(path), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    except (OSError, cv2.error) as err:
+        raise SceneError(f"cannot write preview {path}: {err}") from err
+    if not ok:
+        raise SceneError(f"cannot write preview {path}: OpenCV refused the path (is it writable, ending in .png?)")
+    typer.echo(f"wrote preview of {pairs} pairs to {path}")
