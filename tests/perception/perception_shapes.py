@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["draw_scene", "write_dataset", "CLASS_NAMES"]
+__all__ = ["draw_scene", "write_dataset", "CLASS_NAMES", "TINY_MODEL", "tiny_config"]
 
 CLASS_NAMES = {"left_grasper": "Left Grasper", "right_grasper": "Right Grasper",
                "red_block": "Red Block", "green_block": "Green Block"}
@@ -94,3 +94,25 @@ def write_dataset(root: Path, n: int, *, seed: int = 0, fmt: str = "coco", w: in
         data, file = via, root / "via.json"
     file.write_text(json.dumps(data))
     return file
+
+
+# A MobileNetV3 Mask R-CNN small enough to train on two shared CPU cores: few proposals and sampled
+# regions (the mask head runs on every positive region; torchvision's 512 per image dominate the step).
+TINY_MODEL = {
+    "box_batch_size_per_image": 32,
+    "rpn_batch_size_per_image": 64,
+    "rpn_pre_nms_top_n_train": 200,
+    "rpn_post_nms_top_n_train": 64,
+    "rpn_pre_nms_top_n_test": 200,
+    "rpn_post_nms_top_n_test": 64,
+}
+
+
+def tiny_config(**overrides):
+    """A TrainConfig for the tiny model on 160 × 120 px images."""
+    from ravencam.perception.train import TrainConfig
+
+    kw = dict(arch="mobilenet_v3_fpn", init="none", train_layers="all", epochs=3, steps_per_epoch=10,
+              batch_size=2, min_size=120, max_size=160, augment=False, model_kwargs=TINY_MODEL)
+    kw.update(overrides)
+    return TrainConfig(**kw)

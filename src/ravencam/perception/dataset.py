@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import cv2
@@ -14,7 +15,18 @@ from ravencam.errors import DatasetError
 from ravencam.perception.annotations import AnnotatedImage, Annotations, Instance
 from ravencam.perception.augment import Augment, Sample, boxes_from_masks
 
-__all__ = ["DetectionDataset", "read_rgb", "instance_mask", "load_sample", "collate"]
+__all__ = ["DetectionDataset", "read_rgb", "instance_mask", "decode_rle", "load_sample", "collate"]
+
+
+def decode_rle(rle: dict[str, Any]) -> np.ndarray:
+    """A COCO RLE (``counts`` bytes, str or a list) as an ``(H, W)`` uint8 mask."""
+    if isinstance(rle["counts"], list):
+        rle = mask_utils.frPyObjects(rle, *rle["size"])
+    elif isinstance(rle["counts"], str):
+        rle = {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
+    with warnings.catch_warnings():  # pycocotools' C extension predates numpy 2's __array__(copy=)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return mask_utils.decode(rle).astype(np.uint8)
 
 
 def read_rgb(path: Any) -> np.ndarray:
@@ -40,14 +52,9 @@ def instance_mask(inst: Instance, height: int, width: int) -> np.ndarray:
     """The ``(H, W)`` uint8 binary mask of one annotated object."""
     if inst.polygons:
         rles = mask_utils.frPyObjects([list(p) for p in inst.polygons], height, width)
-        return mask_utils.decode(mask_utils.merge(rles)).astype(np.uint8)
+        return decode_rle(mask_utils.merge(rles))
     if inst.rle is not None:
-        rle = inst.rle
-        if isinstance(rle["counts"], list):
-            rle = mask_utils.frPyObjects(rle, height, width)
-        else:
-            rle = {"size": rle["size"], "counts": rle["counts"].encode("ascii")}
-        return mask_utils.decode(rle).astype(np.uint8)
+        return decode_rle(inst.rle)
     mask = np.zeros((height, width), dtype=np.uint8)
     x1, y1, x2, y2 = inst.rect  # type: ignore[misc]
     mask[max(0, round(y1)):max(0, round(y2)), max(0, round(x1)):max(0, round(x2))] = 1

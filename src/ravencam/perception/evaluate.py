@@ -14,7 +14,7 @@ from ravencam.errors import InputError
 from ravencam.geometry.detections import Detection
 from ravencam.perception.annotations import Annotations
 from ravencam.perception.augment import boxes_from_masks
-from ravencam.perception.dataset import load_sample
+from ravencam.perception.dataset import decode_rle, load_sample
 from ravencam.perception.detector import Detector
 from ravencam.perception.metrics import GroundTruth, PerceptionReport, coco_map
 
@@ -92,14 +92,12 @@ def draw_detections(
 ) -> np.ndarray:
     """A copy of ``image_bgr`` with masks (tinted), boxes, labels with scores and jaw-tip points; true
     boxes, when given, as thin white outlines."""
-    from pycocotools import mask as mask_utils
-
     out = image_bgr.copy()
     scale = max(out.shape[0] / 480.0, 0.35)
     colour = {c: CLASS_COLOURS_BGR[n % len(CLASS_COLOURS_BGR)] for n, c in enumerate(classes.ids)}
     for d in detections:
         if d.mask is not None:
-            m = mask_utils.decode({"size": d.mask["size"], "counts": d.mask["counts"].encode("ascii")}).astype(bool)
+            m = decode_rle(d.mask).astype(bool)
             out[m] = (0.55 * out[m] + 0.45 * np.array(colour[d.label])).astype(np.uint8)
     if truth is not None:
         for b in truth.boxes:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -238,7 +239,8 @@ def coco_map(
     out = {"bbox_AP": math.nan, "bbox_AP50": math.nan, "segm_AP": math.nan, "segm_AP50": math.nan}
     if not gt["annotations"]:
         return out
-    with contextlib.redirect_stdout(io.StringIO()):  # pycocotools prints its tables
+    with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():  # pycocotools prints its tables
+        warnings.simplefilter("ignore", DeprecationWarning)  # and predates numpy 2's __array__(copy=)
         coco_gt = COCO()
         coco_gt.dataset = gt
         coco_gt.createIndex()

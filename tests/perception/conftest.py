@@ -1,0 +1,46 @@
+"""Shared fixtures: tiny synthetic datasets and one tiny model trained once per session."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from perception_shapes import tiny_config, write_dataset  # noqa: E402
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _threads():
+    torch.set_num_threads(2)  # the CI machine's cores; more threads only contend
+
+
+@dataclass(frozen=True)
+class TinyRun:
+    train_file: Path
+    val_file: Path
+    out: Path
+    result: object
+    step_losses: tuple[float, ...]
+
+
+@pytest.fixture(scope="session")
+def shapes_data(tmp_path_factory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("shapes")
+    return write_dataset(root / "train", 6, seed=1), write_dataset(root / "val", 2, seed=2)
+
+
+@pytest.fixture(scope="session")
+def tiny_run(shapes_data, tmp_path_factory) -> TinyRun:
+    """30 steps of the tiny model on 6 images (batch 2), validated on 2: about 20 s on two cores."""
+    from ravencam.perception.annotations import load_annotations
+    from ravencam.perception.train import train
+
+    train_file, val_file = shapes_data
+    out = tmp_path_factory.mktemp("run")
+    losses: list[float] = []
+    result = train(tiny_config(), load_annotations(train_file), load_annotations(val_file), out,
+                   progress=False, on_step=lambda step, values: losses.append(values["loss"]))
+    return TinyRun(train_file, val_file, out, result, tuple(losses))
