@@ -13,4 +13,6 @@ from ravencam.cli import propose  # noqa: F401,E402
 
 __all__ = ["app", "main"]
 from ravencam.cli import config_cmd  # noqa: F401,E402
+from ravencam.cli import train  # noqa: F401,E402
+from ravencam.cli import evaluate  # noqa: F401,E402
 from ravencam.cli import synth  # noqa: F401,E402
