@@ -17,7 +17,7 @@ PUBLIC = {
     ],
     "ravencam.control": [
         "Proposal", "Zoom", "Tilt", "Pan", "COMMAND_LETTERS", "decide", "propose", "propose_batch",
-        "BatchProposals", "ZOOM_CODES", "TILT_CODES", "PAN_CODES",
+        "BatchProposals", "ZOOM_CODES", "TILT_CODES", "PAN_CODES", "CameraPolicy", "Observation", "PolicyDecision",
     ],
     "ravencam.pipeline": ["FrameAnalysis", "analyze_frame"],
     "ravencam.formats": ["read_json", "parse_detections", "load_detections", "parse_pose", "load_pose"],

@@ -8,6 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from ravencam.config.camera import CameraMount, StereoCamera
 from ravencam.config.classes import ClassList
+from ravencam.config.policy import PolicyConfig
 from ravencam.config.rules import ControlRules, PairingConfig, TriangulationConfig
 
 __all__ = ["Settings", "PRESETS", "preset_values"]
@@ -33,6 +34,7 @@ class Settings(BaseModel):
     pairing: PairingConfig = PairingConfig()
     triangulation: TriangulationConfig = TriangulationConfig()
     control: ControlRules = ControlRules()
+    policy: PolicyConfig = PolicyConfig()
 
     @field_validator("class_weights")
     @classmethod
@@ -66,6 +68,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "control.projection": "paper",
         "control.visible_height": "paper",
         "control.min_working_distance_mm": 0.0,
+        "policy.enabled": False,
     },
 }
 

@@ -1,5 +1,6 @@
 """Control: the paper's single-frame rules (zoom / tilt / pan) and the proposal they produce."""
 
+from ravencam.control.policy import CameraPolicy, Observation, PolicyDecision
 from ravencam.control.proposal import COMMAND_LETTERS, Pan, Proposal, Tilt, Zoom
 from ravencam.control.rules import (
     PAN_CODES,
@@ -24,4 +25,7 @@ __all__ = [
     "ZOOM_CODES",
     "TILT_CODES",
     "PAN_CODES",
+    "CameraPolicy",
+    "Observation",
+    "PolicyDecision",
 ]

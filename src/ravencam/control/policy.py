@@ -1,0 +1,254 @@
+"""The temporal camera policy: turns a stream of single-frame proposals into safe, steady moves.
+
+The paper decides each frame alone, so a centroid hovering at a threshold makes the camera hunt back
+and forth, and a single missed detection moves it. This policy adds, each switched off by
+``policy.enabled = false`` (the ``paper`` preset):
+
+- smoothing of the centroid (u, v) and mean radius, in units of h_visible, with time constant tau;
+- hysteresis: a started move goes on until its value is back well inside the threshold (enter > exit);
+- a minimum dwell: a new move (or a reversal) must be proposed for ``min_dwell_s`` before it is sent;
+- a command-rate limit and a motion budget (moves per minute);
+- hold when perception is stale or sees too few objects;
+- lost-object recovery: an object that left the view near an edge is remembered; the camera zooms out
+  (and, with nothing in view, pans/tilts toward where it left) to find it, then the rules re-centre.
+
+Time is never read from a clock here: each :meth:`CameraPolicy.step` gets ``now_s``, the caller's clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+from ravencam.config.policy import PolicyConfig
+from ravencam.config.rules import ControlRules
+from ravencam.control.proposal import COMMAND_LETTERS, Proposal
+
+__all__ = ["Observation", "PolicyDecision", "CameraPolicy"]
+
+_AXES = ("zoom", "tilt", "pan")
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the policy sees of one frame.
+
+    ``time_s`` is the frame's capture time on the caller's clock; ``proposal`` the single-frame proposal
+    (its numbers are used, its decision only when the policy is off); ``objects`` the seen objects as
+    ``(label, x, y)`` in normalised image coordinates of the left eye (−1 … 1 from the centre to the
+    edge, y down), used to remember where an object left the view.
+    """
+
+    time_s: float
+    proposal: Proposal
+    objects: tuple[tuple[str, float, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class PolicyDecision:
+    """The moves to send now (``"none"`` on an axis: nothing) and why."""
+
+    zoom: str = "none"
+    tilt: str = "none"
+    pan: str = "none"
+    reason: str = ""
+    smoothed: tuple[float, float, float] | None = None  # (u, v, r) / h_visible
+
+    @property
+    def commands(self) -> str:
+        return "".join(COMMAND_LETTERS[a] for a in (self.zoom, self.tilt, self.pan) if a != "none")
+
+
+@dataclass
+class _Lost:
+    x: float
+    y: float
+    since_s: float
+
+
+@dataclass
+class _State:
+    smoothed: tuple[float, float, float] | None = None
+    smoothed_t: float | None = None
+    active: dict[str, str] = field(default_factory=lambda: dict.fromkeys(_AXES, "none"))
+    pending: dict[str, tuple[str, float]] = field(default_factory=dict)
+    sent: deque = field(default_factory=deque)
+    last_objects: tuple[tuple[str, float, float], ...] = ()
+    lost: dict[str, list[_Lost]] = field(default_factory=dict)
+    recovery_moves: int = 0
+
+
+class CameraPolicy:
+    """Stateful policy over a stream of :class:`Observation`; see the module doc."""
+
+    def __init__(self, config: PolicyConfig = PolicyConfig(), rules: ControlRules = ControlRules()) -> None:
+        self.config = config
+        self.rules = rules
+        self._s = _State()
+
+    def reset(self) -> None:
+        """Forget everything (after a pedal takes over, a reconnect, or a new scene)."""
+        self._s = _State()
+
+    @property
+    def lost_labels(self) -> tuple[str, ...]:
+        return tuple(sorted(k for k, v in self._s.lost.items() if v))
+
+    def step(self, obs: Observation, now_s: float) -> PolicyDecision:
+        """The moves to send at ``now_s`` for the newest observation."""
+        p, cfg = obs.proposal, self.config
+        if not cfg.enabled:
+            return self._sent(PolicyDecision(p.zoom, p.tilt, p.pan, "policy off: the frame's proposal"), now_s)
+        age = now_s - obs.time_s
+        if age > cfg.stale_after_s:
+            self._hold()
+            return PolicyDecision(reason=f"hold: perception is {age:.2f} s old > {cfg.stale_after_s:.2f} s")
+        self._remember(obs)
+        if p.n_objects < cfg.min_objects or p.h_visible_mm is None:
+            return self._recover_blind(obs, now_s)
+        want, reasons = self._want(obs)
+        if self._searching(obs.time_s) and self._s.recovery_moves < cfg.recovery_max_moves:
+            want["zoom"] = "out"
+            reasons.append(f"zoom out to find {', '.join(self.lost_labels)}")
+        moves = self._dwell(want, obs.time_s)
+        decision = PolicyDecision(moves["zoom"], moves["tilt"], moves["pan"], "; ".join(reasons), self._s.smoothed)
+        return self._limited(decision, now_s)
+
+    # -- pieces ---------------------------------------------------------------------------------
+
+    def _hold(self) -> None:
+        self._s.active = dict.fromkeys(_AXES, "none")
+        self._s.pending.clear()
+
+    def _smooth(self, t_s: float, values: tuple[float, float, float]) -> tuple[float, float, float]:
+        s, tau = self._s, self.config.smoothing_tau_s
+        if s.smoothed is None or tau == 0 or s.smoothed_t is None or t_s <= s.smoothed_t:
+            s.smoothed, s.smoothed_t = values, t_s
+            return values
+        alpha = 1.0 - math.exp(-(t_s - s.smoothed_t) / tau)
+        s.smoothed = tuple(a + alpha * (b - a) for a, b in zip(s.smoothed, values))  # type: ignore[assignment]
+        s.smoothed_t = t_s
+        return s.smoothed
+
+    def _want(self, obs: Observation) -> tuple[dict[str, str], list[str]]:
+        """Each axis's wanted move from smoothed values, with hysteresis on every threshold."""
+        p, r, h = obs.proposal, self.rules, self.config.hysteresis
+        hv = p.h_visible_mm
+        u, v, rad = self._smooth(obs.time_s, (p.centroid_uv_mm[0] / hv, p.centroid_uv_mm[1] / hv, p.mean_radius_mm / hv))
+        active = self._s.active
+        reasons = [f"u = {u:+.2f}, v = {v:+.2f}, r = {rad:.2f} (× h_visible)"]
+
+        zoom = "none"
+        if active["zoom"] == "out":
+            zoom = "out" if rad > r.ring + r.band * (1 - h) else "none"
+        elif rad > r.ring + r.band:
+            zoom = "out"
+        if zoom == "none":
+            wants_in = rad < r.ring - r.band * (1 - h) if active["zoom"] == "in" else rad < r.ring - r.band
+            guard = (p.nearest_depth_mm or 0.0) - r.zoom_step_mm < r.min_working_distance_mm
+            if wants_in and guard:
+                reasons.append("zoom in refused: minimum working distance")
+            zoom = "in" if wants_in and not guard else "none"
+
+        enter, leave = r.tolerance, r.tolerance * (1 - h)
+        if r.tolerance_shape == "disk":
+            outside = math.hypot(u, v) > enter
+            enter_u = outside and abs(u) > enter / math.sqrt(2)
+            enter_v = outside and abs(v) > enter / math.sqrt(2)
+        else:
+            enter_u, enter_v = abs(u) > enter, abs(v) > enter
+        pan_dir, tilt_dir = ("right" if u > 0 else "left"), ("up" if v > 0 else "down")
+        pan = pan_dir if (enter_u or (active["pan"] == pan_dir and abs(u) > leave)) else "none"
+        tilt = tilt_dir if (enter_v or (active["tilt"] == tilt_dir and abs(v) > leave)) else "none"
+        return {"zoom": zoom, "tilt": tilt, "pan": pan}, reasons
+
+    def _dwell(self, want: dict[str, str], t_s: float) -> dict[str, str]:
+        """A move that is not already going must be wanted for ``min_dwell_s`` before it starts."""
+        s, dwell = self._s, self.config.min_dwell_s
+        out = {}
+        for axis in _AXES:
+            w = want[axis]
+            if w == "none":
+                s.pending.pop(axis, None)
+                s.active[axis] = "none"
+            elif w != s.active[axis]:
+                first = s.pending.get(axis)
+                if first is None or first[0] != w:
+                    s.pending[axis] = (w, t_s)
+                    first = s.pending[axis]
+                if t_s - first[1] >= dwell:
+                    s.active[axis] = w
+                    s.pending.pop(axis, None)
+                else:
+                    s.active[axis] = "none"  # a reversal stops first, then waits its dwell
+            out[axis] = s.active[axis]
+        return out
+
+    def _limited(self, decision: PolicyDecision, now_s: float) -> PolicyDecision:
+        """Apply the command-rate limit and the motion budget to a decision that moves."""
+        if not decision.commands:
+            return decision
+        cfg, sent = self.config, self._s.sent
+        while sent and now_s - sent[0] >= 60.0:
+            sent.popleft()
+        if sent and now_s - sent[-1] < 1.0 / cfg.max_command_rate_hz:
+            return PolicyDecision(reason=f"{decision.reason}; wait: rate limit {cfg.max_command_rate_hz:g} Hz", smoothed=decision.smoothed)
+        if len(sent) >= cfg.max_moves_per_minute:
+            return PolicyDecision(reason=f"{decision.reason}; hold: motion budget {cfg.max_moves_per_minute}/min spent", smoothed=decision.smoothed)
+        return self._sent(decision, now_s)
+
+    def _sent(self, decision: PolicyDecision, now_s: float) -> PolicyDecision:
+        if decision.commands:
+            self._s.sent.append(now_s)
+            if decision.zoom == "out" and self._s.lost:
+                self._s.recovery_moves += 1
+        return decision
+
+    # -- lost objects -----------------------------------------------------------------------------
+
+    def _remember(self, obs: Observation) -> None:
+        """Note objects that vanished near an edge; forget them once seen again or after remember_s."""
+        s, cfg = self._s, self.config
+        prev: dict[str, list[tuple[float, float]]] = {}
+        for label, x, y in s.last_objects:
+            prev.setdefault(label, []).append((x, y))
+        now: dict[str, list[tuple[float, float]]] = {}
+        for label, x, y in obs.objects:
+            now.setdefault(label, []).append((x, y))
+        for label in list(s.lost):
+            back = len(now.get(label, ())) - len(prev.get(label, ()))  # objects of this class that came back
+            keep = [x for x in s.lost[label] if obs.time_s - x.since_s <= cfg.remember_s]
+            s.lost[label] = keep[max(back, 0):]
+            if not s.lost[label]:
+                del s.lost[label]
+        for label, positions in prev.items():
+            current = now.get(label, [])
+            missing = len(positions) - len(current)
+            if missing <= 0:
+                continue
+            # the ones that left are those farthest from anything of their class still in view
+            far = sorted(positions, key=lambda q: -min((math.dist(q, c) for c in current), default=math.inf))
+            for x, y in far[:missing]:
+                if max(abs(x), abs(y)) > cfg.edge_fraction:
+                    s.lost.setdefault(label, []).append(_Lost(x, y, obs.time_s))
+        if not s.lost:
+            s.recovery_moves = 0
+        s.last_objects = obs.objects
+
+    def _searching(self, t_s: float) -> bool:
+        lag = self.config.lost_after_s
+        return any(t_s - x.since_s >= lag for v in self._s.lost.values() for x in v)
+
+    def _recover_blind(self, obs: Observation, now_s: float) -> PolicyDecision:
+        """Too few objects in view: look for a lost one (zoom out, toward where it left), or hold."""
+        cfg, s = self.config, self._s
+        if not (self._searching(obs.time_s) and s.recovery_moves < cfg.recovery_max_moves):
+            self._hold()
+            why = "lost objects not found" if s.lost else f"{obs.proposal.n_objects} objects < {cfg.min_objects}"
+            return PolicyDecision(reason=f"hold: {why}")
+        last = max((x for v in s.lost.values() for x in v), key=lambda x: x.since_s)
+        pan = ("right" if last.x > 0 else "left") if abs(last.x) > cfg.edge_fraction else "none"
+        tilt = ("up" if last.y < 0 else "down") if abs(last.y) > cfg.edge_fraction else "none"
+        decision = PolicyDecision("out", tilt, pan, f"recover: {', '.join(self.lost_labels)} left the view; zoom out toward it")
+        return self._limited(decision, now_s)

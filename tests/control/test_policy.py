@@ -1,0 +1,150 @@
+"""The temporal policy, on an injected timeline (frames at 30 Hz unless a test says otherwise).
+
+Proposals are built directly with h_visible = 100 mm so that u, v, r below read as fractions of it;
+defaults: ring 0.5 ± 0.1, tolerance 0.3, hysteresis 0.5 (pan exits at 0.15, zoom out exits at 0.55).
+"""
+
+import math
+
+import pytest
+
+from ravencam.config.policy import PolicyConfig
+from ravencam.config.rules import ControlRules
+from ravencam.control import CameraPolicy, Observation, Proposal
+
+DT = 1 / 30
+
+
+def P(u=0.0, v=0.0, r=0.5, n=2, depth=300.0, zoom="none", tilt="none", pan="none"):
+    return Proposal(zoom=zoom, tilt=tilt, pan=pan, n_objects=n, centroid_uv_mm=(100 * u, 100 * v),
+                    mean_radius_mm=100 * r, h_visible_mm=100.0, nearest_depth_mm=depth)
+
+
+def run(policy, values, start=0.0, dt=DT, objects=()):
+    """Feed (u, v, r) triples at a fixed frame rate; return the decisions."""
+    out = []
+    for k, (u, v, r) in enumerate(values):
+        t = start + k * dt
+        out.append(policy.step(Observation(t, P(u, v, r), objects), t))
+    return out
+
+
+def quick(**kw):
+    base = dict(smoothing_tau_s=0.0, min_dwell_s=0.0, max_command_rate_hz=1000.0)
+    base.update(kw)
+    return CameraPolicy(PolicyConfig(**base))
+
+
+def test_policy_off_passes_the_frame_proposal_through():
+    pol = CameraPolicy(PolicyConfig(enabled=False))
+    d = pol.step(Observation(0.0, P(zoom="in", pan="left")), 10.0)  # even stale: the paper had no such check
+    assert (d.zoom, d.tilt, d.pan) == ("in", "none", "left")
+
+
+def test_hysteresis_keeps_a_started_pan_going_until_well_inside():
+    pol = quick()
+    pans = [d.pan for d in run(pol, [(0.35, 0, 0.5), (0.2, 0, 0.5), (0.16, 0, 0.5), (0.14, 0, 0.5), (0.2, 0, 0.5)])]
+    assert pans == ["right", "right", "right", "none", "none"]  # 0.2 after stopping does not restart
+    pol = quick(hysteresis=0.0)
+    assert [d.pan for d in run(pol, [(0.35, 0, 0.5), (0.2, 0, 0.5)])] == ["right", "none"]
+
+
+def test_zoom_hysteresis_both_ways():
+    pol = quick()
+    zooms = [d.zoom for d in run(pol, [(0, 0, 0.61), (0, 0, 0.56), (0, 0, 0.54), (0, 0, 0.39), (0, 0, 0.44), (0, 0, 0.46)])]
+    assert zooms == ["out", "out", "none", "in", "in", "none"]
+
+
+def test_dwell_ignores_a_one_frame_spike_and_a_reversal_stops_first():
+    pol = quick(min_dwell_s=0.1)
+    spike = [d.pan for d in run(pol, [(0, 0, 0.5), (0.5, 0, 0.5), (0, 0, 0.5), (0, 0, 0.5)])]
+    assert spike == ["none"] * 4
+    pol = quick(min_dwell_s=0.1)
+    frames = [(0.5, 0, 0.5)] * 5 + [(-0.5, 0, 0.5)] * 5
+    pans = [d.pan for d in run(pol, frames)]
+    # right after 0.1 s (frame 3 at 0.1 s), then left only after its own 0.1 s of dwell: no instant reversal
+    assert pans == ["none", "none", "none", "right", "right", "none", "none", "none", "left", "left"]
+
+
+def test_smoothing_damps_a_single_outlier():
+    pol = CameraPolicy(PolicyConfig(smoothing_tau_s=0.15, min_dwell_s=0.0, max_command_rate_hz=1000))
+    ds = run(pol, [(0, 0, 0.5)] * 30 + [(1.0, 0, 0.5)])
+    alpha = 1 - math.exp(-(1 / 30) / 0.15)  # ≈ 0.199
+    assert ds[-1].smoothed[0] == pytest.approx(alpha)
+    assert ds[-1].pan == "none"
+
+
+def test_command_rate_limit():
+    pol = quick(max_command_rate_hz=5.0)
+    ds = run(pol, [(0.5, 0, 0.5)] * 30)  # one second of frames wanting to pan
+    sent = [k for k, d in enumerate(ds) if d.commands]
+    assert len(sent) == 5 and sent[0] == 0
+    assert "rate limit 5 Hz" in ds[1].reason
+
+
+def test_motion_budget_per_minute():
+    pol = quick(max_moves_per_minute=3)
+    ds = run(pol, [(0.5, 0, 0.5)] * 10, dt=1.0)
+    assert sum(bool(d.commands) for d in ds) == 3
+    assert "motion budget 3/min spent" in ds[5].reason
+    later = run(pol, [(0.5, 0, 0.5)], start=61.0)
+    assert later[0].commands == "R"
+
+
+def test_hold_on_stale_perception_and_too_few_objects():
+    pol = quick()
+    d = pol.step(Observation(0.0, P(0.5, 0, 0.5)), 0.6)
+    assert d.commands == "" and d.reason == "hold: perception is 0.60 s old > 0.50 s"
+    d = pol.step(Observation(1.0, P(0.5, 0, 0.5, n=1)), 1.0)
+    assert d.commands == "R"
+    pol = CameraPolicy(PolicyConfig(min_objects=2, smoothing_tau_s=0, min_dwell_s=0))
+    d = pol.step(Observation(1.0, Proposal(n_objects=1, centroid_uv_mm=(50, 0), mean_radius_mm=0, h_visible_mm=100, nearest_depth_mm=300)), 1.0)
+    assert d.commands == "" and d.reason == "hold: 1 objects < 2"
+
+
+def test_zoom_in_guard_holds_inside_the_policy():
+    pol = CameraPolicy(PolicyConfig(smoothing_tau_s=0, min_dwell_s=0), ControlRules(min_working_distance_mm=100))
+    d = pol.step(Observation(0.0, P(0, 0, 0.1, depth=104.0)), 0.0)
+    assert d.zoom == "none" and "minimum working distance" in d.reason
+
+
+def test_lost_object_recovery_zooms_out_toward_where_it_left_then_forgets():
+    pol = quick(lost_after_s=0.2, recovery_max_moves=4, max_command_rate_hz=10)
+    seen = (("red_block", 0.9, 0.1),)  # near the right edge
+    t = 0.0
+    pol.step(Observation(t, P(0, 0, 0.5, n=1), seen), t)
+    decisions = []
+    for k in range(1, 40):  # the block is gone: nothing in view
+        t = k * DT
+        decisions.append(pol.step(Observation(t, Proposal(), ()), t))
+    assert pol.lost_labels == ("red_block",)
+    early = [d for d in decisions if d.commands][:1]
+    assert early and early[0].zoom == "out" and early[0].pan == "right" and "recover: red_block" in early[0].reason
+    first_move_t = (decisions.index(early[0]) + 1) * DT
+    assert first_move_t >= 0.2 - 1e-9
+    assert sum(bool(d.commands) for d in decisions) == 4  # recovery_max_moves
+    assert decisions[-1].reason == "hold: lost objects not found"
+    t += DT
+    pol.step(Observation(t, P(0, 0, 0.5, n=1), (("red_block", 0.5, 0.1),)), t)
+    assert pol.lost_labels == ()
+
+
+def test_an_object_leaving_mid_view_is_not_searched_for():
+    pol = quick(lost_after_s=0.0)
+    pol.step(Observation(0.0, P(n=2), (("red_block", 0.1, 0.1), ("green_block", 0.2, 0.0))), 0.0)
+    d = pol.step(Observation(DT, P(n=1), (("green_block", 0.2, 0.0),)), DT)  # occluded in the middle
+    assert pol.lost_labels == () and d.zoom == "none"
+
+
+def test_with_others_in_view_a_lost_object_only_zooms_out():
+    pol = quick(lost_after_s=0.0)
+    pol.step(Observation(0.0, P(n=2), (("red_block", -0.95, 0.0), ("green_block", 0.0, 0.0))), 0.0)
+    d = pol.step(Observation(DT, P(n=1), (("green_block", 0.0, 0.0),)), DT)
+    assert (d.zoom, d.pan) == ("out", "none") and "find red_block" in d.reason
+
+
+def test_reset_forgets_state():
+    pol = quick()
+    run(pol, [(0.35, 0, 0.5)])
+    pol.reset()
+    assert [d.pan for d in run(pol, [(0.2, 0, 0.5)], start=1.0)] == ["none"]
