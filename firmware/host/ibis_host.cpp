@@ -3,14 +3,15 @@
 //
 //   ibis_host vectors              the shared kinematics vectors, as JSON, on stdout
 //   ibis_host parse [BODY_MAX]     stdin bytes through FrameParser: "FRAME <body>" / "DROP" lines
-//   ibis_host flipcheck [BODY_MAX] each stdin line is a frame; every single and double bit flip and
-//                                  every burst of up to 16 bits must be dropped; prints the counts
+//   ibis_host flipcheck [BODY_MAX] each stdin line is a frame; no single or double bit flip and no
+//                                  burst of up to 16 bits may come out as a valid message; counts
 //   ibis_host controller           drives a Controller from a script on stdin (see run_controller)
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include <algorithm>
 #include <string>
 #include <vector>
 
@@ -165,64 +166,179 @@ int run_parse(uint8_t body_max) {
   return 0;
 }
 
-// Feeds `frame` then a clean '\n' (so a frame whose own end was hit still ends) to a fresh parser;
-// true when any frame was accepted.
-bool accepts(const std::vector<uint8_t>& frame, char* buffer, uint8_t body_max) {
-  FrameParser parser(buffer, body_max);
-  bool accepted = false;
-  for (size_t i = 0; i < frame.size(); ++i) accepted |= parser.push(frame[i]) == FrameParser::kFrame;
-  accepted |= parser.push('\n') == FrameParser::kFrame;
-  return accepted;
+// The field layout of every frame type (docs/protocol.md), as a receiver checks it after the CRC:
+// u unsigned, q unsigned or '-', fN signed fixed-point with N decimals, hN N upper-case hex digits,
+// t text, s an acknowledgement status. A '$' made by a corruption starts a new, shorter frame that
+// the CRC alone passes with probability 2^-16; its layout almost never fits.
+bool field_fits(const std::string& field, const char* kind) {
+  if (field.empty()) return false;
+  const auto digits = [](const std::string& text) {
+    if (text.empty()) return false;
+    for (char c : text) if (c < '0' || c > '9') return false;
+    return true;
+  };
+  switch (kind[0]) {
+    case 'u': return digits(field) && field.size() <= 10;
+    case 'q': return field == "-" || (digits(field) && field.size() <= 5);
+    case 't': return true;
+    case 'h': {
+      if (field.size() != (size_t)(kind[1] - '0')) return false;
+      for (char c : field) if (!((c >= '0' && c <= '9') || (c >= 'A' && c <= 'F'))) return false;
+      return true;
+    }
+    case 's': {
+      static const char* const kStatuses[] = {"DONE", "CLAMP", "HOLD", "STOP", "SUPER", "PEDAL",
+                                              "REJ_MOVE", "REJ_STEPS", "REJ_FORMAT", "REJ_PEDAL"};
+      for (const char* status : kStatuses) if (field == status) return true;
+      return false;
+    }
+    case 'f': {
+      const std::string magnitude = field[0] == '-' ? field.substr(1) : field;
+      const size_t dot = magnitude.find('.');
+      const size_t decimals = (size_t)(kind[1] - '0');
+      return dot != std::string::npos && dot > 0 && digits(magnitude.substr(0, dot)) &&
+             magnitude.size() - dot - 1 == decimals && digits(magnitude.substr(dot + 1));
+    }
+  }
+  return false;
 }
 
-void flip(std::vector<uint8_t>& frame, size_t bit) { frame[bit / 8] ^= (uint8_t)(0x80 >> (bit % 8)); }
+bool layout_fits(const char* body, uint8_t length, const char* const* kinds, size_t count) {
+  std::vector<std::string> fields(1);
+  for (uint8_t i = 0; i < length; ++i) {
+    if (body[i] == ',') fields.emplace_back(); else fields.back() += body[i];
+  }
+  if (fields.size() != count + 1 || fields[0].size() != 1) return false;
+  for (size_t i = 0; i < count; ++i) if (!field_fits(fields[i + 1], kinds[i])) return false;
+  return true;
+}
+
+// True for a body that a receiver would act on: a valid host frame or a valid firmware frame.
+bool message_valid(const char* body, uint8_t length) {
+  static const char* const kTelemetry[] = {"u", "u", "f4", "f4", "f4", "u", "f1", "f1", "f1", "f1",
+                                           "f4", "f4", "f4", "h3", "h2", "q", "u", "u"};
+  static const char* const kAck[] = {"u", "s", "u", "h3"};
+  static const char* const kBoot[] = {"u", "t", "h2"};
+  if (length == 0) return false;
+  switch (body[0]) {
+    case 'T': return layout_fits(body, length, kTelemetry, 18);
+    case 'A': return layout_fits(body, length, kAck, 4);
+    case 'B': return layout_fits(body, length, kBoot, 3);
+    default: {
+      const HostFrame frame = parse_host_frame(body, length);
+      if (frame.type == HostFrame::kUnknown) return false;
+      const bool sequenced = frame.type == HostFrame::kMove || frame.type == HostFrame::kStop;
+      return !sequenced || (frame.has_seq && frame.reject == HostFrame::kNoReject);
+    }
+  }
+}
+
+// Every corrupted copy of a frame goes to a parser that has seen the unchanged prefix (restored
+// from a snapshot), then the rest of the copy, then the '$' of a following frame, which cuts a copy
+// whose '\n' was hit. `accepted` counts copies that came out as a frame.
+class FlipChecker {
+ public:
+  FlipChecker(const std::vector<uint8_t>& frame, uint8_t body_max)
+      : frame_(frame), buffer_(body_max), work_(frame) {
+    FrameParser parser(buffer_.data(), body_max);
+    for (size_t i = 0; i <= frame_.size(); ++i) {
+      snapshots_.push_back(parser);
+      saved_.push_back(buffer_);
+      if (i < frame_.size()) parser.push(frame_[i]);
+    }
+  }
+
+  bool clean_accepted() { return run(0) == 2; }
+
+  void flip(size_t bit) {
+    work_[bit / 8] ^= (uint8_t)(0x80 >> (bit % 8));
+    if (bit / 8 < first_) first_ = bit / 8;
+  }
+
+  // Runs the current copy, counts it, and restores the copy to the original.
+  void check() {
+    const int verdict = run(first_);
+    codec_only += verdict == 1;
+    if (verdict == 2) {
+      ++accepted;
+      fprintf(stderr, "accepted corrupted copy: ");
+      fwrite(work_.data(), 1, work_.size(), stderr);
+    }
+    ++tried;
+    for (size_t i = first_; i < work_.size(); ++i) work_[i] = frame_[i];
+    first_ = work_.size();
+  }
+
+  unsigned long accepted = 0;    // corrupted copies taken as a valid message
+  unsigned long codec_only = 0;  // corrupted copies whose CRC passed but whose layout did not
+  unsigned long tried = 0;
+
+ private:
+  // 0: nothing accepted; 1: the codec passed a frame but its layout is wrong; 2: a valid message.
+  int run(size_t from) {
+    FrameParser parser = snapshots_[from];
+    std::copy(saved_[from].begin(), saved_[from].end(), buffer_.begin());
+    int result = 0;
+    for (size_t i = from; i <= work_.size(); ++i) {
+      const uint8_t byte = i < work_.size() ? work_[i] : '$';
+      if (parser.push(byte) == FrameParser::kFrame) {
+        const int verdict = message_valid(parser.body(), parser.body_length()) ? 2 : 1;
+        if (verdict > result) result = verdict;
+      }
+    }
+    return result;
+  }
+
+  const std::vector<uint8_t> frame_;
+  std::vector<char> buffer_;
+  std::vector<uint8_t> work_;
+  std::vector<FrameParser> snapshots_;
+  std::vector<std::vector<char> > saved_;
+  size_t first_ = (size_t)-1;
+};
 
 int run_flipcheck(uint8_t body_max) {
-  std::vector<char> buffer(body_max);
   char line[512];
   int failures = 0;
   while (fgets(line, sizeof line, stdin)) {
-    std::vector<uint8_t> frame(line, line + strlen(line));
+    const std::vector<uint8_t> frame(line, line + strlen(line));
     if (frame.empty()) continue;
-    const size_t bits = frame.size() * 8;
-    if (!accepts(frame, buffer.data(), body_max)) {
+    FlipChecker checker(frame, body_max);
+    if (!checker.clean_accepted()) {
       printf("CLEAN-REJECTED %s", line);
       ++failures;
       continue;
     }
-    unsigned long single = 0, pairs = 0, bursts = 0, accepted = 0;
+    const size_t bits = frame.size() * 8;
+    unsigned long single = 0, pairs = 0, bursts = 0;
     for (size_t a = 0; a < bits; ++a) {
-      flip(frame, a);
+      checker.flip(a);
+      checker.check();
       ++single;
-      accepted += accepts(frame, buffer.data(), body_max);
       for (size_t b = a + 1; b < bits; ++b) {
-        flip(frame, b);
+        checker.flip(a);
+        checker.flip(b);
+        checker.check();
         ++pairs;
-        accepted += accepts(frame, buffer.data(), body_max);
-        flip(frame, b);
       }
-      flip(frame, a);
     }
-    // A burst of length L (2..16) starts at bit a, ends at bit a+L-1 (both flipped) and flips any
-    // subset of the L-2 bits between.
+    // A burst of length L (3..16; 1 and 2 are the flips above) flips its first and last bit and
+    // any subset of the L-2 bits between.
     for (size_t length = 3; length <= 16; ++length) {
       for (size_t a = 0; a + length <= bits; ++a) {
         const uint32_t inner = (uint32_t)1 << (length - 2);
         for (uint32_t mask = 0; mask < inner; ++mask) {
-          flip(frame, a);
-          flip(frame, a + length - 1);
-          for (size_t k = 0; k < length - 2; ++k) if (mask & (1u << k)) flip(frame, a + 1 + k);
+          checker.flip(a);
+          checker.flip(a + length - 1);
+          for (size_t k = 0; k < length - 2; ++k) if (mask & (1u << k)) checker.flip(a + 1 + k);
+          checker.check();
           ++bursts;
-          accepted += accepts(frame, buffer.data(), body_max);
-          flip(frame, a);
-          flip(frame, a + length - 1);
-          for (size_t k = 0; k < length - 2; ++k) if (mask & (1u << k)) flip(frame, a + 1 + k);
         }
       }
     }
-    printf("bits %zu single %lu double %lu burst %lu accepted %lu\n", bits, single, pairs, bursts,
-           accepted);
-    failures += accepted != 0;
+    printf("bits %zu single %lu double %lu burst %lu crc_passed_layout_failed %lu accepted %lu\n",
+           bits, single, pairs, bursts, checker.codec_only, checker.accepted);
+    failures += checker.accepted != 0;
   }
   return failures ? 1 : 0;
 }

@@ -3,11 +3,13 @@
 namespace ibis {
 
 uint16_t crc16_ccitt_false(const uint8_t* data, size_t length, uint16_t crc) {
+  // Byte-at-a-time form of the MSB-first polynomial 0x1021 (no table: flash and RAM are small).
   while (length--) {
-    crc ^= (uint16_t)(*data++) << 8;
-    for (uint8_t bit = 0; bit < 8; ++bit) {
-      crc = (crc & 0x8000) ? (uint16_t)((crc << 1) ^ 0x1021) : (uint16_t)(crc << 1);
-    }
+    crc = (uint16_t)((crc >> 8) | (crc << 8));
+    crc ^= *data++;
+    crc ^= (uint8_t)(crc & 0xFF) >> 4;
+    crc ^= (uint16_t)(crc << 12);
+    crc ^= (uint16_t)((crc & 0xFF) << 5);
   }
   return crc;
 }
@@ -26,8 +28,8 @@ bool is_body_char(uint8_t c) { return c >= 0x20 && c <= 0x7E && c != '$' && c !=
 }  // namespace
 
 FrameParser::FrameParser(char* buffer, uint8_t body_max)
-    : buffer_(buffer), body_max_(body_max), length_(0), crc_digits_(0), crc_read_(0),
-      state_(kIdle) {}
+    : buffer_(buffer), body_max_(body_max), length_(0), crc_digits_(0), crc_(0xFFFF),
+      crc_read_(0), state_(kIdle) {}
 
 FrameParser::Event FrameParser::drop() {
   state_ = kSkip;
@@ -41,6 +43,7 @@ FrameParser::Event FrameParser::push(uint8_t byte) {
     state_ = kBody;
     length_ = 0;
     crc_digits_ = 0;
+    crc_ = 0xFFFF;
     crc_read_ = 0;
     return partial ? kDropped : kNone;
   }
@@ -61,6 +64,7 @@ FrameParser::Event FrameParser::push(uint8_t byte) {
       }
       if (!is_body_char(byte) || length_ >= body_max_) return drop();
       buffer_[length_++] = (char)byte;
+      crc_ = crc16_ccitt_false(&byte, 1, crc_);
       return kNone;
     case kCrc: {
       if (crc_digits_ == 4) {
@@ -70,9 +74,7 @@ FrameParser::Event FrameParser::push(uint8_t byte) {
         }
         if (byte != '\n') return drop();
         state_ = kIdle;
-        const bool ok =
-            crc16_ccitt_false(reinterpret_cast<const uint8_t*>(buffer_), length_) == crc_read_;
-        return ok ? kFrame : kDropped;
+        return crc_ == crc_read_ ? kFrame : kDropped;
       }
       const int8_t digit = hex_value(byte);
       if (digit < 0) {
@@ -89,9 +91,7 @@ FrameParser::Event FrameParser::push(uint8_t byte) {
     case kCr:
       if (byte != '\n') return drop();
       state_ = kIdle;
-      return crc16_ccitt_false(reinterpret_cast<const uint8_t*>(buffer_), length_) == crc_read_
-                 ? kFrame
-                 : kDropped;
+      return crc_ == crc_read_ ? kFrame : kDropped;
   }
   return kNone;
 }

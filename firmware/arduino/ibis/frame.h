@@ -38,7 +38,8 @@ class FrameParser {
   uint8_t body_max_;
   uint8_t length_;
   uint8_t crc_digits_;
-  uint16_t crc_read_;
+  uint16_t crc_;       // running CRC of the body so far
+  uint16_t crc_read_;  // the CRC the frame carries
   State state_;
 };
 

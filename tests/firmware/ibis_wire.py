@@ -1,0 +1,152 @@
+"""A small, independent implementation of docs/protocol.md for the firmware tests.
+
+Kept apart from ``ravencam.ibis`` on purpose: the firmware is checked against the document, not
+against the host driver that is itself written from it.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import serial
+
+__all__ = ["Ack", "Link", "Telemetry", "crc16_ccitt_false", "encode", "split_frames"]
+
+
+def crc16_ccitt_false(data: bytes) -> int:
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+def encode(body: str) -> bytes:
+    raw = body.encode("ascii")
+    return b"$" + raw + b"*%04X\n" % crc16_ccitt_false(raw)
+
+
+def split_frames(data: bytes) -> tuple[list[str], int]:
+    """Checked bodies in `data` (complete lines only) and the number of bad frames."""
+    bodies, bad = [], 0
+    for line in data.split(b"\n")[:-1]:
+        start = line.rfind(b"$")
+        if start < 0:
+            continue
+        frame = line[start + 1 :]
+        body, star, crc = frame.rpartition(b"*")
+        if not star or len(crc) != 4 or crc.upper() != crc or int(crc, 16) != crc16_ccitt_false(body):
+            bad += 1
+            continue
+        bodies.append(body.decode("ascii"))
+    return bodies, bad
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    frame: int
+    ms: int
+    base_rad: float
+    bottom_rad: float
+    top_rad: float
+    actuator_pos: int
+    z_mm: float
+    cam_mm: tuple[float, float, float]
+    sight: tuple[float, float, float]
+    limits: int
+    pedals: int
+    seq: int | None
+    left: int
+    bad: int
+
+    @classmethod
+    def parse(cls, body: str) -> Telemetry:
+        f = body.split(",")
+        assert f[0] == "T" and len(f) == 19, body
+        return cls(
+            frame=int(f[1]),
+            ms=int(f[2]),
+            base_rad=float(f[3]),
+            bottom_rad=float(f[4]),
+            top_rad=float(f[5]),
+            actuator_pos=int(f[6]),
+            z_mm=float(f[7]),
+            cam_mm=(float(f[8]), float(f[9]), float(f[10])),
+            sight=(float(f[11]), float(f[12]), float(f[13])),
+            limits=int(f[14], 16),
+            pedals=int(f[15], 16),
+            seq=None if f[16] == "-" else int(f[16]),
+            left=int(f[17]),
+            bad=int(f[18]),
+        )
+
+
+@dataclass(frozen=True)
+class Ack:
+    seq: int
+    status: str
+    steps: int
+    limits: int
+
+    @classmethod
+    def parse(cls, body: str) -> Ack:
+        f = body.split(",")
+        assert f[0] == "A" and len(f) == 5, body
+        return cls(int(f[1]), f[2], int(f[3]), int(f[4], 16))
+
+
+class Link:
+    """The test's end of the serial line: send frames, collect what comes back, by wall-clock time."""
+
+    def __init__(self, port: serial.Serial) -> None:
+        self.port = port
+        self.pending = b""
+        self.bodies: list[str] = []
+        self.bad = 0
+        self.raw = b""
+
+    def send(self, body: str) -> None:
+        self.write(encode(body))
+
+    def write(self, data: bytes) -> None:
+        self.port.write(data)
+        self.port.flush()
+
+    def pump(self) -> list[str]:
+        """Read what is waiting (at most 50 ms) and return the new checked bodies."""
+        data = self.port.read(max(1, self.port.in_waiting))
+        self.raw += data
+        self.pending += data
+        cut = self.pending.rfind(b"\n") + 1
+        bodies, bad = split_frames(self.pending[:cut])
+        self.pending = self.pending[cut:]
+        self.bad += bad
+        self.bodies.extend(bodies)
+        return bodies
+
+    def wait_for(self, prefix: str, timeout_s: float = 5.0, heartbeat_s: float | None = None) -> str:
+        """The next body starting with `prefix`; sends `H` every `heartbeat_s` while waiting."""
+        deadline = time.monotonic() + timeout_s
+        next_beat = time.monotonic()
+        while time.monotonic() < deadline:
+            if heartbeat_s is not None and time.monotonic() >= next_beat:
+                self.send("H")
+                next_beat = time.monotonic() + heartbeat_s
+            for body in self.pump():
+                if body.startswith(prefix):
+                    return body
+        raise AssertionError(f"no frame starting {prefix!r} within {timeout_s} s; got {self.bodies[-5:]}")
+
+    def ack(self, seq: int, timeout_s: float = 5.0, heartbeat_s: float | None = 0.1) -> Ack:
+        return Ack.parse(self.wait_for(f"A,{seq},", timeout_s, heartbeat_s))
+
+    def telemetry(self, timeout_s: float = 2.0) -> Telemetry:
+        return Telemetry.parse(self.wait_for("T,", timeout_s))
+
+    def command(self, seq: int, move: str, steps: int, timeout_s: float = 10.0) -> tuple[Ack, Telemetry]:
+        """Send a move, wait for its ack (heartbeating), then the first telemetry after the ack."""
+        self.send(f"C,{seq},{move},{steps}")
+        ack = self.ack(seq, timeout_s)
+        return ack, self.telemetry()
