@@ -114,11 +114,13 @@ def write_dataset(
             old = json.loads(manifest_path.read_text(encoding="utf-8"))
         except (OSError, json.JSONDecodeError) as err:
             raise SceneError(f"cannot read {manifest_path}: {err}") from err
-        if old.get("seed") != seed or old.get("config") != manifest["config"]:
-            raise SceneError(
-                f"{out} was written with seed {old.get('seed')} and another config or seed than this run's "
-                f"(seed {seed}); resume with the same ones or pick an empty folder"
-            )
+        if old.get("seed") != seed:
+            raise SceneError(f"{out} was written with seed {old.get('seed')}, this run has seed {seed}; "
+                             "resume with the same seed or pick an empty folder")
+        if old.get("config") != manifest["config"]:
+            differ = sorted(k for k in manifest["config"] if manifest["config"][k] != (old.get("config") or {}).get(k))
+            raise SceneError(f"{out} was written with another scene config (differing keys: {', '.join(differ)}); "
+                             "resume with the same config or pick an empty folder")
     elif out.exists() and any(out.iterdir()):
         raise SceneError(f"output folder {out} is not empty and holds no {MANIFEST}; pick an empty folder")
     _check_writable(out)

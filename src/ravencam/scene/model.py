@@ -2,7 +2,8 @@
 
 All objects are frozen dataclasses; a scene changes by building a new one (``dataclasses.replace``),
 which is what the scripted motions do. Instances of interest are the graspers then the blocks, in
-that order; their instance ids (1-based) are stable across the frames of a motion.
+that order; their instance ids (1-based) are stable across the frames of a motion. Classes holding
+arrays compare by identity (``eq=False``): compare their fields where a test needs to.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ class Material:
     shininess: float = 20.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Board:
     """The peg board: a textured rectangle on the horizontal plane ``y = centre_mm[1]``.
 
@@ -71,7 +72,7 @@ class Board:
         return self.centre_mm + u_mm * au + w_mm * aw + height_mm * UP
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Peg:
     """A peg standing on the board at ``base_mm``."""
 
@@ -94,7 +95,7 @@ def _triangle_prism(side_mm: float, height_mm: float) -> ConvexPart:
     return prism(r * np.column_stack([np.cos(ang), np.sin(ang)]), height_mm)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Block:
     """A triangular block (equilateral prism); ``centre_mm`` is the solid's centroid.
 
@@ -120,7 +121,7 @@ class Block:
         return [_triangle_prism(float(self.side_mm), float(self.height_mm)).transformed(self.rotation, self.centre_mm)]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Grasper:
     """A laparoscopic grasper: shaft, wrist and two jaws opening about the wrist's pivot.
 
@@ -175,7 +176,7 @@ class Grasper:
         return [(part.transformed(rot, pivot), mat) for part, mat in local]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Bar:
     """A distractor: a metal bar of the robot's frame (a box), not an instance of interest."""
 
@@ -188,7 +189,7 @@ class Bar:
         return [box(*(float(x) for x in self.size_mm)).transformed(self.rotation, self.centre_mm)]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Glare:
     """A specular highlight on the board: a bright disc of ``radius_mm`` at ``centre_mm``."""
 
@@ -197,7 +198,7 @@ class Glare:
     strength: float = 0.6
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Lighting:
     """A directional key light (``direction`` toward the light), a headlight at the camera, ambient."""
 
@@ -220,7 +221,7 @@ class Imaging:
     noise_sigma: float = 2.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RenderPart:
     """One convex part as the renderer sees it: geometry, material and owning instance (0: none)."""
 
@@ -230,7 +231,7 @@ class RenderPart:
     casts_shadow: bool = True
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Scene:
     """A dry-lab peg-transfer scene in the arm frame.
 

@@ -28,7 +28,7 @@ _SCALE = float(1 << _SHIFT)
 
 @dataclass(frozen=True)
 class PartCoverage:
-    """Where one part would be seen were nothing in front of it: ``mask`` over ``box`` (x0, y0, x1, y1)."""
+    """Where one part would be seen were nothing but the floor there: ``mask`` over ``box`` (x0, y0, x1, y1)."""
 
     box: tuple[int, int, int, int]
     mask: np.ndarray
@@ -82,7 +82,7 @@ def rasterise(
         part_faces: per part, the ``[start, stop)`` range of its faces.
         part_instance: per part, its instance id (0: background).
         floor_inv_depth: ``(H, W)`` float32 1/mm of the floor plane (0 where not hit); copied.
-        want_coverage: also return each part's unoccluded in-image mask.
+        want_coverage: also return each part's unoccluded in-image mask (in front of the floor).
     """
     height, width = camera.height, camera.width
     fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
@@ -150,5 +150,8 @@ def rasterise(
         np.copyto(zview, inv, where=win)
         np.copyto(face_ids[y0:y1, x0:x1], face_of_label[labels], where=win)
         np.copyto(instance_map[y0:y1, x0:x1], np.int16(instance_id), where=win)
-        coverage.append(PartCoverage((x0, y0, x1, y1), labels > 0) if want_coverage else None)
+        if want_coverage:  # in front of the floor: a part standing on the board ends at its surface
+            coverage.append(PartCoverage((x0, y0, x1, y1), inv > floor_inv_depth[y0:y1, x0:x1]))
+        else:
+            coverage.append(None)
     return RasterResult(face_ids, instance_map, zbuf, coverage)

@@ -362,7 +362,7 @@ class Renderer:
         edge = np.zeros(face_ids.shape, np.uint8)
         edge[:, 1:] = face_ids[:, 1:] != face_ids[:, :-1]
         edge[1:, :] |= face_ids[1:, :] != face_ids[:-1, :]
-        edge = cv2.dilate(edge, np.ones((2, 2), np.uint8), anchor=(1, 1))
+        edge = cv2.dilate(edge, np.ones((2, 2), np.uint8), anchor=(0, 0))  # mark both sides
         cv2.copyTo(cv2.blur(image, (3, 3)), edge, image)
 
     def _sensor(self, scene: Scene, image: np.ndarray, gain: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -1,0 +1,43 @@
+"""COCO RLE written by the scene layer equals pycocotools' own, and decodes back."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from pycocotools import mask as coco_mask
+
+from ravencam.scene.rle import decode_rle, encode_rle, mask_polygons
+
+masks = st.tuples(st.integers(1, 30), st.integers(1, 30)).flatmap(
+    lambda hw: arrays(np.bool_, hw, elements=st.booleans()))
+
+
+@settings(max_examples=200, derandomize=True, deadline=None)
+@given(mask=masks)
+def test_rle_matches_pycocotools_and_round_trips(mask):
+    ours = encode_rle(mask)
+    theirs = coco_mask.encode(np.asfortranarray(mask.astype(np.uint8)))
+    assert ours["counts"] == theirs["counts"].decode("ascii")
+    assert ours["size"] == [int(s) for s in theirs["size"]]
+    assert np.array_equal(decode_rle(ours), mask)
+    cols = np.flatnonzero(mask.any(axis=0))
+    if cols.size:  # the column hint changes nothing
+        assert encode_rle(mask, (int(cols[0]), int(cols[-1]) + 1)) == ours
+
+
+def test_uncompressed_counts_decode_too():
+    mask = np.zeros((4, 5), bool)
+    mask[1:3, 2] = True
+    assert np.array_equal(decode_rle({"size": [4, 5], "counts": [9, 2, 9]}), mask)
+
+
+def test_polygons_outline_each_connected_part():
+    mask = np.zeros((40, 60), bool)
+    mask[5:15, 5:20] = True
+    mask[25:35, 30:50] = True
+    polys = mask_polygons(mask)
+    assert len(polys) == 2
+    for poly in polys:  # vertices sit on boundary pixel centres (i + 0.5)
+        assert np.all(poly % 1 == 0.5)
+        xs, ys = (poly - 0.5).astype(int).T
+        assert mask[ys, xs].all()
