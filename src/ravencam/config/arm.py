@@ -80,7 +80,11 @@ class ArmSettings(_Frozen):
     reconnect_min_s: float = Field(0.05, gt=0, description="first reconnect backoff, s")
     reconnect_max_s: float = Field(2.0, gt=0, description="longest reconnect backoff, s")
     legacy_tolerance_in: float = Field(
-        0.03, gt=0, description="legacy: largest telemetry/dead-reckoning disagreement, in"
+        0.01,
+        gt=0,
+        lt=0.02,
+        description="legacy: largest telemetry/dead-reckoning disagreement, in (rad for the base); "
+        "telemetry has two decimals, and must stay below one pan step (0.02 rad)",
     )
     geometry: ArmGeometry = ArmGeometry()
 

@@ -44,11 +44,16 @@ class MonotonicClock:
 
 
 class ManualClock:
-    """A clock that moves only when told to; thread-safe."""
+    """A clock that moves only when told to; thread-safe.
 
-    def __init__(self, start_s: float = 1000.0) -> None:
+    ``real_limit_s``: a waiter whose deadline the clock never reaches gives up after this many real
+    seconds, so a test whose clock stopped fails instead of hanging.
+    """
+
+    def __init__(self, start_s: float = 1000.0, real_limit_s: float = 10.0) -> None:
         self._now = float(start_s)
         self._changed = threading.Condition()
+        self.real_limit_s = real_limit_s
 
     def now(self) -> float:
         return self._now
@@ -64,15 +69,17 @@ class ManualClock:
 
     def sleep(self, duration_s: float) -> None:
         deadline = self._now + duration_s
+        give_up = time.monotonic() + self.real_limit_s
         with self._changed:
-            while self._now < deadline:
+            while self._now < deadline and time.monotonic() < give_up:
                 self._changed.wait(_MANUAL_POLL_S * 20)
 
     def wait_for(self, cond: threading.Condition, predicate: Callable[[], bool], timeout_s: float) -> bool:
         deadline = self._now + timeout_s
+        give_up = time.monotonic() + self.real_limit_s
         while True:
             if predicate():
                 return True
-            if self._now >= deadline:
+            if self._now >= deadline or time.monotonic() >= give_up:
                 return False
             cond.wait(_MANUAL_POLL_S)

@@ -203,9 +203,9 @@ class LinkCounters:
 
     def snapshot(self, parser_stats: dict[str, int] | None = None) -> dict[str, Any]:
         out: dict[str, Any] = {k: v for k, v in self.__dict__.items() if k != "round_trips_s"}
-        if parser_stats:
-            for key in ("parse_errors", "crc_errors", "seq_gaps", "frames_missed", "messages"):
-                out[key] += parser_stats.get(key, 0)
+        for key, value in (parser_stats or {}).items():
+            if key != "bytes":  # the parser's byte count is bytes_in
+                out[key] = out.get(key, 0) + value
         rtt = np.asarray(self.round_trips_s, dtype=np.float64)
         out["round_trip_p50_ms"] = float(np.percentile(rtt, 50) * 1000) if rtt.size else None
         out["round_trip_p99_ms"] = float(np.percentile(rtt, 99) * 1000) if rtt.size else None
@@ -270,6 +270,8 @@ class ArmDriver:
         self._bytes_seen = 0
         self._messages_seen = 0
         self._other_protocol_hint = False
+        self._sniff = b""
+        self._version_asked = False
         # legacy dead reckoning
         self._estimates: deque[kin.Joints] = deque()
         self._homed = False
@@ -388,10 +390,13 @@ class ArmDriver:
             self._bytes_seen += len(data)
             self._last_rx_s = now
             if not self._other_protocol_hint:
+                # Reads may split a marker: look at a window over the chunk boundary.
+                window = self._sniff + data
+                self._sniff = window[-16:]
                 self._other_protocol_hint = (
-                    (b"IBIS init" in data or b"Time: " in data)
+                    (b"IBIS init" in window or b"Time: " in window)
                     if self.protocol == "framed"
-                    else (b"$T," in data or b"$B," in data)
+                    else (b"$T," in window or b"$B," in window)
                 )
         for message in self._parser.feed(data):
             with self._cond:
@@ -400,6 +405,15 @@ class ArmDriver:
             self._log(now, message)
             if isinstance(message, (P.Telemetry, P.LegacyTelemetry)):
                 self._on_telemetry(message, now)
+                if isinstance(message, P.Telemetry) and self.boot is None and not self._version_asked:
+                    # The boot frame went by before the port opened (no DTR reset): ask for it. Only
+                    # now, after a checked frame: "$V*DBC3" holds a 'D', tilt down on the original.
+                    self._version_asked = True
+                    if not self.dry_run:
+                        try:
+                            self._write(P.encode_version(), None)
+                        except ArmError:
+                            pass
             elif isinstance(message, P.Ack):
                 with self._cond:
                     self._acks[message.seq] = message

@@ -448,6 +448,8 @@ class PtyServer:
         self.link_path = Path(link_path)
         self.poll_s = poll_s
         self.replugs = 0
+        self.rounds = 0  # serve-loop passes, so a test can wait for one after advancing its clock
+        self.bytes_written = 0  # to the current pty (reset by a replug)
         self._lock = threading.Lock()
         self._fds: tuple[int, int] | None = None
         self._stop = threading.Event()
@@ -497,6 +499,7 @@ class PtyServer:
         os.replace(tmp, self.link_path)
         with self._lock:
             self._fds = (master, slave)
+            self.bytes_written = 0
 
     def _unplug(self) -> None:
         with self._lock:
@@ -513,6 +516,7 @@ class PtyServer:
                 master = self._fds[0] if self._fds else None
             if master is None:
                 self._stop.wait(self.poll_s)
+                self.rounds += 1
                 continue
             try:
                 readable, _, _ = select.select([master], [], [], self.poll_s)
@@ -520,13 +524,14 @@ class PtyServer:
                     self.sim.receive(os.read(master, 4096))
                 out = self.sim.poll()
                 if out:
-                    os.write(master, out)
+                    self.bytes_written += os.write(master, out)
             except BlockingIOError:
                 pass  # nobody reads the port: the arm's output is lost, as on a real USB link
             except OSError as err:
                 if err.errno not in (errno.EBADF, errno.EIO):
                     raise
                 # the pty was unplugged under us; the next round sees it
+            self.rounds += 1
 
 
 class InMemoryPort:

@@ -1,0 +1,273 @@
+"""The driver against the simulator over real ptys, every time on the injected manual clock."""
+
+from __future__ import annotations
+
+import concurrent.futures as futures
+import math
+
+import pytest
+import serial
+
+from ravencam.errors import ArmStateError, ArmTimeoutError
+from ravencam.ibis import protocol as P
+from ravencam.ibis.telemetry_log import TelemetryLog, read_log
+
+from .conftest import advance_until, settle, wait_io
+
+pool = futures.ThreadPoolExecutor(max_workers=2)
+
+
+def run_while_advancing(arm, call, step_s=0.01, limit_s=5.0):
+    """Run ``call`` in a worker while the manual clock advances; its result (or its exception)."""
+    future = pool.submit(call)
+    advance_until(arm, future.done, step_s=step_s, limit_s=limit_s, what="the call to finish")
+    return future.result()
+
+
+# --- framed ----------------------------------------------------------------------------------------------
+def test_framed_state_pose_and_single_step_ack(framed_arm):
+    driver = framed_arm.connect()
+    state = driver.state
+    assert state.joints.bottom_rad == 2.97 and state.limits == 0x058
+    assert state.pose.position_mm == pytest.approx([65.1, 65.1, 0.1])
+    ack = driver.jog("I")
+    assert ack == P.Ack(1, "DONE", 1, 0)
+    assert framed_arm.sim.executed == ["I"]
+    state = framed_arm.fresh_state()
+    assert state.joints.bottom_rad == pytest.approx(2.95) and state.message.last_seq == 1
+
+
+def test_framed_long_move_runs_on_heartbeats_past_the_hold_time(framed_arm):
+    driver = framed_arm.connect()
+    ack = run_while_advancing(framed_arm, lambda: driver.jog("L", 20))  # 380 ms > 250 ms hold
+    assert ack.status == "DONE" and ack.steps_done == 20
+    assert framed_arm.sim.joints.base_rad == pytest.approx(1.97)
+
+
+def test_framed_firmware_holds_when_the_host_falls_silent(framed_arm):
+    framed_arm.connect()
+    framed_arm.driver.close()  # nobody heartbeats now
+    port = serial.Serial(framed_arm.server.path, 115200, timeout=0)
+    try:
+        parser = P.FramedParser()
+        port.write(P.encode_move(9, "L", 50))
+        acks: list = []
+        start = framed_arm.clock.now()
+        while not acks:
+            framed_arm.clock.advance(0.01)
+            rounds = framed_arm.server.rounds
+            wait_io(lambda: framed_arm.server.rounds >= rounds + 2, what="a pass of the pty server")
+            acks += [m for m in parser.feed(port.read(65536)) if isinstance(m, P.Ack)]
+            assert framed_arm.clock.now() - start < 1.0, "no HOLD acknowledgement"
+        assert acks[0].status == "HOLD"
+        # steps at 0, 20, …, 240 ms; none 250 ms or more after the last host frame
+        assert acks[0].steps_done == 13
+    finally:
+        port.close()
+
+
+def test_framed_lost_ack_is_retried_with_the_same_sequence_number_and_never_moves_twice(framed_arm):
+    driver = framed_arm.connect()
+    sim = framed_arm.sim
+    sim.faults.drop = 1.0  # the arm's output is lost: the first ack never arrives
+    future = pool.submit(lambda: driver.jog("R"))
+    wait_io(lambda: sim.executed, what="the move to execute")
+    settle(framed_arm.server, driver)
+    sim.faults.drop = 0.0
+    advance_until(framed_arm, future.done, what="the retry")
+    assert future.result() == P.Ack(1, "DONE", 1, 0)
+    assert sim.executed == ["R"]
+    assert driver.link_counters()["retries"] == 1
+
+
+def test_framed_no_ack_after_all_retries_is_a_timeout_naming_the_tries(framed_arm):
+    driver = framed_arm.connect()
+    framed_arm.sim.stall()
+    with pytest.raises(ArmTimeoutError, match=r"no acknowledgement of R×1 \(seq 1\) .* after 3 tries of 0.2 s"):
+        run_while_advancing(framed_arm, lambda: driver.jog("R"))
+    assert framed_arm.sim.executed == []
+
+
+def test_stalled_arm_goes_stale_and_no_command_is_sent(framed_arm):
+    driver = framed_arm.connect()
+    framed_arm.sim.stall()
+    framed_arm.clock.advance(0.6)
+    with pytest.raises(ArmStateError, match=r"pan left ×1 refused: the arm's state is 0\.6\d s old \(limit 0\.5 s\)"):
+        driver.jog("L")
+    assert framed_arm.sim.executed == [] and driver.link_counters()["refused"] == 1
+    framed_arm.sim.stall(False)
+    framed_arm.fresh_state()
+    assert driver.jog("L").status == "DONE"
+
+
+def test_moves_that_would_clamp_are_refused_with_the_limit(framed_arm):
+    driver = framed_arm.connect()
+    # At the start pose the bottom servo sits at its maximum: tilt up would clamp it.
+    with pytest.raises(ArmStateError, match=r"tilt up ×1 refused: it would clamp at bottom_max"):
+        driver.jog("U")
+    with pytest.raises(ArmStateError, match=r"pan left ×71 refused: it would clamp at base_max"):
+        driver.jog("L", 71)
+    assert framed_arm.sim.executed == []
+
+
+def test_rate_limit_refuses_a_second_command_too_soon(framed_arm):
+    driver = framed_arm.connect()
+    driver.jog("L")
+    with pytest.raises(ArmStateError, match=r"below the rate limit's 50 ms \(20 commands/s\)"):
+        driver.jog("R")
+    framed_arm.fresh_state()
+    framed_arm.fresh_state()
+    framed_arm.fresh_state()
+    assert driver.jog("R").status == "DONE"
+
+
+def test_no_command_before_the_first_state(framed_arm):
+    framed_arm.driver.open(wait=False)
+    with pytest.raises(ArmStateError, match=r"the arm's state is unknown \(no telemetry yet\)"):
+        framed_arm.driver.jog("I")
+
+
+def test_pedals_win_and_the_driver_refuses_meanwhile(framed_arm):
+    driver = framed_arm.connect()
+    framed_arm.sim.press_pedals(0x10)  # pan left
+    advance_until(framed_arm, lambda: driver.state.pedals == 0x10, what="pedal telemetry")
+    with pytest.raises(ArmStateError, match="a foot pedal is pressed"):
+        driver.jog("R")
+
+
+def test_close_during_a_move_stops_it_and_the_arm_holds(framed_arm):
+    driver = framed_arm.connect()
+    future = pool.submit(lambda: driver.jog("L", 40))
+    advance_until(framed_arm, lambda: len(framed_arm.sim.executed) >= 5, what="the move to start")
+    driver.close()
+    # The stop frame ends the move at once (acked STOP); the arm takes no further step.
+    done = len(framed_arm.sim.executed)
+    framed_arm.clock.advance(0.2)
+    settle(framed_arm.server, driver)
+    assert len(framed_arm.sim.executed) == done < 40
+    with pytest.raises(ArmStateError):
+        future.result(timeout=5)
+
+
+def test_unplug_is_detected_at_once_and_20_of_20_replugs_reconnect(framed_arm):
+    driver = framed_arm.connect()
+    detections_s = []
+    for cycle in range(20):
+        framed_arm.server.unplug()
+        unplugged_s = framed_arm.clock.now()
+        advance_until(framed_arm, lambda: not driver.link_up, step_s=0.05, limit_s=0.5, what="link down")
+        detections_s.append(driver.link_down_since_s - unplugged_s)
+        with pytest.raises(ArmStateError, match="the link to .* is down"):
+            driver.jog("L")
+        framed_arm.server.replug()
+        advance_until(framed_arm, lambda: driver.link_up, what="reconnect")
+        # Reconnected but the arm is still booting: no move before fresh state.
+        if driver.state is None:
+            with pytest.raises(ArmStateError, match="state is unknown"):
+                driver.jog("L")
+        advance_until(framed_arm, lambda: driver.state is not None, what="fresh state")
+        framed_arm.fresh_state()
+        framed_arm.fresh_state()
+        framed_arm.fresh_state()
+        assert driver.jog("L" if cycle % 2 else "R").status == "DONE"
+    counters = driver.link_counters()
+    assert counters["reconnects"] == 20 and counters["link_downs"] == 20
+    assert max(detections_s) <= 0.5
+
+
+def test_bit_errors_on_the_line_are_counted_and_never_become_state(framed_arm):
+    driver = framed_arm.connect()
+    framed_arm.sim.faults.flip = 0.002
+    accepted = set()
+    for _ in range(100):
+        framed_arm.clock.advance(0.02)
+        settle(framed_arm.server, driver)
+        m = driver.state.message
+        accepted.add(m.frame)
+        # The arm does not move: every accepted frame carries the start pose, digit for digit.
+        assert (m.base_rad, m.bottom_rad, m.top_rad, m.actuator_pos) == (1.57, 2.97, 0.17, 40)
+        assert (m.camera_mm, m.sight, m.limits) == ((65.1, 65.1, 0.1), (0.9943, -0.1064, 0.0008), 0x058)
+    counters = driver.link_counters()
+    assert counters["crc_errors"] > 0 and len(accepted) > 50
+
+
+def test_firmware_clock_offset_maps_arm_times_to_host_times(framed_arm):
+    driver = framed_arm.connect()
+    for _ in range(5):
+        state = framed_arm.fresh_state()
+    host = driver.host_time_of(state.firmware_ms)
+    assert host == pytest.approx(state.t_s, abs=0.021)
+    assert driver.state_at(state.t_s + 1e-3) is not None
+    assert driver.state_at(state.t_s - 100.0) is None
+
+
+def test_dry_run_sends_nothing_and_logs_what_it_would(tmp_path, framed_arm):
+    log = TelemetryLog(tmp_path / "arm.jsonl")
+    framed_arm.driver = type(framed_arm.driver)(
+        framed_arm.server.path, framed_arm.settings, clock=framed_arm.clock, log=log, dry_run=True
+    )
+    driver = framed_arm.connect()
+    assert driver.jog("I") is None
+    settle(framed_arm.server, driver)
+    assert framed_arm.sim.executed == []
+    records = read_log(tmp_path / "arm.jsonl")
+    assert list(records[0])[0] == "t_s"
+    commands = [r for r in records if r["kind"] == "command"]
+    assert commands == [{"t_s": commands[0]["t_s"], "kind": "command", "sent": "$C,1,I,1*F24D",
+                         "what": "I×1", "dry_run": True}]  # fmt: skip
+    assert any(r["kind"] == "telemetry" for r in records)
+
+
+# --- legacy ----------------------------------------------------------------------------------------------
+def test_legacy_dead_reckoning_follows_the_arm(legacy_arm):
+    driver = legacy_arm.connect()
+    assert driver.state.joints == legacy_arm.sim.joints  # homed at the banner
+    for move in "IIIIDL":
+        assert driver.jog(move) is None
+        advance_until(legacy_arm, lambda: driver.state.steps_left == 0, step_s=0.07, what="confirmation")
+        # the original prints the block before it moves: one more loop shows the new state
+        legacy_arm.fresh_state()
+        legacy_arm.fresh_state()
+    assert driver.state.joints == legacy_arm.sim.joints
+    assert legacy_arm.sim.executed == list("IIIIDL")
+
+
+def test_legacy_pedal_motion_makes_the_estimate_disagree_and_stops_moves(legacy_arm):
+    warnings = []
+    legacy_arm.driver.on_warning = warnings.append
+    driver = legacy_arm.connect()
+    legacy_arm.sim.press_pedals(0x04)  # zoom in, behind the driver's back
+    advance_until(legacy_arm, lambda: warnings, step_s=0.07, what="a dead-reckoning warning")
+    legacy_arm.sim.press_pedals(0)
+    assert "dead reckoning disagrees with telemetry" in warnings[0]
+    with pytest.raises(ArmStateError, match="the arm moved on its own .pedals.. or lost a command"):
+        driver.jog("O")
+
+
+def test_legacy_reboot_mid_block_rehomes_the_estimate(legacy_arm):
+    driver = legacy_arm.connect()
+    driver.jog("I")
+    advance_until(legacy_arm, lambda: legacy_arm.sim.executed, step_s=0.07, what="the move")
+    legacy_arm.sim.reboot(mid_block=True)
+    advance_until(legacy_arm, lambda: driver.link_counters()["incomplete_blocks"] >= 1, step_s=0.07,
+                  what="the cut block")  # fmt: skip
+    legacy_arm.fresh_state()
+    advance_until(legacy_arm, lambda: driver.state.t_s >= legacy_arm.clock.now() - 0.01, step_s=0.07)
+    assert driver.state.joints.bottom_rad == 2.97 and driver.state.joints.z_in == 0.0
+    legacy_arm.fresh_state()
+    assert driver.jog("L") is None
+
+
+def test_legacy_arm_without_banner_has_unknown_joints(tmp_path, legacy_arm):
+    legacy_arm.connect()
+    # A second driver opening the same running arm sees telemetry but no banner (no DTR reset here).
+    from ravencam.ibis.driver import ArmDriver
+
+    legacy_arm.driver.close()
+    late = ArmDriver(legacy_arm.server.path, legacy_arm.settings, clock=legacy_arm.clock)
+    legacy_arm.driver = late
+    late.open(wait=False)
+    advance_until(legacy_arm, lambda: late.state is not None, step_s=0.07, what="telemetry")
+    assert late.state.joints is None and not math.isnan(late.state.pose.position_mm[0])
+    with pytest.raises(ArmStateError, match="no boot banner seen, so the joints are unknown"):
+        late.jog("I")
