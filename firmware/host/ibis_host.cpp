@@ -356,8 +356,8 @@ class StdoutOutput : public Output {
   uint32_t now_ms = 0;
 };
 
-// Script lines: "at <ms>" polls at that time (pedals as last set), "rx <text>" feeds the bytes
-// (with \n escapes) at the current time, "pedals <hex>" sets the pedal bits, "space <n>" the
+// Script lines: "at <ms>" polls every ms up to that time (pedals as last set), "rx <text>" feeds
+// the bytes (with \n escapes) at the current time and polls once, as a pass of the loop does, "pedals <hex>" sets the pedal bits, "space <n>" the
 // output room, "state" prints the joints and steps left.
 int run_controller() {
   Controller controller(0x01);
@@ -380,6 +380,7 @@ int run_controller() {
         if (c == '\\' && p[1] == 'n') { c = '\n'; ++p; }
         controller.on_byte((uint8_t)c, out.now_ms, out);
       }
+      controller.poll(out.now_ms, pedals, out);  // the loop polls right after reading
     } else if (!strncmp(line, "pedals ", 7)) {
       pedals = (uint8_t)strtoul(line + 7, NULL, 16);
     } else if (!strncmp(line, "space ", 6)) {

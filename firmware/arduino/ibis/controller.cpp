@@ -28,7 +28,7 @@ Controller::Controller(uint8_t reset_flags)
       reset_flags_(reset_flags), active_(false), move_(0), seq_(0), left_(0), done_(0),
       clamps_(0), next_step_ms_(0), have_last_(false), have_move_seq_(false), last_seq_(0),
       last_status_(kDone), last_steps_(0), last_limits_(0), last_host_ms_(0), pedals_(0),
-      next_pedal_ms_(0), next_telemetry_ms_(0), telemetry_frame_(0), bad_frames_(0) {
+      next_pedal_ms_(0), pedal_steps_due_(0), next_telemetry_ms_(0), telemetry_frame_(0), bad_frames_(0) {
   refresh_pose();
 }
 
@@ -107,17 +107,21 @@ void Controller::start_move(uint16_t seq, char move, uint8_t steps, uint32_t now
   left_ = steps;
   done_ = 0;
   clamps_ = 0;
-  next_step_ms_ = now_ms + kStepPeriodMs;
-  take_step(out);
+  next_step_ms_ = now_ms;  // the first step in this pass's poll()
 }
 
-void Controller::take_step(Output& out) {
+uint16_t Controller::step_joints(char move) {
   const Joints before = joints_;
-  clamps_ |= step(joints_, move_);
+  const uint16_t clamps = step(joints_, move);
   if (before.base_crad != joints_.base_crad || before.bottom_crad != joints_.bottom_crad ||
       before.top_rad != joints_.top_rad || before.actuator_pos != joints_.actuator_pos) {
     refresh_pose();
   }
+  return clamps;
+}
+
+void Controller::take_step(Output& out) {
+  clamps_ |= step_joints(move_);
   ++done_;
   --left_;
   if (left_ == 0) finish(clamps_ ? kClamp : kDone, out);
@@ -166,15 +170,19 @@ void Controller::poll(uint32_t now_ms, uint8_t pedals, Output& out) {
     if (pressed_now) next_pedal_ms_ = now_ms;
     if (reached(now_ms, next_pedal_ms_)) {
       next_pedal_ms_ = now_ms + kPedalPeriodMs;
-      const Joints before = joints_;
-      for (uint8_t i = 0; i < 6; ++i) {
-        if (pedals_ & kPedalOrder[i]) step(joints_, kPedalMoves[i]);
-      }
-      if (before.base_crad != joints_.base_crad || before.bottom_crad != joints_.bottom_crad ||
-          before.top_rad != joints_.top_rad || before.actuator_pos != joints_.actuator_pos) {
-        refresh_pose();
+      pedal_steps_due_ = pedals_;
+    }
+    // One pedal step per pass (each costs milliseconds of float maths), in the original's order.
+    pedal_steps_due_ &= pedals_;
+    for (uint8_t i = 0; i < 6; ++i) {
+      if (pedal_steps_due_ & kPedalOrder[i]) {
+        pedal_steps_due_ &= (uint8_t)~kPedalOrder[i];
+        step_joints(kPedalMoves[i]);
+        break;
       }
     }
+  } else {
+    pedal_steps_due_ = 0;
   }
   if (active_ && (uint32_t)(now_ms - last_host_ms_) >= kHeartbeatTimeoutMs) {
     finish(kHold, out);

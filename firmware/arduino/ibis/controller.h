@@ -32,7 +32,10 @@ enum Pedal : uint8_t {
 const uint16_t kTelemetryPeriodMs = 20;
 const uint16_t kStepPeriodMs = 20;
 const uint16_t kPedalPeriodMs = 80;
-const uint16_t kHeartbeatTimeoutMs = 250;
+// A move is dropped after this much host silence, so that the servo pulses (which take a new width
+// at the next 20 ms pulse frame, up to 30 ms after a step) stop changing within kHoldWithinMs.
+const uint16_t kHeartbeatTimeoutMs = 200;
+const uint16_t kHoldWithinMs = 250;
 const uint8_t kProtocolVersion = 1;
 extern const char kFirmwareName[];
 
@@ -42,7 +45,8 @@ class Controller {
 
   // Sends the boot frame; telemetry starts at now_ms.
   void begin(uint32_t now_ms, Output& out);
-  // One received byte; a completed frame is acted on at once.
+  // One received byte; a completed frame is acted on at once, but steps are left to poll() so
+  // that reading bytes stays cheap and the 64-byte receive buffer is emptied every pass.
   void on_byte(uint8_t byte, uint32_t now_ms, Output& out);
   // Pedals (Pedal bits), steps due, the heartbeat and telemetry; call every pass of the loop.
   void poll(uint32_t now_ms, uint8_t pedals, Output& out);
@@ -62,6 +66,7 @@ class Controller {
   void on_frame(const char* body, uint8_t length, uint32_t now_ms, Output& out);
   void start_move(uint16_t seq, char move, uint8_t steps, uint32_t now_ms, Output& out);
   void take_step(Output& out);
+  uint16_t step_joints(char move);  // one step, pose refreshed; returns the clamps
   void finish(Status status, Output& out);
   void acknowledge(uint16_t seq, Status status, uint8_t steps, uint16_t limits, Output& out);
   void send_boot(Output& out);
@@ -99,6 +104,7 @@ class Controller {
   uint32_t last_host_ms_;
   uint8_t pedals_;
   uint32_t next_pedal_ms_;
+  uint8_t pedal_steps_due_;  // pedals still to step in this 80 ms period, one per poll
   uint32_t next_telemetry_ms_;
   uint16_t telemetry_frame_;
   uint16_t bad_frames_;
