@@ -16,3 +16,4 @@ from ravencam.cli import config_cmd  # noqa: F401,E402
 from ravencam.cli import train  # noqa: F401,E402
 from ravencam.cli import evaluate  # noqa: F401,E402
 from ravencam.cli import synth  # noqa: F401,E402
+from ravencam.cli import arm  # noqa: F401,E402

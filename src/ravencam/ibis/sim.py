@@ -306,11 +306,11 @@ class _Framed:
                 if self.buffer is not None:
                     self.bad += 1
                 self.buffer = bytearray()
-            elif self.buffer is None or byte == 0x0D:
+            elif self.buffer is None:
                 continue
             elif byte == 0x0A:
                 line, self.buffer = bytes(self.buffer), None
-                self._host_frame(line)
+                self._host_frame(line[:-1] if line.endswith(b"\r") else line)
             else:
                 self.buffer.append(byte)
                 if len(self.buffer) > 32 + 5:
@@ -323,6 +323,7 @@ class _Framed:
         if (
             star < 1
             or len(body) > 32
+            or any(not 0x20 <= c <= 0x7E for c in body)
             or len(crc) != 4
             or any(c not in b"0123456789ABCDEF" for c in crc)
             or P.crc16_ccitt_false(body) != int(crc, 16)

@@ -1,0 +1,129 @@
+"""The driver against ravencam's real firmware running in simavr (status, jog, ack, heartbeat hold).
+
+The firmware runs paced to wall-clock time, so the driver here uses the real monotonic clock: the
+firmware's own time (in CPU cycles) is what the heartbeat test measures.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+import serial
+
+from ravencam.config.arm import ArmSettings
+from ravencam.errors import ArmStateError
+from ravencam.ibis import kinematics as kin
+from ravencam.ibis import protocol as P
+from ravencam.ibis.driver import ArmDriver
+
+from support.simavr import requirements_missing, run_firmware
+
+pytestmark = [
+    pytest.mark.simavr,
+    pytest.mark.skipif(requirements_missing() is not None, reason=str(requirements_missing())),
+]
+
+
+# One firmware run for the driver tests (in file order, each starting where the last left the arm):
+# the runner takes a few seconds to stop once a host has written to its pty.
+@pytest.fixture(scope="module")
+def driver(tmp_path_factory):
+    with run_firmware(tmp_path_factory.mktemp("simavr") / "ibis.pty", paused=True) as firmware:
+        d = ArmDriver(str(firmware.pty_path), ArmSettings(protocol="framed", open_timeout_s=5.0))
+        d.open(wait=False)
+        firmware.start()  # the pty is open: the boot frame is not missed
+        d.wait_for_state(timeout_s=5.0)
+        yield d
+        d.close()
+
+
+@pytest.fixture
+def firmware(tmp_path):
+    with run_firmware(tmp_path / "ibis.pty", paused=True) as arm:
+        yield arm
+
+
+def fresh(driver: ArmDriver, after_s: float):
+    return driver.wait_for_state(newer_than_s=after_s, timeout_s=2.0)
+
+
+def test_status_boot_frame_and_start_pose(driver):
+    assert driver.boot is not None and driver.boot.protocol == 1
+    assert driver.boot.firmware.startswith("ravencam-ibis/")
+    state = driver.state
+    expected = kin.start_joints(kin.RAVENCAM)
+    assert state.joints.bottom_rad == expected.bottom_rad and state.joints.actuator_pos == 40
+    camera_mm, sight = kin.arm_pose(expected)
+    assert state.pose.position_mm == pytest.approx(camera_mm, abs=0.06)
+    assert state.pose.optical_axis == pytest.approx(sight, abs=1e-3)
+    assert P.limit_names(state.limits) == ["bottom_max", "top_min", "actuator_min"]
+
+
+def test_jogs_are_acknowledged_and_match_the_python_kinematics(driver):
+    expected = kin.start_joints(kin.RAVENCAM)
+    assert driver.state.joints.top_rad == expected.top_rad  # the first test left the arm at the start
+    for move, steps in (("I", 5), ("L", 2), ("D", 1), ("R", 1)):
+        ack = driver.jog(move, steps)
+        assert ack.status == "DONE" and ack.steps_done == steps
+        for _ in range(steps):
+            expected, _ = kin.step(expected, move, kin.RAVENCAM)
+        time.sleep(0.06)  # the rate limit; the firmware's next telemetry follows within 20 ms
+        state = fresh(driver, time.monotonic())
+        j = state.joints
+        assert (j.base_rad, j.bottom_rad, j.actuator_pos) == (
+            pytest.approx(expected.base_rad), pytest.approx(expected.bottom_rad), expected.actuator_pos,
+        )  # fmt: skip
+        assert j.top_rad == pytest.approx(expected.top_rad, abs=1e-4)  # 4 decimals on the wire
+    counters = driver.link_counters()
+    assert counters["crc_errors"] == 0 and counters["commands"] == 4
+    assert counters["round_trip_p50_ms"] is not None
+
+
+def test_a_long_move_runs_on_the_drivers_heartbeat(driver):
+    ack = driver.jog("L", 30)  # 580 ms of steps, far beyond the 250 ms hold
+    assert ack.status == "DONE" and ack.steps_done == 30
+    assert driver.state.joints.base_rad == pytest.approx(1.57 + 0.6, abs=0.021)
+
+
+def test_the_driver_refuses_a_move_the_firmware_would_clamp(driver):
+    base = driver.state.joints.base_rad
+    steps = round((2.97 - base) / 0.02) + 1
+    with pytest.raises(ArmStateError, match="would clamp at base_max"):
+        driver.jog("L", steps)
+
+
+def test_retry_is_acknowledged_again_and_silence_holds_the_arm(firmware):
+    with serial.Serial(str(firmware.pty_path), 115200, timeout=0.1) as port:
+        firmware.start()
+        parser = P.FramedParser()
+        messages: list = []
+
+        def until(pred, timeout_s=3.0):
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                messages.extend(parser.feed(port.read(4096)))
+                found = [m for m in messages if pred(m)]
+                if found:
+                    return found
+            raise AssertionError("expected message not received")
+
+        until(lambda m: isinstance(m, P.Telemetry))
+        port.write(P.encode_move(7, "L", 1))
+        first = until(lambda m: isinstance(m, P.Ack) and m.seq == 7)
+        port.write(P.encode_move(7, "L", 1))  # the same sequence number: a retry
+        time.sleep(0.1)
+        acks = until(lambda m: isinstance(m, P.Ack) and m.seq == 7)
+        assert len(acks) == 2 and acks[0] == acks[1] == first[0]
+        states = [m for m in messages if isinstance(m, P.Telemetry)]
+        assert states[-1].base_rad == pytest.approx(1.59)  # executed once
+
+        # A 50-step move and then silence: the firmware holds after 250 ms of its own time.
+        port.write(P.encode_move(8, "R", 50))
+        sent_cycles = firmware.rx_line_cycles()[-1]
+        hold = until(lambda m: isinstance(m, P.Ack) and m.seq == 8)[0]
+        # steps 20 ms apart from the frame on; none 250 ms or more after it
+        assert hold.status == "HOLD" and 1 <= hold.steps_done <= 13
+        states = [m for m in messages if isinstance(m, P.Telemetry)]
+        assert states[-1].steps_left == 0
+        assert firmware.seconds(firmware.cycles()) - firmware.seconds(sent_cycles) >= 0.25
