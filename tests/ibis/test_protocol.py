@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -358,3 +359,16 @@ def test_arduino_float_rounds_like_the_arduino_core():
     assert [arduino_float(v) for v in (0.125, -0.001, 1.005, 0.0, float("nan"))] == [
         "0.13", "-0.00", "1.00", "0.00", "nan",
     ]  # fmt: skip
+
+
+FIRMWARE_CORPUS = Path(__file__).resolve().parents[1] / "firmware" / "corpus" / "recorded_frames.txt"
+
+
+def test_every_frame_recorded_from_the_firmware_parses_and_formats_back():
+    # the corpus holds host frames too; the host parses what the firmware sends: B, A and T
+    lines = [line for line in FIRMWARE_CORPUS.read_bytes().split(b"\n") if line[:2] in (b"$B", b"$A", b"$T")]
+    assert len(lines) >= 10
+    parser = P.FramedParser()
+    messages = parser.feed(b"\n".join(lines) + b"\n")
+    assert len(messages) == len(lines) and parser.stats.parse_errors == 0
+    assert [encode(m).rstrip(b"\n") for m in messages] == lines
