@@ -30,7 +30,7 @@ def run(policy, values, start=0.0, dt=DT, objects=()):
 
 
 def quick(**kw):
-    base = dict(smoothing_tau_s=0.0, min_dwell_s=0.0, max_command_rate_hz=1000.0)
+    base = dict(smoothing_tau_s=0.0, min_dwell_s=0.0, max_command_rate_hz=1000.0, expected=())
     base.update(kw)
     return CameraPolicy(PolicyConfig(**base))
 
@@ -97,13 +97,13 @@ def test_hold_on_stale_perception_and_too_few_objects():
     assert d.commands == "" and d.reason == "hold: perception is 0.60 s old > 0.50 s"
     d = pol.step(Observation(1.0, P(0.5, 0, 0.5, n=1)), 1.0)
     assert d.commands == "R"
-    pol = CameraPolicy(PolicyConfig(min_objects=2, smoothing_tau_s=0, min_dwell_s=0))
+    pol = CameraPolicy(PolicyConfig(min_objects=2, smoothing_tau_s=0, min_dwell_s=0, expected=()))
     d = pol.step(Observation(1.0, Proposal(n_objects=1, centroid_uv_mm=(50, 0), mean_radius_mm=0, h_visible_mm=100, nearest_depth_mm=300)), 1.0)
     assert d.commands == "" and d.reason == "hold: 1 objects < 2"
 
 
 def test_zoom_in_guard_holds_inside_the_policy():
-    pol = CameraPolicy(PolicyConfig(smoothing_tau_s=0, min_dwell_s=0), ControlRules(min_working_distance_mm=100))
+    pol = CameraPolicy(PolicyConfig(smoothing_tau_s=0, min_dwell_s=0, expected=()), ControlRules(min_working_distance_mm=100))
     d = pol.step(Observation(0.0, P(0, 0, 0.1, depth=104.0)), 0.0)
     assert d.zoom == "none" and "minimum working distance" in d.reason
 
@@ -119,11 +119,12 @@ def test_lost_object_recovery_zooms_out_toward_where_it_left_then_forgets():
         decisions.append(pol.step(Observation(t, Proposal(), ()), t))
     assert pol.lost_labels == ("red_block",)
     early = [d for d in decisions if d.commands][:1]
-    assert early and early[0].zoom == "out" and early[0].pan == "right" and "recover: red_block" in early[0].reason
+    assert early and early[0].zoom == "out" and early[0].pan == "right"
     first_move_t = (decisions.index(early[0]) + 1) * DT
     assert first_move_t >= 0.2 - 1e-9
     assert sum(bool(d.commands) for d in decisions) == 4  # recovery_max_moves
     assert decisions[-1].reason == "hold: lost objects not found"
+    assert "recover: looking for red_block; zoom out" in early[0].reason
     t += DT
     pol.step(Observation(t, P(0, 0, 0.5, n=1), (("red_block", 0.5, 0.1),)), t)
     assert pol.lost_labels == ()
@@ -148,3 +149,15 @@ def test_reset_forgets_state():
     run(pol, [(0.35, 0, 0.5)])
     pol.reset()
     assert [d.pan for d in run(pol, [(0.2, 0, 0.5)], start=1.0)] == ["none"]
+
+
+def test_a_missing_expected_grasper_is_looked_for_then_given_up():
+    pol = quick(expected=("left_grasper", "right_grasper"), lost_after_s=0.2, recovery_max_moves=3)
+    seen = (("left_grasper", -0.3, 0.0), ("red_block", 0.1, 0.2))
+    ds = [pol.step(Observation(k * DT, P(n=2), seen), k * DT) for k in range(30)]
+    zooms = [d.zoom for d in ds]
+    assert zooms[:6] == ["none"] * 6  # 0.2 s before it counts as missing
+    assert zooms.count("out") == 3 and "zoom out to find right_grasper" in ds[6].reason
+    both = seen + (("right_grasper", 0.4, 0.0),)
+    pol.step(Observation(1.0, P(n=3), both), 1.0)
+    assert pol.lost_labels == ()

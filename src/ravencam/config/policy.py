@@ -33,3 +33,8 @@ class PolicyConfig(BaseModel):
         0.7, gt=0, le=1, description="an object last seen beyond this fraction of the half view left it"
     )
     recovery_max_moves: int = Field(20, ge=0, description="most zoom-out moves spent looking for lost objects; 0: off")
+    expected: tuple[str, ...] = Field(
+        ("left_grasper", "right_grasper"),
+        description="classes that belong in view (a bimanual task's graspers); one missing is looked for "
+        "by zooming out, like a lost object",
+    )

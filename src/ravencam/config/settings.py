@@ -6,6 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from ravencam.config.arm import ArmSettings
 from ravencam.config.camera import CameraMount, StereoCamera
 from ravencam.config.classes import ClassList
 from ravencam.config.policy import PolicyConfig
@@ -35,6 +36,7 @@ class Settings(BaseModel):
     triangulation: TriangulationConfig = TriangulationConfig()
     control: ControlRules = ControlRules()
     policy: PolicyConfig = PolicyConfig()
+    arm: ArmSettings = ArmSettings()
 
     @field_validator("class_weights")
     @classmethod

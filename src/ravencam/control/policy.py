@@ -76,7 +76,9 @@ class _State:
     sent: deque = field(default_factory=deque)
     last_objects: tuple[tuple[str, float, float], ...] = ()
     lost: dict[str, list[_Lost]] = field(default_factory=dict)
+    missing: dict[str, float] = field(default_factory=dict)  # expected class → since when unseen
     recovery_moves: int = 0
+    searching: bool = False
 
 
 class CameraPolicy:
@@ -93,7 +95,8 @@ class CameraPolicy:
 
     @property
     def lost_labels(self) -> tuple[str, ...]:
-        return tuple(sorted(k for k, v in self._s.lost.items() if v))
+        """Classes being looked for: objects that left the view, and expected classes not in view."""
+        return tuple(sorted({k for k, v in self._s.lost.items() if v} | set(self._s.missing)))
 
     def step(self, obs: Observation, now_s: float) -> PolicyDecision:
         """The moves to send at ``now_s`` for the newest observation."""
@@ -110,7 +113,7 @@ class CameraPolicy:
         want, reasons = self._want(obs)
         if self._searching(obs.time_s) and self._s.recovery_moves < cfg.recovery_max_moves:
             want["zoom"] = "out"
-            reasons.append(f"zoom out to find {', '.join(self.lost_labels)}")
+            reasons.append(f"zoom out to find {', '.join(self._sought(obs.time_s))}")
         moves = self._dwell(want, obs.time_s)
         decision = PolicyDecision(moves["zoom"], moves["tilt"], moves["pan"], "; ".join(reasons), self._s.smoothed)
         return self._limited(decision, now_s)
@@ -201,7 +204,7 @@ class CameraPolicy:
     def _sent(self, decision: PolicyDecision, now_s: float) -> PolicyDecision:
         if decision.commands:
             self._s.sent.append(now_s)
-            if decision.zoom == "out" and self._s.lost:
+            if decision.zoom == "out" and self._s.searching:
                 self._s.recovery_moves += 1
         return decision
 
@@ -232,13 +235,26 @@ class CameraPolicy:
             for x, y in far[:missing]:
                 if max(abs(x), abs(y)) > cfg.edge_fraction:
                     s.lost.setdefault(label, []).append(_Lost(x, y, obs.time_s))
-        if not s.lost:
-            s.recovery_moves = 0
+        seen = {label for label, _, _ in obs.objects}
+        for label in cfg.expected:
+            if label in seen:
+                s.missing.pop(label, None)
+            else:
+                s.missing.setdefault(label, obs.time_s)
+        s.searching = bool(self._sought(obs.time_s))
+        if not s.lost and not s.missing:
+            s.recovery_moves = 0  # a new search gets a new budget
         s.last_objects = obs.objects
 
-    def _searching(self, t_s: float) -> bool:
+    def _sought(self, t_s: float) -> list[str]:
+        """Labels missing for at least ``lost_after_s``: objects that left near an edge, expected classes."""
         lag = self.config.lost_after_s
-        return any(t_s - x.since_s >= lag for v in self._s.lost.values() for x in v)
+        labels = {k for k, v in self._s.lost.items() for x in v if t_s - x.since_s >= lag}
+        labels |= {k for k, since in self._s.missing.items() if t_s - since >= lag}
+        return sorted(labels)
+
+    def _searching(self, t_s: float) -> bool:
+        return bool(self._sought(t_s))
 
     def _recover_blind(self, obs: Observation, now_s: float) -> PolicyDecision:
         """Too few objects in view: look for a lost one (zoom out, toward where it left), or hold."""
@@ -247,8 +263,11 @@ class CameraPolicy:
             self._hold()
             why = "lost objects not found" if s.lost else f"{obs.proposal.n_objects} objects < {cfg.min_objects}"
             return PolicyDecision(reason=f"hold: {why}")
-        last = max((x for v in s.lost.values() for x in v), key=lambda x: x.since_s)
-        pan = ("right" if last.x > 0 else "left") if abs(last.x) > cfg.edge_fraction else "none"
-        tilt = ("up" if last.y < 0 else "down") if abs(last.y) > cfg.edge_fraction else "none"
-        decision = PolicyDecision("out", tilt, pan, f"recover: {', '.join(self.lost_labels)} left the view; zoom out toward it")
+        pan = tilt = "none"
+        lost = [x for v in s.lost.values() for x in v]
+        if lost:  # head toward where the last one left
+            last = max(lost, key=lambda x: x.since_s)
+            pan = ("right" if last.x > 0 else "left") if abs(last.x) > cfg.edge_fraction else "none"
+            tilt = ("up" if last.y < 0 else "down") if abs(last.y) > cfg.edge_fraction else "none"
+        decision = PolicyDecision("out", tilt, pan, f"recover: looking for {', '.join(self._sought(obs.time_s))}; zoom out")
         return self._limited(decision, now_s)

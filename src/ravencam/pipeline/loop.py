@@ -1,0 +1,186 @@
+"""The closed loop: frames → detections → pairing → triangulation → proposal → policy → commands.
+
+:class:`DriveLoop` does one step per frame and returns a :class:`StepRecord` with every intermediate
+and the latency of each stage. Capturing frames and detecting objects are passed in (a camera or the
+simulated world; a model or the renderer's truth), so the same loop runs at the bench and in tests.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Literal, Protocol
+
+import numpy as np
+
+from ravencam.config.settings import Settings
+from ravencam.control.policy import CameraPolicy, Observation, PolicyDecision
+from ravencam.errors import ArmError
+from ravencam.geometry.detections import StereoDetections
+from ravencam.geometry.pose import CameraPose
+from ravencam.pipeline.frame import FrameAnalysis, analyze_frame
+
+__all__ = ["Captured", "StepRecord", "DriveLoop", "Autonomy", "ArmLink", "STAGES"]
+
+Autonomy = Literal["on", "shadow", "off"]
+STAGES = ("capture", "perception", "geometry", "policy", "command")
+
+
+@dataclass(frozen=True)
+class Captured:
+    """One stereo frame: ``left``/``right`` ``(H, W, 3)`` uint8 RGB, captured at ``t_s`` (host clock).
+
+    ``truth`` is the simulator's :class:`~ravencam.scene.truth.PairTruth` when there is one.
+    ``capture_s`` is how long capturing (or rendering) took.
+    """
+
+    index: int
+    t_s: float
+    left: np.ndarray
+    right: np.ndarray
+    capture_s: float = 0.0
+    truth: Any = None
+
+
+class ArmLink(Protocol):
+    """What the loop needs of an arm driver (``ravencam.ibis.driver.ArmDriver`` has it)."""
+
+    def state_at(self, t_s: float) -> Any: ...
+
+    @property
+    def state(self) -> Any: ...
+
+    def send(self, proposal: Any) -> list: ...
+
+
+@dataclass
+class StepRecord:
+    """Everything about one step of the loop (one line of the run log)."""
+
+    index: int
+    t_s: float
+    pose: CameraPose | None
+    pedals: int
+    autonomy: str
+    detections: StereoDetections
+    analysis: FrameAnalysis | None
+    decision: PolicyDecision | None
+    sent: str = ""
+    refused: str | None = None
+    latency_s: dict[str, float] = field(default_factory=dict)
+    truth: Any = None
+
+    def to_json(self, in_view: list[bool] | None = None) -> dict[str, Any]:
+        out: dict[str, Any] = {"t_s": self.t_s, "index": self.index, "autonomy": self.autonomy, "pedals": self.pedals}
+        out["pose"] = self.pose.to_json() if self.pose is not None else None
+        out["detections"] = self.detections.to_json()
+        if self.analysis is not None:
+            a = self.analysis.to_json()
+            out.update(pairs=a["pairs"], unmatched=a["unmatched"], objects=a["objects"], proposal=a["proposal"])
+        if self.decision is not None:
+            out["decision"] = {"commands": self.decision.commands, "reason": self.decision.reason}
+        out["sent"] = self.sent
+        out["refused"] = self.refused
+        out["latency_ms"] = {k: round(v * 1000, 3) for k, v in self.latency_s.items()}
+        if self.truth is not None:
+            out["truth"] = {
+                "objects": [
+                    {"label": o.label, "position_mm": o.centre_mm.tolist()} for o in self.truth.objects
+                ],
+                "in_view": in_view,
+            }
+        return out
+
+
+def _normalised_objects(analysis: FrameAnalysis, camera) -> tuple[tuple[str, float, float], ...]:
+    """Paired objects as (label, x, y) in the left image, −1…1 from the centre to the edges."""
+    out = []
+    for pair in analysis.pairing.pairs:
+        x, y = pair.left_px
+        out.append((pair.label, (x - camera.cx) / camera.cx, (y - camera.cy) / camera.cy))
+    return tuple(out)
+
+
+class DriveLoop:
+    """One closed-loop step per frame.
+
+    Args:
+        settings: the configuration (camera, pairing, rules, policy).
+        arm: the arm driver (``None``: no arm; proposals are made from ``pose`` given to :meth:`step`).
+        autonomy: ``on`` sends the policy's moves; ``shadow`` proposes and logs without moving; ``off``
+            only logs frames and detections.
+        clock: ``() -> s`` on the same clock as the frames' ``t_s`` and the arm's states.
+        pedal_pause_s: after a pedal is released, autonomy stays paused this long.
+    """
+
+    def __init__(
+        self,
+        settings: Settings,
+        arm: ArmLink | None = None,
+        *,
+        autonomy: Autonomy = "on",
+        clock: Callable[[], float] = time.monotonic,
+        pedal_pause_s: float = 2.0,
+    ) -> None:
+        if autonomy not in ("on", "shadow", "off"):
+            raise ValueError(f"autonomy must be on, shadow or off, got {autonomy!r}")
+        self.settings = settings
+        self.arm = arm
+        self.autonomy = autonomy
+        self.clock = clock
+        self.pedal_pause_s = pedal_pause_s
+        self.policy = CameraPolicy(settings.policy, settings.control)
+        self._paused_until = -np.inf
+
+    def step(
+        self,
+        frame: Captured,
+        detect: Callable[[Captured], StereoDetections],
+        pose: CameraPose | None = None,
+    ) -> StepRecord:
+        """Run one frame through the loop. ``pose`` overrides the arm's pose at the frame's time."""
+        latency = {"capture": frame.capture_s}
+        t0 = self.clock()
+        detections = detect(frame)
+        t1 = self.clock()
+        latency["perception"] = t1 - t0
+
+        pedals = 0
+        if pose is None and self.arm is not None:
+            state = self.arm.state_at(frame.t_s) or self.arm.state
+            if state is not None:
+                pose, pedals = state.pose, state.pedals
+            current = self.arm.state
+            if current is not None:
+                pedals = pedals or current.pedals
+        record = StepRecord(frame.index, frame.t_s, pose, pedals, self.autonomy, detections, None, None,
+                            latency_s=latency, truth=frame.truth)
+        if self.autonomy == "off":
+            return record
+        if pose is None:
+            record.refused = "no arm state yet"
+            return record
+
+        analysis = analyze_frame(detections, pose, self.settings)
+        t2 = self.clock()
+        latency["geometry"] = t2 - t1
+        record.analysis = analysis
+        obs = Observation(frame.t_s, analysis.proposal, _normalised_objects(analysis, self.settings.camera))
+        now = self.clock()
+        if pedals:
+            self._paused_until = now + self.pedal_pause_s
+            self.policy.reset()
+        decision = self.policy.step(obs, now)
+        t3 = self.clock()
+        latency["policy"] = t3 - t2
+        record.decision = decision
+        if now < self._paused_until:
+            record.refused = "a pedal is (or was just) pressed: autonomy paused"
+        elif self.autonomy == "on" and decision.commands and self.arm is not None:
+            try:
+                self.arm.send(decision)
+                record.sent = decision.commands
+            except ArmError as err:
+                record.refused = str(err)
+        latency["command"] = self.clock() - t3
+        return record

@@ -1,0 +1,132 @@
+"""Closed-loop figures of a run, computed from its log records (so ``ravencam replay`` re-scores a run).
+
+From each step's camera pose and object positions (the simulator's truth when the run has it, else
+what perception triangulated):
+
+- ``in_view``: share of frames with every object fully in view (truth: both eyes, DESIGN's reference
+  points inside the image; without truth: every triangulated object projects inside the image);
+- centring error: ‖centroid (u, v)‖ / h_visible on the image plane (eqs. 5–6), median and p90;
+- moves per minute; command reversals (a move on an axis followed by its opposite on that axis);
+- steps to settle: the first step from which the centroid is within the pan/tilt tolerance and the mean
+  radius within the zoom band, with every object in view; reversals after it are counted apart;
+- latency per stage, median and p99.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterable
+
+import numpy as np
+
+from ravencam.config.settings import Settings
+from ravencam.errors import GeometryError
+from ravencam.geometry.plane import image_plane, visible_half_height
+from ravencam.geometry.pose import CameraPose
+
+__all__ = ["closed_loop_metrics", "OPPOSITE"]
+
+OPPOSITE = {"I": "O", "O": "I", "U": "D", "D": "U", "L": "R", "R": "L"}
+_AXIS = {"I": "zoom", "O": "zoom", "U": "tilt", "D": "tilt", "L": "pan", "R": "pan"}
+
+
+def _pose(rec: dict) -> CameraPose | None:
+    p = rec.get("pose")
+    if not p:
+        return None
+    return CameraPose(np.array(p["position_mm"]), np.array(p["optical_axis"]),
+                      None if p.get("horizontal") is None else np.array(p["horizontal"]))
+
+
+def _positions(rec: dict) -> tuple[np.ndarray, str]:
+    truth = rec.get("truth")
+    if truth is not None:
+        return np.array([o["position_mm"] for o in truth["objects"]], dtype=np.float64).reshape(-1, 3), "truth"
+    return np.array([o["position_mm"] for o in rec.get("objects", [])], dtype=np.float64).reshape(-1, 3), "perception"
+
+
+def _in_view_projected(points: np.ndarray, pose: CameraPose, settings: Settings) -> bool:
+    cam = settings.camera
+    rel = points - pose.position_mm
+    h, v, n = pose.basis
+    z = rel @ n
+    if np.any(z <= 0):
+        return False
+    x, y = rel @ h, rel @ v
+    half = cam.baseline_mm / 2
+    ok = True
+    for shift in (half, -half):
+        px = cam.cx + cam.fx * (x + shift) / z
+        py = cam.cy - cam.fy * y / z
+        ok &= bool(np.all((px >= 0) & (px <= cam.width) & (py >= 0) & (py <= cam.height)))
+    return ok
+
+
+def _percentile(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+
+
+def closed_loop_metrics(records: Iterable[dict[str, Any]], settings: Settings = Settings()) -> dict[str, Any]:
+    """The figures of the module doc for a run's step records (``StepRecord.to_json`` dicts)."""
+    records = [r for r in records if "index" in r]
+    rules, cam = settings.control, settings.camera
+    in_view, errors, settled_flags = [], [], []
+    source = None
+    for rec in records:
+        pose = _pose(rec)
+        points, source = _positions(rec)
+        truth = rec.get("truth")
+        if pose is None or len(points) == 0:
+            in_view.append(False)
+            errors.append(None)
+            settled_flags.append(False)
+            continue
+        if truth is not None and truth.get("in_view") is not None:
+            all_in = bool(all(truth["in_view"]))
+        else:
+            all_in = _in_view_projected(points, pose, settings)
+        in_view.append(all_in)
+        try:
+            plane = image_plane(points, pose, None, rules.projection)
+        except GeometryError:
+            errors.append(None)
+            settled_flags.append(False)
+            continue
+        hv = float(visible_half_height(plane.d_cam_mm, rules.visible_height, rules.half_fov_deg, cam.cy, cam.fy))
+        err = float(np.hypot(*plane.centroid_uv_mm)) / hv
+        errors.append(err)
+        r = plane.mean_radius_mm / hv
+        settled_flags.append(all_in and err <= rules.tolerance and (len(points) < 2 or abs(r - rules.ring) <= rules.band))
+
+    settle = next((k for k in range(len(settled_flags)) if settled_flags[k]), None)
+    letters = [(rec["t_s"], c) for rec in records for c in rec.get("sent", "")]
+    reversals, reversals_after = 0, 0
+    last: dict[str, str] = {}
+    settle_t = records[settle]["t_s"] if settle is not None else np.inf
+    for t, c in letters:
+        axis = _AXIS[c]
+        if last.get(axis) == OPPOSITE[c]:
+            reversals += 1
+            reversals_after += t >= settle_t
+        last[axis] = c
+    duration_s = (records[-1]["t_s"] - records[0]["t_s"]) if len(records) > 1 else 0.0
+    latency: dict[str, dict[str, float | None]] = {}
+    for stage in ("capture", "perception", "geometry", "policy", "command"):
+        vals = [rec["latency_ms"][stage] for rec in records if stage in rec.get("latency_ms", {})]
+        latency[stage] = {"median_ms": _percentile(vals, 50), "p99_ms": _percentile(vals, 99)}
+    totals = [sum(rec.get("latency_ms", {}).values()) for rec in records]
+    latency["total"] = {"median_ms": _percentile(totals, 50), "p99_ms": _percentile(totals, 99)}
+    valid_errors = [e for e in errors if e is not None]
+    return {
+        "steps": len(records),
+        "duration_s": duration_s,
+        "positions_from": source,
+        "in_view_share": float(np.mean(in_view)) if in_view else None,
+        "centring_error_median": _percentile(valid_errors, 50),
+        "centring_error_p90": _percentile(valid_errors, 90),
+        "commands": len(letters),
+        "moves_per_minute": 60.0 * len(letters) / duration_s if duration_s > 0 else None,
+        "reversals": reversals,
+        "reversals_after_settle": reversals_after,
+        "settle_step": settle,
+        "latency": latency,
+    }
