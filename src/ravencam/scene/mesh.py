@@ -68,16 +68,18 @@ class ConvexPart:
         return self.vertices_mm.mean(axis=0)
 
 
-def loft(outline_a: np.ndarray, outline_b: np.ndarray, z_a_mm: float, z_b_mm: float) -> ConvexPart:
+def loft(outline_a: np.ndarray, outline_b: np.ndarray, z_a_mm: float, z_b_mm: float,
+         caps: tuple[bool, bool] = (True, True)) -> ConvexPart:
     """The convex solid between two convex outlines ``(K, 2)`` (x, y) at heights ``z_a`` and ``z_b``.
 
-    Both outlines list corresponding vertices in the same order (a tapered prism).
+    Both outlines list corresponding vertices in the same order (a tapered prism). ``caps`` leaves
+    out the end faces of a piece that continues into another (no seam where two pieces meet).
     """
     a = np.asarray(outline_a, dtype=np.float64)
     b = np.asarray(outline_b, dtype=np.float64)
     k = len(a)
     verts = np.vstack([np.column_stack([a, np.full(k, z_a_mm)]), np.column_stack([b, np.full(k, z_b_mm)])])
-    faces = [list(range(k)), list(range(k, 2 * k))]
+    faces = [f for f, keep in zip([list(range(k)), list(range(k, 2 * k))], caps) if keep]
     faces += [[i, (i + 1) % k, k + (i + 1) % k, k + i] for i in range(k)]
     return ConvexPart.from_faces(verts, faces)
 
@@ -88,18 +90,20 @@ def prism(outline: np.ndarray, height_mm: float) -> ConvexPart:
 
 
 @lru_cache(maxsize=512)
-def box(size_x_mm: float, size_y_mm: float, size_z_mm: float) -> ConvexPart:
-    """An axis-aligned box centred at the origin (cached: parts are immutable)."""
+def box(size_x_mm: float, size_y_mm: float, size_z_mm: float, caps: tuple[bool, bool] = (True, True)) -> ConvexPart:
+    """An axis-aligned box centred at the origin (cached: parts are immutable); ``caps``: its z ends."""
     hx, hy = 0.5 * size_x_mm, 0.5 * size_y_mm
-    return prism(np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]]), size_z_mm)
+    outline = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+    return loft(outline, outline, -0.5 * size_z_mm, 0.5 * size_z_mm, caps)
 
 
 @lru_cache(maxsize=512)
-def cylinder(radius_mm: float, z0_mm: float, z1_mm: float, sides: int = 12) -> ConvexPart:
+def cylinder(radius_mm: float, z0_mm: float, z1_mm: float, sides: int = 12,
+             caps: tuple[bool, bool] = (True, True)) -> ConvexPart:
     """A regular ``sides``-gon prism approximating a cylinder along z from ``z0`` to ``z1`` (cached)."""
     ang = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)
     outline = radius_mm * np.column_stack([np.cos(ang), np.sin(ang)])
-    return loft(outline, outline, z0_mm, z1_mm)
+    return loft(outline, outline, z0_mm, z1_mm, caps)
 
 
 def rotation_about(axis: np.ndarray, angle_rad: float) -> np.ndarray:

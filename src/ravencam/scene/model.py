@@ -46,8 +46,9 @@ class Material:
 class Board:
     """The peg board: a textured rectangle on the horizontal plane ``y = centre_mm[1]``.
 
-    ``texture`` is ``(H, W, 3)`` uint8 RGB covering ``size_mm`` (along the board's u, w axes, which
-    are arm x and z turned by ``yaw_rad`` about +y); outside it lies the drape, ``drape_rgb``.
+    ``texture`` is ``(H, W, 3)`` uint8 RGB covering the board (``size_mm`` along its u, w axes, which
+    are arm x and z turned by ``yaw_rad`` about +y) and ``margin_mm`` of drape around it, so that
+    shadows near the board fall on the drape too; farther out the drape is plain ``drape_rgb``.
     """
 
     centre_mm: np.ndarray
@@ -55,6 +56,22 @@ class Board:
     texture: np.ndarray = field(repr=False)
     yaw_rad: float = 0.0
     drape_rgb: tuple[int, int, int] = (40, 46, 60)
+    margin_mm: float = 0.0
+
+    @property
+    def texture_size_mm(self) -> tuple[float, float]:
+        """What the texture covers: the board and its margin, mm along (u, w)."""
+        return self.size_mm[0] + 2 * self.margin_mm, self.size_mm[1] + 2 * self.margin_mm
+
+    @property
+    def texture_px_per_mm(self) -> float:
+        return self.texture.shape[1] / self.texture_size_mm[0]
+
+    @property
+    def texture_origin_mm(self) -> np.ndarray:
+        """Arm-frame point at the texture's corner (its pixel edge 0, 0)."""
+        su, sw = self.texture_size_mm
+        return self.point(-0.5 * su, -0.5 * sw)
 
     @property
     def height_mm(self) -> float:
@@ -164,10 +181,12 @@ class Grasper:
         rot, pivot = self.rotation, self.pivot_mm
         r = self.shaft_radius_mm
         shaft_end = -self.wrist_length_mm
-        local = [
-            (cylinder(float(r), float(shaft_end - self.shaft_length_mm), float(shaft_end), 12), self.shaft_material),
-            (cylinder(float(0.85 * r), float(shaft_end - 0.5), 0.8, 8), self.jaw_material),
-        ]
+        # The shaft in short pieces: a long diagonal part would make the rasteriser walk a huge box.
+        cuts = np.linspace(shaft_end - self.shaft_length_mm, shaft_end, _pieces(self.shaft_length_mm) + 1)
+        n = len(cuts) - 1
+        local = [(cylinder(float(r), float(cuts[i]), float(cuts[i + 1]), 12, (i == 0, i == n - 1)), self.shaft_material)
+                 for i in range(n)]
+        local.append((cylinder(float(0.85 * r), float(shaft_end - 0.5), 0.8, 8), self.jaw_material))
         w, t, length = self.jaw_width_mm, self.jaw_thickness_mm, self.jaw_length_mm
         for sign in (1.0, -1.0):
             jaw = box(float(w), float(t), float(length)).transformed(np.eye(3), np.array([0.0, sign * 0.5 * t, 0.5 * length]))
@@ -186,7 +205,22 @@ class Bar:
     material: Material = Material((0.55, 0.57, 0.6), 0.6, 30.0)
 
     def parts(self) -> list[ConvexPart]:
-        return [box(*(float(x) for x in self.size_mm)).transformed(self.rotation, self.centre_mm)]
+        length, sy, sz = (float(x) for x in self.size_mm)
+        n = _pieces(length)
+        along_x = self.rotation @ _Z_TO_X  # pieces are built along z
+        axis = self.rotation[:, 0]
+        offsets = (np.arange(n) + 0.5) * (length / n) - 0.5 * length
+        return [box(sy, sz, length / n, (i == 0, i == n - 1)).transformed(along_x, self.centre_mm + o * axis)
+                for i, o in enumerate(offsets)]
+
+
+_PIECE_MM = 40.0
+_Z_TO_X = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # local z → x, x → y, y → z
+
+
+def _pieces(length_mm: float) -> int:
+    """How many pieces a long straight part is cut into (pieces of about 40 mm)."""
+    return max(1, int(np.ceil(length_mm / _PIECE_MM)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -207,7 +241,7 @@ class Lighting:
     headlight: float = 0.45
     ambient: float = 0.18
     shadow_strength: float = 0.35
-    shadow_blur_px: float = 4.0
+    shadow_blur_mm: float = 1.5
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ BLOCK_HUES_DEG = {"red_block": (-8.0, 8.0), "green_block": (105.0, 140.0)}
 """Hue range of each block class, degrees (the class's colour range)."""
 
 _TEXTURE_PX_PER_MM = 2.0
+_DRAPE_MARGIN_MM = 60.0  # drape in the texture around the board: shadows fall on it too
 
 
 def block_material(label: str, rng: np.random.Generator) -> Material:
@@ -181,7 +182,7 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
         headlight=rng.uniform(0.3, 0.55),
         ambient=rng.uniform(0.1, 0.25),
         shadow_strength=rng.uniform(*cfg.shadow_strength),
-        shadow_blur_px=rng.uniform(2.0, 6.0),
+        shadow_blur_mm=rng.uniform(0.8, 3.0),
     )
     wb = cfg.white_balance
     imaging = Imaging(
@@ -191,10 +192,10 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
         blur_sigma_px=rng.uniform(*cfg.blur_sigma_px),
         noise_sigma=rng.uniform(*cfg.noise_sigma),
     )
+    drape = tuple(int(x) for x in rng.integers(20, 70, size=3))
     texture = _board_texture(rng, cfg.board_size_mm, pegs, board_c, axis_u, axis_w,
-                             int(rng.integers(cfg.stains[0], cfg.stains[1] + 1)))
-    board = Board(board_c, tuple(cfg.board_size_mm), texture, board_yaw,
-                  tuple(int(x) for x in rng.integers(20, 70, size=3)))
+                             int(rng.integers(cfg.stains[0], cfg.stains[1] + 1)), drape)
+    board = Board(board_c, tuple(cfg.board_size_mm), texture, board_yaw, drape, _DRAPE_MARGIN_MM)
     seed_value = seed if isinstance(seed, int) else None
     scene = Scene(board, tuple(pegs), tuple(blocks), tuple(graspers), tuple(bars), tuple(glares), lighting,
                   imaging, seed_value)
@@ -223,25 +224,35 @@ def _clear(base: np.ndarray, blocks: list[Block], pegs: list[Peg], side_mm: floa
     return True
 
 
-def _board_texture(rng, size_mm, pegs, centre, axis_u, axis_w, n_stains) -> np.ndarray:
-    """``(H, W, 3)`` uint8 RGB: a base colour, low-frequency mottling, grain, peg rings and stains."""
-    w_px = int(round(size_mm[0] * _TEXTURE_PX_PER_MM))
-    h_px = int(round(size_mm[1] * _TEXTURE_PX_PER_MM))
+def _board_texture(rng, size_mm, pegs, centre, axis_u, axis_w, n_stains, drape) -> np.ndarray:
+    """``(H, W, 3)`` uint8 RGB: the drape's margin around a board of a base colour with low-frequency
+    mottling, grain, rings around the pegs and stains."""
+    ppm, margin = _TEXTURE_PX_PER_MM, _DRAPE_MARGIN_MM
+    w_px = int(round((size_mm[0] + 2 * margin) * ppm))
+    h_px = int(round((size_mm[1] + 2 * margin) * ppm))
     base = np.array(colorsys.hsv_to_rgb(rng.uniform(0, 1), rng.uniform(0.02, 0.3), rng.uniform(0.55, 0.9)))
     mottle = cv2.resize(rng.standard_normal((9, 12)).astype(np.float32), (w_px, h_px), interpolation=cv2.INTER_CUBIC)
     grain = rng.standard_normal((h_px // 2, w_px // 2)).astype(np.float32)
     grain = cv2.resize(grain, (w_px, h_px), interpolation=cv2.INTER_LINEAR)
     lum = 1.0 + rng.uniform(0.03, 0.08) * mottle + rng.uniform(0.01, 0.04) * grain
-    tex = np.clip(255.0 * base[None, None, :] * lum[..., None], 0, 255).astype(np.uint8)
+    board = np.clip(255.0 * base[None, None, :] * lum[..., None], 0, 255).astype(np.uint8)
+    tex = np.clip(np.asarray(drape, np.float32)[None, None, :] * (1.0 + 0.05 * grain[..., None]), 0, 255).astype(np.uint8)
+    x0, y0 = int(round(margin * ppm)), int(round(margin * ppm))
+    x1, y1 = w_px - x0, h_px - y0
+    tex[y0:y1, x0:x1] = board[y0:y1, x0:x1]
+
+    def to_px(point_mm):
+        d = point_mm - centre
+        return (d @ axis_u + 0.5 * size_mm[0] + margin) * ppm, (d @ axis_w + 0.5 * size_mm[1] + margin) * ppm
+
     ring = tuple(int(c) for c in np.clip(255 * base * rng.uniform(0.5, 0.8), 0, 255))
     for peg in pegs:
-        d = peg.base_mm - centre
-        px = ((d @ axis_u + 0.5 * size_mm[0]) * _TEXTURE_PX_PER_MM, (d @ axis_w + 0.5 * size_mm[1]) * _TEXTURE_PX_PER_MM)
-        cv2.circle(tex, (int(px[0] * 16), int(px[1] * 16)), int((peg.radius_mm + 2.5) * _TEXTURE_PX_PER_MM * 16),
-                   ring, 2, cv2.LINE_AA, 4)
+        px = to_px(peg.base_mm)
+        cv2.circle(tex, (int(px[0] * 16), int(px[1] * 16)), int((peg.radius_mm + 2.5) * ppm * 16), ring, 2,
+                   cv2.LINE_AA, 4)
     for _ in range(n_stains):
         overlay = tex.copy()
-        centre_px = (int(rng.uniform(0, w_px)), int(rng.uniform(0, h_px)))
+        centre_px = (int(rng.uniform(x0, x1)), int(rng.uniform(y0, y1)))
         axes = (int(rng.uniform(4, 40)), int(rng.uniform(3, 25)))
         colour = tuple(int(c) for c in np.array(colorsys.hsv_to_rgb(rng.uniform(0.95, 1.08) % 1, rng.uniform(0.3, 0.8),
                                                                     rng.uniform(0.2, 0.6))) * 255)

@@ -36,7 +36,7 @@ class PartCoverage:
 
 @dataclass(frozen=True)
 class RasterResult:
-    """``face_ids`` ``(H, W)`` int32 (-1: floor plane, else a global face index), ``instance_map``
+    """``face_ids`` ``(H, W)`` int16 or int32 (-1: floor plane, else a global face index), ``instance_map``
     ``(H, W)`` int16 (the part's instance id, 0 for the floor and background parts), the inverse depth
     ``inv_depth`` ``(H, W)`` float32 1/mm (0 where nothing is hit); ``coverage`` per part (or None)."""
 
@@ -69,11 +69,13 @@ def rasterise(
     part_faces: list[tuple[int, int]],
     part_instance: list[int],
     floor_inv_depth: np.ndarray,
+    face_rgb: np.ndarray,
+    image: np.ndarray,
     *,
     want_coverage: bool = False,
     near_mm: float = NEAR_MM,
 ) -> RasterResult:
-    """Rasterise convex parts over a floor plane.
+    """Rasterise convex parts over a floor plane, painting their faces' colours into ``image``.
 
     Args:
         points_cam: ``(N, 3)`` mm, all vertices in the eye's OpenCV camera coordinates.
@@ -82,12 +84,14 @@ def rasterise(
         part_faces: per part, the ``[start, stop)`` range of its faces.
         part_instance: per part, its instance id (0: background).
         floor_inv_depth: ``(H, W)`` float32 1/mm of the floor plane (0 where not hit); copied.
+        face_rgb: ``(F, 3)`` uint8 colour of each face.
+        image: ``(H, W, 3)`` uint8, the floor as seen; the parts are painted into it in place.
         want_coverage: also return each part's unoccluded in-image mask (in front of the floor).
     """
     height, width = camera.height, camera.width
     fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
     zbuf = floor_inv_depth.astype(np.float32, copy=True)
-    face_ids = np.full((height, width), -1, dtype=np.int32)
+    face_ids = np.full((height, width), -1, dtype=np.int16 if len(faces) < 2**15 else np.int32)
     instance_map = np.zeros((height, width), dtype=np.int16)
     coverage: list[PartCoverage | None] = []
 
@@ -136,20 +140,23 @@ def rasterise(
             fixed = np.round((pts - offset) * _SCALE).astype(np.int64)
             np.clip(fixed, -(2**30), 2**30, out=fixed)
             cv2.fillConvexPoly(labels, fixed.astype(np.int32), k, lineType=cv2.LINE_8, shift=_SHIFT)
-        face_of_label = np.array([-1] + [i for i, _ in polys], dtype=np.int32)
-        lut_u = np.zeros(len(polys) + 1, np.float32)
-        lut_v = np.zeros(len(polys) + 1, np.float32)
-        lut_c = np.zeros(len(polys) + 1, np.float32)
+        face_of_label = np.array([-1] + [i for i, _ in polys], dtype=face_ids.dtype)
         ids = face_of_label[1:]
-        lut_u[1:], lut_v[1:], lut_c[1:] = coef_u[ids], coef_v[ids], coef_c[ids]
+        lut_u = np.concatenate([[0.0], coef_u[ids]]).astype(np.float32)
+        lut_v = np.concatenate([[0.0], coef_v[ids]]).astype(np.float32)
+        lut_c = np.concatenate([[0.0], coef_c[ids]]).astype(np.float32)
         us = np.arange(x0, x1, dtype=np.float32)[None, :]
         vs = np.arange(y0, y1, dtype=np.float32)[:, None]
-        inv = lut_u[labels] * us + lut_v[labels] * vs + lut_c[labels]
+        inv = np.take(lut_u, labels) * us
+        inv += np.take(lut_v, labels) * vs
+        inv += np.take(lut_c, labels)
         zview = zbuf[y0:y1, x0:x1]
         win = inv > zview
         np.copyto(zview, inv, where=win)
-        np.copyto(face_ids[y0:y1, x0:x1], face_of_label[labels], where=win)
+        np.copyto(face_ids[y0:y1, x0:x1], np.take(face_of_label, labels), where=win)
         np.copyto(instance_map[y0:y1, x0:x1], np.int16(instance_id), where=win)
+        rgb = np.concatenate([np.zeros((1, 3), np.uint8), face_rgb[ids]])
+        np.copyto(image[y0:y1, x0:x1], np.take(rgb, labels, axis=0), where=win[..., None])
         if want_coverage:  # in front of the floor: a part standing on the board ends at its surface
             coverage.append(PartCoverage((x0, y0, x1, y1), inv > floor_inv_depth[y0:y1, x0:x1]))
         else:

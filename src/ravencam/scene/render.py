@@ -85,7 +85,6 @@ class _Compiled:
     vertices: np.ndarray  # (N, 3) arm frame
     faces: list[np.ndarray]  # global vertex indices
     normals: np.ndarray  # (F, 3) arm frame
-    face_centres: np.ndarray  # (F, 3) arm frame
     part_faces: list[tuple[int, int]]
     part_vertices: list[tuple[int, int]]
     face_albedo: np.ndarray  # (F, 3)
@@ -95,7 +94,7 @@ class _Compiled:
 
 def _compile(scene: Scene) -> _Compiled:
     parts = scene.render_parts()
-    verts, faces, normals, centres, pf, pv = [], [], [], [], [], []
+    verts, faces, normals, pf, pv = [], [], [], [], []
     alb, spec, shin = [], [], []
     nv = nf = 0
     for rp in parts:
@@ -104,7 +103,6 @@ def _compile(scene: Scene) -> _Compiled:
         verts.append(p.vertices_mm)
         faces += [f + nv for f in p.faces]
         normals.append(p.normals)
-        centres.append(p.face_centres_mm)
         pf.append((nf, nf + k))
         pv.append((nv, nv + len(p.vertices_mm)))
         alb += [rp.material.albedo] * k
@@ -117,7 +115,6 @@ def _compile(scene: Scene) -> _Compiled:
         np.vstack(verts) if verts else np.zeros((0, 3)),
         faces,
         np.vstack(normals) if normals else np.zeros((0, 3)),
-        np.vstack(centres) if centres else np.zeros((0, 3)),
         pf,
         pv,
         np.array(alb, dtype=np.float64).reshape(-1, 3),
@@ -161,14 +158,24 @@ class Renderer:
         t0 = time.perf_counter()
         compiled = _compile(scene)
         timings = {"compile": time.perf_counter() - t0}
+        # Shared by the eyes: shadows lie on the floor, and faces are shaded along the optical axis.
+        floor = self._floor_texture(scene, compiled, pose)
+        rot = pose.cam_from_arm
+        normals_cam = compiled.normals @ rot.T
+        im = scene.imaging
+        gain = np.float32(im.exposure) * np.asarray(im.white_balance, np.float32)
+        colours = self._shade_faces(scene, rot, compiled, normals_cam, gain)
+        timings["floor+shade"] = time.perf_counter() - t0 - timings["compile"]
         eyes = pose.eye_positions_mm(self.camera.baseline_mm)
         rng = np.random.default_rng(noise_seed)
-        left, right = (self._render_eye(scene, compiled, pose, eye, rng, timings, want_coverage) for eye in eyes)
+        left, right = (self._render_eye(scene, compiled, floor, normals_cam, colours, pose, eye, rng, timings,
+                                        want_coverage) for eye in eyes)
         return StereoRender(left, right, pose, self.camera, timings)
 
     # -- one eye ------------------------------------------------------------------------------------
 
-    def _render_eye(self, scene: Scene, compiled: _Compiled, pose: CameraPose, eye: np.ndarray,
+    def _render_eye(self, scene: Scene, compiled: _Compiled, floor: tuple[np.ndarray, tuple[int, int, int]],
+                    normals_cam: np.ndarray, colours: np.ndarray, pose: CameraPose, eye: np.ndarray,
                     rng: np.random.Generator, timings: dict[str, float], want_coverage: bool) -> EyeRender:
         cam = self.camera
         rot = pose.cam_from_arm
@@ -180,25 +187,19 @@ class Renderer:
             clock[0] = now
 
         floor_inv = self._floor_inv_depth(scene, rot, eye)
+        image = self._board_image(scene, rot, eye, floor_inv, floor)
         points_cam = (compiled.vertices - eye) @ rot.T
-        normals_cam = compiled.normals @ rot.T
+        lap("floor")
         raster = rasterise(cam, points_cam, compiled.faces, normals_cam, compiled.part_faces,
-                           [rp.instance_id for rp in compiled.parts], floor_inv, want_coverage=want_coverage)
+                           [rp.instance_id for rp in compiled.parts], floor_inv, colours, image,
+                           want_coverage=want_coverage)
         face_ids = raster.face_ids
         lap("raster")
 
-        colours = self._shade_faces(scene, compiled, rot, eye, normals_cam)
-        image = np.take(np.concatenate([colours, np.zeros((1, 3), np.uint8)]), face_ids, axis=0)
-        floor = (face_ids < 0).view(np.uint8)
-        board = self._board_image(scene, rot, eye, floor_inv)
-        self._shadow(scene, compiled, rot, eye, board)
-        cv2.copyTo(board, floor, image)
-        lap("shade")
-
         if self.antialias:
             self._antialias(image, face_ids)
-        self._glare(scene, rot, eye, floor, image)
-        image = self._sensor(scene, image, self._gain_map(scene), rng)
+        self._glare(scene, rot, eye, face_ids, image)
+        image = self._sensor(scene, image, rng)
         lap("post")
 
         unoccluded = self._instance_coverage(compiled, raster.coverage) if want_coverage else {}
@@ -225,19 +226,62 @@ class Renderer:
         cols = np.column_stack([rot @ axis_u / px_per_mm, rot @ axis_w / px_per_mm, rot @ (origin - eye)])
         return np.linalg.inv(_TEX_SHIFT) @ (k @ cols) @ _TEX_SHIFT
 
-    def _board_image(self, scene: Scene, rot, eye, floor_inv) -> np.ndarray:
-        """The board and drape as seen, lit by one flat shade (the floor is one plane)."""
-        cam, board, light = self.camera, scene.board, scene.lighting
-        tex = board.texture
-        au, aw = board.axes
-        px_per_mm = tex.shape[1] / board.size_mm[0]
-        origin = board.centre_mm - 0.5 * board.size_mm[0] * au - 0.5 * board.size_mm[1] * aw
-        view = -(rot.T @ np.array([0.0, 0.0, 1.0]))
+    def _floor_texture(self, scene: Scene, compiled: _Compiled, pose: CameraPose):
+        """The board texture lit (one flat shade: the floor is one plane), with exposure, white balance
+        and soft shadows; and the drape colour beyond it. ``((h, w, 3) uint8, rgb)``."""
+        board, light, im = scene.board, scene.lighting, scene.imaging
+        view = -pose.optical_axis
         shade = light.ambient + light.key * max(0.0, float(UP @ light.direction)) + light.headlight * max(0.0, float(UP @ view))
-        lit = cv2.convertScaleAbs(tex, alpha=shade)
-        drape = tuple(int(min(255, c * shade)) for c in board.drape_rgb)
-        img = cv2.warpPerspective(lit, self._homography(rot, eye, origin, au, aw, px_per_mm), (cam.width, cam.height),
-                                  flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=drape)
+        scale = (shade * np.float32(im.exposure) * np.asarray(im.white_balance, np.float32)).astype(np.float32)
+        lit = cv2.transform(board.texture, np.diag(scale))
+        mask = self._shadow_mask(scene, compiled)
+        if mask is not None:
+            keep = cv2.convertScaleAbs(mask, alpha=-light.shadow_strength, beta=255.0)
+            lit = cv2.multiply(lit, cv2.cvtColor(keep, cv2.COLOR_GRAY2RGB), scale=1.0 / 255.0)
+        drape = tuple(int(min(255, c * s)) for c, s in zip(board.drape_rgb, scale))
+        return lit, drape
+
+    def _shadow_mask(self, scene: Scene, compiled: _Compiled) -> np.ndarray | None:
+        """``(h, w)`` uint8 soft shadow of every part on the floor texture (255: full shadow), or None.
+
+        Along the light onto the board plane a convex part's shadow is the hull of its vertices'.
+        """
+        board, light = scene.board, scene.lighting.direction
+        if light[1] <= 1e-3:
+            return None
+        ppm = board.texture_px_per_mm
+        origin = board.texture_origin_mm
+        au, aw = board.axes
+        mask = np.zeros(board.texture.shape[:2], np.uint8)
+        drawn = False
+        for rp, (a, b) in zip(compiled.parts, compiled.part_vertices):
+            if not rp.casts_shadow:
+                continue
+            v = compiled.vertices[a:b]
+            above = v[:, 1] - board.height_mm
+            if above.max() <= 0.05:
+                continue
+            on_board = v - (np.maximum(above, 0.0) / light[1])[:, None] * light[None, :] - origin
+            px = np.column_stack([on_board @ au, on_board @ aw]) * ppm - 0.5  # OpenCV pixel indices
+            hull = cv2.convexHull(np.clip(np.round(px * 16), -(2**30), 2**30).astype(np.int32))
+            cv2.fillConvexPoly(mask, hull, 255, lineType=cv2.LINE_8, shift=4)
+            drawn = True
+        if not drawn:
+            return None
+        sigma_px = scene.lighting.shadow_blur_mm * ppm
+        if sigma_px > 0.3:
+            k = 2 * int(round(1.5 * sigma_px)) + 1
+            mask = cv2.stackBlur(mask, (k, k))  # cost independent of the kernel's size
+        return mask
+
+    def _board_image(self, scene: Scene, rot, eye, floor_inv, floor) -> np.ndarray:
+        """The lit floor texture as this eye sees it (``floor`` from :meth:`_floor_texture`)."""
+        cam, board = self.camera, scene.board
+        lit, drape = floor
+        au, aw = board.axes
+        hom = self._homography(rot, eye, board.texture_origin_mm, au, aw, board.texture_px_per_mm)
+        img = cv2.warpPerspective(lit, hom, (cam.width, cam.height), flags=cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=drape)
         if floor_inv[0].min() <= 0:  # the horizon is in view: no floor above it
             img[floor_inv <= 0] = drape
         return img
@@ -250,70 +294,14 @@ class Renderer:
         cam = self.camera
         return np.column_stack([cam.fx * pc[:, 0] / pc[:, 2] + cam.cx - 0.5, cam.fy * pc[:, 1] / pc[:, 2] + cam.cy - 0.5])
 
-    def _gain_map(self, scene: Scene) -> np.ndarray:
-        """``(H, W, 3)`` float32 per-pixel gain: exposure × white balance × vignetting.
+    def _vignette(self, strength: float) -> np.ndarray:
+        """``(H, W, 3)`` uint8 gain ×255 falling off from the principal point (smooth: built at 1/8 size)."""
+        w, h = self.camera.width, self.camera.height
+        small = cv2.resize(self._radius2, (max(1, w // 8), max(1, h // 8)), interpolation=cv2.INTER_AREA)
+        small = np.clip(255.0 * (1.0 - strength * small), 0, 255).astype(np.uint8)
+        return cv2.resize(cv2.cvtColor(small, cv2.COLOR_GRAY2RGB), (w, h), interpolation=cv2.INTER_LINEAR)
 
-        Vignetting is smooth, so it is built on a 1/8 grid and resized (a full-size build costs ~5×).
-        """
-        im = scene.imaging
-        small = cv2.resize(self._radius2, (self.camera.width // 8, self.camera.height // 8),
-                           interpolation=cv2.INTER_AREA)
-        wb = np.float32(im.exposure) * np.asarray(im.white_balance, np.float32)
-        small = (1.0 - np.float32(im.vignetting) * small)[..., None] * wb[None, None, :]
-        return cv2.resize(small, (self.camera.width, self.camera.height), interpolation=cv2.INTER_LINEAR)
-
-    def _shadow(self, scene: Scene, compiled: _Compiled, rot, eye, board: np.ndarray) -> None:
-        """Darken the board image under the objects' soft shadows, in place (before compositing)."""
-        shadow = self._shadow_mask(scene, compiled, rot, eye)
-        if shadow is None:
-            return
-        (x0, y0, x1, y1), soft = shadow
-        keep = cv2.convertScaleAbs(soft, alpha=-scene.lighting.shadow_strength, beta=255.0)
-        view = board[y0:y1, x0:x1]
-        cv2.multiply(view, cv2.cvtColor(keep, cv2.COLOR_GRAY2RGB), dst=view, scale=1.0 / 255.0)
-
-    def _shadow_mask(self, scene: Scene, compiled: _Compiled, rot, eye):
-        """Soft shadows on the board plane: ``((x0, y0, x1, y1), (h, w) uint8)`` or None."""
-        light = scene.lighting.direction
-        if light[1] <= 1e-3:
-            return None
-        cam = self.camera
-        y0 = scene.board.height_mm
-        hulls = []
-        for rp, (a, b) in zip(compiled.parts, compiled.part_vertices):
-            if not rp.casts_shadow:
-                continue
-            v = compiled.vertices[a:b]
-            above = v[:, 1] - y0
-            if above.max() <= 0.05:
-                continue
-            # Along the light onto the board plane: a convex part's shadow is the hull of its vertices'.
-            on_board = v - (np.maximum(above, 0.0) / light[1])[:, None] * light[None, :]
-            px = self._project_cv(on_board, rot, eye)
-            if px is not None:
-                hulls.append(cv2.convexHull(px.astype(np.float32)).reshape(-1, 2))
-        if not hulls:
-            return None
-        pad = int(np.ceil(3 * scene.lighting.shadow_blur_px)) + 1
-        allpts = np.vstack(hulls)
-        bx0 = max(0, int(allpts[:, 0].min()) - pad)
-        by0 = max(0, int(allpts[:, 1].min()) - pad)
-        bx1 = min(cam.width, int(np.ceil(allpts[:, 0].max())) + pad + 1)
-        by1 = min(cam.height, int(np.ceil(allpts[:, 1].max())) + pad + 1)
-        if bx1 <= bx0 or by1 <= by0:
-            return None
-        mask = np.zeros((by1 - by0, bx1 - bx0), np.uint8)
-        offset = np.array([bx0, by0], np.float32)
-        for hull in hulls:
-            fixed = np.clip(np.round((hull - offset) * 16), -(2**30), 2**30).astype(np.int32)
-            cv2.fillConvexPoly(mask, fixed, 255, lineType=cv2.LINE_8, shift=4)
-        sigma = scene.lighting.shadow_blur_px
-        if sigma > 0:
-            k = 2 * int(round(1.5 * sigma)) + 1
-            mask = cv2.stackBlur(mask, (k, k))  # cost independent of the kernel's size
-        return (bx0, by0, bx1, by1), mask
-
-    def _glare(self, scene: Scene, rot, eye, floor: np.ndarray, image: np.ndarray) -> None:
+    def _glare(self, scene: Scene, rot, eye, face_ids: np.ndarray, image: np.ndarray) -> None:
         """Add the scene's specular highlights to the visible board pixels, in place."""
         cam = self.camera
         au, aw = scene.board.axes
@@ -333,27 +321,27 @@ class Renderer:
             fixed = np.round((px - [x0, y0]) * 16).astype(np.int32)
             cv2.fillConvexPoly(spot, fixed, int(255 * g.strength), cv2.LINE_AA, 4)
             spot = cv2.GaussianBlur(spot, (0, 0), 2.5)
-            spot *= floor[y0:y1, x0:x1]
+            spot *= face_ids[y0:y1, x0:x1] < 0  # on the floor only
             view = image[y0:y1, x0:x1]
             cv2.add(view, cv2.cvtColor(spot, cv2.COLOR_GRAY2RGB), dst=view)
 
-    def _shade_faces(self, scene: Scene, compiled: _Compiled, rot, eye, normals_cam) -> np.ndarray:
-        """``(F, 3)`` uint8 flat colour per face, seen from this eye (camera axes throughout)."""
+    def _shade_faces(self, scene: Scene, rot, compiled: _Compiled, normals_cam, gain) -> np.ndarray:
+        """``(F, 3)`` uint8 flat colour per face, times ``gain`` (camera axes throughout)."""
         if not compiled.faces:
             return np.zeros((0, 3), np.uint8)
         light = scene.lighting
-        centres = (compiled.face_centres - eye) @ rot.T
-        view = -centres / np.linalg.norm(centres, axis=1, keepdims=True)
+        # One view direction, the optical axis, for every face: faces of one normal get one colour, so
+        # a long part cut into pieces shows no seams.
+        view = np.array([0.0, 0.0, -1.0])
         l_cam = rot @ light.direction
         n_dot_l = np.clip(normals_cam @ l_cam, 0.0, None)
-        n_dot_v = np.clip(np.einsum("ij,ij->i", normals_cam, view), 0.0, None)
-        half = l_cam[None, :] + view
-        half /= np.linalg.norm(half, axis=1, keepdims=True)
-        n_dot_h = np.clip(np.einsum("ij,ij->i", normals_cam, half), 0.0, None)
+        n_dot_v = np.clip(normals_cam @ view, 0.0, None)
+        half = (l_cam + view) / np.linalg.norm(l_cam + view)
+        n_dot_h = np.clip(normals_cam @ half, 0.0, None)
         diffuse = light.ambient + light.key * n_dot_l + light.headlight * n_dot_v
         # Key-light highlight plus a tighter one from the headlight, which endoscope images show.
         spec = compiled.face_specular * (n_dot_h**compiled.face_shininess + 0.5 * n_dot_v ** (4 * compiled.face_shininess))
-        rgb = compiled.face_albedo * diffuse[:, None] + spec[:, None]
+        rgb = (compiled.face_albedo * diffuse[:, None] + spec[:, None]) * gain[None, :]
         return np.clip(rgb * 255.0, 0, 255).astype(np.uint8)
 
     @staticmethod
@@ -365,10 +353,10 @@ class Renderer:
         edge = cv2.dilate(edge, np.ones((2, 2), np.uint8), anchor=(0, 0))  # mark both sides
         cv2.copyTo(cv2.blur(image, (3, 3)), edge, image)
 
-    def _sensor(self, scene: Scene, image: np.ndarray, gain: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Gain map, optical blur and sensor noise, saturating to uint8."""
+    def _sensor(self, scene: Scene, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Vignetting, optical blur and sensor noise, saturating to uint8 (gain is in the colours)."""
         im = scene.imaging
-        out = cv2.multiply(image, gain, dtype=cv2.CV_8U)
+        out = cv2.multiply(image, self._vignette(im.vignetting), scale=1.0 / 255.0) if im.vignetting > 0 else image
         if im.blur_sigma_px > 0.05:
             out = cv2.GaussianBlur(out, (0, 0), im.blur_sigma_px)
         if im.noise_sigma > 0:
