@@ -1,5 +1,6 @@
 """Configuration: pydantic models, TOML/env/flag loading, calibration import."""
 
+from ravencam.config.arm import ArmGeometry, ArmSettings
 from ravencam.config.camera import CameraMount, EyeCalibration, StereoCalibration, StereoCamera
 from ravencam.config.classes import DEFAULT_CLASSES, GROUPS, ClassList, ObjectClass
 from ravencam.config.rules import ControlRules, PairingConfig, TriangulationConfig
@@ -19,6 +20,8 @@ __all__ = [
     "PairingConfig",
     "TriangulationConfig",
     "ControlRules",
+    "ArmGeometry",
+    "ArmSettings",
     "Settings",
     "PRESETS",
     "preset_values",
