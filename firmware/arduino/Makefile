@@ -26,7 +26,8 @@ AVR_SIZE := avr-size
 # __STDC_VERSION__ under avr-gcc 5.4's C++ mode.
 AVR_DEFS  := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10819 -DARDUINO_AVR_UNO -DARDUINO_ARCH_AVR
 AVR_INC   := -I$(CORE_DIR) -I$(VARIANT_DIR) -I$(SKETCH)
-AVR_COMMON := -Os -g -Wall -ffunction-sections -fdata-sections $(AVR_DEFS) $(AVR_INC)
+EXTRA_DEFS ?=
+AVR_COMMON := -Os -g -Wall -ffunction-sections -fdata-sections $(AVR_DEFS) $(EXTRA_DEFS) $(AVR_INC)
 AVR_CFLAGS := $(AVR_COMMON) -std=gnu11
 AVR_CXXFLAGS := $(AVR_COMMON) -std=gnu++11 -fno-exceptions -fno-threadsafe-statics -fno-rtti \
                 -D__STDC_VERSION__=199901L

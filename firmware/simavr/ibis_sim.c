@@ -14,10 +14,12 @@
  *                                                   11), stamped at the pulse's falling edge
  *   out  RX <cycle>                                 a '\n' entered the AVR's UART receiver
  *   out  T <cycle>                                  answer to "time"
- *   out  WIDTHS <cycle> <w6> <w9> <w10> <w11>       answer to "widths": last width on each pin
+ *   out  WIDTHS <cycle> <w6> <w9> <w10> <w11> <w13> answer to "widths": last high time on each pin
+ *   out  MAXW <cycle> <w6> <w9> <w10> <w11> <w13>   answer to "maxwidths": longest high time on each
+ *                                                   pin since the last "maxwidths"
  *   in   go                                         start a --paused run
  *   in   pin <A0..A5> <0|1>                         drive a pedal input pin
- *   in   time | widths | quit
+ *   in   time | widths | maxwidths | quit
  *
  * The run ends on "quit", on end of stdin, on SIGTERM/SIGINT, or when the AVR stops.
  */
@@ -42,9 +44,11 @@
 
 enum { kFrequencyHz = 16000000 };
 
-/* Servo pins in the order of the WIDTHS line: Arduino pin, port, bit. */
-static const struct { int arduino_pin; char port; int bit; } kServoPins[] = {
-    {6, 'D', 6}, {9, 'B', 1}, {10, 'B', 2}, {11, 'B', 3},
+/* Watched pins in the order of the WIDTHS and MAXW lines: Arduino pin, port, bit, and whether
+ * width changes are reported as W events (the servo pins; pin 13 is the LED, which a firmware
+ * built with -DIBIS_LOOP_PROBE toggles on every pass of its loop). */
+static const struct { int arduino_pin; char port; int bit; int events; } kServoPins[] = {
+    {6, 'D', 6, 1}, {9, 'B', 1, 1}, {10, 'B', 2, 1}, {11, 'B', 3, 1}, {13, 'B', 5, 0},
 };
 enum { kServoPinCount = sizeof kServoPins / sizeof kServoPins[0] };
 
@@ -56,6 +60,7 @@ static volatile sig_atomic_t stop_requested;
 static avr_cycle_count_t rise_cycle[kServoPinCount];
 static int pin_high[kServoPinCount];
 static avr_cycle_count_t last_width[kServoPinCount];
+static avr_cycle_count_t max_width[kServoPinCount];
 
 static void on_servo_pin(struct avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq;
@@ -66,11 +71,12 @@ static void on_servo_pin(struct avr_irq_t *irq, uint32_t value, void *param) {
     } else if (!value && pin_high[i]) {
         pin_high[i] = 0;
         const avr_cycle_count_t width = avr->cycle - rise_cycle[i];
-        if (width != last_width[i]) {
-            last_width[i] = width;
+        if (width > max_width[i]) max_width[i] = width;
+        if (width != last_width[i] && kServoPins[i].events) {
             printf("W %llu %d %llu\n", (unsigned long long)avr->cycle, kServoPins[i].arduino_pin,
                    (unsigned long long)width);
         }
+        last_width[i] = width;
     }
 }
 
@@ -116,6 +122,13 @@ static int handle_command(char *line, int *running) {
     } else if (!strcmp(line, "widths")) {
         printf("WIDTHS %llu", (unsigned long long)avr->cycle);
         for (int i = 0; i < kServoPinCount; ++i) printf(" %llu", (unsigned long long)last_width[i]);
+        printf("\n");
+    } else if (!strcmp(line, "maxwidths")) {
+        printf("MAXW %llu", (unsigned long long)avr->cycle);
+        for (int i = 0; i < kServoPinCount; ++i) {
+            printf(" %llu", (unsigned long long)max_width[i]);
+            max_width[i] = 0;
+        }
         printf("\n");
     } else if (sscanf(line, "pin %7s %d", name, &value) == 2 && drive_pedal(name, value) == 0) {
         /* driven */
@@ -250,6 +263,7 @@ int main(int argc, char **argv) {
         const int wait_ms = ahead_s > 0.001 ? (int)(ahead_s * 1000) : 0;
         if (poll_control(wait_ms, &running)) break;
     }
-    uart_pty_stop(&uart_pty);
+    /* No uart_pty_stop(): its thread may sit in a write to a pty nobody reads, and joining it would
+     * hang; exiting ends the thread. */
     return 0;
 }

@@ -103,7 +103,8 @@ class Link:
     def __init__(self, port: serial.Serial) -> None:
         self.port = port
         self.pending = b""
-        self.bodies: list[str] = []
+        self.bodies: list[str] = []  # every checked body received, in order
+        self.cursor = 0  # bodies before this index have been looked at by wait_for
         self.bad = 0
         self.raw = b""
 
@@ -114,8 +115,8 @@ class Link:
         self.port.write(data)
         self.port.flush()
 
-    def pump(self) -> list[str]:
-        """Read what is waiting (at most 50 ms) and return the new checked bodies."""
+    def pump(self) -> None:
+        """Read what is waiting (waiting at most the port's timeout for a first byte)."""
         data = self.port.read(max(1, self.port.in_waiting))
         self.raw += data
         self.pending += data
@@ -124,26 +125,42 @@ class Link:
         self.pending = self.pending[cut:]
         self.bad += bad
         self.bodies.extend(bodies)
-        return bodies
+
+    def skip_received(self) -> None:
+        """Mark everything received so far as seen, so the next wait_for sees only newer frames."""
+        while self.port.in_waiting:
+            self.pump()
+        self.cursor = len(self.bodies)
 
     def wait_for(self, prefix: str, timeout_s: float = 5.0, heartbeat_s: float | None = None) -> str:
-        """The next body starting with `prefix`; sends `H` every `heartbeat_s` while waiting."""
+        """The next body (after those already looked at) starting with `prefix`; sends `H` every
+        `heartbeat_s` while waiting."""
         deadline = time.monotonic() + timeout_s
         next_beat = time.monotonic()
-        while time.monotonic() < deadline:
+        while True:
+            while self.cursor < len(self.bodies):
+                body = self.bodies[self.cursor]
+                self.cursor += 1
+                if body.startswith(prefix):
+                    return body
+            if time.monotonic() >= deadline:
+                raise AssertionError(f"no frame starting {prefix!r} within {timeout_s} s; got {self.bodies[-5:]}")
             if heartbeat_s is not None and time.monotonic() >= next_beat:
                 self.send("H")
                 next_beat = time.monotonic() + heartbeat_s
-            for body in self.pump():
-                if body.startswith(prefix):
-                    return body
-        raise AssertionError(f"no frame starting {prefix!r} within {timeout_s} s; got {self.bodies[-5:]}")
+            self.pump()
 
     def ack(self, seq: int, timeout_s: float = 5.0, heartbeat_s: float | None = 0.1) -> Ack:
         return Ack.parse(self.wait_for(f"A,{seq},", timeout_s, heartbeat_s))
 
     def telemetry(self, timeout_s: float = 2.0) -> Telemetry:
+        """The next telemetry frame in the stream."""
         return Telemetry.parse(self.wait_for("T,", timeout_s))
+
+    def latest_telemetry(self, timeout_s: float = 2.0) -> Telemetry:
+        """The first telemetry frame sent after now."""
+        self.skip_received()
+        return self.telemetry(timeout_s)
 
     def command(self, seq: int, move: str, steps: int, timeout_s: float = 10.0) -> tuple[Ack, Telemetry]:
         """Send a move, wait for its ack (heartbeating), then the first telemetry after the ack."""

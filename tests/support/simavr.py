@@ -40,6 +40,7 @@ from pathlib import Path
 
 __all__ = [
     "CPU_HZ",
+    "LED_PIN",
     "PEDAL_PINS",
     "SERVO_PINS",
     "FirmwareBuild",
@@ -66,6 +67,9 @@ PEDAL_PINS = {
 }
 #: Servo name -> Arduino pin.
 SERVO_PINS = {"actuator": 9, "top": 10, "bottom": 11, "base": 6}
+#: The LED (lit while the arm moves).
+LED_PIN = 13
+_WIDTH_PINS = (6, 9, 10, 11, LED_PIN)  # the runner's WIDTHS / MAXW order
 
 _REQUIREMENTS = {
     "avr-gcc": ("gcc-avr", lambda: shutil.which("avr-gcc")),
@@ -102,13 +106,14 @@ def requirements_missing() -> str | None:
     return "missing " + ", ".join(missing) if missing else None
 
 
-def _make(*targets: str) -> None:
+def _make(*targets: str, build_dir: Path = BUILD_DIR, extra_defs: str = "") -> None:
+    build_dir.mkdir(parents=True, exist_ok=True)
     BUILD_DIR.mkdir(parents=True, exist_ok=True)
     # One build at a time, across processes (parallel test runs share firmware/build/).
     with open(BUILD_DIR / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         result = subprocess.run(
-            ["make", "-C", str(FIRMWARE_DIR / "arduino"), f"BUILD={BUILD_DIR}", *targets],
+            ["make", "-C", str(FIRMWARE_DIR / "arduino"), f"BUILD={build_dir}", f"EXTRA_DEFS={extra_defs}", *targets],
             capture_output=True,
             text=True,
         )
@@ -117,11 +122,20 @@ def _make(*targets: str) -> None:
 
 
 @functools.cache
-def build_firmware() -> FirmwareBuild:
-    """Build the firmware ELF, the simavr runner and the host tool (once per process)."""
+def build_firmware(loop_probe: bool = False) -> FirmwareBuild:
+    """Build the firmware ELF, the simavr runner and the host tool (once per process).
+
+    With `loop_probe`, the ELF is a diagnostic build (``-DIBIS_LOOP_PROBE``, in
+    ``firmware/build/probe/``) that toggles the LED pin at the top of every pass of its loop, so
+    :meth:`SimulatedArm.max_high_us` of :data:`LED_PIN` is the longest pass.
+    """
     _make("all", "sim", "host")
+    elf = BUILD_DIR / "avr" / "ibis.elf"
+    if loop_probe:
+        _make("all", build_dir=BUILD_DIR / "probe", extra_defs="-DIBIS_LOOP_PROBE")
+        elf = BUILD_DIR / "probe" / "avr" / "ibis.elf"
     return FirmwareBuild(
-        elf=BUILD_DIR / "avr" / "ibis.elf",
+        elf=elf,
         runner=BUILD_DIR / "sim" / "ibis_sim",
         host_tool=BUILD_DIR / "host" / "ibis_host",
     )
@@ -159,7 +173,7 @@ class SimulatedArm:
                     self._widths[int(fields[2])].append((int(fields[1]), int(fields[3])))
                 elif fields[0] == "RX":
                     self._rx_cycles.append(int(fields[1]))
-                elif fields[0] in ("T", "WIDTHS"):
+                elif fields[0] in ("T", "WIDTHS", "MAXW"):
                     self._replies.put(fields)
                 else:
                     self._log.append(line.rstrip())
@@ -205,8 +219,14 @@ class SimulatedArm:
     def pulse_widths_us(self) -> dict[int, float]:
         """Latest pulse width on each servo pin (6, 9, 10, 11), microseconds; 0 before the first."""
         reply = self._ask("widths")
-        pins = (6, 9, 10, 11)  # the runner's WIDTHS order
-        return {pin: int(width) * 1e6 / self.frequency_hz for pin, width in zip(pins, reply[2:])}
+        return {
+            pin: int(width) * 1e6 / self.frequency_hz for pin, width in zip(_WIDTH_PINS, reply[2:]) if pin != LED_PIN
+        }
+
+    def max_high_us(self) -> dict[int, float]:
+        """Longest high time of each watched pin (6, 9, 10, 11, 13) since the last call, microseconds."""
+        reply = self._ask("maxwidths")
+        return {pin: int(width) * 1e6 / self.frequency_hz for pin, width in zip(_WIDTH_PINS, reply[2:])}
 
     def width_changes(self, pin: int) -> list[tuple[int, int]]:
         """Every change of a servo pin's pulse width so far: (cycle of the falling edge, width cycles)."""
@@ -228,7 +248,9 @@ class SimulatedArm:
 
 
 @contextmanager
-def run_firmware(pty_path: Path | str, *, paused: bool = False, speed: float = 1.0) -> Iterator[SimulatedArm]:
+def run_firmware(
+    pty_path: Path | str, *, paused: bool = False, speed: float = 1.0, loop_probe: bool = False
+) -> Iterator[SimulatedArm]:
     """Run the firmware in simavr with its UART at `pty_path` (a symlink the runner creates).
 
     Args:
@@ -236,6 +258,7 @@ def run_firmware(pty_path: Path | str, *, paused: bool = False, speed: float = 1
             parallel tests never share one.
         paused: create the pty but hold the CPU at reset until :meth:`SimulatedArm.start`.
         speed: simulated seconds per wall second (1.0 = real time).
+        loop_probe: run the diagnostic build of :func:`build_firmware` instead.
 
     Yields:
         The running :class:`SimulatedArm`; the simulator is stopped on exit.
@@ -243,7 +266,7 @@ def run_firmware(pty_path: Path | str, *, paused: bool = False, speed: float = 1
     Raises:
         SimulatorError: the build failed, or the simulator did not come up within 10 s.
     """
-    build = build_firmware()
+    build = build_firmware(loop_probe)
     pty_path = Path(pty_path)
     process = subprocess.Popen(
         [str(build.runner), "--elf", str(build.elf), "--pty", str(pty_path), "--speed", str(speed)]

@@ -24,7 +24,7 @@ const char kPedalMoves[6] = {'I', 'O', 'U', 'D', 'L', 'R'};
 }  // namespace
 
 Controller::Controller(uint8_t reset_flags)
-    : parser_(rx_body_, kHostBodyMax), joints_(start_joints()), generation_(0),
+    : parser_(rx_body_, kHostBodyMax), joints_(start_joints()), pose_stale_(false), generation_(0),
       reset_flags_(reset_flags), active_(false), move_(0), seq_(0), left_(0), done_(0),
       clamps_(0), next_step_ms_(0), have_last_(false), have_move_seq_(false), last_seq_(0),
       last_status_(kDone), last_steps_(0), last_limits_(0), last_host_ms_(0), pedals_(0),
@@ -112,10 +112,11 @@ void Controller::start_move(uint16_t seq, char move, uint8_t steps, uint32_t now
 
 uint16_t Controller::step_joints(char move) {
   const Joints before = joints_;
-  const uint16_t clamps = step(joints_, move);
+  const uint16_t clamps = step(joints_, move, planar_);
   if (before.base_crad != joints_.base_crad || before.bottom_crad != joints_.bottom_crad ||
       before.top_rad != joints_.top_rad || before.actuator_pos != joints_.actuator_pos) {
-    refresh_pose();
+    pose_stale_ = true;  // the forward kinematics wait for the next pass
+    ++generation_;
   }
   return clamps;
 }
@@ -165,31 +166,39 @@ void Controller::send_boot(Output& out) {
 void Controller::poll(uint32_t now_ms, uint8_t pedals, Output& out) {
   const bool pressed_now = pedals != 0 && pedals_ == 0;
   pedals_ = pedals;
+  if (pedals_ == 0) pedal_steps_due_ = 0;
+  if (pedals_ != 0 && active_) finish(kPedalStop, out);
+  if (active_ && (uint32_t)(now_ms - last_host_ms_) >= kHeartbeatTimeoutMs) finish(kHold, out);
   if (pedals_ != 0) {
-    if (active_) finish(kPedalStop, out);
     if (pressed_now) next_pedal_ms_ = now_ms;
     if (reached(now_ms, next_pedal_ms_)) {
       next_pedal_ms_ = now_ms + kPedalPeriodMs;
       pedal_steps_due_ = pedals_;
     }
-    // One pedal step per pass (each costs milliseconds of float maths), in the original's order.
     pedal_steps_due_ &= pedals_;
+  }
+
+  // Each pass does at most one of the jobs that cost milliseconds of float maths — the forward
+  // kinematics after a step, a step, a telemetry frame — so that fewer than 64 bytes can arrive
+  // during a pass. What is due waits for the next pass (a pass is a few ms; periods are 20 ms).
+  if (pose_stale_) {
+    refresh_pose();
+    return;
+  }
+  if (pedal_steps_due_) {
+    // Pedals in the original's order, one step per pass.
     for (uint8_t i = 0; i < 6; ++i) {
       if (pedal_steps_due_ & kPedalOrder[i]) {
         pedal_steps_due_ &= (uint8_t)~kPedalOrder[i];
         step_joints(kPedalMoves[i]);
-        break;
+        return;
       }
     }
-  } else {
-    pedal_steps_due_ = 0;
-  }
-  if (active_ && (uint32_t)(now_ms - last_host_ms_) >= kHeartbeatTimeoutMs) {
-    finish(kHold, out);
   }
   if (active_ && reached(now_ms, next_step_ms_)) {
     next_step_ms_ += kStepPeriodMs;
     take_step(out);
+    return;
   }
   if (reached(now_ms, next_telemetry_ms_)) {
     // After a stall, one frame now; the counter still advances once per period.
@@ -250,8 +259,9 @@ void Controller::send(const char* body, uint8_t length, uint16_t reserve, Output
 }
 
 void Controller::refresh_pose() {
-  pose_ = arm_pose(joints_, forward(joints_));
-  ++generation_;
+  planar_ = forward(joints_);
+  pose_ = arm_pose(joints_, planar_);
+  pose_stale_ = false;
 }
 
 }  // namespace ibis

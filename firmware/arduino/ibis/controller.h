@@ -72,7 +72,7 @@ class Controller {
   void send_boot(Output& out);
   void send_telemetry(uint32_t now_ms, Output& out);
   void send(const char* body, uint8_t length, uint16_t reserve, Output& out);
-  void refresh_pose();
+  void refresh_pose();  // forward kinematics of joints_ into planar_ and pose_
 
   FrameParser parser_;
   char rx_body_[kHostBodyMax];
@@ -80,7 +80,9 @@ class Controller {
   char frame_[136];
 
   Joints joints_;
+  PlanarPose planar_;
   ArmPose pose_;
+  bool pose_stale_;  // joints moved; forward kinematics not yet redone
   uint16_t generation_;
   uint8_t reset_flags_;
 

@@ -108,15 +108,32 @@ void TextWriter::str(const char* text) {
   while (*text) put(*text++);
 }
 
-void TextWriter::u32(uint32_t value) {
-  char digits[10];
-  uint8_t n = 0;
-  do {
-    digits[n++] = (char)('0' + value % 10);
-    value /= 10;
-  } while (value);
-  while (n) put(digits[--n]);
+namespace {
+
+const uint32_t kPowersOfTen[10] = {1000000000u, 100000000u, 10000000u, 1000000u, 100000u,
+                                   10000u,      1000u,      100u,      10u,      1u};
+
+}  // namespace
+
+// Digits by subtracting powers of ten: the AVR has no divider, and a 32-bit division costs about
+// 600 cycles, which made a telemetry frame take longer than 64 received bytes (5.5 ms).
+void TextWriter::digits(uint32_t value, uint8_t min_digits, uint8_t decimals) {
+  bool started = false;
+  for (uint8_t i = 0; i < 10; ++i) {
+    const uint8_t position = (uint8_t)(9 - i);  // digits to the right of this one
+    char digit = '0';
+    while (value >= kPowersOfTen[i]) {
+      value -= kPowersOfTen[i];
+      ++digit;
+    }
+    started |= digit != '0' || position < min_digits;
+    if (!started) continue;
+    if (decimals && position + 1 == decimals) put('.');
+    put(digit);
+  }
 }
+
+void TextWriter::u32(uint32_t value) { digits(value, 1, 0); }
 
 void TextWriter::i32(int32_t value) {
   if (value < 0) {
@@ -128,20 +145,13 @@ void TextWriter::i32(int32_t value) {
 }
 
 void TextWriter::fixed(double value, uint8_t decimals) {
-  uint32_t scale = 1;
+  double scale = 1;
   for (uint8_t i = 0; i < decimals; ++i) scale *= 10;
   const bool negative = value < 0;
   const double magnitude = (negative ? -value : value) * scale + 0.5;
   const uint32_t scaled = magnitude > 4.0e9 ? 4000000000u : (uint32_t)magnitude;
   if (negative && scaled != 0) put('-');  // no "-0.0000"
-  u32(scaled / scale);
-  if (decimals == 0) return;
-  put('.');
-  uint32_t fraction = scaled % scale;
-  for (uint32_t digit = scale / 10; digit; digit /= 10) {
-    put((char)('0' + fraction / digit));
-    fraction %= digit;
-  }
+  digits(scaled, (uint8_t)(decimals + 1), decimals);
 }
 
 void TextWriter::hex(uint16_t value, uint8_t digits) {

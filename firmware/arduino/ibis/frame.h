@@ -60,6 +60,9 @@ class TextWriter {
   const char* data() const { return buffer_; }
 
  private:
+  // `value` in decimal with at least `min_digits` digits, a '.' before the last `decimals`.
+  void digits(uint32_t value, uint8_t min_digits, uint8_t decimals);
+
   char* buffer_;
   uint8_t capacity_;
   uint8_t length_;

@@ -76,12 +76,19 @@ void setup() {
 }
 
 void loop() {
+#ifdef IBIS_LOOP_PROBE
+  // Diagnostic build (make EXTRA_DEFS=-DIBIS_LOOP_PROBE): pin 13 toggles every pass, so its high
+  // time is the length of a pass; the tests measure the longest one in simavr.
+  PINB = _BV(PB5);
+#endif
   wdt_reset();
   const uint32_t now_ms = millis();
   // Empty the receive buffer every pass: it holds 64 bytes, about 5.5 ms of a busy line.
   while (Serial.available() > 0) controller.on_byte((uint8_t)Serial.read(), now_ms, output);
   controller.poll(now_ms, PINC & kPedalMask, output);
   if (controller.joints_generation() != pulses_generation) update_pulses();
+#ifndef IBIS_LOOP_PROBE
   digitalWrite(kLedPin, controller.steps_left() > 0 || (PINC & kPedalMask) ? HIGH : LOW);
+#endif
   output.drain();
 }

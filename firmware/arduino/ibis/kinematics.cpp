@@ -84,7 +84,9 @@ bool is_move(char move) {
   return move == 'I' || move == 'O' || move == 'U' || move == 'D' || move == 'L' || move == 'R';
 }
 
-uint16_t step(Joints& joints, char move) {
+uint16_t step(Joints& joints, char move) { return step(joints, move, forward(joints)); }
+
+uint16_t step(Joints& joints, char move, const PlanarPose& now) {
   uint16_t clamps = 0;
   if (move == 'L' || move == 'R') {
     const int16_t base = joints.base_crad + (move == 'L' ? kStepCrad : -kStepCrad);
@@ -95,7 +97,6 @@ uint16_t step(Joints& joints, char move) {
 
   // Zoom and tilt move the bottom servo one step and ask the inverse kinematics to put the
   // upper-arm end 0.25 in further along x (zoom) or y (tilt).
-  const PlanarPose now = forward(joints);
   real target_x_in = now.upper_x_in;
   real target_y_in = now.upper_y_in;
   int16_t bottom = joints.bottom_crad;

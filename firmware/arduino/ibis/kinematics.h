@@ -84,6 +84,9 @@ bool is_move(char move);
 // leaves the joints unchanged and returns 0.
 uint16_t step(Joints& joints, char move);
 
+// The same step, given forward(joints) already computed (saves the AVR a forward pass).
+uint16_t step(Joints& joints, char move, const PlanarPose& now);
+
 }  // namespace ibis
 
 #endif
