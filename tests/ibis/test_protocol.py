@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import random
 from pathlib import Path
 
@@ -63,8 +64,6 @@ def legacy_messages(n: int, seed: int = 0) -> list[LegacyTelemetry]:
     out = []
     for i in range(n):
         tilt = rng.uniform(-1.2, 1.2)
-        import math
-
         out.append(
             LegacyTelemetry(
                 time_ms=140 * i, base_rad=round(rng.uniform(0.17, 2.97), 2),

@@ -1,16 +1,18 @@
 """The IBIS arm's kinematics, mirroring the firmware, and arm state → :class:`CameraPose`.
 
-The arm moves in a vertical plane (coordinates ``r`` forward and ``y`` up, inches, origin at the base
-servo axis) that the base servo turns about the vertical axis. Planar quantities follow the firmware
-formulas exactly (issue 3, the original ``Kinematics``/``InverseKinematics`` libraries); only
-:func:`camera_pose` leaves the firmware's units and enters the arm frame of DESIGN.md.
+The arm moves in a vertical plane (``r`` forward and ``y`` up, inches, origin at the base servo
+axis) that the base servo turns about the vertical axis. :func:`forward`, :func:`inverse` and
+:func:`step` follow the firmware formulas exactly (issue 3; the original ``Kinematics`` and
+``InverseKinematics`` libraries) and agree with ``firmware/vectors/ibis_kinematics.json`` to 1e-6;
+:func:`plane_to_arm` and the ``*pose*`` functions leave the firmware's units for the arm frame of
+DESIGN.md (+x into the field, +y up, +z right, mm).
 
-Pan convention (pinned by the closed-loop sign test in ``tests/ibis/test_sign.py``): with
-``φ = base − π/2`` (π/2 looks straight ahead, +x, as in docs/protocol.md; the start pose's 1.57 rad is
-0.0008 rad to the right of it; ``L`` raises the base angle and turns the view
-to the left, toward −z), a planar point ``(r, y)`` lies at ``(r·cos φ, y, −r·sin φ)`` in the arm frame
-(+x forward, +y up, +z right), and the camera's horizontal vector is ``h = (sin φ, 0, cos φ)``, which
-stays defined when the camera looks straight down.
+Pan convention (pinned by the closed-loop sign test, ``tests/ibis/test_sign.py``): ``φ = base − π/2``
+(π/2 looks straight ahead along +x, as docs/protocol.md and the firmware have it; the start pose's
+1.57 rad looks 0.0008 rad to the right); ``L`` raises the base angle and turns the view toward −z.
+A planar point ``(r, y)`` lies at ``(r·cos φ, y, −r·sin φ)``, a planar sight ``(s_r, s_y)`` points
+along ``(s_r·cos φ, s_y, −s_r·sin φ)``, and the camera's horizontal vector is
+``h = (sin φ, 0, cos φ)``, which stays defined when the camera looks straight down.
 """
 
 from __future__ import annotations
