@@ -86,11 +86,13 @@ def test_coco_loads_in_pycocotools_with_exact_masks(dataset):
             ys, xs = np.nonzero(mask)
             assert ann["bbox"] == [xs.min(), ys.min(), xs.max() - xs.min() + 1, ys.max() - ys.min() + 1]
     # The same instance id names one object in both eyes of a pair (the stereo correspondence).
-    left = {(a["image_id"] // 2, a["instance_id"]): a["category_id"] for a in coco.dataset["annotations"]
-            if a["image_id"] % 2 == 0}
-    right = {(a["image_id"] // 2, a["instance_id"]): a["category_id"] for a in coco.dataset["annotations"]
-             if a["image_id"] % 2 == 1}
-    assert all(right[k] == v for k, v in left.items() if k in right)
+    images = {img["id"]: img for img in coco.dataset["images"]}
+    seen = {}
+    for a in coco.dataset["annotations"]:
+        img = images[a["image_id"]]
+        seen.setdefault((img["pair_id"], a["instance_id"]), {})[img["eye"]] = a["category_id"]
+    assert any(len(eyes) == 2 for eyes in seen.values())
+    assert all(len(set(eyes.values())) == 1 for eyes in seen.values())
 
 
 def test_a_dataset_is_deterministic_and_resumes_to_the_same_bytes(tmp_path, dataset):

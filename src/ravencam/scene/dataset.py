@@ -194,7 +194,7 @@ def _eye_objects(entry: dict[str, Any], eye: str) -> Iterator[tuple[dict[str, An
 
 
 def coco_from_truth(entries: list[dict[str, Any]], classes: ClassList = DEFAULT_CLASSES) -> dict[str, Any]:
-    """One COCO file for both eyes: image ``2·pair + eye`` (left 0, right 1) with ``eye`` and ``pair_id``.
+    """One COCO file for both eyes: image id ``2·pair + eye + 1`` (left 0, right 1), with ``eye`` and ``pair_id``.
 
     Each annotation's ``segmentation`` is the visible mask as compressed RLE; ``bbox`` and ``area`` come
     from it; ``instance_id`` pairs an object across the eyes; graspers carry their jaw tip ``point``.
@@ -203,7 +203,7 @@ def coco_from_truth(entries: list[dict[str, Any]], classes: ClassList = DEFAULT_
     for entry in entries:
         cam = entry["camera"]
         for k, eye in enumerate(EYES):
-            image_id = 2 * entry["pair_id"] + k
+            image_id = 2 * entry["pair_id"] + k + 1
             images.append({"id": image_id, "file_name": entry[f"{eye}_image"], "width": cam["width"],
                            "height": cam["height"], "eye": eye, "pair_id": entry["pair_id"]})
             for obj, seen in _eye_objects(entry, eye):

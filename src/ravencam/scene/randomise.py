@@ -124,7 +124,16 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
         axis = -back / np.linalg.norm(back)
         roll = rng.uniform(-np.pi, np.pi)
         opening = rng.uniform(0.3, 0.9) if rng.uniform() < cfg.p_jaws_open else 0.0
-        g = Grasper(label, tip, axis, roll, opening)
+        shaft_grey = rng.uniform(0.15, 0.7)  # black-anodised to bright steel shafts
+        jaw_grey = rng.uniform(0.3, 0.65)
+        g = Grasper(
+            label, tip, axis, roll, opening,
+            shaft_radius_mm=rng.uniform(3.5, 4.5),
+            jaw_length_mm=rng.uniform(10.0, 16.0),
+            shaft_material=Material((shaft_grey, shaft_grey * 1.02, shaft_grey * 1.05), rng.uniform(0.3, 0.8),
+                                    rng.uniform(20, 60)),
+            jaw_material=Material((jaw_grey,) * 3, rng.uniform(0.3, 0.7), rng.uniform(20, 50)),
+        )
         if holds:
             blk_label = "red_block" if rng.uniform() < 0.5 else "green_block"
             side_mm = rng.uniform(*cfg.block_side_mm)
