@@ -17,3 +17,4 @@ from ravencam.cli import train  # noqa: F401,E402
 from ravencam.cli import evaluate  # noqa: F401,E402
 from ravencam.cli import synth  # noqa: F401,E402
 from ravencam.cli import arm  # noqa: F401,E402
+from ravencam.cli import evaluate_control  # noqa: F401,E402
