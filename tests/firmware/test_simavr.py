@@ -207,6 +207,27 @@ def test_no_pass_of_the_loop_lasts_as_long_as_64_received_bytes(firmware, tmp_pa
     assert 0 < longest_us < 64 * byte_time_us * 0.75
 
 
+def test_the_watchdog_resets_a_hung_loop(firmware, tmp_path):
+    with run_firmware(tmp_path / "probe.pty", paused=True, loop_probe=True) as sim:
+        with serial.Serial(str(sim.pty_path), 115200, timeout=0.05) as port:
+            link = Link(port)
+            sim.start()
+            assert link.wait_for("B,").endswith(",01")  # power-on reset
+            link.send("C,1,L,3")
+            assert link.ack(1).status == "DONE"
+            for pedal in ("A0", "A1", "A2", "A3", "A4", "A5"):
+                sim.set_pedal(pedal, True)
+            hung_at = sim.cycles()
+            boot = link.wait_for("B,", timeout_s=3.0)
+            rebooted_at = sim.cycles()
+            for pedal in ("A0", "A1", "A2", "A3", "A4", "A5"):
+                sim.set_pedal(pedal, False)
+            assert boot.endswith(",08")  # watchdog reset flag
+            assert (rebooted_at - hung_at) / sim.frequency_hz < 1.0
+            after = link.latest_telemetry()
+            assert after.base_rad == 1.57 and after.seq is None  # a fresh start
+
+
 def test_frames_back_to_back_never_overflow_the_receive_buffer(arm):
     _, link = arm
     link.telemetry()

@@ -125,14 +125,15 @@ def _make(*targets: str, build_dir: Path = BUILD_DIR, extra_defs: str = "") -> N
 def build_firmware(loop_probe: bool = False) -> FirmwareBuild:
     """Build the firmware ELF, the simavr runner and the host tool (once per process).
 
-    With `loop_probe`, the ELF is a diagnostic build (``-DIBIS_LOOP_PROBE``, in
+    With `loop_probe`, the ELF is a diagnostic build (``-DIBIS_LOOP_PROBE -DIBIS_HANG_PROBE``, in
     ``firmware/build/probe/``) that toggles the LED pin at the top of every pass of its loop, so
-    :meth:`SimulatedArm.max_high_us` of :data:`LED_PIN` is the longest pass.
+    :meth:`SimulatedArm.max_high_us` of :data:`LED_PIN` is the longest pass, and that hangs its
+    loop while all six pedals are down, for the watchdog.
     """
     _make("all", "sim", "host")
     elf = BUILD_DIR / "avr" / "ibis.elf"
     if loop_probe:
-        _make("all", build_dir=BUILD_DIR / "probe", extra_defs="-DIBIS_LOOP_PROBE")
+        _make("all", build_dir=BUILD_DIR / "probe", extra_defs="-DIBIS_LOOP_PROBE -DIBIS_HANG_PROBE")
         elf = BUILD_DIR / "probe" / "avr" / "ibis.elf"
     return FirmwareBuild(
         elf=elf,

@@ -81,6 +81,11 @@ void loop() {
   // time is the length of a pass; the tests measure the longest one in simavr.
   PINB = _BV(PB5);
 #endif
+#ifdef IBIS_HANG_PROBE
+  // Diagnostic build: all six pedals at once hang the loop, for the watchdog test.
+  if ((PINC & kPedalMask) == kPedalMask) for (;;) {
+    }
+#endif
   wdt_reset();
   const uint32_t now_ms = millis();
   // Empty the receive buffer every pass: it holds 64 bytes, about 5.5 ms of a busy line.
