@@ -56,19 +56,32 @@ def main() -> None:
     t_render_only = _timed(lambda item: renderer.render(*item, want_coverage=False), scenes)
     pairs = [renderer.render(*item) for item in scenes]
     t_truth = _timed(lambda i: pair_truth(scenes[i][0], pairs[i]), range(len(scenes)))
-    t_truth_json = _timed(lambda i: json.dumps(pair_truth(scenes[i][0], pairs[i]).to_json(pairs[i])),
-                          range(len(scenes)))
-    t_jpg = _timed(lambda p: [cv2.imencode(".jpg", cv2.cvtColor(e.image, cv2.COLOR_RGB2BGR),
-                                           [cv2.IMWRITE_JPEG_QUALITY, 95]) for e in (p.left, p.right)], pairs)
-    t_png = _timed(lambda p: [cv2.imencode(".png", cv2.cvtColor(e.image, cv2.COLOR_RGB2BGR),
-                                           [cv2.IMWRITE_PNG_COMPRESSION, 1]) for e in (p.left, p.right)], pairs)
+    t_truth_json = _timed(
+        lambda i: json.dumps(pair_truth(scenes[i][0], pairs[i]).to_json(pairs[i])), range(len(scenes))
+    )
+    t_jpg = _timed(
+        lambda p: [
+            cv2.imencode(".jpg", cv2.cvtColor(e.image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 95])
+            for e in (p.left, p.right)
+        ],
+        pairs,
+    )
+    t_png = _timed(
+        lambda p: [
+            cv2.imencode(".png", cv2.cvtColor(e.image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+            for e in (p.left, p.right)
+        ],
+        pairs,
+    )
     boards = [(Scene(s.board, lighting=s.lighting, imaging=s.imaging), pose) for s, pose in scenes]
     t_board = _timed(lambda item: renderer.render(*item), boards)
     t_dataset = t_draw + t_render + t_truth_json + t_jpg
 
     n_obj = np.mean([len(s.render_parts()) for s, _ in scenes])
-    print(f"ravencam.scene benchmark: {args.pairs} random scenes at {args.width}×{args.height}, "
-          f"{n_obj:.0f} convex parts per scene on average")
+    print(
+        f"ravencam.scene benchmark: {args.pairs} random scenes at {args.width}×{args.height}, "
+        f"{n_obj:.0f} convex parts per scene on average"
+    )
     print()
     print(f"{'what':<44}{'ms / pair':>11}{'pairs / s':>11}{'× board only':>14}")
     rows = [

@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 
 from ravencam.cli import app
 
-SMALL_TOML = '[camera]\nwidth = 320\nheight = 180\nfx = 175.0\nfy = 175.0\ncx = 160.0\ncy = 90.0\n'
+SMALL_TOML = "[camera]\nwidth = 320\nheight = 180\nfx = 175.0\nfy = 175.0\ncx = 160.0\ncy = 90.0\n"
 
 
 @pytest.fixture
@@ -24,7 +24,9 @@ def run(*args):
 
 def test_synth_writes_a_dataset_and_a_preview(tmp_path, small_config):
     out, preview = tmp_path / "ds", tmp_path / "look" / "preview.png"
-    result = run(out, "--pairs", 2, "--seed", 4, "--config", small_config, "--preview", preview, "--no-progress")
+    result = run(
+        out, "--pairs", 2, "--seed", 4, "--config", small_config, "--preview", preview, "--no-progress"
+    )
     assert result.exit_code == 0, result.output
     assert "wrote 2 pairs" in result.output
     coco = json.loads((out / "coco.json").read_text())

@@ -8,7 +8,9 @@ from ravencam.scene import SceneConfig, load_scene_config
 
 def test_a_config_file_sets_ranges_and_the_camera(tmp_path):
     path = tmp_path / "scene.toml"
-    path.write_text('blocks = [2, 3]\nimage_format = "png"\n[camera]\nwidth = 640\nheight = 360\nfx = 350.0\n')
+    path.write_text(
+        'blocks = [2, 3]\nimage_format = "png"\n[camera]\nwidth = 640\nheight = 360\nfx = 350.0\n'
+    )
     cfg = load_scene_config(path)
     assert cfg.blocks == (2, 3) and cfg.image_format == "png" and cfg.camera.width == 640
     assert cfg.distance_mm == SceneConfig().distance_mm

@@ -16,14 +16,38 @@ SMALL = SceneConfig(camera=StereoCamera().scaled(320, 180), image_format="png")
 
 # The schema of docs/formats.md ("Synthetic dataset"), as required keys and their types.
 NUM = (int, float)
-PAIR_KEYS = {"pair_id": int, "seed": list, "left_image": str, "right_image": str, "camera": dict, "pose": dict,
-             "objects": list}
+PAIR_KEYS = {
+    "pair_id": int,
+    "seed": list,
+    "left_image": str,
+    "right_image": str,
+    "camera": dict,
+    "pose": dict,
+    "objects": list,
+}
 OBJECT_KEYS = {"instance_id": int, "label": str, "centre_mm": list, "left": dict, "right": dict}
-EYE_KEYS = {"centre_px": list, "box": (list, type(None)), "visible_px": int, "unoccluded_px": int,
-            "visible_fraction": NUM, "truncated": bool, "mask": dict}
+EYE_KEYS = {
+    "centre_px": list,
+    "box": (list, type(None)),
+    "visible_px": int,
+    "unoccluded_px": int,
+    "visible_fraction": NUM,
+    "truncated": bool,
+    "mask": dict,
+}
 COCO_IMAGE_KEYS = {"id": int, "file_name": str, "width": int, "height": int, "eye": str, "pair_id": int}
-COCO_ANN_KEYS = {"id": int, "image_id": int, "category_id": int, "bbox": list, "area": int, "segmentation": dict,
-                 "iscrowd": int, "instance_id": int, "truncated": bool, "visible_fraction": NUM}
+COCO_ANN_KEYS = {
+    "id": int,
+    "image_id": int,
+    "category_id": int,
+    "bbox": list,
+    "area": int,
+    "segmentation": dict,
+    "iscrowd": int,
+    "instance_id": int,
+    "truncated": bool,
+    "visible_fraction": NUM,
+}
 
 
 def check_keys(entry: dict, schema: dict, where: str) -> None:
@@ -38,8 +62,14 @@ def dataset(tmp_path_factory):
 
 
 def test_the_dataset_matches_the_documented_schema(dataset):
-    assert sorted(p.name for p in dataset.iterdir()) == ["coco.json", "left", "right", "synth.json", "truth.jsonl",
-                                                          "via.json"]
+    assert sorted(p.name for p in dataset.iterdir()) == [
+        "coco.json",
+        "left",
+        "right",
+        "synth.json",
+        "truth.jsonl",
+        "via.json",
+    ]
     entries = read_truth(dataset / "truth.jsonl")
     assert [e["pair_id"] for e in entries] == [0, 1, 2, 3]
     for e in entries:
@@ -66,7 +96,9 @@ def test_the_dataset_matches_the_documented_schema(dataset):
         assert entry["size"] == (dataset / entry["filename"]).stat().st_size
         for region in entry["regions"]:
             shape = region["shape_attributes"]
-            assert shape["name"] == "polygon" and len(shape["all_points_x"]) == len(shape["all_points_y"]) >= 3
+            assert (
+                shape["name"] == "polygon" and len(shape["all_points_x"]) == len(shape["all_points_y"]) >= 3
+            )
             assert region["region_attributes"]["class"] in DEFAULT_CLASSES.ids
 
 

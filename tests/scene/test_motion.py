@@ -20,7 +20,9 @@ def test_the_block_travels_with_the_tip_and_lands_on_the_target(start):
     target = np.array([300.0, BOARD_Y, 40.0])
     tr = block_transfer(start, frames=60, target_mm=target)
     assert len(tr) == 60
-    assert [s.graspers[0].tip_mm.tolist() for s in tr] == [tr.scene_at(i).graspers[0].tip_mm.tolist() for i in range(60)]
+    assert [s.graspers[0].tip_mm.tolist() for s in tr] == [
+        tr.scene_at(i).graspers[0].tip_mm.tolist() for i in range(60)
+    ]
     phases = [tr.phase_at(i)[0] for i in range(60)]
     assert phases[0] == "approach" and phases[-1] == "retreat"
     assert [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]] == [name for name, _ in PHASES]

@@ -23,7 +23,7 @@ def test_scenes_respect_the_config(seed):
         assert blk.label in ("red_block", "green_block")
         lowest = blk.parts()[0].vertices_mm[:, 1].min()
         assert lowest >= board_y - 1e-6, "no block sinks into the board"
-        hue, sat, val = colorsys.rgb_to_hsv(*blk.material.albedo)
+        hue = colorsys.rgb_to_hsv(*blk.material.albedo)[0]
         lo, hi = BLOCK_HUES_DEG[blk.label]
         hue_deg = hue * 360.0
         assert lo <= hue_deg <= hi or lo <= hue_deg - 360.0 <= hi

@@ -34,18 +34,27 @@ def test_true_pixel_centres_triangulate_to_the_true_centre_at_250_mm():
     assert obj.left.in_view and obj.right.in_view
     depth = pose.to_camera(obj.centre_mm[None])[0, 2]
     assert depth == pytest.approx(250.0)
-    assert np.linalg.norm(triangulate(pose, CAM, obj.left.centre_px, obj.right.centre_px) - obj.centre_mm) < 0.5
+    assert (
+        np.linalg.norm(triangulate(pose, CAM, obj.left.centre_px, obj.right.centre_px) - obj.centre_mm) < 0.5
+    )
 
 
 @settings(max_examples=25, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 10_000))
 def test_every_random_object_triangulates_back_to_its_centre(seed):
     scene, pose = random_scene(seed=seed)
-    left, right, depth = project_points(np.array([o.tip_mm if hasattr(o, "tip_mm") else o.centre_mm
-                                                  for o in scene.instances]), pose, CAM)
+    left, right, depth = project_points(
+        np.array([o.tip_mm if hasattr(o, "tip_mm") else o.centre_mm for o in scene.instances]), pose, CAM
+    )
     for i in range(len(depth)):
-        truth_mm = scene.instances[i].tip_mm if hasattr(scene.instances[i], "tip_mm") else scene.instances[i].centre_mm
-        assert np.linalg.norm(triangulate(pose, CAM, left[i], right[i]) - truth_mm) < 1e-6 * max(1.0, depth[i])
+        truth_mm = (
+            scene.instances[i].tip_mm
+            if hasattr(scene.instances[i], "tip_mm")
+            else scene.instances[i].centre_mm
+        )
+        assert np.linalg.norm(triangulate(pose, CAM, left[i], right[i]) - truth_mm) < 1e-6 * max(
+            1.0, depth[i]
+        )
 
 
 def test_rendered_depth_is_the_geometry_of_the_block_top():
@@ -61,7 +70,8 @@ def test_rendered_depth_is_the_geometry_of_the_block_top():
         assert 1.0 / eye.inv_depth[y, x] == pytest.approx(200.0 - 9.0, rel=1e-4)
     # The board around it lies at the full distance.
     assert 1.0 / pair.left.inv_depth[5, 5] == pytest.approx(
-        pose.to_camera(np.array([[0, BOARD_Y, 0]]))[0, 2] / 1.0, rel=0.2)
+        pose.to_camera(np.array([[0, BOARD_Y, 0]]))[0, 2] / 1.0, rel=0.2
+    )
 
 
 def _alone(scene, keep: int):
@@ -115,7 +125,9 @@ def test_a_block_behind_another_loses_exactly_the_hidden_part():
 def _block_seen_at(pose, cam, u_mid_px, v_px, **kw):
     """A block whose centre the midpoint camera sees at ``(u_mid, v)`` px."""
     height = kw.get("height", 9.0)
-    centre = board_point_at_pixel(pose, cam.fx, cam.fy, cam.cx, cam.cy, u_mid_px, v_px, BOARD_Y + 0.5 * height)
+    centre = board_point_at_pixel(
+        pose, cam.fx, cam.fy, cam.cx, cam.cy, u_mid_px, v_px, BOARD_Y + 0.5 * height
+    )
     return block_at(centre - 0.5 * height * UP, **kw)
 
 
@@ -187,6 +199,6 @@ def test_faces_are_shaded_apart_and_edges_antialiased():
     assert len(distinct) >= 2
     # Edges: pixels on the block's outline are blends, absent from the aliased rendering.
     hard = Renderer(CAM, antialias=False).render(scene, pose).left.image.astype(int)
-    edge = (ids[:, 1:] != ids[:, :-1])
+    edge = ids[:, 1:] != ids[:, :-1]
     ys, xs = np.nonzero(edge)
     assert np.mean(np.abs(img[ys, xs] - hard[ys, xs]).sum(axis=1) > 0) > 0.5

@@ -9,7 +9,8 @@ from pycocotools import mask as coco_mask
 from ravencam.scene.rle import decode_rle, encode_rle, mask_polygons
 
 masks = st.tuples(st.integers(1, 30), st.integers(1, 30)).flatmap(
-    lambda hw: arrays(np.bool_, hw, elements=st.booleans()))
+    lambda hw: arrays(np.bool_, hw, elements=st.booleans())
+)
 
 
 @settings(max_examples=200, derandomize=True, deadline=None)

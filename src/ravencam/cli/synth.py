@@ -14,14 +14,17 @@ __all__ = ["synth_command"]
 
 @app.command("synth")
 def synth_command(
-    out: Optional[Path] = typer.Argument(None, help="Dataset folder to write (or resume): left/, right/, "
-                                         "coco.json, via.json, truth.jsonl."),
+    out: Optional[Path] = typer.Argument(
+        None, help="Dataset folder to write (or resume): left/, right/, coco.json, via.json, truth.jsonl."
+    ),
     pairs: int = typer.Option(100, "--pairs", "-n", help="Number of stereo pairs."),
     seed: int = typer.Option(0, "--seed", help="Dataset seed: pair i is drawn from [seed, i]."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="Scene config TOML (SceneConfig keys, "
-                                          "see docs/scenes.md)."),
-    preview: Optional[Path] = typer.Option(None, "--preview", help="Also draw the first pairs with their "
-                                           "truth into this PNG."),
+    config: Optional[Path] = typer.Option(
+        None, "--config", "-c", help="Scene config TOML (SceneConfig keys, see docs/scenes.md)."
+    ),
+    preview: Optional[Path] = typer.Option(
+        None, "--preview", help="Also draw the first pairs with their truth into this PNG."
+    ),
     preview_pairs: int = typer.Option(3, "--preview-pairs", help="Pairs in the preview."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
 ) -> None:
@@ -67,5 +70,7 @@ def _preview(path: Path, cfg, seed: int, pairs: int) -> None:
     except (OSError, cv2.error) as err:
         raise SceneError(f"cannot write preview {path}: {err}") from err
     if not ok:
-        raise SceneError(f"cannot write preview {path}: OpenCV refused the path (is it writable, ending in .png?)")
+        raise SceneError(
+            f"cannot write preview {path}: OpenCV refused the path (is it writable, ending in .png?)"
+        )
     typer.echo(f"wrote preview of {pairs} pairs to {path}")

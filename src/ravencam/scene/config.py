@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Annotated, Literal
 
+import tomllib
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
 
 from ravencam.config import StereoCamera
@@ -52,7 +52,9 @@ class SceneConfig(BaseModel):
     p_block_held: float = Field(0.3, ge=0, le=1, description="chance each grasper holds a block")
     p_jaws_open: float = Field(0.5, ge=0, le=1)
     p_bar: float = Field(0.5, ge=0, le=1, description="chance of a robot-frame bar in view")
-    view_margin: float = Field(0.08, ge=0, le=0.5, description="objects placed up to this fraction outside the image")
+    view_margin: float = Field(
+        0.08, ge=0, le=0.5, description="objects placed up to this fraction outside the image"
+    )
     stains: IntRange = (0, 6)
     glares: IntRange = (0, 3)
     exposure: Range = (0.75, 1.25)

@@ -20,8 +20,8 @@ import numpy as np
 from ravencam.config import DEFAULT_CLASSES, ClassList
 from ravencam.errors import SceneError
 from ravencam.scene.config import SceneConfig
-from ravencam.scene.randomise import random_scene
 from ravencam.scene.model import Scene
+from ravencam.scene.randomise import random_scene
 from ravencam.scene.render import Renderer, StereoRender
 from ravencam.scene.rle import decode_rle, mask_polygons
 from ravencam.scene.truth import pair_truth
@@ -54,8 +54,12 @@ def _check_writable(out: Path) -> None:
 
 
 def _manifest(seed: int, config: SceneConfig) -> dict[str, Any]:
-    return {"format": "ravencam-synth", "version": FORMAT_VERSION, "seed": seed,
-            "config": json.loads(config.model_dump_json())}
+    return {
+        "format": "ravencam-synth",
+        "version": FORMAT_VERSION,
+        "seed": seed,
+        "config": json.loads(config.model_dump_json()),
+    }
 
 
 def read_truth(path: str | Path) -> list[dict[str, Any]]:
@@ -115,12 +119,18 @@ def write_dataset(
         except (OSError, json.JSONDecodeError) as err:
             raise SceneError(f"cannot read {manifest_path}: {err}") from err
         if old.get("seed") != seed:
-            raise SceneError(f"{out} was written with seed {old.get('seed')}, this run has seed {seed}; "
-                             "resume with the same seed or pick an empty folder")
+            raise SceneError(
+                f"{out} was written with seed {old.get('seed')}, this run has seed {seed}; "
+                "resume with the same seed or pick an empty folder"
+            )
         if old.get("config") != manifest["config"]:
-            differ = sorted(k for k in manifest["config"] if manifest["config"][k] != (old.get("config") or {}).get(k))
-            raise SceneError(f"{out} was written with another scene config (differing keys: {', '.join(differ)}); "
-                             "resume with the same config or pick an empty folder")
+            differ = sorted(
+                k for k in manifest["config"] if manifest["config"][k] != (old.get("config") or {}).get(k)
+            )
+            raise SceneError(
+                f"{out} was written with another scene config (differing keys: {', '.join(differ)}); "
+                "resume with the same config or pick an empty folder"
+            )
     elif out.exists() and any(out.iterdir()):
         raise SceneError(f"output folder {out} is not empty and holds no {MANIFEST}; pick an empty folder")
     _check_writable(out)
@@ -155,15 +165,18 @@ def write_dataset(
     return out
 
 
-def render_pair(renderer: Renderer, config: SceneConfig, seed: int, pair_id: int) -> tuple[Scene, StereoRender]:
+def render_pair(
+    renderer: Renderer, config: SceneConfig, seed: int, pair_id: int
+) -> tuple[Scene, StereoRender]:
     """Pair ``pair_id`` of the dataset of ``seed``: its scene (seed ``[seed, pair_id]``) and rendering."""
     scene, pose = random_scene(config, [seed, pair_id])
     noise_seed = int(np.random.SeedSequence([seed, pair_id, 1]).generate_state(1)[0])
     return scene, renderer.render(scene, pose, noise_seed=noise_seed)
 
 
-def _make_pair(renderer: Renderer, cfg: SceneConfig, seed: int, i: int, ext: str, params: list[int],
-               out: Path) -> dict[str, Any]:
+def _make_pair(
+    renderer: Renderer, cfg: SceneConfig, seed: int, i: int, ext: str, params: list[int], out: Path
+) -> dict[str, Any]:
     scene, render = render_pair(renderer, cfg, seed, i)
     truth = pair_truth(scene, render)
     names = {}
@@ -194,7 +207,8 @@ def _eye_objects(entry: dict[str, Any], eye: str) -> Iterator[tuple[dict[str, An
 
 
 def coco_from_truth(entries: list[dict[str, Any]], classes: ClassList = DEFAULT_CLASSES) -> dict[str, Any]:
-    """One COCO file for both eyes: image id ``2·pair + eye + 1`` (left 0, right 1), with ``eye`` and ``pair_id``.
+    """One COCO file for both eyes: image id ``2·pair + eye + 1`` (left 0, right 1), with ``eye``
+    and ``pair_id``.
 
     Each annotation's ``segmentation`` is the visible mask as compressed RLE; ``bbox`` and ``area`` come
     from it; ``instance_id`` pairs an object across the eyes; graspers carry their jaw tip ``point``.
@@ -204,8 +218,16 @@ def coco_from_truth(entries: list[dict[str, Any]], classes: ClassList = DEFAULT_
         cam = entry["camera"]
         for k, eye in enumerate(EYES):
             image_id = 2 * entry["pair_id"] + k + 1
-            images.append({"id": image_id, "file_name": entry[f"{eye}_image"], "width": cam["width"],
-                           "height": cam["height"], "eye": eye, "pair_id": entry["pair_id"]})
+            images.append(
+                {
+                    "id": image_id,
+                    "file_name": entry[f"{eye}_image"],
+                    "width": cam["width"],
+                    "height": cam["height"],
+                    "eye": eye,
+                    "pair_id": entry["pair_id"],
+                }
+            )
             for obj, seen in _eye_objects(entry, eye):
                 x1, y1, x2, y2 = seen["box"]
                 ann = {
@@ -223,10 +245,16 @@ def coco_from_truth(entries: list[dict[str, Any]], classes: ClassList = DEFAULT_
                 if "tip_px" in seen:
                     ann["point"] = seen["tip_px"]
                 annotations.append(ann)
-    categories = [{"id": classes.index_of(c.id), "name": c.id, "display_name": c.name, "supercategory": c.group}
-                  for c in classes.classes]
-    return {"info": {"description": "ravencam synthetic dry-lab stereo pairs", "version": str(FORMAT_VERSION)},
-            "images": images, "annotations": annotations, "categories": categories}
+    categories = [
+        {"id": classes.index_of(c.id), "name": c.id, "display_name": c.name, "supercategory": c.group}
+        for c in classes.classes
+    ]
+    return {
+        "info": {"description": "ravencam synthetic dry-lab stereo pairs", "version": str(FORMAT_VERSION)},
+        "images": images,
+        "annotations": annotations,
+        "categories": categories,
+    }
 
 
 def via_from_truth(entries: list[dict[str, Any]], root: Path) -> dict[str, Any]:
@@ -242,10 +270,15 @@ def via_from_truth(entries: list[dict[str, Any]], root: Path) -> dict[str, Any]:
             regions = []
             for obj, seen in _eye_objects(entry, eye):
                 for poly in mask_polygons(decode_rle(seen["mask"])):
-                    regions.append({
-                        "shape_attributes": {"name": "polygon", "all_points_x": poly[:, 0].tolist(),
-                                             "all_points_y": poly[:, 1].tolist()},
-                        "region_attributes": {"class": obj["label"], "instance": str(obj["instance_id"])},
-                    })
+                    regions.append(
+                        {
+                            "shape_attributes": {
+                                "name": "polygon",
+                                "all_points_x": poly[:, 0].tolist(),
+                                "all_points_y": poly[:, 1].tolist(),
+                            },
+                            "region_attributes": {"class": obj["label"], "instance": str(obj["instance_id"])},
+                        }
+                    )
             out[f"{name}{size}"] = {"filename": name, "size": size, "regions": regions, "file_attributes": {}}
     return out

@@ -30,7 +30,7 @@ class ConvexPart:
     face_centres_mm: np.ndarray
 
     @classmethod
-    def from_faces(cls, vertices_mm: np.ndarray, faces: list[list[int]]) -> "ConvexPart":
+    def from_faces(cls, vertices_mm: np.ndarray, faces: list[list[int]]) -> ConvexPart:
         verts = np.asarray(vertices_mm, dtype=np.float64)
         centre = verts.mean(axis=0)
         normals = np.empty((len(faces), 3))
@@ -55,12 +55,13 @@ class ConvexPart:
             arr.flags.writeable = False  # constructors are cached: parts are shared
         return cls(verts, tuple(np.asarray(f, dtype=np.intp) for f in faces), normals, centres)
 
-    def transformed(self, rotation: np.ndarray, translation_mm: np.ndarray) -> "ConvexPart":
+    def transformed(self, rotation: np.ndarray, translation_mm: np.ndarray) -> ConvexPart:
         """The part moved by ``x ↦ R x + t`` (``R`` a ``(3, 3)`` rotation)."""
         rot = np.asarray(rotation, dtype=np.float64)
         t = np.asarray(translation_mm, dtype=np.float64)
-        return ConvexPart(self.vertices_mm @ rot.T + t, self.faces, self.normals @ rot.T,
-                          self.face_centres_mm @ rot.T + t)
+        return ConvexPart(
+            self.vertices_mm @ rot.T + t, self.faces, self.normals @ rot.T, self.face_centres_mm @ rot.T + t
+        )
 
     @property
     def centroid_mm(self) -> np.ndarray:
@@ -68,8 +69,13 @@ class ConvexPart:
         return self.vertices_mm.mean(axis=0)
 
 
-def loft(outline_a: np.ndarray, outline_b: np.ndarray, z_a_mm: float, z_b_mm: float,
-         caps: tuple[bool, bool] = (True, True)) -> ConvexPart:
+def loft(
+    outline_a: np.ndarray,
+    outline_b: np.ndarray,
+    z_a_mm: float,
+    z_b_mm: float,
+    caps: tuple[bool, bool] = (True, True),
+) -> ConvexPart:
     """The convex solid between two convex outlines ``(K, 2)`` (x, y) at heights ``z_a`` and ``z_b``.
 
     Both outlines list corresponding vertices in the same order (a tapered prism). ``caps`` leaves
@@ -90,7 +96,9 @@ def prism(outline: np.ndarray, height_mm: float) -> ConvexPart:
 
 
 @lru_cache(maxsize=512)
-def box(size_x_mm: float, size_y_mm: float, size_z_mm: float, caps: tuple[bool, bool] = (True, True)) -> ConvexPart:
+def box(
+    size_x_mm: float, size_y_mm: float, size_z_mm: float, caps: tuple[bool, bool] = (True, True)
+) -> ConvexPart:
     """An axis-aligned box centred at the origin (cached: parts are immutable); ``caps``: its z ends."""
     hx, hy = 0.5 * size_x_mm, 0.5 * size_y_mm
     outline = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
@@ -98,8 +106,9 @@ def box(size_x_mm: float, size_y_mm: float, size_z_mm: float, caps: tuple[bool, 
 
 
 @lru_cache(maxsize=512)
-def cylinder(radius_mm: float, z0_mm: float, z1_mm: float, sides: int = 12,
-             caps: tuple[bool, bool] = (True, True)) -> ConvexPart:
+def cylinder(
+    radius_mm: float, z0_mm: float, z1_mm: float, sides: int = 12, caps: tuple[bool, bool] = (True, True)
+) -> ConvexPart:
     """A regular ``sides``-gon prism approximating a cylinder along z from ``z0`` to ``z1`` (cached)."""
     ang = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)
     outline = radius_mm * np.column_stack([np.cos(ang), np.sin(ang)])

@@ -99,7 +99,11 @@ class Peg:
     material: Material = Material((0.85, 0.85, 0.8), 0.2, 30.0)
 
     def parts(self) -> list[ConvexPart]:
-        return [cylinder(float(self.radius_mm), 0.0, float(self.height_mm), 10).transformed(_Z_TO_UP, self.base_mm)]
+        return [
+            cylinder(float(self.radius_mm), 0.0, float(self.height_mm), 10).transformed(
+                _Z_TO_UP, self.base_mm
+            )
+        ]
 
 
 _Z_TO_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # local z → arm +y
@@ -127,15 +131,21 @@ class Block:
     material: Material = Material((0.8, 0.1, 0.1))
 
     @staticmethod
-    def resting(label: str, base_mm: np.ndarray, yaw_rad: float, side_mm: float, height_mm: float,
-                material: Material) -> "Block":
+    def resting(
+        label: str, base_mm: np.ndarray, yaw_rad: float, side_mm: float, height_mm: float, material: Material
+    ) -> Block:
         """A block lying flat with its bottom face centred on ``base_mm``."""
         rot = rotation_about(UP, yaw_rad) @ _Z_TO_UP
-        return Block(label, np.asarray(base_mm, float) + 0.5 * height_mm * UP, rot, side_mm, height_mm,
-                     material)
+        return Block(
+            label, np.asarray(base_mm, float) + 0.5 * height_mm * UP, rot, side_mm, height_mm, material
+        )
 
     def parts(self) -> list[ConvexPart]:
-        return [_triangle_prism(float(self.side_mm), float(self.height_mm)).transformed(self.rotation, self.centre_mm)]
+        return [
+            _triangle_prism(float(self.side_mm), float(self.height_mm)).transformed(
+                self.rotation, self.centre_mm
+            )
+        ]
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,12 +194,19 @@ class Grasper:
         # The shaft in short pieces: a long diagonal part would make the rasteriser walk a huge box.
         cuts = np.linspace(shaft_end - self.shaft_length_mm, shaft_end, _pieces(self.shaft_length_mm) + 1)
         n = len(cuts) - 1
-        local = [(cylinder(float(r), float(cuts[i]), float(cuts[i + 1]), 12, (i == 0, i == n - 1)), self.shaft_material)
-                 for i in range(n)]
+        local = [
+            (
+                cylinder(float(r), float(cuts[i]), float(cuts[i + 1]), 12, (i == 0, i == n - 1)),
+                self.shaft_material,
+            )
+            for i in range(n)
+        ]
         local.append((cylinder(float(0.85 * r), float(shaft_end - 0.5), 0.8, 8), self.jaw_material))
         w, t, length = self.jaw_width_mm, self.jaw_thickness_mm, self.jaw_length_mm
         for sign in (1.0, -1.0):
-            jaw = box(float(w), float(t), float(length)).transformed(np.eye(3), np.array([0.0, sign * 0.5 * t, 0.5 * length]))
+            jaw = box(float(w), float(t), float(length)).transformed(
+                np.eye(3), np.array([0.0, sign * 0.5 * t, 0.5 * length])
+            )
             open_rot = rotation_about(np.array([1.0, 0.0, 0.0]), -sign * 0.5 * self.opening_rad)
             local.append((jaw.transformed(open_rot, np.zeros(3)), self.jaw_material))
         return [(part.transformed(rot, pivot), mat) for part, mat in local]
@@ -210,8 +227,10 @@ class Bar:
         along_x = self.rotation @ _Z_TO_X  # pieces are built along z
         axis = self.rotation[:, 0]
         offsets = (np.arange(n) + 0.5) * (length / n) - 0.5 * length
-        return [box(sy, sz, length / n, (i == 0, i == n - 1)).transformed(along_x, self.centre_mm + o * axis)
-                for i, o in enumerate(offsets)]
+        return [
+            box(sy, sz, length / n, (i == 0, i == n - 1)).transformed(along_x, self.centre_mm + o * axis)
+            for i, o in enumerate(offsets)
+        ]
 
 
 _PIECE_MM = 40.0
@@ -236,7 +255,9 @@ class Glare:
 class Lighting:
     """A directional key light (``direction`` toward the light), a headlight at the camera, ambient."""
 
-    direction: np.ndarray = field(default_factory=lambda: np.array([0.2, 1.0, 0.3]) / np.linalg.norm([0.2, 1.0, 0.3]))
+    direction: np.ndarray = field(
+        default_factory=lambda: np.array([0.2, 1.0, 0.3]) / np.linalg.norm([0.2, 1.0, 0.3])
+    )
     key: float = 0.55
     headlight: float = 0.45
     ambient: float = 0.18

@@ -52,7 +52,9 @@ class BlockTransfer:
 
     def __post_init__(self) -> None:
         if self.frames < len(PHASES):
-            raise SceneError(f"a block transfer needs frames ≥ {len(PHASES)} (one per phase), got {self.frames}")
+            raise SceneError(
+                f"a block transfer needs frames ≥ {len(PHASES)} (one per phase), got {self.frames}"
+            )
         if not 0 <= self.grasper < len(self.start.graspers):
             raise SceneError(f"grasper index {self.grasper} out of range 0..{len(self.start.graspers) - 1}")
         if not 0 <= self.block < len(self.start.blocks):
@@ -85,7 +87,7 @@ class BlockTransfer:
         above_target = place_tip + self.lift_mm * UP
         name, s = self.phase_at(frame)
         s = _smooth(s)
-        lerp = lambda a, b: (1 - s) * np.asarray(a, float) + s * np.asarray(b, float)  # noqa: E731
+        lerp = lambda a, b: (1 - s) * np.asarray(a, float) + s * np.asarray(b, float)
         opening = g0.opening_rad
         held = False
         block_centre = b0.centre_mm
@@ -147,9 +149,12 @@ def block_transfer(
     if target_mm is None:
         b = scene.blocks[block]
         taken = [other.centre_mm for j, other in enumerate(scene.blocks) if j != block]
-        free = [p.base_mm for p in scene.pegs
-                if all(np.linalg.norm((p.base_mm - t)[[0, 2]]) > 10.0 for t in taken)
-                and np.linalg.norm((p.base_mm - b.centre_mm)[[0, 2]]) > 10.0]
+        free = [
+            p.base_mm
+            for p in scene.pegs
+            if all(np.linalg.norm((p.base_mm - t)[[0, 2]]) > 10.0 for t in taken)
+            and np.linalg.norm((p.base_mm - b.centre_mm)[[0, 2]]) > 10.0
+        ]
         if not free:
             raise SceneError("no free peg to carry the block to; pass target_mm explicitly")
         target_mm = max(free, key=lambda p: float(np.linalg.norm(p - b.centre_mm)))

@@ -40,10 +40,21 @@ def draw_truth(render: StereoRender, truth: PairTruth) -> np.ndarray:
             colour = CLASS_COLOURS.get(obj.label, (255, 255, 255))
             if seen.box is not None:
                 x1, y1, x2, y2 = (int(round(c)) for c in seen.box)
-                cv2.rectangle(img, (x1, y1), (x2 - 1, y2 - 1), colour, 1 if seen.truncated else 2, cv2.LINE_AA)
-                text = f"{obj.label}#{obj.instance_id} {seen.visible_fraction:.2f}{' T' if seen.truncated else ''}"
-                cv2.putText(img, text, (x1 + 2, max(12, y1 - 4)), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1,
-                            cv2.LINE_AA)
+                cv2.rectangle(
+                    img, (x1, y1), (x2 - 1, y2 - 1), colour, 1 if seen.truncated else 2, cv2.LINE_AA
+                )
+                flag = " T" if seen.truncated else ""
+                text = f"{obj.label}#{obj.instance_id} {seen.visible_fraction:.2f}{flag}"
+                cv2.putText(
+                    img,
+                    text,
+                    (x1 + 2, max(12, y1 - 4)),
+                    cv2.FONT_HERSHEY_SIMPLEX,
+                    0.45,
+                    colour,
+                    1,
+                    cv2.LINE_AA,
+                )
             cx, cy = seen.centre_px
             if seen.in_view:
                 cv2.drawMarker(img, (int(cx), int(cy)), colour, cv2.MARKER_CROSS, 12, 2, cv2.LINE_AA)
@@ -54,8 +65,10 @@ def draw_truth(render: StereoRender, truth: PairTruth) -> np.ndarray:
     return np.hstack(sides)
 
 
-def preview_sheet(config: SceneConfig | None = None, seed: int = 0, pairs: int = 3, width_px: int = 1280) -> np.ndarray:
-    """``(N·h, width_px, 3)`` uint8 RGB: the dataset's first ``pairs`` pairs with truth, scaled to ``width_px``."""
+def preview_sheet(
+    config: SceneConfig | None = None, seed: int = 0, pairs: int = 3, width_px: int = 1280
+) -> np.ndarray:
+    """``(N·h, width_px, 3)`` uint8 RGB: the dataset's first ``pairs`` pairs with their truth, scaled."""
     cfg = config if config is not None else SceneConfig()
     renderer = Renderer(cfg.camera)
     rows = []
@@ -63,5 +76,9 @@ def preview_sheet(config: SceneConfig | None = None, seed: int = 0, pairs: int =
         scene, render = render_pair(renderer, cfg, seed, i)
         row = draw_truth(render, pair_truth(scene, render))
         scale = width_px / row.shape[1]
-        rows.append(cv2.resize(row, (width_px, max(1, int(round(row.shape[0] * scale)))), interpolation=cv2.INTER_AREA))
+        rows.append(
+            cv2.resize(
+                row, (width_px, max(1, int(round(row.shape[0] * scale)))), interpolation=cv2.INTER_AREA
+            )
+        )
     return np.vstack(rows)

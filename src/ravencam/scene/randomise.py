@@ -79,11 +79,19 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
     target = board_c + np.array([rng.uniform(-spread, spread), 0.0, rng.uniform(-spread, spread)])
     distance = rng.uniform(*cfg.distance_mm)
     pose = CameraPose(target - distance * n, n)
-    h, v, _ = pose.basis
+    h = pose.basis[0]
 
     def pixel_to_board(u_frac: float, v_frac: float, height_mm: float) -> np.ndarray | None:
-        return board_point_at_pixel(pose, cam.fx, cam.fy, cam.cx, cam.cy, u_frac * cam.width,
-                                    v_frac * cam.height, board_c[1] + height_mm)
+        return board_point_at_pixel(
+            pose,
+            cam.fx,
+            cam.fy,
+            cam.cx,
+            cam.cy,
+            u_frac * cam.width,
+            v_frac * cam.height,
+            board_c[1] + height_mm,
+        )
 
     margin = cfg.view_margin
 
@@ -127,11 +135,16 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
         shaft_grey = rng.uniform(0.15, 0.7)  # black-anodised to bright steel shafts
         jaw_grey = rng.uniform(0.3, 0.65)
         g = Grasper(
-            label, tip, axis, roll, opening,
+            label,
+            tip,
+            axis,
+            roll,
+            opening,
             shaft_radius_mm=rng.uniform(3.5, 4.5),
             jaw_length_mm=rng.uniform(10.0, 16.0),
-            shaft_material=Material((shaft_grey, shaft_grey * 1.02, shaft_grey * 1.05), rng.uniform(0.3, 0.8),
-                                    rng.uniform(20, 60)),
+            shaft_material=Material(
+                (shaft_grey, shaft_grey * 1.02, shaft_grey * 1.05), rng.uniform(0.3, 0.8), rng.uniform(20, 60)
+            ),
             jaw_material=Material((jaw_grey,) * 3, rng.uniform(0.3, 0.7), rng.uniform(20, 50)),
         )
         if holds:
@@ -174,8 +187,14 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
         if centre is not None:
             direction = rotation_about(UP, rng.uniform(-0.5, 0.5)) @ h
             rot = np.column_stack([direction, UP, np.cross(direction, UP)])
-            bars.append(Bar(centre, rot, (600.0, rng.uniform(8, 18), rng.uniform(8, 18)),
-                            Material((rng.uniform(0.45, 0.7),) * 3, 0.6, 30.0)))
+            bars.append(
+                Bar(
+                    centre,
+                    rot,
+                    (600.0, rng.uniform(8, 18), rng.uniform(8, 18)),
+                    Material((rng.uniform(0.45, 0.7),) * 3, 0.6, 30.0),
+                )
+            )
 
     glares = []
     for _ in range(int(rng.integers(cfg.glares[0], cfg.glares[1] + 1))):
@@ -186,7 +205,9 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
     light_el = np.deg2rad(rng.uniform(45, 85))
     light_az = rng.uniform(-np.pi, np.pi)
     lighting = Lighting(
-        direction=np.array([np.cos(light_el) * np.cos(light_az), np.sin(light_el), np.cos(light_el) * np.sin(light_az)]),
+        direction=np.array(
+            [np.cos(light_el) * np.cos(light_az), np.sin(light_el), np.cos(light_el) * np.sin(light_az)]
+        ),
         key=rng.uniform(0.4, 0.65),
         headlight=rng.uniform(0.3, 0.55),
         ambient=rng.uniform(0.1, 0.25),
@@ -202,16 +223,35 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
         noise_sigma=rng.uniform(*cfg.noise_sigma),
     )
     drape = tuple(int(x) for x in rng.integers(20, 70, size=3))
-    texture = _board_texture(rng, cfg.board_size_mm, pegs, board_c, axis_u, axis_w,
-                             int(rng.integers(cfg.stains[0], cfg.stains[1] + 1)), drape)
+    texture = _board_texture(
+        rng,
+        cfg.board_size_mm,
+        pegs,
+        board_c,
+        axis_u,
+        axis_w,
+        int(rng.integers(cfg.stains[0], cfg.stains[1] + 1)),
+        drape,
+    )
     board = Board(board_c, tuple(cfg.board_size_mm), texture, board_yaw, drape, _DRAPE_MARGIN_MM)
     seed_value = seed if isinstance(seed, int) else None
-    scene = Scene(board, tuple(pegs), tuple(blocks), tuple(graspers), tuple(bars), tuple(glares), lighting,
-                  imaging, seed_value)
+    scene = Scene(
+        board,
+        tuple(pegs),
+        tuple(blocks),
+        tuple(graspers),
+        tuple(bars),
+        tuple(glares),
+        lighting,
+        imaging,
+        seed_value,
+    )
     return scene, pose
 
 
-def grasp(g: Grasper, label: str, side_mm: float, height_mm: float, material: Material) -> tuple[Grasper, Block]:
+def grasp(
+    g: Grasper, label: str, side_mm: float, height_mm: float, material: Material
+) -> tuple[Grasper, Block]:
     """The grasper with its jaws closed on a new block, and that block (held between the jaws)."""
     reach = 0.6 * g.jaw_length_mm
     half = float(np.arcsin(min(0.95, 0.5 * height_mm / reach)))
@@ -240,12 +280,16 @@ def _board_texture(rng, size_mm, pegs, centre, axis_u, axis_w, n_stains, drape) 
     w_px = int(round((size_mm[0] + 2 * margin) * ppm))
     h_px = int(round((size_mm[1] + 2 * margin) * ppm))
     base = np.array(colorsys.hsv_to_rgb(rng.uniform(0, 1), rng.uniform(0.02, 0.3), rng.uniform(0.55, 0.9)))
-    mottle = cv2.resize(rng.standard_normal((9, 12)).astype(np.float32), (w_px, h_px), interpolation=cv2.INTER_CUBIC)
+    mottle = cv2.resize(
+        rng.standard_normal((9, 12)).astype(np.float32), (w_px, h_px), interpolation=cv2.INTER_CUBIC
+    )
     grain = rng.standard_normal((h_px // 2, w_px // 2)).astype(np.float32)
     grain = cv2.resize(grain, (w_px, h_px), interpolation=cv2.INTER_LINEAR)
     lum = 1.0 + rng.uniform(0.03, 0.08) * mottle + rng.uniform(0.01, 0.04) * grain
     board = np.clip(255.0 * base[None, None, :] * lum[..., None], 0, 255).astype(np.uint8)
-    tex = np.clip(np.asarray(drape, np.float32)[None, None, :] * (1.0 + 0.05 * grain[..., None]), 0, 255).astype(np.uint8)
+    tex = np.clip(
+        np.asarray(drape, np.float32)[None, None, :] * (1.0 + 0.05 * grain[..., None]), 0, 255
+    ).astype(np.uint8)
     x0, y0 = int(round(margin * ppm)), int(round(margin * ppm))
     x1, y1 = w_px - x0, h_px - y0
     tex[y0:y1, x0:x1] = board[y0:y1, x0:x1]
@@ -257,14 +301,26 @@ def _board_texture(rng, size_mm, pegs, centre, axis_u, axis_w, n_stains, drape) 
     ring = tuple(int(c) for c in np.clip(255 * base * rng.uniform(0.5, 0.8), 0, 255))
     for peg in pegs:
         px = to_px(peg.base_mm)
-        cv2.circle(tex, (int(px[0] * 16), int(px[1] * 16)), int((peg.radius_mm + 2.5) * ppm * 16), ring, 2,
-                   cv2.LINE_AA, 4)
+        cv2.circle(
+            tex,
+            (int(px[0] * 16), int(px[1] * 16)),
+            int((peg.radius_mm + 2.5) * ppm * 16),
+            ring,
+            2,
+            cv2.LINE_AA,
+            4,
+        )
     for _ in range(n_stains):
         overlay = tex.copy()
         centre_px = (int(rng.uniform(x0, x1)), int(rng.uniform(y0, y1)))
         axes = (int(rng.uniform(4, 40)), int(rng.uniform(3, 25)))
-        colour = tuple(int(c) for c in np.array(colorsys.hsv_to_rgb(rng.uniform(0.95, 1.08) % 1, rng.uniform(0.3, 0.8),
-                                                                    rng.uniform(0.2, 0.6))) * 255)
+        colour = tuple(
+            int(c)
+            for c in np.array(
+                colorsys.hsv_to_rgb(rng.uniform(0.95, 1.08) % 1, rng.uniform(0.3, 0.8), rng.uniform(0.2, 0.6))
+            )
+            * 255
+        )
         cv2.ellipse(overlay, centre_px, axes, rng.uniform(0, 180), 0, 360, colour, -1, cv2.LINE_AA)
         alpha = rng.uniform(0.15, 0.5)
         tex = cv2.addWeighted(overlay, alpha, tex, 1 - alpha, 0)

@@ -28,7 +28,7 @@ _SCALE = float(1 << _SHIFT)
 
 @dataclass(frozen=True)
 class PartCoverage:
-    """Where one part would be seen were nothing but the floor there: ``mask`` over ``box`` (x0, y0, x1, y1)."""
+    """Where one part would show with nothing but the floor there: ``mask`` over ``box`` (x0, y0, x1, y1)."""
 
     box: tuple[int, int, int, int]
     mask: np.ndarray
@@ -98,7 +98,9 @@ def rasterise(
     z = points_cam[:, 2]
     safe_z = np.where(z > near_mm, z, np.inf)
     # Pixel coordinates shifted by -0.5: OpenCV fills around integer pixel centres.
-    uv = np.column_stack([fx * points_cam[:, 0] / safe_z + cx - 0.5, fy * points_cam[:, 1] / safe_z + cy - 0.5])
+    uv = np.column_stack(
+        [fx * points_cam[:, 0] / safe_z + cx - 0.5, fy * points_cam[:, 1] / safe_z + cy - 0.5]
+    )
 
     # Plane of each face, n·X = d; front-facing where the eye (origin) is on the outer side (d < 0).
     first = np.array([f[0] for f in faces], dtype=np.intp) if faces else np.zeros(0, np.intp)
@@ -121,8 +123,17 @@ def rasterise(
             else:
                 clipped = clip_near(points_cam[verts], near_mm)
                 if len(clipped) >= 3:
-                    polys.append((i, np.column_stack([fx * clipped[:, 0] / clipped[:, 2] + cx - 0.5,
-                                                      fy * clipped[:, 1] / clipped[:, 2] + cy - 0.5])))
+                    polys.append(
+                        (
+                            i,
+                            np.column_stack(
+                                [
+                                    fx * clipped[:, 0] / clipped[:, 2] + cx - 0.5,
+                                    fy * clipped[:, 1] / clipped[:, 2] + cy - 0.5,
+                                ]
+                            ),
+                        )
+                    )
         if not polys:
             coverage.append(None)
             continue

@@ -39,7 +39,11 @@ def project_points(
     out = []
     for side in (-0.5, 0.5):  # left eye at C - (S/2)·h: x_left = x_mid + S/2
         x = mid[:, 0] - side * camera.baseline_mm
-        out.append(np.column_stack([camera.fx * x / mid[:, 2] + camera.cx, camera.fy * mid[:, 1] / mid[:, 2] + camera.cy]))
+        out.append(
+            np.column_stack(
+                [camera.fx * x / mid[:, 2] + camera.cx, camera.fy * mid[:, 1] / mid[:, 2] + camera.cy]
+            )
+        )
     return out[0], out[1], mid[:, 2]
 
 
@@ -133,14 +137,18 @@ class Renderer:
         pair.left.image, pair.left.mask(1)
     """
 
-    def __init__(self, camera: StereoCamera | None = None, *, antialias: bool = True, noise_bank_seed: int = 0):
+    def __init__(
+        self, camera: StereoCamera | None = None, *, antialias: bool = True, noise_bank_seed: int = 0
+    ):
         self.camera = camera if camera is not None else StereoCamera()
         self.antialias = antialias
         w, h = self.camera.width, self.camera.height
         self._us = (np.arange(w, dtype=np.float32) + 0.5)[None, :]
         self._vs = (np.arange(h, dtype=np.float32) + 0.5)[:, None]
         # Vignetting profile: 0 at the principal point, 1 in the farthest corner (squared radius).
-        r2 = ((self._us - self.camera.cx) / self.camera.fx) ** 2 + ((self._vs - self.camera.cy) / self.camera.fy) ** 2
+        r2 = ((self._us - self.camera.cx) / self.camera.fx) ** 2 + (
+            (self._vs - self.camera.cy) / self.camera.fy
+        ) ** 2
         self._radius2 = (r2 / r2.max()).astype(np.float32)
         # One bank of unit Gaussian noise a little larger than a frame; each image takes a seeded window
         # of it, ~10× cheaper than drawing fresh noise for every pixel of every frame.
@@ -149,7 +157,9 @@ class Renderer:
 
     # -- public -------------------------------------------------------------------------------------
 
-    def render(self, scene: Scene, pose: CameraPose, *, noise_seed: int = 0, want_coverage: bool = True) -> StereoRender:
+    def render(
+        self, scene: Scene, pose: CameraPose, *, noise_seed: int = 0, want_coverage: bool = True
+    ) -> StereoRender:
         """Both eyes of ``scene`` from ``pose``; ``noise_seed`` picks the sensor noise (deterministic).
 
         ``want_coverage`` keeps each instance's unoccluded silhouette (the truth needs it; cheap).
@@ -168,15 +178,29 @@ class Renderer:
         timings["floor+shade"] = time.perf_counter() - t0 - timings["compile"]
         eyes = pose.eye_positions_mm(self.camera.baseline_mm)
         rng = np.random.default_rng(noise_seed)
-        left, right = (self._render_eye(scene, compiled, floor, normals_cam, colours, pose, eye, rng, timings,
-                                        want_coverage) for eye in eyes)
+        left, right = (
+            self._render_eye(
+                scene, compiled, floor, normals_cam, colours, pose, eye, rng, timings, want_coverage
+            )
+            for eye in eyes
+        )
         return StereoRender(left, right, pose, self.camera, timings)
 
     # -- one eye ------------------------------------------------------------------------------------
 
-    def _render_eye(self, scene: Scene, compiled: _Compiled, floor: tuple[np.ndarray, tuple[int, int, int]],
-                    normals_cam: np.ndarray, colours: np.ndarray, pose: CameraPose, eye: np.ndarray,
-                    rng: np.random.Generator, timings: dict[str, float], want_coverage: bool) -> EyeRender:
+    def _render_eye(
+        self,
+        scene: Scene,
+        compiled: _Compiled,
+        floor: tuple[np.ndarray, tuple[int, int, int]],
+        normals_cam: np.ndarray,
+        colours: np.ndarray,
+        pose: CameraPose,
+        eye: np.ndarray,
+        rng: np.random.Generator,
+        timings: dict[str, float],
+        want_coverage: bool,
+    ) -> EyeRender:
         cam = self.camera
         rot = pose.cam_from_arm
         clock = [time.perf_counter()]
@@ -190,9 +214,18 @@ class Renderer:
         image = self._board_image(scene, rot, eye, floor_inv, floor)
         points_cam = (compiled.vertices - eye) @ rot.T
         lap("floor")
-        raster = rasterise(cam, points_cam, compiled.faces, normals_cam, compiled.part_faces,
-                           [rp.instance_id for rp in compiled.parts], floor_inv, colours, image,
-                           want_coverage=want_coverage)
+        raster = rasterise(
+            cam,
+            points_cam,
+            compiled.faces,
+            normals_cam,
+            compiled.part_faces,
+            [rp.instance_id for rp in compiled.parts],
+            floor_inv,
+            colours,
+            image,
+            want_coverage=want_coverage,
+        )
         face_ids = raster.face_ids
         lap("raster")
 
@@ -231,8 +264,14 @@ class Renderer:
         and soft shadows; and the drape colour beyond it. ``((h, w, 3) uint8, rgb)``."""
         board, light, im = scene.board, scene.lighting, scene.imaging
         view = -pose.optical_axis
-        shade = light.ambient + light.key * max(0.0, float(UP @ light.direction)) + light.headlight * max(0.0, float(UP @ view))
-        scale = (shade * np.float32(im.exposure) * np.asarray(im.white_balance, np.float32)).astype(np.float32)
+        shade = (
+            light.ambient
+            + light.key * max(0.0, float(UP @ light.direction))
+            + light.headlight * max(0.0, float(UP @ view))
+        )
+        scale = (shade * np.float32(im.exposure) * np.asarray(im.white_balance, np.float32)).astype(
+            np.float32
+        )
         lit = cv2.transform(board.texture, np.diag(scale))
         mask = self._shadow_mask(scene, compiled)
         if mask is not None:
@@ -280,8 +319,14 @@ class Renderer:
         lit, drape = floor
         au, aw = board.axes
         hom = self._homography(rot, eye, board.texture_origin_mm, au, aw, board.texture_px_per_mm)
-        img = cv2.warpPerspective(lit, hom, (cam.width, cam.height), flags=cv2.INTER_LINEAR,
-                                  borderMode=cv2.BORDER_CONSTANT, borderValue=drape)
+        img = cv2.warpPerspective(
+            lit,
+            hom,
+            (cam.width, cam.height),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=drape,
+        )
         if floor_inv[0].min() <= 0:  # the horizon is in view: no floor above it
             img[floor_inv <= 0] = drape
         return img
@@ -292,7 +337,9 @@ class Renderer:
         if np.any(pc[:, 2] < NEAR_MM):
             return None
         cam = self.camera
-        return np.column_stack([cam.fx * pc[:, 0] / pc[:, 2] + cam.cx - 0.5, cam.fy * pc[:, 1] / pc[:, 2] + cam.cy - 0.5])
+        return np.column_stack(
+            [cam.fx * pc[:, 0] / pc[:, 2] + cam.cx - 0.5, cam.fy * pc[:, 1] / pc[:, 2] + cam.cy - 0.5]
+        )
 
     def _vignette(self, strength: float) -> np.ndarray:
         """``(H, W, 3)`` uint8 gain ×255 falling off from the principal point (smooth: built at 1/8 size)."""
@@ -340,7 +387,9 @@ class Renderer:
         n_dot_h = np.clip(normals_cam @ half, 0.0, None)
         diffuse = light.ambient + light.key * n_dot_l + light.headlight * n_dot_v
         # Key-light highlight plus a tighter one from the headlight, which endoscope images show.
-        spec = compiled.face_specular * (n_dot_h**compiled.face_shininess + 0.5 * n_dot_v ** (4 * compiled.face_shininess))
+        spec = compiled.face_specular * (
+            n_dot_h**compiled.face_shininess + 0.5 * n_dot_v ** (4 * compiled.face_shininess)
+        )
         rgb = (compiled.face_albedo * diffuse[:, None] + spec[:, None]) * gain[None, :]
         return np.clip(rgb * 255.0, 0, 255).astype(np.uint8)
 
@@ -356,17 +405,24 @@ class Renderer:
     def _sensor(self, scene: Scene, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Vignetting, optical blur and sensor noise, saturating to uint8 (gain is in the colours)."""
         im = scene.imaging
-        out = cv2.multiply(image, self._vignette(im.vignetting), scale=1.0 / 255.0) if im.vignetting > 0 else image
+        out = (
+            cv2.multiply(image, self._vignette(im.vignetting), scale=1.0 / 255.0)
+            if im.vignetting > 0
+            else image
+        )
         if im.blur_sigma_px > 0.05:
             out = cv2.GaussianBlur(out, (0, 0), im.blur_sigma_px)
         if im.noise_sigma > 0:
             h, w = out.shape[:2]
             oy, ox = (int(x) for x in rng.integers(0, 64, size=2))
-            out = cv2.addWeighted(out, 1.0, self._noise[oy:oy + h, ox:ox + w], float(im.noise_sigma), 0.0,
-                                  dtype=cv2.CV_8U)
+            out = cv2.addWeighted(
+                out, 1.0, self._noise[oy : oy + h, ox : ox + w], float(im.noise_sigma), 0.0, dtype=cv2.CV_8U
+            )
         return out
 
-    def _instance_coverage(self, compiled: _Compiled, coverage: list[PartCoverage | None]) -> dict[int, PartCoverage]:
+    def _instance_coverage(
+        self, compiled: _Compiled, coverage: list[PartCoverage | None]
+    ) -> dict[int, PartCoverage]:
         by_instance: dict[int, list[PartCoverage]] = {}
         for rp, cov in zip(compiled.parts, coverage):
             if rp.instance_id and cov is not None:
@@ -379,6 +435,6 @@ class Renderer:
             y1 = max(c.box[3] for c in covs)
             mask = np.zeros((y1 - y0, x1 - x0), bool)
             for c in covs:
-                mask[c.box[1] - y0:c.box[3] - y0, c.box[0] - x0:c.box[2] - x0] |= c.mask
+                mask[c.box[1] - y0 : c.box[3] - y0, c.box[0] - x0 : c.box[2] - x0] |= c.mask
             out[inst] = PartCoverage((x0, y0, x1, y1), mask)
         return out

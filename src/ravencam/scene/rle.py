@@ -74,7 +74,7 @@ def decode_rle(rle: dict) -> np.ndarray:
     pos = 0
     for i, run in enumerate(counts):
         if i % 2:
-            flat[pos:pos + run] = True
+            flat[pos : pos + run] = True
         pos += run
     return flat.reshape(width, height).T
 

@@ -81,8 +81,11 @@ class ObjectTruth:
         return {"left": self.left, "right": self.right}[name]
 
     def to_json(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"instance_id": self.instance_id, "label": self.label,
-                               "centre_mm": self.centre_mm.tolist()}
+        out: dict[str, Any] = {
+            "instance_id": self.instance_id,
+            "label": self.label,
+            "centre_mm": self.centre_mm.tolist(),
+        }
         if self.tip_mm is not None:
             out["tip_mm"] = self.tip_mm.tolist()
         out["left"] = self.left.to_json()
@@ -124,16 +127,26 @@ def _eye_truth(eye: EyeRender, instance_id: int, centre_px, tip_px, width: int, 
     visible = eye.instance_map[y0:y1, x0:x1] == instance_id
     cols = np.flatnonzero(visible.any(axis=0))
     truncated = bool(
-        (x0 == 0 and cov.mask[:, 0].any()) or (y0 == 0 and cov.mask[0].any())
-        or (x1 == width and cov.mask[:, -1].any()) or (y1 == height and cov.mask[-1].any())
+        (x0 == 0 and cov.mask[:, 0].any())
+        or (y0 == 0 and cov.mask[0].any())
+        or (x1 == width and cov.mask[:, -1].any())
+        or (y1 == height and cov.mask[-1].any())
     )
     if cols.size == 0:
         return EyeTruth(centre_px, tip_px, None, 0, unoccluded, 0.0, truncated, None)
     rows = np.flatnonzero(visible.any(axis=1))
     box = (float(x0 + cols[0]), float(y0 + rows[0]), float(x0 + cols[-1] + 1), float(y0 + rows[-1] + 1))
     n_visible = int(visible.sum())
-    return EyeTruth(centre_px, tip_px, box, n_visible, unoccluded, n_visible / max(1, unoccluded), truncated,
-                    (int(x0 + cols[0]), int(x0 + cols[-1] + 1)))
+    return EyeTruth(
+        centre_px,
+        tip_px,
+        box,
+        n_visible,
+        unoccluded,
+        n_visible / max(1, unoccluded),
+        truncated,
+        (int(x0 + cols[0]), int(x0 + cols[-1] + 1)),
+    )
 
 
 def pair_truth(scene: Scene, render: StereoRender) -> PairTruth:
