@@ -34,13 +34,14 @@ def shapes_data(tmp_path_factory) -> tuple[Path, Path]:
 
 @pytest.fixture(scope="session")
 def tiny_run(shapes_data, tmp_path_factory) -> TinyRun:
-    """30 steps of the tiny model on 6 images (batch 2), validated on 2: about 20 s on two cores."""
+    """24 steps of the tiny model (3 epochs of 8, batch 1) on 6 images, validated on 2: about 15 s on
+    two idle cores."""
     from ravencam.perception.annotations import load_annotations
     from ravencam.perception.train import train
 
     train_file, val_file = shapes_data
     out = tmp_path_factory.mktemp("run")
     losses: list[float] = []
-    result = train(tiny_config(), load_annotations(train_file), load_annotations(val_file), out,
+    result = train(tiny_config(steps_per_epoch=8, batch_size=1), load_annotations(train_file), load_annotations(val_file), out,
                    progress=False, on_step=lambda step, values: losses.append(values["loss"]))
     return TinyRun(train_file, val_file, out, result, tuple(losses))

@@ -7,7 +7,7 @@ import numpy as np
 __all__ = ["jaw_tip"]
 
 
-def jaw_tip(mask: np.ndarray, band_px: float = 2.0) -> tuple[float, float] | None:
+def jaw_tip(mask: np.ndarray, band_px: float = 1.0) -> tuple[float, float] | None:
     """The jaw tip ``(x, y)`` px (pixel edges at integers) of a binary grasper mask ``(H, W)``.
 
     The shaft's entry is the mean of the mask's pixels on the image border; a mask that touches no border

@@ -76,7 +76,8 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class TrainResult:
-    """How a run ended: epochs and steps done, the best validation loss, the files written."""
+    """How a run ended: epochs and steps done, the best validation loss, the files written, and the
+    trained model (unwrapped from DistributedDataParallel; its weights are those of ``last``)."""
 
     epochs: int
     steps: int
@@ -85,6 +86,7 @@ class TrainResult:
     last: Path
     best: Path | None
     history: tuple[dict[str, float], ...]
+    model: nn.Module
 
 
 def _pick_device(name: str) -> torch.device:
@@ -237,8 +239,9 @@ def train(
                         losses = net(images, _model_targets(targets))
                         total = sum(losses.values())
                     if not torch.isfinite(total):
-                        raise PerceptionError(f"the training loss became {float(total)} at step {state['step']} "
-                                              f"(epoch {epoch}); lower --lr (now {config.lr}) or use --warmup-steps")
+                        raise PerceptionError(f"the training loss became {float(total.detach())} at step "
+                                              f"{state['step'] + 1} (epoch {epoch + 1}); lower --lr (now "
+                                              f"{config.lr:g}) or use --warmup-steps")
                     optimizer.zero_grad(set_to_none=True)
                     if scaler is not None:  # CUDA only
                         scaler.scale(total).backward()
@@ -286,7 +289,7 @@ def train(
         torch.distributed.barrier()
     return TrainResult(epochs=state["epoch"], steps=state["step"], best_val_loss=state["best_val_loss"],
                        stopped_early=stopped_early, last=last_path,
-                       best=best_path if best_path.exists() else None, history=tuple(history))
+                       best=best_path if best_path.exists() else None, history=tuple(history), model=model)
 
 
 @torch.no_grad()

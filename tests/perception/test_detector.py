@@ -1,0 +1,72 @@
+"""Detector: both eyes in one forward pass at native resolution, DESIGN's detection format, jaw tips."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from ravencam.errors import ConfigError, InputError
+from ravencam.geometry.detections import StereoDetections
+from ravencam.perception.dataset import decode_rle
+from ravencam.perception.detector import Detector, detect_pair
+from ravencam.perception.tips import jaw_tip
+
+
+def test_jaw_tip_is_the_end_away_from_the_border():
+    mask = np.zeros((40, 60), np.uint8)
+    mask[18:22, 0:30] = 1  # a shaft from the left border, its tip at x = 30
+    x, y = jaw_tip(mask)
+    assert x == pytest.approx(29.5, abs=1.0) and y == pytest.approx(20.0, abs=1.0)
+    flipped = jaw_tip(mask[:, ::-1])
+    assert flipped[0] == pytest.approx(60 - x, abs=0.01)
+    inside = np.zeros((40, 60), np.uint8)
+    inside[30:34, 5:40] = 1  # touches no border: the end nearer a border (x = 5) is the entry
+    assert jaw_tip(inside)[0] == pytest.approx(39.5, abs=1.0)
+    assert jaw_tip(np.zeros((4, 4), np.uint8)) is None
+
+
+@pytest.fixture(scope="module")
+def detector(tiny_run):
+    return Detector.from_checkpoint(tiny_run.out / "best.pt", score_thresh=0.0, device="cpu")
+
+
+def test_detect_pair_one_batched_pass_at_native_resolution(detector, tiny_run):
+    left = cv2.imread(str(tiny_run.train_file.parent / "images" / "000.png"))
+    right = cv2.imread(str(tiny_run.train_file.parent / "images" / "001.png"))
+    calls = []
+    hook = detector.model.backbone.register_forward_hook(lambda m, inp, out: calls.append(tuple(inp[0].shape)))
+    try:
+        dets = detector.detect_pair(left, right)
+    finally:
+        hook.remove()
+    assert calls == [(2, 3, 128, 160)]  # one pass, both eyes, 120 × 160 padded to a multiple of 32
+    assert isinstance(dets, StereoDetections) and dets.left and dets.right
+    for d in dets.left + dets.right:
+        x1, y1, x2, y2 = d.box
+        assert 0 <= x1 < x2 <= 160 and 0 <= y1 < y2 <= 120 and 0 <= d.score <= 1
+        assert d.label in detector.classes.ids
+        assert decode_rle(d.mask).shape == (120, 160)
+        if d.label.endswith("grasper") and decode_rle(d.mask).any():
+            assert d.point is not None
+        else:
+            assert d.point is None or d.label.endswith("grasper")
+    js = dets.to_json()
+    assert set(js) == {"left", "right"} and set(js["left"][0]) >= {"label", "score", "box", "mask"}
+
+
+def test_detect_pair_accepts_gray_and_16_bit_and_refuses_mismatched_sizes(detector, tiny_run):
+    gray = np.full((120, 160), 90, np.uint8)
+    deep = np.full((120, 160, 3), 30000, np.uint16)
+    detector.detect_pair(gray, deep)
+    with pytest.raises(InputError, match=r"left image is 160 × 120 px, right image 80 × 60 px"):
+        detector.detect_pair(gray, np.zeros((60, 80), np.uint8))
+    with pytest.raises(InputError, match=r"right image: unsupported pixel type float32"):
+        detector.detect_pair(gray, np.zeros((120, 160), np.float32))
+    one = detect_pair(gray, gray, tiny_run.out / "best.pt", score_thresh=0.99)
+    assert one.left == one.right  # the same image gives the same detections
+
+
+def test_thresholds_are_checked(tiny_run):
+    with pytest.raises(ConfigError, match=r"score_thresh = 1.5 must lie in \[0, 1\]"):
+        Detector.from_checkpoint(tiny_run.out / "best.pt", score_thresh=1.5)

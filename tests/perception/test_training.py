@@ -1,0 +1,78 @@
+"""Training really learns, writes resumable checkpoints, survives Ctrl-C and resumes where it stopped."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from ravencam.errors import CheckpointError, ConfigError, PerceptionError
+from ravencam.perception.annotations import load_annotations
+from ravencam.perception.checkpoint import load_checkpoint
+from ravencam.perception.train import METRICS_FILE, TrainingInterrupted, train
+from perception_shapes import tiny_config
+
+LOSS_FACTOR = 1.5  # the tiny model's loss falls at least this much in 24 steps (observed: about 2)
+
+
+def test_loss_falls_by_the_stated_factor(tiny_run):
+    losses = np.array(tiny_run.step_losses)
+    assert len(losses) == 24 and np.all(np.isfinite(losses))
+    start, end = losses[:3].mean(), losses[-5:].mean()
+    assert start / end >= LOSS_FACTOR, f"loss {start:.3f} → {end:.3f}"
+
+
+def test_run_folder_holds_checkpoints_and_metrics(tiny_run):
+    result = tiny_run.result
+    assert result.epochs == 3 and result.steps == 24 and not result.stopped_early
+    assert (tiny_run.out / "last.pt").is_file() and result.best == tiny_run.out / "best.pt"
+    rows = list(csv.DictReader(open(tiny_run.out / METRICS_FILE)))
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3] and [int(r["step"]) for r in rows] == [8, 16, 24]
+    assert all(float(r["val_loss"]) > 0 and float(r["images_per_s"]) > 0 for r in rows)
+    assert float(rows[0]["loss"]) > float(rows[-1]["loss"])
+    ckpt = load_checkpoint(tiny_run.out / "last.pt")
+    assert ckpt["train"]["step"] == 24 and ckpt["train"]["epoch"] == 3 and ckpt["arch"] == "mobilenet_v3_fpn"
+    best = load_checkpoint(tiny_run.out / "best.pt")
+    assert best["train"]["best_val_loss"] == pytest.approx(min(float(r["val_loss"]) for r in rows))
+
+
+def test_ctrl_c_saves_and_resume_continues_the_step_count(shapes_data, tmp_path):
+    data = load_annotations(shapes_data[0])
+    cfg = tiny_config(epochs=1, steps_per_epoch=2, batch_size=1)
+
+    def interrupt(step, _):
+        if step == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(TrainingInterrupted, match=r"interrupted at step 1; progress saved in .*last.pt"):
+        train(cfg, data, None, tmp_path, progress=False, on_step=interrupt)
+    ckpt = load_checkpoint(tmp_path / "last.pt")
+    assert (ckpt["train"]["step"], ckpt["train"]["epoch"], ckpt["train"]["epoch_step"]) == (1, 0, 1)
+    steps = []
+    result = train(cfg, data, None, tmp_path, resume=True, progress=False, on_step=lambda s, _: steps.append(s))
+    assert steps == [2] and (result.steps, result.epochs) == (2, 1)
+    more = train(tiny_config(epochs=2), data, None, tmp_path, resume=True, progress=False,
+                 on_step=lambda s, _: steps.append(s))
+    assert steps == [2, 3, 4] and (more.steps, more.epochs) == (4, 2)  # the stored settings continue
+    rows = list(csv.DictReader(open(tmp_path / METRICS_FILE)))
+    assert [int(r["step"]) for r in rows] == [2, 4]
+
+
+def test_refusals(shapes_data, tmp_path):
+    data = load_annotations(shapes_data[0])
+    (tmp_path / "last.pt").write_bytes(b"")
+    with pytest.raises(CheckpointError, match=r"already holds a run .*last.pt\); use --resume or another --out"):
+        train(tiny_config(), data, None, tmp_path, progress=False)
+    with pytest.raises(CheckpointError, match=r"empty/last.pt: no such checkpoint file"):
+        train(tiny_config(), data, None, tmp_path / "empty", resume=True, progress=False)
+    with pytest.raises(ConfigError, match=r"--amp \(mixed precision\) needs a CUDA device"):
+        train(tiny_config(amp=True, device="cpu"), data, None, tmp_path / "amp", progress=False)
+    with pytest.raises(ConfigError, match=r"--steps-per-epoch = 0 must be ≥ 1"):
+        tiny_config(steps_per_epoch=0)
+
+
+def test_diverging_loss_is_reported(shapes_data, tmp_path):
+    data = load_annotations(shapes_data[0])
+    with pytest.raises(PerceptionError, match=r"the training loss became (nan|inf) at step \d+ .*lower --lr \(now 1e\+06\)"):
+        train(tiny_config(lr=1e6, steps_per_epoch=8, batch_size=1, epochs=1), data, None, tmp_path, progress=False)
