@@ -74,8 +74,18 @@ def test_jog_moves_and_reports_each_ack(framed_pty):
     sim, port = framed_pty
     result = invoke("jog", "in:2", "L", "--port", port)
     assert result.exit_code == 0, result.output
-    assert result.output.splitlines() == ["zoom in ×2: DONE, 2 steps", "pan left ×1: DONE, 1 steps"]
+    assert result.output.splitlines() == ["zoom in ×2: DONE, 2 steps", "pan left ×1: DONE, 1 step"]
     assert sim.executed == ["I", "I", "L"]
+
+
+def test_jog_of_a_legacy_arm_waits_until_telemetry_confirms_the_moves(legacy_pty):
+    sim, port = legacy_pty
+    sim.reboot_delay_s = 0.5
+    sim.reboot()  # the banner comes after the command opened the port, as on a real Uno
+    result = invoke("jog", "in:2", "--port", port, "--protocol", "legacy")
+    assert result.exit_code == 0, result.output
+    assert result.output.splitlines() == ["zoom in ×2: sent"]
+    assert sim.executed == ["I", "I"]
 
 
 def test_jog_dry_run_sends_nothing(framed_pty):

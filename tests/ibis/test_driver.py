@@ -10,6 +10,7 @@ import serial
 
 from ravencam.errors import ArmStateError, ArmTimeoutError
 from ravencam.ibis import protocol as P
+from ravencam.ibis.sim import Faults
 from ravencam.ibis.telemetry_log import TelemetryLog, read_log
 
 from .conftest import advance_until, settle, wait_io
@@ -271,3 +272,56 @@ def test_legacy_arm_without_banner_has_unknown_joints(tmp_path, legacy_arm):
     assert late.state.joints is None and not math.isnan(late.state.pose.position_mm[0])
     with pytest.raises(ArmStateError, match="no boot banner seen, so the joints are unknown"):
         late.jog("I")
+
+
+# --- corrupted commands ----------------------------------------------------------------------------------
+def test_framed_corrupted_commands_never_move_the_arm_wrongly_or_twice(framed_arm):
+    driver = framed_arm.connect()
+    framed_arm.sim.inbound = Faults(flip=0.03, seed=7)  # about one frame in three is hit
+    acked, timeouts = [], 0
+    for i in range(40):
+        letter = "L" if i % 2 else "R"
+        try:
+            run_while_advancing(framed_arm, lambda: driver.jog(letter))
+            acked.append(letter)
+        except ArmTimeoutError:
+            timeouts += 1
+        framed_arm.clock.advance(0.06)
+        framed_arm.fresh_state()
+    # Exactly the acknowledged moves ran, each once, in order; the corrupted frames were counted.
+    assert framed_arm.sim.executed == acked
+    assert driver.link_counters()["retries"] > 0
+    assert driver.state.message.bad_frames > 0
+    assert len(acked) + timeouts == 40
+
+
+def _seed_turning(letter: str, into: str) -> int:
+    return next(s for s in range(1000) if Faults(flip=1.0, seed=s).apply(letter.encode()) == into.encode())
+
+
+def test_legacy_d_flipped_into_l_is_caught_by_dead_reckoning(legacy_arm):
+    warnings = []
+    legacy_arm.driver.on_warning = warnings.append
+    driver = legacy_arm.connect()
+    for _ in range(4):  # away from the top servo's minimum, where tilt down is allowed
+        driver.jog("I")
+        advance_until(legacy_arm, lambda: driver.state.steps_left == 0, step_s=0.07, what="confirmation")
+        legacy_arm.clock.advance(0.06)
+    legacy_arm.sim.inbound = Faults(flip=1.0, seed=_seed_turning("D", "L"))  # 0x44 ^ 0x08 = 0x4C
+    driver.jog("D")
+    advance_until(legacy_arm, lambda: warnings, step_s=0.07, what="a dead-reckoning warning")
+    assert legacy_arm.sim.executed == ["I", "I", "I", "I", "L"]  # the arm panned instead of tilting
+    assert "dead reckoning disagrees with telemetry" in warnings[0]
+    with pytest.raises(ArmStateError, match="dead reckoning"):
+        driver.jog("O")
+
+
+def test_legacy_lost_command_is_detected(legacy_arm):
+    warnings = []
+    legacy_arm.driver.on_warning = warnings.append
+    driver = legacy_arm.connect()
+    legacy_arm.sim.inbound = Faults(drop=1.0)
+    driver.jog("I")
+    advance_until(legacy_arm, lambda: warnings, step_s=0.07, what="a lost-command warning")
+    assert "1 sent moves not carried out after 4 telemetry blocks" in warnings[0]
+    assert legacy_arm.sim.executed == []

@@ -48,7 +48,8 @@ def _state_json(driver) -> dict:
     out: dict = {
         "port": driver.port,
         "protocol": driver.protocol,
-        "firmware": driver.boot.firmware if driver.boot else None,
+        "firmware": driver.boot.firmware if driver.boot else
+        ("original IBIS" if driver.protocol == "legacy" else None),
         "age_s": round(driver.state_age_s() or 0.0, 3),
         "firmware_ms": state.firmware_ms,
         "pose": state.pose.to_json(),
@@ -134,7 +135,9 @@ def jog(
     with _driver(port, protocol, timeout, dry_run=dry_run) as driver:
         driver.wait_for_state(timeout_s=timeout)
         gap_s = 1.0 / driver.settings.max_command_rate_hz
-        for letter, steps in parsed:
+        for i, (letter, steps) in enumerate(parsed):
+            if i:
+                time.sleep(gap_s)  # the CLI paces itself to the driver's command-rate limit (real time)
             ack = driver.jog(letter, steps)
             what = f"{MOVE_NAMES[letter]} ×{steps}"
             if dry_run:
@@ -142,11 +145,10 @@ def jog(
             elif ack is None:
                 typer.echo(f"{what}: sent")
             else:
-                typer.echo(f"{what}: {ack.status}, {ack.steps_done} steps")
-            # The CLI paces itself to the driver's command-rate limit (real time: no clock injection).
-            time.sleep(gap_s)
-            if not dry_run and driver.protocol == "legacy":
-                time.sleep(0.2 * steps)  # let the original's loop take the queued bytes
+                typer.echo(f"{what}: {ack.status}, {ack.steps_done} step{'s' if ack.steps_done != 1 else ''}")
+        if not dry_run and driver.protocol == "legacy":
+            # The original takes one queued byte per loop: stay until telemetry confirmed them all.
+            driver.wait_idle(timeout_s=1.0 + 0.3 * sum(steps for _, steps in parsed))
 
 
 @arm_app.command("log")

@@ -56,6 +56,7 @@ MOVE_NAMES = {
 }  # fmt: skip
 _READ_TIMEOUT_S = 0.02  # real seconds a read waits for bytes: the reader's tick
 _LEGACY_MAX_PENDING = 8  # unconfirmed legacy moves (the Uno's 64-byte buffer holds far more)
+_LEGACY_CONFIRM_BLOCKS = 4  # blocks without progress on pending legacy moves before a loss is declared
 _OFFSET_WINDOW = 256  # clock-offset samples kept (about 5 s of framed telemetry)
 
 
@@ -266,6 +267,7 @@ class ArmDriver:
         self._backoff_s = self.settings.reconnect_min_s
         self._seq = 0
         self._acks: dict[int, P.Ack] = {}
+        self._awaited: set[int] = set()
         self._move_running = False
         self._bytes_seen = 0
         self._messages_seen = 0
@@ -276,6 +278,7 @@ class ArmDriver:
         self._estimates: deque[kin.Joints] = deque()
         self._homed = False
         self._mismatch_run = 0
+        self._stalled_blocks = 0
         self._inconsistent: str | None = None
 
     # --- life cycle ------------------------------------------------------------------------------------
@@ -416,8 +419,9 @@ class ArmDriver:
                             pass
             elif isinstance(message, P.Ack):
                 with self._cond:
-                    self._acks[message.seq] = message
-                    self._cond.notify_all()
+                    if message.seq in self._awaited:  # a late duplicate of a retried ack is dropped
+                        self._acks[message.seq] = message
+                        self._cond.notify_all()
             elif isinstance(message, (P.Boot, P.LegacyBanner)):
                 self._on_boot(message, now)
 
@@ -430,6 +434,7 @@ class ArmDriver:
                 self._estimates = deque([kin.start_joints(kin.ORIGINAL, self.settings.geometry)])
                 self._homed = True
                 self._mismatch_run = 0
+                self._stalled_blocks = 0
                 self._inconsistent = None
             self._offsets.clear()
             self._last_firmware_ms = None
@@ -477,6 +482,17 @@ class ArmDriver:
                 for _ in range(i):
                     self._estimates.popleft()
                 self._mismatch_run = 0
+                # The original takes one queued byte per loop: moves pending but none confirmed for
+                # several blocks means a byte was lost or garbled into a non-command.
+                self._stalled_blocks = 0 if i or len(self._estimates) == 1 else self._stalled_blocks + 1
+                if self._stalled_blocks >= _LEGACY_CONFIRM_BLOCKS and self._inconsistent is None:
+                    self._inconsistent = (
+                        f"legacy dead reckoning: {len(self._estimates) - 1} sent moves not carried out after "
+                        f"{self._stalled_blocks} telemetry blocks; the arm lost a command. Moves are stopped: "
+                        "reset the arm (reopen the port) to re-home"
+                    )
+                    self.counters.legacy_mismatches += 1
+                    self._warn(self._inconsistent)
                 return joints
         # A lone garbled block (the legacy line has no checksum) is tolerated; two in a row are not.
         self._mismatch_run += 1
@@ -610,17 +626,15 @@ class ArmDriver:
     # --- commands --------------------------------------------------------------------------------------
     def send(self, proposal) -> list[P.Ack | None]:
         """Carry out a control proposal: each of its letters (``proposal.commands``, e.g. ``"IR"``) as
-        one step. Returns one result per letter (framed: its ack; legacy or dry run: ``None``)."""
-        results = []
-        for letter in proposal.commands:
-            results.append(self.jog(letter, 1, _rate_limited=not results))
-        return results
+        one step, the letters of one proposal counting once against the rate limit. Returns one result
+        per letter (framed: its ack; legacy or dry run: ``None``)."""
+        return [self._jog(letter, 1, rate_limited=i == 0) for i, letter in enumerate(proposal.commands)]
 
-    def jog(self, move: str, steps: int = 1, _rate_limited: bool = True) -> P.Ack | None:
+    def jog(self, move: str, steps: int = 1) -> P.Ack | None:
         """Move ``steps`` steps in direction ``move`` (``I O U D L R``).
 
         Framed: one move frame, waited for until acknowledged (the ack is returned); legacy: the letter
-        ``steps`` times (``None``; the dead reckoning follows it).
+        ``steps`` times (``None``; the dead reckoning follows it, see :meth:`wait_idle`).
 
         Raises:
             ArmStateError: the move is refused (state unknown, stale or inconsistent; rate limit; a
@@ -628,13 +642,35 @@ class ArmDriver:
             ArmTimeoutError: no acknowledgement after all retries.
             ArmProtocolError: ``move`` or ``steps`` is invalid.
         """
+        return self._jog(move, steps, rate_limited=True)
+
+    def wait_idle(self, timeout_s: float = 2.0) -> ArmState:
+        """Wait until the arm reports no move left: framed, telemetry ``steps_left == 0``; legacy,
+        telemetry has confirmed every byte sent. Returns that state.
+
+        Raises:
+            ArmTimeoutError: not idle within ``timeout_s`` on the driver's clock.
+        """
+        def idle() -> bool:
+            state = self._state
+            if state is None or state.t_s <= self._last_command_s:
+                return False  # only telemetry that came after the last command can say so
+            return len(self._estimates) <= 1 if self.protocol == "legacy" else state.steps_left == 0
+
+        with self._cond:
+            ok = self.clock.wait_for(self._cond, idle, timeout_s)
+            if not ok:
+                raise ArmTimeoutError(f"the arm on {self.port!r} did not finish its moves within {timeout_s:g} s")
+            return self._state
+
+    def _jog(self, move: str, steps: int, rate_limited: bool) -> P.Ack | None:
         if len(move) != 1 or move not in P.MOVES:
             raise ArmProtocolError(f"unknown arm command {move!r}; expected one of {' '.join(P.MOVES)}")
         if not 1 <= steps <= P.MAX_STEPS:
             raise ArmProtocolError(f"steps = {steps} is outside 1…{P.MAX_STEPS}")
         with self._cond:
             try:
-                self._check_can_move(move, steps, _rate_limited)
+                self._check_can_move(move, steps, rate_limited)
             except ArmStateError:
                 self.counters.refused += 1
                 raise
@@ -697,6 +733,9 @@ class ArmDriver:
             )
 
     def _jog_legacy(self, move: str, steps: int) -> None:
+        if self.dry_run:
+            self._write(P.encode_legacy(move) * steps, f"{move}×{steps}")
+            return None
         with self._cond:
             for _ in range(steps):
                 joints, _ = kin.step(self._estimates[-1], move, kin.ORIGINAL, self.settings.geometry)
@@ -729,23 +768,29 @@ class ArmDriver:
         if self.dry_run:
             self._write(frame, what)
             return None
-        for attempt in range(1 + self.settings.retries):
-            if attempt:
+        with self._cond:
+            self._awaited.add(seq)
+        try:
+            for attempt in range(1 + self.settings.retries):
+                if attempt:
+                    with self._cond:
+                        self.counters.retries += 1
+                t0 = time.perf_counter()
+                self._write(frame, what if not attempt else f"{what} (retry {attempt})")
                 with self._cond:
-                    self.counters.retries += 1
-            t0 = time.perf_counter()
-            self._write(frame, what if not attempt else f"{what} (retry {attempt})")
+                    got = self.clock.wait_for(
+                        self._cond, lambda: seq in self._acks or not self._link_up, timeout_s
+                    )
+                    if not self._link_up:
+                        raise ArmStateError(f"{what} interrupted: the link to {self.port!r} went down")
+                    if got:
+                        # Wall time, so the figure means the same with a manual clock.
+                        self.counters.round_trips_s.append(time.perf_counter() - t0)
+                        return self._acks.pop(seq)
+        finally:
             with self._cond:
-                got = self.clock.wait_for(
-                    self._cond, lambda: seq in self._acks or not self._link_up, timeout_s
-                )
-                if not self._link_up:
-                    raise ArmStateError(f"{what} interrupted: the link to {self.port!r} went down")
-                if got:
-                    ack = self._acks.pop(seq)
-                    # Wall time, so the figure means the same with a manual clock.
-                    self.counters.round_trips_s.append(time.perf_counter() - t0)
-                    return ack
+                self._awaited.discard(seq)
+                self._acks.pop(seq, None)
         with self._cond:
             self.counters.ack_timeouts += 1
         raise ArmTimeoutError(

@@ -68,7 +68,7 @@ LEGACY_ECHOES = {
 
 @dataclass
 class Faults:
-    """Faults applied to the arm's output, each byte independently (probabilities per byte)."""
+    """Faults applied to a byte stream, each byte independently (probabilities per byte)."""
 
     drop: float = 0.0
     garble: float = 0.0
@@ -104,6 +104,7 @@ class ArmSimulator:
         clock: where time comes from; tests pass a :class:`~ravencam.ibis.clock.ManualClock`.
         reboot_delay_s: silence between a (re)boot and the banner (the Uno's bootloader: 1–2 s).
         period_s: loop period; default 0.02 s framed (50 Hz), 0.14 s legacy (a block at 9600 baud).
+        faults: applied to the arm's output; ``inbound``: applied to the bytes it receives.
     """
 
     def __init__(
@@ -114,6 +115,7 @@ class ArmSimulator:
         reboot_delay_s: float = 1.5,
         period_s: float | None = None,
         faults: Faults | None = None,
+        inbound: Faults | None = None,
     ) -> None:
         if protocol not in ("framed", "legacy"):
             raise ArmError(f"unknown arm protocol {protocol!r}; expected 'framed' or 'legacy'")
@@ -123,7 +125,8 @@ class ArmSimulator:
         self.variant = kin.ORIGINAL if protocol == "legacy" else kin.RAVENCAM
         self.reboot_delay_s = reboot_delay_s
         self.period_s = period_s if period_s is not None else (0.14 if protocol == "legacy" else 0.02)
-        self.faults = faults or Faults()
+        self.faults = faults or Faults()  # on what the arm sends (and its stall switch)
+        self.inbound = inbound or Faults()  # on what the arm receives
         self.executed: list[str] = []  # every command letter the arm carried out, in order
         self.boots = 0
         self.pedals = 0
@@ -186,7 +189,7 @@ class ArmSimulator:
             self._advance(self.clock.now())
             if self.faults.stalled or not self._booted:
                 return  # a hung loop or the bootloader: nothing is read (the Uno's buffer drops it)
-            self._personality.receive(data)
+            self._personality.receive(self.inbound.apply(data))
 
     def poll(self) -> bytes:
         """Everything the arm has sent up to the clock's now (faults applied)."""
