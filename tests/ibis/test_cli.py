@@ -63,7 +63,7 @@ def test_status_json_is_one_object(framed_pty):
 def test_status_of_a_legacy_arm_says_the_joints_are_dead_reckoned(legacy_pty):
     sim, port = legacy_pty
     # As a real Uno resets when its port opens: the banner comes after the command opened the port.
-    sim.reboot_delay_s = 0.5
+    sim.reboot_delay_s = 1.0
     sim.reboot()
     result = invoke("status", "--port", port, "--protocol", "legacy")
     assert result.exit_code == 0, result.output
@@ -80,7 +80,7 @@ def test_jog_moves_and_reports_each_ack(framed_pty):
 
 def test_jog_of_a_legacy_arm_waits_until_telemetry_confirms_the_moves(legacy_pty):
     sim, port = legacy_pty
-    sim.reboot_delay_s = 0.5
+    sim.reboot_delay_s = 1.0
     sim.reboot()  # the banner comes after the command opened the port, as on a real Uno
     result = invoke("jog", "in:2", "--port", port, "--protocol", "legacy")
     assert result.exit_code == 0, result.output

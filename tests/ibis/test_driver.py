@@ -325,3 +325,18 @@ def test_legacy_lost_command_is_detected(legacy_arm):
     advance_until(legacy_arm, lambda: warnings, step_s=0.07, what="a lost-command warning")
     assert "1 sent moves not carried out after 4 telemetry blocks" in warnings[0]
     assert legacy_arm.sim.executed == []
+
+
+def test_framed_reboot_mid_frame_counts_the_cut_frame_and_resyncs(framed_arm):
+    driver = framed_arm.connect()
+    driver.jog("L")
+    framed_arm.fresh_state()
+    framed_arm.sim.reboot(mid_block=True)
+    advance_until(framed_arm, lambda: driver.boot is not None and driver.state.joints.base_rad == 1.57,
+                  what="the rebooted arm's telemetry")  # fmt: skip
+    counters = driver.link_counters()
+    assert counters["cut_frames"] + counters["format_errors"] >= 1
+    assert driver.boot.reset_flags == 0x02
+    framed_arm.clock.advance(0.06)
+    framed_arm.fresh_state()
+    assert driver.jog("L").seq == 2  # the rebooted firmware remembers no sequence number: it runs
