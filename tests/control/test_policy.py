@@ -161,3 +161,11 @@ def test_a_missing_expected_grasper_is_looked_for_then_given_up():
     both = seen + (("right_grasper", 0.4, 0.0),)
     pol.step(Observation(1.0, P(n=3), both), 1.0)
     assert pol.lost_labels == ()
+
+
+def test_no_zoom_in_while_an_expected_grasper_is_missing():
+    pol = quick(expected=("left_grasper", "right_grasper"), lost_after_s=10.0)
+    d = pol.step(Observation(0.0, P(0, 0, 0.2), (("left_grasper", 0.0, 0.0),)), 0.0)
+    assert d.zoom == "none" and "zoom in held: right_grasper not in view" in d.reason
+    both = (("left_grasper", -0.1, 0.0), ("right_grasper", 0.1, 0.0))
+    assert pol.step(Observation(0.1, P(0, 0, 0.2), both), 0.1).zoom == "in"

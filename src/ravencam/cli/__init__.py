@@ -18,3 +18,4 @@ from ravencam.cli import evaluate  # noqa: F401,E402
 from ravencam.cli import synth  # noqa: F401,E402
 from ravencam.cli import arm  # noqa: F401,E402
 from ravencam.cli import evaluate_control  # noqa: F401,E402
+from ravencam.cli import drive  # noqa: F401,E402

@@ -27,6 +27,10 @@ class PolicyConfig(BaseModel):
     max_moves_per_minute: int = Field(240, gt=0, description="motion budget: most command frames in any 60 s")
     stale_after_s: float = Field(0.5, gt=0, description="hold when the newest perception is older than this, s")
     min_objects: int = Field(1, ge=1, description="hold when fewer objects are seen")
+    edge_zoom_out: float = Field(
+        0.8, gt=0, le=1,
+        description="zoom out when a paired object lies beyond this fraction of the half view (centre → edge); 1: off",
+    )
     lost_after_s: float = Field(0.3, ge=0, description="an object missing this long near the edge counts as lost, s")
     remember_s: float = Field(10.0, gt=0, description="how long a lost object is searched for, s")
     edge_fraction: float = Field(

@@ -9,6 +9,8 @@ and forth, and a single missed detection moves it. This policy adds, each switch
 - a minimum dwell: a new move (or a reversal) must be proposed for ``min_dwell_s`` before it is sent;
 - a command-rate limit and a motion budget (moves per minute);
 - hold when perception is stale or sees too few objects;
+- keep in view: an object nearer an image edge than ``edge_zoom_out`` zooms the camera out, whatever
+  the centroid says;
 - lost-object recovery: an object that left the view near an edge is remembered; the camera zooms out
   (and, with nothing in view, pans/tilts toward where it left) to find it, then the rules re-centre.
 
@@ -28,6 +30,7 @@ from ravencam.control.proposal import COMMAND_LETTERS, Proposal
 __all__ = ["Observation", "PolicyDecision", "CameraPolicy"]
 
 _AXES = ("zoom", "tilt", "pan")
+_EDGE_HYSTERESIS = 0.05  # an edge-triggered zoom out goes on until the object is this much further in
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,7 @@ class _State:
     last_objects: tuple[tuple[str, float, float], ...] = ()
     lost: dict[str, list[_Lost]] = field(default_factory=dict)
     missing: dict[str, float] = field(default_factory=dict)  # expected class → since when unseen
+    given_up: set[str] = field(default_factory=set)  # expected classes searched for in vain
     recovery_moves: int = 0
     searching: bool = False
 
@@ -96,7 +100,7 @@ class CameraPolicy:
     @property
     def lost_labels(self) -> tuple[str, ...]:
         """Classes being looked for: objects that left the view, and expected classes not in view."""
-        return tuple(sorted({k for k, v in self._s.lost.items() if v} | set(self._s.missing)))
+        return tuple(sorted({k for k, v in self._s.lost.items() if v} | (set(self._s.missing) - self._s.given_up)))
 
     def step(self, obs: Observation, now_s: float) -> PolicyDecision:
         """The moves to send at ``now_s`` for the newest observation."""
@@ -111,6 +115,12 @@ class CameraPolicy:
         if p.n_objects < cfg.min_objects or p.h_visible_mm is None:
             return self._recover_blind(obs, now_s)
         want, reasons = self._want(obs)
+        if self._s.recovery_moves >= cfg.recovery_max_moves:
+            self._s.given_up |= set(self._s.missing)  # searched long enough: live without it
+        held = sorted(set(self._s.missing) - self._s.given_up)
+        if want["zoom"] == "in" and held:
+            want["zoom"] = "none"  # zooming in can only push a missing grasper further out of view
+            reasons.append(f"zoom in held: {', '.join(held)} not in view")
         if self._searching(obs.time_s) and self._s.recovery_moves < cfg.recovery_max_moves:
             want["zoom"] = "out"
             reasons.append(f"zoom out to find {', '.join(self._sought(obs.time_s))}")
@@ -153,6 +163,14 @@ class CameraPolicy:
             if wants_in and guard:
                 reasons.append("zoom in refused: minimum working distance")
             zoom = "in" if wants_in and not guard else "none"
+        edge = self.config.edge_zoom_out
+        if edge < 1 and obs.objects:
+            name, x, y = max(obs.objects, key=lambda o: max(abs(o[1]), abs(o[2])))
+            reach = max(abs(x), abs(y))
+            # the centroid rules let one object drift out while the others are centred: keep it in
+            if reach > edge or (active["zoom"] == "out" and reach > edge - _EDGE_HYSTERESIS):
+                zoom = "out"
+                reasons.append(f"{name} at {reach:.2f} of the half view > {edge:.2f}: zoom out to keep it in view")
 
         enter, leave = r.tolerance, r.tolerance * (1 - h)
         if r.tolerance_shape == "disk":
@@ -239,6 +257,7 @@ class CameraPolicy:
         for label in cfg.expected:
             if label in seen:
                 s.missing.pop(label, None)
+                s.given_up.discard(label)
             else:
                 s.missing.setdefault(label, obs.time_s)
         s.searching = bool(self._sought(obs.time_s))
@@ -250,7 +269,7 @@ class CameraPolicy:
         """Labels missing for at least ``lost_after_s``: objects that left near an edge, expected classes."""
         lag = self.config.lost_after_s
         labels = {k for k, v in self._s.lost.items() for x in v if t_s - x.since_s >= lag}
-        labels |= {k for k, since in self._s.missing.items() if t_s - since >= lag}
+        labels |= {k for k, since in self._s.missing.items() if t_s - since >= lag and k not in self._s.given_up}
         return sorted(labels)
 
     def _searching(self, t_s: float) -> bool:

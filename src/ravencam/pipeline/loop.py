@@ -93,11 +93,14 @@ class StepRecord:
 
 
 def _normalised_objects(analysis: FrameAnalysis, camera) -> tuple[tuple[str, float, float], ...]:
-    """Paired objects as (label, x, y) in the left image, −1…1 from the centre to the edges."""
+    """Paired objects as (label, x, y) in the image, −1…1 from the centre to the edges."""
     out = []
     for pair in analysis.pairing.pairs:
-        x, y = pair.left_px
-        out.append((pair.label, (x - camera.cx) / camera.cx, (y - camera.cy) / camera.cy))
+        # the left eye sees an object furthest right, the right eye furthest left: keep the extreme
+        xs = [(px - camera.cx) / camera.cx for px in (pair.left_px[0], pair.right_px[0])]
+        x = max(xs, key=abs)
+        y = (0.5 * (pair.left_px[1] + pair.right_px[1]) - camera.cy) / camera.cy
+        out.append((pair.label, x, y))
     return tuple(out)
 
 

@@ -6,7 +6,8 @@ what perception triangulated):
 - ``in_view``: share of frames with every object fully in view (truth: both eyes, DESIGN's reference
   points inside the image; without truth: every triangulated object projects inside the image);
 - centring error: ‖centroid (u, v)‖ / h_visible on the image plane (eqs. 5–6), median and p90;
-- moves per minute; command reversals (a move on an axis followed by its opposite on that axis);
+- moves per minute; command reversals (a move on an axis followed by its opposite on that axis within
+  ``reversal_window_s``, 2 s: hunting, not a later turn because the scene changed);
 - steps to settle: the first step from which the centroid is within the pan/tilt tolerance and the mean
   radius within the zoom band, with every object in view; reversals after it are counted apart;
 - latency per stage, median and p99.
@@ -65,7 +66,9 @@ def _percentile(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
-def closed_loop_metrics(records: Iterable[dict[str, Any]], settings: Settings = Settings()) -> dict[str, Any]:
+def closed_loop_metrics(
+    records: Iterable[dict[str, Any]], settings: Settings = Settings(), reversal_window_s: float = 2.0
+) -> dict[str, Any]:
     """The figures of the module doc for a run's step records (``StepRecord.to_json`` dicts)."""
     records = [r for r in records if "index" in r]
     rules, cam = settings.control, settings.camera
@@ -100,14 +103,15 @@ def closed_loop_metrics(records: Iterable[dict[str, Any]], settings: Settings = 
     settle = next((k for k in range(len(settled_flags)) if settled_flags[k]), None)
     letters = [(rec["t_s"], c) for rec in records for c in rec.get("sent", "")]
     reversals, reversals_after = 0, 0
-    last: dict[str, str] = {}
+    last: dict[str, tuple[str, float]] = {}
     settle_t = records[settle]["t_s"] if settle is not None else np.inf
     for t, c in letters:
         axis = _AXIS[c]
-        if last.get(axis) == OPPOSITE[c]:
+        prev = last.get(axis)
+        if prev is not None and prev[0] == OPPOSITE[c] and t - prev[1] <= reversal_window_s:
             reversals += 1
             reversals_after += t >= settle_t
-        last[axis] = c
+        last[axis] = (c, t)
     duration_s = (records[-1]["t_s"] - records[0]["t_s"]) if len(records) > 1 else 0.0
     latency: dict[str, dict[str, float | None]] = {}
     for stage in ("capture", "perception", "geometry", "policy", "command"):

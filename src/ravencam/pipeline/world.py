@@ -22,7 +22,7 @@ from ravencam.ibis.protocol import limit_names
 from ravencam.scene import Renderer, Scene, SceneConfig, StereoRender, block_transfer, pair_truth, random_scene
 from ravencam.scene.truth import PairTruth
 
-__all__ = ["Rigid", "SimWorld", "SCENARIOS", "DEFAULT_START", "DEFAULT_OFFSET", "SCENARIO_OFFSETS", "anchor_joints", "truth_detections", "objects_in_view"]
+__all__ = ["Rigid", "SimWorld", "SCENARIOS", "DEFAULT_START", "DEFAULT_OFFSET", "SCENARIO_OFFSETS", "DEMO_OFFSET", "anchor_joints", "truth_detections", "objects_in_view"]
 
 Scenario = Literal["displaced", "transfer", "leaving", "one_grasper"]
 # The boot pose has the bottom servo, top servo and actuator at their limits (only I, L and R move
@@ -30,9 +30,11 @@ Scenario = Literal["displaced", "transfer", "leaving", "one_grasper"]
 # zoomed in from there.
 DEFAULT_START = "I" * 20
 DEFAULT_OFFSET = "DDDD" + "R" * 10 + "II"
-# Per scenario: the displaced start is far off (objects start out of view); the others start off-centre
-# with every object in view, so that keeping them in view is what they measure.
-SCENARIO_OFFSETS = {"displaced": DEFAULT_OFFSET, "transfer": "DD" + "RRRR", "leaving": "DD" + "RRRR", "one_grasper": "DD" + "RRRR"}
+# Per scenario: the displaced start is far off (objects start out of view); the others start where the
+# scene was composed for, every object in view, so that keeping them in view is what they measure.
+SCENARIO_OFFSETS = {"displaced": DEFAULT_OFFSET, "transfer": "", "leaving": "", "one_grasper": ""}
+# The demo: a block transfer seen from a poorly placed camera (a grasper tip starts out of view).
+DEMO_OFFSET = "DDD" + "R" * 5
 SCENARIOS: tuple[str, ...] = ("displaced", "transfer", "leaving", "one_grasper")
 
 

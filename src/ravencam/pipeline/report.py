@@ -1,0 +1,66 @@
+"""Human-readable summaries of closed-loop figures, and the run log reader."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from ravencam.errors import InputError
+
+__all__ = ["summary_lines", "read_run_log"]
+
+
+def _pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f} %"
+
+
+def _num(x: float | None, fmt: str = ".2f") -> str:
+    return "n/a" if x is None else format(x, fmt)
+
+
+def summary_lines(metrics: dict[str, Any], perception: str | None = None) -> list[str]:
+    """The closed-loop figures as aligned ``name  value`` lines."""
+    m = metrics
+    rows = [
+        ("steps", f"{m['steps']} ({_num(m['duration_s'], '.1f')} s)"),
+        ("perception", perception or "-"),
+        ("positions scored from", m.get("positions_from") or "-"),
+        ("commands sent", f"{m['commands']} ({_num(m['moves_per_minute'], '.1f')} per minute)"),
+        ("frames with every object in view", _pct(m["in_view_share"])),
+        ("centring error (× h_visible)", f"median {_num(m['centring_error_median'])}, p90 {_num(m['centring_error_p90'])}"),
+        ("settled at step", "never" if m["settle_step"] is None else str(m["settle_step"])),
+        ("reversals", f"{m['reversals']} ({m['reversals_after_settle']} after settling)"),
+    ]
+    for stage, lat in m["latency"].items():
+        rows.append((f"latency {stage}", f"median {_num(lat['median_ms'], '.1f')} ms, p99 {_num(lat['p99_ms'], '.1f')} ms"))
+    width = max(len(k) for k, _ in rows)
+    return [f"{k:<{width}}  {v}" for k, v in rows]
+
+
+def read_run_log(path: str | Path) -> tuple[list[dict[str, Any]], int]:
+    """The step records of a JSONL run log, and how many lines could not be read (a run killed mid-write
+    leaves at most its last line cut)."""
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except FileNotFoundError as err:
+        raise InputError(f"{path}: run log not found") from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise InputError(f"{path}: cannot read run log ({err})") from err
+    records, bad = [], 0
+    for line in lines:
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            bad += 1
+            continue
+        if isinstance(rec, dict) and "index" in rec and "t_s" in rec:
+            records.append(rec)
+        else:
+            bad += 1
+    if not records:
+        raise InputError(f"{path}: no step records (lines with 't_s' and 'index'); is it a `ravencam drive --record` log?")
+    return records, bad
