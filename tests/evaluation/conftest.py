@@ -31,8 +31,12 @@ BLOCKS_YZ = {
     2: [(-60.0, -90.0), (-60.0, 90.0)],
     3: [(50.0, -105.0), (50.0, 5.0)],
 }
-PROPOSED = {0: ("none", "none", "none"), 1: ("in", "none", "right"), 2: ("out", "down", "none"),
-            3: ("none", "up", "left")}
+PROPOSED = {
+    0: ("none", "none", "none"),
+    1: ("in", "none", "right"),
+    2: ("out", "down", "none"),
+    3: ("none", "up", "left"),
+}
 
 # Raters a–d; per pair the choices (zoom, tilt, pan). Majorities, ties marked:
 #  0: zoom in; tilt none; pan left/right 2–2 → excluded
@@ -59,14 +63,22 @@ VOTES_CSV = """pair_id,rater,zoom,tilt,pan
 """
 
 
-def detections_json(points_arm: np.ndarray, labels=("red_block", "green_block"), half_px: float = 6.0) -> dict:
+def detections_json(
+    points_arm: np.ndarray, labels=("red_block", "green_block"), half_px: float = 6.0
+) -> dict:
     """Both eyes' detections of ``points_arm`` (N, 3): a box of ±half_px around each projected point."""
     left, right, _ = project_points(points_arm, POSE, CAMERA)
     eyes = {}
     for eye, px in (("left", left), ("right", right)):
-        eyes[eye] = [{"label": label, "score": 1.0, "point": [x, y],
-                      "box": [x - half_px, y - half_px, x + half_px, y + half_px]}
-                     for label, (x, y) in zip(labels, px.tolist())]
+        eyes[eye] = [
+            {
+                "label": label,
+                "score": 1.0,
+                "point": [x, y],
+                "box": [x - half_px, y - half_px, x + half_px, y + half_px],
+            }
+            for label, (x, y) in zip(labels, px.tolist(), strict=True)
+        ]
     return eyes
 
 
@@ -78,16 +90,28 @@ def truth_entry(pair_id: int) -> dict:
     """One truth.jsonl line in the dataset format of docs/formats.md."""
     dets = detections_json(points_of(pair_id))
     objects = []
-    for k, (label, centre) in enumerate(zip(("red_block", "green_block"), points_of(pair_id))):
+    for k, (label, centre) in enumerate(zip(("red_block", "green_block"), points_of(pair_id), strict=True)):
         obj = {"instance_id": k + 1, "label": label, "centre_mm": centre.tolist()}
         for eye in ("left", "right"):
             d = dets[eye][k]
-            obj[eye] = {"centre_px": d["point"], "box": d["box"], "visible_px": 144, "unoccluded_px": 144,
-                        "visible_fraction": 1.0, "truncated": False}
+            obj[eye] = {
+                "centre_px": d["point"],
+                "box": d["box"],
+                "visible_px": 144,
+                "unoccluded_px": 144,
+                "visible_fraction": 1.0,
+                "truncated": False,
+            }
         objects.append(obj)
-    return {"pair_id": pair_id, "seed": [0, pair_id], "left_image": f"left/{pair_id:06d}.png",
-            "right_image": f"right/{pair_id:06d}.png", "camera": CAMERA.model_dump(), "pose": POSE.to_json(),
-            "objects": objects}
+    return {
+        "pair_id": pair_id,
+        "seed": [0, pair_id],
+        "left_image": f"left/{pair_id:06d}.png",
+        "right_image": f"right/{pair_id:06d}.png",
+        "camera": CAMERA.model_dump(),
+        "pose": POSE.to_json(),
+        "objects": objects,
+    }
 
 
 @pytest.fixture

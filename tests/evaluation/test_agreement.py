@@ -7,7 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ravencam.evaluation.agreement import cohen_kappa, confusion_matrix, fleiss_kappa, majority, observed_agreement
+from ravencam.evaluation.agreement import (
+    cohen_kappa,
+    confusion_matrix,
+    fleiss_kappa,
+    majority,
+    observed_agreement,
+)
 
 
 @pytest.mark.parametrize(
@@ -72,10 +78,20 @@ def test_cohen_kappa_undefined_cases():
 
 def test_fleiss_kappa_textbook_example():
     # Fleiss' worked example as in Wikipedia's article: 10 items, 14 raters, 5 categories; κ ≈ 0.210.
-    counts = np.array([
-        [0, 0, 0, 0, 14], [0, 2, 6, 4, 2], [0, 0, 3, 5, 6], [0, 3, 9, 2, 0], [2, 2, 8, 1, 1],
-        [7, 7, 0, 0, 0], [3, 2, 6, 3, 0], [2, 5, 3, 2, 2], [6, 5, 2, 1, 0], [0, 2, 2, 3, 7],
-    ])
+    counts = np.array(
+        [
+            [0, 0, 0, 0, 14],
+            [0, 2, 6, 4, 2],
+            [0, 0, 3, 5, 6],
+            [0, 3, 9, 2, 0],
+            [2, 2, 8, 1, 1],
+            [7, 7, 0, 0, 0],
+            [3, 2, 6, 3, 0],
+            [2, 5, 3, 2, 2],
+            [6, 5, 2, 1, 0],
+            [0, 2, 2, 3, 7],
+        ]
+    )
     assert fleiss_kappa(counts) == pytest.approx(0.20993, abs=5e-5)
 
 
@@ -96,9 +112,11 @@ def test_fleiss_kappa_errors():
         fleiss_kappa(np.array([[1, 0], [0, 1]]))
 
 
-matrices = st.integers(2, 4).flatmap(
-    lambda k: st.lists(st.lists(st.integers(0, 9), min_size=k, max_size=k), min_size=k, max_size=k)
-).map(np.array)
+matrices = (
+    st.integers(2, 4)
+    .flatmap(lambda k: st.lists(st.lists(st.integers(0, 9), min_size=k, max_size=k), min_size=k, max_size=k))
+    .map(np.array)
+)
 
 
 @settings(derandomize=True, max_examples=200, deadline=None)

@@ -19,7 +19,9 @@ from ravencam.evaluation.survey import (
 
 
 def test_votes_parse_case_insensitively_with_extra_columns_and_blank_lines():
-    votes = parse_votes("Timestamp, PAIR_ID ,rater,zoom,tilt,pan\n\n2024-01-01,007,ann, IN ,Down,none\n", "v.csv")
+    votes = parse_votes(
+        "Timestamp, PAIR_ID ,rater,zoom,tilt,pan\n\n2024-01-01,007,ann, IN ,Down,none\n", "v.csv"
+    )
     assert len(votes) == 1
     v = votes[0]
     assert (v.pair_id, v.rater, v.zoom, v.tilt, v.pan, v.line) == (7, "ann", "in", "down", "none", 3)
@@ -29,23 +31,40 @@ def test_votes_parse_case_insensitively_with_extra_columns_and_blank_lines():
     ("text", "expected"),
     [
         ("", "v.csv: empty; expected a header line pair_id,rater,zoom,tilt,pan and one line per vote"),
-        ("pair_id,rater,zoom\n0,a,in\n",
-         "v.csv: missing column(s) tilt, pan; the header must name pair_id, rater, zoom, tilt, pan "
-         "(it has: pair_id, rater, zoom)"),
+        (
+            "pair_id,rater,zoom\n0,a,in\n",
+            (
+                "v.csv: missing column(s) tilt, pan; the header must name pair_id, rater, zoom, tilt, pan "
+                "(it has: pair_id, rater, zoom)"
+            ),
+        ),
         ("pair_id,rater,zoom,tilt,pan\n", "v.csv: holds a header but no votes"),
         ("pair_id,rater,zoom,tilt,pan\n0,a,in,up\n", "v.csv:2: 4 field(s), the header has 5"),
-        ("pair_id,rater,zoom,tilt,pan\nfirst,a,in,up,left\n",
-         "v.csv:2: pair_id 'first' is not a pair number of the truth set (0, 1, 2, …)"),
-        ("pair_id,rater,zoom,tilt,pan\n-1,a,in,up,left\n",
-         "v.csv:2: pair_id '-1' is not a pair number of the truth set (0, 1, 2, …)"),
+        (
+            "pair_id,rater,zoom,tilt,pan\nfirst,a,in,up,left\n",
+            "v.csv:2: pair_id 'first' is not a pair number of the truth set (0, 1, 2, …)",
+        ),
+        (
+            "pair_id,rater,zoom,tilt,pan\n-1,a,in,up,left\n",
+            "v.csv:2: pair_id '-1' is not a pair number of the truth set (0, 1, 2, …)",
+        ),
         ("pair_id,rater,zoom,tilt,pan\n0, ,in,up,left\n", "v.csv:2: rater is empty; name who voted"),
-        ("pair_id,rater,zoom,tilt,pan\n0,a,closer,up,left\n",
-         "v.csv:2: zoom is 'closer'; allowed: in, out, none (none: no movement)"),
-        ("pair_id,rater,zoom,tilt,pan\n0,a,in,left,left\n",
-         "v.csv:2: tilt is 'left'; allowed: up, down, none (none: no movement)"),
-        ("pair_id,rater,zoom,tilt,pan\n0,a,in,up,\n", "v.csv:2: pan is empty; allowed: left, right, none (none: no movement)"),
-        ("pair_id,rater,zoom,tilt,pan\n0,a,in,up,left\n1,a,in,up,left\n00,a,out,up,left\n",
-         "v.csv:4: rater 'a' voted on pair 0 already on line 2"),
+        (
+            "pair_id,rater,zoom,tilt,pan\n0,a,closer,up,left\n",
+            "v.csv:2: zoom is 'closer'; allowed: in, out, none (none: no movement)",
+        ),
+        (
+            "pair_id,rater,zoom,tilt,pan\n0,a,in,left,left\n",
+            "v.csv:2: tilt is 'left'; allowed: up, down, none (none: no movement)",
+        ),
+        (
+            "pair_id,rater,zoom,tilt,pan\n0,a,in,up,\n",
+            "v.csv:2: pan is empty; allowed: left, right, none (none: no movement)",
+        ),
+        (
+            "pair_id,rater,zoom,tilt,pan\n0,a,in,up,left\n1,a,in,up,left\n00,a,out,up,left\n",
+            "v.csv:4: rater 'a' voted on pair 0 already on line 2",
+        ),
     ],
 )
 def test_vote_errors(text, expected):
@@ -105,8 +124,11 @@ def test_matrices_agreement_and_kappa_by_hand(truth_dir):
     doc = result.to_json()
     assert doc["pairs"][0] == {
         "pair_id": 0,
-        "votes": {"zoom": {"in": 3, "out": 0, "none": 1}, "tilt": {"up": 0, "down": 0, "none": 4},
-                  "pan": {"left": 2, "right": 2, "none": 0}},
+        "votes": {
+            "zoom": {"in": 3, "out": 0, "none": 1},
+            "tilt": {"up": 0, "down": 0, "none": 4},
+            "pan": {"left": 2, "right": 2, "none": 0},
+        },
         "desired": {"zoom": "in", "tilt": "none", "pan": None},
         "proposed": {"truth": {"zoom": "none", "tilt": "none", "pan": "none"}},
     }
@@ -121,27 +143,39 @@ def test_inter_rater_kappa_needs_equal_rater_counts():
 def test_truth_set_errors(tmp_path, truth_dir):
     with pytest.raises(InputError) as err:
         load_truth_set(tmp_path / "nowhere")
-    assert str(err.value) == (f"{tmp_path / 'nowhere'}: truth set not found; give a dataset folder written by "
-                              "`ravencam synth`")
+    assert str(err.value) == (
+        f"{tmp_path / 'nowhere'}: truth set not found; give a dataset folder written by `ravencam synth`"
+    )
     (tmp_path / "empty").mkdir()
     with pytest.raises(InputError) as err:
         load_truth_set(tmp_path / "empty")
-    assert str(err.value) == (f"{tmp_path / 'empty'}: no truth.jsonl there; give a dataset folder written by "
-                              "`ravencam synth` (or its truth.jsonl)")
+    assert str(err.value) == (
+        f"{tmp_path / 'empty'}: no truth.jsonl there; give a dataset folder written by "
+        "`ravencam synth` (or its truth.jsonl)"
+    )
     (tmp_path / "empty" / "truth.jsonl").write_text("")
     with pytest.raises(InputError, match="truth.jsonl: holds no pairs"):
         load_truth_set(tmp_path / "empty")
     bad = tmp_path / "bad.jsonl"
-    bad.write_text('{"pair_id": 0, "pose": {"position_mm": [0, 0, 0], "optical_axis": [1, 0, 0]}, '
-                   '"objects": [{"label": "red_block", "left": {"box": [1, 2, 3, 4]}}]}\n')
+    bad.write_text(
+        '{"pair_id": 0, "pose": {"position_mm": [0, 0, 0], "optical_axis": [1, 0, 0]}, '
+        '"objects": [{"label": "red_block", "left": {"box": [1, 2, 3, 4]}}]}\n'
+    )
     with pytest.raises(InputError) as err:
         load_truth_set(bad)
-    assert str(err.value) == f"{bad}: pair 0: objects[0] lacks 'centre_px' (label, left/right with box and centre_px)"
+    assert (
+        str(err.value)
+        == f"{bad}: pair 0: objects[0] lacks 'centre_px' (label, left/right with box and centre_px)"
+    )
     bad.write_text('{"pair_id": 0, "objects": []}\n')
     with pytest.raises(InputError, match=r"bad.jsonl: pair 0: missing field 'pose'"):
         load_truth_set(bad)
-    bad.write_text('{"pair_id": 0, "pose": {"position_mm": [0, 0], "optical_axis": [1, 0, 0]}, "objects": []}\n')
-    with pytest.raises(InputError, match=r"bad.jsonl: pair 0: pose: position_mm: expected a list of 3 numbers"):
+    bad.write_text(
+        '{"pair_id": 0, "pose": {"position_mm": [0, 0], "optical_axis": [1, 0, 0]}, "objects": []}\n'
+    )
+    with pytest.raises(
+        InputError, match=r"bad.jsonl: pair 0: pose: position_mm: expected a list of 3 numbers"
+    ):
         load_truth_set(bad)
 
 
@@ -162,7 +196,7 @@ def test_reads_what_the_synth_writer_writes(tmp_path):
             seen = [o for o in truth.objects if o.eye(eye).box is not None]
             got = getattr(pairs[pid].detections, eye)
             assert [d.label for d in got] == [o.label for o in seen]
-            for d, o in zip(got, seen):
+            for d, o in zip(got, seen, strict=True):
                 assert d.point == pytest.approx(o.eye(eye).centre_px)
                 assert d.box == pytest.approx(o.eye(eye).box)
         assert pairs[pid].camera == config.camera

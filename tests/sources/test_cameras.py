@@ -93,7 +93,9 @@ def test_zed_code_path_on_a_video_capture_is_live(tmp_path):
     first = source.read()
     assert first.source == "zed:0" and near(first.left, LEFT_RGB) and near(first.right, RIGHT_RGB)
     assert source.read().index == 1
-    with pytest.raises(SourceError, match=re.escape("camera 'zed:0' stopped delivering frames; check its cable")):
+    with pytest.raises(
+        SourceError, match=re.escape("camera 'zed:0' stopped delivering frames; check its cable")
+    ):
         source.read()
     source.close()
     assert source.read() is None
@@ -143,7 +145,8 @@ def test_missing_and_unreadable_videos(tmp_path):
     with pytest.raises(SourceError) as err:
         open_camera(f"video:{garbage}")
     assert message(err) == (
-        f"camera 'video:{garbage}': OpenCV cannot read {garbage} as a video; convert it to MJPG .avi or H.264 .mp4"
+        f"camera 'video:{garbage}': OpenCV cannot read {garbage} as a video; "
+        "convert it to MJPG .avi or H.264 .mp4"
     )
 
 
@@ -161,7 +164,10 @@ def test_zed_index_that_does_not_open():
 @pytest.mark.parametrize(
     ("spec", "expected"),
     [
-        ("zed:left", "camera 'zed:left': 'left' is not a camera index; write zed:0 (an index) or zed:/dev/video0"),
+        (
+            "zed:left",
+            "camera 'zed:left': 'left' is not a camera index; write zed:0 (an index) or zed:/dev/video0",
+        ),
         ("zed:", "camera 'zed:' names no zed target; write it as zed:INDEX"),
         ("video:", "camera 'video:' names no video target; write it as video:FILE"),
         ("pairs:", "camera 'pairs:' names no pairs target; write it as pairs:DIR"),
@@ -235,7 +241,9 @@ def test_pairs_folder_errors(tmp_path):
         "left/ and right/ images paired by file name"
     )
     (tmp_path / "half" / "right").mkdir()
-    assert error(f"pairs:{tmp_path / 'half'}").endswith("half/left holds no images (.bmp, .jpeg, .jpg, .png, .tif, .tiff, .webp)")
+    assert error(f"pairs:{tmp_path / 'half'}").endswith(
+        "half/left holds no images (.bmp, .jpeg, .jpg, .png, .tif, .tiff, .webp)"
+    )
 
     root = pairs_folder(tmp_path / "odd", names=("0.png", "1.png"))
     (root / "right" / "1.png").rename(root / "right" / "2.png")
@@ -299,10 +307,14 @@ def test_sim_needs_its_providers_and_no_calibration():
         "`ravencam drive --port ibissim://`"
     )
     calibration = StereoCalibration(
-        width=320, height=180, left=EyeCalibration(fx=180, fy=180, cx=160, cy=90),
+        width=320,
+        height=180,
+        left=EyeCalibration(fx=180, fy=180, cx=160, cy=90),
         right=EyeCalibration(fx=180, fy=180, cx=160, cy=90),
     )
-    with pytest.raises(SourceError, match="camera 'sim' renders rectified pairs; drop the calibration for it"):
+    with pytest.raises(
+        SourceError, match="camera 'sim' renders rectified pairs; drop the calibration for it"
+    ):
         open_camera("sim", calibration=calibration, pose=CameraPose.identity, scene=lambda k: None)
     with open_camera("sim", camera=EYE, pose=CameraPose.identity, scene=lambda k: None) as source:
         assert isinstance(source, SimCamera) and source.read() is None

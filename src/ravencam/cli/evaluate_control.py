@@ -18,21 +18,41 @@ __all__ = ["control"]
 @evaluate_app.command("control")
 def control(
     votes: Optional[Path] = typer.Option(
-        None, "--votes", help="Raters' choices, CSV with pair_id,rater,zoom,tilt,pan (docs/formats.md).",
-        show_default=False),
+        None,
+        "--votes",
+        help="Raters' choices, CSV with pair_id,rater,zoom,tilt,pan (docs/formats.md).",
+        show_default=False,
+    ),
     truth: Optional[Path] = typer.Option(
-        None, "--truth", help="The pairs' dataset folder written by `ravencam synth` (its truth.jsonl).",
-        show_default=False),
+        None,
+        "--truth",
+        help="The pairs' dataset folder written by `ravencam synth` (its truth.jsonl).",
+        show_default=False,
+    ),
     detections: Optional[Path] = typer.Option(
-        None, "--detections", "-d", help="Perception's detections: a folder with one JSON per pair (000012.json).",
-        show_default=False),
+        None,
+        "--detections",
+        "-d",
+        help="Perception's detections: a folder with one JSON per pair (000012.json).",
+        show_default=False,
+    ),
     weights: Optional[Path] = typer.Option(
-        None, "--weights", "-w", help="Or detect in the truth set's images with this checkpoint.", show_default=False),
-    as_json: bool = typer.Option(False, "--json", help="Print every figure and each pair's votes as one JSON object."),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="Write the confusion matrices as a PNG (Fig. 5).",
-                                        show_default=False),
+        None,
+        "--weights",
+        "-w",
+        help="Or detect in the truth set's images with this checkpoint.",
+        show_default=False,
+    ),
+    as_json: bool = typer.Option(
+        False, "--json", help="Print every figure and each pair's votes as one JSON object."
+    ),
+    plot: Optional[Path] = typer.Option(
+        None, "--plot", help="Write the confusion matrices as a PNG (Fig. 5).", show_default=False
+    ),
     device: str = typer.Option("auto", "--device", help="With --weights: auto, cpu, cuda…"),
-    score_thresh: float = typer.Option(0.5, "--score-thresh", help="With --weights: drop detections scoring below."),
+    score_thresh: float = typer.Option(
+        0.5, "--score-thresh", help="With --weights: drop detections scoring below."
+    ),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
     set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
 ) -> None:
@@ -58,8 +78,9 @@ def control(
     elif weights is not None:
         from ravencam.perception.detector import Detector
 
-        detector = Detector.from_checkpoint(weights, classes=settings.classes, device=device,
-                                            score_thresh=score_thresh)
+        detector = Detector.from_checkpoint(
+            weights, classes=settings.classes, device=device, score_thresh=score_thresh
+        )
         sources["perception"] = survey.detect_pairs(detector, pairs, desired)
     sources["truth"] = {pid: pairs[pid].detections for pid in desired}
     proposals = {name: survey.propose_pairs(dets, pairs, settings) for name, dets in sources.items()}
@@ -96,11 +117,14 @@ def _print_tables(result) -> None:
             table.add_column("desired \\ proposed")
             for label in r.labels:
                 table.add_column(label, justify="right")
-            for label, row in zip(r.labels, r.matrix):
+            for label, row in zip(r.labels, r.matrix, strict=True):
                 table.add_row(label, *(str(int(v)) for v in row))
             console.print(table)
-    summary = Table(title=f"Agreement with the raters' majority: {len(result.desired)} pairs, "
-                          f"{len(result.raters)} raters")
+    n_pairs, n_raters = len(result.desired), len(result.raters)
+    summary = Table(
+        title=f"Agreement with the raters' majority: {n_pairs} pair{'s' * (n_pairs != 1)}, "
+        f"{n_raters} rater{'s' * (n_raters != 1)}"
+    )
     summary.add_column("axis")
     summary.add_column("pairs", justify="right")
     summary.add_column("ties left out", justify="right")

@@ -1,6 +1,12 @@
 """Evaluation of the control layer against people: the paper's survey (Fig. 5), agreement statistics."""
 
-from ravencam.evaluation.agreement import cohen_kappa, confusion_matrix, fleiss_kappa, majority, observed_agreement
+from ravencam.evaluation.agreement import (
+    cohen_kappa,
+    confusion_matrix,
+    fleiss_kappa,
+    majority,
+    observed_agreement,
+)
 from ravencam.evaluation.survey import (
     AXES,
     AxisResult,

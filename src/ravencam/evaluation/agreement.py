@@ -38,7 +38,8 @@ def majority(choices: Sequence[str], abstain: str = "none") -> str | None:
 
 
 def confusion_matrix(desired: Sequence[str], proposed: Sequence[str], labels: Sequence[str]) -> np.ndarray:
-    """``(K, K)`` int64 counts of item pairs: row ``i`` desired ``labels[i]``, column ``j`` proposed ``labels[j]``.
+    """``(K, K)`` int64 counts of item pairs: row ``i`` desired ``labels[i]``, column ``j`` proposed
+    ``labels[j]``.
 
     Raises:
         ValueError: the sequences differ in length, or hold a value not in ``labels``.
@@ -47,7 +48,7 @@ def confusion_matrix(desired: Sequence[str], proposed: Sequence[str], labels: Se
         raise ValueError(f"{len(desired)} desired and {len(proposed)} proposed values; they must pair up")
     index = {label: k for k, label in enumerate(labels)}
     matrix = np.zeros((len(labels), len(labels)), dtype=np.int64)
-    for d, p in zip(desired, proposed):
+    for d, p in zip(desired, proposed, strict=True):
         for value in (d, p):
             if value not in index:
                 raise ValueError(f"{value!r} is not one of the labels {list(labels)}")
@@ -106,7 +107,9 @@ def fleiss_kappa(counts: np.ndarray) -> float | None:
     per_item = c.sum(axis=1)
     n = per_item[0]
     if not np.all(per_item == n):
-        raise ValueError(f"every item needs the same number of raters, got {sorted({int(v) for v in per_item})}")
+        raise ValueError(
+            f"every item needs the same number of raters, got {sorted({int(v) for v in per_item})}"
+        )
     if n < 2:
         raise ValueError(f"Fleiss' kappa needs at least 2 raters per item, got {int(n)}")
     p_i = ((c**2).sum(axis=1) - n) / (n * (n - 1))

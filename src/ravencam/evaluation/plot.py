@@ -22,8 +22,15 @@ _INK = (30, 30, 30)  # RGB
 _LOW, _HIGH = np.array([247.0, 251.0, 255.0]), np.array([8.0, 69.0, 148.0])  # white → dark blue
 
 
-def _text(image: np.ndarray, text: str, org: tuple[int, int], scale: float = 0.5, colour=_INK,
-          centre: bool = False, thickness: int = 1) -> None:
+def _text(
+    image: np.ndarray,
+    text: str,
+    org: tuple[int, int],
+    scale: float = 0.5,
+    colour=_INK,
+    centre: bool = False,
+    thickness: int = 1,
+) -> None:
     if centre:
         (w, h), _ = cv2.getTextSize(text, _FONT, scale, thickness)
         org = (org[0] - w // 2, org[1] + h // 2)
@@ -37,8 +44,13 @@ def _panel(result: AxisResult, source: str) -> np.ndarray:
     kappa = "-" if result.kappa is None else f"{result.kappa:.2f}"
     _text(panel, f"{result.axis} {SOURCE_TITLES.get(source, 'from ' + source)}", (8, 20), 0.55, thickness=1)
     excluded = f", {result.excluded_ties} tie(s) out" if result.excluded_ties else ""
-    _text(panel, f"agree {format_share(result.agreement).replace(' %', '%')}, kappa {kappa}, "
-                 f"n {result.pairs}{excluded}", (8, 42), 0.42)
+    _text(
+        panel,
+        f"agree {format_share(result.agreement).replace(' %', '%')}, kappa {kappa}, "
+        f"n {result.pairs}{excluded}",
+        (8, 42),
+        0.42,
+    )
     _text(panel, "proposed", (_LEFT + k * _CELL // 2, 62), 0.45, centre=True)
     _text(panel, "desired", (6, _TOP - 10), 0.45)
     rows = result.matrix.sum(axis=1)
@@ -55,9 +67,18 @@ def _panel(result: AxisResult, source: str) -> np.ndarray:
             cv2.rectangle(panel, (x0, y0), (x0 + _CELL - 1, y0 + _CELL - 1), fill, -1)
             cv2.rectangle(panel, (x0, y0), (x0 + _CELL - 1, y0 + _CELL - 1), (200, 200, 200), 1)
             ink = (255, 255, 255) if share > 0.5 else _INK
-            _text(panel, str(count), (x0 + _CELL // 2, y0 + _CELL // 2 - 8), 0.6, ink, centre=True, thickness=2)
+            _text(
+                panel, str(count), (x0 + _CELL // 2, y0 + _CELL // 2 - 8), 0.6, ink, centre=True, thickness=2
+            )
             if rows[i]:
-                _text(panel, f"{100 * share:.0f}%", (x0 + _CELL // 2, y0 + _CELL // 2 + 16), 0.4, ink, centre=True)
+                _text(
+                    panel,
+                    f"{100 * share:.0f}%",
+                    (x0 + _CELL // 2, y0 + _CELL // 2 + 16),
+                    0.4,
+                    ink,
+                    centre=True,
+                )
     return panel
 
 

@@ -25,7 +25,13 @@ from ravencam.config.classes import DEFAULT_CLASSES, ClassList
 from ravencam.config.settings import Settings
 from ravencam.control.proposal import Pan, Proposal, Tilt, Zoom
 from ravencam.errors import InputError
-from ravencam.evaluation.agreement import cohen_kappa, confusion_matrix, fleiss_kappa, majority, observed_agreement
+from ravencam.evaluation.agreement import (
+    cohen_kappa,
+    confusion_matrix,
+    fleiss_kappa,
+    majority,
+    observed_agreement,
+)
 from ravencam.formats import parse_detections, parse_pose, read_json
 from ravencam.geometry.detections import StereoDetections
 from ravencam.geometry.pose import CameraPose
@@ -112,9 +118,14 @@ class AxisResult:
         return int(self.matrix.sum())
 
     def to_json(self) -> dict[str, Any]:
-        return {"labels": list(self.labels), "rows_desired_cols_proposed": self.matrix.tolist(),
-                "pairs": self.pairs, "excluded_ties": self.excluded_ties,
-                "agreement": self.agreement, "kappa": self.kappa}
+        return {
+            "labels": list(self.labels),
+            "rows_desired_cols_proposed": self.matrix.tolist(),
+            "pairs": self.pairs,
+            "excluded_ties": self.excluded_ties,
+            "agreement": self.agreement,
+            "kappa": self.kappa,
+        }
 
 
 @dataclass(frozen=True)
@@ -130,18 +141,24 @@ class SurveyResult:
     def to_json(self) -> dict[str, Any]:
         pairs = []
         for pid, move in self.desired.items():
-            pairs.append({
-                "pair_id": pid,
-                "votes": {axis: dict(move.counts[axis]) for axis in AXES},
-                "desired": dict(move.desired),
-                "proposed": {src: {axis: getattr(props[pid], axis) for axis in AXES}
-                             for src, props in self.proposals.items()},
-            })
+            pairs.append(
+                {
+                    "pair_id": pid,
+                    "votes": {axis: dict(move.counts[axis]) for axis in AXES},
+                    "desired": dict(move.desired),
+                    "proposed": {
+                        src: {axis: getattr(props[pid], axis) for axis in AXES}
+                        for src, props in self.proposals.items()
+                    },
+                }
+            )
         return {
             "pairs_voted": len(self.desired),
             "raters": list(self.raters),
             "inter_rater_fleiss_kappa": dict(self.inter_rater_kappa),
-            "sources": {src: {axis: r.to_json() for axis, r in axes.items()} for src, axes in self.results.items()},
+            "sources": {
+                src: {axis: r.to_json() for axis, r in axes.items()} for src, axes in self.results.items()
+            },
             "pairs": pairs,
         }
 
@@ -160,7 +177,9 @@ def parse_votes(text: str, source: str = "<votes>") -> tuple[Vote, ...]:
     while header is not None and not any(h.strip() for h in header):
         header = next(reader, None)
     if header is None:
-        raise InputError(f"{source}: empty; expected a header line {','.join(VOTE_COLUMNS)} and one line per vote")
+        raise InputError(
+            f"{source}: empty; expected a header line {','.join(VOTE_COLUMNS)} and one line per vote"
+        )
     names = [h.strip().lower() for h in header]
     missing = [c for c in VOTE_COLUMNS if c not in names]
     if missing:
@@ -184,7 +203,8 @@ def parse_votes(text: str, source: str = "<votes>") -> tuple[Vote, ...]:
             pair_id = -1
         if pair_id < 0:
             raise InputError(
-                f"{source}:{line}: pair_id {cells['pair_id']!r} is not a pair number of the truth set (0, 1, 2, …)"
+                f"{source}:{line}: pair_id {cells['pair_id']!r} is not a pair number of the truth set "
+                "(0, 1, 2, …)"
             )
         if not cells["rater"]:
             raise InputError(f"{source}:{line}: rater is empty; name who voted")
@@ -200,7 +220,8 @@ def parse_votes(text: str, source: str = "<votes>") -> tuple[Vote, ...]:
         key = (pair_id, cells["rater"])
         if key in first_line:
             raise InputError(
-                f"{source}:{line}: rater {cells['rater']!r} voted on pair {pair_id} already on line {first_line[key]}"
+                f"{source}:{line}: rater {cells['rater']!r} voted on pair {pair_id} already on line "
+                f"{first_line[key]}"
             )
         first_line[key] = line
         votes.append(Vote(pair_id, cells["rater"], line=line, **choices))
@@ -244,8 +265,10 @@ def _inter_rater(desired: Mapping[int, DesiredMove]) -> dict[str, float | None]:
     moves = list(desired.values())
     if not moves or len({m.raters for m in moves}) != 1 or moves[0].raters < 2:
         return {axis: None for axis in AXES}
-    return {axis: fleiss_kappa(np.array([[m.counts[axis][c] for c in allowed] for m in moves]))
-            for axis, allowed in AXES.items()}
+    return {
+        axis: fleiss_kappa(np.array([[m.counts[axis][c] for c in allowed] for m in moves]))
+        for axis, allowed in AXES.items()
+    }
 
 
 # -- ground truth ---------------------------------------------------------------------------------------
@@ -264,7 +287,9 @@ def _truth_detections(entry: dict[str, Any], where: str, classes: ClassList) -> 
                 seen = obj[eye]
                 label, box, point = obj["label"], seen["box"], seen["centre_px"]
             except (KeyError, TypeError) as err:
-                raise InputError(f"{where}: objects[{k}] lacks {err} (label, left/right with box and centre_px)") from None
+                raise InputError(
+                    f"{where}: objects[{k}] lacks {err} (label, left/right with box and centre_px)"
+                ) from None
             if box is not None:  # None: nothing of it visible in this eye
                 eyes[eye].append({"label": label, "score": 1.0, "box": box, "point": point})
     return parse_detections(eyes, where, classes)
@@ -278,8 +303,10 @@ def load_truth_set(path: str | Path, classes: ClassList = DEFAULT_CLASSES) -> di
     truth_file = path / "truth.jsonl" if path.is_dir() else path
     if not truth_file.is_file():
         raise InputError(
-            f"{path}: no truth.jsonl there; give a dataset folder written by `ravencam synth` (or its truth.jsonl)"
-            if path.exists() else f"{path}: truth set not found; give a dataset folder written by `ravencam synth`"
+            f"{path}: no truth.jsonl there; give a dataset folder written by `ravencam synth` "
+            "(or its truth.jsonl)"
+            if path.exists()
+            else f"{path}: truth set not found; give a dataset folder written by `ravencam synth`"
         )
     root = truth_file.parent
     out = {}
@@ -307,8 +334,9 @@ def load_truth_set(path: str | Path, classes: ClassList = DEFAULT_CLASSES) -> di
     return out
 
 
-def check_voted_pairs(desired: Mapping[int, DesiredMove], truth: Mapping[int, TruthPair], votes_source: str,
-                      truth_source: str) -> None:
+def check_voted_pairs(
+    desired: Mapping[int, DesiredMove], truth: Mapping[int, TruthPair], votes_source: str, truth_source: str
+) -> None:
     """Every voted pair must be in the truth set."""
     unknown = sorted(set(desired) - set(truth))
     if unknown:
@@ -322,19 +350,27 @@ def check_voted_pairs(desired: Mapping[int, DesiredMove], truth: Mapping[int, Tr
 # -- proposals ------------------------------------------------------------------------------------------
 
 
-def load_detection_folder(folder: str | Path, truth: Mapping[int, TruthPair], pair_ids: Iterable[int],
-                          classes: ClassList = DEFAULT_CLASSES) -> dict[int, StereoDetections]:
+def load_detection_folder(
+    folder: str | Path,
+    truth: Mapping[int, TruthPair],
+    pair_ids: Iterable[int],
+    classes: ClassList = DEFAULT_CLASSES,
+) -> dict[int, StereoDetections]:
     """One detections JSON per pair (docs/formats.md): ``FOLDER/<left image stem>.json``, e.g.
     ``000012.json``, or ``FOLDER/<pair id>.json``, e.g. ``12.json``."""
     folder = Path(folder)
     if not folder.is_dir():
-        raise InputError(f"{folder}: detections folder not found; give a folder with one detections JSON per pair")
+        raise InputError(
+            f"{folder}: detections folder not found; give a folder with one detections JSON per pair"
+        )
     out = {}
     for pid in pair_ids:
         names = [f"{truth[pid].left_image.stem}.json", f"{pid}.json"]
         found = [folder / n for n in dict.fromkeys(names) if (folder / n).is_file()]
         if not found:
-            raise InputError(f"{folder}: no detections for pair {pid} (expected {' or '.join(dict.fromkeys(names))})")
+            raise InputError(
+                f"{folder}: no detections for pair {pid} (expected {' or '.join(dict.fromkeys(names))})"
+            )
         out[pid] = parse_detections(read_json(found[0], "detections"), str(found[0]), classes)
     return out
 
@@ -343,8 +379,9 @@ class PairDetector(Protocol):
     def detect_pair(self, left_bgr: np.ndarray, right_bgr: np.ndarray) -> StereoDetections: ...
 
 
-def detect_pairs(detector: PairDetector, truth: Mapping[int, TruthPair], pair_ids: Iterable[int]
-                 ) -> dict[int, StereoDetections]:
+def detect_pairs(
+    detector: PairDetector, truth: Mapping[int, TruthPair], pair_ids: Iterable[int]
+) -> dict[int, StereoDetections]:
     """Perception's detections of each pair's images (``detector``: e.g. a perception ``Detector``)."""
     import cv2
 
@@ -360,8 +397,9 @@ def detect_pairs(detector: PairDetector, truth: Mapping[int, TruthPair], pair_id
     return out
 
 
-def propose_pairs(detections: Mapping[int, StereoDetections], truth: Mapping[int, TruthPair], settings: Settings
-                  ) -> dict[int, Proposal]:
+def propose_pairs(
+    detections: Mapping[int, StereoDetections], truth: Mapping[int, TruthPair], settings: Settings
+) -> dict[int, Proposal]:
     """The pipeline's proposal for each pair, from the pair's pose and (when the truth set has one) its
     camera, which replaces ``settings.camera``: the pairs were made with it."""
     from ravencam.pipeline.frame import analyze_frame
@@ -369,7 +407,9 @@ def propose_pairs(detections: Mapping[int, StereoDetections], truth: Mapping[int
     out = {}
     for pid, dets in detections.items():
         pair = truth[pid]
-        pair_settings = settings if pair.camera is None else settings.model_copy(update={"camera": pair.camera})
+        pair_settings = (
+            settings if pair.camera is None else settings.model_copy(update={"camera": pair.camera})
+        )
         out[pid] = analyze_frame(dets, pair.pose, pair_settings).proposal
     return out
 
@@ -377,8 +417,11 @@ def propose_pairs(detections: Mapping[int, StereoDetections], truth: Mapping[int
 # -- the comparison -------------------------------------------------------------------------------------
 
 
-def evaluate_survey(desired: Mapping[int, DesiredMove], proposals: Mapping[str, Mapping[int, Proposal]],
-                    raters: Iterable[str] = ()) -> SurveyResult:
+def evaluate_survey(
+    desired: Mapping[int, DesiredMove],
+    proposals: Mapping[str, Mapping[int, Proposal]],
+    raters: Iterable[str] = (),
+) -> SurveyResult:
     """Confusion matrices, agreement and Cohen's kappa per source and axis over the voted pairs.
 
     A pair whose votes tie between two moves on an axis is left out of that axis (``excluded_ties``).
@@ -391,10 +434,17 @@ def evaluate_survey(desired: Mapping[int, DesiredMove], proposals: Mapping[str, 
         results[source] = {}
         for axis, labels in AXES.items():
             kept = [pid for pid, move in desired.items() if move.desired[axis] is not None]
-            matrix = confusion_matrix([desired[p].desired[axis] for p in kept],
-                                      [getattr(props[p], axis) for p in kept], labels)
-            results[source][axis] = AxisResult(axis, labels, matrix, observed_agreement(matrix),
-                                               cohen_kappa(matrix), len(desired) - len(kept))
+            matrix = confusion_matrix(
+                [desired[p].desired[axis] for p in kept], [getattr(props[p], axis) for p in kept], labels
+            )
+            results[source][axis] = AxisResult(
+                axis,
+                labels,
+                matrix,
+                observed_agreement(matrix),
+                cohen_kappa(matrix),
+                len(desired) - len(kept),
+            )
     return SurveyResult(desired, proposals, results, _inter_rater(desired), tuple(dict.fromkeys(raters)))
 
 

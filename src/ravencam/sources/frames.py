@@ -86,7 +86,9 @@ class SourceBase:
         while (frame := self.read()) is not None:
             yield frame
 
-    def _frame(self, left: np.ndarray, right: np.ndarray, t_s: float, source: str | None = None) -> StereoFrame:
+    def _frame(
+        self, left: np.ndarray, right: np.ndarray, t_s: float, source: str | None = None
+    ) -> StereoFrame:
         frame = StereoFrame(left, right, float(t_s), self._next_index, source or self.spec)
         self._next_index += 1
         return frame

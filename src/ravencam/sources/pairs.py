@@ -56,16 +56,20 @@ class PairFolderSource(SourceBase):
         super().__init__(spec or f"pairs:{root}", clock)
         if not root.is_dir():
             what = "is a file, not a folder" if root.exists() else "not found"
-            raise SourceError(f"camera '{self.spec}': {root} {what}; give a folder holding left/ and right/ images")
+            raise SourceError(
+                f"camera '{self.spec}': {root} {what}; give a folder holding left/ and right/ images"
+            )
         for eye in ("left", "right"):
             if not (root / eye).is_dir():
                 raise SourceError(
-                    f"camera '{self.spec}': {root} has no {eye}/ folder; a pairs folder holds left/ and right/ "
-                    "images paired by file name"
+                    f"camera '{self.spec}': {root} has no {eye}/ folder; a pairs folder holds left/ and "
+                    "right/ images paired by file name"
                 )
         left, right = _images(root / "left"), _images(root / "right")
         if not left:
-            raise SourceError(f"camera '{self.spec}': {root / 'left'} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
+            raise SourceError(
+                f"camera '{self.spec}': {root / 'left'} holds no images ({', '.join(sorted(IMAGE_SUFFIXES))})"
+            )
         unpaired = sorted(set(left) ^ set(right))
         if unpaired:
             name = unpaired[0]
@@ -101,6 +105,11 @@ class PairFolderSource(SourceBase):
         image = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if image is None:
             raise SourceError(f"camera '{self.spec}': cannot read {path} as an image; replace or remove it")
-        check_eye_size(self.spec, str(path), image, self._raw_camera,
-                       "give the camera model of these images (--config) or resize them")
+        check_eye_size(
+            self.spec,
+            str(path),
+            image,
+            self._raw_camera,
+            "give the camera model of these images (--config) or resize them",
+        )
         return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)

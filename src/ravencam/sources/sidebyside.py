@@ -34,8 +34,10 @@ class Capture(Protocol):
 def split_side_by_side(frame_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A side-by-side OpenCV frame ``(H, 2W, 3)`` BGR as ``(left, right)``, each ``(H, W, 3)`` RGB."""
     half = frame_bgr.shape[1] // 2
-    return (cv2.cvtColor(frame_bgr[:, :half], cv2.COLOR_BGR2RGB),
-            cv2.cvtColor(frame_bgr[:, half:], cv2.COLOR_BGR2RGB))
+    return (
+        cv2.cvtColor(frame_bgr[:, :half], cv2.COLOR_BGR2RGB),
+        cv2.cvtColor(frame_bgr[:, half:], cv2.COLOR_BGR2RGB),
+    )
 
 
 class SideBySideSource(SourceBase):

@@ -57,7 +57,8 @@ class SimCamera(SourceBase):
         if scene is None:
             return None
         t_s = self.clock()
-        render = self.renderer.render(scene, self._pose(), noise_seed=self._next_index,
-                                      want_coverage=self.with_coverage)
+        render = self.renderer.render(
+            scene, self._pose(), noise_seed=self._next_index, want_coverage=self.with_coverage
+        )
         self.last_scene, self.last_render = scene, render
         return self._frame(render.left.image, render.right.image, t_s)

@@ -66,7 +66,8 @@ def open_camera(
             device = target
         else:
             raise SourceError(
-                f"camera '{spec}': {target!r} is not a camera index; write zed:0 (an index) or zed:/dev/video0"
+                f"camera '{spec}': {target!r} is not a camera index; write zed:0 (an index) or "
+                "zed:/dev/video0"
             )
         return open_zed(spec, device, camera=camera, calibration=calibration, clock=clock)
     if scheme == "video":
