@@ -72,7 +72,6 @@ class ArmSettings(_Frozen):
         4.0, gt=0, description="wait after opening for the boot banner or first telemetry, s (the Uno resets)"
     )
     stale_after_s: float = Field(0.5, gt=0, description="an arm state older than this allows no command, s")
-    link_timeout_s: float = Field(0.5, gt=0, description="silence after which the link is declared down, s")
     max_command_rate_hz: float = Field(20.0, gt=0, description="most commands sent per second")
     ack_timeout_s: float = Field(0.2, gt=0, description="framed: wait for each acknowledgement, s")
     retries: int = Field(2, ge=0, le=10, description="framed: resends of an unacknowledged command")

@@ -257,7 +257,6 @@ class ArmDriver:
         self._history: deque[ArmState] = deque(maxlen=512)
         self._offsets: deque[float] = deque(maxlen=_OFFSET_WINDOW)
         self._last_firmware_ms: int | None = None
-        self._last_rx_s = -np.inf
         self._last_tx_s = -np.inf
         self._last_command_s = -np.inf
         self._link_up = False
@@ -301,7 +300,6 @@ class ArmDriver:
         self._stop.clear()
         with self._cond:
             self._link_up = True
-            self._last_rx_s = self.clock.now()
         self._thread = threading.Thread(target=self._run, name=f"ibis-reader {self.port}", daemon=True)
         self._thread.start()
         if wait:
@@ -391,7 +389,6 @@ class ArmDriver:
         with self._cond:
             self.counters.bytes_in += len(data)
             self._bytes_seen += len(data)
-            self._last_rx_s = now
             if not self._other_protocol_hint:
                 # Reads may split a marker: look at a window over the chunk boundary.
                 window = self._sniff + data
@@ -556,7 +553,6 @@ class ArmDriver:
         with self._cond:
             self._serial = ser
             self._link_up = True
-            self._last_rx_s = now
             self.counters.reconnects += 1
             self._acks.clear()
             self._cond.notify_all()
