@@ -7,8 +7,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 SRC = Path(__file__).resolve().parents[2] / "src" / "ravencam"
 
 
@@ -26,11 +24,8 @@ def test_only_the_driver_imports_serial():
     assert importers == ["ibis/driver.py"]
 
 
-@pytest.mark.parametrize(
-    "module",
-    ["ravencam.ibis.protocol", "ravencam.ibis.kinematics", "ravencam.ibis.sim", "ravencam.ibis.telemetry_log"],
-)
-def test_the_pure_modules_load_without_serial(module):
-    code = f"import sys, {module}; print('serial' in sys.modules)"
+def test_the_pure_modules_load_without_serial():
+    modules = "ravencam.ibis.protocol, ravencam.ibis.kinematics, ravencam.ibis.sim, ravencam.ibis.telemetry_log"
+    code = f"import sys, {modules}; print('serial' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
