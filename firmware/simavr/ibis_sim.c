@@ -1,6 +1,6 @@
 /*
  * ibis_sim: runs the IBIS firmware ELF in simavr (ATmega328P, 16 MHz) with its UART on a
- * pseudo-terminal at a path the caller chooses, paced to wall-clock time.
+ * pseudo-terminal at a path the caller chooses, paced to wall-clock time (never faster).
  *
  *   ibis_sim --elf FIRMWARE.elf --pty PATH [--speed FACTOR] [--paused]
  *
@@ -244,10 +244,13 @@ int main(int argc, char **argv) {
         if (poll_control(50, &running)) return 0;
     }
 
-    /* Keep simulated time level with wall time (times `speed`), checking every 0.5 ms simulated. */
+    /* Keep simulated time level with wall time (times `speed`), checking every 0.5 ms simulated.
+     * Never faster: when this process is starved of CPU it falls behind and stays behind, rather
+     * than sprinting to catch up, which would squeeze the host's wall-clock spacing of frames (its
+     * heartbeats) into less simulated time than the host meant. */
     const avr_cycle_count_t slice = kFrequencyHz / 2000;
-    const avr_cycle_count_t start_cycle = avr->cycle;
-    const double start_wall = wall_seconds();
+    avr_cycle_count_t base_cycle = avr->cycle;
+    double base_wall = wall_seconds();
     avr_cycle_count_t next_check = avr->cycle + slice;
     while (!stop_requested) {
         const int state = avr_run(avr);
@@ -258,8 +261,13 @@ int main(int argc, char **argv) {
         }
         if (avr->cycle < next_check) continue;
         next_check = avr->cycle + slice;
-        const double sim_s = (double)(avr->cycle - start_cycle) / kFrequencyHz / speed;
-        const double ahead_s = sim_s - (wall_seconds() - start_wall);
+        const double now_wall = wall_seconds();
+        const double sim_s = (double)(avr->cycle - base_cycle) / kFrequencyHz / speed;
+        const double ahead_s = sim_s - (now_wall - base_wall);
+        if (ahead_s < -0.002) {
+            base_cycle = avr->cycle;
+            base_wall = now_wall;
+        }
         const int wait_ms = ahead_s > 0.001 ? (int)(ahead_s * 1000) : 0;
         if (poll_control(wait_ms, &running)) break;
     }

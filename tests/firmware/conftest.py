@@ -6,7 +6,7 @@ import shutil
 
 import pytest
 
-from support.simavr import FirmwareBuild, build_firmware, requirements_missing
+from support.simavr import FirmwareBuild, build_firmware, build_host_tool, requirements_missing
 
 
 @pytest.fixture(scope="session")
@@ -14,10 +14,7 @@ def host_tool() -> str:
     """The host build of the firmware's plain C++ units (g++), see firmware/host/ibis_host.cpp."""
     if not shutil.which("g++") or not shutil.which("make"):
         pytest.skip("needs g++ and make (Debian packages g++, make)")
-    from support.simavr import _make, BUILD_DIR
-
-    _make("host")
-    return str(BUILD_DIR / "host" / "ibis_host")
+    return str(build_host_tool())
 
 
 @pytest.fixture(scope="session")

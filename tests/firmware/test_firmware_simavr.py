@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -110,14 +109,14 @@ def test_pulse_widths_follow_the_commanded_angles(arm):
     sim, link = arm
     for seq, (move, count) in enumerate([("I", 12), ("L", 9), ("U", 6)], start=1):
         _, telemetry = link.command(seq, move, count)
-        time.sleep(0.06)  # two 20 ms pulse frames of simulated time
+        sim.wait(0.06)  # three 20 ms pulse frames
         measured = sim.pulse_widths_us()
         for pin, width in expected_width_us(telemetry).items():
             assert measured[pin] == pytest.approx(width, abs=10.0), (move, pin)
 
 
 def test_corrupted_frames_never_move_the_arm_and_retries_move_it_once(arm):
-    _, link = arm
+    sim, link = arm
     start = link.telemetry()
     good = encode("C,9,D,5")
     corrupted = [good.replace(b"D", b"L", 1)]  # the original protocol's flipped bit
@@ -128,7 +127,7 @@ def test_corrupted_frames_never_move_the_arm_and_retries_move_it_once(arm):
     for frame in corrupted:
         link.write(frame)
         link.pump()
-    time.sleep(0.3)
+    sim.wait(0.3)
     after = link.latest_telemetry()
     assert (after.base_rad, after.bottom_rad, after.top_rad, after.actuator_pos) == (
         start.base_rad, start.bottom_rad, start.top_rad, start.actuator_pos,
@@ -149,7 +148,7 @@ def test_heartbeat_loss_stops_the_servo_outputs_within_250_ms_of_simulated_time(
     link.send("C,1,L,100")  # 2 s of steps, and no heartbeat
     ack = link.ack(1, timeout_s=3.0, heartbeat_s=None)
     assert ack.status == "HOLD" and 5 <= ack.steps <= 15
-    time.sleep(0.1)
+    sim.wait(0.1)
     last_host_line = sim.rx_line_cycles()[-1]
     base_widths = sim.width_changes(SERVO_PINS["base"])
     # Interrupt latency jitters a width by a few cycles; a step of 0.02 rad is 189 cycles.
@@ -161,7 +160,7 @@ def test_heartbeat_loss_stops_the_servo_outputs_within_250_ms_of_simulated_time(
     print(f"last servo change {stop_after_s * 1000:.1f} ms (simulated) after the last host frame")
     assert 0 < stop_after_s <= HOLD_WITHIN_S
     held = link.latest_telemetry()
-    time.sleep(0.2)
+    sim.wait(0.2)
     assert link.latest_telemetry().base_rad == held.base_rad
     assert sim.pulse_widths_us()[SERVO_PINS["base"]] > 0  # pulses go on: a hold, not a limp servo
 
@@ -175,15 +174,18 @@ def test_pedals_win_over_serial_commands(arm):
     assert ack.status == "PEDAL"
     link.send("C,2,R,1")
     assert link.ack(2) == Ack(2, "REJ_PEDAL", 0, 0)
-    time.sleep(0.5)
+    sim.wait(0.5)
     pressed = link.latest_telemetry()
     assert pressed.pedals == 0x10 and pressed.left == 0
     sim.set_pedal("pan_left", False)
-    time.sleep(0.1)
+    sim.wait(0.1)
     released = link.latest_telemetry()
     assert released.pedals == 0
-    # 0.5 s of pan-left pedal at one step per 80 ms.
-    assert 0.02 * 5 <= released.base_rad - 1.57 <= 0.02 * 9
+    # One pan-left step per 80 ms of simulated time while the pedal was down.
+    down = [Telemetry.parse(b) for b in link.bodies if b.startswith("T,") and Telemetry.parse(b).pedals]
+    down_ms = down[-1].ms - down[0].ms
+    steps = round((released.base_rad - 1.57) / 0.02)
+    assert down_ms / 80 - 1 <= steps <= down_ms / 80 + 2, (steps, down_ms)
 
 
 def test_no_pass_of_the_loop_lasts_as_long_as_64_received_bytes(firmware, tmp_path):
@@ -229,13 +231,13 @@ def test_the_watchdog_resets_a_hung_loop(firmware, tmp_path):
 
 
 def test_frames_back_to_back_never_overflow_the_receive_buffer(arm):
-    _, link = arm
+    sim, link = arm
     link.telemetry()
     burst = b"".join(encode("H") for _ in range(60)) + encode("C,1,I,1") + encode("C,2,O,1")
     burst += b"".join(encode(f"C,{seq},{'IO'[seq % 2]},1") for seq in range(3, 9))
     link.write(burst)
     assert link.ack(8).status == "DONE"
-    time.sleep(0.1)
+    sim.wait(0.1)
     assert link.latest_telemetry().bad == 0  # an overflow would have cut a frame
 
 

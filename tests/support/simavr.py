@@ -33,6 +33,7 @@ import queue
 import shutil
 import subprocess
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -47,6 +48,7 @@ __all__ = [
     "SimulatedArm",
     "SimulatorError",
     "build_firmware",
+    "build_host_tool",
     "requirements_missing",
     "run_firmware",
 ]
@@ -119,6 +121,13 @@ def _make(*targets: str, build_dir: Path = BUILD_DIR, extra_defs: str = "") -> N
         )
     if result.returncode != 0:
         raise SimulatorError(f"make {' '.join(targets)} failed:\n{result.stdout}\n{result.stderr}")
+
+
+@functools.cache
+def build_host_tool() -> Path:
+    """Build only the host tool (g++; no AVR toolchain needed) and return its path."""
+    _make("host")
+    return BUILD_DIR / "host" / "ibis_host"
 
 
 @functools.cache
@@ -205,6 +214,16 @@ class SimulatedArm:
     def cycles(self) -> int:
         """Simulated time now, in CPU cycles since reset."""
         return int(self._ask("time")[1])
+
+    def wait(self, seconds: float, timeout_s: float = 30.0) -> None:
+        """Return once `seconds` of simulated time have passed (the simulator may run slower than
+        the wall clock on a busy machine, never faster)."""
+        target = self.cycles() + round(seconds * self.frequency_hz)
+        deadline = time.monotonic() + timeout_s
+        while (now := self.cycles()) < target:
+            if time.monotonic() > deadline:
+                raise SimulatorError(f"simulated time stuck at cycle {now}, waiting for {target}")
+            time.sleep(min(0.01, (target - now) / self.frequency_hz))
 
     def seconds(self, cycles: int | None = None) -> float:
         """`cycles` (default: now) as simulated seconds."""
