@@ -195,7 +195,7 @@ def load_coco(
 ) -> Annotations:
     """Load COCO instance JSON: polygon and RLE (list or compressed ``counts``) segmentations, ``bbox``
     as a fallback shape, category names mapped onto ``classes``. A jaw tip is read from ``keypoints``
-    (the first visible ``[x, y, v]``) or a ``tip`` ``[x, y]`` field; ``eye`` and ``pair_id`` of an image
+    (the first visible ``[x, y, v]``) or a ``point`` (as ``ravencam synth`` writes) or ``tip`` ``[x, y]``; ``eye`` and ``pair_id`` of an image
     are kept."""
     file = Path(path)
     data = _read_json(file) if data is None else data
@@ -331,11 +331,12 @@ def _coco_point(ann: dict, where: str) -> tuple[float, float] | None:
         for k in range(0, len(kp) - 2, 3):
             if kp[k + 2]:
                 return (_number(kp[k], f"{where}: keypoints"), _number(kp[k + 1], f"{where}: keypoints"))
-    tip = ann.get("tip")
-    if tip is not None:
-        if not isinstance(tip, list) or len(tip) != 2:
-            raise _Bad(f"{where}: tip must be [x, y], got {tip!r}")
-        return (_number(tip[0], f"{where}: tip"), _number(tip[1], f"{where}: tip"))
+    for key in ("point", "tip"):
+        value = ann.get(key)
+        if value is not None:
+            if not isinstance(value, list) or len(value) != 2:
+                raise _Bad(f"{where}: {key} must be [x, y], got {value!r}")
+            return (_number(value[0], f"{where}: {key}"), _number(value[1], f"{where}: {key}"))
     return None
 
 
