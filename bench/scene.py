@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import cv2
@@ -21,11 +22,18 @@ from ravencam.scene import Renderer, SceneConfig, pair_truth, random_scene
 from ravencam.scene.model import Scene
 
 
+CPU = {}  # seconds of CPU (all threads) per item, by the wall time it was measured with
+
+
 def _timed(fn, items):
-    start = time.perf_counter()
+    """Wall seconds per item; the CPU seconds per item go to ``CPU`` (the machine is shared: a busy
+    neighbour inflates wall time, hardly CPU time)."""
+    start, cpu = time.perf_counter(), time.process_time()
     for item in items:
         fn(item)
-    return (time.perf_counter() - start) / len(items)
+    wall = (time.perf_counter() - start) / len(items)
+    CPU[wall] = (time.process_time() - cpu) / len(items)
+    return wall
 
 
 def main() -> None:
@@ -76,6 +84,7 @@ def main() -> None:
     boards = [(Scene(s.board, lighting=s.lighting, imaging=s.imaging), pose) for s, pose in scenes]
     t_board = _timed(lambda item: renderer.render(*item), boards)
     t_dataset = t_draw + t_render + t_truth_json + t_jpg
+    CPU[t_dataset] = sum(CPU[t] for t in (t_draw, t_render, t_truth_json, t_jpg))
 
     n_obj = np.mean([len(s.render_parts()) for s, _ in scenes])
     print(
@@ -83,7 +92,9 @@ def main() -> None:
         f"{n_obj:.0f} convex parts per scene on average"
     )
     print()
-    print(f"{'what':<44}{'ms / pair':>11}{'pairs / s':>11}{'× board only':>14}")
+    print(
+        f"{'what':<44}{'ms / pair':>11}{'pairs / s':>11}{'CPU ms':>9}{'CPU pairs/s':>13}{'× board only':>14}"
+    )
     rows = [
         ("board only (baseline: no objects)", t_board),
         ("render (images, masks, depth, coverage)", t_render),
@@ -96,7 +107,10 @@ def main() -> None:
         ("dataset pair: draw + render + truth + JPEG", t_dataset),
     ]
     for name, t in rows:
-        print(f"{name:<44}{t * 1e3:>11.1f}{1.0 / t:>11.1f}{t / t_board:>14.2f}")
+        cpu = CPU.get(t, float("nan"))
+        print(
+            f"{name:<44}{t * 1e3:>11.1f}{1.0 / t:>11.1f}{cpu * 1e3:>9.1f}{1.0 / cpu:>13.1f}{t / t_board:>14.2f}"
+        )
     print()
     print("render stages, both eyes together:")
     print(f"{'stage':<44}{'ms / pair':>11}{'share':>11}")
@@ -104,8 +118,12 @@ def main() -> None:
     for k, v in stages.items():
         print(f"{k:<44}{v / len(scenes) * 1e3:>11.1f}{v / total:>11.0%}")
     verdict = "meets" if 1.0 / t_render >= 10 else "misses"
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print()
-    print(f"renderer: {1.0 / t_render:.1f} pairs/s, {verdict} the 10 pairs/s target")
+    print(
+        f"renderer: {1.0 / t_render:.1f} pairs/s wall ({1.0 / CPU[t_render]:.1f} per CPU second), "
+        f"{verdict} the 10 pairs/s target; load average {load:.1f} on {os.cpu_count()} cores"
+    )
 
 
 if __name__ == "__main__":

@@ -31,26 +31,31 @@ class ConvexPart:
 
     @classmethod
     def from_faces(cls, vertices_mm: np.ndarray, faces: list[list[int]]) -> ConvexPart:
+        """A part from its vertices ``(V, 3)`` and faces (vertex index lists, any winding)."""
         verts = np.asarray(vertices_mm, dtype=np.float64)
         centre = verts.mean(axis=0)
         normals = np.empty((len(faces), 3))
         centres = np.empty((len(faces), 3))
+        by_size: dict[int, list[int]] = {}
         for i, face in enumerate(faces):
-            poly = verts[face]
-            # Newell's method: robust for any planar polygon, then flipped to point outward.
-            nxt = np.roll(poly, -1, axis=0)
-            n = np.array(
+            by_size.setdefault(len(face), []).append(i)
+        for members in by_size.values():  # faces of one vertex count at once
+            poly = verts[np.array([faces[i] for i in members])]  # (m, k, 3)
+            # Newell's method (the sum of edge cross products): robust for any planar polygon.
+            a, b = poly, np.roll(poly, -1, axis=1)
+            n = np.stack(
                 [
-                    np.sum((poly[:, 1] - nxt[:, 1]) * (poly[:, 2] + nxt[:, 2])),
-                    np.sum((poly[:, 2] - nxt[:, 2]) * (poly[:, 0] + nxt[:, 0])),
-                    np.sum((poly[:, 0] - nxt[:, 0]) * (poly[:, 1] + nxt[:, 1])),
-                ]
+                    (a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]).sum(axis=1),
+                    (a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]).sum(axis=1),
+                    (a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]).sum(axis=1),
+                ],
+                axis=1,
             )
-            n /= np.linalg.norm(n)
-            if np.dot(n, poly.mean(axis=0) - centre) < 0:
-                n = -n
-            normals[i] = n
-            centres[i] = poly.mean(axis=0)
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+            mid = poly.mean(axis=1)
+            n *= np.where(np.einsum("ij,ij->i", n, mid - centre) < 0, -1.0, 1.0)[:, None]  # outward
+            normals[members] = n
+            centres[members] = mid
         for arr in (verts, normals, centres):
             arr.flags.writeable = False  # constructors are cached: parts are shared
         return cls(verts, tuple(np.asarray(f, dtype=np.intp) for f in faces), normals, centres)

@@ -192,11 +192,15 @@ class Grasper:
         r = self.shaft_radius_mm
         shaft_end = -self.wrist_length_mm
         # The shaft in short pieces: a long diagonal part would make the rasteriser walk a huge box.
-        cuts = np.linspace(shaft_end - self.shaft_length_mm, shaft_end, _pieces(self.shaft_length_mm) + 1)
-        n = len(cuts) - 1
+        n = _pieces(self.shaft_length_mm)
+        piece = self.shaft_length_mm / n
+        starts = shaft_end - self.shaft_length_mm + piece * np.arange(n)
+        # Equal pieces share one cached solid (three: with the far cap, inner, with the near cap).
         local = [
             (
-                cylinder(float(r), float(cuts[i]), float(cuts[i + 1]), 12, (i == 0, i == n - 1)),
+                cylinder(float(r), 0.0, float(piece), 12, (i == 0, i == n - 1)).transformed(
+                    np.eye(3), np.array([0.0, 0.0, starts[i]])
+                ),
                 self.shaft_material,
             )
             for i in range(n)

@@ -285,14 +285,14 @@ def _board_texture(rng, size_mm, pegs, centre, axis_u, axis_w, n_stains, drape) 
     )
     grain = rng.standard_normal((h_px // 2, w_px // 2)).astype(np.float32)
     grain = cv2.resize(grain, (w_px, h_px), interpolation=cv2.INTER_LINEAR)
-    lum = 1.0 + rng.uniform(0.03, 0.08) * mottle + rng.uniform(0.01, 0.04) * grain
-    board = np.clip(255.0 * base[None, None, :] * lum[..., None], 0, 255).astype(np.uint8)
-    tex = np.clip(
-        np.asarray(drape, np.float32)[None, None, :] * (1.0 + 0.05 * grain[..., None]), 0, 255
-    ).astype(np.uint8)
+    lum = 1.0 + np.float32(rng.uniform(0.03, 0.08)) * mottle + np.float32(rng.uniform(0.01, 0.04)) * grain
+    drape_lum = 1.0 + np.float32(0.05) * grain
     x0, y0 = int(round(margin * ppm)), int(round(margin * ppm))
     x1, y1 = w_px - x0, h_px - y0
-    tex[y0:y1, x0:x1] = board[y0:y1, x0:x1]
+    # One grey level times a colour, channel by channel in OpenCV: float64 broadcasts cost ~10× more.
+    tex = cv2.merge([cv2.convertScaleAbs(drape_lum, alpha=float(c)) for c in drape])
+    board = lum[y0:y1, x0:x1]
+    tex[y0:y1, x0:x1] = cv2.merge([cv2.convertScaleAbs(board, alpha=255.0 * float(c)) for c in base])
 
     def to_px(point_mm):
         d = point_mm - centre
@@ -311,17 +311,17 @@ def _board_texture(rng, size_mm, pegs, centre, axis_u, axis_w, n_stains, drape) 
             4,
         )
     for _ in range(n_stains):
-        overlay = tex.copy()
-        centre_px = (int(rng.uniform(x0, x1)), int(rng.uniform(y0, y1)))
+        cx_px, cy_px = int(rng.uniform(x0, x1)), int(rng.uniform(y0, y1))
         axes = (int(rng.uniform(4, 40)), int(rng.uniform(3, 25)))
-        colour = tuple(
-            int(c)
-            for c in np.array(
-                colorsys.hsv_to_rgb(rng.uniform(0.95, 1.08) % 1, rng.uniform(0.3, 0.8), rng.uniform(0.2, 0.6))
-            )
-            * 255
-        )
-        cv2.ellipse(overlay, centre_px, axes, rng.uniform(0, 180), 0, 360, colour, -1, cv2.LINE_AA)
-        alpha = rng.uniform(0.15, 0.5)
-        tex = cv2.addWeighted(overlay, alpha, tex, 1 - alpha, 0)
+        hsv = (rng.uniform(0.95, 1.08) % 1, rng.uniform(0.3, 0.8), rng.uniform(0.2, 0.6))
+        colour = tuple(int(c * 255) for c in colorsys.hsv_to_rgb(*hsv))
+        angle, alpha = rng.uniform(0, 180), rng.uniform(0.15, 0.5)
+        # Blend only around the stain: a whole-texture blend per stain costs ~10× more.
+        r = axes[0] + 2
+        bx0, by0 = max(0, cx_px - r), max(0, cy_px - r)
+        bx1, by1 = min(w_px, cx_px + r + 1), min(h_px, cy_px + r + 1)
+        view = tex[by0:by1, bx0:bx1]
+        overlay = view.copy()
+        cv2.ellipse(overlay, (cx_px - bx0, cy_px - by0), axes, angle, 0, 360, colour, -1, cv2.LINE_AA)
+        cv2.addWeighted(overlay, alpha, view, 1 - alpha, 0, dst=view)
     return tex

@@ -38,12 +38,14 @@ class PartCoverage:
 class RasterResult:
     """``face_ids`` ``(H, W)`` int16 or int32 (-1: floor plane, else a global face index), ``instance_map``
     ``(H, W)`` int16 (the part's instance id, 0 for the floor and background parts), the inverse depth
-    ``inv_depth`` ``(H, W)`` float32 1/mm (0 where nothing is hit); ``coverage`` per part (or None)."""
+    ``inv_depth`` ``(H, W)`` float32 1/mm (0 where nothing is hit); ``coverage`` per part (or None);
+    ``drawn_box`` where any part was drawn (None: nowhere)."""
 
     face_ids: np.ndarray
     instance_map: np.ndarray
     inv_depth: np.ndarray
     coverage: list[PartCoverage | None]
+    drawn_box: tuple[int, int, int, int] | None  # union of the parts' boxes (x0, y0, x1, y1)
 
 
 def clip_near(poly_cam: np.ndarray, near_mm: float = NEAR_MM) -> np.ndarray:
@@ -94,6 +96,7 @@ def rasterise(
     face_ids = np.full((height, width), -1, dtype=np.int16 if len(faces) < 2**15 else np.int32)
     instance_map = np.zeros((height, width), dtype=np.int16)
     coverage: list[PartCoverage | None] = []
+    drawn = [width, height, 0, 0]
 
     z = points_cam[:, 2]
     safe_z = np.where(z > near_mm, z, np.inf)
@@ -145,6 +148,7 @@ def rasterise(
         if x1 <= x0 or y1 <= y0:
             coverage.append(None)
             continue
+        drawn = [min(drawn[0], x0), min(drawn[1], y0), max(drawn[2], x1), max(drawn[3], y1)]
         labels = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
         offset = np.array([x0, y0], dtype=np.float64)
         for k, (_, pts) in enumerate(polys, start=1):
@@ -172,4 +176,5 @@ def rasterise(
             coverage.append(PartCoverage((x0, y0, x1, y1), inv > floor_inv_depth[y0:y1, x0:x1]))
         else:
             coverage.append(None)
-    return RasterResult(face_ids, instance_map, zbuf, coverage)
+    box = tuple(drawn) if drawn[2] > drawn[0] else None
+    return RasterResult(face_ids, instance_map, zbuf, coverage, box)

@@ -230,7 +230,7 @@ class Renderer:
         lap("raster")
 
         if self.antialias:
-            self._antialias(image, face_ids)
+            self._antialias(image, face_ids, raster.drawn_box)
         self._glare(scene, rot, eye, face_ids, image)
         image = self._sensor(scene, image, rng)
         lap("post")
@@ -394,13 +394,22 @@ class Renderer:
         return np.clip(rgb * 255.0, 0, 255).astype(np.uint8)
 
     @staticmethod
-    def _antialias(image: np.ndarray, face_ids: np.ndarray) -> None:
-        """Blend a 3×3 box filter into pixels beside a face or object boundary, in place (edge AA)."""
-        edge = np.zeros(face_ids.shape, np.uint8)
-        edge[:, 1:] = face_ids[:, 1:] != face_ids[:, :-1]
-        edge[1:, :] |= face_ids[1:, :] != face_ids[:-1, :]
+    def _antialias(image: np.ndarray, face_ids: np.ndarray, box: tuple[int, int, int, int] | None) -> None:
+        """Blend a 3×3 box filter into pixels beside a face or object boundary, in place (edge AA).
+
+        Only inside ``box`` (where parts were drawn, grown by a pixel): the floor has no face edges.
+        """
+        if box is None:
+            return
+        h, w = face_ids.shape
+        x0, y0 = max(0, box[0] - 2), max(0, box[1] - 2)
+        x1, y1 = min(w, box[2] + 2), min(h, box[3] + 2)
+        ids, view = face_ids[y0:y1, x0:x1], image[y0:y1, x0:x1]
+        edge = np.zeros(ids.shape, np.uint8)
+        edge[:, 1:] = ids[:, 1:] != ids[:, :-1]
+        edge[1:, :] |= ids[1:, :] != ids[:-1, :]
         edge = cv2.dilate(edge, np.ones((2, 2), np.uint8), anchor=(0, 0))  # mark both sides
-        cv2.copyTo(cv2.blur(image, (3, 3)), edge, image)
+        cv2.copyTo(cv2.blur(view, (3, 3)), edge, view)
 
     def _sensor(self, scene: Scene, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Vignetting, optical blur and sensor noise, saturating to uint8 (gain is in the colours)."""
