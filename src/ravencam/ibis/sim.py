@@ -279,6 +279,17 @@ def _fixed(value: float, decimals: int) -> float:
     return math.copysign(math.floor(abs(value) * scale + 0.5) / scale, value)
 
 
+@dataclass
+class _Move:
+    """The running move of the framed firmware."""
+
+    seq: int
+    letter: str
+    left: int
+    done: int = 0
+    limits: int = 0
+
+
 class _Framed:
     """Ravencam's firmware (docs/protocol.md): checked frames in, boot/ack/telemetry frames out."""
 
@@ -293,7 +304,7 @@ class _Framed:
         self.last_seq: int | None = None  # the last C/S acted on (accepted or rejected)
         self.last_ack: bytes | None = None  # its acknowledgement once it ended
         self.accepted_seq: int | None = None  # the last C accepted (telemetry `seq`)
-        self.move: dict | None = None  # the running move
+        self.move: _Move | None = None
         self.last_host_s = -math.inf
 
     def banner(self) -> bytes:
@@ -366,7 +377,7 @@ class _Framed:
             return self._ack(seq, "REJ_PEDAL", 0, 0)
         self._end_move("SUPER")
         self.accepted_seq = seq
-        self.move = {"seq": seq, "letter": move, "left": int(steps), "done": 0, "limits": 0}
+        self.move = _Move(seq, move, int(steps))
         self._take_step(self.sim.clock.now())
 
     def banner_frame(self) -> bytes:
@@ -382,15 +393,15 @@ class _Framed:
         if self.move is not None:
             m, self.move = self.move, None
             self.sim._next_step_s = math.inf
-            self._ack(m["seq"], status, m["done"], m["limits"])
+            self._ack(m.seq, status, m.done, m.limits)
 
     def _take_step(self, at_s: float) -> None:
         m = self.move
-        m["limits"] |= self.sim.move(m["letter"])
-        m["done"] += 1
-        m["left"] -= 1
-        if m["left"] == 0:
-            self._end_move("CLAMP" if m["limits"] else "DONE")
+        m.limits |= self.sim.move(m.letter)
+        m.done += 1
+        m.left -= 1
+        if m.left == 0:
+            self._end_move("CLAMP" if m.limits else "DONE")
         else:
             self.sim._next_step_s = at_s + STEP_PERIOD_S
 
@@ -425,7 +436,7 @@ class _Framed:
             limits=kin.limits_now(j, sim.geometry),
             pedals=sim.pedals,
             last_seq=self.accepted_seq,
-            steps_left=self.move["left"] if self.move else 0,
+            steps_left=self.move.left if self.move else 0,
             bad_frames=self.bad & 0xFFFF,
         )
 
