@@ -31,6 +31,7 @@ __all__ = ["Observation", "PolicyDecision", "CameraPolicy"]
 
 _AXES = ("zoom", "tilt", "pan")
 _EDGE_HYSTERESIS = 0.05  # an edge-triggered zoom out goes on until the object is this much further in
+_EDGE_ZOOM_IN_MARGIN = 0.15  # no zoom in while an object is this close to the edge-zoom-out line
 
 
 @dataclass(frozen=True)
@@ -171,6 +172,9 @@ class CameraPolicy:
             if reach > edge or (active["zoom"] == "out" and reach > edge - _EDGE_HYSTERESIS):
                 zoom = "out"
                 reasons.append(f"{name} at {reach:.2f} of the half view > {edge:.2f}: zoom out to keep it in view")
+            elif zoom == "in" and reach > edge - _EDGE_ZOOM_IN_MARGIN:
+                zoom = "none"
+                reasons.append(f"zoom in held: {name} at {reach:.2f} of the half view would leave it")
 
         enter, leave = r.tolerance, r.tolerance * (1 - h)
         if r.tolerance_shape == "disk":

@@ -180,7 +180,7 @@ class SimWorld:
         return render, replace(truth, pose=pose_arm, objects=objects)
 
 
-def _withdrawal(scene: Scene, label: str, frames: int) -> Callable[[int], Scene]:
+def _withdrawal(scene: Scene, label: str, frames: int, withdraw_mm: float = 70.0) -> Callable[[int], Scene]:
     """The grasper ``label`` backs out along its shaft for the middle third of the frames, then returns."""
     gi = next(i for i, g in enumerate(scene.graspers) if g.label == label)
     g0 = scene.graspers[gi]
@@ -189,7 +189,7 @@ def _withdrawal(scene: Scene, label: str, frames: int) -> Callable[[int], Scene]
         t = i / max(1, frames - 1)
         out = min(1.0, max(0.0, 3 * t - 1)) if t < 2 / 3 else max(0.0, 3 - 3 * t) * 1.0
         s = out * out * (3 - 2 * out)
-        g = replace(g0, tip_mm=g0.tip_mm - s * 160.0 * np.asarray(g0.axis, float))
+        g = replace(g0, tip_mm=g0.tip_mm - s * withdraw_mm * np.asarray(g0.axis, float))
         return replace(scene, graspers=tuple(g if k == gi else x for k, x in enumerate(scene.graspers)))
 
     return scene_at
