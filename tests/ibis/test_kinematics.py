@@ -157,3 +157,20 @@ def test_original_variant_adds_doubles_and_starts_at_z_zero():
     assert moved.actuator_pos == int(moved.actuator_pos)
     assert moved.z_in == pytest.approx(float(kin.actuator_z_in(moved.actuator_pos)))
     assert moved.bottom_rad == pytest.approx(2.95)
+
+
+@settings(max_examples=100, derandomize=True, deadline=None)
+@given(moves=st.text(alphabet="IOUDLR", min_size=1, max_size=120), original=st.booleans())
+def test_any_command_sequence_stays_within_the_limits(moves, original):
+    variant = kin.ORIGINAL if original else kin.RAVENCAM
+    joints = kin.start_joints(variant)
+    consistent = not original  # the original's z = 0 holds until its first zoom/tilt move
+    for move in moves:
+        joints, clamps = kin.step(joints, move, variant)
+        consistent |= move in "IOUD" and not clamps & kin.UNREACHABLE
+        for angle in (joints.base_rad, joints.bottom_rad, joints.top_rad):
+            assert 0.17 - 1e-12 <= angle <= 2.97 + 1e-12
+        assert 40 <= joints.actuator_pos <= 145 and joints.actuator_pos == int(joints.actuator_pos)
+        if consistent:
+            assert joints.z_in == pytest.approx(0.055 * joints.actuator_pos - 2.4761)
+        assert math.isfinite(joints.top_rad)

@@ -266,16 +266,19 @@ def test_every_solid_burst_up_to_16_bits_and_sampled_bursts_are_rejected(frame):
     assert bursts > 4 * n
 
 
-@pytest.mark.slow
-def test_every_burst_up_to_16_bits_of_an_ack_is_rejected():
+@pytest.mark.parametrize(
+    "max_bits", [12, pytest.param(16, marks=pytest.mark.slow)], ids=["12-bit", "16-bit"]
+)
+def test_every_burst_of_an_ack_frame_is_rejected(max_bits):
+    """Every burst (first and last bit flipped, any pattern between) of up to ``max_bits`` bits; the
+    default suite goes to 12 bits (~1 s), the slow one to 16 (~20 s, 5 million frames)."""
     frame = CORPUS[0].rstrip(b"\n")
     n = len(frame) * 8
     for start in range(n):
-        for length in range(1, 17):
+        for length in range(1, max_bits + 1):
             if start + length > n:
                 break
-            inner = length - 2
-            for middle in range(1 << max(inner, 0)) if length > 1 else [0]:
+            for middle in range(1 << (length - 2)) if length > 1 else [0]:
                 pattern = 1 if length == 1 else (1 << (length - 1)) | 1 | (middle << 1)
                 data = bytearray(frame)
                 for k in range(length):
