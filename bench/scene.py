@@ -21,7 +21,6 @@ from ravencam.config import StereoCamera
 from ravencam.scene import Renderer, SceneConfig, pair_truth, random_scene
 from ravencam.scene.model import Scene
 
-
 CPU = {}  # seconds of CPU (all threads) per item, by the wall time it was measured with
 
 
