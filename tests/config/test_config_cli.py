@@ -32,8 +32,13 @@ def test_show_prints_every_key_with_its_source(tmp_path):
         env={"RAVENCAM_CONTROL__BAND": "0.2"},
     )
     assert res.exit_code == 0, res.output
-    lines = {line.split(" = ")[0]: line for line in res.stdout.splitlines()}
+    lines = {
+        line.split(" = ")[0].removeprefix("# ").split(" (unset)")[0]: line for line in res.stdout.splitlines()
+    }
     assert set(lines) == {info.key for info in describe_keys()}
+    unset = [info.key for info in describe_keys() if info.default is None]
+    for key in unset:  # shown as a TOML comment: TOML has no null
+        assert lines[key].startswith(f"# {key} (unset)") and lines[key].endswith("# default")
     assert lines["control.ring"].endswith("# flag") and "0.4" in lines["control.ring"]
     assert lines["control.band"].endswith("# env:RAVENCAM_CONTROL__BAND")
     assert lines["camera.fx"].endswith(f"# file:{path}") and "650.0" in lines["camera.fx"]

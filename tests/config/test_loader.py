@@ -133,24 +133,24 @@ def test_settings_from_options_parses_set_values_by_type(tmp_path):
 
 
 def test_the_loader_walks_whatever_sections_the_model_has(tmp_path):
-    class Arm(BaseModel):
-        """Arm geometry."""
+    class Rig(BaseModel):
+        """A section no ravencam model has."""
 
         model_config = ConfigDict(frozen=True, extra="forbid")
         link_mm: float = Field(120.0, gt=0, description="link length, mm")
         port: str | None = Field(None, description="serial URL")
 
     class Extended(Settings):
-        arm: Arm = Arm()
+        rig: Rig = Rig()
 
-    path = write(tmp_path, '[arm]\nport = "loop://"\n', "arm.toml")
-    loaded = load_settings(path, env={"RAVENCAM_ARM__LINK_MM": "150"}, model=Extended)
-    assert loaded.settings.arm == Arm(link_mm=150.0, port="loop://")
-    assert loaded.sources["arm.link_mm"] == "env:RAVENCAM_ARM__LINK_MM"
+    path = write(tmp_path, '[rig]\nport = "loop://"\n', "rig.toml")
+    loaded = load_settings(path, env={"RAVENCAM_RIG__LINK_MM": "150"}, model=Extended)
+    assert loaded.settings.rig == Rig(link_mm=150.0, port="loop://")
+    assert loaded.sources["rig.link_mm"] == "env:RAVENCAM_RIG__LINK_MM"
     rows = {info.key: info for info in describe_keys(Extended)}
-    assert rows["arm.link_mm"].allowed == "float > 0" and rows["arm.port"].allowed == "str (or unset)"
-    with pytest.raises(ConfigError, match=r"\[arm\] has no key 'lnk_mm'; allowed keys there: link_mm, port"):
-        load_settings(env={}, flags={"arm.lnk_mm": 1}, model=Extended)
+    assert rows["rig.link_mm"].allowed == "float > 0" and rows["rig.port"].allowed == "str (or unset)"
+    with pytest.raises(ConfigError, match=r"\[rig\] has no key 'lnk_mm'; allowed keys there: link_mm, port"):
+        load_settings(env={}, flags={"rig.lnk_mm": 1}, model=Extended)
     # an unset optional value is left out of the file and loads back as unset
     out = save_settings(Extended(), tmp_path / "saved.toml")
     assert load_settings(out, env={}, model=Extended).settings == Extended()
@@ -167,7 +167,9 @@ def test_missing_files(tmp_path):
 
 
 def test_a_directory_is_not_a_config_file(tmp_path):
-    with pytest.raises(ConfigError, match=r"config file .* \(named by RAVENCAM_CONFIG\) is a directory; expected"):
+    with pytest.raises(
+        ConfigError, match=r"config file .* \(named by RAVENCAM_CONFIG\) is a directory; expected"
+    ):
         load_settings(env={"RAVENCAM_CONFIG": str(tmp_path)})
 
 
@@ -314,7 +316,20 @@ def test_saved_effective_settings_load_back_equal(tmp_path):
     path = save_settings(loaded.settings, tmp_path / "out.toml")
     again = load_settings(path, env={})
     assert again.settings == loaded.settings
-    assert set(again.sources.values()) <= {f"file:{path}", "preset:paper"}
+    unset = {key for key, value in flat_dump(again.settings).items() if value is None}
+    assert {again.sources[key] for key in unset} <= {"default"}  # TOML has no null: unset stays unset
+    assert {s for key, s in again.sources.items() if key not in unset} <= {f"file:{path}", "preset:paper"}
+
+
+def flat_dump(settings_: BaseModel, prefix: str = "") -> dict:
+    out = {}
+    for name in type(settings_).model_fields:
+        value = getattr(settings_, name)
+        if isinstance(value, BaseModel):
+            out.update(flat_dump(value, f"{prefix}{name}."))
+        else:
+            out[f"{prefix}{name}"] = value
+    return out
 
 
 def test_save_to_a_directory_that_does_not_exist(tmp_path):
@@ -397,6 +412,9 @@ def test_env_name():
 
 def test_missing_field_inside_an_array_of_tables(tmp_path):
     path = write(tmp_path, '[[classes.classes]]\nid = "needle"\ngroup = "tool"\n')
-    with pytest.raises(ConfigError, match=rf"classes.classes = .* \(at classes.classes.0.name\) in {path}: "
-                       r"field required; allowed: array of tables \(id, name, group\) at least 1 long"):
+    with pytest.raises(
+        ConfigError,
+        match=rf"classes.classes = .* \(at classes.classes.0.name\) in {path}: "
+        r"field required; allowed: array of tables \(id, name, group\) at least 1 long",
+    ):
         load_settings(path, env={})

@@ -43,7 +43,11 @@ def show(
         typer.echo(json.dumps(payload, indent=2, ensure_ascii=False))
         return
     flat = _flat_values(settings.model_dump(mode="json"), sources)
-    lines = [f"{key} = {format_inline(value)}" for key, value in flat.items()]
+    # TOML has no null: an unset value is shown as a comment, which loads back as unset
+    lines = [
+        f"{key} = {format_inline(value)}" if value is not None else f"# {key} (unset)"
+        for key, value in flat.items()
+    ]
     width = min(max(len(line) for line in lines), 48)  # a long value does not push every comment away
     for line, source in zip(lines, sources.values(), strict=True):
         typer.echo(f"{line.ljust(width)}  # {source}")
