@@ -202,3 +202,13 @@ def test_faces_are_shaded_apart_and_edges_antialiased():
     edge = ids[:, 1:] != ids[:, :-1]
     ys, xs = np.nonzero(edge)
     assert np.mean(np.abs(img[ys, xs] - hard[ys, xs]).sum(axis=1) > 0) > 0.5
+
+
+def test_truth_refuses_a_render_without_coverage(small_camera):
+    from ravencam.errors import SceneError
+
+    scene, pose = random_scene(seed=2)
+    pair = Renderer(small_camera).render(scene, pose, want_coverage=False)
+    assert pair.left.unoccluded is None
+    with pytest.raises(SceneError, match="pair_truth needs a render made with want_coverage=True"):
+        pair_truth(scene, pair)

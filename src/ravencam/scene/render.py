@@ -3,10 +3,12 @@
 Left eye at ``C - (S/2)·h``, right eye at ``C + (S/2)·h`` (DESIGN.md), both with the camera's one
 pinhole model and the arm-to-camera rotation ``cam_from_arm`` (rows h, -v, n). Images are RGB uint8.
 
-Per eye: floor plane (board texture by homography, exact inverse depth), depth-buffered convex parts
-(:mod:`ravencam.scene.raster`), flat shading per face (key light, headlight, Blinn–Phong specular),
-projected soft shadows and glare on the board, anti-aliasing of edges from the face-id buffer, then
-sensor effects (exposure, white balance, vignetting, blur, noise).
+Once per pair: the floor texture lit, with exposure, white balance and the parts' soft shadows cast
+along the light (shadows lie on the floor, so both eyes share them), and a flat colour per face (key
+light, headlight, Blinn–Phong highlights; shaded along the optical axis, so both eyes share them).
+Per eye: the floor by homography with its exact inverse depth, depth-buffered convex parts
+(:mod:`ravencam.scene.raster`), glare on the floor, anti-aliasing of edges from the face-id buffer,
+then vignetting, blur and noise.
 """
 
 from __future__ import annotations
@@ -47,19 +49,21 @@ def project_points(
     return out[0], out[1], mid[:, 2]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class EyeRender:
     """One eye's image and its exact buffers.
 
     ``image`` ``(H, W, 3)`` uint8 RGB; ``instance_map`` ``(H, W)`` int16 (0: background, k: instance
     ``k`` of the scene); ``inv_depth`` ``(H, W)`` float32 1/mm along the optical axis (0: nothing hit);
-    ``unoccluded`` per instance id: where it would be seen in this image were nothing in front of it.
+    ``unoccluded`` per instance id: where it would be seen in this image with nothing but the floor
+    there (its box and mask; instances entirely outside the image are absent), or None when rendered
+    with ``want_coverage=False``.
     """
 
     image: np.ndarray
     instance_map: np.ndarray
     inv_depth: np.ndarray
-    unoccluded: dict[int, PartCoverage] = field(repr=False)
+    unoccluded: dict[int, PartCoverage] | None = field(repr=False)
 
     def mask(self, instance_id: int) -> np.ndarray:
         """``(H, W)`` bool: the visible pixels of one instance."""
@@ -72,7 +76,7 @@ class EyeRender:
             return np.where(self.inv_depth > 0, 1.0 / self.inv_depth, np.inf).astype(np.float32)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StereoRender:
     """A rendered stereo pair with the pose and camera it was rendered from."""
 
@@ -80,7 +84,7 @@ class StereoRender:
     right: EyeRender
     pose: CameraPose
     camera: StereoCamera
-    timings_s: dict[str, float] = field(default_factory=dict, compare=False)
+    timings_s: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -235,7 +239,7 @@ class Renderer:
         image = self._sensor(scene, image, rng)
         lap("post")
 
-        unoccluded = self._instance_coverage(compiled, raster.coverage) if want_coverage else {}
+        unoccluded = self._instance_coverage(compiled, raster.coverage) if want_coverage else None
         return EyeRender(image, raster.instance_map, raster.inv_depth, unoccluded)
 
     def _floor_inv_depth(self, scene: Scene, rot: np.ndarray, eye: np.ndarray) -> np.ndarray:

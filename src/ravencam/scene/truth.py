@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from ravencam.config import StereoCamera
+from ravencam.errors import SceneError
 from ravencam.geometry.pose import CameraPose
 from ravencam.scene.model import Grasper, Scene
 from ravencam.scene.raster import PartCoverage
@@ -30,7 +31,8 @@ class EyeTruth:
     ``(x1, y1, x2, y2)`` px: the visible mask's bounds (pixel edges, COCO-like), None when nothing is
     visible. ``visible_px``: visible pixels; ``unoccluded_px``: pixels it would cover in this image with
     nothing in front of it; ``visible_fraction`` their ratio (0 when out of view); ``truncated``: its
-    silhouette is cut by the image border.
+    silhouette is cut by the image border. ``mask_columns``: the visible mask's columns ``[x0, x1)``
+    (it lets the RLE encoder skip empty columns).
     """
 
     centre_px: tuple[float, float]
@@ -118,7 +120,7 @@ class PairTruth:
 
 
 def _eye_truth(eye: EyeRender, instance_id: int, centre_px, tip_px, width: int, height: int) -> EyeTruth:
-    cov: PartCoverage | None = eye.unoccluded.get(instance_id)
+    cov: PartCoverage | None = eye.unoccluded.get(instance_id) if eye.unoccluded is not None else None
     if cov is None:
         return EyeTruth(centre_px, tip_px, None, 0, 0, 0.0, False, None)
     x0, y0, x1, y1 = cov.box
@@ -150,7 +152,14 @@ def _eye_truth(eye: EyeRender, instance_id: int, centre_px, tip_px, width: int, 
 
 
 def pair_truth(scene: Scene, render: StereoRender) -> PairTruth:
-    """The truth of ``render``, a pair rendered from ``scene`` (with ``want_coverage``)."""
+    """The truth of ``render``, a pair rendered from ``scene`` (with ``want_coverage``).
+
+    Raises:
+        SceneError: ``render`` was made with ``want_coverage=False`` (its visible fractions and
+            truncation flags cannot be known).
+    """
+    if render.left.unoccluded is None or render.right.unoccluded is None:
+        raise SceneError("pair_truth needs a render made with want_coverage=True")
     cam = render.camera
     objects = []
     for instance_id, obj in enumerate(scene.instances, start=1):
