@@ -1,0 +1,144 @@
+import json
+import subprocess
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from ravencam.cli import app
+from ravencam.ibis.sim import ArmSimulator, serve_url
+from support.cameras import SMALL_SETS
+
+runner = CliRunner()
+SETS = [x for s in SMALL_SETS for x in ("--set", s)]
+
+
+def run(*args):
+    return runner.invoke(app, list(args))
+
+
+def test_demo_runs_writes_and_replays(tmp_path):
+    out = tmp_path / "demo"
+    res = run("demo", "--steps", "12", "--out", str(out), "--json", *SETS)
+    assert res.exit_code == 0, res.output
+    payload = json.loads(res.output[res.output.index("{"):])
+    metrics = payload["metrics"]
+    assert metrics["steps"] == 12 and metrics["positions_from"] == "truth"
+    assert (out / "run.jsonl").is_file() and (out / "run.avi").stat().st_size > 0
+    assert (out / "step_0000.png").is_file()
+    lines = (out / "run.jsonl").read_text().splitlines()
+    assert len(lines) == 12 and list(json.loads(lines[0]))[0] == "t_s"
+    again = run("replay", str(out / "run.jsonl"), "--json", *SETS)
+    assert again.exit_code == 0
+    assert json.loads(again.output)["metrics"] == metrics  # replay re-scores the run exactly
+    text = run("replay", str(out / "run.jsonl"), *SETS)
+    assert "frames with every object in view" in text.output and "latency total" in text.output
+
+
+def test_replay_survives_a_cut_last_line(tmp_path):
+    out = tmp_path / "demo"
+    assert run("demo", "--steps", "10", "--out", str(out), *SETS).exit_code == 0
+    log = out / "run.jsonl"
+    log.write_text(log.read_text()[:-40])  # as if killed mid-write
+    res = run("replay", str(log), "--json", *SETS)
+    assert res.exit_code == 0 and json.loads(res.output[: res.output.rindex("}") + 1])["unreadable_lines"] == 1
+
+
+def test_replay_errors(tmp_path):
+    res = run("replay", str(tmp_path / "none.jsonl"))
+    assert res.exit_code == 2 and "none.jsonl: run log not found" in res.output
+    (tmp_path / "other.jsonl").write_text('{"t_s": 1.0, "kind": "telemetry"}\n')
+    res = run("replay", str(tmp_path / "other.jsonl"))
+    assert res.exit_code == 2 and "no step records" in res.output
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--port", "x", "--camera", "video:a.avi", "--perception", "truth"], "only --camera sim has (got 'video:a.avi')"),
+        (["--port", "x", "--camera", "sim"], "give --weights W (a trained model), or --perception truth with --camera sim"),
+        (["--port", "x", "--camera", "sim", "--weights", "nope.pt"], "nope.pt: weights file not found"),
+        (["--port", "/dev/ttyNOPE", "--camera", "sim", "--perception", "truth"], "/dev/ttyNOPE"),
+        (["--port", "ibissim://nobody", "--camera", "sim", "--perception", "truth"], "nobody"),
+    ],
+)
+def test_drive_bad_input_one_sentence_exit_2(args, message):
+    res = run("drive", *args)
+    assert res.exit_code == 2, res.output
+    assert message in res.output and "Traceback" not in res.output
+
+
+def test_demo_bad_input():
+    res = run("demo", "--scenario", "juggling")
+    assert res.exit_code == 2 and "expected one of displaced, transfer, leaving, one_grasper" in res.output
+    res = run("demo", "--perception", "model")
+    assert res.exit_code == 2 and "--perception model needs --weights W" in res.output
+
+
+def test_drive_shadow_on_the_simulated_arm_records_and_never_moves(tmp_path):
+    sim = ArmSimulator("framed", reboot_delay_s=0.0)
+    for letter in "I" * 20:
+        sim.move(letter)
+    url = serve_url(sim, "drive-cli-shadow")
+    res = run("drive", "--port", url, "--camera", "sim", "--perception", "truth", "--steps", "6",
+              "--record", str(tmp_path / "rec"), "--annotate-every", "3", "--scenario", "displaced", *SETS)
+    assert res.exit_code == 0, res.output
+    assert "commands sent                     0" in res.output
+    assert sim.executed == list("I" * 20)
+    assert len((tmp_path / "rec" / "run.jsonl").read_text().splitlines()) == 6
+    assert sorted(p.name for p in (tmp_path / "rec").glob("*.jpg")) == ["step_00000.jpg", "step_00003.jpg"]
+
+
+def _video(path, width, height, frames=3):
+    import cv2
+    import numpy as np
+
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (2 * width, height))
+    for _ in range(frames):
+        writer.write(np.zeros((height, 2 * width, 3), np.uint8))
+    writer.release()
+    return path
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """A real, untrained, seeded mobilenet checkpoint (torch is imported only here)."""
+    torch = pytest.importorskip("torch")
+    from ravencam.config import DEFAULT_CLASSES
+    from ravencam.perception.checkpoint import save_checkpoint
+    from ravencam.perception.models import Preprocess, build_model
+
+    torch.manual_seed(0)
+    preprocess = Preprocess(min_size=180, max_size=320)
+    kwargs = {"rpn_pre_nms_top_n_test": 50, "rpn_post_nms_top_n_test": 20}
+    model = build_model("mobilenet_v3_fpn", len(DEFAULT_CLASSES.ids) + 1, preprocess=preprocess, **kwargs)
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
+    return save_checkpoint(path, model, arch="mobilenet_v3_fpn", classes=DEFAULT_CLASSES, preprocess=preprocess, model_kwargs=kwargs)
+
+
+def test_drive_with_a_model_on_a_video_and_frames_of_the_wrong_size(tmp_path, tiny_checkpoint):
+    sim = ArmSimulator("framed", reboot_delay_s=0.0)
+    url = serve_url(sim, "drive-cli-video")
+    good = _video(tmp_path / "good.avi", 320, 180)
+    res = run("drive", "--port", url, "--camera", f"video:{good}", "--weights", str(tiny_checkpoint), *SETS)
+    assert res.exit_code == 0, res.output
+    assert "steps                             3" in res.output  # the video's three frames, then its end
+    bad = _video(tmp_path / "bad.avi", 200, 100)
+    res = run("drive", "--port", url, "--camera", f"video:{bad}", "--weights", str(tiny_checkpoint), *SETS)
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    assert "delivered a 400×100 px" in res.output and "two 320×180 eyes" in res.output
+
+
+def test_drive_refuses_weights_that_are_no_checkpoint(tmp_path):
+    weights = tmp_path / "w.pt"
+    weights.write_bytes(b"not a checkpoint")
+    url = serve_url(ArmSimulator("framed", reboot_delay_s=0.0), "drive-cli-ckpt")
+    res = run("drive", "--port", url, "--camera", f"video:{_video(tmp_path / 'v.avi', 320, 180)}", "--weights", str(weights), *SETS)
+    assert res.exit_code == 2 and "Traceback" not in res.output and "w.pt" in res.output
+
+
+def test_drive_real_subprocess_help_is_fast_and_lists_commands():
+    proc = subprocess.run([sys.executable, "-m", "ravencam", "--help"], capture_output=True, text=True)
+    assert proc.returncode == 0
+    for name in ("propose", "drive", "demo", "replay", "arm", "synth", "train", "evaluate", "config"):
+        assert name in proc.stdout

@@ -1,0 +1,102 @@
+"""The closed loop against the real driver and the arm simulator (in-process URL: no sleeps, short runs)."""
+
+import time
+
+import numpy as np
+import pytest
+
+from ravencam.config import Settings
+from ravencam.geometry import StereoDetections
+from ravencam.ibis import kinematics as kin
+from ravencam.ibis.driver import ArmDriver
+from ravencam.ibis.sim import ArmSimulator, serve_url
+from ravencam.pipeline.loop import Captured, DriveLoop
+from ravencam.pipeline.world import SimWorld, truth_detections
+from support.cameras import SMALL
+
+
+@pytest.fixture
+def arm(request):
+    sim = ArmSimulator("framed", reboot_delay_s=0.0)
+    for letter in "I" * 20:  # away from the boot pose's joint limits
+        sim.move(letter)
+    url = serve_url(sim, f"loop-{request.node.name}")
+    with ArmDriver(url) as driver:
+        driver.wait_for_state()
+        yield sim, driver
+
+
+def frames(world, sim, n):
+    for i in range(n):
+        t = time.monotonic()
+        render, truth = world.render(i, kin.pose_of_joints(sim.joints))
+        yield Captured(i, t, render.left.image, render.right.image, 0.0, truth)
+
+
+def detect(frame):
+    return truth_detections(frame.truth)
+
+
+def settings_fast():
+    # no dwell, no rate limit beyond the driver's: each test frame may move
+    return Settings(camera=SMALL).model_copy(
+        update={"policy": Settings().policy.model_copy(update={"min_dwell_s": 0.0, "smoothing_tau_s": 0.0})}
+    )
+
+
+def test_shadow_proposes_and_logs_but_never_moves(arm):
+    sim, driver = arm
+    world = SimWorld.scenario("displaced", seed=3, frames=8, camera=SMALL, start="I" * 20)
+    loop = DriveLoop(settings_fast(), driver, autonomy="shadow")
+    records = [loop.step(f, detect) for f in frames(world, sim, 6)]
+    assert any(r.decision.commands for r in records)  # it would move…
+    assert all(r.sent == "" for r in records) and sim.executed == list("I" * 20)  # …but never does
+    line = records[0].to_json()
+    assert line["t_s"] == records[0].t_s and list(line)[0] == "t_s" and "proposal" in line
+
+
+def test_on_moves_the_arm_and_the_view_follows(arm):
+    sim, driver = arm
+    world = SimWorld.scenario("displaced", seed=3, frames=30, camera=SMALL, start="I" * 20)
+    loop = DriveLoop(settings_fast(), driver, autonomy="on")
+    sent = []
+    for f in frames(world, sim, 12):
+        rec = loop.step(f, detect)
+        sent.append(rec.sent)
+        driver.wait_for_state(newer_than_s=driver.clock.now())  # the move's effect is reported
+    assert "".join(sent), "the displaced start must make the loop move"
+    assert sim.executed[20:] == list("".join(sent))
+
+
+def test_off_only_logs(arm):
+    sim, driver = arm
+    world = SimWorld.scenario("displaced", seed=3, frames=4, camera=SMALL, start="I" * 20)
+    loop = DriveLoop(settings_fast(), driver, autonomy="off")
+    rec = loop.step(next(frames(world, sim, 1)), detect)
+    assert rec.analysis is None and rec.decision is None and rec.detections.left
+
+
+def test_a_pressed_pedal_pauses_autonomy(arm):
+    sim, driver = arm
+    world = SimWorld.scenario("displaced", seed=3, frames=4, camera=SMALL, start="I" * 20)
+    loop = DriveLoop(settings_fast(), driver, autonomy="on", pedal_pause_s=60.0)
+    sim.press_pedals(0x10)  # pan left held
+    driver.wait_for_state(newer_than_s=driver.clock.now())
+    deadline = time.monotonic() + 2.0
+    while not driver.state.pedals and time.monotonic() < deadline:
+        driver.wait_for_state(newer_than_s=driver.clock.now())
+    sim.press_pedals(0)
+    rec = loop.step(next(frames(world, sim, 1)), detect)
+    assert rec.refused == "a pedal is (or was just) pressed: autonomy paused" and rec.sent == ""
+
+
+def test_no_pose_no_proposal():
+    loop = DriveLoop(Settings(camera=SMALL), None, autonomy="on")
+    empty = Captured(0, 0.0, np.zeros((180, 320, 3), np.uint8), np.zeros((180, 320, 3), np.uint8))
+    rec = loop.step(empty, lambda f: StereoDetections((), ()))
+    assert rec.refused == "no arm state yet" and rec.analysis is None
+
+
+def test_bad_autonomy():
+    with pytest.raises(ValueError, match="autonomy must be on, shadow or off, got 'maybe'"):
+        DriveLoop(Settings(), None, autonomy="maybe")
