@@ -1,0 +1,122 @@
+"""Perception benchmark: stereo-pair latency per builder, ours against the naive use, and training speed.
+
+For each builder, one set of random weights (nothing is downloaded) serves both ways in the same run:
+
+- ours: :class:`ravencam.perception.Detector` — both eyes in one batched forward pass at native
+  resolution under ``torch.inference_mode``, masks encoded as RLE, jaw tips taken from the masks;
+- naive: two separate ``model([image])`` calls under ``torch.no_grad`` with torchvision's default resize
+  (short side 800, long side at most 1333: 1280×720 becomes 1422×800).
+
+Both use the same score threshold, so they return comparable detection counts. Training speed is images/s
+of SGD steps at torchvision's default resize, batch 1. Run ``python bench/perception.py --help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from ravencam.config import DEFAULT_CLASSES
+from ravencam.perception.detector import Detector
+from ravencam.perception.models import ARCHITECTURES, Preprocess, build_model
+
+
+def scene(width: int, height: int, seed: int) -> np.ndarray:
+    """A BGR test image: textured background, a few bright blocks and two bars from the sides."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.integers(40, 120, (height, width, 3), dtype=np.uint8), (0, 0), 3)
+    for _ in range(5):
+        x, y = int(rng.uniform(0.1, 0.9) * width), int(rng.uniform(0.5, 0.9) * height)
+        s = int(0.04 * width)
+        cv2.rectangle(img, (x, y), (x + s, y + s), (40, 40, 220) if rng.random() < 0.5 else (40, 200, 40), -1)
+    for side in (0, width):
+        cv2.line(img, (side, int(0.4 * height)), (width // 2 + (80 if side else -80), height // 2), (200, 200, 200),
+                 max(4, width // 60))
+    return img
+
+
+def timed(fn, repeats: int) -> float:
+    """Median seconds of ``repeats`` calls after one warm-up call."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def bench_builder(arch: str, left: np.ndarray, right: np.ndarray, repeats: int, train_steps: int,
+                  score_thresh: float) -> dict[str, float]:
+    torch.manual_seed(0)
+    model = build_model(arch, len(DEFAULT_CLASSES.ids) + 1, preprocess=Preprocess()).eval()
+    detector = Detector(model, DEFAULT_CLASSES, device="cpu", score_thresh=score_thresh)
+    counts = {}
+
+    def ours() -> None:
+        dets = detector.detect([left[:, :, ::-1].copy(), right[:, :, ::-1].copy()])
+        counts["ours"] = sum(len(d) for d in dets)
+
+    tensors = [torch.from_numpy(im[:, :, ::-1].copy()).permute(2, 0, 1).float().div(255) for im in (left, right)]
+
+    def naive() -> None:
+        model.transform.min_size, model.transform.max_size = (800,), 1333  # torchvision's defaults
+        with torch.no_grad():
+            counts["naive"] = sum(len(model([t])[0]["boxes"]) for t in tensors)
+
+    t_ours = timed(ours, repeats)
+    t_naive = timed(naive, repeats)
+
+    model.train()
+    model.transform.min_size, model.transform.max_size = (800,), 1333
+    opt = torch.optim.SGD([p for p in model.parameters() if p.requires_grad], lr=1e-3, momentum=0.9)
+    h, w = left.shape[:2]
+    target = {"boxes": torch.tensor([[0.4 * w, 0.5 * h, 0.5 * w, 0.6 * h]]), "labels": torch.tensor([3]),
+              "masks": torch.zeros((1, h, w), dtype=torch.uint8)}
+    target["masks"][0, int(0.5 * h):int(0.6 * h), int(0.4 * w):int(0.5 * w)] = 1
+
+    def step() -> None:
+        loss = sum(model([tensors[0]], [target]).values())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    t_step = timed(step, train_steps)
+    return {"ours_s": t_ours, "naive_s": t_naive, "speedup": t_naive / t_ours, "train_img_s": 1.0 / t_step,
+            "dets_ours": counts["ours"], "dets_naive": counts["naive"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--builders", nargs="+", default=list(ARCHITECTURES), choices=ARCHITECTURES)
+    ap.add_argument("--width", type=int, default=1280)
+    ap.add_argument("--height", type=int, default=720)
+    ap.add_argument("--repeats", type=int, default=3, help="timed calls per measurement (after a warm-up)")
+    ap.add_argument("--train-steps", type=int, default=2, help="timed training steps per builder")
+    ap.add_argument("--score-thresh", type=float, default=0.05, help="both ways (torchvision's default)")
+    ap.add_argument("--threads", type=int, default=torch.get_num_threads())
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    left, right = scene(args.width, args.height, 1), scene(args.width, args.height, 2)
+
+    print(f"perception bench: stereo pair {args.width}×{args.height} per eye, CPU, {args.threads} threads, "
+          f"torch {torch.__version__}, median of {args.repeats}")
+    header = f"{'builder':<18} {'ours (s/pair)':>14} {'naive (s/pair)':>15} {'speed-up':>9} {'train img/s':>12} {'dets o/n':>9}"
+    print(header)
+    print("-" * len(header))
+    for arch in args.builders:
+        r = bench_builder(arch, left, right, args.repeats, args.train_steps, args.score_thresh)
+        print(f"{arch:<18} {r['ours_s']:>14.3f} {r['naive_s']:>15.3f} {r['speedup']:>8.2f}× "
+              f"{r['train_img_s']:>12.3f} {r['dets_ours']:>4}/{r['dets_naive']:<4}", flush=True)
+    print("ours: Detector, both eyes in one batch at native resolution, inference mode, RLE masks and tips; "
+          "naive: two model([image]) calls at torchvision's default resize (800 px short side).")
+
+
+if __name__ == "__main__":
+    main()
