@@ -71,6 +71,29 @@ def test_a_retry_of_a_running_move_is_not_answered_until_it_ends(host_tool):
     assert r.states[-1].split()[1] == "163"
 
 
+def test_retries_of_earlier_commands_are_recognised_after_newer_ones(host_tool):
+    r = run(
+        host_tool,
+        "at 5",
+        "send C,1,L,5",   # superseded by 2
+        "at 30",
+        "send C,2,L,1",
+        "send C,3,Q,1",   # rejected
+        "send C,1,L,5",   # a late retry of 1: answered SUPER again, not run
+        "send C,2,L,1",
+        "at 100",
+        "state",
+    )
+    assert [a for _, a in r.acks()] == [
+        Ack(1, "SUPER", 2, 0),
+        Ack(2, "DONE", 1, 0),
+        Ack(3, "REJ_MOVE", 0, 0),
+        Ack(1, "SUPER", 2, 0),
+        Ack(2, "DONE", 1, 0),
+    ]
+    assert r.states[-1].split()[1] == "163"  # 2 + 1 steps of 0.02 rad
+
+
 def test_rejects_name_their_reason_and_do_not_move(host_tool):
     r = run(
         host_tool,

@@ -107,12 +107,15 @@ def test_commands_move_the_arm_as_the_shared_vectors(arm, sequence):
 
 def test_pulse_widths_follow_the_commanded_angles(arm):
     sim, link = arm
+    worst_us = 0.0
     for seq, (move, count) in enumerate([("I", 12), ("L", 9), ("U", 6)], start=1):
         _, telemetry = link.command(seq, move, count)
         sim.wait(0.06)  # three 20 ms pulse frames
         measured = sim.pulse_widths_us()
         for pin, width in expected_width_us(telemetry).items():
             assert measured[pin] == pytest.approx(width, abs=10.0), (move, pin)
+            worst_us = max(worst_us, abs(measured[pin] - width))
+    print(f"pulse widths within {worst_us:.2f} us of the commanded angles")
 
 
 def test_corrupted_frames_never_move_the_arm_and_retries_move_it_once(arm):

@@ -26,8 +26,8 @@ const char kPedalMoves[6] = {'I', 'O', 'U', 'D', 'L', 'R'};
 Controller::Controller(uint8_t reset_flags)
     : parser_(rx_body_, kHostBodyMax), joints_(start_joints()), pose_stale_(false), generation_(0),
       reset_flags_(reset_flags), active_(false), move_(0), seq_(0), left_(0), done_(0),
-      clamps_(0), next_step_ms_(0), have_last_(false), have_move_seq_(false), last_seq_(0),
-      last_status_(kDone), last_steps_(0), last_limits_(0), last_host_ms_(0), pedals_(0),
+      clamps_(0), next_step_ms_(0), ack_count_(0), ack_next_(0), have_move_seq_(false),
+      last_host_ms_(0), pedals_(0),
       next_pedal_ms_(0), pedal_steps_due_(0), next_telemetry_ms_(0), telemetry_frame_(0), bad_frames_(0) {
   refresh_pose();
 }
@@ -64,11 +64,12 @@ void Controller::on_frame(const char* body, uint8_t length, uint32_t now_ms, Out
     send_boot(out);
     return;
   }
-  if (have_last_ && frame.seq == last_seq_) {
-    // A retry: never executed twice. A running command answers once, when it ends.
-    if (!(active_ && seq_ == frame.seq)) {
-      acknowledge(last_seq_, last_status_, last_steps_, last_limits_, out);
-    }
+  // A retry is never executed twice: a running command answers once, when it ends; an ended or
+  // rejected one gets its acknowledgement again.
+  if (active_ && seq_ == frame.seq) return;
+  const SentAck* sent = find_ack(frame.seq);
+  if (sent) {
+    acknowledge(sent->seq, sent->status, sent->steps, sent->limits, out);
     return;
   }
   Status reject = kDone;
@@ -81,15 +82,13 @@ void Controller::on_frame(const char* body, uint8_t length, uint32_t now_ms, Out
       break;
   }
   if (reject != kDone) {
-    have_last_ = true;
-    last_seq_ = frame.seq;
+    remember_ack(frame.seq, reject, 0, 0);
     acknowledge(frame.seq, reject, 0, 0, out);
     return;
   }
   if (frame.type == HostFrame::kStop) {
     if (active_) finish(kStop, out);
-    have_last_ = true;
-    last_seq_ = frame.seq;
+    remember_ack(frame.seq, kDone, 0, 0);
     acknowledge(frame.seq, kDone, 0, 0, out);
     return;
   }
@@ -100,8 +99,6 @@ void Controller::start_move(uint16_t seq, char move, uint8_t steps, uint32_t now
   if (active_) finish(kSuper, out);
   active_ = true;
   have_move_seq_ = true;
-  have_last_ = true;
-  last_seq_ = seq;
   seq_ = seq;
   move_ = move;
   left_ = steps;
@@ -130,16 +127,29 @@ void Controller::take_step(Output& out) {
 
 void Controller::finish(Status status, Output& out) {
   active_ = false;
+  remember_ack(seq_, status, done_, clamps_);
   acknowledge(seq_, status, done_, clamps_, out);
+}
+
+const Controller::SentAck* Controller::find_ack(uint16_t seq) const {
+  for (uint8_t i = 0; i < ack_count_; ++i) {
+    if (acks_[i].seq == seq) return &acks_[i];
+  }
+  return 0;
+}
+
+void Controller::remember_ack(uint16_t seq, Status status, uint8_t steps, uint16_t limits) {
+  SentAck& slot = acks_[ack_next_];
+  slot.seq = seq;
+  slot.status = status;
+  slot.steps = steps;
+  slot.limits = limits;
+  ack_next_ = (uint8_t)((ack_next_ + 1) % kAckHistory);
+  if (ack_count_ < kAckHistory) ++ack_count_;
 }
 
 void Controller::acknowledge(uint16_t seq, Status status, uint8_t steps, uint16_t limits,
                              Output& out) {
-  if (seq == last_seq_) {
-    last_status_ = status;
-    last_steps_ = steps;
-    last_limits_ = limits;
-  }
   TextWriter body(body_, sizeof body_);
   body.str("A,");
   body.u32(seq);

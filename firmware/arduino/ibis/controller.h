@@ -95,13 +95,20 @@ class Controller {
   uint16_t clamps_;
   uint32_t next_step_ms_;
 
-  // The last C/S frame acted on, for retries.
-  bool have_last_;
+  // Acknowledgements of the last kAckHistory ended or rejected commands, for retries.
+  struct SentAck {
+    uint16_t seq;
+    Status status;
+    uint8_t steps;
+    uint16_t limits;
+  };
+  static const uint8_t kAckHistory = 4;
+  const SentAck* find_ack(uint16_t seq) const;
+  void remember_ack(uint16_t seq, Status status, uint8_t steps, uint16_t limits);
+  SentAck acks_[kAckHistory];
+  uint8_t ack_count_;  // valid entries, up to kAckHistory
+  uint8_t ack_next_;   // the slot the next one goes to
   bool have_move_seq_;
-  uint16_t last_seq_;
-  Status last_status_;
-  uint8_t last_steps_;
-  uint16_t last_limits_;
 
   uint32_t last_host_ms_;
   uint8_t pedals_;

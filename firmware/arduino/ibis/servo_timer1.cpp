@@ -12,11 +12,16 @@ namespace servo_timer1 {
 namespace {
 
 const uint16_t kFrameTicks = kServoFramePeriodUs * kTicksPerUs;  // 40000
+// The compare fires this many ticks (12 us) before an edge; the interrupt then waits for the edge's
+// exact tick. Another interrupt running when it fires (UART, millis: up to ~8 us) would otherwise
+// shift that edge and jitter the width.
+const uint16_t kLeadTicks = 24;
 
 volatile uint16_t pending_ticks[kServoChannels];
 uint16_t active_ticks[kServoChannels];
 uint8_t phase = kServoChannels;  // channel whose pulse is high; kServoChannels: frame gap
 uint16_t frame_start;
+uint16_t next_edge;  // Timer1 tick of the coming edge
 
 // Pins 9, 10, 11 (PB1..PB3) and 6 (PD6), in channel order.
 inline void pin_high(uint8_t channel) {
@@ -50,7 +55,8 @@ void begin(const uint16_t ticks[kServoChannels]) {
     TCCR1A = 0;
     TCCR1B = _BV(CS11);
     phase = kServoChannels;
-    OCR1A = TCNT1 + 100;
+    next_edge = TCNT1 + 100;
+    OCR1A = next_edge - kLeadTicks;
     TIFR1 = _BV(OCF1A);
     TIMSK1 |= _BV(OCIE1A);
   }
@@ -67,25 +73,28 @@ void set(const uint16_t ticks[kServoChannels]) {
 
 using namespace ibis::servo_timer1;
 
-// Each edge time is the previous compare value plus a width, never TCNT1 plus one, so interrupt
-// latency does not accumulate into the widths or the 20 ms period.
+// Each edge time is the previous edge plus a width, never "now" plus one, so interrupt latency
+// does not accumulate into the widths or the 20 ms period.
 ISR(TIMER1_COMPA_vect) {
+  const uint16_t edge = next_edge;
+  while ((int16_t)(TCNT1 - edge) < 0) {
+  }
   if (phase == ibis::kServoChannels) {
-    frame_start = OCR1A;
+    pin_high(0);
+    frame_start = edge;
     for (uint8_t i = 0; i < ibis::kServoChannels; ++i) active_ticks[i] = pending_ticks[i];
     phase = 0;
-    pin_high(0);
-    OCR1A = frame_start + active_ticks[0];
-    return;
-  }
-  pin_low(phase);
-  const uint16_t edge = OCR1A;
-  if (++phase < ibis::kServoChannels) {
-    pin_high(phase);
-    OCR1A = edge + active_ticks[phase];
+    next_edge = edge + active_ticks[0];
   } else {
-    OCR1A = frame_start + kFrameTicks;
+    pin_low(phase);
+    if (++phase < ibis::kServoChannels) {
+      pin_high(phase);
+      next_edge = edge + active_ticks[phase];
+    } else {
+      next_edge = frame_start + kFrameTicks;
+    }
   }
+  OCR1A = next_edge - kLeadTicks;
 }
 
 #endif  // __AVR__
