@@ -156,7 +156,8 @@ def test_unplug_is_detected_at_once_and_20_of_20_replugs_reconnect(framed_arm):
     for cycle in range(20):
         framed_arm.server.unplug()
         unplugged_s = framed_arm.clock.now()
-        advance_until(framed_arm, lambda: not driver.link_up, step_s=0.05, limit_s=0.5, what="link down")
+        # The clock stands still: detection needs the failing read, not time.
+        wait_io(lambda: not driver.link_up, what="link down")
         detections_s.append(driver.link_down_since_s - unplugged_s)
         with pytest.raises(ArmStateError, match="the link to .* is down"):
             driver.jog("L")
