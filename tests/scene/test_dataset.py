@@ -176,3 +176,21 @@ def test_a_corrupt_truth_line_in_the_middle_is_reported(tmp_path):
     (out / "truth.jsonl").write_text("{oops\n" + lines[1] + "\n")
     with pytest.raises(SceneError, match=r"truth.jsonl:1 is not valid JSON"):
         write_dataset(out, 3, seed=1, config=SMALL)
+
+
+def test_the_truth_scores_perfectly_against_itself_in_cocoeval(dataset):
+    """The annotations are well-formed for COCO evaluation: as detections they score AP = 1."""
+    import contextlib
+    import io
+
+    from pycocotools.cocoeval import COCOeval
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt = COCO(str(dataset / "coco.json"))
+        dets = [{**a, "score": 1.0} for a in gt.dataset["annotations"]]
+        for kind in ("bbox", "segm"):
+            ev = COCOeval(gt, gt.loadRes(dets), kind)
+            ev.evaluate()
+            ev.accumulate()
+            ev.summarize()
+            assert ev.stats[0] == pytest.approx(1.0), kind
