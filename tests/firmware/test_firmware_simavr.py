@@ -80,6 +80,17 @@ def test_telemetry_every_20_ms_within_the_byte_budget(arm):
     assert_state(frames[-1], VECTORS["forward"][0], "start pose")
 
 
+def test_telemetry_keeps_its_cadence_while_the_arm_moves(arm):
+    _, link = arm
+    link.send("C,1,I,40")
+    frames = [Telemetry.parse(link.wait_for("T,", heartbeat_s=0.1)) for _ in range(30)]
+    assert link.ack(1).status == "DONE"
+    assert sum(t.left > 0 for t in frames) >= 25
+    gaps = [b.ms - a.ms for a, b in itertools.pairwise(frames)]
+    assert all(16 <= g <= 24 for g in gaps), gaps
+    assert [b.frame - a.frame for a, b in itertools.pairwise(frames)] == [1] * 29
+
+
 def runs(moves: str, steps_max: int = 100) -> list[tuple[str, int]]:
     """Runs of equal moves, each at most one command long."""
     out = []
