@@ -68,14 +68,16 @@ class ObjectTruth:
     """One instance: id (its value in the eyes' ``instance_map``), class, 3-D truth, and both eyes.
 
     ``centre_mm`` ``(3,)`` arm frame: a block's centroid; for a grasper its jaw tip (the reference
-    point perception localises, DESIGN.md). ``tip_mm`` ``(3,)``: graspers only. The same
-    ``instance_id`` in both eyes is the stereo correspondence.
+    point perception localises, DESIGN.md). ``tip_mm`` ``(3,)``: graspers only. ``depth_mm``: the
+    centre's distance along the optical axis (negative: behind the camera, where the eyes'
+    ``centre_px`` mean nothing). The same ``instance_id`` in both eyes is the stereo correspondence.
     """
 
     instance_id: int
     label: str
     centre_mm: np.ndarray
     tip_mm: np.ndarray | None
+    depth_mm: float
     left: EyeTruth
     right: EyeTruth
 
@@ -87,6 +89,7 @@ class ObjectTruth:
             "instance_id": self.instance_id,
             "label": self.label,
             "centre_mm": self.centre_mm.tolist(),
+            "depth_mm": self.depth_mm,
         }
         if self.tip_mm is not None:
             out["tip_mm"] = self.tip_mm.tolist()
@@ -170,11 +173,11 @@ def pair_truth(scene: Scene, render: StereoRender) -> PairTruth:
             tip = None
             centre = np.asarray(obj.centre_mm, float)
         pts = np.vstack([centre, tip]) if tip is not None else centre[None, :]
-        left_px, right_px, _ = project_points(pts, render.pose, cam)
+        left_px, right_px, depth = project_points(pts, render.pose, cam)
         eyes = []
         for eye, px in ((render.left, left_px), (render.right, right_px)):
             centre_px = (float(px[0, 0]), float(px[0, 1]))
             tip_px = (float(px[1, 0]), float(px[1, 1])) if tip is not None else None
             eyes.append(_eye_truth(eye, instance_id, centre_px, tip_px, cam.width, cam.height))
-        objects.append(ObjectTruth(instance_id, obj.label, centre, tip, eyes[0], eyes[1]))
+        objects.append(ObjectTruth(instance_id, obj.label, centre, tip, float(depth[0]), eyes[0], eyes[1]))
     return PairTruth(render.pose, cam, tuple(objects))
