@@ -18,7 +18,7 @@ def synth_command(
         None, help="Dataset folder to write (or resume): left/, right/, coco.json, via.json, truth.jsonl."
     ),
     pairs: int = typer.Option(100, "--pairs", "-n", help="Number of stereo pairs."),
-    seed: int = typer.Option(0, "--seed", help="Dataset seed: pair i is drawn from [seed, i]."),
+    seed: int = typer.Option(0, "--seed", help="Dataset seed: pair i is drawn from the seed sequence (SEED, i)."),
     config: Optional[Path] = typer.Option(
         None, "--config", "-c", help="Scene config TOML (SceneConfig keys, see docs/scenes.md)."
     ),
