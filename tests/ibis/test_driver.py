@@ -40,7 +40,7 @@ def test_framed_state_pose_and_single_step_ack(framed_arm):
 
 def test_framed_long_move_runs_on_heartbeats_past_the_hold_time(framed_arm):
     driver = framed_arm.connect()
-    ack = run_while_advancing(framed_arm, lambda: driver.jog("L", 20))  # 380 ms > 250 ms hold
+    ack = run_while_advancing(framed_arm, lambda: driver.jog("L", 20))  # 380 ms > 200 ms hold
     assert ack.status == "DONE" and ack.steps_done == 20
     assert framed_arm.sim.joints.base_rad == pytest.approx(1.97)
 
@@ -61,8 +61,8 @@ def test_framed_firmware_holds_when_the_host_falls_silent(framed_arm):
             acks += [m for m in parser.feed(port.read(65536)) if isinstance(m, P.Ack)]
             assert framed_arm.clock.now() - start < 1.0, "no HOLD acknowledgement"
         assert acks[0].status == "HOLD"
-        # steps at 0, 20, …, 240 ms; none 250 ms or more after the last host frame
-        assert acks[0].steps_done == 13
+        # steps at 0, 20, …, 180 ms; none 200 ms or more after the last host frame
+        assert acks[0].steps_done == 10
     finally:
         port.close()
 
@@ -341,3 +341,4 @@ def test_framed_reboot_mid_frame_counts_the_cut_frame_and_resyncs(framed_arm):
     framed_arm.clock.advance(0.06)
     framed_arm.fresh_state()
     assert driver.jog("L").seq == 2  # the rebooted firmware remembers no sequence number: it runs
+

@@ -81,7 +81,7 @@ def test_jogs_are_acknowledged_and_match_the_python_kinematics(driver):
 
 
 def test_a_long_move_runs_on_the_drivers_heartbeat(driver):
-    ack = driver.jog("L", 30)  # 580 ms of steps, far beyond the 250 ms hold
+    ack = driver.jog("L", 30)  # 580 ms of steps, far beyond the 200 ms hold
     assert ack.status == "DONE" and ack.steps_done == 30
     assert driver.state.joints.base_rad == pytest.approx(1.57 + 0.6, abs=0.021)
 
@@ -122,8 +122,8 @@ def test_retry_is_acknowledged_again_and_silence_holds_the_arm(firmware):
         port.write(P.encode_move(8, "R", 50))
         sent_cycles = firmware.rx_line_cycles()[-1]
         hold = until(lambda m: isinstance(m, P.Ack) and m.seq == 8)[0]
-        # steps 20 ms apart from the frame on; none 250 ms or more after it
-        assert hold.status == "HOLD" and 1 <= hold.steps_done <= 13
+        # steps 20 ms apart from the frame on; none 200 ms or more after it
+        assert hold.status == "HOLD" and 1 <= hold.steps_done <= 10
         states = [m for m in messages if isinstance(m, P.Telemetry)]
         assert states[-1].steps_left == 0
-        assert firmware.seconds(firmware.cycles()) - firmware.seconds(sent_cycles) >= 0.25
+        assert firmware.seconds(firmware.cycles()) - firmware.seconds(sent_cycles) >= 0.2

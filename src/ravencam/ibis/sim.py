@@ -4,7 +4,8 @@
 :meth:`~ArmSimulator.poll`, time from an injected clock. Two personalities:
 
 - ``framed``: ravencam's firmware (docs/protocol.md): checked frames, acks, telemetry at 50 Hz, a
-  repeated sequence number acknowledged but not executed, heartbeat hold after 250 ms of host silence;
+  repeated sequence number (of the running move or the last four commands) never executed again,
+  heartbeat hold after 200 ms of host silence;
 - ``legacy``: the original IBIS firmware at 9600 baud, quirks included: the state starts at z = 0 while
   the actuator is sent to 40, the actuator position is an ``int``, the inverse kinematics uses ``atan``,
   telemetry is printed with two decimals, one block per loop with noise lines around it.
@@ -24,7 +25,7 @@ import random
 import select
 import threading
 import tty
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,7 +49,9 @@ __all__ = [
 
 FIRMWARE = "ravencam-ibis-sim/0.1.0"
 STEP_PERIOD_S = 0.02  # a move's further steps, 20 ms apart
-HEARTBEAT_S = 0.25  # host silence after which a running move holds
+HEARTBEAT_S = 0.2  # host silence after which a running move holds (outputs settle within 250 ms)
+_EPS_S = 1e-9  # times add up in floats here, in integer milliseconds on the AVR
+REMEMBERED_COMMANDS = 4  # ended or rejected commands whose retries are answered, not executed
 
 # Pedals step in this order when several are pressed (docs/protocol.md); a step every 80 ms on ours,
 # once per loop on the original.
@@ -253,7 +256,8 @@ class _Legacy:
     def _telemetry(self, loop_s: float) -> LegacyTelemetry:
         j = self.sim._joints
         pose = kin.forward(j.z_in, j.top_rad, j.bottom_rad, self.sim.geometry)
-        time_ms = int((loop_s - self.sim._boot_s) * 1000)
+        # millis() counts from the sketch's start, after the bootloader's silence
+        time_ms = int(round((loop_s - self.sim._boot_s - self.sim.reboot_delay_s) * 1000))
         return LegacyTelemetry(
             time_ms, j.base_rad, (float(pose.camera_in[0]), float(pose.camera_in[1])),
             (float(pose.sight[0]), float(pose.sight[1])),
@@ -301,8 +305,7 @@ class _Framed:
         self.buffer = None  # outside a frame
         self.frame_no = 0
         self.bad = 0
-        self.last_seq: int | None = None  # the last C/S acted on (accepted or rejected)
-        self.last_ack: bytes | None = None  # its acknowledgement once it ended
+        self.ended: OrderedDict[int, bytes] = OrderedDict()  # seq → ack of the last ended/rejected
         self.accepted_seq: int | None = None  # the last C accepted (telemetry `seq`)
         self.move: _Move | None = None
         self.last_host_s = -math.inf
@@ -356,11 +359,13 @@ class _Framed:
             return
         self.last_host_s = self.sim.clock.now()
         seq = int(fields[1])
-        if seq == self.last_seq:
-            if self.last_ack is not None:
-                self.sim._pending_out += self.last_ack  # a retry: acknowledged again, never executed
+        # A retry is never executed: of the running move it gets no answer now (its ack comes when it
+        # ends), of a remembered command its acknowledgement again.
+        if self.move is not None and seq == self.move.seq:
             return
-        self.last_seq, self.last_ack = seq, None
+        if seq in self.ended:
+            self.sim._pending_out += self.ended[seq]
+            return
         if kind == "S":
             if len(fields) != 2:
                 return self._ack(seq, "REJ_FORMAT", 0, 0)
@@ -385,8 +390,10 @@ class _Framed:
 
     def _ack(self, seq: int, status: str, done: int, limits: int) -> None:
         ack = P.format_ack(P.Ack(seq, status, done, limits))
-        if seq == self.last_seq:
-            self.last_ack = ack
+        self.ended[seq] = ack
+        self.ended.move_to_end(seq)
+        while len(self.ended) > REMEMBERED_COMMANDS:
+            self.ended.popitem(last=False)
         self.sim._pending_out += ack
 
     def _end_move(self, status: str) -> None:
@@ -410,13 +417,13 @@ class _Framed:
         """A further step of the running move is due at ``at_s``, unless the heartbeat was lost."""
         if self.move is None:
             return
-        if at_s - self.last_host_s >= HEARTBEAT_S:
+        if at_s - self.last_host_s >= HEARTBEAT_S - _EPS_S:
             self._end_move("HOLD")
             return
         self._take_step(at_s)
 
     def heartbeat_check(self, at_s: float) -> None:
-        if self.move is not None and at_s - self.last_host_s >= HEARTBEAT_S:
+        if self.move is not None and at_s - self.last_host_s >= HEARTBEAT_S - _EPS_S:
             self._end_move("HOLD")
 
     def telemetry(self, loop_s: float) -> P.Telemetry:
