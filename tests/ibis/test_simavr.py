@@ -118,7 +118,7 @@ def test_retry_is_acknowledged_again_and_silence_holds_the_arm(firmware):
         states = [m for m in messages if isinstance(m, P.Telemetry)]
         assert states[-1].base_rad == pytest.approx(1.59)  # executed once
 
-        # A 50-step move and then silence: the firmware holds after 250 ms of its own time.
+        # A 50-step move and then silence: the firmware holds after 200 ms of its own time.
         port.write(P.encode_move(8, "R", 50))
         sent_cycles = firmware.rx_line_cycles()[-1]
         hold = until(lambda m: isinstance(m, P.Ack) and m.seq == 8)[0]
