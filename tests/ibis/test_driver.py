@@ -342,3 +342,13 @@ def test_framed_reboot_mid_frame_counts_the_cut_frame_and_resyncs(framed_arm):
     framed_arm.fresh_state()
     assert driver.jog("L").seq == 2  # the rebooted firmware remembers no sequence number: it runs
 
+
+
+def test_send_carries_out_a_control_proposal_one_step_per_letter(framed_arm):
+    from ravencam.control import Proposal
+
+    driver = framed_arm.connect()
+    acks = driver.send(Proposal(zoom="in", tilt="none", pan="right"))
+    assert [a.status for a in acks] == ["DONE", "DONE"]
+    assert framed_arm.sim.executed == ["I", "R"]
+    assert driver.send(Proposal()) == []  # no move, nothing sent
