@@ -9,7 +9,7 @@ TORCH_PINS ?= torch==2.14.1 torchvision==0.29.1
 .PHONY: help venv demo test test-slow bench wheel firmware clean
 
 help:
-	@echo "make demo       create .venv, install, run the main job (see README)"
+	@echo "make demo       create .venv, install, run the closed loop on the simulated arm and scene"
 	@echo "make test       the whole test suite (excluding 'slow')"
 	@echo "make test-slow  the slow tests only (long training, soak, full scenarios)"
 	@echo "make bench      the benchmarks in bench/"
@@ -25,11 +25,9 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-# Until `ravencam demo` (the closed loop on the simulated arm and scene) lands, the demo is the best
-# end-to-end command available: one stereo pair's detections and a camera pose → the proposed move.
+# The main job on the built-in simulated arm and scene: the closed loop, figures, frames and a video.
 demo: $(STAMP)
-	$(VENV)/bin/ravencam propose --detections examples/detections.json --pose examples/pose.json
-	$(VENV)/bin/ravencam propose --detections examples/detections.json --pose examples/pose.json --set preset=paper
+	$(VENV)/bin/ravencam demo --out demo-out
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -137,7 +137,9 @@ class SimWorld:
             raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
         offset = SCENARIO_OFFSETS[name] if offset is None else offset
         anchor = kin.pose_of_joints(anchor_joints(start + offset, geometry), geometry)
-        config = SceneConfig(camera=camera, blocks=(2, 4), p_block_held=0.0, p_bar=0.0, view_margin=0.0)
+        # a working distance in the paper's regime (its images show the board some 20–30 cm away)
+        config = SceneConfig(camera=camera, blocks=(2, 4), p_block_held=0.0, p_bar=0.0, view_margin=0.0,
+                             distance_mm=(200.0, 300.0))
         for attempt in range(50):
             scene, scene_pose = random_scene(config, seed + 1000 * attempt)
             probe = cls(lambda i: scene, scene_pose, anchor, camera, frames=1, antialias=False)
