@@ -30,7 +30,9 @@ pytestmark = [
 @pytest.fixture(scope="module")
 def driver(tmp_path_factory):
     with run_firmware(tmp_path_factory.mktemp("simavr") / "ibis.pty", paused=True) as firmware:
-        d = ArmDriver(str(firmware.pty_path), ArmSettings(protocol="framed", open_timeout_s=5.0))
+        # No command-rate limit here: each jog waits for its ack anyway, and the tests wait for I/O only.
+        settings = ArmSettings(protocol="framed", open_timeout_s=5.0, max_command_rate_hz=1e6)
+        d = ArmDriver(str(firmware.pty_path), settings)
         d.open(wait=False)
         firmware.start()  # the pty is open: the boot frame is not missed
         d.wait_for_state(timeout_s=5.0)
@@ -68,8 +70,7 @@ def test_jogs_are_acknowledged_and_match_the_python_kinematics(driver):
         assert ack.status == "DONE" and ack.steps_done == steps
         for _ in range(steps):
             expected, _ = kin.step(expected, move, kin.RAVENCAM)
-        time.sleep(0.06)  # the rate limit; the firmware's next telemetry follows within 20 ms
-        state = fresh(driver, time.monotonic())
+        state = fresh(driver, time.monotonic())  # the firmware's next telemetry, within 20 ms
         j = state.joints
         assert (j.base_rad, j.bottom_rad, j.actuator_pos) == (
             pytest.approx(expected.base_rad), pytest.approx(expected.bottom_rad), expected.actuator_pos,
@@ -99,12 +100,13 @@ def test_retry_is_acknowledged_again_and_silence_holds_the_arm(firmware):
         parser = P.FramedParser()
         messages: list = []
 
-        def until(pred, timeout_s=3.0):
+        def until(pred, count=1, timeout_s=3.0):
+            """Read until ``count`` messages satisfy ``pred``; those messages."""
             deadline = time.monotonic() + timeout_s
             while time.monotonic() < deadline:
                 messages.extend(parser.feed(port.read(4096)))
                 found = [m for m in messages if pred(m)]
-                if found:
+                if len(found) >= count:
                     return found
             raise AssertionError("expected message not received")
 
@@ -112,9 +114,10 @@ def test_retry_is_acknowledged_again_and_silence_holds_the_arm(firmware):
         port.write(P.encode_move(7, "L", 1))
         first = until(lambda m: isinstance(m, P.Ack) and m.seq == 7)
         port.write(P.encode_move(7, "L", 1))  # the same sequence number: a retry
-        time.sleep(0.1)
-        acks = until(lambda m: isinstance(m, P.Ack) and m.seq == 7)
-        assert len(acks) == 2 and acks[0] == acks[1] == first[0]
+        acks = until(lambda m: isinstance(m, P.Ack) and m.seq == 7, count=2)
+        assert acks == [first[0], first[0]]
+        seen = len(messages)
+        until(lambda m: isinstance(m, P.Telemetry) and messages.index(m) >= seen)  # after the retry
         states = [m for m in messages if isinstance(m, P.Telemetry)]
         assert states[-1].base_rad == pytest.approx(1.59)  # executed once
 
