@@ -72,7 +72,7 @@ class SimSerial(SerialBase):
         try:
             self._arm = lookup_url(self.portstr)
         except ArmConnectionError as err:
-            raise SerialException(errno.ENOENT, str(err)) from err
+            raise SerialException(str(err)) from err
         self._rx = bytearray()
         self.is_open = True
 
