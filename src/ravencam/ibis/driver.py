@@ -169,7 +169,9 @@ class ArmState:
 
     ``t_s``: host clock when it arrived; ``firmware_ms``: the firmware's clock; ``joints``: reported
     (framed) or dead-reckoned (legacy; ``None`` until the boot banner was seen); ``pose``: the camera's
-    pose in the arm frame, mm; ``limits``/``pedals``: protocol bits (legacy: from the estimate / 0).
+    pose in the arm frame, mm; ``limits``/``pedals``: protocol bits (legacy: from the estimate / 0);
+    ``steps_left``: steps of the running move (framed) or sent moves not yet seen in telemetry (legacy);
+    ``message``: the telemetry it came from.
     """
 
     t_s: float
