@@ -20,11 +20,11 @@ def test_figures_of_a_hand_made_run():
     records = [
         rec(0, 0.0, "R", centre=(0.5, 0), in_view=(True, False)),
         rec(1, 1.0, "L", centre=(0.4, 0)),  # a reversal within 2 s
-        rec(2, 2.0, "", centre=(0.1, 0)),  # settled: within tolerance, radius in band, all in view
+        rec(2, 2.0, "", centre=(0.1, 0)),  # settled: still, within tolerance, all in view
         rec(3, 3.0, "I", centre=(0.1, 0)),
         rec(4, 6.0, "O", centre=(0.1, 0)),  # opposite, but 3 s later: not a reversal
     ]
-    m = closed_loop_metrics(records, Settings())
+    m = closed_loop_metrics(records, Settings(), settle_window=1)
     assert m["steps"] == 5 and m["duration_s"] == 6.0
     assert m["in_view_share"] == pytest.approx(0.8)
     assert m["commands"] == 4 and m["moves_per_minute"] == pytest.approx(40.0)
@@ -47,5 +47,12 @@ def test_without_truth_positions_come_from_perception_and_view_from_projection()
 def test_frames_without_pose_or_objects_count_as_not_in_view():
     r = rec(0, 0.0)
     r["pose"] = None
-    m = closed_loop_metrics([r, rec(1, 1.0)], Settings())
+    m = closed_loop_metrics([r, rec(1, 1.0)], Settings(), settle_window=1)
     assert m["in_view_share"] == 0.5 and m["settle_step"] == 1
+
+
+def test_settling_needs_a_still_window():
+    moving = [rec(k, float(k), "R" if k % 3 == 0 else "") for k in range(12)]
+    assert closed_loop_metrics(moving, Settings(), settle_window=5)["settle_step"] is None
+    still = moving[:4] + [rec(k, float(k)) for k in range(4, 12)]
+    assert closed_loop_metrics(still, Settings(), settle_window=5)["settle_step"] == 4

@@ -133,7 +133,7 @@ def demo(
     label = "renderer ground truth (no trained model ships yet)" if perception is Perception.truth else f"model {weights}"
     detect = model_detector(weights) if perception is Perception.model else None
     typer.echo(f"demo: scenario {scenario}, {steps} steps, perception: {label}", err=True)
-    offset = DEMO_OFFSET if displaced else None
+    offset = DEMO_OFFSET if displaced and scenario != "displaced" else None  # "displaced" has its own
     run = run_simulated(scenario, steps=steps, seed=seed, settings=settings, detect=detect, perception=label,
                         out_dir=out, offset=offset, on_step=_status)
     sys.stderr.write("\n")

@@ -8,8 +8,9 @@ what perception triangulated):
 - centring error: ‖centroid (u, v)‖ / h_visible on the image plane (eqs. 5–6), median and p90;
 - moves per minute; command reversals (a move on an axis followed by its opposite on that axis within
   ``reversal_window_s``, 2 s: hunting, not a later turn because the scene changed);
-- steps to settle: the first step from which the centroid is within the pan/tilt tolerance and the mean
-  radius within the zoom band, with every object in view; reversals after it are counted apart;
+- steps to settle: the first step from which, for ``settle_window`` steps (or to the end of the run, at
+  least 5), the camera is still, the centroid within the pan/tilt tolerance and every object in view;
+  reversals after it are counted apart;
 - latency per stage, median and p99.
 """
 
@@ -67,7 +68,10 @@ def _percentile(values: list[float], q: float) -> float | None:
 
 
 def closed_loop_metrics(
-    records: Iterable[dict[str, Any]], settings: Settings = Settings(), reversal_window_s: float = 2.0
+    records: Iterable[dict[str, Any]],
+    settings: Settings = Settings(),
+    reversal_window_s: float = 2.0,
+    settle_window: int = 20,
 ) -> dict[str, Any]:
     """The figures of the module doc for a run's step records (``StepRecord.to_json`` dicts)."""
     records = [r for r in records if "index" in r]
@@ -97,10 +101,12 @@ def closed_loop_metrics(
         hv = float(visible_half_height(plane.d_cam_mm, rules.visible_height, rules.half_fov_deg, cam.cy, cam.fy))
         err = float(np.hypot(*plane.centroid_uv_mm)) / hv
         errors.append(err)
-        r = plane.mean_radius_mm / hv
-        settled_flags.append(all_in and err <= rules.tolerance and (len(points) < 2 or abs(r - rules.ring) <= rules.band))
+        settled_flags.append(all_in and err <= rules.tolerance and not rec.get("sent"))
 
-    settle = next((k for k in range(len(settled_flags)) if settled_flags[k]), None)
+    n = len(settled_flags)
+    settle = next(
+        (k for k in range(n) if n - k >= min(5, settle_window) and all(settled_flags[k:k + settle_window])), None
+    )
     letters = [(rec["t_s"], c) for rec in records for c in rec.get("sent", "")]
     reversals, reversals_after = 0, 0
     last: dict[str, tuple[str, float]] = {}
