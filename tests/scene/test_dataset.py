@@ -25,7 +25,14 @@ PAIR_KEYS = {
     "pose": dict,
     "objects": list,
 }
-OBJECT_KEYS = {"instance_id": int, "label": str, "centre_mm": list, "depth_mm": float, "left": dict, "right": dict}
+OBJECT_KEYS = {
+    "instance_id": int,
+    "label": str,
+    "centre_mm": list,
+    "depth_mm": float,
+    "left": dict,
+    "right": dict,
+}
 EYE_KEYS = {
     "centre_px": list,
     "box": (list, type(None)),

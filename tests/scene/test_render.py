@@ -212,3 +212,14 @@ def test_truth_refuses_a_render_without_coverage(small_camera):
     assert pair.left.unoccluded is None
     with pytest.raises(SceneError, match="pair_truth needs a render made with want_coverage=True"):
         pair_truth(scene, pair)
+
+
+def test_above_the_horizon_there_is_no_floor(small_camera):
+    pose = CameraPose(np.array([100.0, BOARD_Y + 60.0, 0.0]), np.array([1.0, 0.0, 0.0]))
+    scene = scene_of([])
+    pair = Renderer(small_camera).render(scene, pose)
+    inv = pair.left.inv_depth
+    assert (inv[: small_camera.height // 2 - 1] == 0).all()  # the horizon is the middle row
+    assert (inv[small_camera.height // 2 + 1 :] > 0).all()
+    drape = pair.left.image[0, 0].astype(int)
+    assert np.abs(pair.left.image[: small_camera.height // 2 - 1].astype(int) - drape).max() <= 12

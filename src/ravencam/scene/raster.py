@@ -69,8 +69,9 @@ def rasterise(
     faces: list[np.ndarray],
     normals_cam: np.ndarray,
     part_faces: list[tuple[int, int]],
+    part_vertices: list[tuple[int, int]],
     part_instance: list[int],
-    floor_inv_depth: np.ndarray,
+    floor_plane: tuple[float, float, float],
     face_rgb: np.ndarray,
     image: np.ndarray,
     *,
@@ -84,15 +85,21 @@ def rasterise(
         faces: global face list, vertex indices into ``points_cam``.
         normals_cam: ``(F, 3)`` outward unit normals in camera coordinates.
         part_faces: per part, the ``[start, stop)`` range of its faces.
+        part_vertices: per part, the ``[start, stop)`` range of its vertices.
         part_instance: per part, its instance id (0: background).
-        floor_inv_depth: ``(H, W)`` float32 1/mm of the floor plane (0 where not hit); copied.
+        floor_plane: ``(a, b, c)``: the floor's inverse depth is ``a·i + b·j + c`` 1/mm at pixel index
+            ``(i, j)`` (clamped at 0: above the horizon nothing is hit).
         face_rgb: ``(F, 3)`` uint8 colour of each face.
         image: ``(H, W, 3)`` uint8, the floor as seen; the parts are painted into it in place.
         want_coverage: also return each part's unoccluded in-image mask (in front of the floor).
     """
     height, width = camera.height, camera.width
     fx, fy, cx, cy = camera.fx, camera.fy, camera.cx, camera.cy
-    zbuf = floor_inv_depth.astype(np.float32, copy=True)
+    fa, fb, fc = (np.float32(x) for x in floor_plane)
+    us_all = np.arange(width, dtype=np.float32)[None, :]
+    vs_all = np.arange(height, dtype=np.float32)[:, None]
+    zbuf = fa * us_all + (fb * vs_all + fc)
+    np.maximum(zbuf, 0.0, out=zbuf)
     face_ids = np.full((height, width), -1, dtype=np.int16 if len(faces) < 2**15 else np.int32)
     instance_map = np.zeros((height, width), dtype=np.int16)
     coverage: list[PartCoverage | None] = []
@@ -116,64 +123,65 @@ def rasterise(
         coef_c = (normals_cam[:, 2] - normals_cam[:, 0] * cx / fx - normals_cam[:, 1] * cy / fy) / d
         coef_c = coef_c + 0.5 * (coef_u + coef_v)
 
-    for (start, stop), instance_id in zip(part_faces, part_instance):
-        idx = [i for i in range(start, stop) if front[i]]
-        polys = []
-        for i in idx:
-            verts = faces[i]
-            if np.all(z[verts] >= near_mm):
-                polys.append((i, uv[verts]))
-            else:
-                clipped = clip_near(points_cam[verts], near_mm)
-                if len(clipped) >= 3:
-                    polys.append(
-                        (
-                            i,
-                            np.column_stack(
-                                [
-                                    fx * clipped[:, 0] / clipped[:, 2] + cx - 0.5,
-                                    fy * clipped[:, 1] / clipped[:, 2] + cy - 0.5,
-                                ]
-                            ),
+    # Per-face lookup tables with a trailing entry for "no face" (index -1): zero depth, black.
+    lut_u = np.append(coef_u, 0.0).astype(np.float32)
+    lut_v = np.append(coef_v, 0.0).astype(np.float32)
+    lut_c = np.append(coef_c, 0.0).astype(np.float32)
+    lut_rgb = np.vstack([face_rgb.reshape(-1, 3), np.zeros((1, 3), np.uint8)])
+    for (start, stop), (v0, v1), instance_id in zip(part_faces, part_vertices, part_instance):
+        in_front = bool(np.all(z[v0:v1] >= near_mm))
+        if in_front:
+            # The whole part's box first: most pieces of a long shaft lie outside the image.
+            pu, pv = uv[v0:v1, 0], uv[v0:v1, 1]
+            x0 = max(0, int(np.floor(pu.min())))
+            y0 = max(0, int(np.floor(pv.min())))
+            x1 = min(width, int(np.ceil(pu.max())) + 1)
+            y1 = min(height, int(np.ceil(pv.max())) + 1)
+            polys = [(i, uv[faces[i]]) for i in range(start, stop) if front[i]]
+        else:
+            polys = []
+            for i in range(start, stop):
+                if front[i]:
+                    clipped = clip_near(points_cam[faces[i]], near_mm)
+                    if len(clipped) >= 3:
+                        px = np.column_stack(
+                            [
+                                fx * clipped[:, 0] / clipped[:, 2] + cx - 0.5,
+                                fy * clipped[:, 1] / clipped[:, 2] + cy - 0.5,
+                            ]
                         )
-                    )
-        if not polys:
-            coverage.append(None)
-            continue
-        allpts = np.vstack([p for _, p in polys])
-        x0 = max(0, int(np.floor(allpts[:, 0].min())))
-        y0 = max(0, int(np.floor(allpts[:, 1].min())))
-        x1 = min(width, int(np.ceil(allpts[:, 0].max())) + 1)
-        y1 = min(height, int(np.ceil(allpts[:, 1].max())) + 1)
-        if x1 <= x0 or y1 <= y0:
+                        polys.append((i, px))
+            if polys:
+                allpts = np.vstack([p for _, p in polys])
+                x0 = max(0, int(np.floor(allpts[:, 0].min())))
+                y0 = max(0, int(np.floor(allpts[:, 1].min())))
+                x1 = min(width, int(np.ceil(allpts[:, 0].max())) + 1)
+                y1 = min(height, int(np.ceil(allpts[:, 1].max())) + 1)
+        if not polys or x1 <= x0 or y1 <= y0:
             coverage.append(None)
             continue
         drawn = [min(drawn[0], x0), min(drawn[1], y0), max(drawn[2], x1), max(drawn[3], y1)]
         labels = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
         offset = np.array([x0, y0], dtype=np.float64)
         for k, (_, pts) in enumerate(polys, start=1):
-            fixed = np.round((pts - offset) * _SCALE).astype(np.int64)
-            np.clip(fixed, -(2**30), 2**30, out=fixed)
+            fixed = np.round((pts - offset) * _SCALE)
+            if np.abs(fixed).max() > 2**30:  # only near the near plane; keeps OpenCV's int32 sane
+                np.clip(fixed, -(2**30), 2**30, out=fixed)
             cv2.fillConvexPoly(labels, fixed.astype(np.int32), k, lineType=cv2.LINE_8, shift=_SHIFT)
         face_of_label = np.array([-1] + [i for i, _ in polys], dtype=face_ids.dtype)
-        ids = face_of_label[1:]
-        lut_u = np.concatenate([[0.0], coef_u[ids]]).astype(np.float32)
-        lut_v = np.concatenate([[0.0], coef_v[ids]]).astype(np.float32)
-        lut_c = np.concatenate([[0.0], coef_c[ids]]).astype(np.float32)
-        us = np.arange(x0, x1, dtype=np.float32)[None, :]
-        vs = np.arange(y0, y1, dtype=np.float32)[:, None]
-        inv = np.take(lut_u, labels) * us
-        inv += np.take(lut_v, labels) * vs
-        inv += np.take(lut_c, labels)
+        gids = np.take(face_of_label, labels)  # global face index per pixel; -1 takes the appended 0s
+        inv = np.take(lut_u, gids) * us_all[:, x0:x1]
+        inv += np.take(lut_v, gids) * vs_all[y0:y1]
+        inv += np.take(lut_c, gids)
         zview = zbuf[y0:y1, x0:x1]
         win = inv > zview
         np.copyto(zview, inv, where=win)
-        np.copyto(face_ids[y0:y1, x0:x1], np.take(face_of_label, labels), where=win)
+        np.copyto(face_ids[y0:y1, x0:x1], gids, where=win)
         np.copyto(instance_map[y0:y1, x0:x1], np.int16(instance_id), where=win)
-        rgb = np.concatenate([np.zeros((1, 3), np.uint8), face_rgb[ids]])
-        np.copyto(image[y0:y1, x0:x1], np.take(rgb, labels, axis=0), where=win[..., None])
+        cv2.copyTo(np.take(lut_rgb, gids, axis=0), win.view(np.uint8), image[y0:y1, x0:x1])
         if want_coverage:  # in front of the floor: a part standing on the board ends at its surface
-            coverage.append(PartCoverage((x0, y0, x1, y1), inv > floor_inv_depth[y0:y1, x0:x1]))
+            floor = fa * us_all[:, x0:x1] + (fb * vs_all[y0:y1] + fc)
+            coverage.append(PartCoverage((x0, y0, x1, y1), inv > floor))
         else:
             coverage.append(None)
     box = tuple(drawn) if drawn[2] > drawn[0] else None

@@ -147,12 +147,10 @@ class Renderer:
         self.camera = camera if camera is not None else StereoCamera()
         self.antialias = antialias
         w, h = self.camera.width, self.camera.height
-        self._us = (np.arange(w, dtype=np.float32) + 0.5)[None, :]
-        self._vs = (np.arange(h, dtype=np.float32) + 0.5)[:, None]
+        us = (np.arange(w, dtype=np.float32) + 0.5)[None, :]
+        vs = (np.arange(h, dtype=np.float32) + 0.5)[:, None]
         # Vignetting profile: 0 at the principal point, 1 in the farthest corner (squared radius).
-        r2 = ((self._us - self.camera.cx) / self.camera.fx) ** 2 + (
-            (self._vs - self.camera.cy) / self.camera.fy
-        ) ** 2
+        r2 = ((us - self.camera.cx) / self.camera.fx) ** 2 + ((vs - self.camera.cy) / self.camera.fy) ** 2
         self._radius2 = (r2 / r2.max()).astype(np.float32)
         # One bank of unit Gaussian noise a little larger than a frame; each image takes a seeded window
         # of it, ~10× cheaper than drawing fresh noise for every pixel of every frame.
@@ -214,8 +212,8 @@ class Renderer:
             timings[stage] = timings.get(stage, 0.0) + now - clock[0]
             clock[0] = now
 
-        floor_inv = self._floor_inv_depth(scene, rot, eye)
-        image = self._board_image(scene, rot, eye, floor_inv, floor)
+        plane = self._floor_plane(scene, rot, eye)
+        image = self._board_image(scene, rot, eye, plane, floor)
         points_cam = (compiled.vertices - eye) @ rot.T
         lap("floor")
         raster = rasterise(
@@ -224,8 +222,9 @@ class Renderer:
             compiled.faces,
             normals_cam,
             compiled.part_faces,
+            compiled.part_vertices,
             [rp.instance_id for rp in compiled.parts],
-            floor_inv,
+            plane,
             colours,
             image,
             want_coverage=want_coverage,
@@ -242,19 +241,18 @@ class Renderer:
         unoccluded = self._instance_coverage(compiled, raster.coverage) if want_coverage else None
         return EyeRender(image, raster.instance_map, raster.inv_depth, unoccluded)
 
-    def _floor_inv_depth(self, scene: Scene, rot: np.ndarray, eye: np.ndarray) -> np.ndarray:
-        """``(H, W)`` float32 1/mm of the board's plane (0 above the horizon)."""
+    def _floor_plane(self, scene: Scene, rot: np.ndarray, eye: np.ndarray) -> tuple[float, float, float]:
+        """``(a, b, c)``: the board plane's inverse depth is ``a·i + b·j + c`` 1/mm at pixel index (i, j)."""
         cam = self.camera
         n_cam = rot @ UP
         d = float(n_cam @ (rot @ (scene.board.centre_mm - eye)))
         if d >= -1e-9:  # the eye is under the board: the floor is never seen from its front
-            return np.zeros((cam.height, cam.width), np.float32)
+            return 0.0, 0.0, 0.0
+        # 1/Z = (n·r)/d with r = ((u - cx)/fx, (v - cy)/fy, 1) at pixel centres u = i + 0.5, v = j + 0.5.
         a = n_cam[0] / (cam.fx * d)
         b = n_cam[1] / (cam.fy * d)
-        c = (n_cam[2] - n_cam[0] * cam.cx / cam.fx - n_cam[1] * cam.cy / cam.fy) / d
-        inv = np.float32(a) * self._us + np.float32(b) * self._vs + np.float32(c)
-        np.maximum(inv, 0.0, out=inv)
-        return inv
+        c = (n_cam[2] - n_cam[0] * cam.cx / cam.fx - n_cam[1] * cam.cy / cam.fy) / d + 0.5 * (a + b)
+        return float(a), float(b), float(c)
 
     def _homography(self, rot, eye, origin, axis_u, axis_w, px_per_mm) -> np.ndarray:
         """Board texture pixels (OpenCV indices) → image pixels (OpenCV indices)."""
@@ -317,7 +315,7 @@ class Renderer:
             mask = cv2.stackBlur(mask, (k, k))  # cost independent of the kernel's size
         return mask
 
-    def _board_image(self, scene: Scene, rot, eye, floor_inv, floor) -> np.ndarray:
+    def _board_image(self, scene: Scene, rot, eye, plane, floor) -> np.ndarray:
         """The lit floor texture as this eye sees it (``floor`` from :meth:`_floor_texture`)."""
         cam, board = self.camera, scene.board
         lit, drape = floor
@@ -331,8 +329,11 @@ class Renderer:
             borderMode=cv2.BORDER_CONSTANT,
             borderValue=drape,
         )
-        if floor_inv[0].min() <= 0:  # the horizon is in view: no floor above it
-            img[floor_inv <= 0] = drape
+        a, b, c = plane
+        w, h = cam.width - 1, cam.height - 1
+        if min(c, a * w + c, b * h + c, a * w + b * h + c) <= 0:  # the horizon is in view (affine: corners)
+            js, is_ = np.mgrid[0 : cam.height, 0 : cam.width]
+            img[a * is_ + b * js + c <= 0] = drape
         return img
 
     def _project_cv(self, points_arm, rot, eye) -> np.ndarray | None:
