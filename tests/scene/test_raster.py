@@ -77,13 +77,14 @@ def test_a_shaft_passing_behind_the_camera_is_clipped_not_folded():
 
 
 def test_the_scene_layer_imports_only_what_design_allows():
+    allowed = {"ravencam.scene", "ravencam.geometry", "ravencam.config", "ravencam.errors"}
     code = (
         "import sys, ravencam.scene, ravencam.scene.dataset, ravencam.scene.preview\n"
-        "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'torchvision', 'serial', 'pycocotools'))\n"
+        "heavy = ('torch', 'torchvision', 'serial', 'pycocotools')\n"
+        "bad = sorted(m for m in sys.modules if m.split('.')[0] in heavy)\n"
         "ours = sorted({'.'.join(m.split('.')[:2]) for m in sys.modules if m.startswith('ravencam.')})\n"
-        "print(bad, ours)\n"
         "assert not bad, bad\n"
-        "assert set(ours) <= {'ravencam.scene', 'ravencam.geometry', 'ravencam.config', 'ravencam.errors'}, ours\n"
+        f"assert set(ours) <= {allowed!r}, ours\n"
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert result.returncode == 0, result.stdout + result.stderr

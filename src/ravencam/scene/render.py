@@ -242,7 +242,7 @@ class Renderer:
         return EyeRender(image, raster.instance_map, raster.inv_depth, unoccluded)
 
     def _floor_plane(self, scene: Scene, rot: np.ndarray, eye: np.ndarray) -> tuple[float, float, float]:
-        """``(a, b, c)``: the board plane's inverse depth is ``a·i + b·j + c`` 1/mm at pixel index (i, j)."""
+        """``(a, b, c)``: the board plane's inverse depth, ``a·i + b·j + c`` 1/mm at pixel index (i, j)."""
         cam = self.camera
         n_cam = rot @ UP
         d = float(n_cam @ (rot @ (scene.board.centre_mm - eye)))
