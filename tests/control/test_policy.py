@@ -30,7 +30,7 @@ def run(policy, values, start=0.0, dt=DT, objects=()):
 
 
 def quick(**kw):
-    base = dict(smoothing_tau_s=0.0, min_dwell_s=0.0, max_command_rate_hz=1000.0, expected=())
+    base = dict(smoothing_tau_s=0.0, min_dwell_s=0.0, max_command_rate_hz=1000.0, expected=(), min_reversal_s=0.0)
     base.update(kw)
     return CameraPolicy(PolicyConfig(**base))
 
@@ -169,3 +169,13 @@ def test_no_zoom_in_while_an_expected_grasper_is_missing():
     assert d.zoom == "none" and "zoom in held: right_grasper not in view" in d.reason
     both = (("left_grasper", -0.1, 0.0), ("right_grasper", 0.1, 0.0))
     assert pol.step(Observation(0.1, P(0, 0, 0.2), both), 0.1).zoom == "in"
+
+
+def test_no_reversal_within_min_reversal_s_except_zooming_out():
+    pol = quick(min_reversal_s=2.0, hysteresis=0.0)
+    assert run(pol, [(0.5, 0, 0.5)])[0].pan == "right"
+    later = [pol.step(Observation(t, P(-0.5, 0, 0.5)), t) for t in (0.5, 1.5, 2.1)]
+    assert [d.pan for d in later] == ["none", "none", "left"]
+    pol = quick(min_reversal_s=2.0, hysteresis=0.0)
+    assert pol.step(Observation(0.0, P(0, 0, 0.2)), 0.0).zoom == "in"
+    assert pol.step(Observation(0.5, P(0, 0, 0.8)), 0.5).zoom == "out"  # the safe way is never held

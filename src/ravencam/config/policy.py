@@ -23,6 +23,9 @@ class PolicyConfig(BaseModel):
     )
     smoothing_tau_s: float = Field(0.15, ge=0, description="time constant of the centroid/radius smoothing, s; 0: off")
     min_dwell_s: float = Field(0.1, ge=0, description="a new move must be proposed this long before it is sent, s")
+    min_reversal_s: float = Field(
+        2.0, ge=0, description="no move undoes one sent on its axis less than this ago (zoom out excepted), s"
+    )
     max_command_rate_hz: float = Field(5.0, gt=0, description="most command frames per second")
     max_moves_per_minute: int = Field(240, gt=0, description="motion budget: most command frames in any 60 s")
     stale_after_s: float = Field(0.5, gt=0, description="hold when the newest perception is older than this, s")

@@ -6,7 +6,9 @@ and forth, and a single missed detection moves it. This policy adds, each switch
 
 - smoothing of the centroid (u, v) and mean radius, in units of h_visible, with time constant tau;
 - hysteresis: a started move goes on until its value is back well inside the threshold (enter > exit);
-- a minimum dwell: a new move (or a reversal) must be proposed for ``min_dwell_s`` before it is sent;
+- a minimum dwell: a new move (or a reversal) must be proposed for ``min_dwell_s`` before it is sent,
+  and no move undoes one sent on its axis less than ``min_reversal_s`` ago (zoom out excepted: it is
+  the safe way);
 - a command-rate limit and a motion budget (moves per minute);
 - hold when perception is stale or sees too few objects;
 - keep in view: an object nearer an image edge than ``edge_zoom_out`` zooms the camera out, whatever
@@ -31,7 +33,8 @@ __all__ = ["Observation", "PolicyDecision", "CameraPolicy"]
 
 _AXES = ("zoom", "tilt", "pan")
 _EDGE_HYSTERESIS = 0.05  # an edge-triggered zoom out goes on until the object is this much further in
-_EDGE_ZOOM_IN_MARGIN = 0.15  # no zoom in while an object is this close to the edge-zoom-out line
+_OPPOSITE = {"in": "out", "out": "in", "up": "down", "down": "up", "left": "right", "right": "left"}
+_EDGE_ZOOM_IN_MARGIN = 0.2  # no zoom in while an object is this close to the edge-zoom-out line
 
 
 @dataclass(frozen=True)
@@ -84,6 +87,7 @@ class _State:
     given_up: set[str] = field(default_factory=set)  # expected classes searched for in vain
     recovery_moves: int = 0
     searching: bool = False
+    last_sent: dict[str, tuple[str, float]] = field(default_factory=dict)  # axis → (move, when)
 
 
 class CameraPolicy:
@@ -202,7 +206,12 @@ class CameraPolicy:
                 if first is None or first[0] != w:
                     s.pending[axis] = (w, t_s)
                     first = s.pending[axis]
-                if t_s - first[1] >= dwell:
+                last = s.last_sent.get(axis)
+                reversing = (
+                    last is not None and last[0] == _OPPOSITE[w] and w != "out"  # zooming out is the safe way
+                    and t_s - last[1] < self.config.min_reversal_s
+                )
+                if t_s - first[1] >= dwell and not reversing:
                     s.active[axis] = w
                     s.pending.pop(axis, None)
                 else:
@@ -226,6 +235,10 @@ class CameraPolicy:
     def _sent(self, decision: PolicyDecision, now_s: float) -> PolicyDecision:
         if decision.commands:
             self._s.sent.append(now_s)
+            for axis in _AXES:
+                move = getattr(decision, axis)
+                if move != "none":
+                    self._s.last_sent[axis] = (move, now_s)
             if decision.zoom == "out" and self._s.searching:
                 self._s.recovery_moves += 1
         return decision
