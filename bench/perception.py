@@ -36,8 +36,13 @@ def scene(width: int, height: int, seed: int) -> np.ndarray:
         s = int(0.04 * width)
         cv2.rectangle(img, (x, y), (x + s, y + s), (40, 40, 220) if rng.random() < 0.5 else (40, 200, 40), -1)
     for side in (0, width):
-        cv2.line(img, (side, int(0.4 * height)), (width // 2 + (80 if side else -80), height // 2), (200, 200, 200),
-                 max(4, width // 60))
+        cv2.line(
+            img,
+            (side, int(0.4 * height)),
+            (width // 2 + (80 if side else -80), height // 2),
+            (200, 200, 200),
+            max(4, width // 60),
+        )
     return img
 
 
@@ -52,8 +57,9 @@ def timed(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def bench_builder(arch: str, left: np.ndarray, right: np.ndarray, repeats: int, train_steps: int,
-                  score_thresh: float) -> dict[str, float]:
+def bench_builder(
+    arch: str, left: np.ndarray, right: np.ndarray, repeats: int, train_steps: int, score_thresh: float
+) -> dict[str, float]:
     torch.manual_seed(0)
     model = build_model(arch, len(DEFAULT_CLASSES.ids) + 1, preprocess=Preprocess()).eval()
     detector = Detector(model, DEFAULT_CLASSES, device="cpu", score_thresh=score_thresh)
@@ -63,7 +69,9 @@ def bench_builder(arch: str, left: np.ndarray, right: np.ndarray, repeats: int, 
         dets = detector.detect([left[:, :, ::-1].copy(), right[:, :, ::-1].copy()])
         counts["ours"] = sum(len(d) for d in dets)
 
-    tensors = [torch.from_numpy(im[:, :, ::-1].copy()).permute(2, 0, 1).float().div(255) for im in (left, right)]
+    tensors = [
+        torch.from_numpy(im[:, :, ::-1].copy()).permute(2, 0, 1).float().div(255) for im in (left, right)
+    ]
 
     def naive() -> None:
         model.transform.min_size, model.transform.max_size = (800,), 1333  # torchvision's defaults
@@ -77,9 +85,12 @@ def bench_builder(arch: str, left: np.ndarray, right: np.ndarray, repeats: int, 
     model.transform.min_size, model.transform.max_size = (800,), 1333
     opt = torch.optim.SGD([p for p in model.parameters() if p.requires_grad], lr=1e-3, momentum=0.9)
     h, w = left.shape[:2]
-    target = {"boxes": torch.tensor([[0.4 * w, 0.5 * h, 0.5 * w, 0.6 * h]]), "labels": torch.tensor([3]),
-              "masks": torch.zeros((1, h, w), dtype=torch.uint8)}
-    target["masks"][0, int(0.5 * h):int(0.6 * h), int(0.4 * w):int(0.5 * w)] = 1
+    target = {
+        "boxes": torch.tensor([[0.4 * w, 0.5 * h, 0.5 * w, 0.6 * h]]),
+        "labels": torch.tensor([3]),
+        "masks": torch.zeros((1, h, w), dtype=torch.uint8),
+    }
+    target["masks"][0, int(0.5 * h) : int(0.6 * h), int(0.4 * w) : int(0.5 * w)] = 1
 
     def step() -> None:
         loss = sum(model([tensors[0]], [target]).values())
@@ -88,8 +99,14 @@ def bench_builder(arch: str, left: np.ndarray, right: np.ndarray, repeats: int, 
         opt.step()
 
     t_step = timed(step, train_steps)
-    return {"ours_s": t_ours, "naive_s": t_naive, "speedup": t_naive / t_ours, "train_img_s": 1.0 / t_step,
-            "dets_ours": counts["ours"], "dets_naive": counts["naive"]}
+    return {
+        "ours_s": t_ours,
+        "naive_s": t_naive,
+        "speedup": t_naive / t_ours,
+        "train_img_s": 1.0 / t_step,
+        "dets_ours": counts["ours"],
+        "dets_naive": counts["naive"],
+    }
 
 
 def main() -> None:
@@ -105,17 +122,24 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     left, right = scene(args.width, args.height, 1), scene(args.width, args.height, 2)
 
-    print(f"perception bench: stereo pair {args.width}×{args.height} per eye, CPU, {args.threads} threads, "
-          f"torch {torch.__version__}, median of {args.repeats}")
+    print(
+        f"perception bench: stereo pair {args.width}×{args.height} per eye, CPU, {args.threads} threads, "
+        f"torch {torch.__version__}, median of {args.repeats}"
+    )
     header = f"{'builder':<18} {'ours (s/pair)':>14} {'naive (s/pair)':>15} {'speed-up':>9} {'train img/s':>12} {'dets o/n':>9}"
     print(header)
     print("-" * len(header))
     for arch in args.builders:
         r = bench_builder(arch, left, right, args.repeats, args.train_steps, args.score_thresh)
-        print(f"{arch:<18} {r['ours_s']:>14.3f} {r['naive_s']:>15.3f} {r['speedup']:>8.2f}× "
-              f"{r['train_img_s']:>12.3f} {r['dets_ours']:>4}/{r['dets_naive']:<4}", flush=True)
-    print("ours: Detector, both eyes in one batch at native resolution, inference mode, RLE masks and tips; "
-          "naive: two model([image]) calls at torchvision's default resize (800 px short side).")
+        print(
+            f"{arch:<18} {r['ours_s']:>14.3f} {r['naive_s']:>15.3f} {r['speedup']:>8.2f}× "
+            f"{r['train_img_s']:>12.3f} {r['dets_ours']:>4}/{r['dets_naive']:<4}",
+            flush=True,
+        )
+    print(
+        "ours: Detector, both eyes in one batch at native resolution, inference mode, RLE masks and tips; "
+        "naive: two model([image]) calls at torchvision's default resize (800 px short side)."
+    )
 
 
 if __name__ == "__main__":

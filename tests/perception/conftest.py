@@ -9,7 +9,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from perception_shapes import tiny_config, write_dataset  # noqa: E402
+from perception_shapes import tiny_config, write_dataset
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -34,7 +34,7 @@ def shapes_data(tmp_path_factory) -> tuple[Path, Path]:
 
 @pytest.fixture(scope="session")
 def tiny_run(shapes_data, tmp_path_factory) -> TinyRun:
-    """24 steps of the tiny model (3 epochs of 8, batch 1) on 6 images, validated on 2: about 15 s on
+    """16 steps of the tiny model (2 epochs of 8, batch 1) on 6 images, validated on 2: about 10 s on
     two idle cores."""
     from ravencam.perception.annotations import load_annotations
     from ravencam.perception.train import train
@@ -42,6 +42,12 @@ def tiny_run(shapes_data, tmp_path_factory) -> TinyRun:
     train_file, val_file = shapes_data
     out = tmp_path_factory.mktemp("run")
     losses: list[float] = []
-    result = train(tiny_config(steps_per_epoch=8, batch_size=1), load_annotations(train_file), load_annotations(val_file), out,
-                   progress=False, on_step=lambda step, values: losses.append(values["loss"]))
+    result = train(
+        tiny_config(epochs=2, steps_per_epoch=8, batch_size=1),
+        load_annotations(train_file),
+        load_annotations(val_file),
+        out,
+        progress=False,
+        on_step=lambda step, values: losses.append(values["loss"]),
+    )
     return TinyRun(train_file, val_file, out, result, tuple(losses))

@@ -12,8 +12,8 @@ import sys
 from pathlib import Path
 
 import torch
-
 from perception_shapes import tiny_config
+
 from ravencam.perception.annotations import load_annotations
 from ravencam.perception.train import train
 
@@ -31,11 +31,16 @@ def main() -> None:
     data, out = load_annotations(sys.argv[1]), Path(sys.argv[2])
     result = train(tiny_config(epochs=1, steps_per_epoch=2, batch_size=1), data, None, out, progress=False)
     rank = int(os.environ["RANK"])
-    (out / f"rank{rank}.json").write_text(json.dumps({
-        "steps": result.steps, "world": int(os.environ["WORLD_SIZE"]),
-        # parameters, not buffers: BatchNorm statistics of the last forward pass are each rank's own
-        "digest": digest(dict(result.model.named_parameters())),
-    }))
+    (out / f"rank{rank}.json").write_text(
+        json.dumps(
+            {
+                "steps": result.steps,
+                "world": int(os.environ["WORLD_SIZE"]),
+                # parameters, not buffers: BatchNorm statistics of the last forward pass are each rank's own
+                "digest": digest(dict(result.model.named_parameters())),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -12,12 +12,20 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["draw_scene", "write_dataset", "CLASS_NAMES", "TINY_MODEL", "tiny_config"]
+__all__ = ["CLASS_NAMES", "TINY_MODEL", "draw_scene", "tiny_config", "write_dataset"]
 
-CLASS_NAMES = {"left_grasper": "Left Grasper", "right_grasper": "Right Grasper",
-               "red_block": "Red Block", "green_block": "Green Block"}
-_COLOURS_BGR = {"left_grasper": (200, 200, 200), "right_grasper": (150, 150, 150),
-                "red_block": (30, 30, 220), "green_block": (30, 200, 30)}
+CLASS_NAMES = {
+    "left_grasper": "Left Grasper",
+    "right_grasper": "Right Grasper",
+    "red_block": "Red Block",
+    "green_block": "Green Block",
+}
+_COLOURS_BGR = {
+    "left_grasper": (200, 200, 200),
+    "right_grasper": (150, 150, 150),
+    "red_block": (30, 30, 220),
+    "green_block": (30, 200, 30),
+}
 
 
 def _grasper(rng: np.random.Generator, w: int, h: int, side: str) -> tuple[np.ndarray, tuple[float, float]]:
@@ -42,8 +50,14 @@ def draw_scene(rng: np.random.Generator, w: int = 160, h: int = 120) -> tuple[np
         for _ in range(int(rng.integers(1, 3))):
             s = rng.uniform(10, 18)
             cx, cy = rng.uniform(0.2, 0.8) * w, rng.uniform(0.55, 0.85) * h
-            poly = np.array([(cx - s / 2, cy - s / 2), (cx + s / 2, cy - s / 2), (cx + s / 2, cy + s / 2),
-                             (cx - s / 2, cy + s / 2)])
+            poly = np.array(
+                [
+                    (cx - s / 2, cy - s / 2),
+                    (cx + s / 2, cy - s / 2),
+                    (cx + s / 2, cy + s / 2),
+                    (cx - s / 2, cy + s / 2),
+                ]
+            )
             objects.append({"label": label, "polygon": poly})
     for side in ("left", "right"):
         poly, tip = _grasper(rng, w, h, side)
@@ -53,15 +67,20 @@ def draw_scene(rng: np.random.Generator, w: int = 160, h: int = 120) -> tuple[np
     return img, objects
 
 
-def write_dataset(root: Path, n: int, *, seed: int = 0, fmt: str = "coco", w: int = 160, h: int = 120) -> Path:
+def write_dataset(
+    root: Path, n: int, *, seed: int = 0, fmt: str = "coco", w: int = 160, h: int = 120
+) -> Path:
     """Write ``n`` images under ``root/images`` and one annotation file; returns the file's path.
 
     ``fmt``: ``coco``, ``via1`` (regions a dict), ``via2`` (regions a list) or ``via2-project``.
     """
     rng = np.random.default_rng(seed)
     (root / "images").mkdir(parents=True, exist_ok=True)
-    coco = {"images": [], "annotations": [],
-            "categories": [{"id": i + 1, "name": c} for i, c in enumerate(CLASS_NAMES)]}
+    coco = {
+        "images": [],
+        "annotations": [],
+        "categories": [{"id": i + 1, "name": c} for i, c in enumerate(CLASS_NAMES)],
+    }
     via: dict = {}
     for k in range(n):
         img, objects = draw_scene(rng, w, h)
@@ -73,23 +92,42 @@ def write_dataset(root: Path, n: int, *, seed: int = 0, fmt: str = "coco", w: in
             p = o["polygon"]
             x1, y1 = p.min(axis=0)
             x2, y2 = p.max(axis=0)
-            ann = {"id": len(coco["annotations"]) + 1, "image_id": k,
-                   "category_id": list(CLASS_NAMES).index(o["label"]) + 1,
-                   "segmentation": [p.reshape(-1).tolist()], "bbox": [x1, y1, x2 - x1, y2 - y1],
-                   "area": float((x2 - x1) * (y2 - y1)), "iscrowd": 0}
+            ann = {
+                "id": len(coco["annotations"]) + 1,
+                "image_id": k,
+                "category_id": list(CLASS_NAMES).index(o["label"]) + 1,
+                "segmentation": [p.reshape(-1).tolist()],
+                "bbox": [x1, y1, x2 - x1, y2 - y1],
+                "area": float((x2 - x1) * (y2 - y1)),
+                "iscrowd": 0,
+            }
             if "tip" in o:
                 ann["keypoints"] = [o["tip"][0], o["tip"][1], 2]
             coco["annotations"].append(ann)
-            regions.append({"shape_attributes": {"name": "polygon", "all_points_x": p[:, 0].tolist(),
-                                                 "all_points_y": p[:, 1].tolist()},
-                            "region_attributes": {"class": CLASS_NAMES[o["label"]]}})
+            regions.append(
+                {
+                    "shape_attributes": {
+                        "name": "polygon",
+                        "all_points_x": p[:, 0].tolist(),
+                        "all_points_y": p[:, 1].tolist(),
+                    },
+                    "region_attributes": {"class": CLASS_NAMES[o["label"]]},
+                }
+            )
         size = (root / name).stat().st_size
-        via[f"{name}{size}"] = {"filename": name, "size": size, "file_attributes": {},
-                                "regions": regions if fmt != "via1" else {str(i): r for i, r in enumerate(regions)}}
+        via[f"{name}{size}"] = {
+            "filename": name,
+            "size": size,
+            "file_attributes": {},
+            "regions": regions if fmt != "via1" else {str(i): r for i, r in enumerate(regions)},
+        }
     if fmt == "coco":
         data, file = coco, root / "coco.json"
     elif fmt == "via2-project":
-        data, file = {"_via_settings": {}, "_via_img_metadata": via, "_via_attributes": {}}, root / "project.json"
+        data, file = (
+            {"_via_settings": {}, "_via_img_metadata": via, "_via_attributes": {}},
+            root / "project.json",
+        )
     else:
         data, file = via, root / "via.json"
     file.write_text(json.dumps(data))
@@ -112,7 +150,17 @@ def tiny_config(**overrides):
     """A TrainConfig for the tiny model on 160 × 120 px images."""
     from ravencam.perception.train import TrainConfig
 
-    kw = dict(arch="mobilenet_v3_fpn", init="none", train_layers="all", epochs=3, steps_per_epoch=10,
-              batch_size=2, min_size=120, max_size=160, augment=False, model_kwargs=TINY_MODEL)
+    kw = dict(
+        arch="mobilenet_v3_fpn",
+        init="none",
+        train_layers="all",
+        epochs=3,
+        steps_per_epoch=10,
+        batch_size=2,
+        min_size=120,
+        max_size=160,
+        augment=False,
+        model_kwargs=TINY_MODEL,
+    )
     kw.update(overrides)
     return TrainConfig(**kw)

@@ -26,8 +26,10 @@ def root(tmp_path):
 
 
 def via2(*regions_per_image, names=("a.png", "b.png")):
-    return {f"{n}123": {"filename": n, "size": 123, "regions": list(r), "file_attributes": {}}
-            for n, r in zip(names, regions_per_image)}
+    return {
+        f"{n}123": {"filename": n, "size": 123, "regions": list(r), "file_attributes": {}}
+        for n, r in zip(names, regions_per_image)
+    }
 
 
 def region(cls="left_grasper", shape=POLY, attr="class"):
@@ -52,16 +54,25 @@ def test_via2_export_polygon_and_rect(root):
 
 
 def test_via1_export_regions_as_dict_in_numeric_order(root):
-    data = {"a.png1": {"filename": "a.png", "size": 1, "file_attributes": {},
-                       "regions": {"10": region("green_block"), "2": region("red_block")}}}
+    data = {
+        "a.png1": {
+            "filename": "a.png",
+            "size": 1,
+            "file_attributes": {},
+            "regions": {"10": region("green_block"), "2": region("red_block")},
+        }
+    }
     ann = load_via(write(root, data))
     assert ann.format == "via1"
     assert [i.label for i in ann.images[0].instances] == ["red_block", "green_block"]
 
 
 def test_via2_project_file_and_checkbox_attribute(root):
-    project = {"_via_settings": {}, "_via_attributes": {},
-               "_via_img_metadata": via2([region({"right_grasper": True, "left_grasper": False}, attr="type")])}
+    project = {
+        "_via_settings": {},
+        "_via_attributes": {},
+        "_via_img_metadata": via2([region({"right_grasper": True, "left_grasper": False}, attr="type")]),
+    }
     ann = load_annotations(write(root, project, "project.json"), class_attribute="type")
     assert ann.format == "via2-project"
     assert ann.images[0].instances[0].label == "right_grasper"
@@ -71,7 +82,9 @@ def test_dataset_folder_finds_its_annotation_file(root):
     write(root, via2([region()]))
     assert load_annotations(root).format == "via2"
     (root / "empty").mkdir()
-    with pytest.raises(DatasetError, match=r"empty: no annotation file in this folder \(looked for coco.json, via.json\)"):
+    with pytest.raises(
+        DatasetError, match=r"empty: no annotation file in this folder \(looked for coco.json, via.json\)"
+    ):
         load_annotations(root / "empty")
     with pytest.raises(DatasetError, match=r"nowhere: no such annotation file or dataset folder"):
         load_annotations(root / "nowhere")
@@ -82,16 +95,30 @@ def test_dataset_folder_finds_its_annotation_file(root):
     [
         (region("scalpel"), r"region 0: unknown class 'scalpel'; known: left_grasper \(Left Grasper\)"),
         (region(shape={}), r"region 0: empty region \(no shape_attributes\)"),
-        ({"shape_attributes": POLY, "region_attributes": {"name": "x"}},
-         r"region 0: no region attribute 'class' holding the class \(attributes: \['name'\]"),
-        (region(shape={"name": "polygon", "all_points_x": [1, 2], "all_points_y": [1, 2]}),
-         r"region 0: polygon has 2 points, needs at least 3"),
-        (region(shape={"name": "polygon", "all_points_x": [1, 2, 3], "all_points_y": [1, 2]}),
-         r"region 0: polygon has 3 x and 2 y coordinates"),
-        (region(shape={"name": "polygon", "all_points_x": [1, "a", 3], "all_points_y": [1, 2, 3]}),
-         r"region 0: polygon x must be a finite number, got 'a'"),
-        (region(shape={"name": "circle", "cx": 1, "cy": 1, "r": 3}), r"region 0: shape 'circle' is not supported"),
-        (region(shape={"name": "rect", "x": 1, "y": 1, "width": 0, "height": 3}), r"region 0: rect of size 0.0 × 3.0"),
+        (
+            {"shape_attributes": POLY, "region_attributes": {"name": "x"}},
+            r"region 0: no region attribute 'class' holding the class \(attributes: \['name'\]",
+        ),
+        (
+            region(shape={"name": "polygon", "all_points_x": [1, 2], "all_points_y": [1, 2]}),
+            r"region 0: polygon has 2 points, needs at least 3",
+        ),
+        (
+            region(shape={"name": "polygon", "all_points_x": [1, 2, 3], "all_points_y": [1, 2]}),
+            r"region 0: polygon has 3 x and 2 y coordinates",
+        ),
+        (
+            region(shape={"name": "polygon", "all_points_x": [1, "a", 3], "all_points_y": [1, 2, 3]}),
+            r"region 0: polygon x must be a finite number, got 'a'",
+        ),
+        (
+            region(shape={"name": "circle", "cx": 1, "cy": 1, "r": 3}),
+            r"region 0: shape 'circle' is not supported",
+        ),
+        (
+            region(shape={"name": "rect", "x": 1, "y": 1, "width": 0, "height": 3}),
+            r"region 0: rect of size 0.0 × 3.0",
+        ),
         (region(""), r"region 0: attribute 'class' is empty"),
         ("not a region", r"region 0: a region is an object, got str"),
     ],
@@ -122,13 +149,18 @@ def test_skip_bad_warns_and_counts(root):
 
 def test_malformed_json_names_line_and_column(root):
     (root / "via.json").write_text('{"a": [1, 2,,]}')
-    with pytest.raises(DatasetError, match=r"via.json: not valid JSON \(Expecting value at line 1, column 13\)"):
+    with pytest.raises(
+        DatasetError, match=r"via.json: not valid JSON \(Expecting value at line 1, column 13\)"
+    ):
         load_annotations(root / "via.json")
 
 
 def coco(images, annotations, categories=None):
-    return {"images": images, "annotations": annotations,
-            "categories": categories or [{"id": 1, "name": "Left Grasper"}, {"id": 2, "name": "red_block"}]}
+    return {
+        "images": images,
+        "annotations": annotations,
+        "categories": categories or [{"id": 1, "name": "Left Grasper"}, {"id": 2, "name": "red_block"}],
+    }
 
 
 def image(i=1, name="a.png", **kw):
@@ -150,14 +182,25 @@ def test_coco_polygons_rle_bbox_keypoints_and_pairs(root):
         n += 1
     runs.append(n)
     anns = [
-        {"id": 1, "image_id": 1, "category_id": 1, "segmentation": [[10, 10, 50, 10, 50, 40]],
-         "keypoints": [48, 12, 2], "iscrowd": 0},
+        {
+            "id": 1,
+            "image_id": 1,
+            "category_id": 1,
+            "segmentation": [[10, 10, 50, 10, 50, 40]],
+            "keypoints": [48, 12, 2],
+            "iscrowd": 0,
+        },
         {"id": 2, "image_id": 1, "category_id": 2, "segmentation": rle_str, "iscrowd": 0},
         {"id": 3, "image_id": 2, "category_id": 2, "segmentation": {"size": [60, 80], "counts": runs}},
         {"id": 4, "image_id": 2, "category_id": 1, "bbox": [1, 2, 3, 4], "tip": [3, 4]},
     ]
-    ann = load_annotations(write(root, coco([image(eye="left", pair_id=7), image(2, "b.png", eye="right",
-                                                                                  pair_id=7)], anns), "coco.json"))
+    ann = load_annotations(
+        write(
+            root,
+            coco([image(eye="left", pair_id=7), image(2, "b.png", eye="right", pair_id=7)], anns),
+            "coco.json",
+        )
+    )
     assert ann.format == "coco"
     a, b = ann.images
     assert (a.eye, a.pair_id, b.eye) == ("left", "7", "right")
@@ -172,11 +215,18 @@ def test_coco_polygons_rle_bbox_keypoints_and_pairs(root):
     [
         ({"category_id": 9, "segmentation": [[1, 1, 5, 1, 5, 5]]}, r"category_id 9 is not in 'categories'"),
         ({"category_id": 1, "segmentation": [[1, 1, 5, 1]]}, r"polygon 0 has 2 points, needs at least 3"),
-        ({"category_id": 1, "segmentation": [[1, 1, 5, 1, 5]]}, r"polygon 0 must be a flat list of x, y pairs"),
-        ({"category_id": 1, "segmentation": {"size": [10, 10], "counts": "abc"}},
-         r"RLE size \[10, 10\] differs from the image's \[height, width\] \[60, 80\]"),
-        ({"category_id": 1, "segmentation": {"size": [60, 80], "counts": [5, 5]}},
-         r"RLE counts must be non-negative integers summing to 4800"),
+        (
+            {"category_id": 1, "segmentation": [[1, 1, 5, 1, 5]]},
+            r"polygon 0 must be a flat list of x, y pairs",
+        ),
+        (
+            {"category_id": 1, "segmentation": {"size": [10, 10], "counts": "abc"}},
+            r"RLE size \[10, 10\] differs from the image's \[height, width\] \[60, 80\]",
+        ),
+        (
+            {"category_id": 1, "segmentation": {"size": [60, 80], "counts": [5, 5]}},
+            r"RLE counts must be non-negative integers summing to 4800",
+        ),
         ({"category_id": 1, "segmentation": []}, r"empty or malformed segmentation"),
     ],
 )
@@ -188,12 +238,17 @@ def test_coco_bad_annotations(root, ann, message):
 
 def test_coco_unknown_class_image_reference_size_and_missing_file(root):
     cats = [{"id": 1, "name": "needle"}]
-    file = write(root, coco([image()], [{"id": 1, "image_id": 1, "category_id": 1, "bbox": [1, 1, 2, 2]}], cats),
-                 "coco.json")
+    file = write(
+        root,
+        coco([image()], [{"id": 1, "image_id": 1, "category_id": 1, "bbox": [1, 1, 2, 2]}], cats),
+        "coco.json",
+    )
     with pytest.raises(DatasetError, match=r"unknown class 'needle'; known: left_grasper"):
         load_coco(file)
     file = write(root, coco([image()], [{"id": 3, "image_id": 42, "category_id": 1}]), "coco.json")
-    with pytest.raises(DatasetError, match=r"annotation 0 \(id 3\) refers to image_id 42, which is not in 'images'"):
+    with pytest.raises(
+        DatasetError, match=r"annotation 0 \(id 3\) refers to image_id 42, which is not in 'images'"
+    ):
         load_coco(file)
     file = write(root, coco([{"id": 1, "file_name": "a.png", "width": 0, "height": 60}], []), "coco.json")
     with pytest.raises(DatasetError, match=r"width and height must be positive integers, got 0 × 60"):

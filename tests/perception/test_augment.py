@@ -44,8 +44,14 @@ def test_boxes_are_tight_in_continuous_pixels():
 
 
 @settings(derandomize=True, max_examples=40, deadline=None)
-@given(x1=st.integers(0, 50), y1=st.integers(0, 40), w=st.integers(1, 13), h=st.integers(1, 7),
-       px=st.floats(0, 1), py=st.floats(0, 1))
+@given(
+    x1=st.integers(0, 50),
+    y1=st.integers(0, 40),
+    w=st.integers(1, 13),
+    h=st.integers(1, 7),
+    px=st.floats(0, 1),
+    py=st.floats(0, 1),
+)
 def test_flip_mirrors_box_mask_point_and_swaps_labels(x1, y1, w, h, px, py):
     rect = (x1, y1, x1 + w, y1 + h)
     point = (x1 + px * w, y1 + py * h)

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import pytest
 import torch
+from perception_shapes import TINY_MODEL
 
 from ravencam.config import DEFAULT_CLASSES, ClassList, ObjectClass
 from ravencam.errors import CheckpointError
 from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
 from ravencam.perception.models import Preprocess, build_model
-from perception_shapes import TINY_MODEL
 
 PRE = Preprocess(min_size=64, max_size=96)
 
@@ -18,8 +18,15 @@ PRE = Preprocess(min_size=64, max_size=96)
 def saved(tmp_path_factory):
     torch.manual_seed(1)
     model = build_model("mobilenet_v3_fpn", 5, preprocess=PRE, **TINY_MODEL).eval()
-    path = save_checkpoint(tmp_path_factory.mktemp("ckpt") / "m.pt", model, arch="mobilenet_v3_fpn",
-                           classes=DEFAULT_CLASSES, preprocess=PRE, model_kwargs=TINY_MODEL, train={"step": 7})
+    path = save_checkpoint(
+        tmp_path_factory.mktemp("ckpt") / "m.pt",
+        model,
+        arch="mobilenet_v3_fpn",
+        classes=DEFAULT_CLASSES,
+        preprocess=PRE,
+        model_kwargs=TINY_MODEL,
+        train={"step": 7},
+    )
     return model, path
 
 
@@ -50,11 +57,14 @@ def test_classes_remapped_by_id_or_refused(saved):
     b_old = model.roi_heads.box_predictor.bbox_pred.weight
     b_new = again.roi_heads.box_predictor.bbox_pred.weight
     k = DEFAULT_CLASSES.index_of(reordered.ids[0])
-    assert torch.equal(b_new[4:8], b_old[4 * k:4 * k + 4])
+    assert torch.equal(b_new[4:8], b_old[4 * k : 4 * k + 4])
     other = ClassList(classes=(ObjectClass(id="needle", name="Needle", group="needle"),))
-    with pytest.raises(CheckpointError, match=r"the checkpoint's classes \['left_grasper', 'right_grasper', "
-                                              r"'red_block', 'green_block'\] differ from the configured classes "
-                                              r"\['needle'\]"):
+    with pytest.raises(
+        CheckpointError,
+        match=r"the checkpoint's classes \['left_grasper', 'right_grasper', "
+        r"'red_block', 'green_block'\] differ from the configured classes "
+        r"\['needle'\]",
+    ):
         model_from_checkpoint(ckpt, other)
 
 
@@ -71,15 +81,20 @@ class _Exploit:
 def test_loading_never_executes_code(tmp_path):
     marker = tmp_path / "executed"
     torch.save({"format": "ravencam.maskrcnn/1", "x": _Exploit(marker)}, tmp_path / "evil.pt")
-    with pytest.raises(CheckpointError, match=r"evil.pt: not a weights-only torch checkpoint \(UnpicklingError"):
+    with pytest.raises(
+        CheckpointError, match=r"evil.pt: not a weights-only torch checkpoint \(UnpicklingError"
+    ):
         load_checkpoint(tmp_path / "evil.pt")
     assert not marker.exists()
 
 
 def test_foreign_files_are_refused(tmp_path):
     torch.save({"model": {}}, tmp_path / "tv.pth")
-    with pytest.raises(CheckpointError, match=r"tv.pth: not a ravencam checkpoint \(format None, expected "
-                                              r"'ravencam.maskrcnn/1'\); a bare torchvision state dict goes to --init PATH"):
+    with pytest.raises(
+        CheckpointError,
+        match=r"tv.pth: not a ravencam checkpoint \(format None, expected "
+        r"'ravencam.maskrcnn/1'\); a bare torchvision state dict goes to --init PATH",
+    ):
         load_checkpoint(tmp_path / "tv.pth")
     (tmp_path / "junk.pt").write_bytes(b"\x00junk")
     with pytest.raises(CheckpointError, match=r"junk.pt: not a weights-only torch checkpoint"):

@@ -35,7 +35,9 @@ def test_detect_pair_one_batched_pass_at_native_resolution(detector, tiny_run):
     left = cv2.imread(str(tiny_run.train_file.parent / "images" / "000.png"))
     right = cv2.imread(str(tiny_run.train_file.parent / "images" / "001.png"))
     calls = []
-    hook = detector.model.backbone.register_forward_hook(lambda m, inp, out: calls.append(tuple(inp[0].shape)))
+    hook = detector.model.backbone.register_forward_hook(
+        lambda m, inp, out: calls.append(tuple(inp[0].shape))
+    )
     try:
         dets = detector.detect_pair(left, right)
     finally:

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import pytest
 import torch
+from perception_shapes import tiny_config, write_dataset
 
 from ravencam.perception.annotations import load_annotations
 from ravencam.perception.detector import Detector
 from ravencam.perception.evaluate import evaluate_detector
 from ravencam.perception.train import train
-from perception_shapes import tiny_config, write_dataset
 
 
 @pytest.mark.slow
@@ -18,7 +18,9 @@ def test_tiny_model_learns_to_find_the_shapes(tmp_path):
     train_file = write_dataset(tmp_path / "train", 24, seed=11)
     val_file = write_dataset(tmp_path / "val", 8, seed=12)
     cfg = tiny_config(epochs=20, steps_per_epoch=30, batch_size=2, augment=True, patience=20)
-    result = train(cfg, load_annotations(train_file), load_annotations(val_file), tmp_path / "run", progress=False)
+    result = train(
+        cfg, load_annotations(train_file), load_annotations(val_file), tmp_path / "run", progress=False
+    )
     detector = Detector.from_checkpoint(result.best, device="cpu")
     summary = evaluate_detector(detector, load_annotations(val_file)).report.summary()
     assert summary["accuracy"] > 0.6121, summary
@@ -29,8 +31,9 @@ def test_tiny_model_learns_to_find_the_shapes(tmp_path):
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_mixed_precision_training_on_cuda(shapes_data, tmp_path):  # CUDA only
     cfg = tiny_config(epochs=1, steps_per_epoch=2, batch_size=2, amp=True, device="cuda")
-    result = train(cfg, load_annotations(shapes_data[0]), load_annotations(shapes_data[1]), tmp_path,
-                   progress=False)
+    result = train(
+        cfg, load_annotations(shapes_data[0]), load_annotations(shapes_data[1]), tmp_path, progress=False
+    )
     assert result.steps == 2 and result.history[0]["val_loss"] > 0
     detector = Detector.from_checkpoint(result.last, device="cuda", score_thresh=0.0)
     assert detector.device.type == "cuda"

@@ -52,7 +52,9 @@ def test_train_layers_heads_all_and_n():
 
 
 def test_unknown_arch_and_too_few_classes():
-    with pytest.raises(CheckpointError, match=r"unknown architecture 'vgg'; known: resnet50_fpn, resnet50_fpn_v2"):
+    with pytest.raises(
+        CheckpointError, match=r"unknown architecture 'vgg'; known: resnet50_fpn, resnet50_fpn_v2"
+    ):
         build_model("vgg", 5)
     with pytest.raises(CheckpointError, match=r"num_classes = 1 must be ≥ 2"):
         build_model("mobilenet_v3_fpn", 1)
@@ -61,22 +63,31 @@ def test_unknown_arch_and_too_few_classes():
 def test_init_coco_offline_says_where_to_put_the_file(tmp_path, monkeypatch):
     monkeypatch.setenv("TORCH_HOME", str(tmp_path))
     path = coco_weights_path("resnet50_fpn")
-    assert path.parent == tmp_path / "hub" / "checkpoints" and path.name.startswith("maskrcnn_resnet50_fpn_coco")
-    with pytest.raises(CheckpointError, match=r"COCO weights for resnet50_fpn are not on this machine: download "
-                                              r"https://\S+ elsewhere and put it at " + str(path)):
+    assert path.parent == tmp_path / "hub" / "checkpoints" and path.name.startswith(
+        "maskrcnn_resnet50_fpn_coco"
+    )
+    with pytest.raises(
+        CheckpointError,
+        match=r"COCO weights for resnet50_fpn are not on this machine: download "
+        r"https://\S+ elsewhere and put it at " + str(path),
+    ):
         create_model("resnet50_fpn", 5, init="coco")
 
 
 def test_init_path_replaces_heads_when_class_count_differs(tmp_path):
     torch.manual_seed(0)
     source = build_model("mobilenet_v3_fpn", 7)
-    torch.save({"model": source.state_dict(), "epoch": 3}, tmp_path / "ref.pth")  # torchvision references' format
+    torch.save(
+        {"model": source.state_dict(), "epoch": 3}, tmp_path / "ref.pth"
+    )  # torchvision references' format
     model = create_model("mobilenet_v3_fpn", 5, init=str(tmp_path / "ref.pth"))
     assert model.roi_heads.box_predictor.cls_score.out_features == 5
     assert torch.equal(model.backbone.body["0"][0].weight, source.backbone.body["0"][0].weight)
     torch.save(source.state_dict(), tmp_path / "bare.pth")
     same = create_model("mobilenet_v3_fpn", 7, init=str(tmp_path / "bare.pth"))
-    assert torch.equal(same.roi_heads.box_predictor.cls_score.weight, source.roi_heads.box_predictor.cls_score.weight)
+    assert torch.equal(
+        same.roi_heads.box_predictor.cls_score.weight, source.roi_heads.box_predictor.cls_score.weight
+    )
 
 
 def test_init_path_errors(tmp_path):
@@ -86,5 +97,27 @@ def test_init_path_errors(tmp_path):
     with pytest.raises(CheckpointError, match=r"other.pth: not a torchvision Mask R-CNN state dict"):
         create_model("mobilenet_v3_fpn", 5, init=str(tmp_path / "other.pth"))
     torch.save(build_model("mobilenet_v3_fpn", 5).state_dict(), tmp_path / "mobile.pth")
-    with pytest.raises(CheckpointError, match=r"mobile.pth: does not fit a resnet50_fpn Mask R-CNN .*another architecture"):
+    with pytest.raises(
+        CheckpointError, match=r"mobile.pth: does not fit a resnet50_fpn Mask R-CNN .*another architecture"
+    ):
         create_model("resnet50_fpn", 5, init=str(tmp_path / "mobile.pth"))
+
+
+def test_init_from_a_ravencam_checkpoint_maps_heads_by_class_id(tmp_path):
+    from ravencam.config import DEFAULT_CLASSES
+    from ravencam.perception.checkpoint import save_checkpoint
+
+    torch.manual_seed(0)
+    source = build_model("mobilenet_v3_fpn", 5)
+    save_checkpoint(
+        tmp_path / "run.pt", source, arch="mobilenet_v3_fpn", classes=DEFAULT_CLASSES, preprocess=Preprocess()
+    )
+    w = source.roi_heads.box_predictor.cls_score.weight
+    reordered = tuple(reversed(DEFAULT_CLASSES.ids))
+    model = create_model("mobilenet_v3_fpn", 5, init=str(tmp_path / "run.pt"), class_ids=reordered)
+    got = model.roi_heads.box_predictor.cls_score.weight
+    assert torch.equal(got[0], w[0]) and torch.equal(got[1], w[4]) and torch.equal(got[4], w[1])
+    other = ("needle", "thread", "tissue", "clip")
+    fresh = create_model("mobilenet_v3_fpn", 5, init=str(tmp_path / "run.pt"), class_ids=other)
+    assert not torch.equal(fresh.roi_heads.box_predictor.cls_score.weight, w)  # other classes: new heads
+    assert torch.equal(fresh.backbone.body["0"][0].weight, source.backbone.body["0"][0].weight)

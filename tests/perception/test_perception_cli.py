@@ -11,20 +11,62 @@ from typer.testing import CliRunner
 from ravencam.cli import app
 
 runner = CliRunner()
-TINY = ["--arch", "mobilenet_v3_fpn", "--init", "none", "--train-layers", "all", "--min-size", "120",
-        "--max-size", "160", "--rois-per-image", "32", "--proposals", "64", "--no-progress"]
+TINY = [
+    "--arch",
+    "mobilenet_v3_fpn",
+    "--init",
+    "none",
+    "--train-layers",
+    "all",
+    "--min-size",
+    "120",
+    "--max-size",
+    "160",
+    "--rois-per-image",
+    "32",
+    "--proposals",
+    "64",
+    "--no-progress",
+]
 
 
 def test_train_then_evaluate(shapes_data, tmp_path):
     train_file, val_file = shapes_data
     out = tmp_path / "run"
-    res = runner.invoke(app, ["train", str(train_file.parent), "--val", str(val_file), "--out", str(out),
-                              "--epochs", "1", "--steps-per-epoch", "2", *TINY])
+    res = runner.invoke(
+        app,
+        [
+            "train",
+            str(train_file.parent),
+            "--val",
+            str(val_file),
+            "--out",
+            str(out),
+            "--epochs",
+            "1",
+            "--steps-per-epoch",
+            "2",
+            *TINY,
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert "trained 1 epochs, 2 steps, best val loss" in res.output and str(out / "best.pt") in res.output
     png = tmp_path / "pred.png"
-    res = runner.invoke(app, ["evaluate", "perception", str(val_file), "--weights", str(out / "best.pt"),
-                              "--json", "--png", str(png), "--score-thresh", "0.0"])
+    res = runner.invoke(
+        app,
+        [
+            "evaluate",
+            "perception",
+            str(val_file),
+            "--weights",
+            str(out / "best.pt"),
+            "--json",
+            "--png",
+            str(png),
+            "--score-thresh",
+            "0.0",
+        ],
+    )
     assert res.exit_code == 0, res.output
     summary = json.loads(res.output)
     assert summary["images"] == 2 and set(summary["per_group"]) == {"grasper", "block"}
@@ -35,27 +77,48 @@ def test_train_then_evaluate(shapes_data, tmp_path):
 
 
 def test_evaluate_table(tiny_run):
-    res = runner.invoke(app, ["evaluate", "perception", str(tiny_run.val_file), "-w", str(tiny_run.out / "best.pt")])
+    res = runner.invoke(
+        app, ["evaluate", "perception", str(tiny_run.val_file), "-w", str(tiny_run.out / "best.pt")]
+    )
     assert res.exit_code == 0, res.output
-    for text in ("Left Grasper", "graspers", "blocks", "centre RMS error, horizontal (px)", "COCO segm AP",
-                 "Confusion (rows: true class"):
+    for text in (
+        "Left Grasper",
+        "graspers",
+        "blocks",
+        "centre RMS error, horizontal (px)",
+        "COCO segm AP",
+        "Confusion (rows: true class",
+    ):
         assert text in res.output
 
 
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["train", "{tmp}/nowhere", "--out", "{tmp}/r"], "nowhere: no such annotation file or dataset folder"),
-        (["train", "{data}", "--out", "{tmp}/r", "--train-layers", "some"],
-         "--train-layers 'some': use heads, all or a number of backbone stages"),
-        (["train", "{data}", "--out", "{tmp}/r", "--arch", "vgg16", "--init", "none"],
-         "unknown architecture 'vgg16'; known: resnet50_fpn, resnet50_fpn_v2, mobilenet_v3_fpn"),
-        (["train", "{data}", "--out", "{tmp}/r", "--init", "coco"],
-         "COCO weights for resnet50_fpn are not on this machine: download https://"),
-        (["train", "{data}", "--out", "{tmp}/r", "--amp", "--device", "cpu", "--init", "none"],
-         "--amp (mixed precision) needs a CUDA device"),
-        (["train", "{data}", "--out", "{tmp}/r", "--device", "cuda:3", "--init", "none"]
-         , "--device cuda:3: no CUDA device is available here"),
+        (
+            ["train", "{tmp}/nowhere", "--out", "{tmp}/r"],
+            "nowhere: no such annotation file or dataset folder",
+        ),
+        (
+            ["train", "{data}", "--out", "{tmp}/r", "--train-layers", "some"],
+            "--train-layers 'some': use heads, all or a number of backbone stages",
+        ),
+        (
+            ["train", "{data}", "--out", "{tmp}/r", "--arch", "vgg16", "--init", "none"],
+            "unknown architecture 'vgg16'; known: resnet50_fpn, resnet50_fpn_v2, mobilenet_v3_fpn",
+        ),
+        (
+            ["train", "{data}", "--out", "{tmp}/r", "--init", "coco"],
+            "COCO weights for resnet50_fpn are not on this machine: download https://",
+        ),
+        (
+            ["train", "{data}", "--out", "{tmp}/r", "--amp", "--device", "cpu", "--init", "none"],
+            "--amp (mixed precision) needs a CUDA device",
+        ),
+        (
+            ["train", "{data}", "--out", "{tmp}/r", "--device", "cuda:3", "--init", "none"],
+            "--device cuda:3: no CUDA device is available here",
+        ),
         (["train", "{data}", "--out", "{tmp}/r", "--epochs", "0"], "--epochs = 0 must be ≥ 1"),
         (["evaluate", "perception", "{data}", "-w", "{data}"], "not a weights-only torch checkpoint"),
     ],
@@ -82,9 +145,13 @@ def test_existing_run_and_skip_bad(shapes_data, tmp_path, tiny_run):
     coco = json.loads((data / "coco.json").read_text())
     coco["images"][0]["file_name"] = "images/missing.png"
     (data / "coco.json").write_text(json.dumps(coco))
-    res = runner.invoke(app, ["evaluate", "perception", str(data), "-w", str(tiny_run.out / "best.pt"), "--json"])
+    res = runner.invoke(
+        app, ["evaluate", "perception", str(data), "-w", str(tiny_run.out / "best.pt"), "--json"]
+    )
     assert res.exit_code == 2 and "image 'images/missing.png': image file" in res.output
-    res = runner.invoke(app, ["evaluate", "perception", str(data), "-w", str(tiny_run.out / "best.pt"), "--json",
-                              "--skip-bad"])
+    res = runner.invoke(
+        app,
+        ["evaluate", "perception", str(data), "-w", str(tiny_run.out / "best.pt"), "--json", "--skip-bad"],
+    )
     assert res.exit_code == 0, res.output
     assert "warning: skipped:" in res.output and "missing.png" in res.output

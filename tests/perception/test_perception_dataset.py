@@ -20,7 +20,9 @@ def test_targets_in_torchvision_format(shapes_data):
     train_file, _ = shapes_data
     ds = DetectionDataset(load_annotations(train_file))
     image, target = ds[0]
-    assert image.dtype == torch.float32 and image.shape == (3, 120, 160) and 0 <= image.min() <= image.max() <= 1
+    assert (
+        image.dtype == torch.float32 and image.shape == (3, 120, 160) and 0 <= image.min() <= image.max() <= 1
+    )
     n = len(target["labels"])
     assert n >= 4 and target["boxes"].shape == (n, 4) and target["boxes"].dtype == torch.float32
     assert target["masks"].shape == (n, 120, 160) and target["masks"].dtype == torch.uint8
@@ -35,14 +37,21 @@ def test_targets_in_torchvision_format(shapes_data):
 
 
 def test_augmented_items_stay_consistent(shapes_data):
-    ds = DetectionDataset(load_annotations(shapes_data[0]), augment=Augment(DEFAULT_CLASSES, affine_p=1.0), seed=5)
+    ds = DetectionDataset(
+        load_annotations(shapes_data[0]), augment=Augment(DEFAULT_CLASSES, affine_p=1.0), seed=5
+    )
     for epoch in range(3):
         ds.set_epoch(epoch)
         for i in range(len(ds)):
             _, t = ds[i]
             for m, box in zip(t["masks"], t["boxes"]):
                 ys, xs = torch.nonzero(m, as_tuple=True)
-                assert box.tolist() == [xs.min().item(), ys.min().item(), xs.max().item() + 1, ys.max().item() + 1]
+                assert box.tolist() == [
+                    xs.min().item(),
+                    ys.min().item(),
+                    xs.max().item() + 1,
+                    ys.max().item() + 1,
+                ]
 
 
 def test_masks_from_polygon_rle_and_rect():
@@ -71,9 +80,15 @@ def test_read_rgb_handles_gray_16_bit_alpha_and_bad_files(tmp_path):
 
 def test_image_size_must_match_the_annotation(tmp_path):
     cv2.imwrite(str(tmp_path / "a.png"), np.zeros((30, 40, 3), np.uint8))
-    (tmp_path / "coco.json").write_text(json.dumps({
-        "images": [{"id": 1, "file_name": "a.png", "width": 80, "height": 60}], "annotations": [],
-        "categories": [{"id": 1, "name": "red_block"}]}))
+    (tmp_path / "coco.json").write_text(
+        json.dumps(
+            {
+                "images": [{"id": 1, "file_name": "a.png", "width": 80, "height": 60}],
+                "annotations": [],
+                "categories": [{"id": 1, "name": "red_block"}],
+            }
+        )
+    )
     ds = DetectionDataset(load_annotations(tmp_path))
     with pytest.raises(DatasetError, match=r"a.png: image is 40 × 30 px but the annotations say 80 × 60"):
         ds[0]

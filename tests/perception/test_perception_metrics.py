@@ -45,9 +45,11 @@ def test_box_iou_known_values():
 
 def test_report_accuracy_errors_tips_and_confusion():
     r = PerceptionReport(DEFAULT_CLASSES)
-    t = truth(["left_grasper", "right_grasper", "red_block", "green_block"],
-              [[0, 0, 20, 20], [40, 0, 60, 20], [0, 40, 10, 50], [40, 40, 50, 50]],
-              points=[[18, 18], [42, 2], [np.nan, np.nan], [np.nan, np.nan]])
+    t = truth(
+        ["left_grasper", "right_grasper", "red_block", "green_block"],
+        [[0, 0, 20, 20], [40, 0, 60, 20], [0, 40, 10, 50], [40, 40, 50, 50]],
+        points=[[18, 18], [42, 2], [np.nan, np.nan], [np.nan, np.nan]],
+    )
     # left/right swapped (both found by nothing), red found with a 3 px / 4 px offset, green called red
     labels = ["right_grasper", "left_grasper", "red_block", "red_block"]
     boxes = [[0, 0, 20, 20], [40, 0, 60, 20], [3, 44, 13, 54], [40, 40, 50, 50]]
@@ -78,8 +80,10 @@ def test_coco_map_perfect_and_wrong_predictions():
     masks[0, 5:15, 5:25] = 1
     masks[1, 20:35, 30:50] = 1
     t = truth(["red_block", "green_block"], [[5, 5, 25, 15], [30, 20, 50, 35]], masks=masks)
-    good = [Detection("red_block", 0.9, (5, 5, 25, 15), mask=encode_mask(masks[0])),
-            Detection("green_block", 0.8, (30, 20, 50, 35), mask=encode_mask(masks[1]))]
+    good = [
+        Detection("red_block", 0.9, (5, 5, 25, 15), mask=encode_mask(masks[0])),
+        Detection("green_block", 0.8, (30, 20, 50, 35), mask=encode_mask(masks[1])),
+    ]
     m = coco_map(DEFAULT_CLASSES, [t], [good], [(40, 60)])
     assert m["bbox_AP"] == pytest.approx(1.0) and m["segm_AP"] == pytest.approx(1.0)
     swapped = [Detection("green_block", 0.9, (5, 5, 25, 15), mask=encode_mask(masks[0]))]

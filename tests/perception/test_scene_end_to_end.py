@@ -6,6 +6,7 @@ import json
 
 import cv2
 import pytest
+from perception_shapes import tiny_config
 from typer.testing import CliRunner
 
 from ravencam.cli import app
@@ -15,7 +16,6 @@ from ravencam.perception.detector import Detector
 from ravencam.perception.train import train
 from ravencam.scene.config import SceneConfig
 from ravencam.scene.dataset import write_dataset
-from perception_shapes import tiny_config
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +35,13 @@ def test_synth_dataset_trains_detects_and_evaluates(rendered, tmp_path):
     graspers = [i for im in coco.images for i in im.instances if i.label.endswith("grasper")]
     assert graspers and all(g.point is not None for g in graspers)  # the renderer's jaw tips
 
-    result = train(tiny_config(epochs=1, steps_per_epoch=1, batch_size=1, min_size=90), coco, None, tmp_path,
-                   progress=False)
+    result = train(
+        tiny_config(epochs=1, steps_per_epoch=1, batch_size=1, min_size=90),
+        coco,
+        None,
+        tmp_path,
+        progress=False,
+    )
     assert result.steps == 1 and result.best is not None
 
     pair = coco.images[0], coco.images[1]
@@ -49,4 +54,6 @@ def test_synth_dataset_trains_detects_and_evaluates(rendered, tmp_path):
     assert res.exit_code == 0, res.output
     summary = json.loads(res.output)
     assert summary["images"] == 8
-    assert sum(r["total"] for r in summary["per_class"].values()) == sum(len(im.instances) for im in coco.images)
+    assert sum(r["total"] for r in summary["per_class"].values()) == sum(
+        len(im.instances) for im in coco.images
+    )

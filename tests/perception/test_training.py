@@ -6,35 +6,42 @@ import csv
 
 import numpy as np
 import pytest
+from perception_shapes import tiny_config
 
 from ravencam.errors import CheckpointError, ConfigError, PerceptionError
 from ravencam.perception.annotations import load_annotations
 from ravencam.perception.checkpoint import load_checkpoint
 from ravencam.perception.train import METRICS_FILE, TrainingInterrupted, train
-from perception_shapes import tiny_config
 
-LOSS_FACTOR = 1.5  # the tiny model's loss falls at least this much in 24 steps (observed: about 2)
+
+def read_metrics(run):
+    with open(run / METRICS_FILE, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+LOSS_FACTOR = 1.5  # the tiny model's loss falls at least this much in 16 steps (observed: about 1.9)
 
 
 def test_loss_falls_by_the_stated_factor(tiny_run):
     losses = np.array(tiny_run.step_losses)
-    assert len(losses) == 24 and np.all(np.isfinite(losses))
+    assert len(losses) == 16 and np.all(np.isfinite(losses))
     start, end = losses[:3].mean(), losses[-5:].mean()
     assert start / end >= LOSS_FACTOR, f"loss {start:.3f} → {end:.3f}"
 
 
 def test_run_folder_holds_checkpoints_and_metrics(tiny_run):
     result = tiny_run.result
-    assert result.epochs == 3 and result.steps == 24 and not result.stopped_early
+    assert result.epochs == 2 and result.steps == 16 and not result.stopped_early
     assert (tiny_run.out / "last.pt").is_file() and result.best == tiny_run.out / "best.pt"
-    rows = list(csv.DictReader(open(tiny_run.out / METRICS_FILE)))
-    assert [int(r["epoch"]) for r in rows] == [1, 2, 3] and [int(r["step"]) for r in rows] == [8, 16, 24]
+    rows = read_metrics(tiny_run.out)
+    assert [int(r["epoch"]) for r in rows] == [1, 2] and [int(r["step"]) for r in rows] == [8, 16]
     assert all(float(r["val_loss"]) > 0 and float(r["images_per_s"]) > 0 for r in rows)
     assert float(rows[0]["loss"]) > float(rows[-1]["loss"])
     ckpt = load_checkpoint(tiny_run.out / "last.pt")
-    assert ckpt["train"]["step"] == 24 and ckpt["train"]["epoch"] == 3 and ckpt["arch"] == "mobilenet_v3_fpn"
+    assert ckpt["train"]["step"] == 16 and ckpt["train"]["epoch"] == 2 and ckpt["arch"] == "mobilenet_v3_fpn"
     best = load_checkpoint(tiny_run.out / "best.pt")
     assert best["train"]["best_val_loss"] == pytest.approx(min(float(r["val_loss"]) for r in rows))
+    assert "optimizer" in ckpt["train"] and "optimizer" not in best["train"]  # best.pt: weights to use
 
 
 def test_ctrl_c_saves_and_resume_continues_the_step_count(shapes_data, tmp_path):
@@ -50,19 +57,30 @@ def test_ctrl_c_saves_and_resume_continues_the_step_count(shapes_data, tmp_path)
     ckpt = load_checkpoint(tmp_path / "last.pt")
     assert (ckpt["train"]["step"], ckpt["train"]["epoch"], ckpt["train"]["epoch_step"]) == (1, 0, 1)
     steps = []
-    result = train(cfg, data, None, tmp_path, resume=True, progress=False, on_step=lambda s, _: steps.append(s))
+    result = train(
+        cfg, data, None, tmp_path, resume=True, progress=False, on_step=lambda s, _: steps.append(s)
+    )
     assert steps == [2] and (result.steps, result.epochs) == (2, 1)
-    more = train(tiny_config(epochs=2), data, None, tmp_path, resume=True, progress=False,
-                 on_step=lambda s, _: steps.append(s))
+    more = train(
+        tiny_config(epochs=2),
+        data,
+        None,
+        tmp_path,
+        resume=True,
+        progress=False,
+        on_step=lambda s, _: steps.append(s),
+    )
     assert steps == [2, 3, 4] and (more.steps, more.epochs) == (4, 2)  # the stored settings continue
-    rows = list(csv.DictReader(open(tmp_path / METRICS_FILE)))
+    rows = read_metrics(tmp_path)
     assert [int(r["step"]) for r in rows] == [2, 4]
 
 
 def test_refusals(shapes_data, tmp_path):
     data = load_annotations(shapes_data[0])
     (tmp_path / "last.pt").write_bytes(b"")
-    with pytest.raises(CheckpointError, match=r"already holds a run .*last.pt\); use --resume or another --out"):
+    with pytest.raises(
+        CheckpointError, match=r"already holds a run .*last.pt\); use --resume or another --out"
+    ):
         train(tiny_config(), data, None, tmp_path, progress=False)
     with pytest.raises(CheckpointError, match=r"empty/last.pt: no such checkpoint file"):
         train(tiny_config(), data, None, tmp_path / "empty", resume=True, progress=False)
@@ -74,5 +92,13 @@ def test_refusals(shapes_data, tmp_path):
 
 def test_diverging_loss_is_reported(shapes_data, tmp_path):
     data = load_annotations(shapes_data[0])
-    with pytest.raises(PerceptionError, match=r"the training loss became (nan|inf) at step \d+ .*lower --lr \(now 1e\+06\)"):
-        train(tiny_config(lr=1e6, steps_per_epoch=8, batch_size=1, epochs=1), data, None, tmp_path, progress=False)
+    with pytest.raises(
+        PerceptionError, match=r"the training loss became (nan|inf) at step \d+ .*lower --lr \(now 1e\+06\)"
+    ):
+        train(
+            tiny_config(lr=1e6, steps_per_epoch=8, batch_size=1, epochs=1),
+            data,
+            None,
+            tmp_path,
+            progress=False,
+        )

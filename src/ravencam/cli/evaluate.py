@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -12,7 +11,9 @@ from ravencam.cli.app import app
 
 __all__ = ["evaluate_app", "perception"]
 
-evaluate_app = typer.Typer(name="evaluate", help="Measure a layer against annotated data.", no_args_is_help=True)
+evaluate_app = typer.Typer(
+    name="evaluate", help="Measure a layer against annotated data.", no_args_is_help=True
+)
 app.add_typer(evaluate_app, name="evaluate")
 
 
@@ -21,13 +22,15 @@ def perception(
     data: Path = typer.Argument(..., help="A COCO or VIA annotation file, or a dataset folder with one."),
     weights: Path = typer.Option(..., "--weights", "-w", help="A ravencam checkpoint (best.pt of a run)."),
     as_json: bool = typer.Option(False, "--json", help="Print every figure as one JSON object."),
-    png: Optional[Path] = typer.Option(None, "--png", help="Write a PNG of the first images' predictions."),
+    png: Path | None = typer.Option(None, "--png", help="Write a PNG of the first images' predictions."),
     score_thresh: float = typer.Option(0.5, "--score-thresh", help="Drop detections scoring below."),
     nms_iou: float = typer.Option(0.5, "--nms-iou", help="Per-class NMS IoU threshold."),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda…"),
-    class_attribute: str = typer.Option("class", "--class-attribute", help="VIA region attribute with the class."),
+    class_attribute: str = typer.Option(
+        "class", "--class-attribute", help="VIA region attribute with the class."
+    ),
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Leave bad images out with a warning."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML config file (the class list)."),
+    config: Path | None = typer.Option(None, "--config", "-c", help="TOML config file (the class list)."),
 ) -> None:
     """The paper's accuracy (per class and group), centre RMS errors, grasper tip error, the class
     confusion matrix and COCO box / mask mAP of a model on annotated images."""
@@ -41,12 +44,14 @@ def perception(
     settings = settings_from_options(config).settings
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DatasetWarning)
-        annotations = load_annotations(data, classes=settings.classes, class_attribute=class_attribute,
-                                       skip_bad=skip_bad)
+        annotations = load_annotations(
+            data, classes=settings.classes, class_attribute=class_attribute, skip_bad=skip_bad
+        )
     for w in caught:
         typer.echo(f"warning: {w.message}", err=True)
-    detector = Detector.from_checkpoint(weights, classes=settings.classes, device=device,
-                                        score_thresh=score_thresh, nms_iou=nms_iou)
+    detector = Detector.from_checkpoint(
+        weights, classes=settings.classes, device=device, score_thresh=score_thresh, nms_iou=nms_iou
+    )
     evaluation = evaluate_detector(detector, annotations)
     summary = evaluation.report.summary()
     summary["skipped_images"] = len(annotations.skipped)
@@ -64,15 +69,17 @@ def _print_tables(summary: dict, classes) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    def pct(v: Optional[float]) -> str:
+    def pct(v: float | None) -> str:
         return "–" if v is None else f"{100 * v:.2f}%"
 
-    def px(v: Optional[float]) -> str:
+    def px(v: float | None) -> str:
         return "–" if v is None else f"{v:.2f}"
 
     console = Console()
-    acc = Table(title=f"Accuracy (the paper's: true centre inside a predicted box of its class), "
-                      f"{summary['images']} images")
+    acc = Table(
+        title=f"Accuracy (the paper's: true centre inside a predicted box of its class), "
+        f"{summary['images']} images"
+    )
     for col in ("class", "found", "total", "accuracy"):
         acc.add_column(col, justify="left" if col == "class" else "right")
     for cid, row in summary["per_class"].items():
@@ -90,8 +97,10 @@ def _print_tables(summary: dict, classes) -> None:
     rms, tip, coco = summary["rms_centre_error_px"], summary["tip_error_px"], summary["coco"]
     err.add_row("centre RMS error, horizontal (px)", px(rms["horizontal"]))
     err.add_row("centre RMS error, vertical (px)", px(rms["vertical"]))
-    err.add_row(f"grasper tip error, median / RMS (px), {tip['count']} tips",
-                f"{px(tip['median'])} / {px(tip['rms'])}")
+    err.add_row(
+        f"grasper tip error, median / RMS (px), {tip['count']} tips",
+        f"{px(tip['median'])} / {px(tip['rms'])}",
+    )
     for key in ("bbox_AP", "bbox_AP50", "segm_AP", "segm_AP50"):
         err.add_row(f"COCO {key.replace('_', ' ')}", px(coco.get(key)))
     console.print(err)

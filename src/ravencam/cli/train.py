@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
 from ravencam.cli.app import app, fail
 
-__all__ = ["train_command", "ANNOTATION_HELP"]
+__all__ = ["ANNOTATION_HELP", "train_command"]
 
 ANNOTATION_HELP = "A COCO or VIA annotation file, or a dataset folder holding coco.json or via.json."
 
@@ -17,14 +16,25 @@ ANNOTATION_HELP = "A COCO or VIA annotation file, or a dataset folder holding co
 @app.command("train")
 def train_command(
     data: Path = typer.Argument(..., help="Training data. " + ANNOTATION_HELP),
-    val: Optional[Path] = typer.Option(None, "--val", help="Validation data (early stopping). " + ANNOTATION_HELP),
+    val: Path | None = typer.Option(
+        None, "--val", help="Validation data (early stopping). " + ANNOTATION_HELP
+    ),
     out: Path = typer.Option(..., "--out", "-o", help="Run folder: last.pt, best.pt, metrics.csv."),
-    arch: str = typer.Option("resnet50_fpn", "--arch",
-                             help="resnet50_fpn (the paper's), resnet50_fpn_v2 or mobilenet_v3_fpn (CPU)."),
-    init: str = typer.Option("coco", "--init", help="coco (torchvision's cached COCO weights), none, or a "
-                             "torchvision-format checkpoint PATH."),
-    train_layers: str = typer.Option("heads", "--train-layers",
-                                     help="heads (the paper's), all, or N: the heads and the last N backbone stages."),
+    arch: str = typer.Option(
+        "resnet50_fpn",
+        "--arch",
+        help="resnet50_fpn (the paper's), resnet50_fpn_v2 or mobilenet_v3_fpn (CPU).",
+    ),
+    init: str = typer.Option(
+        "coco",
+        "--init",
+        help="coco (torchvision's cached COCO weights), none, or a torchvision-format checkpoint PATH.",
+    ),
+    train_layers: str = typer.Option(
+        "heads",
+        "--train-layers",
+        help="heads (the paper's), all, or N: the heads and the last N backbone stages.",
+    ),
     epochs: int = typer.Option(20, "--epochs", help="Most epochs (the paper: 20)."),
     steps_per_epoch: int = typer.Option(50, "--steps-per-epoch", help="Steps per epoch (the paper: 50)."),
     batch_size: int = typer.Option(1, "--batch-size", help="Images per step and process (the paper: 1)."),
@@ -32,23 +42,31 @@ def train_command(
     momentum: float = typer.Option(0.9, "--momentum", help="SGD momentum."),
     weight_decay: float = typer.Option(1e-4, "--weight-decay", help="SGD weight decay."),
     warmup_steps: int = typer.Option(0, "--warmup-steps", help="Linear learning-rate warm-up steps."),
-    patience: int = typer.Option(3, "--patience", help="Stop after this many epochs without a lower val loss."),
-    val_images: Optional[int] = typer.Option(None, "--val-images", help="Validate on the first N images only."),
-    augment: bool = typer.Option(True, "--augment/--no-augment", help="Flip (with left/right swap), Canny "
-                                 "blend, colour jitter, scale, rotation."),
+    patience: int = typer.Option(
+        3, "--patience", help="Stop after this many epochs without a lower val loss."
+    ),
+    val_images: int | None = typer.Option(None, "--val-images", help="Validate on the first N images only."),
+    augment: bool = typer.Option(
+        True,
+        "--augment/--no-augment",
+        help="Flip (with left/right swap), Canny blend, colour jitter, scale, rotation.",
+    ),
     min_size: int = typer.Option(800, "--min-size", help="Training resize: short side, px."),
     max_size: int = typer.Option(1333, "--max-size", help="Training resize: longest side at most, px."),
-    rois_per_image: int = typer.Option(512, "--rois-per-image",
-                                       help="Sampled regions per image for the box and mask heads."),
+    rois_per_image: int = typer.Option(
+        512, "--rois-per-image", help="Sampled regions per image for the box and mask heads."
+    ),
     proposals: int = typer.Option(2000, "--proposals", help="RPN proposals kept per image in training."),
     seed: int = typer.Option(0, "--seed", help="Seed of weights, order and augmentation."),
     device: str = typer.Option("auto", "--device", help="auto (CUDA when present), cpu, cuda, cuda:1…"),
     amp: bool = typer.Option(False, "--amp", help="Mixed precision (CUDA only)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
-    class_attribute: str = typer.Option("class", "--class-attribute", help="VIA region attribute with the class."),
+    class_attribute: str = typer.Option(
+        "class", "--class-attribute", help="VIA region attribute with the class."
+    ),
     skip_bad: bool = typer.Option(False, "--skip-bad", help="Leave bad images out with a warning."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML config file (the class list)."),
+    config: Path | None = typer.Option(None, "--config", "-c", help="TOML config file (the class list)."),
 ) -> None:
     """Fine-tune a Mask R-CNN on annotated images; torchrun runs it data-parallel."""
     import warnings
@@ -69,18 +87,34 @@ def train_command(
     skipped = len(train_data.skipped) + (len(val_data.skipped) if val_data else 0)
     if skipped:
         typer.echo(f"warning: {skipped} bad image(s) skipped", err=True)
-    cfg = TrainConfig(arch=arch, init=init, train_layers=parse_train_layers(train_layers), epochs=epochs,
-                      steps_per_epoch=steps_per_epoch, batch_size=batch_size, lr=lr, momentum=momentum,
-                      weight_decay=weight_decay, warmup_steps=warmup_steps, patience=patience,
-                      val_images=val_images, augment=augment, seed=seed, device=device, amp=amp,
-                      min_size=min_size, max_size=max_size,
-                      model_kwargs={"box_batch_size_per_image": rois_per_image,
-                                    "rpn_post_nms_top_n_train": proposals})
+    cfg = TrainConfig(
+        arch=arch,
+        init=init,
+        train_layers=parse_train_layers(train_layers),
+        epochs=epochs,
+        steps_per_epoch=steps_per_epoch,
+        batch_size=batch_size,
+        lr=lr,
+        momentum=momentum,
+        weight_decay=weight_decay,
+        warmup_steps=warmup_steps,
+        patience=patience,
+        val_images=val_images,
+        augment=augment,
+        seed=seed,
+        device=device,
+        amp=amp,
+        min_size=min_size,
+        max_size=max_size,
+        model_kwargs={"box_batch_size_per_image": rois_per_image, "rpn_post_nms_top_n_train": proposals},
+    )
     try:
         result = train(cfg, train_data, val_data, out, resume=resume, progress=progress)
     except TrainingInterrupted as err:
         fail(str(err), code=130)
     best = f", best val loss {result.best_val_loss:.4f}" if val_data is not None else ""
     stop = " (stopped early)" if result.stopped_early else ""
-    typer.echo(f"trained {result.epochs} epochs, {result.steps} steps{best}{stop}; weights in "
-               f"{result.best or result.last}")
+    typer.echo(
+        f"trained {result.epochs} epochs, {result.steps} steps{best}{stop}; weights in "
+        f"{result.best or result.last}"
+    )

@@ -19,17 +19,17 @@ import importlib
 from typing import Any
 
 __all__ = [
-    "load_annotations",
-    "DetectionDataset",
     "Augment",
+    "DetectionDataset",
+    "Detector",
+    "PerceptionReport",
+    "TrainConfig",
     "build_model",
     "create_model",
-    "TrainConfig",
-    "train",
-    "Detector",
     "detect_pair",
-    "PerceptionReport",
     "evaluate_detector",
+    "load_annotations",
+    "train",
 ]
 
 _WHERE = {

@@ -25,15 +25,15 @@ from ravencam.config import DEFAULT_CLASSES, ClassList
 from ravencam.errors import DatasetError
 
 __all__ = [
-    "Instance",
+    "ANNOTATION_FILES",
     "AnnotatedImage",
     "Annotations",
     "DatasetWarning",
-    "load_annotations",
-    "load_via",
-    "load_coco",
+    "Instance",
     "find_annotation_file",
-    "ANNOTATION_FILES",
+    "load_annotations",
+    "load_coco",
+    "load_via",
 ]
 
 ANNOTATION_FILES = ("coco.json", "via.json")
@@ -100,7 +100,9 @@ def find_annotation_file(path: str | Path) -> Path:
         for name in ANNOTATION_FILES:
             if (p / name).is_file():
                 return p / name
-        raise DatasetError(f"{p}: no annotation file in this folder (looked for {', '.join(ANNOTATION_FILES)})")
+        raise DatasetError(
+            f"{p}: no annotation file in this folder (looked for {', '.join(ANNOTATION_FILES)})"
+        )
     if not p.is_file():
         raise DatasetError(f"{p}: no such annotation file or dataset folder")
     return p
@@ -128,10 +130,18 @@ def load_annotations(
     file = find_annotation_file(path)
     data = _read_json(file)
     if isinstance(data, dict) and "images" in data and "annotations" in data:
-        return load_coco(file, root=root, classes=classes, skip_bad=skip_bad, check_images=check_images,
-                         data=data)
-    return load_via(file, root=root, classes=classes, class_attribute=class_attribute, skip_bad=skip_bad,
-                    check_images=check_images, data=data)
+        return load_coco(
+            file, root=root, classes=classes, skip_bad=skip_bad, check_images=check_images, data=data
+        )
+    return load_via(
+        file,
+        root=root,
+        classes=classes,
+        class_attribute=class_attribute,
+        skip_bad=skip_bad,
+        check_images=check_images,
+        data=data,
+    )
 
 
 def load_via(
@@ -158,8 +168,11 @@ def load_via(
             raise DatasetError(f"{file}: _via_img_metadata must be an object, got {type(entries).__name__}")
     else:
         entries = data
-        fmt = "via2" if any(isinstance(e, dict) and isinstance(e.get("regions"), list)
-                            for e in entries.values()) else "via1"
+        fmt = (
+            "via2"
+            if any(isinstance(e, dict) and isinstance(e.get("regions"), list) for e in entries.values())
+            else "via1"
+        )
     images: list[AnnotatedImage] = []
     skipped: list[str] = []
     for key, entry in entries.items():
@@ -175,13 +188,15 @@ def load_via(
             if not isinstance(regions, list):
                 raise _Bad(f"{where}: 'regions' must be a list or an object, got {type(regions).__name__}")
             instances = tuple(
-                _via_region(r, f"{where}, region {i}", classes, class_attribute) for i, r in enumerate(regions)
+                _via_region(r, f"{where}, region {i}", classes, class_attribute)
+                for i, r in enumerate(regions)
             )
             images.append(AnnotatedImage(path=image_path, file_name=name, instances=instances))
         except _Bad as bad:
             _skip_or_raise(str(bad), skip_bad, skipped)
-    return Annotations(source=file, root=base, format=fmt, images=tuple(images), classes=classes,
-                       skipped=tuple(skipped))
+    return Annotations(
+        source=file, root=base, format=fmt, images=tuple(images), classes=classes, skipped=tuple(skipped)
+    )
 
 
 def load_coco(
@@ -214,8 +229,10 @@ def load_coco(
     for i, ann in enumerate(data["annotations"]):
         image_id = ann.get("image_id") if isinstance(ann, dict) else None
         if image_id not in image_ids:
-            raise DatasetError(f"{file}: annotation {i} (id {_get(ann, 'id')}) refers to image_id {image_id!r}, "
-                               "which is not in 'images'")
+            raise DatasetError(
+                f"{file}: annotation {i} (id {_get(ann, 'id')}) refers to image_id {image_id!r}, "
+                "which is not in 'images'"
+            )
         by_image.setdefault(image_id, []).append(ann)
     images: list[AnnotatedImage] = []
     skipped: list[str] = []
@@ -230,17 +247,28 @@ def load_coco(
                 raise _Bad(f"{where}: width and height must be positive integers, got {width!r} × {height!r}")
             image_path = _resolve(base, name, where, check_images)
             instances = tuple(
-                _coco_annotation(a, f"{where}, annotation id {_get(a, 'id')}", categories, classes, width, height)
+                _coco_annotation(
+                    a, f"{where}, annotation id {_get(a, 'id')}", categories, classes, width, height
+                )
                 for a in by_image.get(im["id"], [])
             )
             pair = im.get("pair_id")
-            images.append(AnnotatedImage(path=image_path, file_name=name, instances=instances, width=width,
-                                         height=height, eye=im.get("eye"),
-                                         pair_id=None if pair is None else str(pair)))
+            images.append(
+                AnnotatedImage(
+                    path=image_path,
+                    file_name=name,
+                    instances=instances,
+                    width=width,
+                    height=height,
+                    eye=im.get("eye"),
+                    pair_id=None if pair is None else str(pair),
+                )
+            )
         except _Bad as bad:
             _skip_or_raise(str(bad), skip_bad, skipped)
-    return Annotations(source=file, root=base, format="coco", images=tuple(images), classes=classes,
-                       skipped=tuple(skipped))
+    return Annotations(
+        source=file, root=base, format="coco", images=tuple(images), classes=classes, skipped=tuple(skipped)
+    )
 
 
 def _via_region(region: Any, where: str, classes: ClassList, class_attribute: str) -> Instance:
@@ -274,8 +302,10 @@ def _via_region(region: Any, where: str, classes: ClassList, class_attribute: st
 def _via_label(attrs: Any, where: str, classes: ClassList, class_attribute: str) -> str:
     if not isinstance(attrs, dict) or class_attribute not in attrs:
         found = sorted(attrs) if isinstance(attrs, dict) else []
-        raise _Bad(f"{where}: no region attribute {class_attribute!r} holding the class "
-                   f"(attributes: {found}; choose one with --class-attribute)")
+        raise _Bad(
+            f"{where}: no region attribute {class_attribute!r} holding the class "
+            f"(attributes: {found}; choose one with --class-attribute)"
+        )
     value = attrs[class_attribute]
     if isinstance(value, dict):  # VIA checkbox: {"left_grasper": true}
         chosen = [k for k, v in value.items() if v]
@@ -309,7 +339,9 @@ def _coco_annotation(
     if isinstance(seg, dict):
         size, counts = seg.get("size"), seg.get("counts")
         if size != [height, width]:
-            raise _Bad(f"{where}: RLE size {size!r} differs from the image's [height, width] [{height}, {width}]")
+            raise _Bad(
+                f"{where}: RLE size {size!r} differs from the image's [height, width] [{height}, {width}]"
+            )
         if isinstance(counts, list):
             if sum(counts) != width * height or any(not isinstance(c, int) or c < 0 for c in counts):
                 raise _Bad(f"{where}: RLE counts must be non-negative integers summing to {width * height}")
@@ -390,6 +422,8 @@ def _read_json(file: Path) -> Any:
         with open(file, encoding="utf-8") as f:
             return json.load(f)
     except json.JSONDecodeError as err:
-        raise DatasetError(f"{file}: not valid JSON ({err.msg} at line {err.lineno}, column {err.colno})") from err
+        raise DatasetError(
+            f"{file}: not valid JSON ({err.msg} at line {err.lineno}, column {err.colno})"
+        ) from err
     except OSError as err:
         raise DatasetError(f"{file}: cannot read ({err.strerror})") from err

@@ -12,8 +12,8 @@ columns 3..5 has box x1 = 3, x2 = 6, and a horizontal flip maps x to ``W - x``.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -21,14 +21,14 @@ import numpy as np
 from ravencam.config import ClassList
 
 __all__ = [
+    "Augment",
     "Sample",
+    "affine",
     "boxes_from_masks",
-    "laterality_swap",
-    "hflip",
     "canny_blend",
     "color_jitter",
-    "affine",
-    "Augment",
+    "hflip",
+    "laterality_swap",
 ]
 
 
@@ -102,7 +102,11 @@ def canny_blend(sample: Sample, alpha: float, low: int = 100, high: int = 200) -
 
 
 def color_jitter(
-    sample: Sample, brightness: float = 0.0, contrast: float = 0.0, saturation: float = 0.0, hue_deg: float = 0.0
+    sample: Sample,
+    brightness: float = 0.0,
+    contrast: float = 0.0,
+    saturation: float = 0.0,
+    hue_deg: float = 0.0,
 ) -> Sample:
     """Scale brightness, contrast and saturation by ``1 + value`` and rotate hue by ``hue_deg`` degrees.
 
@@ -127,10 +131,21 @@ def affine(sample: Sample, angle_deg: float, scale: float, fill: int = 114) -> S
     h, w = sample.image.shape[:2]
     # OpenCV puts pixel centres at integers; our continuous coordinates put them at +0.5.
     m = cv2.getRotationMatrix2D(((w - 1) / 2.0, (h - 1) / 2.0), angle_deg, scale)
-    image = cv2.warpAffine(sample.image, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                           borderValue=(fill, fill, fill))
-    masks = np.stack([cv2.warpAffine(mk, m, (w, h), flags=cv2.INTER_NEAREST, borderValue=0)
-                      for mk in sample.masks]) if len(sample.masks) else sample.masks.copy()
+    image = cv2.warpAffine(
+        sample.image,
+        m,
+        (w, h),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=(fill, fill, fill),
+    )
+    masks = (
+        np.stack(
+            [cv2.warpAffine(mk, m, (w, h), flags=cv2.INTER_NEAREST, borderValue=0) for mk in sample.masks]
+        )
+        if len(sample.masks)
+        else sample.masks.copy()
+    )
     pts = sample.points - 0.5
     pts = pts @ m[:, :2].T + m[:, 2] + 0.5
     outside = (pts[:, 0] < 0) | (pts[:, 0] > w) | (pts[:, 1] < 0) | (pts[:, 1] > h)
@@ -176,8 +191,12 @@ class Augment:
     def __call__(self, sample: Sample, rng: np.random.Generator) -> Sample:
         steps: Sequence[tuple[float, Callable[[Sample], Sample]]] = (
             (self.flip_p, lambda s: hflip(s, self.swap)),
-            (self.affine_p, lambda s: affine(s, rng.uniform(-1, 1) * self.max_rotation_deg,
-                                             rng.uniform(*self.scale_range))),
+            (
+                self.affine_p,
+                lambda s: affine(
+                    s, rng.uniform(-1, 1) * self.max_rotation_deg, rng.uniform(*self.scale_range)
+                ),
+            ),
             (self.jitter_p, lambda s: color_jitter(s, *(rng.uniform(-1, 1) * v for v in self.jitter))),
             (self.canny_p, lambda s: canny_blend(s, rng.uniform(*self.canny_alpha))),
         )

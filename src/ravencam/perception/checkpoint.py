@@ -17,15 +17,15 @@ from torchvision.models.detection import MaskRCNN
 
 from ravencam.config import ClassList, ObjectClass
 from ravencam.errors import CheckpointError
-from ravencam.perception.models import ARCHITECTURES, Preprocess, build_model
+from ravencam.perception.models import ARCHITECTURES, Preprocess, build_model, remap_heads
 
 __all__ = [
     "CHECKPOINT_FORMAT",
-    "save_checkpoint",
-    "load_checkpoint",
     "checkpoint_classes",
+    "load_checkpoint",
     "model_from_checkpoint",
     "remap_classes",
+    "save_checkpoint",
 ]
 
 CHECKPOINT_FORMAT = "ravencam.maskrcnn/1"
@@ -75,13 +75,19 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # unpickling fails in many ways on a foreign or damaged file
         first = str(err).splitlines()[0] if str(err) else ""
-        raise CheckpointError(f"{path}: not a weights-only torch checkpoint ({type(err).__name__}: {first})") from err
+        raise CheckpointError(
+            f"{path}: not a weights-only torch checkpoint ({type(err).__name__}: {first})"
+        ) from err
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
-        raise CheckpointError(f"{path}: not a ravencam checkpoint (format {found!r}, expected "
-                              f"{CHECKPOINT_FORMAT!r}); a bare torchvision state dict goes to --init PATH")
+        raise CheckpointError(
+            f"{path}: not a ravencam checkpoint (format {found!r}, expected "
+            f"{CHECKPOINT_FORMAT!r}); a bare torchvision state dict goes to --init PATH"
+        )
     if ckpt.get("arch") not in ARCHITECTURES:
-        raise CheckpointError(f"{path}: unknown architecture {ckpt.get('arch')!r}; known: {', '.join(ARCHITECTURES)}")
+        raise CheckpointError(
+            f"{path}: unknown architecture {ckpt.get('arch')!r}; known: {', '.join(ARCHITECTURES)}"
+        )
     return ckpt
 
 
@@ -96,18 +102,11 @@ def remap_classes(state: dict[str, torch.Tensor], old: ClassList, new: ClassList
     Fails, showing both lists, when the ids differ.
     """
     if sorted(old.ids) != sorted(new.ids):
-        raise CheckpointError(f"the checkpoint's classes {list(old.ids)} differ from the configured classes "
-                              f"{list(new.ids)}; retrain, or configure the checkpoint's list")
-    order = [0] + [old.index_of(cid) for cid in new.ids]  # new label j ← old label order[j]
-    out = dict(state)
-    idx = torch.tensor(order)
-    for key in ("roi_heads.box_predictor.cls_score.weight", "roi_heads.box_predictor.cls_score.bias",
-                "roi_heads.mask_predictor.mask_fcn_logits.weight", "roi_heads.mask_predictor.mask_fcn_logits.bias"):
-        out[key] = state[key][idx]
-    box_idx = (idx[:, None] * 4 + torch.arange(4)).reshape(-1)  # 4 box deltas per class
-    for key in ("roi_heads.box_predictor.bbox_pred.weight", "roi_heads.box_predictor.bbox_pred.bias"):
-        out[key] = state[key][box_idx]
-    return out
+        raise CheckpointError(
+            f"the checkpoint's classes {list(old.ids)} differ from the configured classes "
+            f"{list(new.ids)}; retrain, or configure the checkpoint's list"
+        )
+    return remap_heads(state, old.ids, new.ids)
 
 
 def model_from_checkpoint(
@@ -123,11 +122,16 @@ def model_from_checkpoint(
     else:
         classes = stored
     preprocess = Preprocess.from_dict(ckpt["preprocess"])
-    model = build_model(ckpt["arch"], len(classes.ids) + 1, preprocess=preprocess,
-                        **{**ckpt.get("model_kwargs", {}), **kwargs})
+    model = build_model(
+        ckpt["arch"],
+        len(classes.ids) + 1,
+        preprocess=preprocess,
+        **{**ckpt.get("model_kwargs", {}), **kwargs},
+    )
     try:
         model.load_state_dict(state)
     except RuntimeError as err:
-        raise CheckpointError(f"checkpoint weights do not fit a {ckpt['arch']} model: "
-                              f"{str(err).splitlines()[0]}") from err
+        raise CheckpointError(
+            f"checkpoint weights do not fit a {ckpt['arch']} model: {str(err).splitlines()[0]}"
+        ) from err
     return model, classes, preprocess

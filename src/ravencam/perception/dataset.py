@@ -15,7 +15,7 @@ from ravencam.errors import DatasetError
 from ravencam.perception.annotations import AnnotatedImage, Annotations, Instance
 from ravencam.perception.augment import Augment, Sample, boxes_from_masks
 
-__all__ = ["DetectionDataset", "read_rgb", "instance_mask", "decode_rle", "load_sample", "collate"]
+__all__ = ["DetectionDataset", "collate", "decode_rle", "instance_mask", "load_sample", "read_rgb"]
 
 
 def decode_rle(rle: dict[str, Any]) -> np.ndarray:
@@ -57,7 +57,7 @@ def instance_mask(inst: Instance, height: int, width: int) -> np.ndarray:
         return decode_rle(inst.rle)
     mask = np.zeros((height, width), dtype=np.uint8)
     x1, y1, x2, y2 = inst.rect  # type: ignore[misc]
-    mask[max(0, round(y1)):max(0, round(y2)), max(0, round(x1)):max(0, round(x2))] = 1
+    mask[max(0, round(y1)) : max(0, round(y2)), max(0, round(x1)) : max(0, round(x2))] = 1
     return mask
 
 
@@ -66,13 +66,15 @@ def load_sample(image: AnnotatedImage, classes_index: dict[str, int]) -> Sample:
     rgb = read_rgb(image.path)
     h, w = rgb.shape[:2]
     if image.width is not None and (image.width, image.height) != (w, h):
-        raise DatasetError(f"{image.path}: image is {w} × {h} px but the annotations say "
-                           f"{image.width} × {image.height}")
+        raise DatasetError(
+            f"{image.path}: image is {w} × {h} px but the annotations say {image.width} × {image.height}"
+        )
     insts = [i for i in image.instances if not i.iscrowd]
     masks = np.stack([instance_mask(i, h, w) for i in insts]) if insts else np.zeros((0, h, w), np.uint8)
     labels = np.array([classes_index[i.label] for i in insts], dtype=np.int64)
-    points = np.array([i.point if i.point is not None else (np.nan, np.nan) for i in insts],
-                      dtype=np.float64).reshape(-1, 2)
+    points = np.array(
+        [i.point if i.point is not None else (np.nan, np.nan) for i in insts], dtype=np.float64
+    ).reshape(-1, 2)
     keep = masks.reshape(len(masks), -1).any(axis=1)  # a polygon entirely outside the image
     return Sample(image=rgb, masks=masks[keep], labels=labels[keep], points=points[keep])
 

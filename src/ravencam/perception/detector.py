@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import cv2
 import numpy as np
@@ -18,7 +19,7 @@ from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoin
 from ravencam.perception.models import Preprocess
 from ravencam.perception.tips import jaw_tip
 
-__all__ = ["Detector", "detect_pair", "encode_mask", "bgr_to_rgb"]
+__all__ = ["Detector", "bgr_to_rgb", "detect_pair", "encode_mask"]
 
 
 def encode_mask(mask: np.ndarray) -> dict[str, Any]:
@@ -94,7 +95,7 @@ class Detector:
     @classmethod
     def from_checkpoint(
         cls, path: str | Path, *, classes: ClassList | None = None, **kwargs: Any
-    ) -> "Detector":
+    ) -> Detector:
         """Load a ravencam checkpoint; ``classes`` remaps the heads by class id (see
         :func:`~ravencam.perception.checkpoint.model_from_checkpoint`)."""
         model, classes, preprocess = model_from_checkpoint(load_checkpoint(path), classes)
@@ -103,8 +104,10 @@ class Detector:
     def detect_pair(self, left_bgr: np.ndarray, right_bgr: np.ndarray) -> StereoDetections:
         """Detections of both eyes of a rectified pair (OpenCV images, same size), one forward pass."""
         if left_bgr.shape[:2] != right_bgr.shape[:2]:
-            raise InputError(f"left image is {left_bgr.shape[1]} × {left_bgr.shape[0]} px, right image "
-                             f"{right_bgr.shape[1]} × {right_bgr.shape[0]} px; a stereo pair has one size")
+            raise InputError(
+                f"left image is {left_bgr.shape[1]} × {left_bgr.shape[0]} px, right image "
+                f"{right_bgr.shape[1]} × {right_bgr.shape[0]} px; a stereo pair has one size"
+            )
         left, right = self.detect([bgr_to_rgb(left_bgr, "left image"), bgr_to_rgb(right_bgr, "right image")])
         return StereoDetections(left=left, right=right)
 
@@ -113,13 +116,17 @@ class Detector:
         """Detections of each ``(H, W, 3)`` uint8 RGB image, all in one batch."""
         if not images_rgb:
             return []
-        tensors = [torch.from_numpy(np.ascontiguousarray(im)).to(self.device).permute(2, 0, 1).float().div_(255)
-                   for im in images_rgb]
+        tensors = [
+            torch.from_numpy(np.ascontiguousarray(im)).to(self.device).permute(2, 0, 1).float().div_(255)
+            for im in images_rgb
+        ]
         transform = self.model.transform
         if self.native_resolution:
             sizes = {im.shape[:2] for im in images_rgb}
             if len(sizes) != 1:
-                raise InputError(f"images of one batch must share a size for native resolution, got {sorted(sizes)}")
+                raise InputError(
+                    f"images of one batch must share a size for native resolution, got {sorted(sizes)}"
+                )
             h, w = sizes.pop()
             # torchvision scales by min(min_size / short side, max_size / long side): 1 here.
             transform.min_size, transform.max_size = (min(h, w),), max(h, w)
@@ -141,7 +148,9 @@ class Detector:
                 continue
             point = jaw_tip(masks[k]) if masks is not None and label in self._tip_labels else None
             rle = encode_mask(masks[k]) if masks is not None and self.with_masks else None
-            dets.append(Detection(label=label, score=float(scores[k]), box=(x1, y1, x2, y2), point=point, mask=rle))
+            dets.append(
+                Detection(label=label, score=float(scores[k]), box=(x1, y1, x2, y2), point=point, mask=rle)
+            )
         return tuple(dets)
 
 

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -18,7 +18,7 @@ from ravencam.perception.dataset import decode_rle, load_sample
 from ravencam.perception.detector import Detector
 from ravencam.perception.metrics import GroundTruth, PerceptionReport, coco_map
 
-__all__ = ["Evaluation", "evaluate_detector", "draw_detections", "prediction_sheet", "CLASS_COLOURS_BGR"]
+__all__ = ["CLASS_COLOURS_BGR", "Evaluation", "draw_detections", "evaluate_detector", "prediction_sheet"]
 
 CLASS_COLOURS_BGR = [(255, 160, 0), (0, 160, 255), (40, 40, 230), (40, 200, 40), (200, 0, 200), (0, 220, 220)]
 
@@ -46,8 +46,9 @@ def evaluate_detector(
     images are kept for the prediction sheet."""
     classes = annotations.classes
     if detector.classes.ids != classes.ids:
-        raise InputError(f"the model's classes {list(detector.classes.ids)} differ from the dataset's "
-                         f"{list(classes.ids)}")
+        raise InputError(
+            f"the model's classes {list(detector.classes.ids)} differ from the dataset's {list(classes.ids)}"
+        )
     index = {c: classes.index_of(c) for c in classes.ids}
     report = PerceptionReport(classes)
     truths: list[GroundTruth] = []
@@ -56,7 +57,7 @@ def evaluate_detector(
     kept: list[np.ndarray] = []
     images = annotations.images
     for start in range(0, len(images), batch_size):
-        samples = [load_sample(im, index) for im in images[start:start + batch_size]]
+        samples = [load_sample(im, index) for im in images[start : start + batch_size]]
         groups: dict[tuple[int, int], list[int]] = {}
         for k, s in enumerate(samples):  # a batch shares one size at native resolution
             groups.setdefault(s.image.shape[:2], []).append(k)
@@ -65,12 +66,27 @@ def evaluate_detector(
             for k, d in zip(members, detector.detect([samples[k].image for k in members])):
                 dets[k] = d
         for s, d in zip(samples, dets):
-            truth = GroundTruth(labels=tuple(classes.ids[int(lbl) - 1] for lbl in s.labels),
-                                boxes=boxes_from_masks(s.masks).astype(np.float64), points=s.points, masks=s.masks)
-            report.add(truth, [x.label for x in d], np.array([x.box for x in d]).reshape(-1, 4),
-                       np.array([x.score for x in d]), [x.point for x in d])
-            truths.append(GroundTruth(labels=truth.labels, boxes=truth.boxes, points=truth.points,
-                                      masks=truth.masks if detector.with_masks else None))
+            truth = GroundTruth(
+                labels=tuple(classes.ids[int(lbl) - 1] for lbl in s.labels),
+                boxes=boxes_from_masks(s.masks).astype(np.float64),
+                points=s.points,
+                masks=s.masks,
+            )
+            report.add(
+                truth,
+                [x.label for x in d],
+                np.array([x.box for x in d]).reshape(-1, 4),
+                np.array([x.score for x in d]),
+                [x.point for x in d],
+            )
+            truths.append(
+                GroundTruth(
+                    labels=truth.labels,
+                    boxes=truth.boxes,
+                    points=truth.points,
+                    masks=truth.masks if detector.with_masks else None,
+                )
+            )
             preds.append(d)
             sizes.append(s.image.shape[:2])
             if len(kept) < keep_images:
@@ -79,9 +95,12 @@ def evaluate_detector(
             on_image(min(start + batch_size, len(images)), len(images))
     report.coco = coco_map(classes, truths, preds, sizes)
     # masks are only needed for mAP; keep the kept images' truths light
-    return Evaluation(report=report, images=tuple(kept),
-                      truths=tuple(GroundTruth(t.labels, t.boxes, t.points) for t in truths[: len(kept)]),
-                      predictions=tuple(preds[: len(kept)]))
+    return Evaluation(
+        report=report,
+        images=tuple(kept),
+        truths=tuple(GroundTruth(t.labels, t.boxes, t.points) for t in truths[: len(kept)]),
+        predictions=tuple(preds[: len(kept)]),
+    )
 
 
 def draw_detections(
@@ -103,20 +122,36 @@ def draw_detections(
         for b in truth.boxes:
             cv2.rectangle(out, (int(b[0]), int(b[1])), (int(b[2]) - 1, int(b[3]) - 1), (255, 255, 255), 1)
     for d in detections:
-        x1, y1, x2, y2 = (int(round(v)) for v in d.box)
+        x1, y1, x2, y2 = (round(v) for v in d.box)
         cv2.rectangle(out, (x1, y1), (x2 - 1, y2 - 1), colour[d.label], max(1, int(2 * scale)))
-        cv2.putText(out, f"{classes.name_of(d.label)} {d.score:.2f}", (x1, max(y1 - 3, 10)),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.45 * scale, colour[d.label], 1, cv2.LINE_AA)
+        cv2.putText(
+            out,
+            f"{classes.name_of(d.label)} {d.score:.2f}",
+            (x1, max(y1 - 3, 10)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.45 * scale,
+            colour[d.label],
+            1,
+            cv2.LINE_AA,
+        )
         if d.point is not None:
-            cv2.drawMarker(out, (int(d.point[0]), int(d.point[1])), (255, 255, 255), cv2.MARKER_CROSS,
-                           max(6, int(14 * scale)), max(1, int(2 * scale)))
+            cv2.drawMarker(
+                out,
+                (int(d.point[0]), int(d.point[1])),
+                (255, 255, 255),
+                cv2.MARKER_CROSS,
+                max(6, int(14 * scale)),
+                max(1, int(2 * scale)),
+            )
     return out
 
 
 def prediction_sheet(evaluation: Evaluation, classes: ClassList, path: str | Path, columns: int = 2) -> Path:
     """Write a PNG grid of the kept images with their predictions and true boxes."""
-    tiles = [draw_detections(cv2.cvtColor(im, cv2.COLOR_RGB2BGR), p, classes, t)
-             for im, p, t in zip(evaluation.images, evaluation.predictions, evaluation.truths)]
+    tiles = [
+        draw_detections(cv2.cvtColor(im, cv2.COLOR_RGB2BGR), p, classes, t)
+        for im, p, t in zip(evaluation.images, evaluation.predictions, evaluation.truths)
+    ]
     if not tiles:
         raise InputError("no images to draw")
     h = max(t.shape[0] for t in tiles)
@@ -125,7 +160,7 @@ def prediction_sheet(evaluation: Evaluation, classes: ClassList, path: str | Pat
     sheet = np.zeros((rows * h, columns * w, 3), dtype=np.uint8)
     for k, t in enumerate(tiles):
         r, c = divmod(k, columns)
-        sheet[r * h:r * h + t.shape[0], c * w:c * w + t.shape[1]] = t
+        sheet[r * h : r * h + t.shape[0], c * w : c * w + t.shape[1]] = t
     path = Path(path)
     if not cv2.imwrite(str(path), sheet):
         raise InputError(f"{path}: cannot write the PNG")

@@ -11,8 +11,9 @@ import contextlib
 import io
 import math
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -20,11 +21,11 @@ from ravencam.config import GROUPS, ClassList
 
 __all__ = [
     "GroundTruth",
-    "centre_matches",
-    "box_iou",
-    "confusion_pairs",
     "PerceptionReport",
+    "box_iou",
+    "centre_matches",
     "coco_map",
+    "confusion_pairs",
 ]
 
 
@@ -70,10 +71,15 @@ def centre_matches(
     box ``(M, 4)`` px, same class, each prediction and each object used at most once, as many as possible."""
     gt_centres = np.asarray(gt_centres, dtype=np.float64).reshape(-1, 2)
     pred_boxes = np.asarray(pred_boxes, dtype=np.float64).reshape(-1, 4)
-    same = np.array(gt_labels, dtype=object)[:, None] == np.array(pred_labels, dtype=object)[None, :] \
-        if len(gt_labels) and len(pred_labels) else np.zeros((len(gt_labels), len(pred_labels)), dtype=bool)
+    same = (
+        np.array(gt_labels, dtype=object)[:, None] == np.array(pred_labels, dtype=object)[None, :]
+        if len(gt_labels) and len(pred_labels)
+        else np.zeros((len(gt_labels), len(pred_labels)), dtype=bool)
+    )
     x, y = gt_centres[:, 0:1], gt_centres[:, 1:2]
-    inside = (x >= pred_boxes[:, 0]) & (x <= pred_boxes[:, 2]) & (y >= pred_boxes[:, 1]) & (y <= pred_boxes[:, 3])
+    inside = (
+        (x >= pred_boxes[:, 0]) & (x <= pred_boxes[:, 2]) & (y >= pred_boxes[:, 1]) & (y <= pred_boxes[:, 3])
+    )
     return _max_matching(same & inside)
 
 
@@ -84,7 +90,7 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     lt = np.maximum(a[:, None, :2], b[None, :, :2])
     rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
     inter = np.prod(np.clip(rb - lt, 0, None), axis=2)
-    area = lambda z: (z[:, 2] - z[:, 0]) * (z[:, 3] - z[:, 1])  # noqa: E731
+    area = lambda z: (z[:, 2] - z[:, 0]) * (z[:, 3] - z[:, 1])
     union = area(a)[:, None] + area(b)[None, :] - inter
     return np.where(union > 0, inter / np.where(union > 0, union, 1), 0.0)
 
@@ -131,8 +137,14 @@ class PerceptionReport:
         if self.confusion is None:
             self.confusion = np.zeros((k + 1, k + 1), dtype=np.int64)  # last row/col: background
 
-    def add(self, truth: GroundTruth, pred_labels: Sequence[str], pred_boxes: np.ndarray,
-            pred_scores: np.ndarray, pred_points: Sequence[tuple[float, float] | None]) -> None:
+    def add(
+        self,
+        truth: GroundTruth,
+        pred_labels: Sequence[str],
+        pred_boxes: np.ndarray,
+        pred_scores: np.ndarray,
+        pred_points: Sequence[tuple[float, float] | None],
+    ) -> None:
         """One image: true objects against its predictions."""
         self.images += 1
         for label in truth.labels:
@@ -173,17 +185,33 @@ class PerceptionReport:
         out: dict[str, Any] = {
             "images": self.images,
             "accuracy": self.accuracy(),
-            "per_class": {c: {"found": self.found[c], "total": self.total[c], "accuracy": self.accuracy([c])}
-                          for c in self.classes.ids},
-            "per_group": {g: {"found": sum(self.found[c] for c in m), "total": sum(self.total[c] for c in m),
-                              "accuracy": self.accuracy(m)} for g, m in groups.items()},
-            "rms_centre_error_px": {"horizontal": self._rms(self.dx_px), "vertical": self._rms(self.dy_px),
-                                    "matches": len(self.dx_px)},
-            "tip_error_px": {"mean": float(np.mean(self.tip_px)) if self.tip_px else math.nan,
-                             "median": float(np.median(self.tip_px)) if self.tip_px else math.nan,
-                             "rms": self._rms(self.tip_px), "count": len(self.tip_px)},
-            "confusion": {"labels": list(self.classes.ids) + ["background"],
-                          "rows_true_cols_predicted": self.confusion.tolist()},
+            "per_class": {
+                c: {"found": self.found[c], "total": self.total[c], "accuracy": self.accuracy([c])}
+                for c in self.classes.ids
+            },
+            "per_group": {
+                g: {
+                    "found": sum(self.found[c] for c in m),
+                    "total": sum(self.total[c] for c in m),
+                    "accuracy": self.accuracy(m),
+                }
+                for g, m in groups.items()
+            },
+            "rms_centre_error_px": {
+                "horizontal": self._rms(self.dx_px),
+                "vertical": self._rms(self.dy_px),
+                "matches": len(self.dx_px),
+            },
+            "tip_error_px": {
+                "mean": float(np.mean(self.tip_px)) if self.tip_px else math.nan,
+                "median": float(np.median(self.tip_px)) if self.tip_px else math.nan,
+                "rms": self._rms(self.tip_px),
+                "count": len(self.tip_px),
+            },
+            "confusion": {
+                "labels": list(self.classes.ids) + ["background"],
+                "rows_true_cols_predicted": self.confusion.tolist(),
+            },
             "coco": dict(self.coco),
         }
         return _nan_to_none(out)
@@ -215,15 +243,24 @@ def coco_map(
     from pycocotools.cocoeval import COCOeval
 
     cat = {c: n + 1 for n, c in enumerate(classes.ids)}
-    gt: dict[str, Any] = {"images": [], "annotations": [],
-                          "categories": [{"id": v, "name": k} for k, v in cat.items()]}
+    gt: dict[str, Any] = {
+        "images": [],
+        "annotations": [],
+        "categories": [{"id": v, "name": k} for k, v in cat.items()],
+    }
     dts: list[dict[str, Any]] = []
     for img_id, (truth, preds, (h, w)) in enumerate(zip(truths, predictions, sizes)):
         gt["images"].append({"id": img_id, "width": w, "height": h})
         for k, label in enumerate(truth.labels):
             x1, y1, x2, y2 = (float(v) for v in truth.boxes[k])
-            ann = {"id": len(gt["annotations"]) + 1, "image_id": img_id, "category_id": cat[label],
-                   "bbox": [x1, y1, x2 - x1, y2 - y1], "area": (x2 - x1) * (y2 - y1), "iscrowd": 0}
+            ann = {
+                "id": len(gt["annotations"]) + 1,
+                "image_id": img_id,
+                "category_id": cat[label],
+                "bbox": [x1, y1, x2 - x1, y2 - y1],
+                "area": (x2 - x1) * (y2 - y1),
+                "iscrowd": 0,
+            }
             if truth.masks is not None:
                 rle = mask_utils.encode(np.asfortranarray(truth.masks[k].astype(np.uint8)))
                 ann["segmentation"] = rle
@@ -231,21 +268,31 @@ def coco_map(
             gt["annotations"].append(ann)
         for d in preds:
             x1, y1, x2, y2 = d.box
-            entry = {"image_id": img_id, "category_id": cat[d.label], "score": d.score,
-                     "bbox": [x1, y1, x2 - x1, y2 - y1]}
+            entry = {
+                "image_id": img_id,
+                "category_id": cat[d.label],
+                "score": d.score,
+                "bbox": [x1, y1, x2 - x1, y2 - y1],
+            }
             if d.mask is not None:
                 entry["segmentation"] = {"size": d.mask["size"], "counts": d.mask["counts"].encode("ascii")}
             dts.append(entry)
     out = {"bbox_AP": math.nan, "bbox_AP50": math.nan, "segm_AP": math.nan, "segm_AP50": math.nan}
     if not gt["annotations"]:
         return out
-    with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():  # pycocotools prints its tables
+    with (
+        contextlib.redirect_stdout(io.StringIO()),
+        warnings.catch_warnings(),
+    ):  # pycocotools prints its tables
         warnings.simplefilter("ignore", DeprecationWarning)  # and predates numpy 2's __array__(copy=)
         coco_gt = COCO()
         coco_gt.dataset = gt
         coco_gt.createIndex()
-        kinds = ["bbox"] + (["segm"] if truths and truths[0].masks is not None and
-                            all("segmentation" in e for e in dts) else [])
+        kinds = ["bbox"] + (
+            ["segm"]
+            if truths and truths[0].masks is not None and all("segmentation" in e for e in dts)
+            else []
+        )
         for kind in kinds:
             if not dts:
                 out[f"{kind}_AP"], out[f"{kind}_AP50"] = 0.0, 0.0

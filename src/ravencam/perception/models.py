@@ -10,12 +10,11 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Literal, Union
+from typing import Any, Literal, Sequence
 from urllib.parse import urlparse
 
 import torch
 from torch import nn
-from torchvision.models import mobilenet_v3_large
 from torchvision.models.detection import (
     FasterRCNN_MobileNet_V3_Large_FPN_Weights,
     MaskRCNN,
@@ -37,13 +36,15 @@ __all__ = [
     "COCO_WEIGHTS",
     "Preprocess",
     "TrainLayers",
-    "build_model",
-    "create_model",
-    "replace_heads",
     "backbone_stages",
-    "set_trainable_layers",
+    "build_model",
     "coco_weights_path",
+    "create_model",
     "parse_train_layers",
+    "load_state_dict",
+    "remap_heads",
+    "replace_heads",
+    "set_trainable_layers",
 ]
 
 ARCHITECTURES = ("resnet50_fpn", "resnet50_fpn_v2", "mobilenet_v3_fpn")
@@ -55,7 +56,7 @@ COCO_WEIGHTS = {
     "mobilenet_v3_fpn": FasterRCNN_MobileNet_V3_Large_FPN_Weights.COCO_V1,
 }
 
-TrainLayers = Union[Literal["heads", "all"], int]
+TrainLayers = Literal["heads", "all"] | int
 
 
 @dataclass(frozen=True)
@@ -77,10 +78,13 @@ class Preprocess:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Preprocess":
-        return cls(min_size=int(d["min_size"]), max_size=int(d["max_size"]),
-                   image_mean=tuple(float(v) for v in d["image_mean"]),  # type: ignore[arg-type]
-                   image_std=tuple(float(v) for v in d["image_std"]))  # type: ignore[arg-type]
+    def from_dict(cls, d: dict[str, Any]) -> Preprocess:
+        return cls(
+            min_size=int(d["min_size"]),
+            max_size=int(d["max_size"]),
+            image_mean=tuple(float(v) for v in d["image_mean"]),  # type: ignore[arg-type]
+            image_std=tuple(float(v) for v in d["image_std"]),
+        )  # type: ignore[arg-type]
 
 
 def build_model(
@@ -102,15 +106,22 @@ def build_model(
         raise CheckpointError(f"unknown architecture {arch!r}; known: {', '.join(ARCHITECTURES)}")
     if num_classes < 2:
         raise CheckpointError(f"num_classes = {num_classes} must be ≥ 2 (background and one class)")
-    kw = dict(min_size=preprocess.min_size, max_size=preprocess.max_size,
-              image_mean=list(preprocess.image_mean), image_std=list(preprocess.image_std), **kwargs)
+    kw = dict(
+        min_size=preprocess.min_size,
+        max_size=preprocess.max_size,
+        image_mean=list(preprocess.image_mean),
+        image_std=list(preprocess.image_std),
+        **kwargs,
+    )
     n_build = 91 if weights is not None else num_classes
     if arch == "resnet50_fpn":
-        model = maskrcnn_resnet50_fpn(weights=weights, weights_backbone=weights_backbone, num_classes=n_build,
-                                      progress=False, **kw)
+        model = maskrcnn_resnet50_fpn(
+            weights=weights, weights_backbone=weights_backbone, num_classes=n_build, progress=False, **kw
+        )
     elif arch == "resnet50_fpn_v2":
-        model = maskrcnn_resnet50_fpn_v2(weights=weights, weights_backbone=weights_backbone,
-                                         num_classes=n_build, progress=False, **kw)
+        model = maskrcnn_resnet50_fpn_v2(
+            weights=weights, weights_backbone=weights_backbone, num_classes=n_build, progress=False, **kw
+        )
     else:
         model = _maskrcnn_mobilenet_v3(weights, weights_backbone, n_build, kw)
     if n_build != num_classes:
@@ -123,8 +134,13 @@ def _maskrcnn_mobilenet_v3(weights: Any, weights_backbone: Any, num_classes: int
     # As torchvision's fasterrcnn_mobilenet_v3_large_fpn, plus the standard mask branch.
     trained = weights is not None or weights_backbone is not None
     norm_layer = misc_ops.FrozenBatchNorm2d if trained else nn.BatchNorm2d
-    backbone = mobilenet_backbone(backbone_name="mobilenet_v3_large", weights=weights_backbone, fpn=True,
-                                  norm_layer=norm_layer, trainable_layers=6)
+    backbone = mobilenet_backbone(
+        backbone_name="mobilenet_v3_large",
+        weights=weights_backbone,
+        fpn=True,
+        norm_layer=norm_layer,
+        trainable_layers=6,
+    )
     anchor_sizes = ((32, 64, 128, 256, 512),) * 3
     anchors = AnchorGenerator(anchor_sizes, ((0.5, 1.0, 2.0),) * len(anchor_sizes))
     kw = {"rpn_score_thresh": 0.05, **kw}
@@ -133,8 +149,10 @@ def _maskrcnn_mobilenet_v3(weights: Any, weights_backbone: Any, num_classes: int
         state = weights.get_state_dict(progress=False, check_hash=True)
         missing, unexpected = model.load_state_dict(state, strict=False)
         if unexpected or any(not k.startswith("roi_heads.mask_") for k in missing):
-            raise CheckpointError(f"{weights} does not fit the MobileNetV3 Mask R-CNN "
-                                  f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
+            raise CheckpointError(
+                f"{weights} does not fit the MobileNetV3 Mask R-CNN "
+                f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
+            )
     return model
 
 
@@ -143,8 +161,9 @@ def replace_heads(model: MaskRCNN, num_classes: int) -> None:
     box = model.roi_heads.box_predictor
     model.roi_heads.box_predictor = FastRCNNPredictor(box.cls_score.in_features, num_classes)
     mask = model.roi_heads.mask_predictor
-    model.roi_heads.mask_predictor = MaskRCNNPredictor(mask.conv5_mask.in_channels, mask.conv5_mask.out_channels,
-                                                       num_classes)
+    model.roi_heads.mask_predictor = MaskRCNNPredictor(
+        mask.conv5_mask.in_channels, mask.conv5_mask.out_channels, num_classes
+    )
 
 
 def backbone_stages(model: MaskRCNN) -> list[list[nn.Module]]:
@@ -195,11 +214,17 @@ def create_model(
     *,
     init: str = "none",
     preprocess: Preprocess = Preprocess(),
+    class_ids: Sequence[str] | None = None,
     **kwargs: Any,
 ) -> MaskRCNN:
     """Build a model for training from ``init``: ``"coco"``, ``"none"`` or the path of a
     torchvision-format checkpoint (a state dict, or a dict with one under ``"model"``, as torchvision's
-    reference scripts and ravencam write). Heads are replaced when the class count differs."""
+    reference scripts and ravencam write).
+
+    From a PATH the heads are kept when they fit, replaced (fresh) when the class count differs; from a
+    ravencam checkpoint whose classes are ``class_ids`` in another order they are reordered by id, and
+    replaced when the ids differ.
+    """
     if arch not in ARCHITECTURES:
         raise CheckpointError(f"unknown architecture {arch!r}; known: {', '.join(ARCHITECTURES)}")
     if init == "none":
@@ -213,32 +238,66 @@ def create_model(
                 "or use --init none or --init PATH"
             )
         return build_model(arch, num_classes, preprocess=preprocess, weights=COCO_WEIGHTS[arch], **kwargs)
-    state = load_state_dict(Path(init))
+    state, stored_ids = load_state_dict(Path(init))
     key = "roi_heads.box_predictor.cls_score.weight"
     if key not in state:
         raise CheckpointError(f"{init}: not a torchvision Mask R-CNN state dict (no {key})")
+    same_set = stored_ids is not None and class_ids is not None and sorted(stored_ids) == sorted(class_ids)
+    if same_set and tuple(stored_ids) != tuple(class_ids):
+        state = remap_heads(state, stored_ids, class_ids)
     model = build_model(arch, int(state[key].shape[0]), preprocess=preprocess, **kwargs)
     try:
         model.load_state_dict(state)
     except RuntimeError as err:
-        raise CheckpointError(f"{init}: does not fit a {arch} Mask R-CNN ({str(err).splitlines()[0]}); "
-                              "is it another architecture?") from err
-    if int(state[key].shape[0]) != num_classes:
+        raise CheckpointError(
+            f"{init}: does not fit a {arch} Mask R-CNN ({str(err).splitlines()[0]}); "
+            "is it another architecture?"
+        ) from err
+    known_other = stored_ids is not None and class_ids is not None and not same_set
+    if int(state[key].shape[0]) != num_classes or known_other:
         replace_heads(model, num_classes)
     return model
 
 
-def load_state_dict(path: Path) -> dict[str, torch.Tensor]:
-    """A state dict from ``path`` (bare, or under ``"model"``), loaded without executing code."""
+def remap_heads(
+    state: dict[str, torch.Tensor], old_ids: Sequence[str], new_ids: Sequence[str]
+) -> dict[str, torch.Tensor]:
+    """The predictor rows of ``state`` reordered from class order ``old_ids`` to ``new_ids`` (the same
+    ids); label 0, the background, stays first and each class keeps its 4 box deltas."""
+    order = [0] + [list(old_ids).index(cid) + 1 for cid in new_ids]  # new label j ← old label order[j]
+    idx = torch.tensor(order)
+    out = dict(state)
+    for key in (
+        "roi_heads.box_predictor.cls_score.weight",
+        "roi_heads.box_predictor.cls_score.bias",
+        "roi_heads.mask_predictor.mask_fcn_logits.weight",
+        "roi_heads.mask_predictor.mask_fcn_logits.bias",
+    ):
+        out[key] = state[key][idx]
+    box_idx = (idx[:, None] * 4 + torch.arange(4)).reshape(-1)
+    for key in ("roi_heads.box_predictor.bbox_pred.weight", "roi_heads.box_predictor.bbox_pred.bias"):
+        out[key] = state[key][box_idx]
+    return out
+
+
+def load_state_dict(path: Path) -> tuple[dict[str, torch.Tensor], tuple[str, ...] | None]:
+    """A state dict from ``path`` (bare, or under ``"model"``), loaded without executing code, and the
+    class ids it was trained on when the file says (a ravencam checkpoint's ``classes``)."""
     if not path.is_file():
         raise CheckpointError(f"{path}: no such checkpoint file")
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # pickle errors of many kinds: a file that is not a weights-only checkpoint
-        raise CheckpointError(f"{path}: not a weights-only torch checkpoint ({type(err).__name__}: "
-                              f"{str(err).splitlines()[0] if str(err) else ''})") from err
+        raise CheckpointError(
+            f"{path}: not a weights-only torch checkpoint ({type(err).__name__}: "
+            f"{str(err).splitlines()[0] if str(err) else ''})"
+        ) from err
+    ids = None
     if isinstance(obj, dict) and isinstance(obj.get("model"), dict):
+        classes = obj.get("classes")
+        if isinstance(classes, list) and all(isinstance(c, dict) and "id" in c for c in classes):
+            ids = tuple(c["id"] for c in classes)
         obj = obj["model"]
     if not isinstance(obj, dict) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
         raise CheckpointError(f"{path}: holds no state dict of tensors")
-    return obj
+    return obj, ids

@@ -12,10 +12,11 @@ import csv
 import math
 import os
 import time
+from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -25,11 +26,16 @@ from ravencam.config import ClassList
 from ravencam.errors import CheckpointError, ConfigError, PerceptionError
 from ravencam.perception.annotations import Annotations
 from ravencam.perception.augment import Augment
-from ravencam.perception.checkpoint import checkpoint_classes, load_checkpoint, model_from_checkpoint, save_checkpoint
+from ravencam.perception.checkpoint import (
+    checkpoint_classes,
+    load_checkpoint,
+    model_from_checkpoint,
+    save_checkpoint,
+)
 from ravencam.perception.dataset import DetectionDataset, collate
 from ravencam.perception.models import Preprocess, TrainLayers, create_model, set_trainable_layers
 
-__all__ = ["TrainConfig", "TrainResult", "TrainingInterrupted", "train", "LOSS_TERMS", "METRICS_FILE"]
+__all__ = ["LOSS_TERMS", "METRICS_FILE", "TrainConfig", "TrainResult", "TrainingInterrupted", "train"]
 
 LOSS_TERMS = ("loss_classifier", "loss_box_reg", "loss_mask", "loss_objectness", "loss_rpn_box_reg")
 METRICS_FILE = "metrics.csv"
@@ -120,8 +126,10 @@ def _order(n: int, seed: int, epoch: int, count: int) -> np.ndarray:
 
 
 def _to(device: torch.device, images: list, targets: list) -> tuple[list, list]:
-    return ([im.to(device, non_blocking=True) for im in images],
-            [{k: v.to(device, non_blocking=True) for k, v in t.items()} for t in targets])
+    return (
+        [im.to(device, non_blocking=True) for im in images],
+        [{k: v.to(device, non_blocking=True) for k, v in t.items()} for t in targets],
+    )
 
 
 def _model_targets(targets: list) -> list:
@@ -166,8 +174,10 @@ def train(
         epochs = config.epochs
         config = TrainConfig(**{**stored, "epochs": max(epochs, stored["epochs"]), "device": config.device})
         if checkpoint_classes(ckpt).ids != classes.ids:
-            raise CheckpointError(f"{last_path}: trained on classes {list(checkpoint_classes(ckpt).ids)}, the data "
-                                  f"uses {list(classes.ids)}")
+            raise CheckpointError(
+                f"{last_path}: trained on classes {list(checkpoint_classes(ckpt).ids)}, the data "
+                f"uses {list(classes.ids)}"
+            )
     elif last_path.exists():
         raise CheckpointError(f"{out} already holds a run ({last_path}); use --resume or another --out")
     if len(train_data) == 0:
@@ -187,12 +197,20 @@ def train(
     if ckpt is not None:
         model, _, preprocess = model_from_checkpoint(ckpt)
     else:
-        model = create_model(config.arch, len(classes.ids) + 1, init=config.init, preprocess=preprocess,
-                             **config.model_kwargs)
+        model = create_model(
+            config.arch,
+            len(classes.ids) + 1,
+            init=config.init,
+            preprocess=preprocess,
+            class_ids=classes.ids,
+            **config.model_kwargs,
+        )
     set_trainable_layers(model, config.train_layers)
     model.to(device)
     params = [p for p in model.parameters() if p.requires_grad]
-    optimizer = torch.optim.SGD(params, lr=config.lr, momentum=config.momentum, weight_decay=config.weight_decay)
+    optimizer = torch.optim.SGD(
+        params, lr=config.lr, momentum=config.momentum, weight_decay=config.weight_decay
+    )
     scaler = torch.amp.GradScaler("cuda") if config.amp else None  # CUDA only
     state = {"epoch": 0, "epoch_step": 0, "step": 0, "best_val_loss": math.inf, "bad_epochs": 0}
     if ckpt is not None:
@@ -201,18 +219,29 @@ def train(
     net: nn.Module = model
     if world > 1:
         net = nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True)
+            model, device_ids=[device.index] if device.type == "cuda" else None, find_unused_parameters=True
+        )
 
     augment = Augment(classes) if config.augment else None
     train_set = DetectionDataset(train_data, augment=augment, seed=config.seed)
     val_set = DetectionDataset(val_data) if val_data is not None and len(val_data) else None
     per_step = config.batch_size * world
 
-    def checkpoint(path: Path) -> None:
+    def checkpoint(path: Path, resumable: bool = True) -> None:
+        # best.pt is the deliverable: without the optimiser's momenta it is half the size
         if rank == 0:
-            save_checkpoint(path, model, arch=config.arch, classes=classes, preprocess=preprocess,
-                            model_kwargs=config.model_kwargs,
-                            train={**state, "optimizer": optimizer.state_dict(), "config": asdict(config)})
+            train_state = {**state, "config": asdict(config)}
+            if resumable:
+                train_state["optimizer"] = optimizer.state_dict()
+            save_checkpoint(
+                path,
+                model,
+                arch=config.arch,
+                classes=classes,
+                preprocess=preprocess,
+                model_kwargs=config.model_kwargs,
+                train=train_state,
+            )
 
     log = _Log(out, enabled=rank == 0, append=resume)
     history: list[dict[str, float]] = []
@@ -229,19 +258,24 @@ def train(
                 t0, steps_now = clock(), 0
                 net.train()
                 for s in range(state["epoch_step"], config.steps_per_epoch):
-                    lr = config.lr * min(1.0, (state["step"] + 1) / config.warmup_steps) if config.warmup_steps \
+                    lr = (
+                        config.lr * min(1.0, (state["step"] + 1) / config.warmup_steps)
+                        if config.warmup_steps
                         else config.lr
+                    )
                     for g in optimizer.param_groups:
                         g["lr"] = lr
-                    idx = order[s * per_step + rank * config.batch_size:][: config.batch_size]
+                    idx = order[s * per_step + rank * config.batch_size :][: config.batch_size]
                     images, targets = _to(device, *collate([train_set[int(i)] for i in idx]))
                     with torch.autocast("cuda") if scaler is not None else nullcontext():  # CUDA only
                         losses = net(images, _model_targets(targets))
                         total = sum(losses.values())
                     if not torch.isfinite(total):
-                        raise PerceptionError(f"the training loss became {float(total.detach())} at step "
-                                              f"{state['step'] + 1} (epoch {epoch + 1}); lower --lr (now "
-                                              f"{config.lr:g}) or use --warmup-steps")
+                        raise PerceptionError(
+                            f"the training loss became {float(total.detach())} at step "
+                            f"{state['step'] + 1} (epoch {epoch + 1}); lower --lr (now "
+                            f"{config.lr:g}) or use --warmup-steps"
+                        )
                     optimizer.zero_grad(set_to_none=True)
                     if scaler is not None:  # CUDA only
                         scaler.scale(total).backward()
@@ -250,7 +284,10 @@ def train(
                     else:
                         total.backward()
                         optimizer.step()
-                    values = {"loss": float(total.detach()), **{k: float(v.detach()) for k, v in losses.items()}}
+                    values = {
+                        "loss": float(total.detach()),
+                        **{k: float(v.detach()) for k, v in losses.items()},
+                    }
                     for k in sums:
                         sums[k] += values.get(k, 0.0)
                     state["step"] += 1
@@ -261,10 +298,14 @@ def train(
                         on_step(state["step"], values)
                 elapsed = max(clock() - t0, 1e-9)
                 val_loss = _validate(model, val_set, device, config.val_images, world, rank)
-                row = {"epoch": epoch + 1, "step": state["step"],
-                       **{k: v / max(steps_now, 1) for k, v in sums.items()},
-                       "val_loss": val_loss, "lr": optimizer.param_groups[0]["lr"],
-                       "images_per_s": steps_now * per_step / elapsed}
+                row = {
+                    "epoch": epoch + 1,
+                    "step": state["step"],
+                    **{k: v / max(steps_now, 1) for k, v in sums.items()},
+                    "val_loss": val_loss,
+                    "lr": optimizer.param_groups[0]["lr"],
+                    "images_per_s": steps_now * per_step / elapsed,
+                }
                 history.append(row)
                 state["epoch"], state["epoch_step"] = epoch + 1, 0
                 # Without validation data every epoch is the best so far and nothing stops early.
@@ -276,25 +317,39 @@ def train(
                     stopped_early = val_set is not None and state["bad_epochs"] > config.patience
                 checkpoint(last_path)
                 if improved:
-                    checkpoint(best_path)
+                    checkpoint(best_path, resumable=False)
                 log.write(row)
                 bar.end_epoch(row)
     except KeyboardInterrupt as err:
         checkpoint(last_path)
-        raise TrainingInterrupted(f"interrupted at step {state['step']}; progress saved in {last_path} "
-                                  "(continue with --resume)") from err
+        raise TrainingInterrupted(
+            f"interrupted at step {state['step']}; progress saved in {last_path} (continue with --resume)"
+        ) from err
     finally:
         log.close()
     if world > 1:
         torch.distributed.barrier()
-    return TrainResult(epochs=state["epoch"], steps=state["step"], best_val_loss=state["best_val_loss"],
-                       stopped_early=stopped_early, last=last_path,
-                       best=best_path if best_path.exists() else None, history=tuple(history), model=model)
+    return TrainResult(
+        epochs=state["epoch"],
+        steps=state["step"],
+        best_val_loss=state["best_val_loss"],
+        stopped_early=stopped_early,
+        last=last_path,
+        best=best_path if best_path.exists() else None,
+        history=tuple(history),
+        model=model,
+    )
 
 
 @torch.no_grad()
-def _validate(model: nn.Module, val_set: DetectionDataset | None, device: torch.device, limit: int | None,
-              world: int, rank: int) -> float:
+def _validate(
+    model: nn.Module,
+    val_set: DetectionDataset | None,
+    device: torch.device,
+    limit: int | None,
+    world: int,
+    rank: int,
+) -> float:
     """Mean total loss over the validation images (each rank its share, averaged over ranks)."""
     if val_set is None:
         return math.nan
@@ -363,33 +418,47 @@ class _Progress:
             from rich.console import Console
             from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-            self.progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                                     TimeRemainingColumn(), TextColumn("{task.fields[losses]}"),
-                                     console=Console(stderr=True))
+            self.progress = Progress(
+                TextColumn("{task.description}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeRemainingColumn(),
+                TextColumn("{task.fields[losses]}"),
+                console=Console(stderr=True),
+            )
             self.task = None
 
-    def __enter__(self) -> "_Progress":
+    def __enter__(self) -> _Progress:
         if self.enabled:
             self.progress.__enter__()
         return self
 
-    def __exit__(self, *exc: Any) -> None:
+    def __exit__(self, *exc: object) -> None:
         if self.enabled:
             self.progress.__exit__(*exc)
 
     def start_epoch(self, epoch: int, epochs: int, steps: int, done: int) -> None:
         if self.enabled:
-            self.task = self.progress.add_task(f"epoch {epoch + 1}/{epochs}", total=steps, completed=done,
-                                               losses="")
+            self.task = self.progress.add_task(
+                f"epoch {epoch + 1}/{epochs}", total=steps, completed=done, losses=""
+            )
 
     def advance(self, values: dict[str, float]) -> None:
         if self.enabled:
-            short = {"loss": "loss", "loss_classifier": "cls", "loss_box_reg": "box", "loss_mask": "mask",
-                     "loss_objectness": "obj", "loss_rpn_box_reg": "rpn"}
+            short = {
+                "loss": "loss",
+                "loss_classifier": "cls",
+                "loss_box_reg": "box",
+                "loss_mask": "mask",
+                "loss_objectness": "obj",
+                "loss_rpn_box_reg": "rpn",
+            }
             text = " ".join(f"{short[k]} {v:.3f}" for k, v in values.items() if k in short)
             self.progress.update(self.task, advance=1, losses=text)
 
     def end_epoch(self, row: dict[str, float]) -> None:
         if self.enabled:
-            self.progress.update(self.task, losses=f"loss {row['loss']:.3f}  val {row['val_loss']:.3f}  "
-                                                   f"{row['images_per_s']:.2f} img/s")
+            self.progress.update(
+                self.task,
+                losses=f"loss {row['loss']:.3f}  val {row['val_loss']:.3f}  {row['images_per_s']:.2f} img/s",
+            )
