@@ -100,22 +100,6 @@ def _video(path, width, height, frames=3):
     return path
 
 
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory):
-    """A real, untrained, seeded mobilenet checkpoint (torch is imported only here)."""
-    torch = pytest.importorskip("torch")
-    from ravencam.config import DEFAULT_CLASSES
-    from ravencam.perception.checkpoint import save_checkpoint
-    from ravencam.perception.models import Preprocess, build_model
-
-    torch.manual_seed(0)
-    preprocess = Preprocess(min_size=180, max_size=320)
-    kwargs = {"rpn_pre_nms_top_n_test": 50, "rpn_post_nms_top_n_test": 20}
-    model = build_model("mobilenet_v3_fpn", len(DEFAULT_CLASSES.ids) + 1, preprocess=preprocess, **kwargs)
-    path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
-    return save_checkpoint(path, model, arch="mobilenet_v3_fpn", classes=DEFAULT_CLASSES, preprocess=preprocess, model_kwargs=kwargs)
-
-
 def test_drive_with_a_model_on_a_video_and_frames_of_the_wrong_size(tmp_path, tiny_checkpoint):
     sim = ArmSimulator("framed", reboot_delay_s=0.0)
     url = serve_url(sim, "drive-cli-video")

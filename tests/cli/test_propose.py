@@ -105,3 +105,58 @@ def test_settings_reach_propose_through_set_and_config(tmp_path):
     assert narrow["zoom"] == "out" and narrow["ring_mm"] == pytest.approx(default["ring_mm"] * 0.4)
     res = run("propose", "-d", dets, "--set", "control.rung=0.2")
     assert res.exit_code == 2 and "unknown setting 'control.rung'" in res.output
+
+
+def _png(path, width=320, height=180, dtype="uint8", channels=3):
+    import cv2
+    import numpy as np
+
+    shape = (height, width) if channels == 1 else (height, width, channels)
+    img = (np.random.default_rng(0).random(shape) * (65535 if dtype == "uint16" else 255)).astype(dtype)
+    assert cv2.imwrite(str(path), img)
+    return path
+
+
+SMALL = ["--set", "camera.width=320", "--set", "camera.height=180", "--set", "camera.fx=175", "--set",
+         "camera.fy=175", "--set", "camera.cx=160", "--set", "camera.cy=90"]
+
+
+def test_images_through_a_model_and_annotation(tmp_path, tiny_checkpoint):
+    left, right = _png(tmp_path / "l.png"), _png(tmp_path / "r.png", dtype="uint16", channels=1)
+    out = tmp_path / "ann.png"
+    res = run("propose", str(left), str(right), "--weights", str(tiny_checkpoint), "--annotate", str(out), "--json", *SMALL)
+    assert res.exit_code == 0, res.output
+    payload = json.loads(res.output)
+    assert set(payload["detections"]) == {"left", "right"} and "proposal" in payload
+    import cv2
+
+    assert cv2.imread(str(out)).shape == (180, 640, 3)  # both eyes side by side
+
+
+def test_images_of_another_size_scale_the_intrinsics_with_a_warning(tmp_path, tiny_checkpoint):
+    left, right = _png(tmp_path / "l.png"), _png(tmp_path / "r.png")
+    res = run("propose", str(left), str(right), "--weights", str(tiny_checkpoint))  # default camera: 1280 × 720
+    assert res.exit_code == 0, res.output
+    assert "warning: images are 320 × 180 px, the camera model 1280 × 720; intrinsics scaled" in res.output
+
+
+def test_image_errors(tmp_path, tiny_checkpoint):
+    left = _png(tmp_path / "l.png")
+    w = str(tiny_checkpoint)
+    cases = [
+        (["propose", str(left)], "give the LEFT and RIGHT images"),
+        (["propose", str(left), str(left)], "images need a trained model: give --weights W"),
+        (["propose", str(left), str(left), "-d", str(EXAMPLES / "detections.json")], "not both"),
+        (["propose", "-d", str(EXAMPLES / "detections.json"), "--annotate", "x.png"], "--annotate draws on the images"),
+        (["propose", str(left), str(tmp_path / "none.png"), "-w", w], "none.png: image file not found"),
+        (["propose", str(left), str(left), "-w", str(tmp_path / "no.pt")], "no.pt: weights file not found"),
+        (["propose", str(left), str(_png(tmp_path / "big.png", 400, 200)), "-w", w], "is 320 × 180 px but"),
+        (["propose", str(left), str(left), "-w", w, "--calibration", str(tmp_path / "SN1.conf")], "SN1.conf"),
+    ]
+    (tmp_path / "empty.png").write_bytes(b"")
+    cases.append((["propose", str(left), str(tmp_path / "empty.png"), "-w", w], "empty.png: not a readable image"))
+    for args, message in cases:
+        res = run(*args)
+        assert res.exit_code == 2, (args, res.output)
+        assert message in res.output, (args, res.output)
+        assert "Traceback" not in res.output

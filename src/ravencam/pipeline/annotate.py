@@ -8,7 +8,7 @@ import numpy as np
 from ravencam.config.settings import Settings
 from ravencam.pipeline.frame import FrameAnalysis
 
-__all__ = ["annotate_left", "CLASS_COLOURS_BGR"]
+__all__ = ["annotate_left", "annotate_pair", "CLASS_COLOURS_BGR"]
 
 CLASS_COLOURS_BGR = {
     "left_grasper": (255, 160, 0),
@@ -54,3 +54,37 @@ def annotate_left(left_rgb: np.ndarray, analysis: FrameAnalysis | None, settings
             cv2.putText(img, line, org, cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 4, cv2.LINE_AA)
             cv2.putText(img, line, org, cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
     return img
+
+
+def _overlay_mask(img: np.ndarray, rle: dict, colour, scale: float) -> None:
+    from ravencam.scene.rle import decode_rle  # numpy only
+
+    mask = decode_rle(rle)
+    if scale != 1.0:
+        mask = cv2.resize(mask.astype(np.uint8), (img.shape[1], img.shape[0]), interpolation=cv2.INTER_NEAREST) > 0
+    img[mask] = (0.55 * img[mask] + 0.45 * np.array(colour)).astype(np.uint8)
+
+
+def annotate_pair(left_rgb: np.ndarray, right_rgb: np.ndarray, analysis: FrameAnalysis, settings: Settings,
+                  caption: str = "") -> np.ndarray:
+    """Both eyes side by side (BGR): masks, boxes, reference points and a line joining each stereo pair,
+    with the image-plane figure of :func:`annotate_left` on the left eye."""
+    left = annotate_left(left_rgb, analysis, settings, caption)
+    right = cv2.cvtColor(np.ascontiguousarray(right_rgb), cv2.COLOR_RGB2BGR)
+    for det in analysis.detections.right:
+        colour = CLASS_COLOURS_BGR.get(det.label, (255, 255, 255))
+        x1, y1, x2, y2 = (int(round(c)) for c in det.box)
+        cv2.rectangle(right, (x1, y1), (x2, y2), colour, 2, cv2.LINE_AA)
+        if det.point is not None:
+            cv2.circle(right, (int(det.point[0]), int(det.point[1])), 4, colour, -1, cv2.LINE_AA)
+    for eye, img in (("left", left), ("right", right)):
+        for det in getattr(analysis.detections, eye):
+            if det.mask is not None:
+                _overlay_mask(img, det.mask, CLASS_COLOURS_BGR.get(det.label, (255, 255, 255)), 1.0)
+    out = np.concatenate([left, right], axis=1)
+    width = left.shape[1]
+    for pair in analysis.pairing.pairs:
+        a = (int(pair.left_px[0]), int(pair.left_px[1]))
+        b = (int(pair.right_px[0]) + width, int(pair.right_px[1]))
+        cv2.line(out, a, b, CLASS_COLOURS_BGR.get(pair.label, (255, 255, 255)), 1, cv2.LINE_AA)
+    return out
