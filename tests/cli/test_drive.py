@@ -126,3 +126,34 @@ def test_drive_real_subprocess_help_is_fast_and_lists_commands():
     assert proc.returncode == 0
     for name in ("propose", "drive", "demo", "replay", "arm", "synth", "train", "evaluate", "config"):
         assert name in proc.stdout
+
+
+def test_ctrl_c_holds_the_arm_closes_the_port_and_leaves_a_readable_log(tmp_path):
+    import signal
+    import time
+
+    from ravencam.ibis.sim import PtyServer
+
+    sim = ArmSimulator("framed", reboot_delay_s=0.0)
+    for letter in "I" * 20:
+        sim.move(letter)
+    rec = tmp_path / "rec"
+    with PtyServer(sim, tmp_path / "ibis") as server:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "ravencam", "drive", "--port", server.path, "--camera", "sim", "--perception",
+             "truth", "--autonomy", "on", "--record", str(rec), "--scenario", "displaced", *SETS],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        log = rec / "run.jsonl"
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:  # wait for the run to be under way
+            if log.is_file() and len(log.read_text().splitlines()) >= 5:
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert "interrupted: the arm holds and the port is closed" in err and "Traceback" not in err
+    assert "frames with every object in view" in out
+    records = [json.loads(line) for line in log.read_text().splitlines()]
+    assert len(records) >= 5 and all("t_s" in r for r in records)

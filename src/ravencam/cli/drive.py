@@ -30,18 +30,27 @@ class Perception(str, Enum):
 _SCENARIO_HELP = "simulated scenario: displaced, transfer, leaving, one_grasper"
 
 
-def _status(rec, line) -> None:
-    if not sys.stderr.isatty():  # a live line only where someone watches it
-        return
-    lat = line.get("latency_ms", {})
-    total = sum(lat.values())
-    prop = (line.get("proposal") or {}).get("commands", "")
-    msg = (f"\rstep {rec.index:5d}  {1000 / total if total else 0:5.1f} Hz  "
-           f"capture {lat.get('capture', 0):5.1f} perception {lat.get('perception', 0):5.1f} "
-           f"geometry {lat.get('geometry', 0):4.1f} ms  proposal {prop or '-':3s} sent {rec.sent or '-':3s}"
-           f"{'  ' + rec.refused[:60] if rec.refused else ''}")
-    sys.stderr.write(msg.ljust(150)[:150])
-    sys.stderr.flush()
+def _status_line(link=None):
+    """A live one-line status (rate, per-stage latency, proposal, what was sent, link health)."""
+
+    def show(rec, line) -> None:
+        if not sys.stderr.isatty():  # a live line only where someone watches it
+            return
+        lat = line.get("latency_ms", {})
+        total = sum(lat.values())
+        prop = (line.get("proposal") or {}).get("commands", "")
+        health = ""
+        if link is not None:
+            c = link.link_counters()
+            health = f"  link {'up' if link.link_up else 'DOWN'} crc {c['crc_errors']} retries {c['retries']}"
+        msg = (f"\rstep {rec.index:5d}  {1000 / total if total else 0:5.1f} Hz  "
+               f"capture {lat.get('capture', 0):5.1f} perception {lat.get('perception', 0):5.1f} "
+               f"geometry {lat.get('geometry', 0):4.1f} ms  proposal {prop or '-':3s} sent {rec.sent or '-':3s}"
+               f"{health}{'  ' + rec.refused[:50] if rec.refused else ''}")
+        sys.stderr.write(msg.ljust(170)[:170])
+        sys.stderr.flush()
+
+    return show
 
 
 @app.command()
@@ -92,7 +101,7 @@ def drive(
     with ArmDriver(port, settings.arm) as driver:
         result = run_drive(driver, camera, settings, detect=detect, autonomy=autonomy.value, steps=steps,
                            record=record, annotate_every=annotate_every, scenario=scenario, seed=seed,
-                           calibration=calib, on_step=_status)
+                           calibration=calib, on_step=_status_line(driver))
     sys.stderr.write("\n")
     if result.interrupted:
         typer.echo("interrupted: the arm holds and the port is closed", err=True)
@@ -135,7 +144,7 @@ def demo(
     typer.echo(f"demo: scenario {scenario}, {steps} steps, perception: {label}", err=True)
     offset = DEMO_OFFSET if displaced and scenario != "displaced" else None  # "displaced" has its own
     run = run_simulated(scenario, steps=steps, seed=seed, settings=settings, detect=detect, perception=label,
-                        out_dir=out, offset=offset, on_step=_status)
+                        out_dir=out, offset=offset, on_step=_status_line())
     sys.stderr.write("\n")
     if as_json:
         typer.echo(json.dumps({"metrics": run.metrics, "link": run.link, "files": [str(f) for f in run.files]}, indent=2))
