@@ -51,6 +51,11 @@ def test_train_then_evaluate(shapes_data, tmp_path):
     )
     assert res.exit_code == 0, res.output
     assert "trained 1 epochs, 2 steps, best val loss" in res.output and str(out / "best.pt") in res.output
+    resumed = ["train", str(train_file), "--out", str(out), "--resume", "--no-progress"]
+    res = runner.invoke(app, resumed)  # nothing left to do: the run's own 1 epoch is done
+    assert res.exit_code == 0 and "trained 1 epochs, 2 steps" in res.output, res.output
+    res = runner.invoke(app, [*resumed, "--epochs", "2"])
+    assert res.exit_code == 0 and "trained 2 epochs, 4 steps" in res.output, res.output
     png = tmp_path / "pred.png"
     res = runner.invoke(
         app,

@@ -62,15 +62,16 @@ def test_ctrl_c_saves_and_resume_continues_the_step_count(shapes_data, tmp_path)
     )
     assert steps == [2] and (result.steps, result.epochs) == (2, 1)
     more = train(
-        tiny_config(epochs=2),
+        tiny_config(lr=123.0),  # ignored: the stored settings continue
         data,
         None,
         tmp_path,
         resume=True,
+        resume_epochs=2,
         progress=False,
         on_step=lambda s, _: steps.append(s),
     )
-    assert steps == [2, 3, 4] and (more.steps, more.epochs) == (4, 2)  # the stored settings continue
+    assert steps == [2, 3, 4] and (more.steps, more.epochs) == (4, 2)
     rows = read_metrics(tmp_path)
     assert [int(r["step"]) for r in rows] == [2, 4]
 

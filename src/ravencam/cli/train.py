@@ -35,7 +35,9 @@ def train_command(
         "--train-layers",
         help="heads (the paper's), all, or N: the heads and the last N backbone stages.",
     ),
-    epochs: int = typer.Option(20, "--epochs", help="Most epochs (the paper: 20)."),
+    epochs: int | None = typer.Option(
+        None, "--epochs", help="Most epochs (default 20, the paper's; with --resume: the run's own)."
+    ),
     steps_per_epoch: int = typer.Option(50, "--steps-per-epoch", help="Steps per epoch (the paper: 50)."),
     batch_size: int = typer.Option(1, "--batch-size", help="Images per step and process (the paper: 1)."),
     lr: float = typer.Option(0.01, "--lr", help="SGD learning rate (the paper: 0.01)."),
@@ -91,7 +93,7 @@ def train_command(
         arch=arch,
         init=init,
         train_layers=parse_train_layers(train_layers),
-        epochs=epochs,
+        epochs=20 if epochs is None else epochs,
         steps_per_epoch=steps_per_epoch,
         batch_size=batch_size,
         lr=lr,
@@ -109,7 +111,9 @@ def train_command(
         model_kwargs={"box_batch_size_per_image": rois_per_image, "rpn_post_nms_top_n_train": proposals},
     )
     try:
-        result = train(cfg, train_data, val_data, out, resume=resume, progress=progress)
+        result = train(
+            cfg, train_data, val_data, out, resume=resume, resume_epochs=epochs, progress=progress
+        )
     except TrainingInterrupted as err:
         fail(str(err), code=130)
     best = f", best val loss {result.best_val_loss:.4f}" if val_data is not None else ""

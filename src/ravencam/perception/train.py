@@ -143,6 +143,7 @@ def train(
     out: str | Path,
     *,
     resume: bool = False,
+    resume_epochs: int | None = None,
     progress: bool = True,
     clock: Callable[[], float] = time.monotonic,
     on_step: Callable[[int, dict[str, float]], None] | None = None,
@@ -150,10 +151,11 @@ def train(
     """Train a Mask R-CNN on ``train_data``, validating on ``val_data`` after every epoch.
 
     Args:
-        config: the run's settings (ignored but for ``epochs`` and ``device`` when resuming: the
-            checkpoint's own settings continue).
+        config: the run's settings (when resuming only its ``device`` is used: the checkpoint's own
+            settings continue).
         out: the run folder. A new run refuses a folder that already holds ``last.pt``.
         resume: continue from ``out/last.pt`` (its epoch, step, optimiser state and settings).
+        resume_epochs: when resuming, the total number of epochs to reach (default: the stored one).
         progress: show a rich progress bar (rank 0).
         clock: time source for the images/s figures.
         on_step: called as ``on_step(global_step, losses)`` after each step (rank 0).
@@ -169,10 +171,10 @@ def train(
     if resume:
         ckpt = load_checkpoint(last_path)
         stored = ckpt["train"].get("config")
-        if not stored:
+        if not stored or "optimizer" not in ckpt["train"]:
             raise CheckpointError(f"{last_path}: holds no training state to resume")
-        epochs = config.epochs
-        config = TrainConfig(**{**stored, "epochs": max(epochs, stored["epochs"]), "device": config.device})
+        epochs = stored["epochs"] if resume_epochs is None else resume_epochs
+        config = TrainConfig(**{**stored, "epochs": epochs, "device": config.device})
         if checkpoint_classes(ckpt).ids != classes.ids:
             raise CheckpointError(
                 f"{last_path}: trained on classes {list(checkpoint_classes(ckpt).ids)}, the data "
