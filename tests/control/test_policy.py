@@ -179,3 +179,12 @@ def test_no_reversal_within_min_reversal_s_except_zooming_out():
     pol = quick(min_reversal_s=2.0, hysteresis=0.0)
     assert pol.step(Observation(0.0, P(0, 0, 0.2)), 0.0).zoom == "in"
     assert pol.step(Observation(0.5, P(0, 0, 0.8)), 0.5).zoom == "out"  # the safe way is never held
+
+
+def test_expected_classes_must_be_known():
+    from pydantic import ValidationError
+
+    from ravencam.config import Settings
+
+    with pytest.raises(ValidationError, match=r"policy.expected names unknown classes \['scalpel'\]"):
+        Settings(policy=PolicyConfig(expected=("scalpel",)))

@@ -48,11 +48,10 @@ class Settings(BaseModel):
 
     @model_validator(mode="after")
     def _weights_known(self) -> "Settings":
-        unknown = sorted(set(self.class_weights) - set(self.classes.ids))
-        if unknown:
-            raise ValueError(
-                f"class_weights names unknown classes {unknown}; known: {list(self.classes.ids)}"
-            )
+        for field, names in (("class_weights", self.class_weights), ("policy.expected", self.policy.expected)):
+            unknown = sorted(set(names) - set(self.classes.ids))
+            if unknown:
+                raise ValueError(f"{field} names unknown classes {unknown}; known: {list(self.classes.ids)}")
         return self
 
     def weight_of(self, label: str) -> float:
