@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import BOARD_Y, block_at, grasper_at, looking_down, scene_of
+from scene_helpers import BOARD_Y, block_at, grasper_at, looking_down, scene_of
 
 from ravencam.errors import SceneError
 from ravencam.scene import PHASES, Peg, Renderer, block_transfer, pair_truth

@@ -5,13 +5,13 @@ import sys
 
 import cv2
 import numpy as np
-from conftest import BOARD_Y, block_at, grasper_at, scene_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scene_helpers import BOARD_Y, grasper_at, scene_of
 
 from ravencam.config import StereoCamera
 from ravencam.geometry.pose import CameraPose
-from ravencam.scene import Renderer, pair_truth
+from ravencam.scene import Block, Material, Renderer, pair_truth
 from ravencam.scene.raster import NEAR_MM, clip_near
 from ravencam.scene.render import project_points
 
@@ -25,28 +25,29 @@ CAM = StereoCamera().scaled(640, 360)
     yaw=st.floats(-3.1, 3.1),
     side=st.floats(10, 30),
     elevation=st.floats(0.6, 1.5),
+    hole=st.sampled_from([0.0, 0.45]),
 )
-def test_a_lone_block_fills_its_projected_silhouette(z, x, yaw, side, elevation):
-    """A convex solid's silhouette is the hull of its projected vertices: pixel centres well inside it
-    are in the mask, those well outside are not (the independent check of masks and projection)."""
-    blk = block_at((x, BOARD_Y, z), side=side, yaw=yaw)
+def test_a_lone_block_fills_its_projected_silhouette(z, x, yaw, side, elevation, hole):
+    """A convex solid's silhouette is the hull of its projected vertices, and a block with a hole is
+    three convex strips: pixel centres well inside a strip's hull are in the mask, those well outside
+    every hull are not (the independent check of masks and projection)."""
+    blk = Block.resting(
+        "red_block", np.array([x, BOARD_Y, z]), yaw, side, 9.0, Material((0.8, 0.1, 0.1)), hole
+    )
     pose = CameraPose(
         np.array([120.0, BOARD_Y + 180.0 * np.tan(elevation), 0.0]),
         np.array([180.0, -180.0 * np.tan(elevation), 0.0]),
     )
-    scene = scene_of([blk])
-    pair = Renderer(CAM).render(scene, pose)
-    verts = blk.parts()[0].vertices_mm
-    for eye, px in zip((pair.left, pair.right), project_points(verts, pose, CAM)[:2]):
-        hull = cv2.convexHull(px.astype(np.float32))
-        ys, xs = np.mgrid[0 : CAM.height, 0 : CAM.width]
-        centres = np.column_stack([xs.ravel() + 0.5, ys.ravel() + 0.5]).astype(np.float32)
-        # Signed distance of every pixel centre to the hull (positive inside), on a coarse grid for speed.
-        sample = np.arange(0, len(centres), 7)
-        dist = np.array(
-            [cv2.pointPolygonTest(hull, (float(c[0]), float(c[1])), True) for c in centres[sample]]
-        )
-        mask = eye.mask(1).ravel()[sample]
+    pair = Renderer(CAM).render(scene_of([blk]), pose)
+    ys, xs = np.mgrid[0 : CAM.height : 3, 0 : CAM.width : 3]
+    centres = np.column_stack([xs.ravel() + 0.5, ys.ravel() + 0.5])
+    for k, eye in enumerate((pair.left, pair.right)):
+        dist = np.full(len(centres), -np.inf)
+        for part in blk.parts():
+            hull = cv2.convexHull(project_points(part.vertices_mm, pose, CAM)[k].astype(np.float32))
+            d = np.array([cv2.pointPolygonTest(hull, (float(u), float(v)), True) for u, v in centres])
+            dist = np.maximum(dist, d)  # signed distance to the union, positive inside
+        mask = eye.mask(1)[ys.ravel(), xs.ravel()]
         assert mask[dist > 1.0].all()
         assert not mask[dist < -1.0].any()
 

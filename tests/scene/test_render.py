@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
-from conftest import BOARD_Y, block_at, grasper_at, looking_down, scene_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scene_helpers import BOARD_Y, block_at, grasper_at, looking_down, scene_of
 
 from ravencam.config import StereoCamera
 from ravencam.geometry.pose import CameraPose

@@ -45,6 +45,9 @@ class SceneConfig(BaseModel):
     blocks: IntRange = Field((1, 6), description="number of blocks")
     block_side_mm: Range = (14.0, 20.0)
     block_height_mm: Range = (7.0, 11.0)
+    block_hole_fraction: Range = Field(
+        (0.35, 0.5), description="peg hole width over the block's side (0: none)"
+    )
     peg_rows: IntRange = (2, 4)
     peg_cols: IntRange = (3, 6)
     peg_spacing_mm: Range = (24.0, 36.0)

@@ -109,16 +109,38 @@ class Peg:
 _Z_TO_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # local z → arm +y
 
 
-@lru_cache(maxsize=256)
-def _triangle_prism(side_mm: float, height_mm: float) -> ConvexPart:
-    r = side_mm / np.sqrt(3.0)  # circumradius: the triangle's centroid sits at the origin
+def _triangle(side_mm: float) -> np.ndarray:
+    """``(3, 2)`` corners of an equilateral triangle centred on its centroid."""
+    r = side_mm / np.sqrt(3.0)  # circumradius
     ang = np.pi / 2 + np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3])
-    return prism(r * np.column_stack([np.cos(ang), np.sin(ang)]), height_mm)
+    return r * np.column_stack([np.cos(ang), np.sin(ang)])
+
+
+@lru_cache(maxsize=256)
+def _triangle_block(side_mm: float, height_mm: float, hole: float) -> tuple[ConvexPart, ...]:
+    """A triangular prism, or with ``hole > 0`` a triangular ring around a hole ``hole·side`` wide.
+
+    The ring is three convex strips, one per side, meeting on the corner diagonals; the faces where
+    they meet are left out, so no seam shows.
+    """
+    if hole <= 0:
+        return (prism(_triangle(side_mm), height_mm),)
+    outer, inner = _triangle(side_mm), _triangle(hole * side_mm)
+    lo, hi = -0.5 * height_mm, 0.5 * height_mm
+    strips = []
+    for i in range(3):
+        j = (i + 1) % 3
+        quad = np.array([outer[i], outer[j], inner[j], inner[i]])
+        verts = np.vstack([np.column_stack([quad, np.full(4, lo)]), np.column_stack([quad, np.full(4, hi)])])
+        faces = [[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 5, 4], [3, 2, 6, 7]]  # bottom, top, outer, inner
+        strips.append(ConvexPart.from_faces(verts, faces))
+    return tuple(strips)
 
 
 @dataclass(frozen=True, eq=False)
 class Block:
-    """A triangular block (equilateral prism); ``centre_mm`` is the solid's centroid.
+    """A triangular block (an equilateral prism, with a triangular hole for a peg as in the FLS peg
+    transfer: ``hole_fraction`` of the side, 0 for none); ``centre_mm`` is its centroid.
 
     ``rotation`` maps block axes to the arm frame; the prism's axis is block z (resting flat: arm +y).
     """
@@ -129,23 +151,26 @@ class Block:
     side_mm: float = 16.0
     height_mm: float = 9.0
     material: Material = Material((0.8, 0.1, 0.1))
+    hole_fraction: float = 0.0
 
     @staticmethod
     def resting(
-        label: str, base_mm: np.ndarray, yaw_rad: float, side_mm: float, height_mm: float, material: Material
+        label: str,
+        base_mm: np.ndarray,
+        yaw_rad: float,
+        side_mm: float,
+        height_mm: float,
+        material: Material,
+        hole_fraction: float = 0.0,
     ) -> Block:
         """A block lying flat with its bottom face centred on ``base_mm``."""
         rot = rotation_about(UP, yaw_rad) @ _Z_TO_UP
-        return Block(
-            label, np.asarray(base_mm, float) + 0.5 * height_mm * UP, rot, side_mm, height_mm, material
-        )
+        centre = np.asarray(base_mm, float) + 0.5 * height_mm * UP
+        return Block(label, centre, rot, side_mm, height_mm, material, hole_fraction)
 
     def parts(self) -> list[ConvexPart]:
-        return [
-            _triangle_prism(float(self.side_mm), float(self.height_mm)).transformed(
-                self.rotation, self.centre_mm
-            )
-        ]
+        solid = _triangle_block(float(self.side_mm), float(self.height_mm), float(self.hole_fraction))
+        return [part.transformed(self.rotation, self.centre_mm) for part in solid]
 
 
 @dataclass(frozen=True, eq=False)

@@ -151,7 +151,8 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
             blk_label = "red_block" if rng.uniform() < 0.5 else "green_block"
             side_mm = rng.uniform(*cfg.block_side_mm)
             height_mm = rng.uniform(*cfg.block_height_mm)
-            g, blk = grasp(g, blk_label, side_mm, height_mm, block_material(blk_label, rng))
+            hole = rng.uniform(*cfg.block_hole_fraction)
+            g, blk = grasp(g, blk_label, side_mm, height_mm, block_material(blk_label, rng), hole)
             blocks.append(blk)
         graspers.append(g)
 
@@ -163,6 +164,7 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
         side_mm = rng.uniform(*cfg.block_side_mm)
         height_mm = rng.uniform(*cfg.block_height_mm)
         mat = block_material(label, rng)
+        hole = rng.uniform(*cfg.block_hole_fraction)
         yaw = rng.uniform(-np.pi, np.pi)
         base = None
         if free_pegs and rng.uniform() < cfg.p_block_on_peg:
@@ -179,7 +181,7 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
             if not free_pegs:
                 break
             base = pegs[free_pegs.pop()].base_mm
-        blocks.append(Block.resting(label, base, yaw, side_mm, height_mm, mat))
+        blocks.append(Block.resting(label, base, yaw, side_mm, height_mm, mat, hole))
 
     bars = []
     if rng.uniform() < cfg.p_bar:
@@ -250,7 +252,7 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
 
 
 def grasp(
-    g: Grasper, label: str, side_mm: float, height_mm: float, material: Material
+    g: Grasper, label: str, side_mm: float, height_mm: float, material: Material, hole_fraction: float = 0.0
 ) -> tuple[Grasper, Block]:
     """The grasper with its jaws closed on a new block, and that block (held between the jaws)."""
     reach = 0.6 * g.jaw_length_mm
@@ -260,7 +262,7 @@ def grasp(
     centre = held.pivot_mm + rot @ np.array([0.0, 0.0, reach + 0.25 * side_mm])
     # The prism's axis (block z) along the jaws' opening direction (grasper y): jaws clamp its faces.
     block_rot = rot @ np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]).T
-    return held, Block(label, centre, block_rot, side_mm, height_mm, material)
+    return held, Block(label, centre, block_rot, side_mm, height_mm, material, hole_fraction)
 
 
 def _clear(base: np.ndarray, blocks: list[Block], pegs: list[Peg], side_mm: float) -> bool:
