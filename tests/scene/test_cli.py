@@ -70,3 +70,16 @@ def test_unknown_config_keys_fail_with_the_key(tmp_path):
 def test_nothing_to_do_is_an_error():
     result = run("--pairs", 3)
     assert result.exit_code == 2 and "give an output folder OUT, --preview OUT.png, or both" in result.output
+
+
+def test_a_negative_seed_fails(tmp_path):
+    result = run(tmp_path / "ds", "--pairs", 1, "--seed", -4)
+    assert result.exit_code == 2 and "error: seed must be ≥ 0, got -4" in result.output
+
+
+def test_an_unwritable_preview_fails_with_its_path(tmp_path, small_config):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    result = run("--preview", blocker / "p.png", "--preview-pairs", 1, "--config", small_config)
+    assert result.exit_code == 2
+    assert f"error: cannot write preview {blocker / 'p.png'}" in result.output

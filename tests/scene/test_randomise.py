@@ -64,3 +64,10 @@ def test_block_counts_at_the_range_ends(blocks):
     for seed in range(5):
         scene, _ = random_scene(SceneConfig(blocks=blocks), seed)
         assert len(scene.blocks) == blocks[0]
+
+
+def test_a_negative_seed_is_refused():
+    from ravencam.errors import SceneError
+
+    with pytest.raises(SceneError, match=r"seed -1 is not usable: seeds are integers ≥ 0"):
+        random_scene(seed=-1)

@@ -102,11 +102,13 @@ def write_dataset(
     ``progress(done, total)`` is called after each pair (and once at the start with what was done).
 
     Raises:
-        SceneError: ``pairs`` ≤ 0; ``out`` not writable, not a synth dataset, made with another seed or
+        SceneError: ``pairs`` ≤ 0 or ``seed`` < 0; ``out`` not writable, not a synth dataset, made with another seed or
             config, or already holding more pairs.
     """
     if pairs <= 0:
         raise SceneError(f"pairs must be ≥ 1, got {pairs}")
+    if seed < 0:
+        raise SceneError(f"seed must be ≥ 0, got {seed}")
     cfg = config if config is not None else SceneConfig()
     out = Path(out)
     if out.exists() and not out.is_dir():

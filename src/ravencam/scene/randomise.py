@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from ravencam.config import DEFAULT_CLASSES
+from ravencam.errors import SceneError
 from ravencam.geometry.pose import CameraPose
 from ravencam.scene.config import SceneConfig
 from ravencam.scene.mesh import rotation_about
@@ -61,12 +62,18 @@ def board_point_at_pixel(
 def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -> tuple[Scene, CameraPose]:
     """A random scene and the camera pose it is meant to be seen from.
 
-    ``seed`` is anything ``numpy.random.default_rng`` takes (an int, or ``[seed, pair]``).
+    ``seed`` is anything ``numpy.random.default_rng`` takes (an int ≥ 0, or ``[seed, pair]``).
+
+    Raises:
+        SceneError: the seed is negative or not an integer.
     """
     cfg = config if config is not None else SceneConfig()
     for label in ("left_grasper", "right_grasper", "red_block", "green_block"):
         DEFAULT_CLASSES.lookup(label)  # the scene draws exactly these classes
-    rng = np.random.default_rng(seed)
+    try:
+        rng = np.random.default_rng(seed)
+    except (TypeError, ValueError) as err:
+        raise SceneError(f"seed {seed!r} is not usable: seeds are integers ≥ 0 (or lists of them)") from err
     cam = cfg.camera
     board_c = np.asarray(cfg.board_centre_mm, float)
     board_yaw = float(np.deg2rad(rng.uniform(-10, 10)))
