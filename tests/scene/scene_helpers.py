@@ -1,4 +1,4 @@
-"""Scene tests' helpers: hand-built scenes whose geometry the test controls (importable as ``scene_helpers``)."""
+"""Scene tests' helpers: hand-built scenes whose geometry the test controls."""
 
 import numpy as np
 

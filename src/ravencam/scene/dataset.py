@@ -102,8 +102,8 @@ def write_dataset(
     ``progress(done, total)`` is called after each pair (and once at the start with what was done).
 
     Raises:
-        SceneError: ``pairs`` ≤ 0 or ``seed`` < 0; ``out`` not writable, not a synth dataset, made with another seed or
-            config, or already holding more pairs.
+        SceneError: ``pairs`` ≤ 0 or ``seed`` < 0; ``out`` not writable, not a synth dataset, made
+            with another seed or config, or already holding more pairs.
     """
     if pairs <= 0:
         raise SceneError(f"pairs must be ≥ 1, got {pairs}")
