@@ -7,14 +7,14 @@ For each builder, one set of random weights (nothing is downloaded) serves both 
 - naive: two separate ``model([image])`` calls under ``torch.no_grad`` with torchvision's default resize
   (short side 800, long side at most 1333: 1280×720 becomes 1422×800).
 
-Both use the same score threshold, so they return comparable detection counts. Training speed is images/s
+Both share one model object, so its score threshold (0.05, torchvision's default), NMS and cap of 50
+detections per image are the same and their detection counts agree. Training speed is images/s
 of SGD steps at torchvision's default resize, batch 1. Run ``python bench/perception.py --help``.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import numpy as np
@@ -46,15 +46,29 @@ def scene(width: int, height: int, seed: int) -> np.ndarray:
     return img
 
 
+def timed_pair(fn_a, fn_b, repeats: int) -> tuple[float, float]:
+    """Fastest of ``repeats`` calls of each, after one warm-up call each, the two interleaved so that a
+    change in the machine's load hits both alike (the CPU is shared: the minimum is the least disturbed)."""
+    fn_a()
+    fn_b()
+    times_a, times_b = [], []
+    for _ in range(repeats):
+        for fn, times in ((fn_a, times_a), (fn_b, times_b)):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+    return min(times_a), min(times_b)
+
+
 def timed(fn, repeats: int) -> float:
-    """Median seconds of ``repeats`` calls after one warm-up call."""
+    """Fastest of ``repeats`` calls after one warm-up call."""
     fn()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return min(times)
 
 
 def bench_builder(
@@ -78,8 +92,7 @@ def bench_builder(
         with torch.no_grad():
             counts["naive"] = sum(len(model([t])[0]["boxes"]) for t in tensors)
 
-    t_ours = timed(ours, repeats)
-    t_naive = timed(naive, repeats)
+    t_ours, t_naive = timed_pair(ours, naive, repeats)
 
     model.train()
     model.transform.min_size, model.transform.max_size = (800,), 1333
@@ -124,7 +137,7 @@ def main() -> None:
 
     print(
         f"perception bench: stereo pair {args.width}×{args.height} per eye, CPU, {args.threads} threads, "
-        f"torch {torch.__version__}, median of {args.repeats}"
+        f"torch {torch.__version__}, fastest of {args.repeats} (interleaved)"
     )
     header = f"{'builder':<18} {'ours (s/pair)':>14} {'naive (s/pair)':>15} {'speed-up':>9} {'train img/s':>12} {'dets o/n':>9}"
     print(header)

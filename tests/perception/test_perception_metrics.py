@@ -89,3 +89,5 @@ def test_coco_map_perfect_and_wrong_predictions():
     swapped = [Detection("green_block", 0.9, (5, 5, 25, 15), mask=encode_mask(masks[0]))]
     m = coco_map(DEFAULT_CLASSES, [t], [swapped], [(40, 60)])
     assert m["bbox_AP"] == 0.0 and m["segm_AP50"] == 0.0
+    as_rle = GroundTruth(t.labels, t.boxes, t.points, rles=tuple(encode_mask(mk) for mk in masks))
+    assert coco_map(DEFAULT_CLASSES, [as_rle], [good], [(40, 60)])["segm_AP"] == pytest.approx(1.0)

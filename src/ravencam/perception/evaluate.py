@@ -15,7 +15,7 @@ from ravencam.geometry.detections import Detection
 from ravencam.perception.annotations import Annotations
 from ravencam.perception.augment import boxes_from_masks
 from ravencam.perception.dataset import decode_rle, load_sample
-from ravencam.perception.detector import Detector
+from ravencam.perception.detector import Detector, encode_mask
 from ravencam.perception.metrics import GroundTruth, PerceptionReport, coco_map
 
 __all__ = ["CLASS_COLOURS_BGR", "Evaluation", "draw_detections", "evaluate_detector", "prediction_sheet"]
@@ -70,7 +70,6 @@ def evaluate_detector(
                 labels=tuple(classes.ids[int(lbl) - 1] for lbl in s.labels),
                 boxes=boxes_from_masks(s.masks).astype(np.float64),
                 points=s.points,
-                masks=s.masks,
             )
             report.add(
                 truth,
@@ -79,14 +78,9 @@ def evaluate_detector(
                 np.array([x.score for x in d]),
                 [x.point for x in d],
             )
-            truths.append(
-                GroundTruth(
-                    labels=truth.labels,
-                    boxes=truth.boxes,
-                    points=truth.points,
-                    masks=truth.masks if detector.with_masks else None,
-                )
-            )
+            # masks as RLE: a whole dataset of full-size masks would not fit in memory
+            rles = tuple(encode_mask(m) for m in s.masks) if detector.with_masks else None
+            truths.append(GroundTruth(truth.labels, truth.boxes, truth.points, rles=rles))
             preds.append(d)
             sizes.append(s.image.shape[:2])
             if len(kept) < keep_images:
@@ -94,7 +88,6 @@ def evaluate_detector(
         if on_image is not None:
             on_image(min(start + batch_size, len(images)), len(images))
     report.coco = coco_map(classes, truths, preds, sizes)
-    # masks are only needed for mAP; keep the kept images' truths light
     return Evaluation(
         report=report,
         images=tuple(kept),

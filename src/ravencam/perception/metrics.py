@@ -32,12 +32,14 @@ __all__ = [
 @dataclass(frozen=True)
 class GroundTruth:
     """The true objects of one image: ``labels`` (N,) class ids, ``boxes`` (N, 4) px, ``points`` (N, 2)
-    px (NaN where none), ``masks`` optional (N, H, W) uint8 for mask mAP."""
+    px (NaN where none); for mask mAP either ``masks`` (N, H, W) uint8 or ``rles`` (N COCO RLEs, the
+    compact form for whole datasets)."""
 
     labels: tuple[str, ...]
     boxes: np.ndarray
     points: np.ndarray
     masks: np.ndarray | None = None
+    rles: tuple[dict[str, Any], ...] | None = None
 
     @property
     def centres(self) -> np.ndarray:
@@ -261,8 +263,11 @@ def coco_map(
                 "area": (x2 - x1) * (y2 - y1),
                 "iscrowd": 0,
             }
-            if truth.masks is not None:
-                rle = mask_utils.encode(np.asfortranarray(truth.masks[k].astype(np.uint8)))
+            if truth.rles is not None or truth.masks is not None:
+                if truth.rles is not None:
+                    rle = {"size": truth.rles[k]["size"], "counts": truth.rles[k]["counts"].encode("ascii")}
+                else:
+                    rle = mask_utils.encode(np.asfortranarray(truth.masks[k].astype(np.uint8)))
                 ann["segmentation"] = rle
                 ann["area"] = float(mask_utils.area(rle))
             gt["annotations"].append(ann)
@@ -290,7 +295,8 @@ def coco_map(
         coco_gt.createIndex()
         kinds = ["bbox"] + (
             ["segm"]
-            if truths and truths[0].masks is not None and all("segmentation" in e for e in dts)
+            if all(t.masks is not None or t.rles is not None for t in truths)
+            and all("segmentation" in e for e in dts)
             else []
         )
         for kind in kinds:
