@@ -18,7 +18,7 @@ from ravencam.scene.render import project_points
 CAM = StereoCamera().scaled(640, 360)
 
 
-@settings(max_examples=30, deadline=None, derandomize=True)
+@settings(max_examples=20, deadline=None, derandomize=True)
 @given(
     z=st.floats(-60, 60),
     x=st.floats(250, 350),
@@ -39,17 +39,27 @@ def test_a_lone_block_fills_its_projected_silhouette(z, x, yaw, side, elevation,
         np.array([180.0, -180.0 * np.tan(elevation), 0.0]),
     )
     pair = Renderer(CAM).render(scene_of([blk]), pose)
-    ys, xs = np.mgrid[0 : CAM.height : 3, 0 : CAM.width : 3]
+    ys, xs = np.mgrid[0 : CAM.height, 0 : CAM.width]
     centres = np.column_stack([xs.ravel() + 0.5, ys.ravel() + 0.5])
     for k, eye in enumerate((pair.left, pair.right)):
-        dist = np.full(len(centres), -np.inf)
+        depth = np.full(len(centres), -np.inf)  # how far inside the union of hulls, px (< 0: outside)
         for part in blk.parts():
-            hull = cv2.convexHull(project_points(part.vertices_mm, pose, CAM)[k].astype(np.float32))
-            d = np.array([cv2.pointPolygonTest(hull, (float(u), float(v)), True) for u, v in centres])
-            dist = np.maximum(dist, d)  # signed distance to the union, positive inside
-        mask = eye.mask(1)[ys.ravel(), xs.ravel()]
-        assert mask[dist > 1.0].all()
-        assert not mask[dist < -1.0].any()
+            depth = np.maximum(depth, _inside_by(project_points(part.vertices_mm, pose, CAM)[k], centres))
+        mask = eye.mask(1).ravel()
+        assert mask[depth > 1.0].all()
+        assert not mask[depth < -1.0].any()
+
+
+def _inside_by(points_px: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """For each query ``(Q, 2)``, the least distance to the hull's edge lines, positive inside: the exact
+    distance to the border inside, a lower bound on the distance outside."""
+    hull = cv2.convexHull(points_px.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    a, b = hull, np.roll(hull, -1, axis=0)
+    edge = b - a
+    inward = np.column_stack([-edge[:, 1], edge[:, 0]]) / np.linalg.norm(edge, axis=1, keepdims=True)
+    if (hull.mean(axis=0) - a[0]) @ inward[0] < 0:  # the hull's winding decides the side
+        inward = -inward
+    return np.min(np.einsum("qkd,kd->qk", queries[:, None, :] - a[None], inward), axis=1)
 
 
 def test_clip_near_keeps_the_part_in_front():
