@@ -16,6 +16,7 @@ Example::
 """
 
 from ravencam.scene.config import SceneConfig, load_scene_config
+from ravencam.scene.dataset import read_truth, render_pair, write_dataset
 from ravencam.scene.model import Bar, Block, Board, Glare, Grasper, Imaging, Lighting, Material, Peg, Scene
 from ravencam.scene.motion import PHASES, BlockTransfer, block_transfer
 from ravencam.scene.randomise import random_scene
@@ -47,4 +48,7 @@ __all__ = [
     "ObjectTruth",
     "PairTruth",
     "pair_truth",
+    "write_dataset",
+    "read_truth",
+    "render_pair",
 ]
