@@ -72,3 +72,30 @@ def test_detect_pair_accepts_gray_and_16_bit_and_refuses_mismatched_sizes(detect
 def test_thresholds_are_checked(tiny_run):
     with pytest.raises(ConfigError, match=r"score_thresh = 1.5 must lie in \[0, 1\]"):
         Detector.from_checkpoint(tiny_run.out / "best.pt", score_thresh=1.5)
+
+
+def test_training_resize_mode_reports_boxes_in_original_pixels(tiny_run):
+    from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoint
+    from ravencam.perception.models import Preprocess
+
+    model, classes, _ = model_from_checkpoint(load_checkpoint(tiny_run.out / "best.pt"))
+    det = Detector(
+        model,
+        classes,
+        preprocess=Preprocess(min_size=60, max_size=80),
+        native_resolution=False,
+        score_thresh=0.0,
+        device="cpu",
+    )
+    image = cv2.cvtColor(
+        cv2.imread(str(tiny_run.train_file.parent / "images" / "000.png")), cv2.COLOR_BGR2RGB
+    )
+    calls = []
+    hook = det.model.backbone.register_forward_hook(lambda m, inp, out: calls.append(tuple(inp[0].shape)))
+    try:
+        (dets,) = det.detect([image])
+    finally:
+        hook.remove()
+    assert calls == [(1, 3, 64, 96)]  # 160 × 120 resized to 80 × 60, padded to multiples of 32
+    assert dets and all(d.box[2] <= 160 and d.box[3] <= 120 for d in dets)
+    assert all(decode_rle(d.mask).shape == (120, 160) for d in dets)
