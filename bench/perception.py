@@ -139,7 +139,10 @@ def main() -> None:
         f"perception bench: stereo pair {args.width}×{args.height} per eye, CPU, {args.threads} threads, "
         f"torch {torch.__version__}, fastest of {args.repeats} (interleaved)"
     )
-    header = f"{'builder':<18} {'ours (s/pair)':>14} {'naive (s/pair)':>15} {'speed-up':>9} {'train img/s':>12} {'dets o/n':>9}"
+    header = (
+        f"{'builder':<18} {'ours (s/pair)':>14} {'naive (s/pair)':>15} {'speed-up':>9} "
+        f"{'train img/s':>12} {'dets o/n':>9}"
+    )
     print(header)
     print("-" * len(header))
     for arch in args.builders:

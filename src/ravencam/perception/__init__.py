@@ -10,7 +10,7 @@ The only package of ravencam that imports torch. Its submodules are imported on 
 - :mod:`~ravencam.perception.checkpoint`: weights-only checkpoints with classes and preprocessing
 - :mod:`~ravencam.perception.train`: fine-tuning, early stopping, resume, torchrun DDP
 - :mod:`~ravencam.perception.detector`: :class:`Detector`, a stereo pair in, per-eye detections out
-- :mod:`~ravencam.perception.metrics` and :mod:`~ravencam.perception.evaluate`: the paper's and COCO's measures
+- :mod:`~ravencam.perception.metrics`, :mod:`~ravencam.perception.evaluate`: the paper's and COCO's measures
 """
 
 from __future__ import annotations

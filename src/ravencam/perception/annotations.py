@@ -210,8 +210,8 @@ def load_coco(
 ) -> Annotations:
     """Load COCO instance JSON: polygon and RLE (list or compressed ``counts``) segmentations, ``bbox``
     as a fallback shape, category names mapped onto ``classes``. A jaw tip is read from ``keypoints``
-    (the first visible ``[x, y, v]``) or a ``point`` (as ``ravencam synth`` writes) or ``tip`` ``[x, y]``; ``eye`` and ``pair_id`` of an image
-    are kept."""
+    (the first visible ``[x, y, v]``), ``point`` (as ``ravencam synth`` writes) or ``tip`` (``[x, y]``);
+    ``eye`` and ``pair_id`` of an image are kept."""
     file = Path(path)
     data = _read_json(file) if data is None else data
     base = Path(root) if root is not None else file.parent
