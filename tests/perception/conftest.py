@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from perception_shapes import tiny_config, write_dataset
 
 
