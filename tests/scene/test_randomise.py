@@ -32,6 +32,18 @@ def test_scenes_respect_the_config(seed):
     assert cfg.distance_mm[0] - 1e-6 <= target_depth <= cfg.distance_mm[1] + 1e-6
     elevation = np.degrees(np.arcsin(-pose.optical_axis[1]))
     assert cfg.elevation_deg[0] - 1e-6 <= elevation <= cfg.elevation_deg[1] + 1e-6
+    im = scene.imaging
+    assert cfg.exposure[0] <= im.exposure <= cfg.exposure[1]
+    assert cfg.noise_sigma[0] <= im.noise_sigma <= cfg.noise_sigma[1]
+    assert cfg.blur_sigma_px[0] <= im.blur_sigma_px <= cfg.blur_sigma_px[1]
+    assert cfg.vignetting[0] <= im.vignetting <= cfg.vignetting[1]
+    assert all(abs(g - 1.0) <= cfg.white_balance for g in im.white_balance)
+    assert cfg.shadow_strength[0] <= scene.lighting.shadow_strength <= cfg.shadow_strength[1]
+    assert scene.lighting.direction[1] > 0  # lit from above
+    assert cfg.glares[0] <= len(scene.glares) <= cfg.glares[1] and len(scene.bars) <= 1
+    for blk in scene.blocks:
+        assert cfg.block_side_mm[0] <= blk.side_mm <= cfg.block_side_mm[1]
+        assert cfg.block_hole_fraction[0] <= blk.hole_fraction <= cfg.block_hole_fraction[1]
     # The graspers' shafts leave toward their own side of the image and upward.
     h = pose.basis[0]
     left, right = scene.graspers

@@ -156,6 +156,7 @@ class Renderer:
         # of it, ~10× cheaper than drawing fresh noise for every pixel of every frame.
         bank_rng = np.random.default_rng(noise_bank_seed)
         self._noise = bank_rng.standard_normal((h + 64, w + 64, 3), dtype=np.float32)
+        self._last_vignette: tuple[float, np.ndarray] | None = None
 
     # -- public -------------------------------------------------------------------------------------
 
@@ -347,11 +348,18 @@ class Renderer:
         )
 
     def _vignette(self, strength: float) -> np.ndarray:
-        """``(H, W, 3)`` uint8 gain ×255 falling off from the principal point (smooth: built at 1/8 size)."""
+        """``(H, W, 3)`` uint8 gain ×255 falling off from the principal point (smooth: built at 1/8 size).
+
+        The last one is kept: a closed loop renders one scene, one strength, frame after frame.
+        """
+        if self._last_vignette is not None and self._last_vignette[0] == strength:
+            return self._last_vignette[1]
         w, h = self.camera.width, self.camera.height
         small = cv2.resize(self._radius2, (max(1, w // 8), max(1, h // 8)), interpolation=cv2.INTER_AREA)
         small = np.clip(255.0 * (1.0 - strength * small), 0, 255).astype(np.uint8)
-        return cv2.resize(cv2.cvtColor(small, cv2.COLOR_GRAY2RGB), (w, h), interpolation=cv2.INTER_LINEAR)
+        gain = cv2.resize(cv2.cvtColor(small, cv2.COLOR_GRAY2RGB), (w, h), interpolation=cv2.INTER_LINEAR)
+        self._last_vignette = (strength, gain)
+        return gain
 
     def _glare(self, scene: Scene, rot, eye, face_ids: np.ndarray, image: np.ndarray) -> None:
         """Add the scene's specular highlights to the visible board pixels, in place."""
