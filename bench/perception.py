@@ -8,8 +8,9 @@ For each builder, one set of random weights (nothing is downloaded) serves both 
   (short side 800, long side at most 1333: 1280×720 becomes 1422×800).
 
 Both share one model object, so its score threshold (0.05, torchvision's default), NMS and cap of 50
-detections per image are the same and their detection counts agree. Training speed is images/s
-of SGD steps at torchvision's default resize, batch 1. Run ``python bench/perception.py --help``.
+detections per image are the same and their detection counts agree. Training speed is images/s of
+SGD steps at torchvision's default resize, batch 1, heads trained (``ravencam train``'s default).
+Run ``python bench/perception.py --help``.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import torch
 
 from ravencam.config import DEFAULT_CLASSES
 from ravencam.perception.detector import Detector
-from ravencam.perception.models import ARCHITECTURES, Preprocess, build_model
+from ravencam.perception.models import ARCHITECTURES, Preprocess, build_model, set_trainable_layers
 
 
 def scene(width: int, height: int, seed: int) -> np.ndarray:
@@ -95,6 +96,7 @@ def bench_builder(
     t_ours, t_naive = timed_pair(ours, naive, repeats)
 
     model.train()
+    set_trainable_layers(model, "heads")  # ravencam train's default, the paper's
     model.transform.min_size, model.transform.max_size = (800,), 1333
     opt = torch.optim.SGD([p for p in model.parameters() if p.requires_grad], lr=1e-3, momentum=0.9)
     h, w = left.shape[:2]
