@@ -11,7 +11,7 @@ from perception_shapes import tiny_config
 from ravencam.errors import CheckpointError, ConfigError, PerceptionError
 from ravencam.perception.annotations import load_annotations
 from ravencam.perception.checkpoint import load_checkpoint
-from ravencam.perception.train import METRICS_FILE, TrainingInterrupted, train
+from ravencam.perception.train import METRICS_FILE, TrainingInterrupted, early_stopping, train
 
 
 def read_metrics(run):
@@ -103,3 +103,15 @@ def test_diverging_loss_is_reported(shapes_data, tmp_path):
             tmp_path,
             progress=False,
         )
+
+
+def test_early_stopping_rule():
+    inf, nan = float("inf"), float("nan")
+    assert early_stopping(2.0, inf, 0, 3) == (True, 2.0, 0, False)
+    assert early_stopping(2.5, 2.0, 0, 3) == (False, 2.0, 1, False)
+    assert early_stopping(2.0, 2.0, 1, 3) == (False, 2.0, 2, False)  # equal is not better
+    assert early_stopping(2.1, 2.0, 2, 3) == (False, 2.0, 3, True)  # the third bad epoch in a row stops
+    assert early_stopping(1.9, 2.0, 2, 3) == (True, 1.9, 0, False)
+    assert early_stopping(9.0, 2.0, 50, 0) == (False, 2.0, 51, False)  # patience 0: never stop
+    improved, best, bad, stop = early_stopping(nan, inf, 0, 3)
+    assert (improved, best, bad, stop) == (True, inf, 0, False)  # no validation data

@@ -45,7 +45,7 @@ def train_command(
     weight_decay: float = typer.Option(1e-4, "--weight-decay", help="SGD weight decay."),
     warmup_steps: int = typer.Option(0, "--warmup-steps", help="Linear learning-rate warm-up steps."),
     patience: int = typer.Option(
-        3, "--patience", help="Stop after this many epochs without a lower val loss."
+        3, "--patience", help="Stop after this many epochs in a row without a lower val loss (0: never)."
     ),
     val_images: int | None = typer.Option(None, "--val-images", help="Validate on the first N images only."),
     augment: bool = typer.Option(
@@ -111,9 +111,7 @@ def train_command(
         model_kwargs={"box_batch_size_per_image": rois_per_image, "rpn_post_nms_top_n_train": proposals},
     )
     try:
-        result = train(
-            cfg, train_data, val_data, out, resume=resume, resume_epochs=epochs, progress=progress
-        )
+        result = train(cfg, train_data, val_data, out, resume=resume, resume_epochs=epochs, progress=progress)
     except TrainingInterrupted as err:
         fail(str(err), code=130)
     best = f", best val loss {result.best_val_loss:.4f}" if val_data is not None else ""

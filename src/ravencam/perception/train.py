@@ -35,7 +35,15 @@ from ravencam.perception.checkpoint import (
 from ravencam.perception.dataset import DetectionDataset, collate
 from ravencam.perception.models import Preprocess, TrainLayers, create_model, set_trainable_layers
 
-__all__ = ["LOSS_TERMS", "METRICS_FILE", "TrainConfig", "TrainResult", "TrainingInterrupted", "train"]
+__all__ = [
+    "LOSS_TERMS",
+    "METRICS_FILE",
+    "TrainConfig",
+    "TrainResult",
+    "TrainingInterrupted",
+    "early_stopping",
+    "train",
+]
 
 LOSS_TERMS = ("loss_classifier", "loss_box_reg", "loss_mask", "loss_objectness", "loss_rpn_box_reg")
 METRICS_FILE = "metrics.csv"
@@ -93,6 +101,22 @@ class TrainResult:
     best: Path | None
     history: tuple[dict[str, float], ...]
     model: nn.Module
+
+
+def early_stopping(
+    val_loss: float, best_val_loss: float, bad_epochs: int, patience: int
+) -> tuple[bool, float, int, bool]:
+    """One epoch's early-stopping step: ``(improved, best_val_loss, bad_epochs, stop)``.
+
+    An epoch improves when its validation loss is below the best so far; training stops once
+    ``patience`` epochs in a row have not improved (``patience`` 0: never). Without validation
+    (``val_loss`` NaN) every epoch counts as the best so far and nothing stops.
+    """
+    if math.isnan(val_loss):
+        return True, best_val_loss, 0, False
+    if val_loss < best_val_loss:
+        return True, val_loss, 0, False
+    return False, best_val_loss, bad_epochs + 1, 0 < patience <= bad_epochs + 1
 
 
 def _pick_device(name: str) -> torch.device:
@@ -310,13 +334,9 @@ def train(
                 }
                 history.append(row)
                 state["epoch"], state["epoch_step"] = epoch + 1, 0
-                # Without validation data every epoch is the best so far and nothing stops early.
-                improved = val_set is None or val_loss < state["best_val_loss"]
-                if improved:
-                    state["best_val_loss"], state["bad_epochs"] = val_loss, 0
-                else:
-                    state["bad_epochs"] += 1
-                    stopped_early = val_set is not None and state["bad_epochs"] > config.patience
+                improved, state["best_val_loss"], state["bad_epochs"], stopped_early = early_stopping(
+                    val_loss, state["best_val_loss"], state["bad_epochs"], config.patience
+                )
                 checkpoint(last_path)
                 if improved:
                     checkpoint(best_path, resumable=False)
