@@ -21,6 +21,7 @@ def _needs_simavr():
 def test_drive_moves_the_firmware_and_every_move_is_acknowledged(tmp_path):
     settings = Settings(camera=SMALL)
     with run_firmware(tmp_path / "ibis.pty") as firmware, ArmDriver(str(tmp_path / "ibis.pty"), settings.arm) as driver:
+        driver.wait_for_state(timeout_s=5.0)  # the boot banner came; a move needs telemetry too
         ack = driver.jog("I", 20)  # off the boot pose's joint limits, as a surgeon would leave it
         assert ack is not None and ack.status == "DONE", ack
         state = driver.wait_for_state()

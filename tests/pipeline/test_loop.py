@@ -38,9 +38,9 @@ def detect(frame):
 
 
 def settings_fast():
-    # no dwell, no rate limit beyond the driver's: each test frame may move
+    # no dwell or smoothing, and a missing grasper is looked for at once: frames here come faster than 0.3 s
     return Settings(camera=SMALL).model_copy(
-        update={"policy": Settings().policy.model_copy(update={"min_dwell_s": 0.0, "smoothing_tau_s": 0.0})}
+        update={"policy": Settings().policy.model_copy(update={"min_dwell_s": 0.0, "smoothing_tau_s": 0.0, "lost_after_s": 0.0})}
     )
 
 
