@@ -20,6 +20,7 @@ def _read_image(path: Path):
     import numpy as np
 
     from ravencam.errors import InputError
+    from ravencam.perception.detector import bgr_to_rgb  # images are only read to run a model
 
     if not path.is_file():
         raise InputError(f"{path}: image file not found")
@@ -27,14 +28,7 @@ def _read_image(path: Path):
     image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
     if image is None or image.size == 0:
         raise InputError(f"{path}: not a readable image (empty or not PNG/JPEG/TIFF/BMP)")
-    if image.dtype == np.uint16:
-        image = (image // 257).astype(np.uint8)
-    elif image.dtype != np.uint8:
-        raise InputError(f"{path}: unsupported pixel type {image.dtype}; use 8- or 16-bit images")
-    if image.ndim == 2 or image.shape[2] == 1:
-        return cv2.cvtColor(image.reshape(image.shape[:2]), cv2.COLOR_GRAY2RGB)
-    code = cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB
-    return cv2.cvtColor(image, code)
+    return bgr_to_rgb(image, str(path))
 
 
 @app.command()
