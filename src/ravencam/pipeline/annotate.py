@@ -7,15 +7,12 @@ import numpy as np
 
 from ravencam.config.settings import Settings
 from ravencam.pipeline.frame import FrameAnalysis
+from ravencam.scene.preview import CLASS_COLOURS
 
 __all__ = ["annotate_left", "annotate_pair", "CLASS_COLOURS_BGR"]
 
-CLASS_COLOURS_BGR = {
-    "left_grasper": (255, 160, 0),
-    "right_grasper": (0, 200, 255),
-    "red_block": (40, 40, 230),
-    "green_block": (60, 200, 60),
-}
+# the scene previews' colours, so a class looks the same in every picture ravencam draws
+CLASS_COLOURS_BGR = {label: rgb[::-1] for label, rgb in CLASS_COLOURS.items()}
 
 
 def annotate_left(left_rgb: np.ndarray, analysis: FrameAnalysis | None, settings: Settings, caption: str = "") -> np.ndarray:
