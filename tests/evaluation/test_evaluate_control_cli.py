@@ -8,7 +8,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from conftest import CAMERA, VOTES_CSV, detections_json, points_of
+from support.survey_data import CAMERA, VOTES_CSV, detections_json, points_of
 from typer.testing import CliRunner
 
 from ravencam.cli import app

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import CAMERA, PROPOSED, VOTES_CSV
+from support.survey_data import CAMERA, PROPOSED, VOTES_CSV
 
 from ravencam.config import Settings
 from ravencam.errors import InputError

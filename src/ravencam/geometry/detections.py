@@ -55,7 +55,11 @@ class StereoDetections:
 
 
 def reference_points(
-    detections: tuple[Detection, ...] | list[Detection], width: int, height: int, boxes: np.ndarray | None = None
+    detections: tuple[Detection, ...] | list[Detection],
+    width: int,
+    height: int,
+    boxes: np.ndarray | None = None,
+    points: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Reference point of each detection and whether it is unusable for triangulation.
 
@@ -63,19 +67,19 @@ def reference_points(
     touches the image border and carries no ``point`` is ``truncated``: its centre is not the same
     physical point in both eyes.
 
-    ``boxes`` ``(N, 4)`` may be passed when the caller has built it already.
+    ``boxes`` ``(N, 4)`` and ``points`` ``(N, 2)`` (NaN where a detection has none) may be passed when
+    the caller has built them already.
 
     Returns:
         points ``(N, 2)`` px, truncated ``(N,)`` bool.
     """
     if boxes is None:
         boxes = np.array([d.box for d in detections], dtype=np.float64).reshape(-1, 4)
-    pts = 0.5 * (boxes[:, :2] + boxes[:, 2:])
-    has_point = np.zeros(len(boxes), dtype=bool)
-    for i, d in enumerate(detections):
-        if d.point is not None:
-            pts[i] = d.point
-            has_point[i] = True
+    if points is None:
+        points = np.array([d.point if d.point is not None else (np.nan, np.nan) for d in detections],
+                          dtype=np.float64).reshape(-1, 2)
+    has_point = ~np.isnan(points[:, 0])
+    pts = np.where(has_point[:, None], points, 0.5 * (boxes[:, :2] + boxes[:, 2:]))
     margin = 1.0  # as Detection.touches_border
     border = (
         (boxes[:, 0] <= margin) | (boxes[:, 1] <= margin) | (boxes[:, 2] >= width - margin) | (boxes[:, 3] >= height - margin)

@@ -30,6 +30,8 @@ UNMATCHED_REASONS = (
     "no_partner",  # paper: the other eye has fewer detections
 )
 
+_NO_POINT = (np.nan, np.nan)
+
 # Cost of pairing two labels of the same group that differ (e.g. left/right grasper swapped in one
 # eye): allowed, but any same-label candidate within tolerance wins over it.
 _LABEL_MISMATCH_COST = 1.0
@@ -120,9 +122,13 @@ class _Eye:
 
     @classmethod
     def of(cls, dets: Sequence[Detection], codes: dict, camera: StereoCamera, config: PairingConfig) -> "_Eye":
-        # one array of (box, score, class code, group code) per detection: few numpy calls per frame
-        rows = np.array([(*d.box, d.score, *codes[d.label]) for d in dets], dtype=np.float64).reshape(-1, 7)
-        points, truncated = reference_points(dets, camera.width, camera.height, boxes=rows[:, :4])
+        # one array of (box, score, class code, group code, point or NaN) per detection: few numpy
+        # calls per frame
+        rows = np.array(
+            [(*d.box, d.score, *codes[d.label], *(d.point if d.point is not None else _NO_POINT)) for d in dets],
+            dtype=np.float64,
+        ).reshape(-1, 9)
+        points, truncated = reference_points(dets, camera.width, camera.height, boxes=rows[:, :4], points=rows[:, 7:])
         if config.use_truncated:
             truncated = np.zeros_like(truncated)
         return cls(points, truncated, rows[:, 5], rows[:, 6], rows[:, 4], rows[:, :4])
