@@ -139,3 +139,13 @@ def test_pairing_is_invariant_to_the_order_of_detections(objs, perm_seed, strate
     assert a == b
     # every detection is either paired or reported, exactly once
     assert len(base.pairs) * 2 + len(base.unmatched) == len(left) + len(right)
+
+
+def test_detections_at_the_same_point_pair_the_same_whatever_their_order():
+    left = [det("red_block", 600, 400), det("green_block", 600, 400)]
+    right = [det("red_block", 500, 400), det("green_block", 500, 400)]
+    for cfg in (PairingConfig(), PAPER):
+        a = pair_stereo(left, right, CAM, DEFAULT_CLASSES, cfg)
+        b = pair_stereo(left[::-1], right[::-1], CAM, DEFAULT_CLASSES, cfg)
+        assert sorted(p.label for p in a.pairs) == sorted(p.label for p in b.pairs) == ["green_block", "red_block"]
+        assert all(left[p.left].label == right[p.right].label for p in a.pairs)

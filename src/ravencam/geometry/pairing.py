@@ -137,8 +137,13 @@ class _Eye:
         """Indices of the usable detections in an order set by their content alone, never by input order:
         x, then y, label, higher score, box (np.lexsort's last key is the primary one)."""
         idx = np.flatnonzero(~self.truncated)
-        keys = np.concatenate([self.boxes[idx, ::-1], -self.score[idx, None], self.label[idx, None], self.points[idx, ::-1]], axis=1)
-        return idx[np.lexsort(keys.T)]
+        pts = self.points[idx]
+        order = np.lexsort((pts[:, 1], pts[:, 0]))
+        xy = pts[order]
+        if len(xy) > 1 and np.any((xy[1:] == xy[:-1]).all(axis=1)):  # same point twice: break the tie by content
+            keys = np.concatenate([self.boxes[idx, ::-1], -self.score[idx, None], self.label[idx, None], pts[:, ::-1]], axis=1)
+            order = np.lexsort(keys.T)
+        return idx[order]
 
 
 def _pair_in_order(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, config: PairingConfig):
