@@ -28,7 +28,8 @@ def wait_io(predicate: Callable[[], object], timeout_s: float = 3.0, what: str =
 def settle(server: PtyServer, driver: ArmDriver) -> None:
     """Wait until the pty server made two passes since now and the driver read all it wrote."""
     rounds = server.rounds
-    wait_io(lambda: server.rounds >= rounds + 2, what="a pass of the pty server")
+    # generous: on a loaded 2-core machine a thread can wait seconds for the interpreter
+    wait_io(lambda: server.rounds >= rounds + 2, timeout_s=15.0, what="a pass of the pty server")
     if driver.link_up:
         try:
             wait_io(lambda: driver.counters.bytes_in >= server.bytes_written or not driver.link_up,
