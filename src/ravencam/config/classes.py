@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
+from functools import cached_property
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 __all__ = ["ObjectClass", "ClassList", "DEFAULT_CLASSES", "GROUPS"]
 
@@ -34,9 +36,6 @@ class ClassList(BaseModel):
         min_length=1,
     )
 
-    # id or display name → class; built once because pairing asks for every detection of every frame.
-    _lookup: dict[str, ObjectClass] = PrivateAttr(default_factory=dict)
-    _codes: dict[str, tuple[int, int]] = PrivateAttr(default_factory=dict)
 
     @model_validator(mode="after")
     def _unique(self) -> "ClassList":
@@ -45,11 +44,18 @@ class ClassList(BaseModel):
             raise ValueError(f"class ids must be unique, got {ids}")
         return self
 
-    def model_post_init(self, context: object, /) -> None:
-        self._lookup.update({c.name: c for c in self.classes})
-        self._lookup.update({c.id: c for c in self.classes})
+    # Built once (cached properties are plain attribute reads afterwards): pairing looks up every
+    # detection of every frame.
+    @cached_property
+    def _lookup(self) -> dict[str, ObjectClass]:
+        out = {c.name: c for c in self.classes}
+        out.update({c.id: c for c in self.classes})
+        return out
+
+    @cached_property
+    def _codes(self) -> dict[str, tuple[int, int]]:
         groups = list(dict.fromkeys(c.group for c in self.classes))
-        self._codes.update({k: (self.classes.index(c), groups.index(c.group)) for k, c in self._lookup.items()})
+        return {k: (self.classes.index(c), groups.index(c.group)) for k, c in self._lookup.items()}
 
     @property
     def ids(self) -> tuple[str, ...]:

@@ -91,6 +91,7 @@ def pair_stereo(
     unmatched = [
         Unmatched(name, int(i), dets[i].label, "truncated")
         for name, eye, dets in (("left", eyes[0], left), ("right", eyes[1], right))
+        if eye.truncated.any()
         for i in np.flatnonzero(eye.truncated)
     ]
     lo, ro = eyes[0].canonical(), eyes[1].canonical()
@@ -104,8 +105,9 @@ def pair_stereo(
         a, b = left[i], right[j]
         label = a.label if (a.label == b.label or a.score >= b.score) else b.label
         pairs.append(Pair(i, j, table[label].id, tuple(left_xy[i]), tuple(right_xy[j])))
-    unmatched += [Unmatched(eye, i, (left if eye == "left" else right)[i].label, why) for eye, i, why in rest]
-    unmatched.sort(key=lambda u: (u.eye, u.index))
+    if rest:
+        unmatched += [Unmatched(eye, i, (left if eye == "left" else right)[i].label, why) for eye, i, why in rest]
+        unmatched.sort(key=lambda u: (u.eye, u.index))
     return PairingResult(tuple(pairs), tuple(unmatched))
 
 
@@ -136,7 +138,7 @@ class _Eye:
     def canonical(self) -> np.ndarray:
         """Indices of the usable detections in an order set by their content alone, never by input order:
         x, then y, label, higher score, box (np.lexsort's last key is the primary one)."""
-        idx = np.flatnonzero(~self.truncated)
+        idx = np.flatnonzero(~self.truncated) if self.truncated.any() else np.arange(len(self.truncated))
         pts = self.points[idx]
         order = np.lexsort((pts[:, 1], pts[:, 0]))
         xy = pts[order]
@@ -168,27 +170,28 @@ def _pair_optimal(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: St
     if len(lo) == 0 or len(ro) == 0:
         return [], [("left", i, "no_candidate") for i in lo.tolist()] + [("right", j, "no_candidate") for j in ro.tolist()]
     lp, rp = le.points[lo], re.points[ro]
-    dy = np.abs(lp[:, None, 1] - rp[None, :, 1])
-    disparity = lp[:, None, 0] - rp[None, :, 0]
+    dy = np.abs(lp[:, 1, None] - rp[None, :, 1])
+    disparity = lp[:, 0, None] - rp[None, :, 0]
     f_s = camera.fx * camera.baseline_mm
-    feasible = (
-        (le.group[lo][:, None] == re.group[ro][None, :])
-        & (dy <= config.vertical_tolerance_px)
-        & (disparity >= f_s / config.max_depth_mm)
-        & (disparity <= f_s / config.min_depth_mm)
-    )
-    same_label = le.label[lo][:, None] == re.label[ro][None, :]
-    cost = dy / config.vertical_tolerance_px + np.where(same_label, 0.0, _LABEL_MISMATCH_COST)
+    feasible = (le.group[lo, None] == re.group[None, ro]) & (dy <= config.vertical_tolerance_px)
+    feasible &= (disparity >= f_s / config.max_depth_mm) & (disparity <= f_s / config.min_depth_mm)
+    cost = dy * (1.0 / config.vertical_tolerance_px)
+    cost += _LABEL_MISMATCH_COST * (le.label[lo, None] != re.label[None, ro])
     # Infeasible entries get a cost larger than any feasible assignment's total, so the solver first
     # maximises the number of feasible pairs; those it still picks are discarded below.
-    rows, cols = linear_sum_assignment(np.where(feasible, cost, 1e6))
+    cost[~feasible] = 1e6
+    rows, cols = linear_sum_assignment(cost)
     keep = feasible[rows, cols]
-    found = list(zip(lo[rows[keep]].tolist(), ro[cols[keep]].tolist()))
-    free_l = np.ones(len(lo), dtype=bool)
-    free_l[rows[keep]] = False
-    free_r = np.ones(len(ro), dtype=bool)
-    free_r[cols[keep]] = False
-    any_l, any_r = feasible.any(axis=1), feasible.any(axis=0)
-    rest = [("left", int(lo[r]), "not_assigned" if any_l[r] else "no_candidate") for r in np.flatnonzero(free_l)]
-    rest += [("right", int(ro[c]), "not_assigned" if any_r[c] else "no_candidate") for c in np.flatnonzero(free_r)]
+    rows, cols = rows[keep].tolist(), cols[keep].tolist()
+    lo_list, ro_list = lo.tolist(), ro.tolist()
+    found = [(lo_list[r], ro_list[c]) for r, c in zip(rows, cols)]
+    rest: list[tuple[str, int, str]] = []
+    if len(rows) < len(lo_list):
+        any_l, taken = feasible.any(axis=1), set(rows)
+        rest += [("left", lo_list[r], "not_assigned" if any_l[r] else "no_candidate")
+                 for r in range(len(lo_list)) if r not in taken]
+    if len(cols) < len(ro_list):
+        any_r, taken = feasible.any(axis=0), set(cols)
+        rest += [("right", ro_list[c], "not_assigned" if any_r[c] else "no_candidate")
+                 for c in range(len(ro_list)) if c not in taken]
     return found, rest

@@ -85,30 +85,35 @@ def image_plane(
     """
     pose = pose or CameraPose.identity()
     points = np.asarray(points_arm, dtype=np.float64).reshape(-1, 3)
-    if not np.all(np.isfinite(points)):
-        raise GeometryError("points_arm must be finite")
+    if len(points) == 0:
+        raise GeometryError("the centroid of zero points is undefined")
     w = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
-    centroid = weighted_centroid(points, w)
-    h, v, n = pose.basis
-    c = pose.position_mm
-    d_cam = float(n @ (centroid - c))  # eq. 5
+    if w.shape != (len(points),):
+        raise GeometryError(f"weights {w.shape} must be ({len(points)},), one per point")
+    if not (np.isfinite(points).all() and np.isfinite(w).all() and (w >= 0).all()):
+        raise GeometryError("points_arm must be finite, and weights finite and ≥ 0")
+    total = w.sum()
+    if total <= 0:
+        raise GeometryError("weights sum to zero: no object counts toward the centroid")
+    c, rows = pose.position_mm, pose.rows
+    centroid = w @ points / total
+    along = (points - c) @ rows.T  # (N, 3): each object along h, v, n from the camera
+    centroid_along = (centroid - c) @ rows.T
+    d_cam = float(centroid_along[2])  # eq. 5
     if d_cam <= 0:
         raise GeometryError(f"the centroid lies {d_cam:.3f} mm along the optical axis: not in front of the camera")
-    origin = c + d_cam * n
-    rel = points - c
-    depth = rel @ n
+    origin = c + d_cam * rows[2]
+    depth = along[:, 2]
     if projection == "central":
         if np.any(depth <= 0):
             bad = int(np.flatnonzero(depth <= 0)[0])
             raise GeometryError(f"object {bad} lies {depth[bad]:.3f} mm along the optical axis: not in front of the camera")
-        scale = d_cam / depth  # the ray C → p meets the plane at C + scale·(p − C)
-        uv = np.stack([(rel @ h) * scale, (rel @ v) * scale], axis=-1)
+        uv = along[:, :2] * (d_cam / depth)[:, None]  # the ray C → p meets the plane at C + (d_cam/depth)·(p − C)
     else:
-        rel_o = points - origin  # drop the n component: projection along n
-        uv = np.stack([rel_o @ h, rel_o @ v], axis=-1)
-    centroid_uv = np.array([(centroid - origin) @ h, (centroid - origin) @ v])
-    radii = np.linalg.norm(uv - centroid_uv, axis=-1)
-    mean_radius = float((w * radii).sum() / w.sum())
+        uv = along[:, :2].copy()  # along n: (p − O)·h = (p − C)·h since n ⟂ h, v
+    centroid_uv = centroid_along[:2]
+    radii = np.hypot(uv[:, 0] - centroid_uv[0], uv[:, 1] - centroid_uv[1])
+    mean_radius = float(w @ radii / total)
     return ImagePlane(d_cam, origin, centroid, centroid_uv, uv, mean_radius, depth)
 
 

@@ -72,6 +72,7 @@ class CameraPose:
     optical_axis: np.ndarray
     horizontal: np.ndarray | None = None
     _basis: tuple[np.ndarray, np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)
+    _rows: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         c = np.asarray(self.position_mm, dtype=np.float64).reshape(-1)
@@ -83,6 +84,9 @@ class CameraPose:
         if self.horizontal is not None:
             object.__setattr__(self, "horizontal", h)
         object.__setattr__(self, "_basis", (h, v, n))
+        rows = np.stack([h, v, n])
+        rows.flags.writeable = False
+        object.__setattr__(self, "_rows", rows)
 
     @classmethod
     def identity(cls) -> "CameraPose":
@@ -92,6 +96,11 @@ class CameraPose:
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(h, v, n)``, each ``(3,)`` unit, in the arm frame."""
         return self._basis
+
+    @property
+    def rows(self) -> np.ndarray:
+        """``(3, 3)`` read-only, rows (h, v, n): ``(p − C) @ rows.T`` gives coordinates along h, v, n."""
+        return self._rows
 
     @property
     def cam_from_arm(self) -> np.ndarray:

@@ -77,8 +77,8 @@ def triangulate(
     """
     pose = pose or CameraPose.identity()
     d, d_h, d_v, disparity, valid = _camera_coordinates(left_px, right_px, camera, row)
-    h, v, n = pose.basis
-    points = pose.position_mm + d[:, None] * n + d_h[:, None] * h + d_v[:, None] * v  # eq. 4
+    offsets = np.stack([d_h, d_v, d], axis=-1)  # (N, 3) along (h, v, n)
+    points = pose.position_mm + offsets @ pose.rows  # eq. 4: P = C + d·n + d_h·h + d_v·v
     points[~valid] = 0.0
     return Triangulation(points, d, disparity, valid)
 
@@ -101,6 +101,6 @@ def triangulate_batch(
     d, d_h, d_v, disparity, valid = _camera_coordinates(left_px, right_px, camera, row)
     bases = np.asarray(bases, dtype=np.float64)
     offsets = np.stack([d_h, d_v, d], axis=-1)  # (F, N, 3) in (h, v, n)
-    points = np.asarray(positions_mm, dtype=np.float64)[:, None, :] + offsets @ bases  # eq. 4
+    points = np.asarray(positions_mm, dtype=np.float64)[:, None, :] + offsets @ bases  # eq. 4, per frame
     points = np.where(valid[..., None], points, 0.0)
     return Triangulation(points, d, disparity, valid)

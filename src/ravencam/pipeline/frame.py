@@ -88,11 +88,14 @@ def analyze_frame(
     left_px, right_px = pairing.pixel_arrays()
     tri = triangulate(left_px, right_px, camera, pose, settings.triangulation.row)
     labels = tuple(p.label for p in pairing.pairs)
-    weights = np.array([settings.weight_of(label) for label in labels], dtype=np.float64)
+    class_weights = settings.class_weights  # read once: a pydantic attribute per object adds up per frame
+    weights = np.array([class_weights.get(label, 1.0) for label in labels], dtype=np.float64)
     keep = tri.valid & (weights > 0)
     plane = None
     if keep.any():
-        plane = image_plane(tri.points_arm[tri.valid], pose, weights[tri.valid], settings.control.projection)
+        valid = tri.valid
+        points, w = (tri.points_arm, weights) if valid.all() else (tri.points_arm[valid], weights[valid])
+        plane = image_plane(points, pose, w, settings.control.projection)
         proposal = decide(plane, settings.control, camera)
     else:
         reason = "no paired objects" if not tri.valid.any() else "every paired object has weight 0"
