@@ -7,8 +7,9 @@ For each builder, one set of random weights (nothing is downloaded) serves both 
 - naive: two separate ``model([image])`` calls under ``torch.no_grad`` with torchvision's default resize
   (short side 800, long side at most 1333: 1280×720 becomes 1422×800).
 
-Both share one model object, so its score threshold (0.05, torchvision's default), NMS and cap of 50
-detections per image are the same and their detection counts agree. Training speed is images/s of
+Both share one model object, so its score threshold (0.05, torchvision's default), NMS and cap on
+detections per image (10: a dry-lab scene holds at most 8 objects; random weights would otherwise fill
+any cap with junk whose mask pasting swamps the network) are the same and their detection counts agree. Training speed is images/s of
 SGD steps at torchvision's default resize, batch 1, heads trained (``ravencam train``'s default).
 Run ``python bench/perception.py --help``.
 """
@@ -73,11 +74,19 @@ def timed(fn, repeats: int) -> float:
 
 
 def bench_builder(
-    arch: str, left: np.ndarray, right: np.ndarray, repeats: int, train_steps: int, score_thresh: float
+    arch: str,
+    left: np.ndarray,
+    right: np.ndarray,
+    repeats: int,
+    train_steps: int,
+    score_thresh: float,
+    max_detections: int,
 ) -> dict[str, float]:
     torch.manual_seed(0)
     model = build_model(arch, len(DEFAULT_CLASSES.ids) + 1, preprocess=Preprocess()).eval()
-    detector = Detector(model, DEFAULT_CLASSES, device="cpu", score_thresh=score_thresh)
+    detector = Detector(
+        model, DEFAULT_CLASSES, device="cpu", score_thresh=score_thresh, max_detections=max_detections
+    )
     counts = {}
 
     def ours() -> None:
@@ -94,6 +103,10 @@ def bench_builder(
             counts["naive"] = sum(len(model([t])[0]["boxes"]) for t in tensors)
 
     t_ours, t_naive = timed_pair(ours, naive, repeats)
+    default_proposals = model.rpn._post_nms_top_n["testing"]
+    model.rpn._post_nms_top_n["testing"] = 300  # what Detector(proposals=300) sets
+    t_ours_300 = timed(ours, repeats)
+    model.rpn._post_nms_top_n["testing"] = default_proposals
 
     model.train()
     set_trainable_layers(model, "heads")  # ravencam train's default, the paper's
@@ -132,6 +145,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="timed calls per measurement (after a warm-up)")
     ap.add_argument("--train-steps", type=int, default=2, help="timed training steps per builder")
     ap.add_argument("--score-thresh", type=float, default=0.05, help="both ways (torchvision's default)")
+    ap.add_argument(
+        "--max-detections", type=int, default=10, help="both ways; a dry-lab scene holds at most 8 objects"
+    )
     ap.add_argument("--threads", type=int, default=torch.get_num_threads())
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -143,20 +159,26 @@ def main() -> None:
     )
     header = (
         f"{'builder':<18} {'ours (s/pair)':>14} {'naive (s/pair)':>15} {'speed-up':>9} "
-        f"{'train img/s':>12} {'dets o/n':>9}"
+        f"{'ours, 300 proposals':>20} {'speed-up':>9} {'train img/s':>12} {'dets o/n':>9}"
     )
     print(header)
     print("-" * len(header))
     for arch in args.builders:
-        r = bench_builder(arch, left, right, args.repeats, args.train_steps, args.score_thresh)
+        r = bench_builder(
+            arch, left, right, args.repeats, args.train_steps, args.score_thresh, args.max_detections
+        )
         print(
             f"{arch:<18} {r['ours_s']:>14.3f} {r['naive_s']:>15.3f} {r['speedup']:>8.2f}× "
+            f"{r['ours_300_s']:>20.3f} {r['naive_s'] / r['ours_300_s']:>8.2f}× "
             f"{r['train_img_s']:>12.3f} {r['dets_ours']:>4}/{r['dets_naive']:<4}",
             flush=True,
         )
     print(
         "ours: Detector, both eyes in one batch at native resolution, inference mode, RLE masks and tips; "
         "naive: two model([image]) calls at torchvision's default resize (800 px short side)."
+    )
+    print(
+        "ours, 300 proposals: the same with Detector(proposals=300) instead of torchvision's 1000 per image."
     )
 
 

@@ -99,3 +99,10 @@ def test_training_resize_mode_reports_boxes_in_original_pixels(tiny_run):
     assert calls == [(1, 3, 64, 96)]  # 160 × 120 resized to 80 × 60, padded to multiples of 32
     assert dets and all(d.box[2] <= 160 and d.box[3] <= 120 for d in dets)
     assert all(decode_rle(d.mask).shape == (120, 160) for d in dets)
+
+
+def test_proposals_knob(tiny_run):
+    det = Detector.from_checkpoint(tiny_run.out / "best.pt", proposals=20, max_detections=10, device="cpu")
+    assert det.model.rpn.post_nms_top_n() == 20
+    with pytest.raises(ConfigError, match=r"proposals = 5 must be ≥ max_detections = 10"):
+        Detector.from_checkpoint(tiny_run.out / "best.pt", proposals=5, max_detections=10)

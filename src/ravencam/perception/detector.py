@@ -57,6 +57,8 @@ class Detector:
         nms_iou: IoU above which the weaker of two same-class detections is suppressed (per class).
         mask_thresh: mask probability above which a pixel belongs to the object.
         max_detections: most detections per image.
+        proposals: RPN proposals kept per image for the box head (None: the model's own, torchvision's
+            1000); a scene of a few objects needs far fewer, and the box head's cost scales with them.
         native_resolution: run at the images' own size instead of the training resize (faster at 720p,
             and the masks need no rescaling).
         with_masks: attach each detection's mask as COCO RLE.
@@ -73,6 +75,7 @@ class Detector:
         nms_iou: float = 0.5,
         mask_thresh: float = 0.5,
         max_detections: int = 50,
+        proposals: int | None = None,
         native_resolution: bool = True,
         with_masks: bool = True,
     ) -> None:
@@ -81,6 +84,8 @@ class Detector:
                 raise ConfigError(f"{name} = {v} must lie in [0, 1]")
         if max_detections < 1:
             raise ConfigError(f"max_detections = {max_detections} must be ≥ 1")
+        if proposals is not None and proposals < max_detections:
+            raise ConfigError(f"proposals = {proposals} must be ≥ max_detections = {max_detections}")
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
@@ -88,6 +93,8 @@ class Detector:
         self.model.roi_heads.score_thresh = score_thresh
         self.model.roi_heads.nms_thresh = nms_iou
         self.model.roi_heads.detections_per_img = max_detections
+        if proposals is not None:
+            self.model.rpn._post_nms_top_n["testing"] = proposals  # torchvision keeps it in this dict
         self.classes, self.preprocess = classes, preprocess
         self.mask_thresh, self.native_resolution, self.with_masks = mask_thresh, native_resolution, with_masks
         self._tip_labels = set(classes.members("grasper"))
