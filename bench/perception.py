@@ -9,8 +9,9 @@ For each builder, one set of random weights (nothing is downloaded) serves both 
 
 Both share one model object, so its score threshold (0.05, torchvision's default), NMS and cap on
 detections per image (10: a dry-lab scene holds at most 8 objects; random weights would otherwise fill
-any cap with junk whose mask pasting swamps the network) are the same and their detection counts agree. Training speed is images/s of
-SGD steps at torchvision's default resize, batch 1, heads trained (``ravencam train``'s default).
+any cap with junk whose mask pasting swamps the network) are the same and their detection counts
+agree. Training speed is images/s of SGD steps at torchvision's default resize, batch 1, heads trained
+(``ravencam train``'s default).
 Run ``python bench/perception.py --help``.
 """
 
@@ -128,6 +129,7 @@ def bench_builder(
 
     t_step = timed(step, train_steps)
     return {
+        "ours_300_s": t_ours_300,
         "ours_s": t_ours,
         "naive_s": t_naive,
         "speedup": t_naive / t_ours,
