@@ -83,7 +83,16 @@ def test_train_then_evaluate(shapes_data, tmp_path):
 
 def test_evaluate_table(tiny_run):
     res = runner.invoke(
-        app, ["evaluate", "perception", str(tiny_run.val_file), "-w", str(tiny_run.out / "best.pt")]
+        app,
+        [
+            "evaluate",
+            "perception",
+            str(tiny_run.val_file),
+            "-w",
+            str(tiny_run.out / "best.pt"),
+            "--proposals",
+            "50",
+        ],
     )
     assert res.exit_code == 0, res.output
     for text in (

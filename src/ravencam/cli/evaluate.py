@@ -25,6 +25,9 @@ def perception(
     png: Path | None = typer.Option(None, "--png", help="Write a PNG of the first images' predictions."),
     score_thresh: float = typer.Option(0.5, "--score-thresh", help="Drop detections scoring below."),
     nms_iou: float = typer.Option(0.5, "--nms-iou", help="Per-class NMS IoU threshold."),
+    proposals: int | None = typer.Option(
+        None, "--proposals", help="RPN proposals per image (default: the model's, torchvision's 1000)."
+    ),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda…"),
     class_attribute: str = typer.Option(
         "class", "--class-attribute", help="VIA region attribute with the class."
@@ -50,7 +53,12 @@ def perception(
     for w in caught:
         typer.echo(f"warning: {w.message}", err=True)
     detector = Detector.from_checkpoint(
-        weights, classes=settings.classes, device=device, score_thresh=score_thresh, nms_iou=nms_iou
+        weights,
+        classes=settings.classes,
+        device=device,
+        score_thresh=score_thresh,
+        nms_iou=nms_iou,
+        proposals=proposals,
     )
     evaluation = evaluate_detector(detector, annotations)
     summary = evaluation.report.summary()
