@@ -3,21 +3,23 @@
 For each builder, one set of random weights (nothing is downloaded) serves both ways in the same run:
 
 - ours: :class:`ravencam.perception.Detector` — both eyes in one batched forward pass at native
-  resolution under ``torch.inference_mode``, masks encoded as RLE, jaw tips taken from the masks;
+  resolution under ``torch.inference_mode``, weights in channels-last order, masks encoded as RLE, jaw
+  tips taken from the masks;
 - naive: two separate ``model([image])`` calls under ``torch.no_grad`` with torchvision's default resize
   (short side 800, long side at most 1333: 1280×720 becomes 1422×800).
 
-Both share one model object, so its score threshold (0.05, torchvision's default), NMS and cap on
-detections per image (10: a dry-lab scene holds at most 8 objects; random weights would otherwise fill
-any cap with junk whose mask pasting swamps the network) are the same and their detection counts
-agree. Training speed is images/s of SGD steps at torchvision's default resize, batch 1, heads trained
-(``ravencam train``'s default).
+Both use the same weights, score threshold (0.05, torchvision's default), NMS and cap on detections
+per image (10: a dry-lab scene holds at most 8 objects; random weights would otherwise fill any cap
+with junk whose mask pasting swamps the network), so their detection counts agree. Training speed is
+images/s of SGD steps at torchvision's default resize, batch 1, heads trained (``ravencam train``'s
+default).
 Run ``python bench/perception.py --help``.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import time
 
 import numpy as np
@@ -85,6 +87,7 @@ def bench_builder(
 ) -> dict[str, float]:
     torch.manual_seed(0)
     model = build_model(arch, len(DEFAULT_CLASSES.ids) + 1, preprocess=Preprocess()).eval()
+    plain = copy.deepcopy(model)  # the same weights for the naive use, in PyTorch's default layout
     detector = Detector(
         model, DEFAULT_CLASSES, device="cpu", score_thresh=score_thresh, max_detections=max_detections
     )
@@ -98,10 +101,12 @@ def bench_builder(
         torch.from_numpy(im[:, :, ::-1].copy()).permute(2, 0, 1).float().div(255) for im in (left, right)
     ]
 
+    for name in ("score_thresh", "nms_thresh", "detections_per_img"):  # the same thresholds both ways
+        setattr(plain.roi_heads, name, getattr(model.roi_heads, name))
+
     def naive() -> None:
-        model.transform.min_size, model.transform.max_size = (800,), 1333  # torchvision's defaults
-        with torch.no_grad():
-            counts["naive"] = sum(len(model([t])[0]["boxes"]) for t in tensors)
+        with torch.no_grad():  # torchvision's default resize: 800 px short side, 1333 at most
+            counts["naive"] = sum(len(plain([t])[0]["boxes"]) for t in tensors)
 
     t_ours, t_naive = timed_pair(ours, naive, repeats)
     default_proposals = model.rpn._post_nms_top_n["testing"]
@@ -109,9 +114,8 @@ def bench_builder(
     t_ours_300 = timed(ours, repeats)
     model.rpn._post_nms_top_n["testing"] = default_proposals
 
-    model.train()
+    model = plain.train()  # as ravencam train runs it
     set_trainable_layers(model, "heads")  # ravencam train's default, the paper's
-    model.transform.min_size, model.transform.max_size = (800,), 1333
     opt = torch.optim.SGD([p for p in model.parameters() if p.requires_grad], lr=1e-3, momentum=0.9)
     h, w = left.shape[:2]
     target = {
@@ -176,7 +180,8 @@ def main() -> None:
             flush=True,
         )
     print(
-        "ours: Detector, both eyes in one batch at native resolution, inference mode, RLE masks and tips; "
+        "ours: Detector, both eyes in one batch at native resolution, inference mode, channels-last, "
+        "RLE masks and tips; "
         "naive: two model([image]) calls at torchvision's default resize (800 px short side)."
     )
     print(

@@ -61,6 +61,8 @@ class Detector:
             1000); a scene of a few objects needs far fewer, and the box head's cost scales with them.
         native_resolution: run at the images' own size instead of the training resize (faster at 720p,
             and the masks need no rescaling).
+        channels_last: keep the convolution weights in channels-last memory order (oneDNN's and
+            cuDNN's faster layout; the results are the same).
         with_masks: attach each detection's mask as COCO RLE.
     """
 
@@ -77,6 +79,7 @@ class Detector:
         max_detections: int = 50,
         proposals: int | None = None,
         native_resolution: bool = True,
+        channels_last: bool = True,
         with_masks: bool = True,
     ) -> None:
         for name, v in (("score_thresh", score_thresh), ("nms_iou", nms_iou), ("mask_thresh", mask_thresh)):
@@ -90,6 +93,8 @@ class Detector:
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
         self.model = model.eval().to(self.device)
+        if channels_last:
+            self.model.to(memory_format=torch.channels_last)
         self.model.roi_heads.score_thresh = score_thresh
         self.model.roi_heads.nms_thresh = nms_iou
         self.model.roi_heads.detections_per_img = max_detections
