@@ -21,7 +21,9 @@ class Proposal:
 
     All lengths are mm on the image plane; ``h_visible_mm`` the visible half height (eq. 6), the others
     derive from it: ``ring_mm`` the desired mean radius, the zoom band ``ring_mm ± band_mm``,
-    ``tolerance_mm`` the pan/tilt threshold. ``reasons`` says in words what decided each axis.
+    ``tolerance_mm`` the pan/tilt threshold; ``zoom_guarded``: a zoom in was refused by the minimum
+    working distance; ``tolerance_shape`` the pan/tilt rule used; ``note`` why there is nothing to
+    decide. :attr:`reasons` says in words what decided each axis (built on demand, off the hot path).
     """
 
     zoom: Zoom = "none"
@@ -36,7 +38,34 @@ class Proposal:
     band_mm: float | None = None
     tolerance_mm: float | None = None
     nearest_depth_mm: float | None = None
-    reasons: dict[str, str] = field(default_factory=dict, compare=False)
+    zoom_guarded: bool = False
+    min_working_distance_mm: float | None = None
+    tolerance_shape: str = "axes"
+    note: str | None = field(default=None, compare=False)
+
+    @property
+    def reasons(self) -> dict[str, str]:
+        """What decided each axis, in words (``{"all": …}`` when there was nothing to decide)."""
+        if self.n_objects == 0 or self.centroid_uv_mm is None:
+            return {"all": self.note or "no objects"}
+        r, ring, band, tol = self.mean_radius_mm, self.ring_mm, self.band_mm, self.tolerance_mm
+        u, v = self.centroid_uv_mm
+        if self.zoom == "out":
+            zoom = f"mean radius {r:.1f} mm > ring + band {ring + band:.1f} mm"
+        elif self.zoom == "in":
+            zoom = f"mean radius {r:.1f} mm < ring − band {ring - band:.1f} mm"
+        elif self.zoom_guarded:
+            zoom = (f"mean radius {r:.1f} mm < ring − band {ring - band:.1f} mm, but the nearest object at "
+                    f"{self.nearest_depth_mm:.1f} mm would come inside the minimum working distance "
+                    f"{self.min_working_distance_mm:.1f} mm")
+        else:
+            zoom = f"mean radius {r:.1f} mm within ring {ring:.1f} ± {band:.1f} mm"
+        if self.tolerance_shape == "disk":
+            pan = tilt = f"centroid u = {u:+.1f} mm, v = {v:+.1f} mm, disk radius {tol:.1f} mm"
+        else:
+            pan = f"|u| = {abs(u):.1f} mm {'>' if self.pan != 'none' else '≤'} tolerance {tol:.1f} mm"
+            tilt = f"|v| = {abs(v):.1f} mm {'>' if self.tilt != 'none' else '≤'} tolerance {tol:.1f} mm"
+        return {"zoom": zoom, "pan": pan, "tilt": tilt}
 
     @property
     def commands(self) -> str:
@@ -61,6 +90,7 @@ class Proposal:
 
     def to_json(self) -> dict:
         out = asdict(self)
+        out["reasons"] = self.reasons
         out["commands"] = self.commands
         if self.centroid_uv_mm is not None:
             out["centroid_uv_mm"] = list(self.centroid_uv_mm)

@@ -38,42 +38,23 @@ def decide(
     """The move the rules propose for objects already on their image plane."""
     n_objects = len(plane.uv_mm)
     if n_objects == 0:
-        return Proposal(reasons={"all": "no objects"})
+        return Proposal(note="no objects")
     hv = float(_half_height(plane.d_cam_mm, rules, camera))  # eq. 6
     ring, band, tol = rules.ring * hv, rules.band * hv, rules.tolerance * hv
     r = plane.mean_radius_mm
-    u, v = (float(x) for x in plane.centroid_uv_mm)
-    nearest = float(np.min(plane.depth_mm))
-    reasons: dict[str, str] = {}
-
-    zoom = "none"
+    u, v = float(plane.centroid_uv_mm[0]), float(plane.centroid_uv_mm[1])
+    nearest = float(plane.depth_mm.min())
+    zoom, guarded = "none", False
     if r > ring + band:
-        zoom, reasons["zoom"] = "out", f"mean radius {r:.1f} mm > ring + band {ring + band:.1f} mm"
+        zoom = "out"
     elif r < ring - band:
-        if nearest - rules.zoom_step_mm < rules.min_working_distance_mm:
-            reasons["zoom"] = (
-                f"mean radius {r:.1f} mm < ring − band {ring - band:.1f} mm, but the nearest object at "
-                f"{nearest:.1f} mm would come inside the minimum working distance "
-                f"{rules.min_working_distance_mm:.1f} mm"
-            )
-        else:
-            zoom, reasons["zoom"] = "in", f"mean radius {r:.1f} mm < ring − band {ring - band:.1f} mm"
-    else:
-        reasons["zoom"] = f"mean radius {r:.1f} mm within ring {ring:.1f} ± {band:.1f} mm"
-
+        guarded = nearest - rules.zoom_step_mm < rules.min_working_distance_mm
+        zoom = "none" if guarded else "in"
     move_u, move_v = _outside(u, v, tol, rules.tolerance_shape)
-    pan = ("right" if u > 0 else "left") if move_u else "none"
-    tilt = ("up" if v > 0 else "down") if move_v else "none"
-    where = f"u = {u:+.1f} mm, v = {v:+.1f} mm"
-    if rules.tolerance_shape == "disk":
-        reasons["pan"] = reasons["tilt"] = f"centroid {where}, disk radius {tol:.1f} mm"
-    else:
-        reasons["pan"] = f"|u| = {abs(u):.1f} mm {'>' if move_u else '≤'} tolerance {tol:.1f} mm"
-        reasons["tilt"] = f"|v| = {abs(v):.1f} mm {'>' if move_v else '≤'} tolerance {tol:.1f} mm"
     return Proposal(
         zoom=zoom,
-        tilt=tilt,
-        pan=pan,
+        tilt=("up" if v > 0 else "down") if move_v else "none",
+        pan=("right" if u > 0 else "left") if move_u else "none",
         n_objects=n_objects,
         centroid_uv_mm=(u, v),
         mean_radius_mm=r,
@@ -83,7 +64,9 @@ def decide(
         band_mm=band,
         tolerance_mm=tol,
         nearest_depth_mm=nearest,
-        reasons=reasons,
+        zoom_guarded=guarded,
+        min_working_distance_mm=rules.min_working_distance_mm,
+        tolerance_shape=rules.tolerance_shape,
     )
 
 
@@ -105,9 +88,9 @@ def propose(
     """Proposal for ``(N, 3)`` arm-frame object positions seen from ``pose``; no objects → no move."""
     points = np.asarray(points_arm, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
-        return Proposal(reasons={"all": "no objects"})
+        return Proposal(note="no objects")
     if weights is not None and float(np.sum(weights)) <= 0:
-        return Proposal(reasons={"all": "every object has weight 0"})
+        return Proposal(note="every object has weight 0")
     plane = image_plane(points, pose, weights, rules.projection)
     return decide(plane, rules, camera)
 

@@ -8,7 +8,7 @@ the range the working distances imply). Every detection left unpaired is returne
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, Sequence
 
 import numpy as np
@@ -66,9 +66,12 @@ class Unmatched:
 class PairingResult:
     pairs: tuple[Pair, ...]
     unmatched: tuple[Unmatched, ...]
+    _arrays: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     def pixel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Reference points of the pairs: left ``(P, 2)`` px and right ``(P, 2)`` px."""
+        """Reference points of the pairs: left ``(P, 2)`` px and right ``(P, 2)`` px (copies)."""
+        if self._arrays is not None:
+            return self._arrays[0].copy(), self._arrays[1].copy()
         left = np.array([p.left_px for p in self.pairs], dtype=np.float64).reshape(-1, 2)
         right = np.array([p.right_px for p in self.pairs], dtype=np.float64).reshape(-1, 2)
         return left, right
@@ -99,16 +102,19 @@ def pair_stereo(
         found, rest = _pair_in_order(eyes[0], eyes[1], lo, ro, config)
     else:
         found, rest = _pair_optimal(eyes[0], eyes[1], lo, ro, camera, config)
+    found.sort()
     left_xy, right_xy = eyes[0].points.tolist(), eyes[1].points.tolist()
     pairs = []
-    for i, j in sorted(found):
+    for i, j in found:
         a, b = left[i], right[j]
         label = a.label if (a.label == b.label or a.score >= b.score) else b.label
         pairs.append(Pair(i, j, table[label].id, tuple(left_xy[i]), tuple(right_xy[j])))
     if rest:
         unmatched += [Unmatched(eye, i, (left if eye == "left" else right)[i].label, why) for eye, i, why in rest]
         unmatched.sort(key=lambda u: (u.eye, u.index))
-    return PairingResult(tuple(pairs), tuple(unmatched))
+    li = [i for i, _ in found]
+    ri = [j for _, j in found]
+    return PairingResult(tuple(pairs), tuple(unmatched), (eyes[0].points[li].reshape(-1, 2), eyes[1].points[ri].reshape(-1, 2)))
 
 
 @dataclass(frozen=True)

@@ -40,21 +40,26 @@ def _camera_coordinates(
         raise ValueError(f"left_px {left_px.shape} and right_px {right_px.shape} must both be (..., N, 2)")
     s = camera.baseline_mm
     disparity = left_px[..., 0] - right_px[..., 0]
-    finite = np.isfinite(left_px).all(axis=-1) & np.isfinite(right_px).all(axis=-1)
-    valid = finite & (disparity > MIN_DISPARITY_PX)
-    safe = np.where(valid, disparity, 1.0)  # never divide by zero, negative or NaN disparity
     y = right_px[..., 1] if row == "right" else 0.5 * (left_px[..., 1] + right_px[..., 1])
+    # a NaN or inf in any coordinate makes the disparity or the row non-finite
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(disparity) & np.isfinite(y) & (disparity > MIN_DISPARITY_PX)
+    everything = bool(valid.all())
+    safe = disparity if everything else np.where(valid, disparity, 1.0)  # never divide by ≤ 0 or NaN
     d = camera.fx * s / safe  # eq. 1
     d_h = s * (0.5 + (right_px[..., 0] - camera.cx) / safe)  # eq. 2
     d_v = d * (camera.cy - y) / camera.fy  # eq. 3 (d·(cy − y)/fy = S·(cy − y)/disparity when fx = fy)
+    if everything:
+        return d, d_h, d_v, disparity, valid
     zero = np.zeros_like(d)
-    return (
-        np.where(valid, d, zero),
-        np.where(valid, d_h, zero),
-        np.where(valid, d_v, zero),
-        np.where(finite, disparity, zero),
-        valid,
-    )
+    with np.errstate(invalid="ignore"):
+        return (
+            np.where(valid, d, zero),
+            np.where(valid, d_h, zero),
+            np.where(valid, d_v, zero),
+            np.where(np.isfinite(disparity), disparity, zero),
+            valid,
+        )
 
 
 def triangulate(

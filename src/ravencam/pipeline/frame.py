@@ -99,5 +99,5 @@ def analyze_frame(
         proposal = decide(plane, settings.control, camera)
     else:
         reason = "no paired objects" if not tri.valid.any() else "every paired object has weight 0"
-        proposal = Proposal(reasons={"all": reason})
+        proposal = Proposal(note=reason)
     return FrameAnalysis(detections, pose, pairing, tri, labels, weights, plane, proposal)
