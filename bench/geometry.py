@@ -12,6 +12,7 @@ Run: ``.venv/bin/python bench/geometry.py [--frames N]``.
 from __future__ import annotations
 
 import argparse
+import gc
 import statistics
 import time
 
@@ -44,12 +45,14 @@ def per_frame_latency(repeats: int) -> tuple[float, int]:
     for f in frames[:5]:
         analyze_frame(f, pose, settings)  # warm up
     times, paired = [], 0
+    gc.disable()  # as timeit does: collector pauses are not the function's cost
     for k in range(repeats):
         f = frames[k % len(frames)]
         t0 = time.perf_counter()
         a = analyze_frame(f, pose, settings)
         times.append(time.perf_counter() - t0)
         paired += len(a.pairing.pairs)
+    gc.enable()
     return statistics.median(times), paired // repeats
 
 
