@@ -106,3 +106,16 @@ def test_proposals_knob(tiny_run):
     assert det.model.rpn.post_nms_top_n() == 20
     with pytest.raises(ConfigError, match=r"proposals = 5 must be ≥ max_detections = 10"):
         Detector.from_checkpoint(tiny_run.out / "best.pt", proposals=5, max_detections=10)
+
+
+def test_channels_last_gives_the_same_detections(tiny_run):
+    image = cv2.imread(str(tiny_run.train_file.parent / "images" / "002.png"))
+    kw = dict(score_thresh=0.0, device="cpu")
+    fast = Detector.from_checkpoint(tiny_run.out / "best.pt", channels_last=True, **kw).detect_pair(
+        image, image
+    )
+    plain = Detector.from_checkpoint(tiny_run.out / "best.pt", channels_last=False, **kw).detect_pair(
+        image, image
+    )
+    assert [d.label for d in fast.left] == [d.label for d in plain.left] and fast.left
+    assert np.allclose([d.box for d in fast.left], [d.box for d in plain.left], atol=1e-2)
