@@ -90,7 +90,7 @@ def pair_stereo(
     """
     table = classes.table()
     codes = classes.codes()
-    eyes = (_Eye.of(left, codes, camera, config), _Eye.of(right, codes, camera, config))
+    eyes = _Eye.both(left, right, codes, camera, config)
     unmatched = [
         Unmatched(name, int(i), dets[i].label, "truncated")
         for name, eye, dets in (("left", eyes[0], left), ("right", eyes[1], right))
@@ -129,17 +129,23 @@ class _Eye:
     boxes: np.ndarray
 
     @classmethod
-    def of(cls, dets: Sequence[Detection], codes: dict, camera: StereoCamera, config: PairingConfig) -> "_Eye":
-        # one array of (box, score, class code, group code, point or NaN) per detection: few numpy
-        # calls per frame
+    def both(cls, left: Sequence[Detection], right: Sequence[Detection], codes: dict, camera: StereoCamera,
+             config: PairingConfig) -> tuple["_Eye", "_Eye"]:
+        """Both eyes from one array of (box, score, class code, group code, point or NaN) per detection:
+        a handful of numpy calls per frame, whatever the number of detections."""
         rows = np.array(
-            [(*d.box, d.score, *codes[d.label], *(d.point if d.point is not None else _NO_POINT)) for d in dets],
+            [(*d.box, d.score, *codes[d.label], *(d.point if d.point is not None else _NO_POINT))
+             for dets in (left, right) for d in dets],
             dtype=np.float64,
         ).reshape(-1, 9)
-        points, truncated = reference_points(dets, camera.width, camera.height, boxes=rows[:, :4], points=rows[:, 7:])
+        points, truncated = reference_points((), camera.width, camera.height, boxes=rows[:, :4], points=rows[:, 7:])
         if config.use_truncated:
             truncated = np.zeros_like(truncated)
-        return cls(points, truncated, rows[:, 5], rows[:, 6], rows[:, 4], rows[:, :4])
+        n = len(left)
+        return tuple(
+            cls(points[sl], truncated[sl], rows[sl, 5], rows[sl, 6], rows[sl, 4], rows[sl, :4])
+            for sl in (slice(0, n), slice(n, None))
+        )
 
     def canonical(self) -> np.ndarray:
         """Indices of the usable detections in an order set by their content alone, never by input order:
