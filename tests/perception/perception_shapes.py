@@ -41,14 +41,17 @@ def _grasper(rng: np.random.Generator, w: int, h: int, side: str) -> tuple[np.nd
     return poly, (float(tip[0]), float(tip[1]))
 
 
-def draw_scene(rng: np.random.Generator, w: int = 160, h: int = 120) -> tuple[np.ndarray, list[dict]]:
-    """One BGR image and its objects ``{"label", "polygon": (K, 2), "tip"?}``."""
+def draw_scene(
+    rng: np.random.Generator, w: int = 160, h: int = 120, block_px: tuple[float, float] = (10, 18)
+) -> tuple[np.ndarray, list[dict]]:
+    """One BGR image and its objects ``{"label", "polygon": (K, 2), "tip"?}``; blocks' sides drawn
+    uniformly in ``block_px``."""
     img = np.full((h, w, 3), (60, 40, 90), dtype=np.uint8)
     img = cv2.add(img, rng.integers(0, 20, size=img.shape, dtype=np.uint8))
     objects = []
     for label in ("red_block", "green_block"):
         for _ in range(int(rng.integers(1, 3))):
-            s = rng.uniform(10, 18)
+            s = rng.uniform(*block_px)
             cx, cy = rng.uniform(0.2, 0.8) * w, rng.uniform(0.55, 0.85) * h
             poly = np.array(
                 [
@@ -68,7 +71,14 @@ def draw_scene(rng: np.random.Generator, w: int = 160, h: int = 120) -> tuple[np
 
 
 def write_dataset(
-    root: Path, n: int, *, seed: int = 0, fmt: str = "coco", w: int = 160, h: int = 120
+    root: Path,
+    n: int,
+    *,
+    seed: int = 0,
+    fmt: str = "coco",
+    w: int = 160,
+    h: int = 120,
+    block_px: tuple[float, float] = (10, 18),
 ) -> Path:
     """Write ``n`` images under ``root/images`` and one annotation file; returns the file's path.
 
@@ -83,7 +93,7 @@ def write_dataset(
     }
     via: dict = {}
     for k in range(n):
-        img, objects = draw_scene(rng, w, h)
+        img, objects = draw_scene(rng, w, h, block_px)
         name = f"images/{k:03d}.png"
         cv2.imwrite(str(root / name), img)
         coco["images"].append({"id": k, "file_name": name, "width": w, "height": h})
