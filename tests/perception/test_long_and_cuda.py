@@ -15,10 +15,10 @@ from ravencam.perception.train import train
 @pytest.mark.slow
 @pytest.mark.timeout(1800)
 def test_tiny_model_learns_laterality_from_flips_that_swap_labels(tmp_path):
-    """600 steps from random weights on 24 images, flips swapping left and right: on 8 unseen images the
-    graspers are found (paper's accuracy ≥ 80 % as a group and ≥ 75 % each; the paper had 80.77 %
-    for graspers as a group) and told apart — at most one left/right swap, where the paper swapped them consistently. (Blocks need
-    far more steps from random weights; they are not asserted here.)"""
+    """600 steps from random weights on 24 images, flips swapping left and right: on 8 unseen images
+    the graspers are found (paper's accuracy ≥ 80 % as a group and ≥ 75 % each; the paper had 80.77 %
+    for graspers as a group) and told apart: at most one left/right swap, where the paper swapped them
+    consistently. (Blocks need far more steps from random weights; they are not asserted here.)"""
     train_file = write_dataset(tmp_path / "train", 24, seed=11, block_px=(18, 28))
     val_file = write_dataset(tmp_path / "val", 8, seed=12, block_px=(18, 28))
     cfg = tiny_config(epochs=20, steps_per_epoch=30, batch_size=2, augment=True, patience=0)
