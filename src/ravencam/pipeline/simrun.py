@@ -103,8 +103,10 @@ def run_simulated(
                 if on_step is not None:
                     on_step(record, line)
                 if out_dir is not None:
-                    caption = (f"{world.name} step {i}  perception: {perception}\n"
-                               f"{record.analysis.proposal.summary()[:90] if record.analysis else record.refused}\n"
+                    prop = record.analysis.proposal if record.analysis else None
+                    rules_line = (f"rules: zoom {prop.zoom}, tilt {prop.tilt}, pan {prop.pan} ({prop.n_objects} objects)"
+                                  if prop else record.refused or "")
+                    caption = (f"{world.name} step {i}  perception: {perception.split(' (')[0]}\n{rules_line}\n"
                                f"sent: {record.sent or '-'}")
                     img = annotate_left(render.left.image, record.analysis, settings, caption)
                     small = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2), interpolation=cv2.INTER_AREA)
