@@ -19,24 +19,32 @@ from ravencam.geometry.pose import CameraPose
 __all__ = ["ImagePlane", "weighted_centroid", "image_plane", "image_plane_batch", "visible_half_height"]
 
 
-def weighted_centroid(points: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
-    """Σ wᵢ pᵢ / Σ wᵢ of ``(N, 3)`` points with ``(N,)`` weights ≥ 0 (equal weights: the mean).
-
-    Raises:
-        GeometryError: no points, a negative weight, or weights that sum to zero.
-    """
+def _points_and_weights(points, weights) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(N, 3)`` points, ``(N,)`` weights and their positive sum, checked once for both callers."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
         raise GeometryError("the centroid of zero points is undefined")
     w = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
     if w.shape != (len(points),):
         raise GeometryError(f"weights {w.shape} must be ({len(points)},), one per point")
-    if np.any(w < 0) or not np.all(np.isfinite(w)):
+    if not np.isfinite(points).all():
+        raise GeometryError("points must be finite")
+    if not (np.isfinite(w).all() and (w >= 0).all()):
         raise GeometryError(f"weights must be finite and ≥ 0, got {w.tolist()}")
-    total = w.sum()
+    total = float(w.sum())
     if total <= 0:
         raise GeometryError("weights sum to zero: no object counts toward the centroid")
-    return (w[:, None] * points).sum(axis=0) / total
+    return points, w, total
+
+
+def weighted_centroid(points: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Σ wᵢ pᵢ / Σ wᵢ of ``(N, 3)`` points with ``(N,)`` weights ≥ 0 (equal weights: the mean).
+
+    Raises:
+        GeometryError: no points, non-finite points, a negative weight, or weights that sum to zero.
+    """
+    points, w, total = _points_and_weights(points, weights)
+    return w @ points / total
 
 
 def visible_half_height(
@@ -84,17 +92,7 @@ def image_plane(
             when projecting centrally.
     """
     pose = pose or CameraPose.identity()
-    points = np.asarray(points_arm, dtype=np.float64).reshape(-1, 3)
-    if len(points) == 0:
-        raise GeometryError("the centroid of zero points is undefined")
-    w = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=np.float64).reshape(-1)
-    if w.shape != (len(points),):
-        raise GeometryError(f"weights {w.shape} must be ({len(points)},), one per point")
-    if not (np.isfinite(points).all() and np.isfinite(w).all() and (w >= 0).all()):
-        raise GeometryError("points_arm must be finite, and weights finite and ≥ 0")
-    total = w.sum()
-    if total <= 0:
-        raise GeometryError("weights sum to zero: no object counts toward the centroid")
+    points, w, total = _points_and_weights(points_arm, weights)
     c, rows = pose.position_mm, pose.rows
     centroid = w @ points / total
     along = (points - c) @ rows.T  # (N, 3): each object along h, v, n from the camera
