@@ -69,9 +69,9 @@ class PairingResult:
     _arrays: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     def pixel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Reference points of the pairs: left ``(P, 2)`` px and right ``(P, 2)`` px (copies)."""
+        """Reference points of the pairs: left ``(P, 2)`` px and right ``(P, 2)`` px (read-only)."""
         if self._arrays is not None:
-            return self._arrays[0].copy(), self._arrays[1].copy()
+            return self._arrays
         left = np.array([p.left_px for p in self.pairs], dtype=np.float64).reshape(-1, 2)
         right = np.array([p.right_px for p in self.pairs], dtype=np.float64).reshape(-1, 2)
         return left, right
@@ -97,7 +97,7 @@ def pair_stereo(
         if eye.truncated.any()
         for i in np.flatnonzero(eye.truncated)
     ]
-    lo, ro = eyes[0].canonical(), eyes[1].canonical()
+    lo, ro = _canonical(eyes[0], eyes[1])
     if config.strategy == "paper":
         found, rest = _pair_in_order(eyes[0], eyes[1], lo, ro, config)
     else:
@@ -112,9 +112,10 @@ def pair_stereo(
     if rest:
         unmatched += [Unmatched(eye, i, (left if eye == "left" else right)[i].label, why) for eye, i, why in rest]
         unmatched.sort(key=lambda u: (u.eye, u.index))
-    li = [i for i, _ in found]
-    ri = [j for _, j in found]
-    return PairingResult(tuple(pairs), tuple(unmatched), (eyes[0].points[li].reshape(-1, 2), eyes[1].points[ri].reshape(-1, 2)))
+    arrays = (eyes[0].points[[i for i, _ in found]].reshape(-1, 2), eyes[1].points[[j for _, j in found]].reshape(-1, 2))
+    for a in arrays:
+        a.flags.writeable = False  # the result is frozen; so are its arrays
+    return PairingResult(tuple(pairs), tuple(unmatched), arrays)
 
 
 @dataclass(frozen=True)
@@ -158,6 +159,21 @@ class _Eye:
             keys = np.concatenate([self.boxes[idx, ::-1], -self.score[idx, None], self.label[idx, None], pts[:, ::-1]], axis=1)
             order = np.lexsort(keys.T)
         return idx[order]
+
+
+def _canonical(le: "_Eye", re: "_Eye") -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`_Eye.canonical` of both eyes with one sort: eye first, then x, then y."""
+    n_l, n_r = len(le.points), len(re.points)
+    if (le.truncated.any() or re.truncated.any()) or n_l < 2 or n_r < 2:
+        return le.canonical(), re.canonical()
+    pts = np.concatenate([le.points, re.points])
+    eye = np.repeat((0, 1), (n_l, n_r))
+    order = np.lexsort((pts[:, 1], pts[:, 0], eye))
+    xy = pts[order]
+    same = (xy[1:] == xy[:-1]).all(axis=1) & (eye[order][1:] == eye[order][:-1])
+    if same.any():  # a point twice in one eye: break the tie by content
+        return le.canonical(), re.canonical()
+    return order[:n_l], order[n_l:] - n_l
 
 
 def _pair_in_order(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, config: PairingConfig):

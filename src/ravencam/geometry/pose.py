@@ -126,10 +126,10 @@ class CameraPose:
 
         Both vectors are in the reported basis (h, v, n); the rotation is a rotation vector.
         """
+        if not any(translation_mm) and not any(rotation_rad):  # the default mount: nothing to do, fast
+            return self
         t = np.asarray(translation_mm, dtype=np.float64)
         r = np.asarray(rotation_rad, dtype=np.float64)
-        if not t.any() and not r.any():
-            return self
         h, v, n = self._basis
         basis = np.stack([h, v, n])  # rows
         c = self.position_mm + t @ basis
