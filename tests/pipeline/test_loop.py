@@ -53,6 +53,7 @@ def test_shadow_proposes_and_logs_but_never_moves(arm):
     assert all(r.sent == "" for r in records) and sim.executed == list("I" * 20)  # …but never does
     line = records[0].to_json()
     assert line["t_s"] == records[0].t_s and list(line)[0] == "t_s" and "proposal" in line
+    assert line["arm"]["joints"]["actuator_pos"] == sim.joints.actuator_pos and line["arm"]["firmware_ms"] >= 0
 
 
 def test_on_moves_the_arm_and_the_view_follows(arm):

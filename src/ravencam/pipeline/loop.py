@@ -69,10 +69,12 @@ class StepRecord:
     refused: str | None = None
     latency_s: dict[str, float] = field(default_factory=dict)
     truth: Any = None
+    arm: dict[str, Any] | None = None  # the arm state used: firmware time, joints, limit bits
 
     def to_json(self, in_view: list[bool] | None = None) -> dict[str, Any]:
         out: dict[str, Any] = {"t_s": self.t_s, "index": self.index, "autonomy": self.autonomy, "pedals": self.pedals}
         out["pose"] = self.pose.to_json() if self.pose is not None else None
+        out["arm"] = self.arm
         out["detections"] = self.detections.to_json()
         if self.analysis is not None:
             a = self.analysis.to_json()
@@ -90,6 +92,20 @@ class StepRecord:
                 "in_view": in_view,
             }
         return out
+
+
+def _arm_json(state: Any) -> dict[str, Any]:
+    """The parts of a driver's ArmState worth a log line: its times, joints and limit bits."""
+    joints = getattr(state, "joints", None)
+    return {
+        "t_s": state.t_s,
+        "firmware_ms": state.firmware_ms,
+        "limits": state.limits,
+        "joints": None if joints is None else {
+            "base_rad": joints.base_rad, "bottom_rad": joints.bottom_rad, "top_rad": joints.top_rad,
+            "actuator_pos": joints.actuator_pos, "z_in": joints.z_in,
+        },
+    }
 
 
 def _normalised_objects(analysis: FrameAnalysis, camera) -> tuple[tuple[str, float, float], ...]:
@@ -148,16 +164,17 @@ class DriveLoop:
         t1 = self.clock()
         latency["perception"] = t1 - t0
 
-        pedals = 0
+        pedals, arm_state = 0, None
         if pose is None and self.arm is not None:
             state = self.arm.state_at(frame.t_s) or self.arm.state
             if state is not None:
                 pose, pedals = state.pose, state.pedals
+                arm_state = _arm_json(state)
             current = self.arm.state
             if current is not None:
                 pedals = pedals or current.pedals
         record = StepRecord(frame.index, frame.t_s, pose, pedals, self.autonomy, detections, None, None,
-                            latency_s=latency, truth=frame.truth)
+                            latency_s=latency, truth=frame.truth, arm=arm_state)
         if self.autonomy == "off":
             return record
         if pose is None:
