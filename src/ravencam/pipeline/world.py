@@ -9,7 +9,7 @@ boots (the poorly placed start). Moving the arm changes the view exactly as movi
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Callable, Literal
+from typing import Callable
 
 import numpy as np
 
@@ -24,7 +24,6 @@ from ravencam.scene.truth import PairTruth
 
 __all__ = ["Rigid", "SimWorld", "SCENARIOS", "DEFAULT_START", "DEFAULT_OFFSET", "SCENARIO_OFFSETS", "DEMO_OFFSET", "anchor_joints", "truth_detections", "objects_in_view"]
 
-Scenario = Literal["displaced", "transfer", "leaving", "one_grasper"]
 # The boot pose has the bottom servo, top servo and actuator at their limits (only I, L and R move
 # from it); a surgeon's camera sits further in. The well-placed pose is tilted down, panned right and
 # zoomed in from there.
@@ -114,7 +113,7 @@ class SimWorld:
     @classmethod
     def scenario(
         cls,
-        name: str = "transfer",
+        name: str = "transfer",  # one of SCENARIOS
         *,
         seed: int = 0,
         frames: int = 240,
