@@ -7,7 +7,6 @@ from typing import NoReturn, Optional
 import typer
 from typer.core import TyperGroup
 
-from ravencam import __version__
 from ravencam.errors import RavencamError
 
 __all__ = ["app", "main", "fail", "EXIT_USAGE"]
@@ -37,6 +36,8 @@ app = typer.Typer(
 
 def _version(value: bool) -> None:
     if value:
+        from ravencam import __version__
+
         typer.echo(f"ravencam {__version__}")
         raise typer.Exit()
 
