@@ -474,6 +474,7 @@ class PtyServer:
         self.bytes_written = 0  # to the current pty (reset by a replug)
         self._lock = threading.Lock()
         self._fds: tuple[int, int] | None = None
+        self._retired: list[int] = []  # fds of an unplugged pty, closed by the serve thread
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -498,6 +499,7 @@ class PtyServer:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         self._unplug()
+        self._close_retired()
 
     def unplug(self) -> None:
         """Pull the cable: the pty disappears (the host's reads fail) and so does the symlink."""
@@ -524,25 +526,39 @@ class PtyServer:
             self.bytes_written = 0
 
     def _unplug(self) -> None:
+        # The serve thread may be inside select() or read() on these fds: closing them here would let
+        # a replug reuse their numbers under it (it once read the new slave and hung). It closes them
+        # itself between passes; until then the host's reads fail anyway, the slave having no path.
         with self._lock:
             fds, self._fds = self._fds, None
-        if fds is not None:
-            if self.link_path.is_symlink():
-                self.link_path.unlink()
-            for fd in fds:
-                os.close(fd)
+            if fds is not None:
+                self._retired.extend(fds)
+        if fds is not None and self.link_path.is_symlink():
+            self.link_path.unlink()
+        if self._thread is None or not self._thread.is_alive():
+            self._close_retired()
+
+    def _close_retired(self) -> None:
+        with self._lock:
+            fds, self._retired = self._retired, []
+        for fd in fds:
+            os.close(fd)
 
     def _serve(self) -> None:
         while not self._stop.is_set():
             with self._lock:
                 master = self._fds[0] if self._fds else None
+                retired = bool(self._retired)
+            if retired:
+                self._close_retired()  # the host sees EOF / EIO from here on: the cable is out
             if master is None:
                 self._stop.wait(self.poll_s)
                 self.rounds += 1
                 continue
             try:
-                readable, _, _ = select.select([master], [], [], self.poll_s)
-                if readable:
+                poller = select.poll()  # not select(): fds above 1024 in a long test session
+                poller.register(master, select.POLLIN)
+                if poller.poll(self.poll_s * 1000.0):
                     self.sim.receive(os.read(master, 4096))
                 out = self.sim.poll()
                 if out:
@@ -552,7 +568,8 @@ class PtyServer:
             except OSError as err:
                 if err.errno not in (errno.EBADF, errno.EIO):
                     raise
-                # the pty was unplugged under us; the next round sees it
+                # EIO: no host has the port open (poll() keeps reporting the hang-up); do not spin
+                self._stop.wait(self.poll_s)
             self.rounds += 1
 
 
