@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # torch/torchvision pinned to the builds this project is tested with; pyproject declares ranges.
 TORCH_PINS ?= torch==2.14.1 torchvision==0.29.1
 
-.PHONY: help venv demo test test-slow bench wheel firmware clean
+.PHONY: help venv demo test test-slow bench wheel firmware model model-data model-train model-eval model-ship clean
 
 help:
 	@echo "make demo       create .venv, install, run the closed loop on the simulated arm and scene"
@@ -15,6 +15,8 @@ help:
 	@echo "make bench      the benchmarks in bench/"
 	@echo "make wheel      build sdist and wheel into dist/"
 	@echo "make firmware   build the IBIS firmware for the Arduino Uno"
+	@echo "make model      the default model's recipe: synthetic data, training (resumable), evaluation"
+	@echo "make model-ship copy the model into the package and its figures into docs/model/"
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -43,6 +45,43 @@ wheel: $(STAMP)
 
 firmware:
 	$(MAKE) -C firmware/arduino
+
+# The shipped default model (docs/model-card.md). About 2 h on 2 CPU cores; every step resumes where a
+# cut-off run stopped (synth skips written pairs, training continues from last.pt).
+MODEL_DIR   ?= build/model
+RAVENCAM    := $(VENV)/bin/ravencam
+MODEL_TRAIN := --arch mobilenet_v3_fpn --init none --train-layers all --epochs 13 --steps-per-epoch 170 \
+	--batch-size 2 --lr 0.01 --warmup-steps 100 --lr-schedule cosine --patience 0 --val-images 40 \
+	--min-size 540 --max-size 960 --rois-per-image 128 --proposals 500 --box-head-size 256 --seed 0
+
+MODEL_FILE  := src/ravencam/data/models/synthetic-mobilenet-v3.pt
+
+# model-ship puts the exported model into the package and its figures beside the model card.
+model: model-eval
+
+model-ship: model-eval
+	mkdir -p $(dir $(MODEL_FILE)) docs/model
+	cp $(MODEL_DIR)/synthetic-mobilenet-v3.pt $(MODEL_FILE)
+	cp $(MODEL_DIR)/run/metrics.csv docs/model/metrics.csv
+	cp $(MODEL_DIR)/test-eval.json $(MODEL_DIR)/val-eval.json docs/model/
+
+model-data: $(STAMP)
+	$(RAVENCAM) synth $(MODEL_DIR)/train --pairs 2000 --seed 1 --no-progress
+	$(RAVENCAM) synth $(MODEL_DIR)/val --pairs 60 --seed 2 --no-progress
+	$(RAVENCAM) synth $(MODEL_DIR)/test --pairs 200 --seed 3 -c recipes/model/test-scenes.toml --no-progress
+
+model-train: model-data
+	$(RAVENCAM) train $(MODEL_DIR)/train --val $(MODEL_DIR)/val --out $(MODEL_DIR)/run $(MODEL_TRAIN) \
+		--no-progress $(if $(wildcard $(MODEL_DIR)/run/last.pt),--resume)
+
+
+model-eval: model-train
+	$(RAVENCAM) export $(MODEL_DIR)/run/best.pt $(MODEL_DIR)/synthetic-mobilenet-v3.pt \
+		--provenance recipes/model/provenance.json
+	$(RAVENCAM) evaluate perception $(MODEL_DIR)/test --weights $(MODEL_DIR)/synthetic-mobilenet-v3.pt \
+		--json --png $(MODEL_DIR)/test-predictions.png > $(MODEL_DIR)/test-eval.json
+	$(RAVENCAM) evaluate perception $(MODEL_DIR)/val --weights $(MODEL_DIR)/synthetic-mobilenet-v3.pt \
+		--json > $(MODEL_DIR)/val-eval.json
 
 clean:
 	rm -rf build dist src/*.egg-info .pytest_cache

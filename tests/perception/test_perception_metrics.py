@@ -91,3 +91,19 @@ def test_coco_map_perfect_and_wrong_predictions():
     assert m["bbox_AP"] == 0.0 and m["segm_AP50"] == 0.0
     as_rle = GroundTruth(t.labels, t.boxes, t.points, rles=tuple(encode_mask(mk) for mk in masks))
     assert coco_map(DEFAULT_CLASSES, [as_rle], [good], [(40, 60)])["segm_AP"] == pytest.approx(1.0)
+
+
+def test_group_confusion_counts_swaps_within_a_group_only():
+    report = PerceptionReport(DEFAULT_CLASSES)
+    nan2 = np.full((4, 2), np.nan)
+    boxes = np.array([[0, 0, 10, 10], [20, 0, 30, 10], [40, 0, 50, 10], [60, 0, 70, 10]], float)
+    truth = GroundTruth(("left_grasper", "right_grasper", "red_block", "green_block"), boxes, nan2)
+    # left/right swapped, red right, green seen as a left grasper (a cross-group error)
+    report.add(truth, ["right_grasper", "left_grasper", "red_block", "left_grasper"], boxes,
+               np.ones(4), [None] * 4)
+    report.add(truth, ["left_grasper", "right_grasper", "red_block", "green_block"], boxes,
+               np.ones(4), [None] * 4)
+    g = report.summary()["group_confusion"]
+    assert g["grasper"] == {"classes": ["left_grasper", "right_grasper"], "matched": 4, "confused": 2, "rate": 0.5}
+    assert g["block"] == {"classes": ["red_block", "green_block"], "matched": 3, "confused": 0, "rate": 0.0}
+    assert PerceptionReport(DEFAULT_CLASSES).summary()["group_confusion"]["block"]["rate"] is None

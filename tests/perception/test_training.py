@@ -76,6 +76,24 @@ def test_ctrl_c_saves_and_resume_continues_the_step_count(shapes_data, tmp_path)
     assert [int(r["step"]) for r in rows] == [2, 4]
 
 
+def test_sigterm_saves_like_ctrl_c(shapes_data, tmp_path):
+    import os
+    import signal
+
+    data = load_annotations(shapes_data[0])
+    cfg = tiny_config(epochs=1, steps_per_epoch=3, batch_size=1)
+
+    def terminate(step, _):
+        if step == 2:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(TrainingInterrupted, match=r"interrupted at step 2; progress saved"):
+        train(cfg, data, None, tmp_path, progress=False, on_step=terminate)
+    assert load_checkpoint(tmp_path / "last.pt")["train"]["step"] == 2
+    assert signal.getsignal(signal.SIGTERM) is before  # the handler is put back
+
+
 def test_refusals(shapes_data, tmp_path):
     data = load_annotations(shapes_data[0])
     (tmp_path / "last.pt").write_bytes(b"")

@@ -57,9 +57,11 @@ def _status_line(link=None):
 def drive(
     port: str = typer.Option(..., "--port", "-p", help="arm serial device or pyserial URL (ibissim://NAME)"),
     camera: str = typer.Option(..., "--camera", help="zed:INDEX, video:FILE, pairs:DIR or sim"),
-    weights: Optional[Path] = typer.Option(None, "--weights", "-w", help="trained Mask R-CNN checkpoint"),
-    perception: Optional[Perception] = typer.Option(
-        None, "--perception", help="truth: the renderer's ground truth (only with --camera sim)"
+    weights: Optional[Path] = typer.Option(
+        None, "--weights", "-w", help="trained Mask R-CNN checkpoint (default: the shipped model)"
+    ),
+    perception: Perception = typer.Option(
+        Perception.model, "--perception", help="model: --weights or the shipped model; truth: the renderer's ground truth (--camera sim only)"
     ),
     autonomy: Autonomy = typer.Option(Autonomy.shadow, "--autonomy", help="on: move; shadow: propose and log; off: log"),
     record: Optional[Path] = typer.Option(None, "--record", help="folder for the JSONL run log (and frames)"),
@@ -79,11 +81,11 @@ def drive(
         fail("give either --weights W or --perception truth, not both")
     if perception is Perception.truth and camera.strip() != "sim":
         fail(f"--perception truth needs the renderer's ground truth, which only --camera sim has (got '{camera}')")
-    if weights is None and perception is not Perception.truth:
-        fail("give --weights W (a trained model), or --perception truth with --camera sim")
     if weights is not None and not weights.is_file():
         fail(f"{weights}: weights file not found")
     settings, _ = settings_from_options(config, set_ or ())
+    if perception is Perception.model and weights is None:
+        weights = _shipped_model()
     if protocol is not None:
         if protocol not in ("framed", "legacy"):
             fail(f"--protocol {protocol!r}: expected framed or legacy")
@@ -105,8 +107,20 @@ def drive(
     sys.stderr.write("\n")
     if result.interrupted:
         typer.echo("interrupted: the arm holds and the port is closed", err=True)
-    for line in summary_lines(result.metrics, "model" if weights else "renderer ground truth"):
+    for line in summary_lines(result.metrics, f"model {weights.name}" if weights else "renderer ground truth"):
         typer.echo(line)
+
+
+def _shipped_model() -> Path:
+    from ravencam.perception.default_model import default_model_path
+
+    path = default_model_path()
+    typer.echo(
+        f"using the shipped model {path.name}, trained on synthetic scenes only (docs/model-card.md); "
+        "give --weights W for yours",
+        err=True,
+    )
+    return path
 
 
 @app.command()
@@ -116,9 +130,11 @@ def demo(
     scenario: str = typer.Option("transfer", "--scenario", help=_SCENARIO_HELP),
     seed: int = typer.Option(0, "--seed", help="scene seed"),
     perception: Perception = typer.Option(
-        Perception.truth, "--perception", help="truth: the renderer's ground truth; model: --weights"
+        Perception.model, "--perception", help="model: --weights or the shipped model; truth: the renderer's ground truth"
     ),
-    weights: Optional[Path] = typer.Option(None, "--weights", "-w", help="checkpoint for --perception model"),
+    weights: Optional[Path] = typer.Option(
+        None, "--weights", "-w", help="checkpoint for --perception model (default: the shipped model)"
+    ),
     displaced: bool = typer.Option(True, "--displaced/--composed", help="start from a poorly placed camera, or where the scene was composed for"),
     as_json: bool = typer.Option(False, "--json", help="print the figures as JSON"),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
@@ -130,16 +146,18 @@ def demo(
 
     if scenario not in SCENARIOS:
         fail(f"--scenario {scenario!r}: expected one of {', '.join(SCENARIOS)}")
-    if perception is Perception.model and weights is None:
-        fail("--perception model needs --weights W (no trained model ships yet; use --perception truth)")
+    if weights is not None and perception is Perception.truth:
+        fail("give either --weights W or --perception truth, not both")
     if weights is not None and not weights.is_file():
         fail(f"{weights}: weights file not found")
     settings, _ = settings_from_options(config, set_ or ())
+    if perception is Perception.model and weights is None:
+        weights = _shipped_model()
     from ravencam.pipeline.drive import model_detector
     from ravencam.pipeline.report import summary_lines
     from ravencam.pipeline.simrun import run_simulated
 
-    label = "renderer ground truth (no trained model ships yet)" if perception is Perception.truth else f"model {weights}"
+    label = "renderer ground truth" if perception is Perception.truth else f"model {weights.name}"
     detect = model_detector(weights) if perception is Perception.model else None
     typer.echo(f"demo: scenario {scenario}, {steps} steps, perception: {label}", err=True)
     offset = DEMO_OFFSET if displaced and scenario != "displaced" else None  # "displaced" has its own
@@ -147,9 +165,10 @@ def demo(
                         out_dir=out, offset=offset, on_step=_status_line())
     sys.stderr.write("\n")
     if as_json:
-        typer.echo(json.dumps({"metrics": run.metrics, "link": run.link, "files": [str(f) for f in run.files]}, indent=2))
+        typer.echo(json.dumps({"metrics": run.metrics, "perception": run.perception_metrics, "link": run.link,
+                               "files": [str(f) for f in run.files]}, indent=2))
         return
-    for line in summary_lines(run.metrics, label):
+    for line in summary_lines(run.metrics, label, run.perception_metrics):
         typer.echo(line)
     typer.echo(f"{'written':<33}  {out}/ (run.jsonl, run.avi{', run.gif' if any(f.suffix == '.gif' for f in run.files) else ''}, "
                f"{sum(f.suffix == '.png' for f in run.files)} annotated frames)")

@@ -20,7 +20,14 @@ app.add_typer(evaluate_app, name="evaluate")
 @evaluate_app.command("perception")
 def perception(
     data: Path = typer.Argument(..., help="A COCO or VIA annotation file, or a dataset folder with one."),
-    weights: Path = typer.Option(..., "--weights", "-w", help="A ravencam checkpoint (best.pt of a run)."),
+    weights: Path | None = typer.Option(
+        None, "--weights", "-w", help="A ravencam checkpoint (best.pt of a run); default: the shipped model."
+    ),
+    stereo: bool = typer.Option(
+        True,
+        "--stereo/--no-stereo",
+        help="Also the 3-D error of triangulated pairs, where DATA is a `ravencam synth` folder.",
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print every figure as one JSON object."),
     png: Path | None = typer.Option(None, "--png", help="Write a PNG of the first images' predictions."),
     score_thresh: float = typer.Option(0.5, "--score-thresh", help="Drop detections scoring below."),
@@ -36,7 +43,8 @@ def perception(
     config: Path | None = typer.Option(None, "--config", "-c", help="TOML config file (the class list)."),
 ) -> None:
     """The paper's accuracy (per class and group), centre RMS errors, grasper tip error, the class
-    confusion matrix and COCO box / mask mAP of a model on annotated images."""
+    confusion matrix, left/right and red/green confusion and COCO box / mask mAP of a model on
+    annotated images; on a `ravencam synth` folder also the 3-D error of its stereo pairs."""
     import warnings
 
     from ravencam.config.loader import settings_from_options
@@ -52,6 +60,11 @@ def perception(
         )
     for w in caught:
         typer.echo(f"warning: {w.message}", err=True)
+    if weights is None:
+        from ravencam.perception.default_model import default_model_path
+
+        weights = default_model_path()
+        typer.echo(f"using the shipped model {weights.name} (synthetic scenes; --weights W for yours)", err=True)
     detector = Detector.from_checkpoint(
         weights,
         classes=settings.classes,
@@ -63,6 +76,10 @@ def perception(
     evaluation = evaluate_detector(detector, annotations)
     summary = evaluation.report.summary()
     summary["skipped_images"] = len(annotations.skipped)
+    summary["weights"] = str(weights)
+    truth_file = (data if data.is_dir() else data.parent) / "truth.jsonl"
+    if stereo and truth_file.is_file():
+        summary["stereo"] = _stereo_summary(truth_file, evaluation.by_file, settings)
     if png is not None:
         prediction_sheet(evaluation, annotations.classes, png)
     if as_json:
@@ -71,6 +88,25 @@ def perception(
         _print_tables(summary, annotations.classes)
         if png is not None:
             typer.echo(f"predictions drawn in {png}")
+
+
+def _stereo_summary(truth_file: Path, by_file: dict, settings) -> dict:
+    """3-D errors of the model's pairs and, as the floor geometry leaves, of the truth's own detections."""
+    from ravencam.geometry.detections import StereoDetections
+    from ravencam.perception.stereo import stereo_errors, truth_entry_detections
+    from ravencam.scene.dataset import read_truth
+
+    entries = [
+        e for e in read_truth(truth_file) if e["left_image"] in by_file and e["right_image"] in by_file
+    ]
+    model = [StereoDetections(by_file[e["left_image"]], by_file[e["right_image"]]) for e in entries]
+    return {
+        "pairs": len(entries),
+        "model": stereo_errors(entries, model, settings).summary(),
+        "truth_detections": stereo_errors(
+            entries, [truth_entry_detections(e) for e in entries], settings
+        ).summary(),
+    }
 
 
 def _print_tables(summary: dict, classes) -> None:
@@ -109,8 +145,21 @@ def _print_tables(summary: dict, classes) -> None:
         f"grasper tip error, median / RMS (px), {tip['count']} tips",
         f"{px(tip['median'])} / {px(tip['rms'])}",
     )
+    for g, row in summary.get("group_confusion", {}).items():
+        names = " / ".join(classes.name_of(c) for c in row["classes"])
+        err.add_row(f"{names} confused, of {row['matched']} matched", pct(row["rate"]))
     for key in ("bbox_AP", "bbox_AP50", "segm_AP", "segm_AP50"):
         err.add_row(f"COCO {key.replace('_', ' ')}", px(coco.get(key)))
+    st = summary.get("stereo")
+    if st is not None:
+        for who, label in (("model", "model"), ("truth_detections", "truth's detections")):
+            e = st[who]
+            lo, hi = e["depth_range_mm"]
+            err.add_row(
+                f"3-D error of paired objects at {lo:.0f}–{hi:.0f} mm, {label}: median / p90 (mm)",
+                f"{px(e['error_mm']['median'])} / {px(e['error_mm']['p90'])}",
+            )
+            err.add_row(f"  objects triangulated, {label}", f"{e['error_mm']['count']} of {e['expected']}")
     console.print(err)
 
     conf = summary["confusion"]

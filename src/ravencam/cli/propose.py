@@ -33,13 +33,13 @@ def _read_image(path: Path):
 
 @app.command()
 def propose(
-    left: Optional[Path] = typer.Argument(None, help="Left image of a stereo pair (with RIGHT and --weights).", show_default=False),
+    left: Optional[Path] = typer.Argument(None, help="Left image of a stereo pair (with RIGHT).", show_default=False),
     right: Optional[Path] = typer.Argument(None, help="Right image of the pair.", show_default=False),
     detections: Optional[Path] = typer.Option(
         None, "--detections", "-d", help="Detections JSON of one stereo pair (docs/formats.md), instead of images.",
         show_default=False,
     ),
-    weights: Optional[Path] = typer.Option(None, "--weights", "-w", help="Trained Mask R-CNN checkpoint for images."),
+    weights: Optional[Path] = typer.Option(None, "--weights", "-w", help="Mask R-CNN checkpoint for images; default: the shipped model (synthetic scenes)."),
     pose: Optional[Path] = typer.Option(
         None, "--pose", "-p", help="Camera pose JSON in the arm frame; default: the camera frame.", show_default=False
     ),
@@ -57,7 +57,7 @@ def propose(
     if detections is not None and (left is not None or right is not None):
         fail("give either the LEFT RIGHT images or --detections DETS.json, not both")
     if detections is None and (left is None or right is None):
-        fail("give the LEFT and RIGHT images of a stereo pair (with --weights W), or --detections DETS.json")
+        fail("give the LEFT and RIGHT images of a stereo pair, or --detections DETS.json")
     if detections is not None and annotate is not None:
         fail("--annotate draws on the images: give LEFT RIGHT instead of --detections")
     settings, _ = settings_from_options(config, set_ or ())
@@ -67,8 +67,15 @@ def propose(
         dets = load_detections(detections, settings.classes)
     else:
         if weights is None:
-            fail("images need a trained model: give --weights W (a checkpoint from `ravencam train`)")
-        if not weights.is_file():
+            from ravencam.perception.default_model import default_model_path
+
+            weights = default_model_path()
+            typer.echo(
+                f"using the shipped model {weights.name}, trained on synthetic scenes only "
+                "(docs/model-card.md); give --weights W for yours",
+                err=True,
+            )
+        elif not weights.is_file():
             fail(f"{weights}: weights file not found")
         images = [_read_image(left), _read_image(right)]
         (h_l, w_l), (h_r, w_r) = images[0].shape[:2], images[1].shape[:2]

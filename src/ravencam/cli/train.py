@@ -44,6 +44,9 @@ def train_command(
     momentum: float = typer.Option(0.9, "--momentum", help="SGD momentum."),
     weight_decay: float = typer.Option(1e-4, "--weight-decay", help="SGD weight decay."),
     warmup_steps: int = typer.Option(0, "--warmup-steps", help="Linear learning-rate warm-up steps."),
+    lr_schedule: str = typer.Option(
+        "constant", "--lr-schedule", help="constant, or cosine: decay to 0 over all epochs' steps."
+    ),
     patience: int = typer.Option(
         3, "--patience", help="Stop after this many epochs in a row without a lower val loss (0: never)."
     ),
@@ -59,6 +62,9 @@ def train_command(
         512, "--rois-per-image", help="Sampled regions per image for the box and mask heads."
     ),
     proposals: int = typer.Option(2000, "--proposals", help="RPN proposals kept per image in training."),
+    box_head_size: int | None = typer.Option(
+        None, "--box-head-size", help="Width of the box head's layers (default 1024; 256: a smaller file)."
+    ),
     seed: int = typer.Option(0, "--seed", help="Seed of weights, order and augmentation."),
     device: str = typer.Option("auto", "--device", help="auto (CUDA when present), cpu, cuda, cuda:1…"),
     amp: bool = typer.Option(False, "--amp", help="Mixed precision (CUDA only)."),
@@ -100,6 +106,7 @@ def train_command(
         momentum=momentum,
         weight_decay=weight_decay,
         warmup_steps=warmup_steps,
+        lr_schedule=lr_schedule,
         patience=patience,
         val_images=val_images,
         augment=augment,
@@ -108,7 +115,11 @@ def train_command(
         amp=amp,
         min_size=min_size,
         max_size=max_size,
-        model_kwargs={"box_batch_size_per_image": rois_per_image, "rpn_post_nms_top_n_train": proposals},
+        model_kwargs={
+            "box_batch_size_per_image": rois_per_image,
+            "rpn_post_nms_top_n_train": proposals,
+            **({"box_head_size": box_head_size} if box_head_size is not None else {}),
+        },
     )
     try:
         result = train(cfg, train_data, val_data, out, resume=resume, resume_epochs=epochs, progress=progress)
@@ -120,3 +131,29 @@ def train_command(
         f"trained {result.epochs} epochs, {result.steps} steps{best}{stop}; weights in "
         f"{result.best or result.last}"
     )
+
+
+@app.command("export")
+def export_command(
+    source: Path = typer.Argument(..., help="A ravencam checkpoint (best.pt of a run)."),
+    target: Path = typer.Argument(..., help="The file to write."),
+    half: bool = typer.Option(True, "--half/--full", help="Half-precision weights (half the size)."),
+    provenance: Path | None = typer.Option(
+        None, "--provenance", help="A JSON file stored in the checkpoint (data, recipe, figures)."
+    ),
+) -> None:
+    """Write a deployable copy of a checkpoint: weights and what using them needs, no optimiser state."""
+    import json
+
+    from ravencam.perception.default_model import export_checkpoint
+
+    info = None
+    if provenance is not None:
+        try:
+            info = json.loads(provenance.read_text(encoding="utf-8"))
+        except OSError as err:
+            fail(f"cannot read --provenance {provenance}: {err.strerror or err}")
+        except json.JSONDecodeError as err:
+            fail(f"--provenance {provenance} is not valid JSON: {err}")
+    path = export_checkpoint(source, target, half=half, provenance=info)
+    typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {'half' if half else 'full'} precision)")

@@ -44,6 +44,8 @@ _WHERE = {
     "detect_pair": "detector",
     "PerceptionReport": "metrics",
     "evaluate_detector": "evaluate",
+    "stereo_errors": "stereo",
+    "export_checkpoint": "default_model",
 }
 
 

@@ -26,6 +26,7 @@ __all__ = [
     "model_from_checkpoint",
     "remap_classes",
     "save_checkpoint",
+    "save_checkpoint_dict",
 ]
 
 CHECKPOINT_FORMAT = "ravencam.maskrcnn/1"
@@ -52,6 +53,12 @@ def save_checkpoint(
         "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
         "train": train or {},
     }
+    return save_checkpoint_dict(path, state)
+
+
+def save_checkpoint_dict(path: str | Path, state: dict[str, Any]) -> Path:
+    """Write a checkpoint dict (as :func:`save_checkpoint` builds it) to ``path`` atomically."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -31,6 +31,7 @@ class Evaluation:
     images: tuple[np.ndarray, ...]
     truths: tuple[GroundTruth, ...]
     predictions: tuple[tuple[Detection, ...], ...]
+    by_file: dict[str, tuple[Detection, ...]] = field(default_factory=dict)  # every image's detections
 
 
 def evaluate_detector(
@@ -55,6 +56,7 @@ def evaluate_detector(
     preds: list[tuple[Detection, ...]] = []
     sizes: list[tuple[int, int]] = []
     kept: list[np.ndarray] = []
+    by_file: dict[str, tuple[Detection, ...]] = {}
     images = annotations.images
     for start in range(0, len(images), batch_size):
         samples = [load_sample(im, index) for im in images[start : start + batch_size]]
@@ -65,7 +67,8 @@ def evaluate_detector(
         for members in groups.values():
             for k, d in zip(members, detector.detect([samples[k].image for k in members])):
                 dets[k] = d
-        for s, d in zip(samples, dets):
+        for im, s, d in zip(images[start : start + batch_size], samples, dets):
+            by_file[im.file_name] = d
             truth = GroundTruth(
                 labels=tuple(classes.ids[int(lbl) - 1] for lbl in s.labels),
                 boxes=boxes_from_masks(s.masks).astype(np.float64),
@@ -93,6 +96,7 @@ def evaluate_detector(
         images=tuple(kept),
         truths=tuple(GroundTruth(t.labels, t.boxes, t.points) for t in truths[: len(kept)]),
         predictions=tuple(preds[: len(kept)]),
+        by_file=by_file,
     )
 
 

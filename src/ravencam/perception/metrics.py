@@ -215,9 +215,30 @@ class PerceptionReport:
                 "labels": list(self.classes.ids) + ["background"],
                 "rows_true_cols_predicted": self.confusion.tolist(),
             },
+            "group_confusion": self.group_confusion(),
             "coco": dict(self.coco),
         }
         return _nan_to_none(out)
+
+    def group_confusion(self) -> dict[str, dict[str, Any]]:
+        """Per group: how often an object matched (IoU ≥ 0.5) to a detection of its group got another
+        class of the group — for graspers the left/right swap rate, for blocks red/green confusion."""
+        index = {c: n for n, c in enumerate(self.classes.ids)}
+        out = {}
+        for g in GROUPS:
+            members = [index[c] for c in self.classes.members(g)]
+            if len(members) < 2:
+                continue
+            block = self.confusion[np.ix_(members, members)]
+            matched = int(block.sum())
+            confused = matched - int(np.trace(block))
+            out[g] = {
+                "classes": list(self.classes.members(g)),
+                "matched": matched,
+                "confused": confused,
+                "rate": confused / matched if matched else math.nan,
+            }
+        return out
 
 
 def _nan_to_none(obj: Any) -> Any:

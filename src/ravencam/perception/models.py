@@ -25,7 +25,7 @@ from torchvision.models.detection import (
 )
 from torchvision.models.detection.anchor_utils import AnchorGenerator
 from torchvision.models.detection.backbone_utils import mobilenet_backbone
-from torchvision.models.detection.faster_rcnn import FastRCNNPredictor
+from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
 from torchvision.models.detection.mask_rcnn import MaskRCNNPredictor
 from torchvision.ops import misc as misc_ops
 
@@ -100,10 +100,18 @@ def build_model(
 
     ``weights`` / ``weights_backbone`` are torchvision weight enums or None (tests pass None for both);
     with ``weights`` the model is built at COCO's 91 classes, loaded, and its heads replaced.
-    ``kwargs`` go to :class:`MaskRCNN` (``box_score_thresh``, ``rpn_batch_size_per_image``, …).
+    ``kwargs`` go to :class:`MaskRCNN` (``box_score_thresh``, ``rpn_batch_size_per_image``, …), except
+    ``box_head_size``: the width of the box head's two fully connected layers (torchvision's 1024 when
+    absent). The box head holds most of a MobileNet model's weights: 256 makes a 20 MB half-precision
+    checkpoint instead of 43 MB. A head of another width starts fresh, also from COCO weights.
     """
     if arch not in ARCHITECTURES:
         raise CheckpointError(f"unknown architecture {arch!r}; known: {', '.join(ARCHITECTURES)}")
+    box_head_size = kwargs.pop("box_head_size", None)
+    if box_head_size is not None and (not isinstance(box_head_size, int) or box_head_size < 1):
+        raise CheckpointError(f"box_head_size = {box_head_size!r} must be a positive integer")
+    if box_head_size is not None and arch == "resnet50_fpn_v2":
+        raise CheckpointError("box_head_size: resnet50_fpn_v2 has a convolutional box head of fixed width")
     if num_classes < 2:
         raise CheckpointError(f"num_classes = {num_classes} must be ≥ 2 (background and one class)")
     kw = dict(
@@ -124,6 +132,10 @@ def build_model(
         )
     else:
         model = _maskrcnn_mobilenet_v3(weights, weights_backbone, n_build, kw)
+    if box_head_size is not None and box_head_size != model.roi_heads.box_head.fc7.out_features:
+        in_features = model.roi_heads.box_head.fc6.in_features
+        model.roi_heads.box_head = TwoMLPHead(in_features, box_head_size)
+        model.roi_heads.box_predictor = FastRCNNPredictor(box_head_size, n_build)
     if n_build != num_classes:
         replace_heads(model, num_classes)
     set_trainable_layers(model, "all")

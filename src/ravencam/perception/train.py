@@ -11,9 +11,11 @@ from __future__ import annotations
 import csv
 import math
 import os
+import signal
+import threading
 import time
-from collections.abc import Callable
-from contextlib import nullcontext
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,11 +44,13 @@ __all__ = [
     "TrainResult",
     "TrainingInterrupted",
     "early_stopping",
+    "learning_rate",
     "train",
 ]
 
 LOSS_TERMS = ("loss_classifier", "loss_box_reg", "loss_mask", "loss_objectness", "loss_rpn_box_reg")
 METRICS_FILE = "metrics.csv"
+LR_SCHEDULES = ("constant", "cosine")
 
 
 class TrainingInterrupted(PerceptionError, KeyboardInterrupt):
@@ -68,6 +72,7 @@ class TrainConfig:
     momentum: float = 0.9
     weight_decay: float = 1e-4
     warmup_steps: int = 0
+    lr_schedule: str = "constant"
     patience: int = 3
     val_images: int | None = None
     augment: bool = True
@@ -86,6 +91,20 @@ class TrainConfig:
             raise ConfigError(f"--lr = {self.lr} must be > 0")
         if self.patience < 0 or self.warmup_steps < 0:
             raise ConfigError("--patience and --warmup-steps must be ≥ 0")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(f"--lr-schedule {self.lr_schedule!r}: use {' or '.join(LR_SCHEDULES)}")
+
+
+def learning_rate(config: TrainConfig, step: int) -> float:
+    """The learning rate of (0-based) ``step``: linear warm-up over ``warmup_steps``, then constant or a
+    cosine decay to zero at the last step of ``epochs × steps_per_epoch``."""
+    lr = config.lr
+    if config.warmup_steps:
+        lr *= min(1.0, (step + 1) / config.warmup_steps)
+    if config.lr_schedule == "cosine":
+        total = config.epochs * config.steps_per_epoch
+        lr *= 0.5 * (1.0 + math.cos(math.pi * min(step, total) / total))
+    return lr
 
 
 @dataclass(frozen=True)
@@ -142,6 +161,23 @@ def _batchnorm_eval(model: nn.Module) -> None:
             m.eval()
 
 
+@contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    # A batch scheduler, `kill` or a session's end sends SIGTERM: save last.pt as on Ctrl-C.
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _order(n: int, seed: int, epoch: int, count: int) -> np.ndarray:
     """``count`` dataset indices for one epoch: shuffled passes over ``n`` images, repeated as needed."""
     rng = np.random.default_rng((seed, epoch))
@@ -185,7 +221,7 @@ def train(
         on_step: called as ``on_step(global_step, losses)`` after each step (rank 0).
 
     Raises:
-        TrainingInterrupted: on Ctrl-C, after writing ``last.pt``.
+        TrainingInterrupted: on Ctrl-C or SIGTERM, after writing ``last.pt``.
     """
     out = Path(out)
     last_path, best_path = out / "last.pt", out / "best.pt"
@@ -274,7 +310,7 @@ def train(
     stopped_early = False
     bar = _Progress(enabled=progress and rank == 0)
     try:
-        with bar:
+        with bar, _sigterm_interrupts():
             while state["epoch"] < config.epochs and not stopped_early:
                 epoch = state["epoch"]
                 train_set.set_epoch(epoch)
@@ -284,11 +320,7 @@ def train(
                 t0, steps_now = clock(), 0
                 net.train()
                 for s in range(state["epoch_step"], config.steps_per_epoch):
-                    lr = (
-                        config.lr * min(1.0, (state["step"] + 1) / config.warmup_steps)
-                        if config.warmup_steps
-                        else config.lr
-                    )
+                    lr = learning_rate(config, state["step"])
                     for g in optimizer.param_groups:
                         g["lr"] = lr
                     idx = order[s * per_step + rank * config.batch_size :][: config.batch_size]

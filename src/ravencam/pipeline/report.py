@@ -8,7 +8,7 @@ from typing import Any
 
 from ravencam.errors import InputError
 
-__all__ = ["summary_lines", "read_run_log"]
+__all__ = ["read_run_log", "summary_lines"]
 
 
 def _pct(x: float | None) -> str:
@@ -19,8 +19,11 @@ def _num(x: float | None, fmt: str = ".2f") -> str:
     return "n/a" if x is None else format(x, fmt)
 
 
-def summary_lines(metrics: dict[str, Any], perception: str | None = None) -> list[str]:
-    """The closed-loop figures as aligned ``name  value`` lines."""
+def summary_lines(
+    metrics: dict[str, Any], perception: str | None = None, perception_metrics: dict[str, Any] | None = None
+) -> list[str]:
+    """The closed-loop figures as aligned ``name  value`` lines; with ``perception_metrics`` (a
+    simulated run's :attr:`~ravencam.pipeline.simrun.SimRun.perception_metrics`) the model's too."""
     m = metrics
     rows = [
         ("steps", f"{m['steps']} ({_num(m['duration_s'], '.1f')} s)"),
@@ -34,8 +37,25 @@ def summary_lines(metrics: dict[str, Any], perception: str | None = None) -> lis
     ]
     for stage, lat in m["latency"].items():
         rows.append((f"latency {stage}", f"median {_num(lat['median_ms'], '.1f')} ms, p99 {_num(lat['p99_ms'], '.1f')} ms"))
+    if perception_metrics is not None:
+        rows += _perception_rows(perception_metrics)
     width = max(len(k) for k, _ in rows)
     return [f"{k:<{width}}  {v}" for k, v in rows]
+
+
+def _perception_rows(perception: dict[str, Any]) -> list[tuple[str, str]]:
+    """A model's accuracy on a simulated run's frames (both eyes, against the renderer's truth)."""
+    p = perception
+    rms, tip = p["rms_centre_error_px"], p["tip_error_px"]
+    groups = ", ".join(f"{g}s {_pct(v['accuracy'])}" for g, v in p["per_group"].items())
+    confusion = ", ".join(f"{g}s {_pct(v['rate'])}" for g, v in p["group_confusion"].items())
+    rows = [
+        ("perception accuracy (paper's)", f"{_pct(p['accuracy'])} of objects in {p['images']} images ({groups})"),
+        ("centre RMS error (px)", f"horizontal {_num(rms['horizontal'], '.2f')}, vertical {_num(rms['vertical'], '.2f')}"),
+        ("grasper tip error (px)", f"median {_num(tip['median'], '.2f')} over {tip['count']} tips"),
+        ("class confusion in a group", confusion or "-"),
+    ]
+    return rows
 
 
 def read_run_log(path: str | Path) -> tuple[list[dict[str, Any]], int]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -43,6 +43,26 @@ class SimRun:
     metrics: dict[str, Any]
     link: dict[str, Any]
     files: list[Path] = field(default_factory=list)
+    perception_metrics: dict[str, Any] | None = None  # a model's accuracy on the run's frames
+
+
+def _ground_truth(dets) -> Any:
+    """The renderer's truth of one eye as the metrics' :class:`GroundTruth` (tips for graspers)."""
+    from ravencam.perception.metrics import GroundTruth
+
+    labels = tuple(d.label for d in dets)
+    boxes = np.array([d.box for d in dets], dtype=np.float64).reshape(-1, 4)
+    points = np.array([d.point if d.point is not None else (np.nan, np.nan) for d in dets],
+                      dtype=np.float64).reshape(-1, 2)
+    return GroundTruth(labels, boxes, points)
+
+
+def _add_frame(report: Any, truth: StereoDetections, found: StereoDetections, tip_labels: set[str]) -> None:
+    for true_eye, eye in ((truth.left, found.left), (truth.right, found.right)):
+        true_eye = tuple(d if d.label in tip_labels else replace(d, point=None) for d in true_eye)
+        report.add(_ground_truth(true_eye), [d.label for d in eye],
+                   np.array([d.box for d in eye], dtype=np.float64).reshape(-1, 4),
+                   np.array([d.score for d in eye]), [d.point for d in eye])
 
 
 def _truth(frame: Captured) -> StereoDetections:
@@ -71,6 +91,12 @@ def run_simulated(
     ``run.avi`` (and ``run.gif`` where Pillow is installed) of the annotated left eye.
     """
     settings = settings or Settings()
+    report = None
+    if detect is not None:  # a model: measure it against the renderer's truth on every frame
+        from ravencam.perception.metrics import PerceptionReport
+
+        report = PerceptionReport(settings.classes)
+        tip_labels = set(settings.classes.members("grasper"))
     detect = detect or _truth
     world = SimWorld.scenario(scenario, seed=seed, frames=steps, camera=settings.camera, start=start, offset=offset,
                               geometry=settings.arm.geometry)
@@ -95,6 +121,8 @@ def run_simulated(
                 frame = Captured(i, t_capture, render.left.image, render.right.image,
                                  time.monotonic() - t_capture, truth)
                 record = loop.step(frame, detect)
+                if report is not None:
+                    _add_frame(report, truth_detections(truth), record.detections, tip_labels)
                 line = record.to_json(in_view=objects_in_view(truth))
                 records.append(line)
                 if log is not None:
@@ -130,7 +158,13 @@ def run_simulated(
         gif = _write_gif(out_dir / "run.gif", gif_frames)
         if gif is not None:
             files.append(gif)
-    return SimRun(world.name, perception, records, closed_loop_metrics(records, settings), link, files)
+    perception_metrics = None
+    if report is not None:
+        full = report.summary()
+        perception_metrics = {k: full[k] for k in ("images", "accuracy", "per_group", "rms_centre_error_px",
+                                                   "tip_error_px", "group_confusion")}
+    return SimRun(world.name, perception, records, closed_loop_metrics(records, settings), link, files,
+                  perception_metrics)
 
 
 def _write_gif(path: Path, frames_rgb: list[np.ndarray]) -> Path | None:
