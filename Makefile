@@ -63,7 +63,7 @@ model-ship: model-eval
 	mkdir -p $(dir $(MODEL_FILE)) docs/model
 	cp $(MODEL_DIR)/synthetic-mobilenet-v3.pt $(MODEL_FILE)
 	cp $(MODEL_DIR)/run/metrics.csv docs/model/metrics.csv
-	cp $(MODEL_DIR)/test-eval.json $(MODEL_DIR)/val-eval.json docs/model/
+	cp $(MODEL_DIR)/test-eval.json $(MODEL_DIR)/val-eval.json $(MODEL_DIR)/learning-curve.png docs/model/
 
 model-data: $(STAMP)
 	$(RAVENCAM) synth $(MODEL_DIR)/train --pairs 2000 --seed 1 --no-progress
@@ -82,6 +82,7 @@ model-eval: model-train
 		--json --png $(MODEL_DIR)/test-predictions.png > $(MODEL_DIR)/test-eval.json
 	$(RAVENCAM) evaluate perception $(MODEL_DIR)/val --weights $(MODEL_DIR)/synthetic-mobilenet-v3.pt \
 		--json > $(MODEL_DIR)/val-eval.json
+	$(PY) recipes/model/learning_curve.py $(MODEL_DIR)/run/metrics.csv $(MODEL_DIR)/learning-curve.png
 
 clean:
 	rm -rf build dist src/*.egg-info .pytest_cache

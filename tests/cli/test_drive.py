@@ -19,7 +19,7 @@ def run(*args):
 
 def test_demo_runs_writes_and_replays(tmp_path):
     out = tmp_path / "demo"
-    res = run("demo", "--steps", "12", "--out", str(out), "--json", *SETS)
+    res = run("demo", "--steps", "12", "--out", str(out), "--json", "--perception", "truth", *SETS)
     assert res.exit_code == 0, res.output
     payload = json.loads(res.output[res.output.index("{"):])
     metrics = payload["metrics"]
@@ -37,7 +37,7 @@ def test_demo_runs_writes_and_replays(tmp_path):
 
 def test_replay_survives_a_cut_last_line(tmp_path):
     out = tmp_path / "demo"
-    assert run("demo", "--steps", "10", "--out", str(out), *SETS).exit_code == 0
+    assert run("demo", "--steps", "10", "--out", str(out), "--perception", "truth", *SETS).exit_code == 0
     log = out / "run.jsonl"
     log.write_text(log.read_text()[:-40])  # as if killed mid-write
     res = run("replay", str(log), "--json", *SETS)
@@ -56,7 +56,7 @@ def test_replay_errors(tmp_path):
     "args, message",
     [
         (["--port", "x", "--camera", "video:a.avi", "--perception", "truth"], "only --camera sim has (got 'video:a.avi')"),
-        (["--port", "x", "--camera", "sim"], "give --weights W (a trained model), or --perception truth with --camera sim"),
+        (["--port", "x", "--camera", "sim", "--weights", "w.pt", "--perception", "truth"], "give either --weights W or --perception truth, not both"),
         (["--port", "x", "--camera", "sim", "--weights", "nope.pt"], "nope.pt: weights file not found"),
         (["--port", "/dev/ttyNOPE", "--camera", "sim", "--perception", "truth"], "/dev/ttyNOPE"),
         (["--port", "ibissim://nobody", "--camera", "sim", "--perception", "truth"], "nobody"),
@@ -71,8 +71,10 @@ def test_drive_bad_input_one_sentence_exit_2(args, message):
 def test_demo_bad_input():
     res = run("demo", "--scenario", "juggling")
     assert res.exit_code == 2 and "expected one of displaced, transfer, leaving, one_grasper" in res.output
-    res = run("demo", "--perception", "model")
-    assert res.exit_code == 2 and "--perception model needs --weights W" in res.output
+    res = run("demo", "--perception", "truth", "--weights", "w.pt")
+    assert res.exit_code == 2 and "give either --weights W or --perception truth, not both" in res.output
+    res = run("demo", "--weights", "nope.pt")
+    assert res.exit_code == 2 and "nope.pt: weights file not found" in res.output
 
 
 def test_drive_shadow_on_the_simulated_arm_records_and_never_moves(tmp_path):

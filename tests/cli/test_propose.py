@@ -145,7 +145,6 @@ def test_image_errors(tmp_path, tiny_checkpoint):
     w = str(tiny_checkpoint)
     cases = [
         (["propose", str(left)], "give the LEFT and RIGHT images"),
-        (["propose", str(left), str(left)], "images need a trained model: give --weights W"),
         (["propose", str(left), str(left), "-d", str(EXAMPLES / "detections.json")], "not both"),
         (["propose", "-d", str(EXAMPLES / "detections.json"), "--annotate", "x.png"], "--annotate draws on the images"),
         (["propose", str(left), str(tmp_path / "none.png"), "-w", w], "none.png: image file not found"),
@@ -160,3 +159,25 @@ def test_image_errors(tmp_path, tiny_checkpoint):
         assert res.exit_code == 2, (args, res.output)
         assert message in res.output, (args, res.output)
         assert "Traceback" not in res.output
+
+
+def test_images_without_weights_use_the_shipped_model_and_match_the_truth(tmp_path):
+    """examples/synthetic-pair: one rendered pair (`ravencam synth … --pairs 1`), its truth and pose."""
+    from ravencam.perception.stereo import truth_entry_detections
+    from ravencam.scene.dataset import read_truth
+
+    pair = EXAMPLES / "synthetic-pair"
+    (entry,) = read_truth(pair / "truth.jsonl")
+    dets = tmp_path / "truth-detections.json"
+    dets.write_text(json.dumps(truth_entry_detections(entry).to_json()))
+    pose = pair / "pose.json"
+    res = run("propose", str(pair / entry["left_image"]), str(pair / entry["right_image"]), "--pose", str(pose),
+              "--json")
+    assert res.exit_code == 0, res.output
+    assert res.output.count("using the shipped model synthetic-mobilenet-v3.pt") == 1
+    from_model = json.loads(res.output[res.output.index("{"):])
+    from_truth = json.loads(run("propose", "--detections", str(dets), "--pose", str(pose), "--json").output)
+    assert len(from_model["pairs"]) == len(from_truth["pairs"]) >= 3
+    assert {k: from_model["proposal"][k] for k in ("zoom", "tilt", "pan")} == {
+        k: from_truth["proposal"][k] for k in ("zoom", "tilt", "pan")
+    }

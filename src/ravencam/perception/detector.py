@@ -45,6 +45,9 @@ def bgr_to_rgb(image: np.ndarray, what: str = "image") -> np.ndarray:
     raise InputError(f"{what}: {image.shape[2]} channels; expected 1, 3 or 4")
 
 
+NATIVE_TOLERANCE = 0.15  # relative difference of short sides up to which auto runs at native size
+
+
 class Detector:
     """A trained Mask R-CNN that detects in both eyes of a stereo pair with one batched forward pass.
 
@@ -60,7 +63,9 @@ class Detector:
         proposals: RPN proposals kept per image for the box head (None: the model's own, torchvision's
             1000); a scene of a few objects needs far fewer, and the box head's cost scales with them.
         native_resolution: run at the images' own size instead of the training resize (faster at 720p,
-            and the masks need no rescaling).
+            and the masks need no rescaling). ``None`` (auto): native when the images' short side is
+            within ``NATIVE_TOLERANCE`` of the training ``min_size`` (objects keep the scale the model
+            learnt; the training's scale augmentation covers ±20 %), else the training resize.
         channels_last: keep the convolution weights in channels-last memory order (oneDNN's and
             cuDNN's faster layout; the results are the same).
         with_masks: attach each detection's mask as COCO RLE.
@@ -78,7 +83,7 @@ class Detector:
         mask_thresh: float = 0.5,
         max_detections: int = 50,
         proposals: int | None = None,
-        native_resolution: bool = True,
+        native_resolution: bool | None = None,
         channels_last: bool = True,
         with_masks: bool = True,
     ) -> None:
@@ -133,8 +138,12 @@ class Detector:
             for im in images_rgb
         ]
         transform = self.model.transform
-        if self.native_resolution:
-            sizes = {im.shape[:2] for im in images_rgb}
+        sizes = {im.shape[:2] for im in images_rgb}
+        native = self.native_resolution
+        if native is None:
+            short = min(min(hw) for hw in sizes)
+            native = abs(short / self.preprocess.min_size - 1.0) <= NATIVE_TOLERANCE
+        if native:
             if len(sizes) != 1:
                 raise InputError(
                     f"images of one batch must share a size for native resolution, got {sorted(sizes)}"
