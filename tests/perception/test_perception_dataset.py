@@ -92,3 +92,19 @@ def test_image_size_must_match_the_annotation(tmp_path):
     ds = DetectionDataset(load_annotations(tmp_path))
     with pytest.raises(DatasetError, match=r"a.png: image is 40 × 30 px but the annotations say 80 × 60"):
         ds[0]
+
+
+def test_an_image_without_objects_gives_empty_targets(shapes_data, tmp_path):
+    # a rendered scene can show no object (all outside the view): training must take it as background
+    train_file, _ = shapes_data
+    coco = json.loads(train_file.read_text())
+    first = coco["images"][0]["id"]
+    coco["annotations"] = [a for a in coco["annotations"] if a["image_id"] != first]
+    path = train_file.parent / "no-objects.json"
+    path.write_text(json.dumps(coco))
+    annotations = load_annotations(path)
+    for augment in (None, Augment(annotations.classes)):
+        image, target = DetectionDataset(annotations, augment=augment)[0]
+        assert image.shape == (3, 120, 160)
+        assert target["boxes"].shape == (0, 4) and target["labels"].shape == (0,)
+        assert target["masks"].shape == (0, 120, 160) and target["points"].shape == (0, 2)

@@ -75,7 +75,7 @@ def load_sample(image: AnnotatedImage, classes_index: dict[str, int]) -> Sample:
     points = np.array(
         [i.point if i.point is not None else (np.nan, np.nan) for i in insts], dtype=np.float64
     ).reshape(-1, 2)
-    keep = masks.reshape(len(masks), -1).any(axis=1)  # a polygon entirely outside the image
+    keep = masks.reshape(len(masks), h * w).any(axis=1)  # a polygon entirely outside the image
     return Sample(image=rgb, masks=masks[keep], labels=labels[keep], points=points[keep])
 
 
