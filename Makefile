@@ -50,7 +50,7 @@ firmware:
 # cut-off run stopped (synth skips written pairs, training continues from last.pt).
 MODEL_DIR   ?= build/model
 RAVENCAM    := $(VENV)/bin/ravencam
-MODEL_TRAIN := --arch mobilenet_v3_fpn --init none --train-layers all --epochs 13 --steps-per-epoch 170 \
+MODEL_TRAIN := --arch mobilenet_v3_fpn --init none --train-layers all --epochs 11 --steps-per-epoch 170 \
 	--batch-size 2 --lr 0.01 --warmup-steps 100 --lr-schedule cosine --patience 0 --val-images 40 \
 	--min-size 540 --max-size 960 --rois-per-image 128 --proposals 500 --box-head-size 256 --seed 0
 

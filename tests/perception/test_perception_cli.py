@@ -134,6 +134,13 @@ def test_evaluate_table(tiny_run):
             "--device cuda:3: no CUDA device is available here",
         ),
         (["train", "{data}", "--out", "{tmp}/r", "--epochs", "0"], "--epochs = 0 must be ≥ 1"),
+        (["train", "{data}", "--out", "{tmp}/r", "--lr-schedule", "step"], "--lr-schedule 'step': use constant or cosine"),
+        (
+            ["train", "{data}", "--out", "{tmp}/r", "--arch", "resnet50_fpn_v2", "--init", "none", "--box-head-size", "256"],
+            "box_head_size: resnet50_fpn_v2 has a convolutional box head of fixed width",
+        ),
+        (["export", "{tmp}/none.pt", "{tmp}/out.pt"], "none.pt: no such checkpoint file"),
+        (["export", "{data}", "{tmp}/out.pt", "--provenance", "{tmp}/none.json"], "cannot read --provenance"),
         (["evaluate", "perception", "{data}", "-w", "{data}"], "not a weights-only torch checkpoint"),
     ],
 )
