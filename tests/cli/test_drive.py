@@ -159,3 +159,18 @@ def test_ctrl_c_holds_the_arm_closes_the_port_and_leaves_a_readable_log(tmp_path
     assert "frames with every object in view" in out
     records = [json.loads(line) for line in log.read_text().splitlines()]
     assert len(records) >= 5 and all("t_s" in r for r in records)
+
+
+def test_demo_on_a_model_reports_its_accuracy_on_the_frames(tmp_path, tiny_checkpoint):
+    res = run("demo", "--steps", "10", "--out", str(tmp_path / "d"), "--weights", str(tiny_checkpoint), *SETS)
+    assert res.exit_code == 0, res.output
+    assert "perception: model tiny.pt" in res.output
+    for row in ("perception accuracy (paper's)", "centre RMS error (px)", "grasper tip error (px)",
+                "class confusion in a group", "frames with every object in view"):
+        assert row in res.output
+    res = run("demo", "--steps", "10", "--out", str(tmp_path / "j"), "--weights", str(tiny_checkpoint), "--json", *SETS)
+    payload = json.loads(res.output[res.output.index("{"):])
+    assert payload["perception"]["images"] == 20  # both eyes of 10 frames
+    assert set(payload["perception"]["group_confusion"]) == {"grasper", "block"}
+    truth = run("demo", "--steps", "10", "--out", str(tmp_path / "t"), "--perception", "truth", "--json", *SETS)
+    assert json.loads(truth.output[truth.output.index("{"):])["perception"] is None

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ravencam.config import GROUPS, ClassList
+from ravencam.geometry.detections import Detection
 
 __all__ = [
     "GroundTruth",
@@ -171,6 +172,23 @@ class PerceptionReport:
             self.confusion[index[truth.labels[i]], bg] += 1
         for j in extra:
             self.confusion[bg, index[pred_labels[j]]] += 1
+
+    def add_detections(self, truth: Sequence[Detection], found: Sequence[Detection]) -> None:
+        """One image whose truth comes as detections (the renderer's, :func:`~ravencam.pipeline.world.
+        truth_detections`); the points of grasper-group truths are their tips, other points are ignored."""
+        tips = set(self.classes.members("grasper"))
+        boxes = np.array([d.box for d in truth], dtype=np.float64).reshape(-1, 4)
+        points = np.array(
+            [d.point if d.point is not None and d.label in tips else (np.nan, np.nan) for d in truth],
+            dtype=np.float64,
+        ).reshape(-1, 2)
+        self.add(
+            GroundTruth(tuple(d.label for d in truth), boxes, points),
+            [d.label for d in found],
+            np.array([d.box for d in found], dtype=np.float64).reshape(-1, 4),
+            np.array([d.score for d in found], dtype=np.float64),
+            [d.point for d in found],
+        )
 
     def accuracy(self, labels: Sequence[str] | None = None) -> float:
         """Found / total over ``labels`` (default all classes); NaN when there is no such object."""

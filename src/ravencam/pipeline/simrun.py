@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import tempfile
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -46,25 +46,6 @@ class SimRun:
     perception_metrics: dict[str, Any] | None = None  # a model's accuracy on the run's frames
 
 
-def _ground_truth(dets) -> Any:
-    """The renderer's truth of one eye as the metrics' :class:`GroundTruth` (tips for graspers)."""
-    from ravencam.perception.metrics import GroundTruth
-
-    labels = tuple(d.label for d in dets)
-    boxes = np.array([d.box for d in dets], dtype=np.float64).reshape(-1, 4)
-    points = np.array([d.point if d.point is not None else (np.nan, np.nan) for d in dets],
-                      dtype=np.float64).reshape(-1, 2)
-    return GroundTruth(labels, boxes, points)
-
-
-def _add_frame(report: Any, truth: StereoDetections, found: StereoDetections, tip_labels: set[str]) -> None:
-    for true_eye, eye in ((truth.left, found.left), (truth.right, found.right)):
-        true_eye = tuple(d if d.label in tip_labels else replace(d, point=None) for d in true_eye)
-        report.add(_ground_truth(true_eye), [d.label for d in eye],
-                   np.array([d.box for d in eye], dtype=np.float64).reshape(-1, 4),
-                   np.array([d.score for d in eye]), [d.point for d in eye])
-
-
 def _truth(frame: Captured) -> StereoDetections:
     return truth_detections(frame.truth)
 
@@ -96,7 +77,6 @@ def run_simulated(
         from ravencam.perception.metrics import PerceptionReport
 
         report = PerceptionReport(settings.classes)
-        tip_labels = set(settings.classes.members("grasper"))
     detect = detect or _truth
     world = SimWorld.scenario(scenario, seed=seed, frames=steps, camera=settings.camera, start=start, offset=offset,
                               geometry=settings.arm.geometry)
@@ -122,7 +102,9 @@ def run_simulated(
                                  time.monotonic() - t_capture, truth)
                 record = loop.step(frame, detect)
                 if report is not None:
-                    _add_frame(report, truth_detections(truth), record.detections, tip_labels)
+                    true = truth_detections(truth)
+                    report.add_detections(true.left, record.detections.left)
+                    report.add_detections(true.right, record.detections.right)
                 line = record.to_json(in_view=objects_in_view(truth))
                 records.append(line)
                 if log is not None:

@@ -1,0 +1,74 @@
+"""The shipped model on rendered pairs: latency and accuracy at its training size against native 720p.
+
+The shipped model was trained at 540 px (short side). ``Detector`` runs it at that size on 1280×720
+frames (``native_resolution=None``, auto) instead of at the frames' own size (``True``, what a model
+trained near 720 px gets). Both ways use the same weights, in the same run, on the same rendered pairs
+(seeds (``--seed``, i), test-scene ranges of recipes/model/test-scenes.toml when present): stereo-pair
+latency (fastest of ``--repeats``, the two interleaved) and the paper's accuracy on both eyes.
+Run ``python bench/default_model.py --help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ravencam.perception.default_model import default_model_path
+from ravencam.perception.detector import Detector
+from ravencam.perception.metrics import PerceptionReport
+from ravencam.pipeline.world import truth_detections
+from ravencam.scene import SceneConfig, load_scene_config
+from ravencam.scene.dataset import render_pair
+from ravencam.scene.render import Renderer
+from ravencam.scene.truth import pair_truth
+
+TEST_SCENES = Path(__file__).resolve().parents[1] / "recipes" / "model" / "test-scenes.toml"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=int, default=6, help="rendered pairs")
+    ap.add_argument("--repeats", type=int, default=3, help="timed calls per pair and way")
+    ap.add_argument("--seed", type=int, default=77)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    config = load_scene_config(TEST_SCENES) if TEST_SCENES.is_file() else SceneConfig()
+    renderer = Renderer(config.camera)
+    ways = {
+        "training size (auto)": Detector.from_checkpoint(default_model_path()),
+        "native 720p": Detector.from_checkpoint(default_model_path(), native_resolution=True),
+    }
+    times = {k: [] for k in ways}
+    reports = {k: PerceptionReport(next(iter(ways.values())).classes) for k in ways}
+    for i in range(args.pairs):
+        scene, render = render_pair(renderer, config, args.seed, i)
+        truth = truth_detections(pair_truth(scene, render))
+        images = [render.left.image, render.right.image]
+        for name, det in ways.items():  # warm-up, and the detections scored
+            left, right = det.detect(images)
+            reports[name].add_detections(truth.left, left)
+            reports[name].add_detections(truth.right, right)
+        for _ in range(args.repeats):
+            for name, det in ways.items():  # interleaved: a change in load hits both alike
+                t0 = time.perf_counter()
+                det.detect(images)
+                times[name].append(time.perf_counter() - t0)
+    base = float(np.median(times["native 720p"]))
+    print(f"shipped model on {args.pairs} rendered 1280×720 pairs, {args.threads} threads, "
+          f"median of {args.repeats} calls per pair")
+    print(f"{'way':<22} {'s/pair':>8} {'speed-up':>9} {'accuracy':>9} {'graspers':>9} {'blocks':>8}")
+    for name in ways:
+        t = float(np.median(times[name]))
+        s = reports[name].summary()
+        g = s["per_group"]
+        print(f"{name:<22} {t:8.3f} {base / t:8.2f}× {100 * s['accuracy']:8.1f}% "
+              f"{100 * g['grasper']['accuracy']:8.1f}% {100 * g['block']['accuracy']:7.1f}%")
+
+
+if __name__ == "__main__":
+    main()
