@@ -165,12 +165,16 @@ def test_demo_on_a_model_reports_its_accuracy_on_the_frames(tmp_path, tiny_check
     res = run("demo", "--steps", "10", "--out", str(tmp_path / "d"), "--weights", str(tiny_checkpoint), *SETS)
     assert res.exit_code == 0, res.output
     assert "perception: model tiny.pt" in res.output
+    assert "policy.stale_after_s is 3.0 s instead of 0.5 s" in res.output  # the scene waits for the model
     for row in ("perception accuracy (paper's)", "centre RMS error (px)", "grasper tip error (px)",
                 "class confusion in a group", "frames with every object in view"):
         assert row in res.output
     res = run("demo", "--steps", "10", "--out", str(tmp_path / "j"), "--weights", str(tiny_checkpoint), "--json", *SETS)
     payload = json.loads(res.output[res.output.index("{"):])
     assert payload["perception"]["images"] == 20  # both eyes of 10 frames
+    own = run("demo", "--steps", "10", "--out", str(tmp_path / "o"), "--weights", str(tiny_checkpoint),
+              "--set", "policy.stale_after_s=1.5", *SETS)
+    assert own.exit_code == 0 and "policy.stale_after_s is" not in own.output  # the user's value stands
     assert set(payload["perception"]["group_confusion"]) == {"grasper", "block"}
     truth = run("demo", "--steps", "10", "--out", str(tmp_path / "t"), "--perception", "truth", "--json", *SETS)
     assert json.loads(truth.output[truth.output.index("{"):])["perception"] is None

@@ -22,6 +22,9 @@ class Autonomy(str, Enum):
     off = "off"
 
 
+DEMO_MODEL_STALE_S = 3.0  # the demo's hold-on-stale limit with a model (the default is 0.5 s)
+
+
 class Perception(str, Enum):
     truth = "truth"
     model = "model"
@@ -150,9 +153,19 @@ def demo(
         fail("give either --weights W or --perception truth, not both")
     if weights is not None and not weights.is_file():
         fail(f"{weights}: weights file not found")
-    settings, _ = settings_from_options(config, set_ or ())
+    settings, sources = settings_from_options(config, set_ or ())
     if perception is Perception.model and weights is None:
         weights = _shipped_model()
+    if perception is Perception.model and sources.get("policy.stale_after_s") == "default":
+        # The simulated scene waits for perception, so a slow CPU model makes no frame truly stale.
+        settings = settings.model_copy(
+            update={"policy": settings.policy.model_copy(update={"stale_after_s": DEMO_MODEL_STALE_S})}
+        )
+        typer.echo(
+            f"demo: the simulated scene waits for the model, so policy.stale_after_s is {DEMO_MODEL_STALE_S} s "
+            "instead of 0.5 s (a CPU model takes longer than that per pair; --set policy.stale_after_s=S)",
+            err=True,
+        )
     from ravencam.pipeline.drive import model_detector
     from ravencam.pipeline.report import summary_lines
     from ravencam.pipeline.simrun import run_simulated
