@@ -46,7 +46,7 @@ wheel: $(STAMP)
 firmware:
 	$(MAKE) -C firmware/arduino
 
-# The shipped default model (docs/model-card.md). About 2 h on 2 CPU cores; every step resumes where a
+# The shipped default model (docs/model-card.md). About 1 h 45 min on 2 CPU cores; every step resumes where a
 # cut-off run stopped (synth skips written pairs, training continues from last.pt).
 MODEL_DIR   ?= build/model
 RAVENCAM    := $(VENV)/bin/ravencam
