@@ -8,6 +8,7 @@ from typer.testing import CliRunner
 from ravencam.cli import app
 from ravencam.ibis.sim import ArmSimulator, serve_url
 from support.cameras import SMALL_SETS
+from support.processes import popen_interruptible
 
 runner = CliRunner()
 SETS = [x for s in SMALL_SETS for x in ("--set", s)]
@@ -141,7 +142,7 @@ def test_ctrl_c_holds_the_arm_closes_the_port_and_leaves_a_readable_log(tmp_path
         sim.move(letter)
     rec = tmp_path / "rec"
     with PtyServer(sim, tmp_path / "ibis") as server:
-        proc = subprocess.Popen(
+        proc = popen_interruptible(
             [sys.executable, "-m", "ravencam", "drive", "--port", server.path, "--camera", "sim", "--perception",
              "truth", "--autonomy", "on", "--record", str(rec), "--scenario", "displaced", *SETS],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

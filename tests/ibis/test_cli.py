@@ -19,6 +19,7 @@ from ravencam.ibis.sim import ArmSimulator, PtyServer
 from ravencam.ibis.telemetry_log import read_log
 
 from .conftest import wait_io
+from support.processes import popen_interruptible
 
 runner = CliRunner()
 RAVENCAM = [sys.executable, "-m", "ravencam"]
@@ -197,7 +198,7 @@ def test_permission_denied_is_one_clear_sentence(framed_pty):
 
 
 def _start(args: list[str]) -> subprocess.Popen:
-    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return popen_interruptible(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def test_arm_sim_serves_a_port_until_ctrl_c(tmp_path):
