@@ -102,7 +102,7 @@ def build_model(
     with ``weights`` the model is built at COCO's 91 classes, loaded, and its heads replaced.
     ``kwargs`` go to :class:`MaskRCNN` (``box_score_thresh``, ``rpn_batch_size_per_image``, …), except
     ``box_head_size``: the width of the box head's two fully connected layers (torchvision's 1024 when
-    absent). The box head holds most of a MobileNet model's weights: 256 makes a 20 MB half-precision
+    absent). The box head holds most of a MobileNet model's weights: 256 makes a 22 MB half-precision
     checkpoint instead of 43 MB. A head of another width starts fresh, also from COCO weights.
     """
     if arch not in ARCHITECTURES:
