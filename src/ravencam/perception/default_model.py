@@ -49,13 +49,12 @@ def export_checkpoint(
     from ravencam.perception.checkpoint import load_checkpoint, save_checkpoint_dict
 
     ckpt = load_checkpoint(source)
+    if not all(isinstance(v, torch.Tensor) for v in ckpt["model"].values()):
+        raise CheckpointError(f"{source}: its model entry is not a state dict of tensors")
     state = {
         k: (v.half() if half and v.is_floating_point() else v) for k, v in ckpt["model"].items()
     }
     train = {k: v for k, v in ckpt.get("train", {}).items() if k != "optimizer"}
     if provenance is not None:
         train["provenance"] = provenance
-    out = {**ckpt, "model": state, "train": train}
-    if not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise CheckpointError(f"{source}: its model entry is not a state dict of tensors")
-    return save_checkpoint_dict(target, out)
+    return save_checkpoint_dict(target, {**ckpt, "model": state, "train": train})

@@ -9,7 +9,6 @@ own detections (:func:`truth_entry_detections`) give the floor that geometry alo
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -160,5 +159,5 @@ def stereo_errors(
             used_t.add(t)
             labels.append(wanted[t]["label"])
             depths.append(float(wanted[t]["depth_mm"]))
-            errors.append(d if math.isfinite(d) else match_mm)
+            errors.append(d)
     return StereoReport(tuple(labels), tuple(depths), tuple(errors), expected, depth_range_mm)
