@@ -68,8 +68,8 @@ def test_init_coco_offline_says_where_to_put_the_file(tmp_path, monkeypatch):
     )
     with pytest.raises(
         CheckpointError,
-        match=r"COCO weights for resnet50_fpn are not on this machine: download "
-        r"https://\S+ elsewhere and put it at " + str(path),
+        match=r"COCO weights for resnet50_fpn are not on this machine: torchvision's file "
+        r"\S+ \(https://\S+\) may be put at " + str(path),
     ):
         create_model("resnet50_fpn", 5, init="coco")
 

@@ -123,7 +123,7 @@ def test_evaluate_table(tiny_run):
         ),
         (
             ["train", "{data}", "--out", "{tmp}/r", "--init", "coco"],
-            "COCO weights for resnet50_fpn are not on this machine: download https://",
+            "COCO weights for resnet50_fpn are not on this machine: torchvision's file maskrcnn_resnet50_fpn_coco-bf2d0c1e.pth",
         ),
         (
             ["train", "{data}", "--out", "{tmp}/r", "--amp", "--device", "cpu", "--init", "none"],

@@ -18,6 +18,7 @@ from torchvision.models.detection import MaskRCNN
 from ravencam.config import ClassList, ObjectClass
 from ravencam.errors import CheckpointError
 from ravencam.perception.models import ARCHITECTURES, Preprocess, build_model, remap_heads
+from ravencam.perception.weights import load_weights
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -76,15 +77,7 @@ def save_checkpoint_dict(path: str | Path, state: dict[str, Any]) -> Path:
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     """Read and check a ravencam checkpoint (no code runs: ``weights_only=True``)."""
     path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # unpickling fails in many ways on a foreign or damaged file
-        first = str(err).splitlines()[0] if str(err) else ""
-        raise CheckpointError(
-            f"{path}: not a weights-only torch checkpoint ({type(err).__name__}: {first})"
-        ) from err
+    ckpt = load_weights(path)
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise CheckpointError(

@@ -2,7 +2,8 @@
 
 Every builder returns a torchvision :class:`~torchvision.models.detection.MaskRCNN` with heads for our
 classes (``num_classes`` counts the background). Initial weights come from torchvision's weights API
-(``init="coco"``, from the local cache only: nothing is downloaded), from a torchvision-format file
+(``init="coco"``, from the local cache only: nothing is downloaded; the file's hash is checked and it is
+loaded weights-only, see :mod:`ravencam.perception.weights`), from a torchvision-format file
 (``init=PATH``) or nowhere (``init="none"``).
 """
 
@@ -30,6 +31,7 @@ from torchvision.models.detection.mask_rcnn import MaskRCNNPredictor
 from torchvision.ops import misc as misc_ops
 
 from ravencam.errors import CheckpointError
+from ravencam.perception.weights import load_verified_weights, load_weights
 
 __all__ = [
     "ARCHITECTURES",
@@ -38,6 +40,7 @@ __all__ = [
     "TrainLayers",
     "backbone_stages",
     "build_model",
+    "coco_state_dict",
     "coco_weights_path",
     "create_model",
     "parse_train_layers",
@@ -98,8 +101,10 @@ def build_model(
 ) -> MaskRCNN:
     """A Mask R-CNN of ``arch`` with ``num_classes`` outputs (background included).
 
-    ``weights`` / ``weights_backbone`` are torchvision weight enums or None (tests pass None for both);
-    with ``weights`` the model is built at COCO's 91 classes, loaded, and its heads replaced.
+    ``weights`` is ``COCO_WEIGHTS[arch]`` or None (tests pass None): with it the model is built at COCO's
+    91 classes, loaded from torchvision's cached file by :func:`coco_state_dict` (hash checked, weights
+    only; never through torch.hub, which loads a cached file unchecked with ``weights_only=False``), and its
+    heads replaced. ``weights_backbone`` must be None: torchvision would load it through torch.hub.
     ``kwargs`` go to :class:`MaskRCNN` (``box_score_thresh``, ``rpn_batch_size_per_image``, …), except
     ``box_head_size``: the width of the box head's two fully connected layers (torchvision's 1024 when
     absent). The box head holds most of a MobileNet model's weights: 256 makes a 22 MB half-precision
@@ -114,6 +119,10 @@ def build_model(
         raise CheckpointError("box_head_size: resnet50_fpn_v2 has a convolutional box head of fixed width")
     if num_classes < 2:
         raise CheckpointError(f"num_classes = {num_classes} must be ≥ 2 (background and one class)")
+    if weights is not None and weights is not COCO_WEIGHTS[arch]:
+        raise CheckpointError(f"weights {weights} are not {arch}'s COCO weights {COCO_WEIGHTS[arch]}")
+    if weights_backbone is not None:
+        raise CheckpointError("weights_backbone is not supported: torchvision would load it unchecked")
     kw = dict(
         min_size=preprocess.min_size,
         max_size=preprocess.max_size,
@@ -124,14 +133,16 @@ def build_model(
     n_build = 91 if weights is not None else num_classes
     if arch == "resnet50_fpn":
         model = maskrcnn_resnet50_fpn(
-            weights=weights, weights_backbone=weights_backbone, num_classes=n_build, progress=False, **kw
+            weights=None, weights_backbone=None, num_classes=n_build, progress=False, **kw
         )
     elif arch == "resnet50_fpn_v2":
         model = maskrcnn_resnet50_fpn_v2(
-            weights=weights, weights_backbone=weights_backbone, num_classes=n_build, progress=False, **kw
+            weights=None, weights_backbone=None, num_classes=n_build, progress=False, **kw
         )
     else:
-        model = _maskrcnn_mobilenet_v3(weights, weights_backbone, n_build, kw)
+        model = _maskrcnn_mobilenet_v3(weights is not None, n_build, kw)
+    if weights is not None:
+        _load_coco(model, arch)
     if box_head_size is not None and box_head_size != model.roi_heads.box_head.fc7.out_features:
         in_features = model.roi_heads.box_head.fc6.in_features
         model.roi_heads.box_head = TwoMLPHead(in_features, box_head_size)
@@ -142,13 +153,12 @@ def build_model(
     return model
 
 
-def _maskrcnn_mobilenet_v3(weights: Any, weights_backbone: Any, num_classes: int, kw: dict) -> MaskRCNN:
+def _maskrcnn_mobilenet_v3(trained: bool, num_classes: int, kw: dict) -> MaskRCNN:
     # As torchvision's fasterrcnn_mobilenet_v3_large_fpn, plus the standard mask branch.
-    trained = weights is not None or weights_backbone is not None
     norm_layer = misc_ops.FrozenBatchNorm2d if trained else nn.BatchNorm2d
     backbone = mobilenet_backbone(
         backbone_name="mobilenet_v3_large",
-        weights=weights_backbone,
+        weights=None,
         fpn=True,
         norm_layer=norm_layer,
         trainable_layers=6,
@@ -156,16 +166,32 @@ def _maskrcnn_mobilenet_v3(weights: Any, weights_backbone: Any, num_classes: int
     anchor_sizes = ((32, 64, 128, 256, 512),) * 3
     anchors = AnchorGenerator(anchor_sizes, ((0.5, 1.0, 2.0),) * len(anchor_sizes))
     kw = {"rpn_score_thresh": 0.05, **kw}
-    model = MaskRCNN(backbone, num_classes=num_classes, rpn_anchor_generator=anchors, **kw)
-    if weights is not None:
-        state = weights.get_state_dict(progress=False, check_hash=True)
-        missing, unexpected = model.load_state_dict(state, strict=False)
-        if unexpected or any(not k.startswith("roi_heads.mask_") for k in missing):
-            raise CheckpointError(
-                f"{weights} does not fit the MobileNetV3 Mask R-CNN "
-                f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
-            )
-    return model
+    return MaskRCNN(backbone, num_classes=num_classes, rpn_anchor_generator=anchors, **kw)
+
+
+def _load_coco(model: MaskRCNN, arch: str) -> None:
+    """Fill ``model`` (built at 91 classes) with torchvision's COCO weights of ``arch``, as its builders do."""
+    if arch == "resnet50_fpn":
+        # torchvision builds a COCO-trained ResNet with frozen batch norm, eps 0 for these weights
+        _freeze_batch_norm(model.backbone.body, eps=0.0)
+    path = coco_weights_path(arch)
+    state = coco_state_dict(arch)
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    # torchvision has no MobileNet Mask R-CNN: its Faster R-CNN weights leave the mask head fresh
+    allowed = "roi_heads.mask_" if arch == "mobilenet_v3_fpn" else None
+    if unexpected or any(allowed is None or not k.startswith(allowed) for k in missing):
+        raise CheckpointError(
+            f"{path}: the COCO weights do not fit the {arch} Mask R-CNN "
+            f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
+        )
+
+
+def _freeze_batch_norm(module: nn.Module, eps: float) -> None:
+    for name, child in module.named_children():
+        if isinstance(child, nn.BatchNorm2d):
+            setattr(module, name, misc_ops.FrozenBatchNorm2d(child.num_features, eps=eps))
+        else:
+            _freeze_batch_norm(child, eps)
 
 
 def replace_heads(model: MaskRCNN, num_classes: int) -> None:
@@ -220,6 +246,28 @@ def coco_weights_path(arch: str) -> Path:
     return Path(torch.hub.get_dir()) / "checkpoints" / Path(urlparse(url).path).name
 
 
+def coco_state_dict(arch: str) -> dict[str, torch.Tensor]:
+    """torchvision's COCO weights of ``arch`` from its cache: hash checked, loaded weights-only.
+
+    Raises:
+        CheckpointError: the file is not on this machine, its SHA-256 differs from the prefix in its
+            name, or it holds anything but tensors (one sentence each).
+    """
+    return load_verified_weights(_coco_file(arch), what=f"COCO weights for {arch}")
+
+
+def _coco_file(arch: str) -> Path:
+    path = coco_weights_path(arch)
+    if not path.is_file():
+        raise CheckpointError(
+            f"COCO weights for {arch} are not on this machine: torchvision's file {path.name} "
+            f"({COCO_WEIGHTS[arch].url}) may be put at {path} (torchvision's cache, $TORCH_HOME), where "
+            "its SHA-256 is checked against its name and it is loaded as weights only, "
+            "or use --init none or --init PATH"
+        )
+    return path
+
+
 def create_model(
     arch: str,
     num_classes: int,
@@ -242,13 +290,7 @@ def create_model(
     if init == "none":
         return build_model(arch, num_classes, preprocess=preprocess, **kwargs)
     if init == "coco":
-        path = coco_weights_path(arch)
-        if not path.is_file():
-            raise CheckpointError(
-                f"COCO weights for {arch} are not on this machine: download {COCO_WEIGHTS[arch].url} "
-                f"elsewhere and put it at {path} (torchvision's cache, $TORCH_HOME), "
-                "or use --init none or --init PATH"
-            )
+        _coco_file(arch)  # a missing file is refused before the model is built
         return build_model(arch, num_classes, preprocess=preprocess, weights=COCO_WEIGHTS[arch], **kwargs)
     state, stored_ids = load_state_dict(Path(init))
     key = "roi_heads.box_predictor.cls_score.weight"
@@ -295,15 +337,7 @@ def remap_heads(
 def load_state_dict(path: Path) -> tuple[dict[str, torch.Tensor], tuple[str, ...] | None]:
     """A state dict from ``path`` (bare, or under ``"model"``), loaded without executing code, and the
     class ids it was trained on when the file says (a ravencam checkpoint's ``classes``)."""
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # pickle errors of many kinds: a file that is not a weights-only checkpoint
-        raise CheckpointError(
-            f"{path}: not a weights-only torch checkpoint ({type(err).__name__}: "
-            f"{str(err).splitlines()[0] if str(err) else ''})"
-        ) from err
+    obj = load_weights(path)
     ids = None
     if isinstance(obj, dict) and isinstance(obj.get("model"), dict):
         classes = obj.get("classes")
