@@ -82,7 +82,7 @@ def round_trips(driver: ArmDriver, count: int) -> np.ndarray:
 
 def fast_settings() -> ArmSettings:
     # The bench measures the link, not the driver's command-rate limit.
-    return ArmSettings(protocol="framed", max_command_rate_hz=1e9, open_timeout_s=5.0)
+    return ArmSettings(protocol="framed", max_command_rate_hz=1000, open_timeout_s=5.0)
 
 
 def main() -> int:

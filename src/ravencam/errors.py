@@ -26,6 +26,8 @@ __all__ = [
     "SceneError",
     "SourceError",
     "OutputError",
+    "RavencamWarning",
+    "ConfigWarning",
 ]
 
 
@@ -98,3 +100,15 @@ class OutputError(RavencamError, OSError):
 
     ``errno`` is that of the underlying :class:`OSError` when there is one.
     """
+
+
+class RavencamWarning(RavencamError, UserWarning):
+    """Base of the warnings of ravencam; the CLI prints each as one ``warning: …`` line.
+
+    Also a :class:`RavencamError`: where warnings are turned into errors (``simplefilter("error")``),
+    ``except RavencamError`` catches them too.
+    """
+
+
+class ConfigWarning(RavencamWarning):
+    """A setting is suspicious but not wrong (an unknown ``RAVENCAM_*`` variable, which is ignored)."""

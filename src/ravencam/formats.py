@@ -15,7 +15,7 @@ import numpy as np
 
 from ravencam.config.classes import DEFAULT_CLASSES, ClassList
 from ravencam.errors import GeometryError, InputError
-from ravencam.geometry.detections import Detection, StereoDetections
+from ravencam.geometry.detections import POINT_MARGIN_PX, Detection, StereoDetections
 from ravencam.geometry.pose import CameraPose
 
 __all__ = ["read_json", "parse_detections", "load_detections", "parse_pose", "load_pose"]
@@ -80,7 +80,13 @@ def _detection(obj: Any, where: str, classes: ClassList) -> Detection:
     mask = obj.get("mask")
     if mask is not None and not isinstance(mask, dict):
         raise InputError(f"{where}.mask: expected a COCO RLE object with 'size' and 'counts'")
-    return Detection(label, float(score), (x1, y1, x2, y2), point, mask)
+    detection = Detection(label, float(score), (x1, y1, x2, y2), point, mask)
+    if detection.point_outside_box():
+        raise InputError(
+            f"{where}.point: ({point[0]:g}, {point[1]:g}) lies outside its box [{x1:g}, {y1:g}, {x2:g}, {y2:g}] "
+            f"by more than {POINT_MARGIN_PX:g} px; a reference point is a point of its object"
+        )
+    return detection
 
 
 def parse_detections(obj: Any, source: str = "<detections>", classes: ClassList = DEFAULT_CLASSES) -> StereoDetections:

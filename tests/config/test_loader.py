@@ -19,7 +19,7 @@ from ravencam.config.loader import (
     parse_value,
     settings_to_toml,
 )
-from ravencam.errors import ConfigError
+from ravencam.errors import ConfigError, ConfigWarning
 
 
 def write(tmp_path, text, name="ravencam.toml"):
@@ -112,7 +112,8 @@ def test_env_names_are_case_insensitive_and_foreign_variables_are_ignored():
         "RAVENCAM_CONFIG": "",
         "HOME": "/",
     }
-    settings_, sources = load_settings(env=env)
+    with pytest.warns(ConfigWarning, match=r"RAVENCAM_LOG_LEVEL is not a ravencam setting and is ignored"):
+        settings_, sources = load_settings(env=env)
     assert settings_.control.ring == 0.35 and sources["control.ring"] == "env:ravencam_control__ring"
 
 
@@ -230,7 +231,7 @@ def test_wrong_type_names_key_value_source_and_allowed(tmp_path):
         load_settings(path, env={})
     assert str(info.value) == (
         f"invalid settings: control.ring = 'wide' in {path}: input should be a valid number, "
-        "unable to parse string as a number; allowed: float > 0"
+        "unable to parse string as a number; allowed: float > 0 and ≤ 2"
     )
 
 
@@ -342,7 +343,7 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 
 @settings(max_examples=60, derandomize=True, deadline=None)
 @given(
-    ring=st.floats(0.01, 5.0),
+    ring=st.floats(0.01, 2.0),
     band=st.floats(0.0, 1.0),
     fov=st.floats(1.0, 89.0),
     shape=st.sampled_from(["axes", "disk"]),
@@ -391,7 +392,7 @@ def test_parse_value_never_fails_and_keeps_unparsable_text(text):
 
 
 @settings(max_examples=60, derandomize=True, deadline=None)
-@given(ring=st.floats(0.001, 100.0), width=st.integers(1, 10_000))
+@given(ring=st.floats(0.001, 2.0), width=st.integers(1280, 10_000))  # cx = 640 lies within
 def test_env_values_parse_to_numbers(ring, width):
     env = {env_name("control.ring"): repr(ring), env_name("camera.width"): str(width)}
     settings_ = load_settings(env=env).settings

@@ -3,7 +3,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from ravencam.config import DEFAULT_CLASSES, PairingConfig, StereoCamera
-from ravencam.geometry import Detection, pair_stereo
+from ravencam.errors import InputError
+from ravencam.geometry import Detection, pair_stereo, pairing
 
 CAM = StereoCamera()
 PAPER = PairingConfig(strategy="paper")
@@ -149,3 +150,81 @@ def test_detections_at_the_same_point_pair_the_same_whatever_their_order():
         b = pair_stereo(left[::-1], right[::-1], CAM, DEFAULT_CLASSES, cfg)
         assert sorted(p.label for p in a.pairs) == sorted(p.label for p in b.pairs) == ["green_block", "red_block"]
         assert all(left[p.left].label == right[p.right].label for p in a.pairs)
+
+
+# --- many detections: a cap, and memory linear in the candidates -----------------------------------------
+
+
+def crowd(n, seed=0, labels=("left_grasper", "right_grasper", "red_block", "green_block")):
+    """``n`` objects per eye spread over the image, each seen in both eyes (disparity 110–300 px)."""
+    rng = np.random.default_rng(seed)
+    x, y = rng.uniform(420, 1130, n), rng.uniform(80, 640, n)
+    disp, dy = rng.uniform(110, 300, n), rng.normal(0, 2, n)
+    left = [det(labels[k % len(labels)], x[k], y[k]) for k in range(n)]
+    right = [det(labels[k % len(labels)], x[k] - disp[k], y[k] + dy[k]) for k in range(n)]
+    order = rng.permutation(n)
+    return left, [right[k] for k in order]
+
+
+def test_more_detections_than_the_cap_are_refused_naming_the_setting():
+    left, right = crowd(101)
+    with pytest.raises(InputError) as err:
+        pair_stereo(left, right, CAM, DEFAULT_CLASSES)
+    assert str(err.value) == (
+        "the left eye has 101 detections, more than pairing.max_detections_per_eye = 100 allows (pairing time "
+        "grows with their square); raise the setting to pair them"
+    )
+    with pytest.raises(InputError, match=r"the right eye has 101 detections"):
+        pair_stereo(left[:3], right, CAM, DEFAULT_CLASSES)
+    got = pair_stereo(left, right, CAM, DEFAULT_CLASSES, PairingConfig(max_detections_per_eye=101))
+    assert len(got.pairs) == 101
+
+
+def _total(result, left, right, tol=20.0):
+    return sum(abs(p.left_px[1] - p.right_px[1]) / tol + (left[p.left].label != right[p.right].label)
+               for p in result.pairs)
+
+
+def _solve(left, right, config, dense_max):
+    """pair_stereo's optimal strategy with the dense/sparse switch at ``dense_max`` entries."""
+    eyes = pairing._Eye.both(left, right, DEFAULT_CLASSES.codes(), CAM, config)
+    lo, ro = pairing._canonical(*eyes)
+    found, rest = pairing._pair_optimal(*eyes, lo, ro, CAM, config, dense_max=dense_max)
+    return sorted(found), sorted(rest)
+
+
+@settings(max_examples=120, derandomize=True, deadline=None)
+@given(objs=scene, extra=st.lists(st.tuples(st.sampled_from(DEFAULT_CLASSES.ids), st.floats(100, 1100),
+                                            st.floats(50, 650)), max_size=6))
+def test_the_sparse_solver_finds_as_many_pairs_at_the_same_cost_as_the_dense_one(objs, extra):
+    left = [det(lab, x, y) for lab, x, y, disp, seen, dy in objs]
+    right = [det(lab, x - disp, y + dy) for lab, x, y, disp, seen, dy in objs if seen]
+    right += [det(lab, x, y) for lab, x, y in extra]  # clutter: competing candidates
+    cfg = PairingConfig()
+    dense_found, dense_rest = _solve(left, right, cfg, dense_max=10**12)
+    sparse_found, sparse_rest = _solve(left, right, cfg, dense_max=0)
+    assert len(sparse_found) == len(dense_found)
+    cost = lambda found: sum(abs(left[i].box_centre[1] - right[j].box_centre[1]) / 20 +  # noqa: E731
+                             (left[i].label != right[j].label) for i, j in found)
+    assert cost(sparse_found) == pytest.approx(cost(dense_found), abs=1e-3)
+    # the reasons differ only where equally good partners were chosen differently
+    assert {r for _, _, r in sparse_rest} <= {"no_candidate", "not_assigned", "truncated"}
+    assert len(sparse_rest) == len(dense_rest)
+
+
+def test_pairing_many_detections_stays_below_one_dense_matrix_of_memory():
+    import tracemalloc
+
+    n = 3000
+    left, right = crowd(n, seed=3)
+    cfg = PairingConfig(max_detections_per_eye=n)
+    tracemalloc.start()
+    try:
+        got = pair_stereo(left, right, CAM, DEFAULT_CLASSES, cfg)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    one_dense_matrix = n * n * 8  # the old code built several of these (dy, disparity, cost, feasible)
+    assert peak < one_dense_matrix / 3, f"peak {peak / 2**20:.0f} MiB"
+    assert len(got.pairs) == n  # every object is seen in both eyes and found
+    assert all(left[p.left].label == right[p.right].label for p in got.pairs)

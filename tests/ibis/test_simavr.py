@@ -31,7 +31,7 @@ pytestmark = [
 def driver(tmp_path_factory):
     with run_firmware(tmp_path_factory.mktemp("simavr") / "ibis.pty", paused=True) as firmware:
         # No command-rate limit here: each jog waits for its ack anyway, and the tests wait for I/O only.
-        settings = ArmSettings(protocol="framed", open_timeout_s=5.0, max_command_rate_hz=1e6)
+        settings = ArmSettings(protocol="framed", open_timeout_s=5.0, max_command_rate_hz=1000)
         d = ArmDriver(str(firmware.pty_path), settings)
         d.open(wait=False)
         firmware.start()  # the pty is open: the boot frame is not missed

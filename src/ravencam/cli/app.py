@@ -2,26 +2,39 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import NoReturn, Optional
 
 import typer
 from typer.core import TyperGroup
 
-from ravencam.errors import RavencamError
+from ravencam.errors import RavencamError, RavencamWarning
 
 __all__ = ["app", "main", "fail", "EXIT_USAGE"]
 
 EXIT_USAGE = 2
 
 class _Group(TyperGroup):
-    """Turns any RavencamError raised by a command into one line on stderr and exit code 2."""
+    """Turns any RavencamError raised by a command into one line on stderr and exit code 2, and each
+    RavencamWarning into one ``warning: …`` line."""
 
     def invoke(self, ctx):  # ctx: click.Context (typer vendors click in newer releases)
-        try:
-            return super().invoke(ctx)
-        except RavencamError as err:
-            typer.echo(f"error: {err}", err=True)
-            raise typer.Exit(EXIT_USAGE) from err
+        with warnings.catch_warnings():
+            warnings.simplefilter("default", RavencamWarning)
+            shown = warnings.showwarning
+
+            def show(message, category, filename, lineno, file=None, line=None):
+                if issubclass(category, RavencamWarning):
+                    typer.echo(f"warning: {message}", err=True)
+                else:
+                    shown(message, category, filename, lineno, file, line)
+
+            warnings.showwarning = show
+            try:
+                return super().invoke(ctx)
+            except RavencamError as err:
+                typer.echo(f"error: {err}", err=True)
+                raise typer.Exit(EXIT_USAGE) from err
 
 
 app = typer.Typer(

@@ -14,7 +14,7 @@ BAUD_BY_PROTOCOL = {"legacy": 9600, "framed": 115200}
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)  # every float finite
 
 
 class ArmGeometry(_Frozen):
@@ -69,15 +69,26 @@ class ArmSettings(_Frozen):
     )
     baud: int | None = Field(None, gt=0, description="baud rate; default by protocol (115200 / 9600)")
     open_timeout_s: float = Field(
-        4.0, gt=0, description="wait after opening for the boot banner or first telemetry, s (the Uno resets)"
+        4.0,
+        gt=0,
+        le=60,
+        description="wait after opening for the boot banner or first telemetry, s (the Uno resets)",
     )
-    stale_after_s: float = Field(0.5, gt=0, description="an arm state older than this allows no command, s")
-    max_command_rate_hz: float = Field(20.0, gt=0, description="most commands sent per second")
-    ack_timeout_s: float = Field(0.2, gt=0, description="framed: wait for each acknowledgement, s")
+    stale_after_s: float = Field(
+        0.5, gt=0, le=5, description="an arm state older than this allows no command, s"
+    )
+    max_command_rate_hz: float = Field(20.0, gt=0, le=1000, description="most commands sent per second")
+    ack_timeout_s: float = Field(0.2, gt=0, le=5, description="framed: wait for each acknowledgement, s")
     retries: int = Field(2, ge=0, le=10, description="framed: resends of an unacknowledged command")
-    heartbeat_s: float = Field(0.1, gt=0, description="framed: heartbeat period while commanding, s")
-    reconnect_min_s: float = Field(0.05, gt=0, description="first reconnect backoff, s")
-    reconnect_max_s: float = Field(2.0, gt=0, description="longest reconnect backoff, s")
+    heartbeat_s: float = Field(
+        0.1,
+        gt=0,
+        lt=0.2,
+        description="framed: heartbeat period while commanding, s; below the firmware's 200 ms "
+        "heartbeat timeout, after which it stops a move",
+    )
+    reconnect_min_s: float = Field(0.05, gt=0, le=10, description="first reconnect backoff, s")
+    reconnect_max_s: float = Field(2.0, gt=0, le=60, description="longest reconnect backoff, s")
     legacy_tolerance_in: float = Field(
         0.01,
         gt=0,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -12,7 +12,7 @@ Vec3 = Annotated[tuple[float, float, float], Field(description="three floats")]
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)  # every float finite
 
 
 class StereoCamera(_Frozen):
@@ -22,13 +22,34 @@ class StereoCamera(_Frozen):
     image centre), the paper's numbers.
     """
 
-    width: int = Field(1280, gt=0, description="image width per eye, px")
-    height: int = Field(720, gt=0, description="image height per eye, px")
-    fx: float = Field(700.0, gt=0, description="focal length along x, px")
-    fy: float = Field(700.0, gt=0, description="focal length along y, px")
-    cx: float = Field(640.0, description="principal point x, px")
-    cy: float = Field(360.0, description="principal point y, px")
-    baseline_mm: float = Field(63.0, gt=0, description="distance between the eyes' centres, mm")
+    width: int = Field(1280, gt=0, le=65535, description="image width per eye, px")
+    height: int = Field(720, gt=0, le=65535, description="image height per eye, px")
+    fx: float = Field(700.0, gt=0, le=1e6, description="focal length along x, px")
+    fy: float = Field(700.0, gt=0, le=1e6, description="focal length along y, px")
+    cx: float = Field(
+        640.0, description="principal point x, px, within the image (0 to width); unset: width / 2"
+    )
+    cy: float = Field(
+        360.0, description="principal point y, px, within the image (0 to height); unset: height / 2"
+    )
+    baseline_mm: float = Field(63.0, gt=0, le=1000, description="distance between the eyes' centres, mm")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _principal_point_at_the_centre(cls, data: Any) -> Any:
+        # a size given without a principal point puts it at that image's centre, as the defaults do
+        if isinstance(data, dict):
+            for size, centre in (("width", "cx"), ("height", "cy")):
+                if data.get(size) is not None and data.get(centre) is None:
+                    data = {**data, centre: float(data[size]) / 2}
+        return data
+
+    @model_validator(mode="after")
+    def _principal_point_in_image(self) -> "StereoCamera":
+        for name, value, size, size_name in (("cx", self.cx, self.width, "width"), ("cy", self.cy, self.height, "height")):
+            if not 0 <= value <= size:
+                raise ValueError(f"{name} = {value:g} must lie within the image, 0 to {size_name} = {size}")
+        return self
 
     def scaled(self, width: int, height: int) -> "StereoCamera":
         """The same camera seen at another image size (intrinsics scale with the pixel grid)."""

@@ -19,10 +19,12 @@ Every error â€” missing file, bad TOML, unknown key, wrong type, out of range â€
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import re
 import types
+import warnings
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, Literal, NamedTuple, Union, get_args, get_origin
@@ -33,7 +35,7 @@ from pydantic import BaseModel, ValidationError
 from pydantic.fields import FieldInfo
 
 from ravencam.config.settings import PRESETS, Settings
-from ravencam.errors import ConfigError
+from ravencam.errors import ConfigError, ConfigWarning
 
 __all__ = [
     "LoadedSettings",
@@ -296,8 +298,32 @@ def _read_file(model: type[BaseModel], path: Path, out: dict[str, Any]) -> str:
     return source
 
 
+def _env_names(model: type[BaseModel]) -> list[str]:
+    """Every environment variable the loader reads: one per leaf key and section, and ``RAVENCAM_CONFIG``."""
+    names = [CONFIG_ENV]
+
+    def walk(cls: type[BaseModel], prefix: str) -> None:
+        for name, field in cls.model_fields.items():
+            names.append(env_name(prefix + name))
+            section = _section_model(field.annotation)
+            if section is not None:
+                walk(section, f"{prefix}{name}.")
+
+    walk(model, "")
+    return names
+
+
+def _warn_unknown_env(model: type[BaseModel], name: str) -> None:
+    rest = name.upper()[len(ENV_PREFIX) :]  # compared without the prefix every name shares
+    known = {n[len(ENV_PREFIX) :]: n for n in _env_names(model)}
+    close = difflib.get_close_matches(rest, list(known), n=1, cutoff=0.6)
+    hint = f"; did you mean {known[close[0]]}?" if close else f"; settings are {ENV_PREFIX}<SECTION>__<KEY>"
+    warnings.warn(ConfigWarning(f"{name} is not a ravencam setting and is ignored{hint}"), stacklevel=4)
+
+
 def _read_env(model: type[BaseModel], env: Mapping[str, str]) -> dict[str, tuple[Any, str]]:
-    """Settings in the environment; a name with no ``__`` that is not a top-level key is not ours."""
+    """Settings in the environment; a name with no ``__`` that is not a top-level key is ignored, with a
+    :class:`~ravencam.errors.ConfigWarning` naming the closest variable that is one."""
     found: dict[str, tuple[Any, str]] = {}
     for name in sorted(env):
         upper = name.upper()
@@ -305,7 +331,8 @@ def _read_env(model: type[BaseModel], env: Mapping[str, str]) -> dict[str, tuple
             continue
         rest = upper[len(ENV_PREFIX) :].lower()
         if _ENV_SEPARATOR not in rest and rest not in model.model_fields:
-            continue  # e.g. RAVENCAM_LOG_LEVEL of another tool: not a setting
+            _warn_unknown_env(model, name)  # a misspelt RAVENCAM_PRESET would otherwise go unnoticed
+            continue
         dotted = rest.replace(_ENV_SEPARATOR, ".")
         source = f"env:{name}"
         layer: dict[str, Any] = {}

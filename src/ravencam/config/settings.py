@@ -9,6 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from ravencam.config.arm import ArmSettings
 from ravencam.config.camera import CameraMount, StereoCamera
 from ravencam.config.classes import ClassList
+from ravencam.config.limits import InputLimits
 from ravencam.config.policy import PolicyConfig
 from ravencam.config.rules import ControlRules, PairingConfig, TriangulationConfig
 
@@ -21,7 +22,7 @@ class Settings(BaseModel):
     Load it with :func:`ravencam.config.load_settings` (flags > env > file > defaults).
     """
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)  # every float finite
 
     preset: Literal["default", "paper"] = Field(
         "default", description="default: ravencam's choices; paper: reproduce the paper everywhere"
@@ -37,6 +38,7 @@ class Settings(BaseModel):
     control: ControlRules = ControlRules()
     policy: PolicyConfig = PolicyConfig()
     arm: ArmSettings = ArmSettings()
+    limits: InputLimits = InputLimits()
 
     @field_validator("class_weights")
     @classmethod

@@ -7,7 +7,11 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Detection", "StereoDetections", "reference_points"]
+__all__ = ["Detection", "StereoDetections", "POINT_MARGIN_PX", "reference_points"]
+
+# How far a reference point may lie outside its own box, px: the jaw tip of a mask is inside the mask's
+# box, so anything beyond rounding is a detection that contradicts itself.
+POINT_MARGIN_PX = 2.0
 
 
 @dataclass(frozen=True)
@@ -28,6 +32,15 @@ class Detection:
     def box_centre(self) -> tuple[float, float]:
         x1, y1, x2, y2 = self.box
         return 0.5 * (x1 + x2), 0.5 * (y1 + y2)
+
+    def point_outside_box(self, margin_px: float = POINT_MARGIN_PX) -> bool:
+        """True when ``point`` lies more than ``margin_px`` outside ``box`` (a self-contradictory detection:
+        its point, not its box, would be triangulated and drive the arm)."""
+        if self.point is None:
+            return False
+        x, y = self.point
+        x1, y1, x2, y2 = self.box
+        return not (x1 - margin_px <= x <= x2 + margin_px and y1 - margin_px <= y <= y2 + margin_px)
 
     def touches_border(self, width: int, height: int, margin_px: float = 1.0) -> bool:
         """True when the box touches the image border (its centre is then not the object's centre)."""

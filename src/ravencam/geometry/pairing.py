@@ -17,6 +17,7 @@ from scipy.optimize import linear_sum_assignment
 from ravencam.config.camera import StereoCamera
 from ravencam.config.classes import ClassList
 from ravencam.config.rules import PairingConfig
+from ravencam.errors import InputError
 from ravencam.geometry.detections import Detection, reference_points
 
 __all__ = ["Pair", "Unmatched", "PairingResult", "pair_stereo", "UNMATCHED_REASONS"]
@@ -87,7 +88,17 @@ def pair_stereo(
     """Pair the detections of a rectified stereo pair (see the module doc for the strategies).
 
     Labels must be known to ``classes`` (ids or display names); the caller validates them.
+
+    Raises:
+        InputError: an eye has more than ``config.max_detections_per_eye`` detections.
     """
+    for name, dets in (("left", left), ("right", right)):
+        if len(dets) > config.max_detections_per_eye:
+            raise InputError(
+                f"the {name} eye has {len(dets)} detections, more than pairing.max_detections_per_eye = "
+                f"{config.max_detections_per_eye} allows (pairing time grows with their square); "
+                "raise the setting to pair them"
+            )
     table = classes.table()
     codes = classes.codes()
     eyes = _Eye.both(left, right, codes, camera, config)
@@ -194,9 +205,12 @@ def _pair_in_order(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, config: P
     return found, rest
 
 
-def _pair_optimal(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: StereoCamera, config: PairingConfig):
+def _pair_optimal(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: StereoCamera, config: PairingConfig,
+                  dense_max: int | None = None):
     if len(lo) == 0 or len(ro) == 0:
         return [], [("left", i, "no_candidate") for i in lo.tolist()] + [("right", j, "no_candidate") for j in ro.tolist()]
+    if len(lo) * len(ro) > (_DENSE_MAX if dense_max is None else dense_max):
+        return _pair_sparse(le, re, lo, ro, camera, config)
     lp, rp = le.points[lo], re.points[ro]
     dy = np.abs(lp[:, 1, None] - rp[None, :, 1])
     disparity = lp[:, 0, None] - rp[None, :, 0]
@@ -222,4 +236,91 @@ def _pair_optimal(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: St
         any_r, taken = feasible.any(axis=0), set(cols)
         rest += [("right", ro_list[c], "not_assigned" if any_r[c] else "no_candidate")
                  for c in range(len(ro_list)) if c not in taken]
+    return found, rest
+
+
+# Up to this many left × right entries the cost matrix is dense (a frame's handful of detections: fastest);
+# beyond, only the epipolar-consistent candidates are kept, and memory grows with their number alone.
+_DENSE_MAX = 250_000
+_CHUNK_CANDIDATES = 1 << 18  # candidates of the row band examined at once (bounds the scratch memory)
+_SPARSE_COST_STEPS = 10_000  # the sparse solver's cost resolution: 1e-4 of the row tolerance
+
+
+def _candidates(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: StereoCamera, config: PairingConfig):
+    """The epipolar-consistent pairs, as :func:`_pair_optimal`'s dense ``feasible`` holds them, without an
+    N×M matrix: the right points sorted by row, each left point's row band found by bisection, the bands
+    examined a chunk at a time. Returns left and right positions in ``lo``/``ro`` and the row differences,
+    ``(K,)`` each."""
+    lp, rp = le.points[lo], re.points[ro]
+    tol = config.vertical_tolerance_px
+    f_s = camera.fx * camera.baseline_mm
+    d_min, d_max = f_s / config.max_depth_mm, f_s / config.min_depth_mm
+    by_row = np.argsort(rp[:, 1], kind="stable")
+    rows_sorted = rp[by_row, 1]
+    slack = 1e-9 * (1.0 + tol + np.abs(lp[:, 1]))  # the band a little wide: the exact test follows
+    start = np.searchsorted(rows_sorted, lp[:, 1] - tol - slack, side="left")
+    count = np.searchsorted(rows_sorted, lp[:, 1] + tol + slack, side="right") - start
+    ends = np.cumsum(count)
+    out_l, out_r, out_dy = [], [], []
+    first = 0
+    while first < len(lp):
+        base = ends[first - 1] if first else 0
+        last = int(np.searchsorted(ends, base + _CHUNK_CANDIDATES, side="right"))
+        last = max(last, first + 1)  # one left point's band is at most len(rp)
+        n = count[first:last]
+        li = np.repeat(np.arange(first, last), n)
+        offset = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+        ri = by_row[np.repeat(start[first:last], n) + offset]
+        dy = np.abs(lp[li, 1] - rp[ri, 1])
+        disparity = lp[li, 0] - rp[ri, 0]
+        ok = (dy <= tol) & (disparity >= d_min) & (disparity <= d_max)
+        ok &= le.group[lo[li]] == re.group[ro[ri]]
+        out_l.append(li[ok].astype(np.int32))  # at most max_detections_per_eye: int32 halves the memory
+        out_r.append(ri[ok].astype(np.int32))
+        out_dy.append(dy[ok])
+        first = last
+    return np.concatenate(out_l), np.concatenate(out_r), np.concatenate(out_dy)
+
+
+def _pair_sparse(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: StereoCamera, config: PairingConfig):
+    """:func:`_pair_optimal` for many detections: the same objective (most pairs, then least cost) on a
+    sparse graph of the candidates, memory linear in their number.
+
+    Every detection may stay unpaired at a cost ``u`` larger than any assignment's total, through a
+    dummy partner of its own; the dummies pair with each other along the candidate edges at no extra
+    cost, so a full matching always exists (the usual square augmentation of a rectangular assignment).
+    Edge weights are shifted by 1: the sparse solver reads a zero as no edge.
+    """
+    from scipy.sparse import csr_array
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
+    li, ri, dy = _candidates(le, re, lo, ro, camera, config)
+    n, m, k = len(lo), len(ro), len(li)
+    lo_list, ro_list = lo.tolist(), ro.tolist()
+    if k == 0:
+        return [], [("left", i, "no_candidate") for i in lo_list] + [("right", j, "no_candidate") for j in ro_list]
+    cost = dy * (1.0 / config.vertical_tolerance_px)
+    cost += _LABEL_MISMATCH_COST * (le.label[lo[li]] != re.label[ro[ri]])
+    # Whole numbers: the solver loops forever on some float costs (exact sums of integers avoid it).
+    weights_real = np.rint(cost * _SPARSE_COST_STEPS) + 1.0
+    del cost, dy
+    unpaired = 2.0 * float(weights_real.max() + 1.0) * (min(n, m) + 1)  # above any assignment's total
+    i32 = np.int32
+    rows = np.concatenate([li, np.arange(n, dtype=i32), n + np.arange(m, dtype=i32), n + ri])
+    cols = np.concatenate([ri, m + np.arange(n, dtype=i32), np.arange(m, dtype=i32), m + li])
+    weights = np.concatenate([weights_real, np.full(n + m, unpaired), np.ones(k)])
+    del weights_real
+    graph = csr_array((weights, (rows, cols)), shape=(n + m, m + n))
+    del rows, cols, weights
+    got_rows, got_cols = min_weight_full_bipartite_matching(graph)
+    real = (got_rows < n) & (got_cols < m)
+    rows_l, cols_r = got_rows[real].tolist(), got_cols[real].tolist()
+    found = [(lo_list[r], ro_list[c]) for r, c in zip(rows_l, cols_r)]
+    any_l = np.zeros(n, dtype=bool)
+    any_r = np.zeros(m, dtype=bool)
+    any_l[li] = True
+    any_r[ri] = True
+    taken_l, taken_r = set(rows_l), set(cols_r)
+    rest = [("left", lo_list[r], "not_assigned" if any_l[r] else "no_candidate") for r in range(n) if r not in taken_l]
+    rest += [("right", ro_list[c], "not_assigned" if any_r[c] else "no_candidate") for c in range(m) if c not in taken_r]
     return found, rest
