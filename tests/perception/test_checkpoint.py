@@ -101,3 +101,71 @@ def test_foreign_files_are_refused(tmp_path):
         load_checkpoint(tmp_path / "junk.pt")
     with pytest.raises(CheckpointError, match=r"none.pt: no such checkpoint file"):
         load_checkpoint(tmp_path / "none.pt")
+
+
+def _rewritten(path, tmp_path, change):
+    ckpt = torch.load(path, weights_only=True)
+    change(ckpt)
+    out = tmp_path / "changed.pt"
+    torch.save(ckpt, out)
+    return out
+
+
+def test_nan_weights_are_refused_naming_the_tensor(saved, tmp_path):
+    _, path = saved
+
+    def poison(ckpt):
+        ckpt["model"]["roi_heads.box_predictor.cls_score.weight"][0, :3] = float("nan")
+
+    bad = _rewritten(path, tmp_path, poison)
+    with pytest.raises(CheckpointError) as err:
+        load_checkpoint(bad)
+    assert str(err.value) == (
+        f"{bad}: the weights are damaged, roi_heads.box_predictor.cls_score.weight holds 3 of "
+        f"{load_checkpoint(path)['model']['roi_heads.box_predictor.cls_score.weight'].numel()} values that "
+        "are NaN or infinite (a diverged training run?), and would detect nothing"
+    )
+
+
+def test_nan_weights_are_refused_as_init_path_too(saved, tmp_path):
+    from ravencam.perception.models import create_model
+
+    _, path = saved
+
+    def poison(ckpt):
+        ckpt["model"]["backbone.body.0.0.weight"].view(-1)[5] = float("inf")
+
+    bad = _rewritten(path, tmp_path, poison)
+    with pytest.raises(CheckpointError, match=r"changed.pt: the weights are damaged, backbone.body.0.0.weight holds 1 of"):
+        create_model("mobilenet_v3_fpn", 5, init=str(bad))
+
+
+def test_weights_that_contradict_the_checkpoint_say_what_they_are_and_what_was_expected(saved, tmp_path):
+    _, path = saved
+    other = build_model("mobilenet_v3_fpn", 8, preprocess=PRE, **{**TINY_MODEL, "box_head_size": 64})
+
+    def swap(ckpt):
+        ckpt["model"] = other.state_dict()
+
+    bad = _rewritten(path, tmp_path, swap)
+    with pytest.raises(CheckpointError) as err:
+        load_checkpoint(bad)
+    width = TINY_MODEL.get("box_head_size", 1024)
+    assert str(err.value) == (
+        f"{bad}: its weights are a mobilenet_v3_fpn with 7 classes, box head 64, but the checkpoint says "
+        f"mobilenet_v3_fpn with 4 classes, box head {width}; the file was altered or assembled from two models"
+    )
+    assert "Error(s) in loading state_dict" not in str(err.value)
+
+
+def test_a_model_that_does_not_fit_says_what_it_has_and_expected(saved):
+    _, path = saved
+    ckpt = load_checkpoint(path)
+    ckpt["model_kwargs"] = {**ckpt["model_kwargs"], "box_head_size": 32}  # past load_checkpoint's check
+    with pytest.raises(CheckpointError) as err:
+        model_from_checkpoint(ckpt)
+    message = str(err.value)
+    assert message.startswith(
+        "the checkpoint's weights are a mobilenet_v3_fpn with 4 classes, box head "
+    ) and "do not fit the mobilenet_v3_fpn with 4 classes, box head 32 it describes (size mismatch for" in message
+    assert "Error(s) in loading state_dict" not in message and "torch.Size" not in message

@@ -98,7 +98,9 @@ def test_init_path_errors(tmp_path):
         create_model("mobilenet_v3_fpn", 5, init=str(tmp_path / "other.pth"))
     torch.save(build_model("mobilenet_v3_fpn", 5).state_dict(), tmp_path / "mobile.pth")
     with pytest.raises(
-        CheckpointError, match=r"mobile.pth: does not fit a resnet50_fpn Mask R-CNN .*another architecture"
+        CheckpointError,
+        match=r"mobile.pth: its weights are a mobilenet_v3_fpn with 4 classes, box head 1024 and do not fit "
+        r"a resnet50_fpn Mask R-CNN \(.*\); pass --arch mobilenet_v3_fpn$",
     ):
         create_model("resnet50_fpn", 5, init=str(tmp_path / "mobile.pth"))
 

@@ -18,7 +18,7 @@ from torchvision.models.detection import MaskRCNN
 from ravencam.config import ClassList, ObjectClass
 from ravencam.errors import CheckpointError
 from ravencam.perception.models import ARCHITECTURES, Preprocess, build_model, remap_heads
-from ravencam.perception.weights import load_weights
+from ravencam.perception.weights import StateShape, check_finite, first_mismatch, load_weights, state_shape
 
 __all__ = [
     "CHECKPOINT_FORMAT",
@@ -75,7 +75,12 @@ def save_checkpoint_dict(path: str | Path, state: dict[str, Any]) -> Path:
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    """Read and check a ravencam checkpoint (no code runs: ``weights_only=True``)."""
+    """Read and check a ravencam checkpoint (no code runs: ``weights_only=True``).
+
+    Besides the format and architecture, the weights are checked against what the file says they are
+    (architecture, class count, box-head width) and for NaN or infinite values, so a damaged or
+    assembled file is refused here, naming it, rather than detecting nothing later.
+    """
     path = Path(path)
     ckpt = load_weights(path)
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
@@ -88,7 +93,29 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise CheckpointError(
             f"{path}: unknown architecture {ckpt.get('arch')!r}; known: {', '.join(ARCHITECTURES)}"
         )
+    state = ckpt.get("model")
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise CheckpointError(f"{path}: the checkpoint holds no state dict of tensors under 'model'")
+    classes = ckpt.get("classes")
+    if not isinstance(classes, list) or not all(isinstance(c, dict) and "id" in c for c in classes):
+        raise CheckpointError(f"{path}: the checkpoint's 'classes' is not a list of classes with ids")
+    check_finite(state, path)
+    found, expected = state_shape(state), _described_shape(ckpt)
+    if found.arch != expected.arch or found.classes != expected.classes or (
+        found.box_head is not None and expected.box_head is not None and found.box_head != expected.box_head
+    ):
+        raise CheckpointError(
+            f"{path}: its weights are a {found.describe()}, but the checkpoint says {expected.describe()}; "
+            "the file was altered or assembled from two models"
+        )
     return ckpt
+
+
+def _described_shape(ckpt: dict[str, Any]) -> StateShape:
+    """What a checkpoint's metadata says its weights are (architecture, classes, box-head width)."""
+    arch = ckpt["arch"]
+    width = (ckpt.get("model_kwargs") or {}).get("box_head_size", 1024)
+    return StateShape(arch, len(ckpt["classes"]), None if arch == "resnet50_fpn_v2" else width)
 
 
 def checkpoint_classes(ckpt: dict[str, Any]) -> ClassList:
@@ -131,7 +158,9 @@ def model_from_checkpoint(
     try:
         model.load_state_dict(state)
     except RuntimeError as err:
+        expected = _described_shape(ckpt)._replace(classes=len(classes.ids))
         raise CheckpointError(
-            f"checkpoint weights do not fit a {ckpt['arch']} model: {str(err).splitlines()[0]}"
+            f"the checkpoint's weights are a {state_shape(state).describe()} and do not fit the "
+            f"{expected.describe()} it describes ({first_mismatch(err)})"
         ) from err
     return model, classes, preprocess

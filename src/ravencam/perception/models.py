@@ -31,7 +31,13 @@ from torchvision.models.detection.mask_rcnn import MaskRCNNPredictor
 from torchvision.ops import misc as misc_ops
 
 from ravencam.errors import CheckpointError
-from ravencam.perception.weights import load_verified_weights, load_weights
+from ravencam.perception.weights import (
+    check_finite,
+    first_mismatch,
+    load_verified_weights,
+    load_weights,
+    state_shape,
+)
 
 __all__ = [
     "ARCHITECTURES",
@@ -303,9 +309,11 @@ def create_model(
     try:
         model.load_state_dict(state)
     except RuntimeError as err:
+        found = state_shape(state)
+        hint = f"; pass --arch {found.arch}" if found.arch in ARCHITECTURES and found.arch != arch else ""
         raise CheckpointError(
-            f"{init}: does not fit a {arch} Mask R-CNN ({str(err).splitlines()[0]}); "
-            "is it another architecture?"
+            f"{init}: its weights are a {found.describe()} and do not fit a {arch} Mask R-CNN "
+            f"({first_mismatch(err)}){hint}"
         ) from err
     known_other = stored_ids is not None and class_ids is not None and not same_set
     if int(state[key].shape[0]) != num_classes or known_other:
@@ -346,4 +354,5 @@ def load_state_dict(path: Path) -> tuple[dict[str, torch.Tensor], tuple[str, ...
         obj = obj["model"]
     if not isinstance(obj, dict) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
         raise CheckpointError(f"{path}: holds no state dict of tensors")
+    check_finite(obj, path)
     return obj, ids

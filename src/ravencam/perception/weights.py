@@ -11,14 +11,25 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 
 from ravencam.errors import CheckpointError
 
-__all__ = ["HASH_PREFIX", "expected_hash_prefix", "file_sha256", "load_verified_weights", "load_weights"]
+__all__ = [
+    "HASH_PREFIX",
+    "StateShape",
+    "check_finite",
+    "expected_hash_prefix",
+    "file_sha256",
+    "first_mismatch",
+    "load_verified_weights",
+    "load_weights",
+    "state_shape",
+]
 
 HASH_PREFIX = re.compile(r"-([a-f0-9]{8,64})\.")  # torch.hub's naming convention (its HASH_REGEX)
 
@@ -98,4 +109,60 @@ def load_verified_weights(path: str | Path, *, what: str) -> dict[str, torch.Ten
     state = load_weights(path, what=f"{what} file")
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise CheckpointError(f"{path}: the {what} file holds no state dict of tensors")
+    check_finite(state, path)
     return state
+
+
+def check_finite(state: Mapping[str, torch.Tensor], source: str | Path) -> None:
+    """Refuse a state dict with a NaN or infinite weight (a diverged run's weights detect nothing).
+
+    Raises:
+        CheckpointError: naming ``source``, the first such tensor and how many of its values are bad.
+    """
+    for key, tensor in state.items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            bad = int((~torch.isfinite(tensor)).sum())
+            raise CheckpointError(
+                f"{source}: the weights are damaged, {key} holds {bad} of {tensor.numel()} values that are "
+                "NaN or infinite (a diverged training run?), and would detect nothing"
+            )
+
+
+class StateShape(NamedTuple):
+    """What a Mask R-CNN state dict is, read from its keys and shapes alone."""
+
+    arch: str  # one of the architectures, or "unknown"
+    classes: int | None  # object classes, background not counted
+    box_head: int | None  # width of the box head's fully connected layers (None: convolutional or absent)
+
+    def describe(self) -> str:
+        classes = "an unknown number of classes" if self.classes is None else f"{self.classes} classes"
+        head = f", box head {self.box_head}" if self.box_head is not None else ""
+        return f"{self.arch} with {classes}{head}"
+
+
+def state_shape(state: Mapping[str, torch.Tensor]) -> StateShape:
+    """The architecture, class count and box-head width a state dict's tensors have."""
+    if any(k.startswith("roi_heads.box_head.0.") for k in state):
+        arch = "resnet50_fpn_v2"
+    elif "backbone.body.layer1.0.conv1.weight" in state:
+        arch = "resnet50_fpn"
+    elif "backbone.body.0.0.weight" in state:
+        arch = "mobilenet_v3_fpn"
+    else:
+        arch = "unknown"
+    score = state.get("roi_heads.box_predictor.cls_score.weight")
+    fc7 = state.get("roi_heads.box_head.fc7.weight")
+    return StateShape(
+        arch,
+        None if score is None else int(score.shape[0]) - 1,
+        None if fc7 is None else int(fc7.shape[0]),
+    )
+
+
+def first_mismatch(err: BaseException) -> str:
+    """The first problem of a ``load_state_dict`` error, past torch's "Error(s) in loading…" heading."""
+    lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
+    detail = [ln for ln in lines if not ln.startswith("Error(s) in loading state_dict")]
+    text = (detail or lines or ["weights do not fit"])[0]
+    return re.sub(r"torch\.Size\((\[[^\]]*\])\)", r"\1", text).rstrip(".")
