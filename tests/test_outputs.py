@@ -103,7 +103,8 @@ def test_a_300_character_name_is_one_sentence(tmp_path):
         with pytest.raises(OutputError) as info:
             call()
         message = one_sentence(str(info.value))
-        assert "303 bytes long" in message and "255" in message and "…" in message
+        assert "its name is 303 bytes long, more than the 255 the file system allows" in message
+        assert "…" in message and len(message) < 250  # the name shown once, shortened
         assert info.value.errno == errno.ENAMETOOLONG
     deep = tmp_path / "/".join(["d" * 200] * 25)
     with pytest.raises(OutputError, match="the path is .* bytes long"):
@@ -229,3 +230,46 @@ def test_atomic_output_refuses_a_link_planted_while_writing(tmp_path):
 def test_a_bad_mode_is_a_value_error(tmp_path):
     with pytest.raises(ValueError, match="mode 'r'"):
         open_output(tmp_path / "x", "r", what="report")
+
+
+# --- commands whose output name cannot be written: one line, no traceback ---------------------------------
+
+LONG = "n" * 300
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["synth", LONG, "--pairs", "1", "--no-progress"], "cannot write the dataset folder '"),
+        (["synth", "--preview", LONG + ".png", "--pairs", "1"], "cannot write the preview '"),
+        (["config", "show", "--config", LONG + ".toml"], "cannot read config file '"),
+        (["config", "write", LONG + ".toml"], "cannot write the config file '"),
+    ],
+)
+def test_a_300_character_output_name_is_one_line(args, message, tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from ravencam.cli import app
+
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: " + message), res.output
+    assert "longer than the file system allows" in lines[0] or "more than the 255" in lines[0]
+    assert "Traceback" not in res.output and "Errno" not in res.output
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_config_write_names_overwrite_and_keeps_force(tmp_path):
+    from typer.testing import CliRunner
+
+    from ravencam.cli import app
+
+    path = tmp_path / "x.toml"
+    path.write_text("# mine\n")
+    res = CliRunner().invoke(app, ["config", "write", str(path)])
+    assert res.exit_code == 2 and "pass --overwrite to replace it" in res.output
+    assert path.read_text() == "# mine\n"
+    assert CliRunner().invoke(app, ["config", "write", str(path), "--overwrite"]).exit_code == 0
+    assert path.read_text() != "# mine\n"

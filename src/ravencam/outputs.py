@@ -38,6 +38,7 @@ __all__ = [
     "OutputFile",
     "atomic_output",
     "open_output",
+    "os_reason",
     "output_dir",
     "output_error",
     "output_path",
@@ -85,11 +86,16 @@ def _error(message: str, err_no: int | None = None) -> OutputError:
     return error
 
 
+def os_reason(err: OSError) -> str:
+    """Why ``err`` happened, in words without the path (``the disk is full``, ``permission denied``)."""
+    return _REASONS.get(err.errno or 0) or (err.strerror or str(err) or type(err).__name__)
+
+
 def output_error(err: OSError, path: str | os.PathLike, *, what: str) -> OutputError:
     """One sentence for ``err`` (raised writing ``path``): ``cannot write the {what} '{path}': {reason}``."""
     if isinstance(err, OutputError):
         return err
-    reason = _REASONS.get(err.errno or 0) or (err.strerror or str(err) or type(err).__name__)
+    reason = os_reason(err)
     if err.errno == errno.EEXIST:
         reason = f"it exists already; pass {OVERWRITE_FLAG} to replace it"
     return _error(f"cannot write the {what} {show_path(path)}: {reason}", err.errno)
@@ -129,9 +135,10 @@ def _check_name(path: Path, what: str) -> None:
     for part in path.parts:
         size = len(os.fsencode(part))
         if size > limit:
+            name = "its name" if part == path.name else f"the folder name {show_path(part)}"
             raise _error(
-                f"cannot write the {what} {show_path(path)}: the name {show_path(part)} is {size} bytes "
-                f"long, more than the {limit} the file system allows",
+                f"cannot write the {what} {show_path(path)}: {name} is {size} bytes long, more than the "
+                f"{limit} the file system allows",
                 errno.ENAMETOOLONG,
             )
 

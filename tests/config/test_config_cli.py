@@ -134,7 +134,7 @@ def test_write_refuses_to_overwrite_without_force(tmp_path):
     path = tmp_path / "x.toml"
     path.write_text("# mine\n")
     res = run("config", "write", str(path))
-    assert res.exit_code == 2 and res.stderr.strip() == f"error: {path} exists; pass --force to overwrite it"
+    assert res.exit_code == 2 and res.stderr.strip() == f"error: the config file '{path}' exists already; pass --overwrite to replace it"
     assert path.read_text() == "# mine\n"
     res = run("config", "write", str(path), "--force")
     assert res.exit_code == 0 and load_settings(path, env={}).settings == Settings()
@@ -150,7 +150,7 @@ def test_write_defaults_takes_no_overrides(tmp_path):
 
 def test_write_into_a_missing_directory(tmp_path):
     res = run("config", "write", str(tmp_path / "no" / "d.toml"))
-    assert res.exit_code == 2 and res.stderr.startswith("error: cannot write config file ")
+    assert res.exit_code == 2 and res.stderr.startswith("error: cannot write the config file ")
 
 
 def test_keys_lists_every_key_and_the_markdown_table():

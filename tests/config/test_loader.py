@@ -19,7 +19,7 @@ from ravencam.config.loader import (
     parse_value,
     settings_to_toml,
 )
-from ravencam.errors import ConfigError, ConfigWarning
+from ravencam.errors import ConfigError, ConfigWarning, OutputError
 
 
 def write(tmp_path, text, name="ravencam.toml"):
@@ -334,7 +334,7 @@ def flat_dump(settings_: BaseModel, prefix: str = "") -> dict:
 
 
 def test_save_to_a_directory_that_does_not_exist(tmp_path):
-    with pytest.raises(ConfigError, match=r"cannot write config file .*missing/out.toml"):
+    with pytest.raises(OutputError, match=r"cannot write the config file '.*missing/out.toml': its folder .* does not exist"):
         save_settings(Settings(), tmp_path / "missing" / "out.toml")
 
 

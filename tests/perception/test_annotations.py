@@ -256,7 +256,8 @@ def test_coco_unknown_class_image_reference_size_and_missing_file(root):
     file = write(root, coco([image(name="/etc/passwd")], []), "coco.json")
     with pytest.raises(DatasetError, match=r"image '/etc/passwd': path escapes the dataset root"):
         load_coco(file)
-    file = write(root, coco([image(name="gone.png"), image(2, "b.png")], []), "coco.json")
+    box = {"id": 1, "image_id": 2, "category_id": 2, "bbox": [1, 1, 20, 20]}
+    file = write(root, coco([image(name="gone.png"), image(2, "b.png")], [box]), "coco.json")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         ann = load_coco(file, skip_bad=True)
@@ -268,3 +269,81 @@ def test_custom_class_list(root):
     classes = ClassList(classes=(ObjectClass(id="needle", name="Needle", group="needle"),))
     file = write(root, via2([region("Needle")]))
     assert load_via(file, classes=classes).images[0].instances[0].label == "needle"
+
+
+# --- shapes outside their image, empty files, repeated ids, huge images ----------------------------------
+
+
+def test_a_via_polygon_wholly_outside_its_image_is_refused_or_skipped(root):
+    outside = {"name": "polygon", "all_points_x": [100, 140, 120], "all_points_y": [10, 10, 40]}
+    file = write(root, via2([region("red_block"), region("left_grasper", outside)], [region("red_block")]))
+    with pytest.raises(DatasetError) as err:
+        load_via(file)
+    assert str(err.value) == (
+        f"{file}: image 'a.png', region 1: polygon lies wholly outside the 80 × 60 image (x 100 to 140, y 10 to 40)"
+    )
+    with pytest.warns(DatasetWarning, match=r"skipped: .*region 1: polygon lies wholly outside"):
+        ann = load_via(file, skip_bad=True)
+    assert [im.file_name for im in ann.images] == ["b.png"] and len(ann.skipped) == 1
+
+
+def test_a_coco_polygon_or_box_wholly_outside_is_refused_and_a_partly_outside_one_kept(root):
+    inside = {"id": 1, "image_id": 1, "category_id": 2, "segmentation": [[70, 50, 90, 50, 90, 70]]}  # partly
+    outside = {"id": 2, "image_id": 1, "category_id": 2, "segmentation": [[10, 61, 20, 61, 20, 70]]}
+    assert len(load_coco(write(root, coco([image()], [inside]), "coco.json")).images[0].instances) == 1
+    file = write(root, coco([image()], [inside, outside]), "coco.json")
+    with pytest.raises(DatasetError, match=re.escape(
+        "image 'a.png', annotation id 2: polygon lies wholly outside the 80 × 60 image (x 10 to 20, y 61 to 70)"
+    )):
+        load_coco(file)
+    box = {"id": 3, "image_id": 1, "category_id": 2, "bbox": [-30, 5, 20, 10]}
+    with pytest.raises(DatasetError, match=r"annotation id 3: box lies wholly outside the 80 × 60 image \(x -30 to -10"):
+        load_coco(write(root, coco([image()], [inside, box]), "coco.json"))
+
+
+def test_a_file_without_annotations_is_refused(root):
+    file = write(root, coco([image(), image(2, "b.png")], []), "coco.json")
+    with pytest.raises(DatasetError) as err:
+        load_annotations(file)
+    assert str(err.value) == (
+        f"{file}: no annotated object in its 2 usable image(s); a detector can neither learn from it nor be "
+        "scored on it"
+    )
+    with pytest.raises(DatasetError, match=r"via.json: no annotated object in its 2 usable image\(s\)"):
+        load_annotations(write(root, via2([], [])))
+
+
+def test_train_refuses_a_coco_file_without_annotations(root, tmp_path):
+    from typer.testing import CliRunner
+
+    from ravencam.cli import app
+
+    file = write(root, coco([image()], []), "coco.json")
+    res = CliRunner().invoke(app, ["train", str(file), "--out", str(tmp_path / "run"), "--init", "none"])
+    assert res.exit_code == 2 and "no annotated object in its 1 usable image(s)" in res.output
+    assert len(res.output.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
+
+
+def test_a_repeated_coco_image_id_is_reported_as_such(root):
+    ann = {"id": 1, "image_id": 1, "category_id": 2, "bbox": [1, 1, 20, 20]}
+    file = write(root, coco([image(), image(1, "b.png")], [ann]), "coco.json")
+    with pytest.raises(DatasetError) as err:
+        load_coco(file)
+    assert str(err.value) == (
+        f"{file}: image id 1 is used by 2 images ('a.png', 'b.png'); COCO image ids must be unique"
+    )
+
+
+def test_an_image_beyond_the_frame_limit_is_refused(root):
+    from ravencam.config import InputLimits
+
+    ann = {"id": 1, "image_id": 1, "category_id": 2, "bbox": [1, 1, 20, 20]}
+    big = {"id": 1, "file_name": "a.png", "width": 9000, "height": 9000}
+    file = write(root, coco([big], [ann]), "coco.json")
+    with pytest.raises(DatasetError, match=re.escape(
+        "image 'a.png': the image is 9000×9000 px (81.0 MP), more than limits.max_frame_megapixels = 20 allows"
+    )):
+        load_coco(file, check_images=False)
+    tiny = InputLimits(max_frame_megapixels=0.001)  # a.png on disk is 80 × 60 = 0.0048 MP
+    with pytest.raises(DatasetError, match=r"image 'a.png': the image is 80×60 px \(0.0 MP\), more than"):
+        load_via(write(root, via2([region("red_block")])), limits=tiny)

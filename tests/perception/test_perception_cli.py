@@ -176,3 +176,21 @@ def test_existing_run_and_skip_bad(shapes_data, tmp_path, tiny_run):
     )
     assert res.exit_code == 0, res.output
     assert "warning: skipped:" in res.output and "missing.png" in res.output
+
+
+@pytest.mark.parametrize(
+    "out, message",
+    [
+        ("{tmp}/" + "r" * 300, "cannot write the run folder '"),
+        ("/proc/ravencam-run", "cannot write the run folder '/proc/ravencam-run': "),
+    ],
+)
+def test_train_out_that_cannot_be_written_is_one_line(out, message, shapes_data, tmp_path):
+    out = out.format(tmp=tmp_path)
+    res = runner.invoke(app, ["train", str(shapes_data[0]), "--out", out, *TINY, "--epochs", "1"])
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: " + message), res.output
+    assert "Traceback" not in res.output and "Errno" not in res.output
+    if "r" * 300 in out:
+        assert "its name is 300 bytes long, more than the 255 the file system allows" in lines[0]

@@ -84,12 +84,14 @@ def test_image_size_must_match_the_annotation(tmp_path):
         json.dumps(
             {
                 "images": [{"id": 1, "file_name": "a.png", "width": 80, "height": 60}],
-                "annotations": [],
+                "annotations": [{"id": 1, "image_id": 1, "category_id": 1, "bbox": [1, 1, 5, 5]}],
                 "categories": [{"id": 1, "name": "red_block"}],
             }
         )
     )
-    ds = DetectionDataset(load_annotations(tmp_path))
+    with pytest.raises(DatasetError, match=r"image 'a.png': the image is 40 × 30 px but the annotations say 80 × 60"):
+        load_annotations(tmp_path)  # read from the image's header when the file is loaded
+    ds = DetectionDataset(load_annotations(tmp_path, check_images=False))
     with pytest.raises(DatasetError, match=r"a.png: image is 40 × 30 px but the annotations say 80 × 60"):
         ds[0]
 

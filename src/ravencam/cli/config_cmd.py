@@ -61,21 +61,22 @@ def write(
     defaults: bool = typer.Option(
         False, "--defaults", help="Write the built-in defaults, ignoring file, environment and --set."
     ),
-    force: bool = typer.Option(False, "--force", "-f", help="Overwrite FILE if it exists."),
+    force: bool = typer.Option(False, "--overwrite", "--force", "-f", help="Overwrite FILE if it exists."),
 ) -> None:
     """Write the effective configuration (or the defaults) as TOML that loads back to the same settings."""
     from ravencam.config.loader import save_settings, settings_from_options
     from ravencam.config.settings import Settings
 
-    if file.exists() and not force:
-        fail(f"{file} exists; pass --force to overwrite it")
+    from ravencam.outputs import output_path
+
+    output_path(file, what="config file", overwrite=force)  # refused before any work; checked again on writing
     if defaults:
         if config is not None or set_:
             fail("--defaults writes the built-in defaults; it takes no --config or --set")
         settings = Settings()
     else:
         settings = settings_from_options(config, set_ or ()).settings
-    save_settings(settings, file)
+    save_settings(settings, file, overwrite=force)
     typer.echo(f"wrote {file}")
 
 

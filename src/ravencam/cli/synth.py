@@ -36,8 +36,13 @@ def synth_command(
     if preview is not None and preview_pairs <= 0:
         fail(f"--preview-pairs must be ≥ 1, got {preview_pairs}")
 
+    from ravencam.outputs import output_dir, output_path
     from ravencam.scene.config import SceneConfig, load_scene_config
 
+    if out is not None:
+        output_dir(out, what="dataset folder")  # a name too long or a file in its place: one sentence
+    if preview is not None:
+        output_path(preview, what="preview", overwrite=True, parents=True)
     cfg = load_scene_config(config) if config is not None else SceneConfig()
     if out is not None:
         _write(out, pairs, seed, cfg, progress)

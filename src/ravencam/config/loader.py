@@ -275,10 +275,18 @@ def find_config_file(
 
 
 def _existing_file(path: Path, named_by: str) -> Path:
-    if path.is_dir():
+    import stat
+
+    from ravencam.outputs import os_reason, show_path
+
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {path}{named_by}") from None
+    except OSError as err:  # a name too long, a part of the path not a folder, no permission…
+        raise ConfigError(f"cannot read config file {show_path(path)}{named_by}: {os_reason(err)}") from err
+    if stat.S_ISDIR(mode):
         raise ConfigError(f"config file {path}{named_by} is a directory; expected a TOML file")
-    if not path.is_file():
-        raise ConfigError(f"config file not found: {path}{named_by}")
     return path
 
 
@@ -549,14 +557,19 @@ def settings_to_toml(settings: BaseModel) -> str:
     return tomli_w.dumps(_drop_none(settings.model_dump(mode="json")))
 
 
-def save_settings(settings: BaseModel, path: str | os.PathLike[str]) -> Path:
-    """Write ``settings`` to ``path`` as TOML (see :func:`settings_to_toml`); returns the path."""
-    path = Path(path)
-    try:
-        path.write_text(settings_to_toml(settings), encoding="utf-8")
-    except OSError as err:
-        raise ConfigError(f"cannot write config file {path}: {err.strerror or err}") from err
-    return path
+def save_settings(settings: BaseModel, path: str | os.PathLike[str], *, overwrite: bool = True) -> Path:
+    """Write ``settings`` to ``path`` as TOML (see :func:`settings_to_toml`), atomically; returns the path.
+
+    Raises:
+        OutputError: ``path`` exists and not ``overwrite``, is a link, its folder is missing, the name is
+            too long, the disk is full… (one sentence, :mod:`ravencam.outputs`).
+    """
+    from ravencam.outputs import atomic_output
+
+    text = settings_to_toml(settings)
+    with atomic_output(path, "w", what="config file", overwrite=overwrite) as f:
+        f.write(text)
+    return Path(path)
 
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")

@@ -6,10 +6,12 @@ paths resolved against the dataset root and labels mapped to class ids of a
 :mod:`ravencam.perception.dataset`.
 
 A bad annotation (a path that escapes the root, a missing image, an empty or malformed region, an unknown
-class, a polygon of fewer than three points) raises :class:`~ravencam.errors.DatasetError` naming the file,
-the image and the region; with ``skip_bad=True`` the whole image is left out instead (an image with one
-object unannotated would teach the model that the object is background), a warning is issued and
-:attr:`Annotations.skipped` counts it.
+class, a polygon of fewer than three points or lying wholly outside its image, an image of another size
+than declared or larger than ``limits.max_frame_megapixels``) raises :class:`~ravencam.errors.DatasetError`
+naming the file, the image and the region; with ``skip_bad=True`` the whole image is left out instead (an
+image with one object unannotated would teach the model that the object is background), a warning is
+issued and :attr:`Annotations.skipped` counts it. A file with no annotated object at all, or a COCO file
+whose image ids repeat, is refused whatever ``skip_bad`` says.
 """
 
 from __future__ import annotations
@@ -21,8 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ravencam.config import DEFAULT_CLASSES, ClassList
-from ravencam.errors import DatasetError
+from ravencam.config import DEFAULT_CLASSES, ClassList, InputLimits, check_frame_size
+from ravencam.errors import DatasetError, InputError
 
 __all__ = [
     "ANNOTATION_FILES",
@@ -116,6 +118,7 @@ def load_annotations(
     class_attribute: str = "class",
     skip_bad: bool = False,
     check_images: bool = True,
+    limits: InputLimits = InputLimits(),
 ) -> Annotations:
     """Load a VIA or COCO annotation file (or a dataset folder holding one), detecting its format.
 
@@ -125,13 +128,21 @@ def load_annotations(
         classes: the class list labels are mapped onto (ids or display names, case and spaces ignored).
         class_attribute: VIA region attribute holding the class.
         skip_bad: leave bad images out with a warning instead of raising.
-        check_images: check that every image file exists.
+        check_images: check that every image file exists, and read its size from its header (checked
+            against the declared size, ``limits.max_frame_megapixels`` and the regions).
+        limits: the settings' ``limits`` section (the largest image accepted).
     """
     file = find_annotation_file(path)
     data = _read_json(file)
     if isinstance(data, dict) and "images" in data and "annotations" in data:
         return load_coco(
-            file, root=root, classes=classes, skip_bad=skip_bad, check_images=check_images, data=data
+            file,
+            root=root,
+            classes=classes,
+            skip_bad=skip_bad,
+            check_images=check_images,
+            data=data,
+            limits=limits,
         )
     return load_via(
         file,
@@ -141,6 +152,7 @@ def load_annotations(
         skip_bad=skip_bad,
         check_images=check_images,
         data=data,
+        limits=limits,
     )
 
 
@@ -153,6 +165,7 @@ def load_via(
     skip_bad: bool = False,
     check_images: bool = True,
     data: Any = None,
+    limits: InputLimits = InputLimits(),
 ) -> Annotations:
     """Load a VIA 1.x export (regions a dict), a VIA 2.x export (regions a list) or a VIA 2.x project
     (``_via_img_metadata``). Shapes: ``polygon`` and ``rect``; the class is the region attribute
@@ -191,11 +204,17 @@ def load_via(
                 _via_region(r, f"{where}, region {i}", classes, class_attribute)
                 for i, r in enumerate(regions)
             )
+            if check_images:
+                size = _checked_size(image_path, where, None, limits)
+                for i, inst in enumerate(instances):
+                    _inside(inst, size, f"{where}, region {i}")
             images.append(AnnotatedImage(path=image_path, file_name=name, instances=instances))
         except _Bad as bad:
             _skip_or_raise(str(bad), skip_bad, skipped)
-    return Annotations(
-        source=file, root=base, format=fmt, images=tuple(images), classes=classes, skipped=tuple(skipped)
+    return _not_empty(
+        Annotations(
+            source=file, root=base, format=fmt, images=tuple(images), classes=classes, skipped=tuple(skipped)
+        )
     )
 
 
@@ -207,6 +226,7 @@ def load_coco(
     skip_bad: bool = False,
     check_images: bool = True,
     data: Any = None,
+    limits: InputLimits = InputLimits(),
 ) -> Annotations:
     """Load COCO instance JSON: polygon and RLE (list or compressed ``counts``) segmentations, ``bbox``
     as a fallback shape, category names mapped onto ``classes``. A jaw tip is read from ``keypoints``
@@ -225,7 +245,18 @@ def load_coco(
         except (TypeError, KeyError) as err:
             raise DatasetError(f"{file}: category {c!r} needs 'id' and 'name'") from err
     by_image: dict[Any, list[dict]] = {}
-    image_ids = {im.get("id") for im in data["images"] if isinstance(im, dict)}
+    names_of: dict[Any, list[Any]] = {}
+    for im in data["images"]:
+        if isinstance(im, dict):
+            names_of.setdefault(im.get("id"), []).append(im.get("file_name"))
+    for image_id, names in names_of.items():
+        if len(names) > 1:
+            shown = ", ".join(repr(n) for n in names[:3]) + (", …" if len(names) > 3 else "")
+            raise DatasetError(
+                f"{file}: image id {image_id!r} is used by {len(names)} images ({shown}); "
+                "COCO image ids must be unique"
+            )
+    image_ids = set(names_of)
     for i, ann in enumerate(data["annotations"]):
         image_id = ann.get("image_id") if isinstance(ann, dict) else None
         if image_id not in image_ids:
@@ -246,12 +277,16 @@ def load_coco(
             if not (_positive_int(width) and _positive_int(height)):
                 raise _Bad(f"{where}: width and height must be positive integers, got {width!r} × {height!r}")
             image_path = _resolve(base, name, where, check_images)
-            instances = tuple(
-                _coco_annotation(
-                    a, f"{where}, annotation id {_get(a, 'id')}", categories, classes, width, height
-                )
-                for a in by_image.get(im["id"], [])
-            )
+            if check_images:
+                _checked_size(image_path, where, (width, height), limits)
+            else:
+                _frame_limit(width, height, where, limits)
+            instances = []
+            for a in by_image.get(im["id"], []):
+                at = f"{where}, annotation id {_get(a, 'id')}"
+                instances.append(_coco_annotation(a, at, categories, classes, width, height))
+                _inside(instances[-1], (width, height), at)
+            instances = tuple(instances)
             pair = im.get("pair_id")
             images.append(
                 AnnotatedImage(
@@ -266,9 +301,65 @@ def load_coco(
             )
         except _Bad as bad:
             _skip_or_raise(str(bad), skip_bad, skipped)
-    return Annotations(
-        source=file, root=base, format="coco", images=tuple(images), classes=classes, skipped=tuple(skipped)
+    return _not_empty(
+        Annotations(
+            source=file, root=base, format="coco", images=tuple(images), classes=classes, skipped=tuple(skipped)
+        )
     )
+
+
+def _not_empty(annotations: Annotations) -> Annotations:
+    """Refuse a file with no annotated object: training on it teaches nothing, scoring it says nothing."""
+    if not any(image.instances for image in annotations.images):
+        skipped = f", {len(annotations.skipped)} left out as bad" if annotations.skipped else ""
+        raise DatasetError(
+            f"{annotations.source}: no annotated object in its {len(annotations.images)} usable image(s)"
+            f"{skipped}; a detector can neither learn from it nor be scored on it"
+        )
+    return annotations
+
+
+def _frame_limit(width: int, height: int, where: str, limits: InputLimits) -> None:
+    try:
+        check_frame_size(width, height, limits, what=where)
+    except InputError as err:
+        raise _Bad(str(err)) from err
+
+
+def _checked_size(
+    path: Path, where: str, declared: tuple[int, int] | None, limits: InputLimits
+) -> tuple[int, int]:
+    """The image's size from its header (nothing is decoded), checked against ``declared`` and ``limits``."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as img:
+            size = (int(img.width), int(img.height))
+    except (OSError, UnidentifiedImageError, ValueError) as err:
+        raise _Bad(f"{where}: cannot read the image {path.name} ({type(err).__name__}: {err})") from err
+    if declared is not None and size != declared:
+        raise _Bad(
+            f"{where}: the image is {size[0]} × {size[1]} px but the annotations say "
+            f"{declared[0]} × {declared[1]}"
+        )
+    _frame_limit(*size, where, limits)
+    return size
+
+
+def _inside(inst: Instance, size: tuple[int, int], where: str) -> None:
+    """Refuse a shape lying wholly outside its image: rasterised, it would vanish and its object go
+    unannotated (which teaches the model that the object is background)."""
+    width, height = size
+    shapes = [p for p in inst.polygons] + ([inst.rect] if inst.rect is not None else [])
+    for j, shape in enumerate(shapes):
+        xs, ys = shape[0::2], shape[1::2]
+        if max(xs) <= 0 or min(xs) >= width or max(ys) <= 0 or min(ys) >= height:
+            kind = "polygon" if j < len(inst.polygons) else "box"
+            number = f" {j}" if len(inst.polygons) > 1 and kind == "polygon" else ""
+            raise _Bad(
+                f"{where}: {kind}{number} lies wholly outside the {width} × {height} image "
+                f"(x {min(xs):g} to {max(xs):g}, y {min(ys):g} to {max(ys):g})"
+            )
 
 
 def _via_region(region: Any, where: str, classes: ClassList, class_attribute: str) -> Instance:

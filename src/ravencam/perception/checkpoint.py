@@ -7,8 +7,6 @@ executes code. ``model`` is a torchvision state dict, so the file also serves as
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -58,20 +56,18 @@ def save_checkpoint(
 
 
 def save_checkpoint_dict(path: str | Path, state: dict[str, Any]) -> Path:
-    """Write a checkpoint dict (as :func:`save_checkpoint` builds it) to ``path`` atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(state, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """Write a checkpoint dict (as :func:`save_checkpoint` builds it) to ``path`` atomically.
+
+    A checkpoint of the run replaces the previous one (``last.pt`` each epoch); a link at ``path`` is
+    refused, and a full disk or a bad name is one :class:`~ravencam.errors.OutputError` sentence.
+    """
+    from ravencam.outputs import atomic_output, writing
+
+    with atomic_output(path, "wb", what="checkpoint", overwrite=True, parents=True) as f, writing(
+        path, what="checkpoint"
+    ):
+        torch.save(state, f)
+    return Path(path)
 
 
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
