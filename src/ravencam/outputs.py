@@ -15,9 +15,9 @@ Every file ravencam writes goes through here:
 - :func:`atomic_output` writes to a temporary file beside the target and moves it into place only when
   complete (checkpoints, dataset indexes): a reader never sees half a file.
 - :func:`output_error` translates an ``OSError`` (``ENOSPC`` "the disk is full", ``ENAMETOOLONG``,
-  ``EACCES``, ``EROFS``, ``ENOENT``, ``EISDIR``…) into one sentence, an :class:`~ravencam.errors.OutputError`
-  that names the file and what was being written; :func:`writing` does so around foreign writers
-  (``cv2.imwrite``, ``torch.save``, PIL).
+  ``EACCES``, ``EROFS``, ``ENOENT``, ``EISDIR``…) into one sentence, an
+  :class:`~ravencam.errors.OutputError` that names the file and what was being written; :func:`writing`
+  does so around foreign writers (``cv2.imwrite``, ``torch.save``, PIL).
 """
 
 from __future__ import annotations

@@ -134,7 +134,11 @@ def test_write_refuses_to_overwrite_without_force(tmp_path):
     path = tmp_path / "x.toml"
     path.write_text("# mine\n")
     res = run("config", "write", str(path))
-    assert res.exit_code == 2 and res.stderr.strip() == f"error: the config file '{path}' exists already; pass --overwrite to replace it"
+    assert res.exit_code == 2
+    assert (
+        res.stderr.strip()
+        == f"error: the config file '{path}' exists already; pass --overwrite to replace it"
+    )
     assert path.read_text() == "# mine\n"
     res = run("config", "write", str(path), "--force")
     assert res.exit_code == 0 and load_settings(path, env={}).settings == Settings()

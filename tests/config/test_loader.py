@@ -334,7 +334,9 @@ def flat_dump(settings_: BaseModel, prefix: str = "") -> dict:
 
 
 def test_save_to_a_directory_that_does_not_exist(tmp_path):
-    with pytest.raises(OutputError, match=r"cannot write the config file '.*missing/out.toml': its folder .* does not exist"):
+    with pytest.raises(
+        OutputError, match=r"cannot write the config file '.*missing/out.toml': its folder .* not exist"
+    ):
         save_settings(Settings(), tmp_path / "missing" / "out.toml")
 
 

@@ -280,7 +280,8 @@ def test_a_via_polygon_wholly_outside_its_image_is_refused_or_skipped(root):
     with pytest.raises(DatasetError) as err:
         load_via(file)
     assert str(err.value) == (
-        f"{file}: image 'a.png', region 1: polygon lies wholly outside the 80 × 60 image (x 100 to 140, y 10 to 40)"
+        f"{file}: image 'a.png', region 1: polygon lies wholly outside the 80 × 60 image "
+        "(x 100 to 140, y 10 to 40)"
     )
     with pytest.warns(DatasetWarning, match=r"skipped: .*region 1: polygon lies wholly outside"):
         ann = load_via(file, skip_bad=True)
@@ -292,12 +293,17 @@ def test_a_coco_polygon_or_box_wholly_outside_is_refused_and_a_partly_outside_on
     outside = {"id": 2, "image_id": 1, "category_id": 2, "segmentation": [[10, 61, 20, 61, 20, 70]]}
     assert len(load_coco(write(root, coco([image()], [inside]), "coco.json")).images[0].instances) == 1
     file = write(root, coco([image()], [inside, outside]), "coco.json")
-    with pytest.raises(DatasetError, match=re.escape(
-        "image 'a.png', annotation id 2: polygon lies wholly outside the 80 × 60 image (x 10 to 20, y 61 to 70)"
-    )):
+    with pytest.raises(
+        DatasetError,
+        match=re.escape(
+            "image 'a.png', annotation id 2: polygon lies wholly outside the 80 × 60 image (x 10 to 20, y 61 to 70)"
+        ),
+    ):
         load_coco(file)
     box = {"id": 3, "image_id": 1, "category_id": 2, "bbox": [-30, 5, 20, 10]}
-    with pytest.raises(DatasetError, match=r"annotation id 3: box lies wholly outside the 80 × 60 image \(x -30 to -10"):
+    with pytest.raises(
+        DatasetError, match=r"annotation id 3: box lies wholly outside the 80 × 60 image \(x -30 to -10"
+    ):
         load_coco(write(root, coco([image()], [inside, box]), "coco.json"))
 
 
@@ -340,9 +346,12 @@ def test_an_image_beyond_the_frame_limit_is_refused(root):
     ann = {"id": 1, "image_id": 1, "category_id": 2, "bbox": [1, 1, 20, 20]}
     big = {"id": 1, "file_name": "a.png", "width": 9000, "height": 9000}
     file = write(root, coco([big], [ann]), "coco.json")
-    with pytest.raises(DatasetError, match=re.escape(
-        "image 'a.png': the image is 9000×9000 px (81.0 MP), more than limits.max_frame_megapixels = 20 allows"
-    )):
+    with pytest.raises(
+        DatasetError,
+        match=re.escape(
+            "image 'a.png': the image is 9000×9000 px (81.0 MP), more than limits.max_frame_megapixels = 20 allows"
+        ),
+    ):
         load_coco(file, check_images=False)
     tiny = InputLimits(max_frame_megapixels=0.001)  # a.png on disk is 80 × 60 = 0.0048 MP
     with pytest.raises(DatasetError, match=r"image 'a.png': the image is 80×60 px \(0.0 MP\), more than"):

@@ -69,7 +69,7 @@ def write(
 
     from ravencam.outputs import output_path
 
-    output_path(file, what="config file", overwrite=force)  # refused before any work; checked again on writing
+    output_path(file, what="config file", overwrite=force)  # refused before any work; checked on writing
     if defaults:
         if config is not None or set_:
             fail("--defaults writes the built-in defaults; it takes no --config or --set")

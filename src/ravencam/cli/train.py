@@ -90,7 +90,10 @@ def train_command(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DatasetWarning)
         kw = dict(
-            classes=settings.classes, class_attribute=class_attribute, skip_bad=skip_bad, limits=settings.limits
+            classes=settings.classes,
+            class_attribute=class_attribute,
+            skip_bad=skip_bad,
+            limits=settings.limits,
         )
         train_data = load_annotations(data, **kw)
         val_data = load_annotations(val, **kw) if val is not None else None
@@ -99,7 +102,7 @@ def train_command(
     skipped = len(train_data.skipped) + (len(val_data.skipped) if val_data else 0)
     if skipped:
         typer.echo(f"warning: {skipped} bad image(s) skipped", err=True)
-    output_dir(out, what="run folder")  # a name too long or an unwritable place: one sentence, before training
+    output_dir(out, what="run folder")  # a name too long, an unwritable place: one sentence, before training
     cfg = TrainConfig(
         arch=arch,
         init=init,

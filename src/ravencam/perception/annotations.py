@@ -303,7 +303,12 @@ def load_coco(
             _skip_or_raise(str(bad), skip_bad, skipped)
     return _not_empty(
         Annotations(
-            source=file, root=base, format="coco", images=tuple(images), classes=classes, skipped=tuple(skipped)
+            source=file,
+            root=base,
+            format="coco",
+            images=tuple(images),
+            classes=classes,
+            skipped=tuple(skipped),
         )
     )
 
