@@ -35,6 +35,14 @@ class _Group(TyperGroup):
             except RavencamError as err:
                 typer.echo(f"error: {err}", err=True)
                 raise typer.Exit(EXIT_USAGE) from err
+            except ImportError as err:  # torch & co. installed --no-deps, or broken: say what to install
+                from ravencam.dependencies import missing_dependency
+
+                message = missing_dependency(err)
+                if message is None:
+                    raise
+                typer.echo(f"error: {message}", err=True)
+                raise typer.Exit(EXIT_USAGE) from err
 
 
 app = typer.Typer(
