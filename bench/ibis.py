@@ -44,7 +44,7 @@ def framed_stream(frames: int) -> bytes:
                         kin.limits_now(joints), 0, i & 0xFFFF, 0, 0)  # fmt: skip
         )
         if i % 5 == 0:
-            out += P.format_ack(P.Ack(i & 0xFFFF, "DONE", 1, 0))
+            out += P.format_ack(P.Ack(i & 0xFFFF, "DONE", 1, 0, "I", 1))
     return bytes(out)
 
 

@@ -168,7 +168,7 @@ int run_parse(uint8_t body_max) {
 
 // The field layout of every frame type (docs/protocol.md), as a receiver checks it after the CRC:
 // u unsigned, q unsigned or '-', fN signed fixed-point with N decimals, hN N upper-case hex digits,
-// t text, s an acknowledgement status. A '$' made by a corruption starts a new, shorter frame that
+// t text, s an acknowledgement status, c a command letter (I O U D L R, S for a stop, - unreadable). A '$' made by a corruption starts a new, shorter frame that
 // the CRC alone passes with probability 2^-16; its layout almost never fits.
 bool field_fits(const std::string& field, const char* kind) {
   if (field.empty()) return false;
@@ -181,6 +181,7 @@ bool field_fits(const std::string& field, const char* kind) {
     case 'u': return digits(field) && field.size() <= 10;
     case 'q': return field == "-" || (digits(field) && field.size() <= 5);
     case 't': return true;
+    case 'c': return field.size() == 1 && strchr("IOUDLRS-", field[0]) != NULL;
     case 'h': {
       if (field.size() != (size_t)(kind[1] - '0')) return false;
       for (char c : field) if (!((c >= '0' && c <= '9') || (c >= 'A' && c <= 'F'))) return false;
@@ -188,7 +189,8 @@ bool field_fits(const std::string& field, const char* kind) {
     }
     case 's': {
       static const char* const kStatuses[] = {"DONE", "CLAMP", "HOLD", "STOP", "SUPER", "PEDAL",
-                                              "REJ_MOVE", "REJ_STEPS", "REJ_FORMAT", "REJ_PEDAL"};
+                                              "REJ_MOVE", "REJ_STEPS", "REJ_FORMAT", "REJ_PEDAL",
+                                              "REJ_SESSION"};
       for (const char* status : kStatuses) if (field == status) return true;
       return false;
     }
@@ -217,13 +219,13 @@ bool layout_fits(const char* body, uint8_t length, const char* const* kinds, siz
 bool message_valid(const char* body, uint8_t length) {
   static const char* const kTelemetry[] = {"u", "u", "f4", "f4", "f4", "u", "f1", "f1", "f1", "f1",
                                            "f4", "f4", "f4", "h3", "h2", "q", "u", "u"};
-  static const char* const kAck[] = {"u", "s", "u", "h3"};
-  static const char* const kBoot[] = {"u", "t", "h2"};
+  static const char* const kAck[] = {"u", "c", "u", "s", "u", "h3"};
+  static const char* const kBoot[] = {"u", "t", "h2", "q"};
   if (length == 0) return false;
   switch (body[0]) {
     case 'T': return layout_fits(body, length, kTelemetry, 18);
-    case 'A': return layout_fits(body, length, kAck, 4);
-    case 'B': return layout_fits(body, length, kBoot, 3);
+    case 'A': return layout_fits(body, length, kAck, 6);
+    case 'B': return layout_fits(body, length, kBoot, 4);
     default: {
       const HostFrame frame = parse_host_frame(body, length);
       if (frame.type == HostFrame::kUnknown) return false;

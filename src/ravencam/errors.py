@@ -20,6 +20,8 @@ __all__ = [
     "ArmTimeoutError",
     "ArmProtocolError",
     "ArmStateError",
+    "ArmValueError",
+    "ArmBusyError",
     "PerceptionError",
     "DatasetError",
     "CheckpointError",
@@ -70,6 +72,14 @@ class ArmProtocolError(ArmError, ValueError):
 
 class ArmStateError(ArmError, RuntimeError):
     """A command was refused because the arm's state is unknown, stale or inconsistent."""
+
+
+class ArmValueError(ArmError, ValueError):
+    """An argument for the arm is invalid (an unknown move letter, steps out of range): not the wire."""
+
+
+class ArmBusyError(ArmConnectionError):
+    """The arm's serial port is held by another process."""
 
 
 class PerceptionError(RavencamError):

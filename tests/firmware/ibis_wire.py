@@ -7,7 +7,7 @@ against the host driver that is itself written from it.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import serial
 
@@ -85,16 +85,21 @@ class Telemetry:
 
 @dataclass(frozen=True)
 class Ack:
+    """``A,<seq>,<command>,<requested>,<status>,<steps>,<limits>``; ``command`` and ``requested`` (what the
+    acknowledgement names) are compared only where a test asks for them."""
+
     seq: int
     status: str
     steps: int
     limits: int
+    command: str = field(default="", compare=False)
+    requested: int = field(default=0, compare=False)
 
     @classmethod
     def parse(cls, body: str) -> Ack:
         f = body.split(",")
-        assert f[0] == "A" and len(f) == 5, body
-        return cls(int(f[1]), f[2], int(f[3]), int(f[4], 16))
+        assert f[0] == "A" and len(f) == 7, body
+        return cls(int(f[1]), f[4], int(f[5]), int(f[6], 16), f[2], int(f[3]))
 
 
 class Link:
@@ -149,6 +154,14 @@ class Link:
                 self.send("H")
                 next_beat = time.monotonic() + heartbeat_s
             self.pump()
+
+    def open_session(self, session: int = 1, timeout_s: float = 5.0) -> str:
+        """Send ``N,<session>`` and wait for the boot frame that echoes it (``bodies`` keeps every frame)."""
+        self.send(f"N,{session}")
+        boot = self.wait_for("B,", timeout_s)
+        while not boot.endswith(f",{session}"):
+            boot = self.wait_for("B,", timeout_s)
+        return boot
 
     def ack(self, seq: int, timeout_s: float = 5.0, heartbeat_s: float | None = 0.1) -> Ack:
         return Ack.parse(self.wait_for(f"A,{seq},", timeout_s, heartbeat_s))

@@ -98,9 +98,9 @@ def first_of_each_type() -> list[str]:
 
 def test_recorded_frames_survive_no_single_double_or_burst_error(host_tool):
     """Every single and double bit flip and every burst of up to 16 bits of one recorded frame of
-    each type (B T A C S H V) is rejected; the whole corpus is the slow test below."""
+    each type (B T A C S H V N) is rejected; the whole corpus is the slow test below."""
     frames = first_of_each_type()
-    assert sorted(f[1] for f in frames) == sorted("BTACSHV")
+    assert sorted(f[1] for f in frames) == sorted("BTACSHVN")
     lines = flipcheck(host_tool, frames)
     assert len(lines) == len(frames)
     for line in lines:

@@ -20,8 +20,17 @@ class Run:
         return [(t, Telemetry.parse(b)) for t, b in self.out if b.startswith("T,")]
 
 
-def run(host_tool: str, *script: str) -> Run:
-    """Script lines as ibis_host's controller command takes them; `send <body>` frames a body."""
+def run(host_tool: str, *script: str, session: bool = True) -> Run:
+    """Script lines as ibis_host's controller command takes them; `send <body>` frames a body.
+
+    With ``session``, a host session (``N,1``) is opened right before the first command (C or S), at
+    the same millisecond, as the driver does after opening the port.
+    """
+    script = list(script)
+    if session:
+        first = next((i for i, line in enumerate(script) if line.startswith(("send C", "send S"))), None)
+        if first is not None:
+            script.insert(first, "send N,1")
     lines = []
     for line in script:
         if line.startswith("send "):
@@ -44,7 +53,7 @@ def run(host_tool: str, *script: str) -> Run:
 
 def test_boot_frame_then_telemetry_every_20_ms(host_tool):
     r = run(host_tool, "at 200")
-    assert r.out[0] == (0, "B,1,ravencam-ibis/0.1.0,01")
+    assert r.out[0] == (0, "B,2,ravencam-ibis/0.2.0,01,-")
     telemetry = r.telemetry()
     assert [tm.frame for _, tm in telemetry] == list(range(11))
     assert [tm.ms for _, tm in telemetry] == [1] + [20 * k for k in range(1, 11)]
@@ -175,4 +184,58 @@ def test_a_full_output_queue_skips_telemetry_but_keeps_acknowledgements(host_too
 
 def test_version_request_answers_with_the_boot_frame(host_tool):
     r = run(host_tool, "at 5", "send V", "at 6")
-    assert [b for _, b in r.out if b.startswith("B,")] == ["B,1,ravencam-ibis/0.1.0,01"] * 2
+    assert [b for _, b in r.out if b.startswith("B,")] == ["B,2,ravencam-ibis/0.2.0,01,-"] * 2
+
+
+# --- host sessions (protocol version 2; issue 13: a move acknowledged DONE that never ran) ---------------
+def test_a_second_host_session_runs_its_seq_1_instead_of_getting_the_first_hosts_ack(host_tool):
+    """Two hosts one after the other, each starting at seq 1, the arm not reset in between: with
+    version 1 the second host's pan got the first host's zoom acknowledgement and never ran."""
+    r = run(
+        host_tool,
+        "at 5", "send N,1", "send C,1,I,5", "at 200", "state",   # host 1: zoom in ×5
+        "send N,2", "send C,1,L,4", "at 400", "state",           # host 2: pan left ×4, also seq 1
+        session=False,
+    )  # fmt: skip
+    acks = [a for _, a in r.acks()]
+    assert acks == [Ack(1, "DONE", 5, 0), Ack(1, "DONE", 4, 0)]
+    assert [(a.command, a.requested) for a in acks] == [("I", 5), ("L", 4)]
+    before, after = r.states[0].split(), r.states[1].split()
+    assert before[1] == "157" and after[1] == "165"  # the base moved 4 × 0.02 rad
+    assert after[2] == before[2]  # and the zoom ran once (bottom unchanged by the pan)
+    boots = [b for _, b in r.out if b.startswith("B,")]
+    assert boots == ["B,2,ravencam-ibis/0.2.0,01,-", "B,2,ravencam-ibis/0.2.0,01,1", "B,2,ravencam-ibis/0.2.0,01,2"]
+
+
+def test_within_a_session_a_retry_is_still_answered_not_run(host_tool):
+    r = run(host_tool, "at 5", "send N,9", "send C,1,R,1", "at 30", "send C,1,R,1", "at 60", "state", session=False)
+    assert [a for _, a in r.acks()] == [Ack(1, "DONE", 1, 0)] * 2
+    assert r.states[-1].split()[1] == "155"
+
+
+def test_no_command_runs_before_a_session(host_tool):
+    r = run(host_tool, "at 5", "send C,1,L,3", "send S,2", "at 100", "state", session=False)
+    acks = [a for _, a in r.acks()]
+    assert [(a.status, a.command, a.requested) for a in acks] == [("REJ_SESSION", "L", 3), ("REJ_SESSION", "S", 0)]
+    assert r.states[-1].split()[1] == "157"
+    assert all(tm.seq is None for _, tm in r.telemetry())
+
+
+def test_acknowledgements_name_the_command_and_steps_they_acknowledge(host_tool):
+    r = run(host_tool, "at 5", "send C,1,U,2", "at 40", "send C,2,X,1", "send C,3,I,0", "send S,4", "at 60")
+    named = [(a.seq, a.command, a.requested, a.status) for _, a in r.acks()]
+    assert named == [(1, "U", 2, "CLAMP"), (2, "-", 0, "REJ_MOVE"), (3, "I", 0, "REJ_STEPS"), (4, "S", 0, "DONE")]
+
+
+def test_a_new_session_stops_the_last_hosts_running_move_and_clears_seq(host_tool):
+    r = run(host_tool, "at 5", "send C,1,L,50", "at 45", "send N,2", "at 100", "state")
+    assert [(t, a) for t, a in r.acks()] == [(45, Ack(1, "STOP", 3, 0))]
+    assert r.states[-1].split()[1] == "163"
+    assert r.telemetry()[-1][1].seq is None and r.telemetry()[-1][1].left == 0
+
+
+def test_unreadable_session_frames_are_dropped_and_counted(host_tool):
+    r = run(host_tool, "at 5", "send N,0", "send N,65536", "send N", "send N,1,2", "send N,x", "at 10", "state",
+            session=False)  # fmt: skip
+    assert [b for _, b in r.out if b.startswith("B,")] == ["B,2,ravencam-ibis/0.2.0,01,-"]
+    assert r.states[-1].endswith("bad 5")

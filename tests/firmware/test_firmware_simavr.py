@@ -28,6 +28,7 @@ def arm(firmware, tmp_path) -> Iterator[tuple[SimulatedArm, Link]]:
         with serial.Serial(str(sim.pty_path), 115200, timeout=0.05) as port:
             link = Link(port)
             sim.start()
+            link.open_session()
             yield sim, link
 
 
@@ -61,8 +62,8 @@ def assert_state(telemetry: Telemetry, expected: dict, where: str) -> None:
 
 def test_boot_frame_comes_first(arm):
     _, link = arm
-    first = link.wait_for("")
-    assert first.startswith("B,1,ravencam-ibis/0.1.0,")
+    first = link.bodies[0]  # the fixture opened a session after it
+    assert first.startswith("B,2,ravencam-ibis/0.2.0,") and first.endswith(",-")
     assert len(first.split(",")[3]) == 2
 
 
@@ -210,6 +211,7 @@ def test_no_pass_of_the_loop_lasts_as_long_as_64_received_bytes(firmware, tmp_pa
         with serial.Serial(str(sim.pty_path), 115200, timeout=0.05) as port:
             link = Link(port)
             sim.start()
+            link.open_session()
             link.telemetry()
             sim.max_high_us()
             link.send("C,1,I,20")
@@ -228,7 +230,8 @@ def test_the_watchdog_resets_a_hung_loop(firmware, tmp_path):
         with serial.Serial(str(sim.pty_path), 115200, timeout=0.05) as port:
             link = Link(port)
             sim.start()
-            assert link.wait_for("B,").endswith(",01")  # power-on reset
+            assert link.wait_for("B,").endswith(",01,-")  # power-on reset
+            link.open_session()
             link.send("C,1,L,3")
             assert link.ack(1).status == "DONE"
             for pedal in ("A0", "A1", "A2", "A3", "A4", "A5"):
@@ -238,7 +241,7 @@ def test_the_watchdog_resets_a_hung_loop(firmware, tmp_path):
             rebooted_at = sim.cycles()
             for pedal in ("A0", "A1", "A2", "A3", "A4", "A5"):
                 sim.set_pedal(pedal, False)
-            assert boot.endswith(",08")  # watchdog reset flag
+            assert boot.endswith(",08,-")  # watchdog reset flag, and no session: a fresh start
             assert (rebooted_at - hung_at) / sim.frequency_hz < 1.0
             after = link.latest_telemetry()
             assert after.base_rad == 1.57 and after.seq is None  # a fresh start
@@ -256,7 +259,7 @@ def test_frames_back_to_back_never_overflow_the_receive_buffer(arm):
 
 
 def test_version_request_repeats_the_boot_frame(arm):
-    _, link = arm
-    link.wait_for("B,")
+    _, link = arm  # the fixture saw the boot frame and the session's
     link.send("V")
-    assert link.wait_for("B,").startswith("B,1,ravencam-ibis/0.1.0,")
+    boot = link.wait_for("B,")
+    assert boot.startswith("B,2,ravencam-ibis/0.2.0,") and boot.endswith(",1")  # and the session

@@ -71,7 +71,8 @@ class Arm:
 
     def connect(self) -> ArmDriver:
         self.driver.open(wait=False)
-        advance_until(self, lambda: self.driver.state is not None, what="first state")
+        # The first state, and (framed) the session confirmed: only then does the arm take moves.
+        advance_until(self, lambda: self.driver.ready, what="first state")
         return self.driver
 
     def fresh_state(self):

@@ -32,7 +32,7 @@ def test_framed_state_pose_and_single_step_ack(framed_arm):
     assert state.joints.bottom_rad == 2.97 and state.limits == 0x058
     assert state.pose.position_mm == pytest.approx([65.1, 65.1, 0.1])
     ack = driver.jog("I")
-    assert ack == P.Ack(1, "DONE", 1, 0)
+    assert ack == P.Ack(1, "DONE", 1, 0, "I", 1)
     assert framed_arm.sim.executed == ["I"]
     state = framed_arm.fresh_state()
     assert state.joints.bottom_rad == pytest.approx(2.95) and state.message.last_seq == 1
@@ -76,7 +76,7 @@ def test_framed_lost_ack_is_retried_with_the_same_sequence_number_and_never_move
     settle(framed_arm.server, driver)
     sim.faults.drop = 0.0
     advance_until(framed_arm, future.done, what="the retry")
-    assert future.result() == P.Ack(1, "DONE", 1, 0)
+    assert future.result() == P.Ack(1, "DONE", 1, 0, "R", 1)
     assert sim.executed == ["R"]
     assert driver.link_counters()["retries"] == 1
 
@@ -260,18 +260,67 @@ def test_legacy_reboot_mid_block_rehomes_the_estimate(legacy_arm):
     assert driver.jog("L") is None
 
 
-def test_legacy_arm_without_banner_has_unknown_joints(tmp_path, legacy_arm):
-    legacy_arm.connect()
-    # A second driver opening the same running arm sees telemetry but no banner (no DTR reset here).
+def _late_driver(arm, settings=None):
+    """A second driver opening the same running arm: telemetry, but no banner (no DTR reset here)."""
     from ravencam.ibis.driver import ArmDriver
 
-    legacy_arm.driver.close()
-    late = ArmDriver(legacy_arm.server.path, legacy_arm.settings, clock=legacy_arm.clock)
-    legacy_arm.driver = late
+    arm.driver.close()
+    late = ArmDriver(arm.server.path, settings or arm.settings, clock=arm.clock)
+    arm.driver = late
     late.open(wait=False)
-    advance_until(legacy_arm, lambda: late.state is not None, step_s=0.07, what="telemetry")
-    assert late.state.joints is None and not math.isnan(late.state.pose.position_mm[0])
-    with pytest.raises(ArmStateError, match="no boot banner seen, so the joints are unknown"):
+    advance_until(arm, lambda: late.state is not None, step_s=0.07, what="telemetry")
+    return late
+
+
+def test_legacy_arm_that_booted_long_before_has_its_joints_recovered_and_moves(legacy_arm):
+    """Issue 15: a legacy arm that did not just reset could not be moved ("no boot banner seen"). The
+    joints come back from the telemetry with the original's inverse kinematics, and moves follow."""
+    driver = legacy_arm.connect()
+    for move, steps in (("I", 6), ("U", 3), ("L", 4)):
+        driver.jog(move, steps)
+        advance_until(legacy_arm, lambda: driver.state.steps_left == 0, step_s=0.07, what="the moves")
+        legacy_arm.clock.advance(0.2)
+    late = _late_driver(legacy_arm)
+    truth = legacy_arm.sim.joints
+    got = late.state.joints
+    assert (got.base_rad, got.bottom_rad, got.actuator_pos) == pytest.approx(
+        (truth.base_rad, truth.bottom_rad, truth.actuator_pos), abs=1e-9
+    )
+    assert got.top_rad == pytest.approx(truth.top_rad, abs=0.005) and not math.isnan(late.state.pose.position_mm[0])
+    assert late.link_counters()["legacy_recoveries"] == 1
+    executed = len(legacy_arm.sim.executed)
+    for move in "IIOUDLR":
+        late.jog(move)
+        advance_until(legacy_arm, lambda: late.state.steps_left == 0, step_s=0.07, what="the move")
+        legacy_arm.clock.advance(0.2)
+    assert legacy_arm.sim.executed[executed:] == list("IIOUDLR")
+    assert late.link_counters()["legacy_mismatches"] == 0
+    end = late.state.joints
+    assert (end.bottom_rad, end.base_rad) == pytest.approx(
+        (legacy_arm.sim.joints.bottom_rad, legacy_arm.sim.joints.base_rad), abs=1e-9
+    )
+
+
+def test_legacy_arm_at_its_boot_pose_is_recovered_with_the_z_quirk(legacy_arm):
+    legacy_arm.connect()
+    late = _late_driver(legacy_arm)
+    # The original keeps z = 0 at boot while the actuator sits at 40: the recovery says the same.
+    j = late.state.joints
+    assert (j.z_in, j.actuator_pos, j.bottom_rad, j.base_rad) == (0.0, 40, 2.97, 1.57)
+    assert j.top_rad == pytest.approx(0.17, abs=0.002)
+    late.jog("I")
+    advance_until(legacy_arm, lambda: late.state.steps_left == 0, step_s=0.07, what="the move")
+    assert late.state.joints.actuator_pos == legacy_arm.sim.joints.actuator_pos
+
+
+def test_legacy_telemetry_that_fits_no_joints_refuses_moves_naming_why(legacy_arm):
+    legacy_arm.connect()
+    other = legacy_arm.settings.model_copy(
+        update={"geometry": legacy_arm.settings.geometry.model_copy(update={"lower_arm_in": 9.5})}
+    )
+    late = _late_driver(legacy_arm, other)
+    assert late.state.joints is None
+    with pytest.raises(ArmStateError, match=r"fits no joint state of the original firmware's kinematics"):
         late.jog("I")
 
 

@@ -12,6 +12,7 @@ from ravencam.errors import (
     ArmProtocolError,
     ArmStateError,
     ArmTimeoutError,
+    ArmValueError,
     InputError,
 )
 from ravencam.ibis.clock import ManualClock
@@ -36,9 +37,11 @@ def test_an_unregistered_simulator_url_says_how_to_register_one():
 
 def test_driver_rejects_bad_moves_with_the_allowed_values(framed_arm):
     driver = framed_arm.connect()
-    with pytest.raises(ArmProtocolError, match=r"unknown arm command 'Q'; expected one of I O U D L R"):
+    # Bad arguments are ValueErrors (ArmValueError); ArmProtocolError is for the wire only.
+    with pytest.raises(ArmValueError, match=r"unknown arm command 'Q'; expected one of I O U D L R") as raised:
         driver.jog("Q")
-    with pytest.raises(ArmProtocolError, match=r"steps = 0 is outside 1…100"):
+    assert isinstance(raised.value, ValueError) and not isinstance(raised.value, ArmProtocolError)
+    with pytest.raises(ArmValueError, match=r"steps = 0 is outside 1…100"):
         driver.jog("I", 0)
 
 

@@ -1,4 +1,5 @@
-"""DESIGN.md's rule for this package: only ``ravencam.ibis.driver`` imports ``serial``."""
+"""docs/design.md's rule for this package: only ``ravencam.ibis.driver`` and its pyserial URL handler
+import ``serial`` (the protocol links, the simulator and the pure modules do not)."""
 
 from __future__ import annotations
 
@@ -21,11 +22,14 @@ def _imports_serial(path: Path) -> bool:
 
 def test_only_the_driver_imports_serial():
     importers = sorted(str(p.relative_to(SRC)) for p in SRC.rglob("*.py") if _imports_serial(p))
-    assert importers == ["ibis/driver.py"]
+    assert importers == ["ibis/driver.py", "ibis/urlhandler/protocol_ibissim.py"]
 
 
 def test_the_pure_modules_load_without_serial():
-    modules = "ravencam.ibis.protocol, ravencam.ibis.kinematics, ravencam.ibis.sim, ravencam.ibis.telemetry_log"
+    modules = (
+        "ravencam.ibis.protocol, ravencam.ibis.kinematics, ravencam.ibis.sim, ravencam.ibis.telemetry_log, "
+        "ravencam.ibis.recover, ravencam.ibis.state, ravencam.ibis.timing, ravencam.ibis.link_legacy"
+    )
     code = f"import sys, {modules}; print('serial' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ravencam.errors import ArmProtocolError, GeometryError
+from ravencam.errors import ArmValueError, GeometryError
 from ravencam.ibis import kinematics as kin
 
 VECTORS = Path(__file__).resolve().parents[2] / "firmware" / "vectors" / "ibis_kinematics.json"
@@ -123,7 +123,7 @@ def test_unreachable_step_leaves_the_joints_unchanged():
 
 
 def test_unknown_command_letter_is_refused_with_the_allowed_ones():
-    with pytest.raises(ArmProtocolError, match=r"unknown arm command 'X'; expected one of I O U D L R"):
+    with pytest.raises(ArmValueError, match=r"unknown arm command 'X'; expected one of I O U D L R"):
         kin.step(kin.start_joints(), "X")
 
 

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ravencam.errors import ArmProtocolError
+from ravencam.errors import ArmProtocolError, ArmValueError
 from ravencam.ibis import protocol as P
 from ravencam.ibis.legacy import (
     LegacyBanner,
@@ -31,11 +31,11 @@ TELEMETRY = P.Telemetry(
 
 def framed_messages(n: int, seed: int = 0) -> list:
     rng = random.Random(seed)
-    out: list = [P.Boot(1, "ravencam-ibis/0.1.0", 0x02)]
+    out: list = [P.Boot(2, "ravencam-ibis/0.2.0", 0x02, rng.choice([None, 1, 65535]))]
     for i in range(n):
         if rng.random() < 0.2:
             out.append(P.Ack(rng.randrange(65536), rng.choice(P.ACK_STATUSES), rng.randrange(101),
-                             rng.randrange(0x200)))  # fmt: skip
+                             rng.randrange(0x200), rng.choice("IOUDLRS-"), rng.randrange(101)))  # fmt: skip
         else:
             out.append(
                 P.Telemetry(
@@ -98,11 +98,19 @@ def test_crc_check_value_and_the_documented_examples():
     assert P.encode_stop(43) == b"$S,43*56E1\n"
     assert P.encode_heartbeat() == b"$H*283C\n"
     assert P.encode_version() == b"$V*DBC3\n"
-    assert P.parse_frame(b"$A,42,CLAMP,10,008*535A") == P.Ack(42, "CLAMP", 10, 0x008)
+    assert P.parse_frame(b"$A,42,U,10,CLAMP,10,008*EB25") == P.Ack(42, "CLAMP", 10, 0x008, "U", 10)
+    assert P.parse_frame(b"$A,7,-,0,REJ_MOVE,0,000*8269") == P.Ack(7, "REJ_MOVE", 0, 0, "-", 0)
+    assert P.parse_frame(b"$A,3,S,0,DONE,0,000*312A") == P.Ack(3, "DONE", 0, 0, "S", 0)
+    assert P.encode_session(40517) == b"$N,40517*D705\n"
+    assert P.parse_frame(b"$B,2,ravencam-ibis/0.2.0,02,40517*0DF4") == P.Boot(2, "ravencam-ibis/0.2.0", 2, 40517)
+    assert P.parse_frame(b"$B,2,ravencam-ibis/0.2.0,01,-*39F1") == P.Boot(2, "ravencam-ibis/0.2.0", 1, None)
+    # The version-1 acknowledgement (no command, no steps) is no longer accepted.
+    assert P.parse_frame(b"$A,42,CLAMP,10,008*535A") == "body"
     example = b"$T,0,0,1.5700,2.9700,0.1700,40,-7.0,65.1,65.1,0.1,0.9943,-0.1064,0.0008,058,00,-,0,0*D80D"
     t = P.parse_frame(example)
     assert isinstance(t, P.Telemetry) and t.limits == 0x058 and t.last_seq is None
     assert P.format_telemetry(t) == example + b"\n"
+    # A version-1 boot frame is still read, so that the driver can name the old firmware.
     assert P.parse_frame(b"$B,1,ravencam-ibis/0.1.0,01*ED2E") == P.Boot(1, "ravencam-ibis/0.1.0", 1)
 
 
@@ -115,11 +123,15 @@ def test_crc_check_value_and_the_documented_examples():
         (lambda: P.encode_move(70000, "I", 1), r"sequence number 70000 is outside 0…65535"),
         (lambda: P.encode_stop(-1), r"sequence number -1 is outside 0…65535"),
         (lambda: encode_legacy("d"), r"unknown arm command 'd'; expected one of I O U D L R"),
+        (lambda: P.encode_session(0), r"session = 0 is outside 1…65535"),
+        (lambda: P.encode_session(65536), r"session = 65536 is outside 1…65535"),
     ],
 )
 def test_encoders_reject_bad_arguments_with_the_allowed_range(call, message):
-    with pytest.raises(ArmProtocolError, match=message):
+    # A bad argument is a ValueError (ArmValueError), not a wire error (ArmProtocolError).
+    with pytest.raises(ArmValueError, match=message) as raised:
         call()
+    assert isinstance(raised.value, ValueError) and not isinstance(raised.value, ArmProtocolError)
 
 
 def test_parse_frame_names_the_check_that_failed():
@@ -216,8 +228,8 @@ def test_fuzz_100k_inputs_never_raise_out_of_either_parser():
 
 # --- framed: bit errors ----------------------------------------------------------------------------------
 CORPUS = [
-    P.format_ack(P.Ack(42, "CLAMP", 10, 0x008)),
-    P.format_boot(P.Boot(1, "ravencam-ibis/0.1.0", 0x01)),
+    P.format_ack(P.Ack(42, "CLAMP", 10, 0x008, "U", 10)),
+    P.format_boot(P.Boot(2, "ravencam-ibis/0.2.0", 0x01, 40517)),
     P.format_telemetry(TELEMETRY),
 ]
 

@@ -19,7 +19,9 @@ def framed():
     clock.advance(0.1)
     parser = P.FramedParser()
     boot = parser.feed(sim.poll())
-    assert boot == [P.Boot(1, "ravencam-ibis-sim/0.1.0", 0x02)]
+    assert boot == [P.Boot(2, "ravencam-ibis-sim/0.2.0", 0x02)]
+    sim.receive(P.encode_session(7))  # a host session: before it, nothing runs
+    assert parser.feed(sim.poll()) == [P.Boot(2, "ravencam-ibis-sim/0.2.0", 0x02, 7)]
 
     def exchange(*frames: bytes, advance_s: float = 0.0) -> list:
         for f in frames:
@@ -33,25 +35,25 @@ def framed():
 def test_retries_of_the_running_move_and_the_last_four_commands_never_execute(framed):
     sim, _, exchange = framed
     for seq in range(1, 6):
-        assert exchange(P.encode_move(seq, "L")) == [P.Ack(seq, "DONE", 1, 0)]
+        assert exchange(P.encode_move(seq, "L")) == [P.Ack(seq, "DONE", 1, 0, "L", 1)]
     acks = exchange(*(P.encode_move(seq, "R") for seq in (2, 3, 4, 5, 1)))
     # 2…5 are remembered and only acknowledged again; 1 fell out of the four and runs as new
-    assert acks == [P.Ack(2, "DONE", 1, 0), P.Ack(3, "DONE", 1, 0), P.Ack(4, "DONE", 1, 0),
-                    P.Ack(5, "DONE", 1, 0), P.Ack(1, "DONE", 1, 0)]  # fmt: skip
+    assert acks == [P.Ack(2, "DONE", 1, 0, "L", 1), P.Ack(3, "DONE", 1, 0, "L", 1), P.Ack(4, "DONE", 1, 0, "L", 1),
+                    P.Ack(5, "DONE", 1, 0, "L", 1), P.Ack(1, "DONE", 1, 0, "R", 1)]  # fmt: skip
     assert sim.executed == list("LLLLLR")
     assert exchange(P.encode_move(9, "L", 5)) == []  # running: acknowledged when it ends
     assert exchange(P.encode_move(9, "L", 5)) == []  # a retry of the running move: no answer now
-    assert exchange(advance_s=0.08) == [P.Ack(9, "DONE", 5, 0)]
+    assert exchange(advance_s=0.08) == [P.Ack(9, "DONE", 5, 0, "L", 5)]
     assert sim.executed.count("L") == 10
 
 
 def test_supersede_stop_and_rejects(framed):
     sim, _, exchange = framed
     assert exchange(P.encode_move(1, "L", 10), advance_s=0.02) == []
-    assert exchange(P.encode_move(2, "R", 10)) == [P.Ack(1, "SUPER", 2, 0)]
-    assert exchange(P.encode_stop(3)) == [P.Ack(2, "STOP", 1, 0), P.Ack(3, "DONE", 0, 0)]
+    assert exchange(P.encode_move(2, "R", 10)) == [P.Ack(1, "SUPER", 2, 0, "L", 10)]
+    assert exchange(P.encode_stop(3)) == [P.Ack(2, "STOP", 1, 0, "R", 10), P.Ack(3, "DONE", 0, 0, "S", 0)]
     assert exchange(P.frame("C,4,X,1"), P.frame("C,5,I,0"), P.frame("C,6,I")) == [
-        P.Ack(4, "REJ_MOVE", 0, 0), P.Ack(5, "REJ_STEPS", 0, 0), P.Ack(6, "REJ_FORMAT", 0, 0),
+        P.Ack(4, "REJ_MOVE", 0, 0, "-", 0), P.Ack(5, "REJ_STEPS", 0, 0, "I", 0), P.Ack(6, "REJ_FORMAT", 0, 0, "-", 0),
     ]  # fmt: skip
     assert sim.executed == ["L", "L", "R"]
 
@@ -76,8 +78,8 @@ def test_pedals_win(framed):
     sim, _, exchange = framed
     exchange(P.encode_move(1, "L", 50), advance_s=0.02)
     sim.press_pedals(0x20)  # pan right
-    assert exchange() == [P.Ack(1, "PEDAL", 2, 0)]
-    assert exchange(P.encode_move(2, "L")) == [P.Ack(2, "REJ_PEDAL", 0, 0)]
+    assert exchange() == [P.Ack(1, "PEDAL", 2, 0, "L", 50)]
+    assert exchange(P.encode_move(2, "L")) == [P.Ack(2, "REJ_PEDAL", 0, 0, "L", 1)]
     exchange(advance_s=0.17)  # a pedal step every 80 ms, from the press on
     assert sim.executed == ["L", "L", "R", "R", "R"]
 

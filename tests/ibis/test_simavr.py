@@ -6,6 +6,9 @@ firmware's own time (in CPU cycles) is what the heartbeat test measures.
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 import time
 
 import pytest
@@ -25,17 +28,16 @@ pytestmark = [
 ]
 
 
-# One firmware run for the driver tests (in file order, each starting where the last left the arm):
-# the runner takes a few seconds to stop once a host has written to its pty.
-@pytest.fixture(scope="module")
-def driver(tmp_path_factory):
-    with run_firmware(tmp_path_factory.mktemp("simavr") / "ibis.pty", paused=True) as firmware:
+# One firmware run per test, so that the tests pass in any order and alone (each starts at the boot pose).
+@pytest.fixture
+def driver(tmp_path):
+    with run_firmware(tmp_path / "ibis.pty", paused=True) as firmware:
         # No command-rate limit here: each jog waits for its ack anyway, and the tests wait for I/O only.
         settings = ArmSettings(protocol="framed", open_timeout_s=5.0, max_command_rate_hz=1e6)
         d = ArmDriver(str(firmware.pty_path), settings)
         d.open(wait=False)
         firmware.start()  # the pty is open: the boot frame is not missed
-        d.wait_for_state(timeout_s=5.0)
+        d._wait_ready(5.0)  # the first telemetry and this host's session
         yield d
         d.close()
 
@@ -51,7 +53,7 @@ def fresh(driver: ArmDriver, after_s: float):
 
 
 def test_status_boot_frame_and_start_pose(driver):
-    assert driver.boot is not None and driver.boot.protocol == 1
+    assert driver.boot is not None and driver.boot.protocol == 2 and driver.boot.session is not None
     assert driver.boot.firmware.startswith("ravencam-ibis/")
     state = driver.state
     expected = kin.start_joints(kin.RAVENCAM)
@@ -64,7 +66,7 @@ def test_status_boot_frame_and_start_pose(driver):
 
 def test_jogs_are_acknowledged_and_match_the_python_kinematics(driver):
     expected = kin.start_joints(kin.RAVENCAM)
-    assert driver.state.joints.top_rad == expected.top_rad  # the first test left the arm at the start
+    assert driver.state.joints.top_rad == expected.top_rad  # each test starts at the boot pose
     for move, steps in (("I", 5), ("L", 2), ("D", 1), ("R", 1)):
         ack = driver.jog(move, steps)
         assert ack.status == "DONE" and ack.steps_done == steps
@@ -111,6 +113,8 @@ def test_retry_is_acknowledged_again_and_silence_holds_the_arm(firmware):
             raise AssertionError("expected message not received")
 
         until(lambda m: isinstance(m, P.Telemetry))
+        port.write(P.encode_session(5))
+        until(lambda m: isinstance(m, P.Boot) and m.session == 5)
         port.write(P.encode_move(7, "L", 1))
         first = until(lambda m: isinstance(m, P.Ack) and m.seq == 7)
         port.write(P.encode_move(7, "L", 1))  # the same sequence number: a retry
@@ -130,3 +134,31 @@ def test_retry_is_acknowledged_again_and_silence_holds_the_arm(firmware):
         states = [m for m in messages if isinstance(m, P.Telemetry)]
         assert states[-1].steps_left == 0
         assert firmware.seconds(firmware.cycles()) - firmware.seconds(sent_cycles) >= 0.2
+
+
+def _arm_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ravencam", "arm", *args], capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+
+
+def test_two_host_processes_one_after_the_other_each_move_runs_once(firmware):
+    """Issue 13, item 1, on the real firmware: each process starts its sequence numbers at 1 and the arm
+    does not reset between them (a pty has no DTR). Before host sessions the second jog got the first's
+    acknowledgement, "DONE, 5 steps", and the base never moved."""
+    firmware.start()
+    port = str(firmware.pty_path)
+    first = _arm_cli("jog", "in:5", "--port", port)
+    assert first.returncode == 0, first.stderr
+    assert "zoom in ×5: DONE, 5 steps" in first.stdout
+    second = _arm_cli("jog", "left:4", "--port", port)
+    assert second.returncode == 0, second.stderr
+    assert "pan left ×4: DONE, 4 steps" in second.stdout
+    status = _arm_cli("status", "--port", port, "--json")
+    assert status.returncode == 0, status.stderr
+    joints = json.loads(status.stdout)["joints"]
+    expected = kin.start_joints(kin.RAVENCAM)
+    for move in "IIIIILLLL":
+        expected, _ = kin.step(expected, move, kin.RAVENCAM)
+    assert joints["base_rad"] == pytest.approx(expected.base_rad) == pytest.approx(1.65)
+    assert joints["bottom_rad"] == pytest.approx(expected.bottom_rad)
+    assert joints["actuator_pos"] == expected.actuator_pos

@@ -2,16 +2,16 @@
 
 namespace ibis {
 
-const char kFirmwareName[] = "ravencam-ibis/0.1.0";
+const char kFirmwareName[] = "ravencam-ibis/0.2.0";
 
 namespace {
 
 const char* const kStatusNames[] = {
     "DONE", "CLAMP", "HOLD", "STOP", "SUPER", "PEDAL",
-    "REJ_MOVE", "REJ_STEPS", "REJ_FORMAT", "REJ_PEDAL",
+    "REJ_MOVE", "REJ_STEPS", "REJ_FORMAT", "REJ_PEDAL", "REJ_SESSION",
 };
 
-const uint8_t kAckMax = 33;  // the longest acknowledgement frame
+const uint8_t kAckMax = 40;  // the longest acknowledgement frame: $A,65535,R,100,REJ_SESSION,100,1FF*XXXX
 
 // Wrap-safe "a is at or after b" for millisecond clocks.
 bool reached(uint32_t now_ms, uint32_t due_ms) { return (int32_t)(now_ms - due_ms) >= 0; }
@@ -25,8 +25,8 @@ const char kPedalMoves[6] = {'I', 'O', 'U', 'D', 'L', 'R'};
 
 Controller::Controller(uint8_t reset_flags)
     : parser_(rx_body_, kHostBodyMax), joints_(start_joints()), pose_stale_(false), generation_(0),
-      reset_flags_(reset_flags), active_(false), move_(0), seq_(0), left_(0), done_(0),
-      clamps_(0), next_step_ms_(0), ack_count_(0), ack_next_(0), have_move_seq_(false),
+      reset_flags_(reset_flags), active_(false), move_(0), seq_(0), left_(0), requested_(0), done_(0),
+      clamps_(0), next_step_ms_(0), ack_count_(0), ack_next_(0), have_move_seq_(false), session_(0),
       last_host_ms_(0), pedals_(0),
       next_pedal_ms_(0), pedal_steps_due_(0), next_telemetry_ms_(0), telemetry_frame_(0), bad_frames_(0) {
   refresh_pose();
@@ -64,12 +64,23 @@ void Controller::on_frame(const char* body, uint8_t length, uint32_t now_ms, Out
     send_boot(out);
     return;
   }
+  if (frame.type == HostFrame::kSession) {
+    start_session(frame.seq, out);
+    return;
+  }
+  const char command = frame.type == HostFrame::kStop ? 'S' : (frame.move ? frame.move : '-');
+  if (session_ == 0) {
+    // No host session yet: a sequence number cannot say whether this is a retry of an earlier
+    // host's command, so nothing runs until the host opened its session (N).
+    acknowledge(frame.seq, command, frame.steps, kRejSession, 0, 0, out);
+    return;
+  }
   // A retry is never executed twice: a running command answers once, when it ends; an ended or
-  // rejected one gets its acknowledgement again.
+  // rejected one of this session gets its acknowledgement again.
   if (active_ && seq_ == frame.seq) return;
   const SentAck* sent = find_ack(frame.seq);
   if (sent) {
-    acknowledge(sent->seq, sent->status, sent->steps, sent->limits, out);
+    acknowledge(sent->seq, sent->command, sent->requested, sent->status, sent->steps, sent->limits, out);
     return;
   }
   Status reject = kDone;
@@ -82,14 +93,14 @@ void Controller::on_frame(const char* body, uint8_t length, uint32_t now_ms, Out
       break;
   }
   if (reject != kDone) {
-    remember_ack(frame.seq, reject, 0, 0);
-    acknowledge(frame.seq, reject, 0, 0, out);
+    remember_ack(frame.seq, command, frame.steps, reject, 0, 0);
+    acknowledge(frame.seq, command, frame.steps, reject, 0, 0, out);
     return;
   }
   if (frame.type == HostFrame::kStop) {
     if (active_) finish(kStop, out);
-    remember_ack(frame.seq, kDone, 0, 0);
-    acknowledge(frame.seq, kDone, 0, 0, out);
+    remember_ack(frame.seq, 'S', 0, kDone, 0, 0);
+    acknowledge(frame.seq, 'S', 0, kDone, 0, 0, out);
     return;
   }
   start_move(frame.seq, frame.move, frame.steps, now_ms, out);
@@ -102,9 +113,20 @@ void Controller::start_move(uint16_t seq, char move, uint8_t steps, uint32_t now
   seq_ = seq;
   move_ = move;
   left_ = steps;
+  requested_ = steps;
   done_ = 0;
   clamps_ = 0;
   next_step_ms_ = now_ms;  // the first step in this pass's poll()
+}
+
+void Controller::start_session(uint16_t session, Output& out) {
+  // A new host: its sequence numbers start again, so nothing of the last host is a retry any more.
+  if (active_) finish(kStop, out);
+  ack_count_ = 0;
+  ack_next_ = 0;
+  have_move_seq_ = false;
+  session_ = session;
+  send_boot(out);
 }
 
 uint16_t Controller::step_joints(char move) {
@@ -127,8 +149,8 @@ void Controller::take_step(Output& out) {
 
 void Controller::finish(Status status, Output& out) {
   active_ = false;
-  remember_ack(seq_, status, done_, clamps_);
-  acknowledge(seq_, status, done_, clamps_, out);
+  remember_ack(seq_, move_, requested_, status, done_, clamps_);
+  acknowledge(seq_, move_, requested_, status, done_, clamps_, out);
 }
 
 const Controller::SentAck* Controller::find_ack(uint16_t seq) const {
@@ -138,9 +160,12 @@ const Controller::SentAck* Controller::find_ack(uint16_t seq) const {
   return 0;
 }
 
-void Controller::remember_ack(uint16_t seq, Status status, uint8_t steps, uint16_t limits) {
+void Controller::remember_ack(uint16_t seq, char command, uint8_t requested, Status status,
+                              uint8_t steps, uint16_t limits) {
   SentAck& slot = acks_[ack_next_];
   slot.seq = seq;
+  slot.command = command;
+  slot.requested = requested;
   slot.status = status;
   slot.steps = steps;
   slot.limits = limits;
@@ -148,11 +173,15 @@ void Controller::remember_ack(uint16_t seq, Status status, uint8_t steps, uint16
   if (ack_count_ < kAckHistory) ++ack_count_;
 }
 
-void Controller::acknowledge(uint16_t seq, Status status, uint8_t steps, uint16_t limits,
-                             Output& out) {
+void Controller::acknowledge(uint16_t seq, char command, uint8_t requested, Status status,
+                             uint8_t steps, uint16_t limits, Output& out) {
   TextWriter body(body_, sizeof body_);
   body.str("A,");
   body.u32(seq);
+  body.put(',');
+  body.put(command);
+  body.put(',');
+  body.u32(requested);
   body.put(',');
   body.str(kStatusNames[status]);
   body.put(',');
@@ -170,6 +199,12 @@ void Controller::send_boot(Output& out) {
   body.str(kFirmwareName);
   body.put(',');
   body.hex(reset_flags_, 2);
+  body.put(',');
+  if (session_) {
+    body.u32(session_);
+  } else {
+    body.put('-');
+  }
   send(body.data(), body.length(), 0, out);
 }
 

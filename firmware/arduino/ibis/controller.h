@@ -36,7 +36,7 @@ const uint16_t kPedalPeriodMs = 80;
 // at the next 20 ms pulse frame, up to 30 ms after a step) stop changing within kHoldWithinMs.
 const uint16_t kHeartbeatTimeoutMs = 200;
 const uint16_t kHoldWithinMs = 250;
-const uint8_t kProtocolVersion = 1;
+const uint8_t kProtocolVersion = 2;
 extern const char kFirmwareName[];
 
 class Controller {
@@ -60,15 +60,19 @@ class Controller {
  private:
   enum Status : uint8_t {
     kDone, kClamp, kHold, kStop, kSuper, kPedalStop,
-    kRejMove, kRejSteps, kRejFormat, kRejPedal,
+    kRejMove, kRejSteps, kRejFormat, kRejPedal, kRejSession,
   };
 
   void on_frame(const char* body, uint8_t length, uint32_t now_ms, Output& out);
   void start_move(uint16_t seq, char move, uint8_t steps, uint32_t now_ms, Output& out);
+  void start_session(uint16_t session, Output& out);
   void take_step(Output& out);
   uint16_t step_joints(char move);  // one step, pose refreshed; returns the clamps
   void finish(Status status, Output& out);
-  void acknowledge(uint16_t seq, Status status, uint8_t steps, uint16_t limits, Output& out);
+  // An acknowledgement names what it acknowledges: the command (move letter, 'S' for a stop, '-'
+  // when unreadable) and the steps asked for (0 for a stop or when unreadable).
+  void acknowledge(uint16_t seq, char command, uint8_t requested, Status status, uint8_t steps,
+                   uint16_t limits, Output& out);
   void send_boot(Output& out);
   void send_telemetry(uint32_t now_ms, Output& out);
   void send(const char* body, uint8_t length, uint16_t reserve, Output& out);
@@ -91,24 +95,30 @@ class Controller {
   char move_;
   uint16_t seq_;
   uint8_t left_;
+  uint8_t requested_;
   uint8_t done_;
   uint16_t clamps_;
   uint32_t next_step_ms_;
 
-  // Acknowledgements of the last kAckHistory ended or rejected commands, for retries.
+  // Acknowledgements of the last kAckHistory ended or rejected commands of this host session, for
+  // retries; a session frame N forgets them all.
   struct SentAck {
     uint16_t seq;
+    char command;
+    uint8_t requested;
     Status status;
     uint8_t steps;
     uint16_t limits;
   };
   static const uint8_t kAckHistory = 4;
   const SentAck* find_ack(uint16_t seq) const;
-  void remember_ack(uint16_t seq, Status status, uint8_t steps, uint16_t limits);
+  void remember_ack(uint16_t seq, char command, uint8_t requested, Status status, uint8_t steps,
+                    uint16_t limits);
   SentAck acks_[kAckHistory];
   uint8_t ack_count_;  // valid entries, up to kAckHistory
   uint8_t ack_next_;   // the slot the next one goes to
   bool have_move_seq_;
+  uint16_t session_;  // the host session of the last N frame; 0: none since reset
 
   uint32_t last_host_ms_;
   uint8_t pedals_;

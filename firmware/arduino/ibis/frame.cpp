@@ -218,6 +218,17 @@ HostFrame parse_host_frame(const char* body, uint8_t length) {
     case 'V':
       if (bare) frame.type = HostFrame::kVersion;
       return frame;
+    case 'N': {
+      // N,<session>: a new host session, 1..65535; anything else is dropped.
+      uint8_t pos = 2;
+      uint32_t value;
+      if (length >= 3 && body[1] == ',' && read_decimal(body, length, &pos, 5, &value) && pos == length &&
+          value >= 1 && value <= 0xFFFF) {
+        frame.type = HostFrame::kSession;
+        frame.seq = (uint16_t)value;
+      }
+      return frame;
+    }
     case 'C': frame.type = HostFrame::kMove; break;
     case 'S': frame.type = HostFrame::kStop; break;
     default: return frame;
@@ -248,6 +259,7 @@ HostFrame parse_host_frame(const char* body, uint8_t length) {
   const bool move_ok = frame.move == 'I' || frame.move == 'O' || frame.move == 'U' ||
                        frame.move == 'D' || frame.move == 'L' || frame.move == 'R';
   if (!move_ok) {
+    frame.move = 0;
     frame.reject = HostFrame::kRejectMove;
   } else if (!steps_ok) {
     frame.reject = HostFrame::kRejectSteps;

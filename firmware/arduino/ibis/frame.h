@@ -75,11 +75,11 @@ uint8_t encode_frame(const char* body, uint8_t body_length, char* out, uint8_t c
 
 // A checked host frame's fields (docs/protocol.md, "Host -> firmware").
 struct HostFrame {
-  enum Type : uint8_t { kUnknown, kMove, kStop, kHeartbeat, kVersion };
+  enum Type : uint8_t { kUnknown, kMove, kStop, kHeartbeat, kVersion, kSession };
   enum Reject : uint8_t { kNoReject, kRejectMove, kRejectSteps, kRejectFormat };
   Type type;
   bool has_seq;    // false: a C/S frame without a readable sequence number is dropped
-  uint16_t seq;
+  uint16_t seq;    // C/S: the sequence number; N: the session (1..65535)
   char move;
   uint8_t steps;
   Reject reject;

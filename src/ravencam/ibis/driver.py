@@ -1,18 +1,22 @@
-"""The IBIS driver: the one module of ravencam that imports ``serial``.
+"""The IBIS driver: one :class:`ArmDriver` API over either protocol. With the URL handler
+(``ibis/urlhandler``), the one place in ravencam that imports ``serial``.
 
-:class:`ArmDriver` opens the arm by path or pyserial URL, keeps the latest :class:`ArmState` (with its
-age and the firmware-clock offset) from a reader thread, and sends moves. It refuses to move the camera
-whenever it cannot be sure what the move will do:
+:class:`ArmDriver` is the shared base, the way python-can's bus is: it opens the arm by path or pyserial
+URL (exclusively: a second process on the same port is refused, naming the one that holds it), runs the
+reader thread, takes the link down and reconnects, keeps the latest :class:`ArmState` (with its age and
+the firmware-clock offset), and checks every move against the same rules before a protocol sees it:
 
-- no command until the state is known (boot banner or first telemetry after opening) and while it is
-  older than ``stale_after_s``; at most ``max_command_rate_hz`` commands a second;
-- framed: every move waits for its acknowledgement, resent with the same sequence number (the firmware
-  never executes a number twice) at most ``retries`` times; no move that the limits would clamp;
-  a heartbeat every ``heartbeat_s`` while a move runs; on close a running move is stopped (the arm holds);
-- legacy: the original firmware reports no joints, so the driver dead-reckons them from the boot pose
-  with the kinematics and stops (refuses moves) when telemetry disagrees with the estimate;
+- no command until the state is known and while it is older than ``stale_after_s``; at most
+  ``max_command_rate_hz`` commands a second; none while a pedal is pressed; none that the limits would
+  clamp (checked on the joints the protocol's link reports, with its firmware's kinematics);
 - unplug: a read or write failure takes the link down at once, commands are refused, the port is
-  reopened with exponential backoff, and a fresh state is required before any move.
+  reopened with exponential backoff, and a fresh state is required before any move;
+- :meth:`ArmDriver.stop` may be called from any thread (a web view's STOP button): moves not yet written
+  are not written, and the framed arm drops its running move at once.
+
+What differs by protocol lives in one link class each (:mod:`ravencam.ibis.link_framed`,
+:mod:`ravencam.ibis.link_legacy`): the parser, the session, acknowledgements, heartbeats and retries
+(framed), dead reckoning and joint recovery (legacy).
 
 Every message can go to a :class:`~ravencam.ibis.telemetry_log.TelemetryLog`. All times come from an
 injected :class:`~ravencam.ibis.clock.Clock`. The pyserial URL ``ibissim://NAME`` reaches a simulator
@@ -24,112 +28,38 @@ from __future__ import annotations
 import errno
 import logging
 import threading
-import time
 from collections import deque
-from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
 import serial
-from serial.serialutil import PortNotOpenError, SerialBase, SerialException
+from serial.serialutil import SerialBase, SerialException
 
 from ravencam.config.arm import ArmSettings
 from ravencam.errors import (
+    ArmBusyError,
     ArmConnectionError,
     ArmError,
     ArmProtocolError,
     ArmStateError,
     ArmTimeoutError,
 )
-from ravencam.geometry.pose import CameraPose
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis import protocol as P
 from ravencam.ibis.clock import Clock, MonotonicClock
+from ravencam.ibis.ports import describe_holders, port_holders
+from ravencam.ibis.state import ArmState, LinkCounters
 from ravencam.ibis.telemetry_log import TelemetryLog, record_of
+from ravencam.ibis.urlhandler.protocol_ibissim import SimSerial
+from ravencam.moves import NAME_OF
 
-__all__ = ["ArmDriver", "ArmState", "LinkCounters", "SimSerial", "open_port", "MOVE_NAMES"]
+__all__ = ["ArmDriver", "ArmState", "LinkCounters", "SimSerial", "open_port", "port_holders", "MOVE_NAMES"]
 
 log = logging.getLogger("ravencam.ibis")
 
-MOVE_NAMES = {
-    "I": "zoom in", "O": "zoom out", "U": "tilt up", "D": "tilt down", "L": "pan left", "R": "pan right",
-}  # fmt: skip
+MOVE_NAMES = NAME_OF  # kept for callers of the old name: "I" → "zoom in"
 _READ_TIMEOUT_S = 0.02  # real seconds a read waits for bytes: the reader's tick
-_LEGACY_MAX_PENDING = 8  # unconfirmed legacy moves (the Uno's 64-byte buffer holds far more)
-_LEGACY_CONFIRM_BLOCKS = 4  # blocks without progress on pending legacy moves before a loss is declared
 _OFFSET_WINDOW = 256  # clock-offset samples kept (about 5 s of framed telemetry)
-
-
-# --- the in-process simulator as a pyserial port ---------------------------------------------------------
-class SimSerial(SerialBase):
-    """A pyserial port on an in-process simulator: ``serial_for_url("ibissim://NAME")``."""
-
-    def open(self) -> None:
-        from ravencam.ibis.sim import lookup_url
-
-        if self.is_open:
-            raise SerialException("port is already open")
-        try:
-            self._arm = lookup_url(self.portstr)
-        except ArmConnectionError as err:
-            raise SerialException(str(err)) from err
-        self._rx = bytearray()
-        self.is_open = True
-
-    def close(self) -> None:
-        self.is_open = False
-
-    def _reconfigure_port(self) -> None:
-        pass
-
-    def _pull(self) -> None:
-        if not self.is_open:
-            raise PortNotOpenError()
-        try:
-            self._rx += self._arm.read_available()
-        except ArmConnectionError as err:
-            raise SerialException(f"read failed: {err}") from err
-
-    @property
-    def in_waiting(self) -> int:
-        self._pull()
-        return len(self._rx)
-
-    def read(self, size: int = 1) -> bytes:
-        deadline = None if self._timeout is None else time.monotonic() + self._timeout
-        while True:
-            self._pull()
-            if len(self._rx) >= size or (deadline is not None and time.monotonic() >= deadline):
-                out, self._rx = bytes(self._rx[:size]), self._rx[size:]
-                return out
-            time.sleep(0.001)  # real I/O polling of the in-process link, not a wait for clock time
-
-    def write(self, data: bytes) -> int:
-        if not self.is_open:
-            raise PortNotOpenError()
-        try:
-            self._arm.write(bytes(data))
-        except ArmConnectionError as err:
-            raise SerialException(f"write failed: {err}") from err
-        return len(data)
-
-    def reset_input_buffer(self) -> None:
-        self._rx = bytearray()
-
-    def reset_output_buffer(self) -> None:
-        pass
-
-    def _update_dtr_state(self) -> None:
-        pass
-
-    def _update_rts_state(self) -> None:
-        pass
-
-    def _update_break_state(self) -> None:
-        pass
-
-    cts = dsr = cd = True
-    ri = False
 
 
 # pyserial looks URL handlers up as `<package>.protocol_<scheme>`.
@@ -137,16 +67,32 @@ if "ravencam.ibis.urlhandler" not in serial.protocol_handler_packages:
     serial.protocol_handler_packages.append("ravencam.ibis.urlhandler")
 
 
+# --- the port --------------------------------------------------------------------------------------------
+def _busy_message(port: str) -> str:
+    holders = port_holders(port)
+    if not holders:
+        return f"serial port {port!r} is in use: another process holds its exclusive lock; close that first"
+    return (
+        f"serial port {port!r} is in use by another process, {describe_holders(holders)}: "
+        f"stop it first (one process at a time talks to the arm)"
+    )
+
+
 def open_port(port: str, baud: int) -> SerialBase:
-    """Open ``port`` (a device path or a pyserial URL) in raw mode.
+    """Open ``port`` (a device path or a pyserial URL) in raw mode, exclusively (``flock``).
 
     Raises:
+        ArmBusyError: another process holds the port (the message names it).
         ArmConnectionError: the port does not exist, access is denied, or it cannot be opened.
     """
     try:
-        return serial.serial_for_url(port, baudrate=baud, timeout=_READ_TIMEOUT_S, write_timeout=1.0)
+        return serial.serial_for_url(
+            port, baudrate=baud, timeout=_READ_TIMEOUT_S, write_timeout=1.0, exclusive=True
+        )
     except SerialException as err:
         code = getattr(err, "errno", None)
+        if code in (errno.EAGAIN, errno.EWOULDBLOCK) or "exclusively lock" in str(err):
+            raise ArmBusyError(_busy_message(port)) from err
         if code == errno.ENOENT:
             raise ArmConnectionError(
                 f"serial port {port!r} does not exist: is the arm plugged in? "
@@ -160,59 +106,6 @@ def open_port(port: str, baud: int) -> SerialBase:
         raise ArmConnectionError(f"cannot open serial port {port!r}: {err}") from err
     except ValueError as err:  # an unknown URL scheme
         raise ArmConnectionError(f"cannot open serial port {port!r}: {err}") from err
-
-
-# --- state and counters ----------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class ArmState:
-    """The arm as last reported.
-
-    ``t_s``: host clock when it arrived; ``firmware_ms``: the firmware's clock; ``joints``: reported
-    (framed) or dead-reckoned (legacy; ``None`` until the boot banner was seen); ``pose``: the camera's
-    pose in the arm frame, mm; ``limits``/``pedals``: protocol bits (legacy: from the estimate / 0);
-    ``steps_left``: steps of the running move (framed) or sent moves not yet seen in telemetry (legacy);
-    ``message``: the telemetry it came from.
-    """
-
-    t_s: float
-    firmware_ms: int
-    pose: CameraPose
-    joints: kin.Joints | None
-    limits: int
-    pedals: int
-    steps_left: int
-    message: Any = field(repr=False, compare=False)
-
-
-@dataclass
-class LinkCounters:
-    """Link health: bytes, messages, errors, retries, reconnects and command round trips."""
-
-    bytes_in: int = 0
-    bytes_out: int = 0
-    messages: int = 0
-    parse_errors: int = 0
-    crc_errors: int = 0
-    seq_gaps: int = 0
-    frames_missed: int = 0
-    commands: int = 0
-    retries: int = 0
-    ack_timeouts: int = 0
-    refused: int = 0
-    link_downs: int = 0
-    reconnects: int = 0
-    legacy_mismatches: int = 0
-    round_trips_s: deque = field(default_factory=lambda: deque(maxlen=2000), repr=False)
-
-    def snapshot(self, parser_stats: dict[str, int] | None = None) -> dict[str, Any]:
-        out: dict[str, Any] = {k: v for k, v in self.__dict__.items() if k != "round_trips_s"}
-        for key, value in (parser_stats or {}).items():
-            if key != "bytes":  # the parser's byte count is bytes_in
-                out[key] = out.get(key, 0) + value
-        rtt = np.asarray(self.round_trips_s, dtype=np.float64)
-        out["round_trip_p50_ms"] = float(np.percentile(rtt, 50) * 1000) if rtt.size else None
-        out["round_trip_p99_ms"] = float(np.percentile(rtt, 99) * 1000) if rtt.size else None
-        return out
 
 
 # --- the driver ------------------------------------------------------------------------------------------
@@ -238,15 +131,16 @@ class ArmDriver:
         dry_run: bool = False,
         on_warning: Callable[[str], None] | None = None,
     ) -> None:
+        from ravencam.ibis.link_framed import FramedLink
+        from ravencam.ibis.link_legacy import LegacyLink
+
         self.port = port
         self.settings = settings or ArmSettings()
-        self.protocol = self.settings.protocol
         self.clock = clock or MonotonicClock()
         self.telemetry_log = log
         self.dry_run = dry_run
         self.on_warning = on_warning
         self.counters = LinkCounters()
-        self.boot: P.Boot | None = None
         self._cond = threading.Condition()
         self._write_lock = threading.Lock()
         self._serial: SerialBase | None = None
@@ -254,7 +148,6 @@ class ArmDriver:
         self._stop = threading.Event()
         self._closed = True
         self._parser_totals: dict[str, int] = {}
-        self._new_parser()
         self._state: ArmState | None = None
         self._history: deque[ArmState] = deque(maxlen=512)
         self._offsets: deque[float] = deque(maxlen=_OFFSET_WINDOW)
@@ -266,21 +159,22 @@ class ArmDriver:
         self._down_reason = ""
         self._next_reconnect_s = 0.0
         self._backoff_s = self.settings.reconnect_min_s
-        self._seq = 0
-        self._acks: dict[int, P.Ack] = {}
-        self._awaited: set[int] = set()
-        self._move_running = False
         self._bytes_seen = 0
         self._messages_seen = 0
         self._other_protocol_hint = False
         self._sniff = b""
-        self._version_asked = False
-        # legacy dead reckoning
-        self._estimates: deque[kin.Joints] = deque()
-        self._homed = False
-        self._mismatch_run = 0
-        self._stalled_blocks = 0
-        self._inconsistent: str | None = None
+        self._stops = 0  # stop() calls so far: a move started before the latest one is not sent
+        self.link = {"framed": FramedLink, "legacy": LegacyLink}[self.settings.protocol](self)
+        self._parser = self.link.new_parser()
+
+    @property
+    def protocol(self) -> str:
+        return self.link.name
+
+    @property
+    def boot(self) -> P.Boot | None:
+        """The framed firmware's last boot frame (``None`` for the legacy protocol)."""
+        return self.link.boot
 
     # --- life cycle ------------------------------------------------------------------------------------
     def __enter__(self) -> "ArmDriver":
@@ -290,23 +184,27 @@ class ArmDriver:
         self.close()
 
     def open(self, wait: bool = True) -> "ArmDriver":
-        """Open the port, start the reader and (``wait``) wait for the boot banner or first telemetry.
+        """Open the port, start the reader and (``wait``) wait until the arm can take moves: the first
+        telemetry, and for the framed protocol this host's session confirmed.
 
         Raises:
+            ArmBusyError: another process holds the port.
             ArmConnectionError: the port cannot be opened.
             ArmTimeoutError: nothing came from the arm within ``open_timeout_s``.
-            ArmProtocolError: bytes came, but no message of the configured protocol.
+            ArmProtocolError: bytes came, but no message of the configured protocol, or a firmware of
+                another protocol version.
         """
         self._serial = open_port(self.port, self.settings.baud_rate)
         self._closed = False
         self._stop.clear()
         with self._cond:
             self._link_up = True
+            self.link.on_open()
         self._thread = threading.Thread(target=self._run, name=f"ibis-reader {self.port}", daemon=True)
         self._thread.start()
         if wait:
             try:
-                self._wait_first_message(self.settings.open_timeout_s)
+                self._wait_ready(self.settings.open_timeout_s)
             except ArmError:
                 self.close()
                 raise
@@ -316,13 +214,8 @@ class ArmDriver:
         """Stop a running move (the arm holds), stop the reader and close the port. Idempotent."""
         if self._closed:
             return
-        with self._cond:
-            running = self._move_running or bool(self._state and self._state.steps_left)
-        if running and self.protocol == "framed" and self._link_up:
-            try:
-                self._write(P.encode_stop(self._next_seq()), "stop")
-            except ArmError:
-                pass  # the link is gone; the firmware's heartbeat hold stops the move
+        if self._link_up:
+            self.link.on_close()
         self._closed = True
         self._stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
@@ -340,10 +233,20 @@ class ArmDriver:
             except (SerialException, OSError):
                 pass
 
-    def _wait_first_message(self, timeout_s: float) -> None:
+    @property
+    def ready(self) -> bool:
+        """True when a move could be checked now: state known and, framed, this host's session confirmed."""
+        return self._state is not None and self.link.ready()
+
+    def _wait_ready(self, timeout_s: float) -> None:
         with self._cond:
-            ok = self.clock.wait_for(self._cond, lambda: self._messages_seen > 0, timeout_s)
+            ok = self.clock.wait_for(
+                self._cond, lambda: self.ready or self.link.fatal is not None, timeout_s
+            )
             seen = self._bytes_seen
+            messages = self._messages_seen
+        if self.link.fatal is not None:
+            raise ArmProtocolError(self.link.fatal)
         if ok:
             return
         proto = self.protocol
@@ -352,6 +255,8 @@ class ArmDriver:
                 f"no data from {self.port!r} within {timeout_s:g} s: the arm is silent "
                 "(is it powered, on this port, and running its firmware?)"
             )
+        if messages:
+            raise ArmTimeoutError(f"{self.port!r}: {self.link.not_ready_reason()} within {timeout_s:g} s")
         hint = ""
         if self._other_protocol_hint:
             other = "legacy" if proto == "framed" else "framed"
@@ -363,11 +268,9 @@ class ArmDriver:
 
     # --- reading ---------------------------------------------------------------------------------------
     def _new_parser(self) -> None:
-        old = getattr(self, "_parser", None)
-        if old is not None:
-            for key, value in old.stats.as_dict().items():
-                self._parser_totals[key] = self._parser_totals.get(key, 0) + value
-        self._parser = P.FramedParser() if self.protocol == "framed" else P.LegacyParser()
+        for key, value in self._parser.stats.as_dict().items():
+            self._parser_totals[key] = self._parser_totals.get(key, 0) + value
+        self._parser = self.link.new_parser()
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -385,7 +288,8 @@ class ArmDriver:
             now = self.clock.now()
             if data:
                 self._receive(data, now)
-            self._heartbeat(now)
+            if not self.dry_run:
+                self.link.tick(now)
 
     def _receive(self, data: bytes, now: float) -> None:
         with self._cond:
@@ -395,130 +299,32 @@ class ArmDriver:
                 # Reads may split a marker: look at a window over the chunk boundary.
                 window = self._sniff + data
                 self._sniff = window[-16:]
-                self._other_protocol_hint = (
-                    (b"IBIS init" in window or b"Time: " in window)
-                    if self.protocol == "framed"
-                    else (b"$T," in window or b"$B," in window)
-                )
+                self._other_protocol_hint = any(marker in window for marker in self.link.other_markers)
         for message in self._parser.feed(data):
             with self._cond:
                 self._messages_seen += 1
                 self._cond.notify_all()
             self._log(now, message)
-            if isinstance(message, (P.Telemetry, P.LegacyTelemetry)):
-                self._on_telemetry(message, now)
-                if isinstance(message, P.Telemetry) and self.boot is None and not self._version_asked:
-                    # The boot frame went by before the port opened (no DTR reset): ask for it. Only
-                    # now, after a checked frame: "$V*DBC3" holds a 'D', tilt down on the original.
-                    self._version_asked = True
-                    if not self.dry_run:
-                        try:
-                            self._write(P.encode_version(), None)
-                        except ArmError:
-                            pass
-            elif isinstance(message, P.Ack):
-                with self._cond:
-                    if message.seq in self._awaited:  # a late duplicate of a retried ack is dropped
-                        self._acks[message.seq] = message
-                        self._cond.notify_all()
-            elif isinstance(message, (P.Boot, P.LegacyBanner)):
-                self._on_boot(message, now)
+            self.link.on_message(message, now)
 
-    def _on_boot(self, message, now: float) -> None:
-        with self._cond:
-            if isinstance(message, P.Boot):
-                self.boot = message
-            else:
-                # The original restarts from its start pose: dead reckoning starts over from there.
-                self._estimates = deque([kin.start_joints(kin.ORIGINAL, self.settings.geometry)])
-                self._homed = True
-                self._mismatch_run = 0
-                self._stalled_blocks = 0
-                self._inconsistent = None
-            self._offsets.clear()
-            self._last_firmware_ms = None
-            self._cond.notify_all()
+    # --- what the links call ---------------------------------------------------------------------------
+    def _note_firmware_time(self, firmware_ms: int, now: float) -> None:
+        """A telemetry time stamp: the host − firmware offset sample (lock held)."""
+        if self._last_firmware_ms is not None and firmware_ms < self._last_firmware_ms:
+            self._offsets.clear()  # the firmware clock restarted: a reboot
+        self._last_firmware_ms = firmware_ms
+        self._offsets.append(now - firmware_ms / 1000.0)
 
-    def _on_telemetry(self, m, now: float) -> None:
-        geometry = self.settings.geometry
-        with self._cond:
-            if self._last_firmware_ms is not None and m.time_ms < self._last_firmware_ms:
-                self._offsets.clear()  # the firmware clock restarted: a reboot
-            self._last_firmware_ms = m.time_ms
-            self._offsets.append(now - m.time_ms / 1000.0)
-            if isinstance(m, P.Telemetry):
-                joints = kin.Joints(
-                    m.base_rad, m.bottom_rad, m.top_rad, m.actuator_pos,
-                    float(kin.actuator_z_in(m.actuator_pos, geometry)),
-                )  # fmt: skip
-                pose = kin.pose_of_telemetry(m.base_rad, m.camera_mm, m.sight, geometry)
-                state = ArmState(now, m.time_ms, pose, joints, m.limits, m.pedals, m.steps_left, m)
-                if m.steps_left == 0:
-                    self._move_running = False
-            else:
-                joints = self._dead_reckon(m)
-                pose = kin.camera_pose(m.base_rad, m.camera_in, m.sight, geometry)
-                limits = kin.limits_now(joints, geometry) if joints else 0
-                state = ArmState(now, m.time_ms, pose, joints, limits, 0, len(self._estimates) - 1, m)
-            self._state = state
-            self._history.append(state)
-            self._cond.notify_all()
+    def _restart_clock(self) -> None:
+        """The firmware rebooted: its clock starts again (lock held)."""
+        self._offsets.clear()
+        self._last_firmware_ms = None
 
-    def _dead_reckon(self, m: P.LegacyTelemetry) -> kin.Joints | None:
-        """Match telemetry to the estimate before or after each unconfirmed move (lock held)."""
-        if not self._homed:
-            return None
-        tol = self.settings.legacy_tolerance_in
-        geometry = self.settings.geometry
-        for i, joints in enumerate(self._estimates):
-            planar = kin.forward(joints.z_in, joints.top_rad, joints.bottom_rad, geometry)
-            error = max(
-                abs(joints.base_rad - m.base_rad),
-                float(np.max(np.abs(planar.camera_in - np.asarray(m.camera_in)))),
-                float(np.max(np.abs(planar.sight - np.asarray(m.sight)))),
-            )
-            if error <= tol:
-                for _ in range(i):
-                    self._estimates.popleft()
-                self._mismatch_run = 0
-                # The original takes one queued byte per loop: moves pending but none confirmed for
-                # several blocks means a byte was lost or garbled into a non-command.
-                self._stalled_blocks = 0 if i or len(self._estimates) == 1 else self._stalled_blocks + 1
-                if self._stalled_blocks >= _LEGACY_CONFIRM_BLOCKS and self._inconsistent is None:
-                    self._inconsistent = (
-                        f"legacy dead reckoning: {len(self._estimates) - 1} sent moves not carried out after "
-                        f"{self._stalled_blocks} telemetry blocks; the arm lost a command. Moves are stopped: "
-                        "reset the arm (reopen the port) to re-home"
-                    )
-                    self.counters.legacy_mismatches += 1
-                    self._warn(self._inconsistent)
-                return joints
-        # A lone garbled block (the legacy line has no checksum) is tolerated; two in a row are not.
-        self._mismatch_run += 1
-        if self._mismatch_run >= 2 and self._inconsistent is None:
-            expected = kin.forward(
-                self._estimates[0].z_in, self._estimates[0].top_rad, self._estimates[0].bottom_rad, geometry
-            ).camera_in
-            self._inconsistent = (
-                f"legacy dead reckoning disagrees with telemetry: expected the camera at "
-                f"({expected[0]:.2f}, {expected[1]:.2f}) in, the arm reports ({m.camera_in[0]:.2f}, "
-                f"{m.camera_in[1]:.2f}) in (tolerance {tol} in); the arm moved on its own (pedals?) or "
-                "lost a command. Moves are stopped: reset the arm (reopen the port) to re-home"
-            )
-            self.counters.legacy_mismatches += 1
-            self._warn(self._inconsistent)
-        return self._estimates[0]
-
-    def _heartbeat(self, now: float) -> None:
-        if self.protocol != "framed" or self.dry_run:
-            return
-        with self._cond:
-            running = self._move_running or bool(self._state and self._state.steps_left)
-        if running and now - self._last_tx_s >= self.settings.heartbeat_s:
-            try:
-                self._write(P.encode_heartbeat(), None)
-            except ArmError:
-                pass  # the reader sees the link go down
+    def _publish(self, state: ArmState) -> None:
+        """The latest state (lock held)."""
+        self._state = state
+        self._history.append(state)
+        self._cond.notify_all()
 
     # --- the link --------------------------------------------------------------------------------------
     def _link_down(self, reason: str) -> None:
@@ -530,9 +336,7 @@ class ArmDriver:
             self._link_down_s = now
             self._down_reason = reason
             self._state = None  # whatever comes after a reconnect must be fresh
-            self._homed = False
-            self._estimates.clear()
-            self._move_running = False
+            self.link.on_link_down()
             self.counters.link_downs += 1
             self._backoff_s = self.settings.reconnect_min_s
             self._next_reconnect_s = now + self._backoff_s
@@ -556,7 +360,7 @@ class ArmDriver:
             self._serial = ser
             self._link_up = True
             self.counters.reconnects += 1
-            self._acks.clear()
+            self.link.on_open()
             self._cond.notify_all()
         self._log(now, {"kind": "link", "up": True, "reconnects": self.counters.reconnects})
 
@@ -625,8 +429,16 @@ class ArmDriver:
     def send(self, proposal) -> list[P.Ack | None]:
         """Carry out a control proposal: each of its letters (``proposal.commands``, e.g. ``"IR"``) as
         one step, the letters of one proposal counting once against the rate limit. Returns one result
-        per letter (framed: its ack; legacy or dry run: ``None``)."""
-        return [self._jog(letter, 1, rate_limited=i == 0) for i, letter in enumerate(proposal.commands)]
+        per letter (framed: its ack; legacy or dry run: ``None``).
+
+        Raises:
+            ArmStateError: a letter was refused, or :meth:`stop` was called meanwhile (the letters after
+                it are not sent).
+        """
+        stops = self._stops
+        return [
+            self._jog(letter, 1, rate_limited=i == 0, stops=stops) for i, letter in enumerate(proposal.commands)
+        ]
 
     def jog(self, move: str, steps: int = 1) -> P.Ack | None:
         """Move ``steps`` steps in direction ``move`` (``I O U D L R``).
@@ -635,12 +447,25 @@ class ArmDriver:
         ``steps`` times (``None``; the dead reckoning follows it, see :meth:`wait_idle`).
 
         Raises:
+            ArmValueError: ``move`` or ``steps`` is invalid (a ``ValueError``).
             ArmStateError: the move is refused (state unknown, stale or inconsistent; rate limit; a
-                limit would clamp it; link down; rejected by the firmware).
+                limit would clamp it; link down; stopped; rejected by the firmware).
             ArmTimeoutError: no acknowledgement after all retries.
-            ArmProtocolError: ``move`` or ``steps`` is invalid.
+            ArmProtocolError: the acknowledgement is of another command than the one sent.
         """
-        return self._jog(move, steps, rate_limited=True)
+        return self._jog(move, steps, rate_limited=True, stops=self._stops)
+
+    def stop(self) -> P.Ack | None:
+        """Stop now; safe from any thread. Moves not yet written are not written; the framed arm drops
+        the steps of its running move at once (its frame goes out before this waits for the answer) and
+        holds. The legacy firmware cannot recall bytes it has received. Returns the stop's ack (framed)."""
+        with self._cond:
+            self._stops += 1
+            self.counters.stops += 1
+        self._log(self.clock.now(), {"kind": "stop"})
+        if self.dry_run or not self._link_up:
+            return None
+        return self.link.stop()
 
     def wait_idle(self, timeout_s: float = 2.0) -> ArmState:
         """Wait until the arm reports no move left: framed, telemetry ``steps_left == 0``; legacy,
@@ -649,11 +474,12 @@ class ArmDriver:
         Raises:
             ArmTimeoutError: not idle within ``timeout_s`` on the driver's clock.
         """
+
         def idle() -> bool:
             state = self._state
             if state is None or state.t_s <= self._last_command_s:
                 return False  # only telemetry that came after the last command can say so
-            return len(self._estimates) <= 1 if self.protocol == "legacy" else state.steps_left == 0
+            return self.link.idle(state)
 
         with self._cond:
             ok = self.clock.wait_for(self._cond, idle, timeout_s)
@@ -661,140 +487,60 @@ class ArmDriver:
                 raise ArmTimeoutError(f"the arm on {self.port!r} did not finish its moves within {timeout_s:g} s")
             return self._state
 
-    def _jog(self, move: str, steps: int, rate_limited: bool) -> P.Ack | None:
-        if len(move) != 1 or move not in P.MOVES:
-            raise ArmProtocolError(f"unknown arm command {move!r}; expected one of {' '.join(P.MOVES)}")
-        if not 1 <= steps <= P.MAX_STEPS:
-            raise ArmProtocolError(f"steps = {steps} is outside 1…{P.MAX_STEPS}")
+    def _jog(self, move: str, steps: int, rate_limited: bool, stops: int) -> P.Ack | None:
+        P.check_move(move, steps)
         with self._cond:
             try:
+                if self._stops != stops:
+                    raise ArmStateError(f"{NAME_OF[move]} ×{steps} not sent: the arm was stopped")
                 self._check_can_move(move, steps, rate_limited)
             except ArmStateError:
                 self.counters.refused += 1
                 raise
             self._last_command_s = self.clock.now()
             self.counters.commands += 1
-        if self.protocol == "legacy":
-            return self._jog_legacy(move, steps)
-        return self._jog_framed(move, steps)
-
-    def stop(self) -> P.Ack | None:
-        """Framed: drop the pending steps of the running move (the arm holds where it is)."""
-        if self.protocol != "framed":
-            return None
-        seq = self._next_seq()
-        return self._exchange(P.encode_stop(seq), seq, self.settings.ack_timeout_s, "stop")
+        return self.link.jog(move, steps)
 
     def _check_can_move(self, move: str, steps: int, rate_limited: bool) -> None:
         """Raise ArmStateError unless a move is safe now (lock held)."""
-        name = f"{MOVE_NAMES[move]} ×{steps}"
+        name = f"{NAME_OF[move]} ×{steps}"
         if not self._link_up:
             raise ArmStateError(f"{name} refused: the link to {self.port!r} is down ({self._down_reason})")
         state = self._state
-        if state is None or (self.protocol == "legacy" and not self._homed):
-            why = (
-                "no boot banner seen, so the joints are unknown (reset the arm by reopening the port)"
-                if self.protocol == "legacy" and state is not None
-                else "no telemetry yet"
-            )
-            raise ArmStateError(f"{name} refused: the arm's state is unknown ({why})")
+        if state is None:
+            raise ArmStateError(f"{name} refused: the arm's state is unknown (no telemetry yet)")
         age = self.clock.now() - state.t_s
         if age > self.settings.stale_after_s:
             raise ArmStateError(
-                f"{name} refused: the arm's state is {age:.2f} s old (limit {self.settings.stale_after_s} s)"
+                f"{name} refused: the arm's state is {age:.2f} s old (limit {self.settings.stale_after_s} s), "
+                "the setting arm.stale_after_s"
             )
-        if self._inconsistent:
-            raise ArmStateError(f"{name} refused: {self._inconsistent}")
+        why = self.link.refusal()
+        if why is not None:
+            raise ArmStateError(f"{name} refused: {why}")
         gap = self.clock.now() - self._last_command_s
         min_gap = 1.0 / self.settings.max_command_rate_hz
         if rate_limited and gap < min_gap:
             raise ArmStateError(
                 f"{name} refused: {gap * 1000:.0f} ms since the last command, below the rate limit's "
-                f"{min_gap * 1000:.0f} ms ({self.settings.max_command_rate_hz:g} commands/s)"
+                f"{min_gap * 1000:.0f} ms ({self.settings.max_command_rate_hz:g} commands/s), the setting "
+                "arm.max_command_rate_hz"
             )
         if state.pedals:
             raise ArmStateError(f"{name} refused: a foot pedal is pressed (pedals win)")
-        if self.protocol == "legacy" and len(self._estimates) > _LEGACY_MAX_PENDING:
-            raise ArmStateError(f"{name} refused: {len(self._estimates) - 1} earlier moves not yet confirmed")
-        joints = self._estimates[-1] if self.protocol == "legacy" else state.joints
-        variant = kin.ORIGINAL if self.protocol == "legacy" else kin.RAVENCAM
+        joints = self.link.joints_for_check(state)
+        geometry = self.settings.geometry
         clamps = 0
         for _ in range(steps):
-            joints, bits = kin.step(joints, move, variant, self.settings.geometry)
+            joints, bits = kin.step(joints, move, self.link.variant, geometry)
             clamps |= bits
         if clamps:
             raise ArmStateError(
                 f"{name} refused: it would clamp at {', '.join(P.limit_names(clamps))} "
-                f"(limits: servos {self.settings.geometry.servo_min_rad}…"
-                f"{self.settings.geometry.servo_max_rad} rad, actuator "
-                f"{self.settings.geometry.actuator_pos_min}…{self.settings.geometry.actuator_pos_max})"
+                f"(limits: servos {geometry.servo_min_rad}…{geometry.servo_max_rad} rad, actuator "
+                f"{geometry.actuator_pos_min}…{geometry.actuator_pos_max}; settings arm.geometry.servo_min_rad, "
+                "servo_max_rad, actuator_pos_min, actuator_pos_max)"
             )
-
-    def _jog_legacy(self, move: str, steps: int) -> None:
-        if self.dry_run:
-            self._write(P.encode_legacy(move) * steps, f"{move}×{steps}")
-            return None
-        with self._cond:
-            for _ in range(steps):
-                joints, _ = kin.step(self._estimates[-1], move, kin.ORIGINAL, self.settings.geometry)
-                self._estimates.append(joints)
-        self._write(P.encode_legacy(move) * steps, f"{move}×{steps}")
-        return None
-
-    def _jog_framed(self, move: str, steps: int) -> P.Ack | None:
-        seq = self._next_seq()
-        # The ack comes when the move ends: (steps − 1) further steps 20 ms apart.
-        timeout_s = self.settings.ack_timeout_s + (steps - 1) * 0.02
-        with self._cond:
-            self._move_running = True
-        try:
-            ack = self._exchange(P.encode_move(seq, move, steps), seq, timeout_s, f"{move}×{steps}")
-        finally:
-            with self._cond:
-                self._move_running = False
-        if ack is not None and ack.rejected:
-            raise ArmStateError(f"{MOVE_NAMES[move]} ×{steps} rejected by the arm: {ack.status}")
-        return ack
-
-    def _next_seq(self) -> int:
-        with self._cond:
-            self._seq = (self._seq + 1) & P.MAX_SEQ
-            return self._seq
-
-    def _exchange(self, frame: bytes, seq: int, timeout_s: float, what: str) -> P.Ack | None:
-        """Write ``frame`` and wait for the ack of ``seq``, resending the same frame up to ``retries``."""
-        if self.dry_run:
-            self._write(frame, what)
-            return None
-        with self._cond:
-            self._awaited.add(seq)
-        try:
-            for attempt in range(1 + self.settings.retries):
-                if attempt:
-                    with self._cond:
-                        self.counters.retries += 1
-                t0 = time.perf_counter()
-                self._write(frame, what if not attempt else f"{what} (retry {attempt})")
-                with self._cond:
-                    got = self.clock.wait_for(
-                        self._cond, lambda: seq in self._acks or not self._link_up, timeout_s
-                    )
-                    if not self._link_up:
-                        raise ArmStateError(f"{what} interrupted: the link to {self.port!r} went down")
-                    if got:
-                        # Wall time, so the figure means the same with a manual clock.
-                        self.counters.round_trips_s.append(time.perf_counter() - t0)
-                        return self._acks.pop(seq)
-        finally:
-            with self._cond:
-                self._awaited.discard(seq)
-                self._acks.pop(seq, None)
-        with self._cond:
-            self.counters.ack_timeouts += 1
-        raise ArmTimeoutError(
-            f"no acknowledgement of {what} (seq {seq}) from {self.port!r} after "
-            f"{1 + self.settings.retries} tries of {timeout_s:g} s"
-        )
 
     def _write(self, data: bytes, what: str | None) -> None:
         now = self.clock.now()

@@ -23,8 +23,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ravencam.config.arm import ArmGeometry
-from ravencam.errors import ArmProtocolError, GeometryError
+from ravencam.errors import ArmValueError, GeometryError
 from ravencam.geometry.pose import CameraPose
+from ravencam.moves import MOVES
 
 __all__ = [
     "MM_PER_INCH",
@@ -58,7 +59,7 @@ __all__ = [
 ]
 
 MM_PER_INCH = 25.4
-COMMANDS = "IOUDLR"
+COMMANDS = MOVES  # the move alphabet of ravencam.moves
 DEFAULT_GEOMETRY = ArmGeometry()
 
 
@@ -224,10 +225,10 @@ def step(
     the joints are unchanged (the inverse kinematics had no solution).
 
     Raises:
-        ArmProtocolError: ``command`` is not one of ``I O U D L R``.
+        ArmValueError: ``command`` is not one of ``I O U D L R``.
     """
-    if len(command) != 1 or command not in COMMANDS:
-        raise ArmProtocolError(f"unknown arm command {command!r}; expected one of {' '.join(COMMANDS)}")
+    if not isinstance(command, str) or len(command) != 1 or command not in COMMANDS:
+        raise ArmValueError(f"unknown arm command {command!r}; expected one of {' '.join(COMMANDS)}")
     if command in "LR":
         base, clamps = _step_angle(
             joints.base_rad, 1 if command == "L" else -1, geometry.base_step_rad, variant, geometry,

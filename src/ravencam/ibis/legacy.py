@@ -24,7 +24,8 @@ import math
 import re
 from dataclasses import dataclass, field
 
-from ravencam.errors import ArmProtocolError
+from ravencam.errors import ArmValueError
+from ravencam.moves import MOVES
 
 __all__ = [
     "BANNER",
@@ -218,10 +219,10 @@ def encode_legacy(command: str) -> bytes:
     """The single byte of a command letter (``I O U D L R``).
 
     Raises:
-        ArmProtocolError: ``command`` is not one of the six letters.
+        ArmValueError: ``command`` is not one of the six letters.
     """
-    if len(command) != 1 or command not in "IOUDLR":
-        raise ArmProtocolError(f"unknown arm command {command!r}; expected one of I O U D L R")
+    if not isinstance(command, str) or len(command) != 1 or command not in MOVES:
+        raise ArmValueError(f"unknown arm command {command!r}; expected one of {' '.join(MOVES)}")
     return command.encode("ascii")
 
 

@@ -13,7 +13,7 @@ import math
 import re
 from dataclasses import dataclass
 
-from ravencam.errors import ArmProtocolError
+from ravencam.errors import ArmProtocolError, ArmValueError
 from ravencam.ibis.legacy import (
     LegacyBanner,
     LegacyParser,
@@ -21,6 +21,8 @@ from ravencam.ibis.legacy import (
     LegacyTelemetry,
     encode_legacy,
 )
+from ravencam.ibis.timing import HOST_BODY_MAX
+from ravencam.moves import MOVES
 
 __all__ = [
     "PROTOCOL_VERSION",
@@ -35,6 +37,12 @@ __all__ = [
     "encode_stop",
     "encode_heartbeat",
     "encode_version",
+    "encode_session",
+    "HostFrame",
+    "HostFrameParser",
+    "parse_host_body",
+    "HOST_BODY_MAX",
+    "MAX_SESSION",
     "Boot",
     "Ack",
     "Telemetry",
@@ -52,13 +60,13 @@ __all__ = [
     "encode_legacy",
 ]
 
-PROTOCOL_VERSION = 1
-MOVES = "IOUDLR"
+PROTOCOL_VERSION = 2  # 2: host sessions (N), acknowledgements that name their command (docs/protocol.md)
 MAX_STEPS = 100
 MAX_SEQ = 0xFFFF
+MAX_SESSION = 0xFFFF
 ACK_STATUSES = (
     "DONE", "CLAMP", "HOLD", "STOP", "SUPER", "PEDAL",
-    "REJ_MOVE", "REJ_STEPS", "REJ_FORMAT", "REJ_PEDAL",
+    "REJ_MOVE", "REJ_STEPS", "REJ_FORMAT", "REJ_PEDAL", "REJ_SESSION",
 )  # fmt: skip
 LIMIT_NAMES = (
     "base_min", "base_max", "bottom_min", "bottom_max", "top_min", "top_max",
@@ -94,21 +102,27 @@ def frame(body: str) -> bytes:
 
 def _check_seq(seq: int) -> None:
     if not 0 <= seq <= MAX_SEQ:
-        raise ArmProtocolError(f"sequence number {seq} is outside 0…{MAX_SEQ}")
+        raise ArmValueError(f"sequence number {seq} is outside 0…{MAX_SEQ}")
+
+
+def check_move(move: str, steps: int = 1) -> None:
+    """Raise :class:`~ravencam.errors.ArmValueError` unless ``move`` is a letter of
+    :data:`ravencam.moves.MOVES` and ``steps`` is within 1…100."""
+    if not isinstance(move, str) or len(move) != 1 or move not in MOVES:
+        raise ArmValueError(f"unknown arm command {move!r}; expected one of {' '.join(MOVES)}")
+    if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS:
+        raise ArmValueError(f"steps = {steps!r} is outside 1…{MAX_STEPS}")
 
 
 def encode_move(seq: int, move: str, steps: int = 1) -> bytes:
     """The move frame ``C,<seq>,<move>,<steps>``.
 
     Raises:
-        ArmProtocolError: ``move`` is not one of ``I O U D L R``, ``steps`` outside 1…100, or ``seq``
-            outside 0…65535.
+        ArmValueError: ``move`` is not one of ``I O U D L R``, ``steps`` outside 1…100, or ``seq``
+            outside 0…65535 (a ``ValueError``: the arguments are wrong, not the wire).
     """
     _check_seq(seq)
-    if len(move) != 1 or move not in MOVES:
-        raise ArmProtocolError(f"unknown arm command {move!r}; expected one of {' '.join(MOVES)}")
-    if not 1 <= steps <= MAX_STEPS:
-        raise ArmProtocolError(f"steps = {steps} is outside 1…{MAX_STEPS}")
+    check_move(move, steps)
     return frame(f"C,{seq},{move},{steps}")
 
 
@@ -128,23 +142,38 @@ def encode_version() -> bytes:
     return frame("V")
 
 
+def encode_session(session: int) -> bytes:
+    """The session frame ``N,<session>`` (1…65535): a new host; the firmware forgets every remembered
+    acknowledgement and answers with a boot frame carrying ``session``."""
+    if isinstance(session, bool) or not isinstance(session, int) or not 1 <= session <= MAX_SESSION:
+        raise ArmValueError(f"session = {session!r} is outside 1…{MAX_SESSION}")
+    return frame(f"N,{session}")
+
+
 @dataclass(frozen=True)
 class Boot:
-    """Boot frame ``B``: sent after reset and in answer to ``V``. ``reset_flags``: the MCUSR bits."""
+    """Boot frame ``B``: sent after reset and in answer to ``V`` or ``N``. ``reset_flags``: the MCUSR
+    bits; ``session``: the host session of the last ``N`` (``None`` before one, and always from a
+    version-1 firmware, whose boot frame has no such field)."""
 
     protocol: int
     firmware: str
     reset_flags: int
+    session: int | None = None
 
 
 @dataclass(frozen=True)
 class Ack:
-    """Acknowledgement ``A`` of a move or stop: its status, steps taken and the limit bits it hit."""
+    """Acknowledgement ``A`` of a move or stop: what it acknowledges (``move``: the letter, ``S`` for a
+    stop, ``-`` when the firmware could not read it; ``steps``: the steps asked for, 0 for a stop or
+    when unreadable), its status, the steps taken and the limit bits it hit."""
 
     seq: int
     status: str
     steps_done: int
     limits: int
+    move: str = "-"
+    steps: int = 0
 
     @property
     def rejected(self) -> bool:
@@ -184,8 +213,10 @@ def limit_names(bits: int) -> list[str]:
 _UINT = r"(0|[1-9]\d{0,9})"
 _DEC4 = r"(-?\d{1,2}\.\d{4})"
 _DEC1 = r"(-?\d{1,5}\.\d)"
-_BOOT = re.compile(r"B,([1-9]\d{0,4}),([\x21-\x7e]{1,40}),([0-9A-F]{2})\Z")
-_ACK = re.compile(rf"A,{_UINT},({'|'.join(ACK_STATUSES)}),{_UINT},([0-9A-F]{{3}})\Z")
+# The session field is new in version 2; a version-1 boot frame (without it) is still read, so that the
+# driver can say which firmware it found.
+_BOOT = re.compile(r"B,([1-9]\d{0,4}),([\x21-\x2b\x2d-\x7e]{1,40}),([0-9A-F]{2})(?:,(-|[1-9]\d{0,4}))?\Z")
+_ACK = re.compile(rf"A,{_UINT},([{MOVES}S-]),{_UINT},({'|'.join(ACK_STATUSES)}),{_UINT},([0-9A-F]{{3}})\Z")
 _TELEMETRY = re.compile(
     rf"T,{_UINT},{_UINT},{_DEC4},{_DEC4},{_DEC4},{_UINT},{_DEC1},{_DEC1},{_DEC1},{_DEC1},"
     rf"{_DEC4},{_DEC4},{_DEC4},([0-9A-F]{{3}}),([0-9A-F]{{2}}),({_UINT[1:-1]}|-),{_UINT},{_UINT}\Z"
@@ -237,12 +268,15 @@ def parse_frame(line: bytes) -> Boot | Ack | Telemetry | str:
             bad_frames=int(g[17]),
         )
     if kind == "A" and (m := _ACK.match(text)):
-        seq = _u16(m[1])
-        if seq is None:
+        seq, steps, done = _u16(m[1]), int(m[3]), int(m[5])
+        if seq is None or steps > MAX_STEPS or done > MAX_STEPS:
             return "body"
-        return Ack(seq, m[2], int(m[3]), int(m[4], 16))
+        return Ack(seq, m[4], done, int(m[6], 16), m[2], steps)
     if kind == "B" and (m := _BOOT.match(text)):
-        return Boot(int(m[1]), m[2], int(m[3], 16))
+        session = None if m[4] in (None, "-") else _u16(m[4])
+        if m[4] not in (None, "-") and session is None:
+            return "body"
+        return Boot(int(m[1]), m[2], int(m[3], 16), session)
     return "body"
 
 
@@ -349,11 +383,13 @@ def _fmt(value: float, decimals: int) -> str:
 
 
 def format_boot(message: Boot) -> bytes:
-    return frame(f"B,{message.protocol},{message.firmware},{message.reset_flags:02X}")
+    session = "-" if message.session is None else str(message.session)
+    return frame(f"B,{message.protocol},{message.firmware},{message.reset_flags:02X},{session}")
 
 
 def format_ack(message: Ack) -> bytes:
-    return frame(f"A,{message.seq},{message.status},{message.steps_done},{message.limits:03X}")
+    m = message
+    return frame(f"A,{m.seq},{m.move},{m.steps},{m.status},{m.steps_done},{m.limits:03X}")
 
 
 def format_telemetry(m: Telemetry) -> bytes:
@@ -376,3 +412,126 @@ def format_telemetry(m: Telemetry) -> bytes:
         str(m.bad_frames),
     ]
     return frame(",".join(fields))
+
+
+# --- host frames, as the firmware reads them (firmware/arduino/ibis/frame.cpp) -----------------------------
+@dataclass(frozen=True)
+class HostFrame:
+    """A checked host frame's fields, as the firmware's ``parse_host_frame`` gives them.
+
+    ``kind``: ``C`` move, ``S`` stop, ``H`` heartbeat, ``V`` version, ``N`` session, ``?`` unknown (dropped);
+    ``seq``: the sequence number (C/S) or the session (N), ``None`` when unreadable (a C/S frame so is
+    dropped); ``move``: the letter, ``""`` when not one; ``steps``: 0 when not 1…100; ``reject``: ``""``,
+    ``REJ_MOVE``, ``REJ_STEPS`` or ``REJ_FORMAT``.
+    """
+
+    kind: str
+    seq: int | None = None
+    move: str = ""
+    steps: int = 0
+    reject: str = ""
+
+
+_DECIMAL5 = re.compile(r"\d{1,5}\Z")
+
+
+def parse_host_body(body: str) -> HostFrame:
+    """The fields of a host frame body whose CRC matched (docs/protocol.md, "Host → firmware")."""
+    if not body:
+        return HostFrame("?")
+    kind, fields = body[0], body.split(",")
+    if kind in "HV":
+        return HostFrame(kind if body == kind else "?")
+    if kind == "N":
+        ok = len(fields) == 2 and body[1:2] == "," and _DECIMAL5.match(fields[1])
+        value = int(fields[1]) if ok else 0
+        return HostFrame("N", value) if 1 <= value <= MAX_SESSION else HostFrame("?")
+    if kind not in "CS" or body[1:2] != "," or len(fields) < 2 or not _DECIMAL5.match(fields[1]):
+        return HostFrame(kind if kind in "CS" else "?")
+    seq = int(fields[1])
+    if seq > MAX_SEQ:
+        return HostFrame(kind)
+    if kind == "S":
+        return HostFrame("S", seq, reject="" if len(fields) == 2 else "REJ_FORMAT")
+    if len(fields) != 4:
+        return HostFrame("C", seq, reject="REJ_FORMAT")
+    move, steps = fields[2], fields[3]
+    if len(move) != 1 or move not in MOVES:
+        return HostFrame("C", seq, reject="REJ_MOVE")
+    if not re.fullmatch(r"\d{1,3}", steps) or not 1 <= int(steps) <= MAX_STEPS:
+        return HostFrame("C", seq, move, reject="REJ_STEPS")
+    return HostFrame("C", seq, move, int(steps))
+
+
+class HostFrameParser:
+    """The firmware's byte-at-a-time frame parser (``FrameParser`` in frame.cpp), for the simulator.
+
+    ``feed(bytes) -> [HostFrame]``; ``dropped`` counts every frame it dropped (bad CRC, malformed,
+    overlong, cut by a new ``$``, unknown type, a C/S frame without a readable sequence number), as the
+    firmware's telemetry field ``bad``.
+    """
+
+    def __init__(self, body_max: int = HOST_BODY_MAX) -> None:
+        self.body_max = body_max
+        self.dropped = 0
+        self._state = "idle"  # idle, body, crc, cr, skip
+        self._body = bytearray()
+        self._crc = b""
+
+    def feed(self, data: bytes) -> list[HostFrame]:
+        out: list[HostFrame] = []
+        for byte in data:
+            body = self._push(byte)
+            if body is None:
+                continue
+            message = parse_host_body(body.decode("ascii"))
+            if message.kind == "?" or (message.kind in "CS" and message.seq is None):
+                self.dropped += 1
+            else:
+                out.append(message)
+        return out
+
+    def _drop(self, skip: bool = True) -> None:
+        self.dropped += 1
+        self._state = "skip" if skip else "idle"
+
+    def _push(self, byte: int) -> bytes | None:
+        state = self._state
+        if byte == 0x24:  # '$' always starts a new frame; a partial one is dropped
+            if state in ("body", "crc", "cr"):
+                self.dropped += 1
+            self._state, self._body, self._crc = "body", bytearray(), b""
+            return None
+        if state == "idle":
+            return None
+        if state == "skip":
+            if byte == 0x0A:
+                self._state = "idle"
+            return None
+        if state == "body":
+            if byte == 0x2A:  # '*'
+                self._state = "crc"
+            elif byte == 0x0A:
+                self._drop(skip=False)
+            elif not 0x20 <= byte <= 0x7E or len(self._body) >= self.body_max:
+                self._drop()
+            else:
+                self._body.append(byte)
+            return None
+        if state == "crc" and len(self._crc) < 4:
+            if byte in b"0123456789ABCDEF":
+                self._crc += bytes([byte])
+            else:
+                self._drop(skip=byte != 0x0A)
+            return None
+        if state == "crc" and byte == 0x0D:
+            self._state = "cr"
+            return None
+        if byte != 0x0A:
+            self._drop()
+            return None
+        self._state = "idle"
+        if crc16_ccitt_false(bytes(self._body)) != int(self._crc, 16):
+            self.dropped += 1
+            return None
+        return bytes(self._body)

@@ -34,6 +34,7 @@ from ravencam.errors import ArmConnectionError, ArmError
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis.clock import Clock, MonotonicClock
 from ravencam.ibis import protocol as P
+from ravencam.ibis import timing as T
 from ravencam.ibis.legacy import BANNER, LegacyTelemetry, format_legacy_block
 
 __all__ = [
@@ -47,16 +48,13 @@ __all__ = [
     "LEGACY_ECHOES",
 ]
 
-FIRMWARE = "ravencam-ibis-sim/0.1.0"
-STEP_PERIOD_S = 0.02  # a move's further steps, 20 ms apart
-HEARTBEAT_S = 0.2  # host silence after which a running move holds (outputs settle within 250 ms)
+FIRMWARE = "ravencam-ibis-sim/0.2.0"
 _EPS_S = 1e-9  # times add up in floats here, in integer milliseconds on the AVR
-REMEMBERED_COMMANDS = 4  # ended or rejected commands whose retries are answered, not executed
 
 # Pedals step in this order when several are pressed (docs/protocol.md); a step every 80 ms on ours,
 # once per loop on the original.
 PEDAL_ORDER = ((0x04, "I"), (0x08, "O"), (0x01, "U"), (0x02, "D"), (0x10, "L"), (0x20, "R"))
-PEDAL_PERIOD_S = {"framed": 0.08, "legacy": 0.14}
+PEDAL_PERIOD_S = {"framed": T.PEDAL_PERIOD_S, "legacy": T.LEGACY_PEDAL_PERIOD_S}
 
 # What the original prints for each executed command, after the block's six fields.
 LEGACY_ECHOES = {
@@ -127,7 +125,8 @@ class ArmSimulator:
         self.geometry = geometry
         self.variant = kin.ORIGINAL if protocol == "legacy" else kin.RAVENCAM
         self.reboot_delay_s = reboot_delay_s
-        self.period_s = period_s if period_s is not None else (0.14 if protocol == "legacy" else 0.02)
+        default_period_s = T.LEGACY_LOOP_PERIOD_S if protocol == "legacy" else T.TELEMETRY_PERIOD_S
+        self.period_s = period_s if period_s is not None else default_period_s
         self.faults = faults or Faults()  # on what the arm sends (and its stall switch)
         self.inbound = inbound or Faults()  # on what the arm receives
         self.executed: list[str] = []  # every command letter the arm carried out, in order
@@ -290,6 +289,7 @@ class _Move:
     seq: int
     letter: str
     left: int
+    requested: int = 0
     done: int = 0
     limits: int = 0
 
@@ -299,16 +299,19 @@ class _Framed:
 
     def __init__(self, sim: ArmSimulator) -> None:
         self.sim = sim
-        self.buffer: bytearray | None = None
 
     def reset(self) -> None:
-        self.buffer = None  # outside a frame
+        self.parser = P.HostFrameParser()  # the firmware's own frame rules, bad frames counted
         self.frame_no = 0
-        self.bad = 0
         self.ended: OrderedDict[int, bytes] = OrderedDict()  # seq → ack of the last ended/rejected
         self.accepted_seq: int | None = None  # the last C accepted (telemetry `seq`)
+        self.session: int | None = None  # the host session of the last N frame
         self.move: _Move | None = None
         self.last_host_s = -math.inf
+
+    @property
+    def bad(self) -> int:
+        return self.parser.dropped
 
     def banner(self) -> bytes:
         return self.banner_frame()
@@ -318,81 +321,56 @@ class _Framed:
 
     # --- host frames -----------------------------------------------------------------------------------
     def receive(self, data: bytes) -> None:
-        for byte in data:
-            if byte == 0x24:  # '$' always starts a new frame
-                if self.buffer is not None:
-                    self.bad += 1
-                self.buffer = bytearray()
-            elif self.buffer is None:
-                continue
-            elif byte == 0x0A:
-                line, self.buffer = bytes(self.buffer), None
-                self._host_frame(line[:-1] if line.endswith(b"\r") else line)
-            else:
-                self.buffer.append(byte)
-                if len(self.buffer) > 32 + 5:
-                    self.buffer = None
-                    self.bad += 1
+        for message in self.parser.feed(data):
+            self._host_frame(message)
 
-    def _host_frame(self, line: bytes) -> None:
-        star = line.rfind(b"*")
-        body, crc = line[:star], line[star + 1 :]
-        if (
-            star < 1
-            or len(body) > 32
-            or any(not 0x20 <= c <= 0x7E for c in body)
-            or len(crc) != 4
-            or any(c not in b"0123456789ABCDEF" for c in crc)
-            or P.crc16_ccitt_false(body) != int(crc, 16)
-        ):
-            self.bad += 1
-            return
-        fields = body.decode("ascii").split(",")
-        kind = fields[0]
-        if kind in ("H", "V") and len(fields) == 1:
-            self.last_host_s = self.sim.clock.now()
-            if kind == "V":
-                self.sim._pending_out += self.banner_frame()
-            return
-        if kind not in ("C", "S") or len(fields) < 2 or not fields[1].isdigit() or int(fields[1]) > 0xFFFF:
-            self.bad += 1
-            return
+    def _host_frame(self, f: P.HostFrame) -> None:
         self.last_host_s = self.sim.clock.now()
-        seq = int(fields[1])
+        if f.kind == "H":
+            return
+        if f.kind == "V":
+            self.sim._pending_out += self.banner_frame()
+            return
+        if f.kind == "N":
+            # A new host: its sequence numbers start again, so nothing of the last host is a retry.
+            self._end_move("STOP")
+            self.ended.clear()
+            self.accepted_seq = None
+            self.session = f.seq
+            self.sim._pending_out += self.banner_frame()
+            return
+        seq = f.seq
+        command = "S" if f.kind == "S" else (f.move or "-")
+        if self.session is None:
+            self.sim._pending_out += P.format_ack(P.Ack(seq, "REJ_SESSION", 0, 0, command, f.steps))
+            return
         # A retry is never executed: of the running move it gets no answer now (its ack comes when it
-        # ends), of a remembered command its acknowledgement again.
+        # ends), of a remembered command of this session its acknowledgement again.
         if self.move is not None and seq == self.move.seq:
             return
         if seq in self.ended:
             self.sim._pending_out += self.ended[seq]
             return
-        if kind == "S":
-            if len(fields) != 2:
-                return self._ack(seq, "REJ_FORMAT", 0, 0)
+        if f.reject:
+            return self._ack(seq, f.reject, 0, 0, command, f.steps)
+        if f.kind == "C" and self.sim.pedals:
+            return self._ack(seq, "REJ_PEDAL", 0, 0, command, f.steps)
+        if f.kind == "S":
             self._end_move("STOP")
-            return self._ack(seq, "DONE", 0, 0)
-        if len(fields) != 4:
-            return self._ack(seq, "REJ_FORMAT", 0, 0)
-        move, steps = fields[2], fields[3]
-        if len(move) != 1 or move not in P.MOVES:
-            return self._ack(seq, "REJ_MOVE", 0, 0)
-        if not steps.isdigit() or not 1 <= int(steps) <= P.MAX_STEPS or len(steps) > 3:
-            return self._ack(seq, "REJ_STEPS", 0, 0)
-        if self.sim.pedals:
-            return self._ack(seq, "REJ_PEDAL", 0, 0)
+            return self._ack(seq, "DONE", 0, 0, "S", 0)
         self._end_move("SUPER")
         self.accepted_seq = seq
-        self.move = _Move(seq, move, int(steps))
+        self.move = _Move(seq, f.move, f.steps, f.steps)
         self._take_step(self.sim.clock.now())
 
     def banner_frame(self) -> bytes:
-        return P.format_boot(P.Boot(P.PROTOCOL_VERSION, FIRMWARE, 0x02))
+        return P.format_boot(P.Boot(P.PROTOCOL_VERSION, FIRMWARE, 0x02, self.session))
 
-    def _ack(self, seq: int, status: str, done: int, limits: int) -> None:
-        ack = P.format_ack(P.Ack(seq, status, done, limits))
+    def _ack(self, seq: int, status: str, done: int, limits: int, move: str, steps: int) -> None:
+        ack = P.format_ack(P.Ack(seq, status, done, limits, move, steps))
         self.ended[seq] = ack
         self.ended.move_to_end(seq)
-        while len(self.ended) > REMEMBERED_COMMANDS:
+        while len(self.ended) > T.ACK_HISTORY:
             self.ended.popitem(last=False)
         self.sim._pending_out += ack
 
@@ -400,7 +378,7 @@ class _Framed:
         if self.move is not None:
             m, self.move = self.move, None
             self.sim._next_step_s = math.inf
-            self._ack(m.seq, status, m.done, m.limits)
+            self._ack(m.seq, status, m.done, m.limits, m.letter, m.requested)
 
     def _take_step(self, at_s: float) -> None:
         m = self.move
@@ -410,20 +388,20 @@ class _Framed:
         if m.left == 0:
             self._end_move("CLAMP" if m.limits else "DONE")
         else:
-            self.sim._next_step_s = at_s + STEP_PERIOD_S
+            self.sim._next_step_s = at_s + T.STEP_PERIOD_S
 
     # --- the loop --------------------------------------------------------------------------------------
     def step_due(self, at_s: float) -> None:
         """A further step of the running move is due at ``at_s``, unless the heartbeat was lost."""
         if self.move is None:
             return
-        if at_s - self.last_host_s >= HEARTBEAT_S - _EPS_S:
+        if at_s - self.last_host_s >= T.HEARTBEAT_TIMEOUT_S - _EPS_S:
             self._end_move("HOLD")
             return
         self._take_step(at_s)
 
     def heartbeat_check(self, at_s: float) -> None:
-        if self.move is not None and at_s - self.last_host_s >= HEARTBEAT_S - _EPS_S:
+        if self.move is not None and at_s - self.last_host_s >= T.HEARTBEAT_TIMEOUT_S - _EPS_S:
             self._end_move("HOLD")
 
     def telemetry(self, loop_s: float) -> P.Telemetry:
