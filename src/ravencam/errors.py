@@ -22,6 +22,7 @@ __all__ = [
     "ArmStateError",
     "ArmValueError",
     "ArmBusyError",
+    "ArmLinkError",
     "PerceptionError",
     "DatasetError",
     "CheckpointError",
@@ -80,6 +81,10 @@ class ArmValueError(ArmError, ValueError):
 
 class ArmBusyError(ArmConnectionError):
     """The arm's serial port is held by another process."""
+
+
+class ArmLinkError(ArmError, FileExistsError):
+    """A simulator's link path is taken: a file that is not a link, or another live simulator's link."""
 
 
 class PerceptionError(RavencamError):

@@ -21,9 +21,10 @@ def _cmdline(pid: int) -> str:
     return " ".join(p.decode(errors="replace") for p in raw.split(b"\0") if p)
 
 
-def port_holders(port: str) -> list[tuple[int, str]]:
-    """``(pid, command line)`` of the processes that lock (else have open) the device ``port``; empty for a
-    URL, a missing device, or where ``/proc`` says nothing this user may read."""
+def port_holders(port: str, locks: bool = True) -> list[tuple[int, str]]:
+    """``(pid, command line)`` of the processes that lock (else, or with ``locks=False`` only, have open)
+    the device ``port``; empty for a URL, a missing device, or where ``/proc`` says nothing this user may
+    read."""
     try:
         st = os.stat(os.path.realpath(port))
     except OSError:
@@ -31,7 +32,7 @@ def port_holders(port: str) -> list[tuple[int, str]]:
     device = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
     pids: list[int] = []
     try:
-        for line in Path("/proc/locks").read_text().splitlines():
+        for line in Path("/proc/locks").read_text().splitlines() if locks else ():
             fields = line.split()
             # "1: FLOCK  ADVISORY  WRITE 18565 00:1b:3 0 EOF"
             if len(fields) >= 6 and fields[1] == "FLOCK" and fields[5] == device and fields[4].isdigit():

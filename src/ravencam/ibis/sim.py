@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ravencam.config.arm import ArmGeometry
-from ravencam.errors import ArmConnectionError, ArmError
+from ravencam.errors import ArmConnectionError, ArmError, ArmLinkError
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis.clock import Clock, MonotonicClock
 from ravencam.ibis import protocol as P
@@ -453,6 +453,7 @@ class PtyServer:
         self._lock = threading.Lock()
         self._fds: tuple[int, int] | None = None
         self._retired: list[int] = []  # fds of an unplugged pty, closed by the serve thread
+        self._tty_name: str | None = None  # the pty our link points to
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -489,18 +490,43 @@ class PtyServer:
         self._plug()
         self.replugs += 1
 
+    def _check_link_free(self) -> None:
+        """Refuse a path that is not ours to replace: a file that is not a link (someone's data), or the
+        link of another live simulator (a pty that still exists). A dangling link is a dead one's."""
+        path = self.link_path
+        if path.is_symlink():
+            target = os.readlink(path)
+            if target == self._tty_name or not os.path.exists(target):
+                return
+            from ravencam.ibis.ports import describe_holders, port_holders
+
+            holders = port_holders(target, locks=False)
+            who = f", held open by {describe_holders(holders)}" if holders else ""
+            raise ArmLinkError(
+                f"{str(path)!r} is the link of another live simulated arm (→ {target}{who}): refusing to take "
+                "it over; stop that one, or give another --link"
+            )
+        if path.exists():
+            kind = "a folder" if path.is_dir() else "a regular file" if path.is_file() else "not a link"
+            raise ArmLinkError(
+                f"{str(path)!r} exists and is {kind}, not a simulator's link: refusing to replace it; "
+                "give another --link"
+            )
+
     def _plug(self) -> None:
+        self.link_path.parent.mkdir(parents=True, exist_ok=True)
+        self._check_link_free()
         master, slave = os.openpty()
         tty.setraw(slave)  # no echo, no line discipline: the host sees the arm's bytes as sent
         os.set_blocking(master, False)
-        self.link_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.link_path.with_name(self.link_path.name + ".new")
+        tmp = self.link_path.with_name(f"{self.link_path.name}.new-{os.getpid()}-{id(self)}")
         if tmp.is_symlink() or tmp.exists():
             tmp.unlink()
         os.symlink(os.ttyname(slave), tmp)
         os.replace(tmp, self.link_path)
         with self._lock:
             self._fds = (master, slave)
+            self._tty_name = os.ttyname(slave)
             self.bytes_written = 0
 
     def _unplug(self) -> None:
@@ -511,7 +537,8 @@ class PtyServer:
             fds, self._fds = self._fds, None
             if fds is not None:
                 self._retired.extend(fds)
-        if fds is not None and self.link_path.is_symlink():
+        # Only our own link goes: another simulator may have replaced a dangling one meanwhile.
+        if fds is not None and self.link_path.is_symlink() and os.readlink(self.link_path) == self._tty_name:
             self.link_path.unlink()
         if self._thread is None or not self._thread.is_alive():
             self._close_retired()
