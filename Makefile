@@ -6,11 +6,11 @@ STAMP  := $(VENV)/.installed
 # torch/torchvision pinned to the builds this project is tested with; pyproject declares ranges.
 TORCH_PINS ?= torch==2.14.1 torchvision==0.29.1
 
-.PHONY: help venv demo test test-slow bench wheel firmware model model-data model-train model-eval model-ship clean
+.PHONY: help venv demo lint test test-slow bench wheel firmware model model-data model-train model-eval model-ship clean
 
 help:
 	@echo "make demo       create .venv, install, run the closed loop on the simulated arm and scene"
-	@echo "make test       the whole test suite (excluding 'slow')"
+	@echo "make test       ruff (lint + format check), then the whole test suite (excluding 'slow')"
 	@echo "make test-slow  the slow tests only (long training, soak, full scenarios)"
 	@echo "make bench      the benchmarks in bench/"
 	@echo "make wheel      build sdist and wheel into dist/"
@@ -31,7 +31,13 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/ravencam demo --out demo-out
 
-test: $(STAMP)
+LINT_PATHS := src tests bench recipes
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check $(LINT_PATHS)
+	$(VENV)/bin/ruff format --check $(LINT_PATHS)
+
+test: lint
 	$(PY) -m pytest -q
 
 test-slow: $(STAMP)
