@@ -8,7 +8,7 @@ import math
 import pytest
 import serial
 
-from ravencam.errors import ArmStateError, ArmTimeoutError
+from ravencam.errors import ArmProtocolError, ArmStateError, ArmTimeoutError
 from ravencam.ibis import protocol as P
 from ravencam.ibis.sim import Faults
 from ravencam.ibis.telemetry_log import TelemetryLog, read_log
@@ -401,3 +401,91 @@ def test_send_carries_out_a_control_proposal_one_step_per_letter(framed_arm):
     assert [a.status for a in acks] == ["DONE", "DONE"]
     assert framed_arm.sim.executed == ["I", "R"]
     assert driver.send(Proposal()) == []  # no move, nothing sent
+
+
+# --- host sessions and acknowledgements that name their command (issue 13, item 1) ------------------------
+def test_a_new_driver_opens_a_new_session_and_its_seq_1_runs(framed_arm):
+    """Two hosts one after the other on one arm that did not reset: the second's seq 1 is executed, not
+    answered with the first's acknowledgement."""
+    from ravencam.ibis.driver import ArmDriver
+
+    first = framed_arm.connect()
+    zoom = pool.submit(lambda: first.jog("I", 5))  # acknowledged when the five steps end
+    advance_until(framed_arm, zoom.done, what="the zoom")
+    assert zoom.result() == P.Ack(1, "DONE", 5, 0, "I", 5)
+    first.close()
+    second = ArmDriver(framed_arm.server.path, framed_arm.settings, clock=framed_arm.clock)
+    framed_arm.driver = second
+    second.open(wait=False)
+    advance_until(framed_arm, lambda: second.ready, what="the second session")
+    assert second.boot.session is not None and second.link_counters()["sessions"] == 1
+    ack = second.jog("L", 1)
+    assert ack == P.Ack(1, "DONE", 1, 0, "L", 1)
+    assert framed_arm.sim.executed == list("IIIIIL")
+
+
+def test_an_acknowledgement_of_another_command_is_refused_and_moves_stop(framed_arm):
+    """A firmware that answers a sequence number with a remembered acknowledgement of another command
+    (version 1 did, across hosts) cannot fake a move: the driver checks what the ack names."""
+    driver = framed_arm.connect()
+    framed_arm.sim._personality.ended[1] = P.format_ack(P.Ack(1, "DONE", 5, 0, "I", 5))
+    with pytest.raises(ArmProtocolError, match=r"acknowledged seq 1 as I×5 \(DONE\), but L×4 was sent"):
+        driver.jog("L", 4)
+    assert driver.link_counters()["ack_mismatches"] == 1
+    framed_arm.clock.advance(0.1)
+    with pytest.raises(ArmStateError, match=r"refused: the arm acknowledged seq 1 as I×5"):
+        driver.jog("R")
+    assert framed_arm.sim.executed == []
+
+
+def test_moves_wait_for_the_session_to_be_confirmed(framed_arm):
+    framed_arm.sim.inbound.drop = 1.0  # the arm hears nothing: no N, no session
+    driver = framed_arm.driver
+    driver.open(wait=False)
+    advance_until(framed_arm, lambda: driver.state is not None, what="telemetry")
+    with pytest.raises(ArmStateError, match=r"refused: the arm has not confirmed this host's session yet"):
+        driver.jog("L")
+
+
+def test_a_version_1_firmware_is_named_and_refused(framed_arm):
+    framed_arm.sim._personality.banner_frame = lambda: P.frame("B,1,ravencam-ibis/0.1.0,01")
+    framed_arm.sim.reboot()
+    driver = framed_arm.driver
+    driver.open(wait=False)
+    advance_until(framed_arm, lambda: driver.link.fatal and driver.state, what="the boot frame and telemetry")
+    with pytest.raises(ArmStateError, match=r"firmware speaks protocol version 1 \(ravencam-ibis/0.1.0\); this "
+                       r"ravencam needs version 2"):  # fmt: skip
+        driver.jog("L")
+
+
+# --- stop() from another thread (issue 15) -----------------------------------------------------------------
+def test_stop_from_another_thread_ends_a_running_move_at_once(framed_arm):
+    driver = framed_arm.connect()
+    future = pool.submit(lambda: driver.jog("L", 50))
+    advance_until(framed_arm, lambda: len(framed_arm.sim.executed) >= 5, what="the move to start")
+    done = len(framed_arm.sim.executed)
+    stopped = pool.submit(driver.stop)  # as a web view's STOP button would, from its own thread
+    # No clock time passes: the stop frame takes effect before the next step is due (within 20 ms).
+    wait_io(future.done, what="the move's acknowledgement")
+    ack = future.result()
+    assert ack.status == "STOP" and ack.steps_done == done
+    assert stopped.result(timeout=5) == P.Ack(2, "DONE", 0, 0, "S", 0)
+    framed_arm.clock.advance(0.2)
+    settle(framed_arm.server, driver)
+    assert len(framed_arm.sim.executed) == done
+
+
+def test_stop_keeps_the_rest_of_a_proposal_from_being_sent(legacy_arm):
+    driver = legacy_arm.connect()
+
+    class Proposal:
+        @property
+        def commands(self):
+            yield "I"
+            driver.stop()  # pressed between two letters
+            yield "I"
+
+    with pytest.raises(ArmStateError, match=r"zoom in ×1 not sent: the arm was stopped"):
+        driver.send(Proposal())
+    advance_until(legacy_arm, lambda: legacy_arm.sim.executed, step_s=0.07, what="the first letter")
+    assert legacy_arm.sim.executed == ["I"] and driver.link_counters()["stops"] == 1

@@ -14,10 +14,11 @@ from ravencam.errors import (
     ArmTimeoutError,
     ArmValueError,
     InputError,
+    OutputError,
 )
 from ravencam.ibis.clock import ManualClock
 from ravencam.ibis.driver import ArmDriver
-from ravencam.ibis.telemetry_log import TelemetryLog, read_log
+from ravencam.ibis.telemetry_log import TelemetryLog, read_log, read_log_counted
 
 from ravencam.ibis.sim import Faults
 
@@ -77,12 +78,14 @@ def test_too_many_unconfirmed_legacy_moves_are_refused(legacy_arm):
 def test_telemetry_log_errors_name_the_file(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
-    with pytest.raises(InputError, match=r"cannot write the telemetry log '.*file/arm.jsonl'"):
+    # Writing goes through ravencam.outputs: one OutputError sentence naming the file.
+    with pytest.raises(OutputError, match=r"cannot write the telemetry log '.*file/arm.jsonl'"):
         TelemetryLog(blocker / "arm.jsonl")
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"t_s": 1, "kind": "x"}\nnot json\n{"t_s": 2}\n')
-    with pytest.raises(InputError, match=r"bad.jsonl:2: not a telemetry record"):
-        read_log(bad)
+    # Issue 13: a damaged line no longer rejects the whole log; it is skipped and counted.
+    assert read_log(bad) == [{"t_s": 1, "kind": "x"}, {"t_s": 2}]
+    assert read_log_counted(bad).torn_lines == [2]
     with pytest.raises(InputError, match=r"cannot read the telemetry log"):
         read_log(tmp_path / "missing.jsonl")
 
