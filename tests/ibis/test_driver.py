@@ -15,7 +15,15 @@ from ravencam.ibis.telemetry_log import TelemetryLog, read_log
 
 from .conftest import advance_until, settle, wait_io
 
-pool = futures.ThreadPoolExecutor(max_workers=2)
+pool: futures.ThreadPoolExecutor  # a fresh one per test: the suite's guard fails a test that leaves threads
+
+
+@pytest.fixture(autouse=True)
+def _pool():
+    global pool
+    pool = futures.ThreadPoolExecutor(max_workers=2, thread_name_prefix="test-driver")
+    yield pool
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def run_while_advancing(arm, call, step_s=0.01, limit_s=5.0):
