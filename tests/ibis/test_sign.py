@@ -3,7 +3,7 @@
 A simulated arm (both firmwares, through the ``ibissim://`` URL), the driver's reported pose and a
 pinhole projection with the stereo camera's intrinsics: a point right of the image centre comes toward
 it after ``pan right``, a point above it after ``tilt up``, and ``zoom in`` spreads points apart. This
-pins the kinematics convention (``ravencam.ibis.kinematics``) to the camera basis of DESIGN.md.
+pins the kinematics convention (``ravencam.ibis.kinematics``) to the camera basis of docs/design.md, "Camera basis".
 """
 
 from __future__ import annotations

@@ -30,7 +30,7 @@ struct PlanarPose {
   real sight_x, sight_y;        // unit sight vector
 };
 
-// Arm frame (DESIGN.md): origin at the base servo axis, +x into the field, +y up, +z right.
+// Arm frame (docs/design.md, "Frames"): origin at the base servo axis, +x into the field, +y up, +z right.
 struct ArmPose {
   real cam_mm[3];
   real sight[3];

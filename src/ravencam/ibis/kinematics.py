@@ -5,7 +5,7 @@ axis) that the base servo turns about the vertical axis. :func:`forward`, :func:
 :func:`step` follow the firmware formulas exactly (issue 3; the original ``Kinematics`` and
 ``InverseKinematics`` libraries) and agree with ``firmware/vectors/ibis_kinematics.json`` to 1e-6;
 :func:`plane_to_arm` and the ``*pose*`` functions leave the firmware's units for the arm frame of
-DESIGN.md (+x into the field, +y up, +z right, mm).
+docs/design.md, "Frames" (+x into the field, +y up, +z right, mm).
 
 Pan convention (pinned by the closed-loop sign test, ``tests/ibis/test_sign.py``): ``φ = base − π/2``
 (π/2 looks straight ahead along +x, as docs/protocol.md and the firmware have it; the start pose's
