@@ -38,10 +38,22 @@ def framed_stream(frames: int) -> bytes:
         joints, _ = kin.step(joints, "IIIUUDLR"[i % 8])
         camera_mm, sight = kin.arm_pose(joints)
         out += P.format_telemetry(
-            P.Telemetry(i & 0xFFFF, 20 * i, joints.base_rad, joints.bottom_rad, round(joints.top_rad, 4),
-                        joints.actuator_pos, round(joints.z_in * 25.4, 1),
-                        tuple(round(float(c), 1) for c in camera_mm), tuple(round(float(c), 4) for c in sight),
-                        kin.limits_now(joints), 0, i & 0xFFFF, 0, 0)  # fmt: skip
+            P.Telemetry(
+                i & 0xFFFF,
+                20 * i,
+                joints.base_rad,
+                joints.bottom_rad,
+                round(joints.top_rad, 4),
+                joints.actuator_pos,
+                round(joints.z_in * 25.4, 1),
+                tuple(round(float(c), 1) for c in camera_mm),
+                tuple(round(float(c), 4) for c in sight),
+                kin.limits_now(joints),
+                0,
+                i & 0xFFFF,
+                0,
+                0,
+            )  # fmt: skip
         )
         if i % 5 == 0:
             out += P.format_ack(P.Ack(i & 0xFFFF, "DONE", 1, 0, "I", 1))

@@ -21,7 +21,9 @@ _GRACE_S = float(os.environ.get("TESTS_LEAK_GRACE_S", "5"))
 
 
 def pytest_configure(config) -> None:
-    config.addinivalue_line("markers", "allow_leaks(reason): the test may leave threads, ptys or ibissim URLs")
+    config.addinivalue_line(
+        "markers", "allow_leaks(reason): the test may leave threads, ptys or ibissim URLs"
+    )
 
 
 def _pty_fds() -> set[tuple[int, str]]:
@@ -51,7 +53,9 @@ def _leaks(threads_before, ptys_before, registrations_before) -> list[str]:
     registrations = sorted(_registrations() - registrations_before)
     problems = []
     if registrations:
-        problems.append("ibissim:// registrations " + ", ".join(registrations) + " (close them with close_url)")
+        problems.append(
+            "ibissim:// registrations " + ", ".join(registrations) + " (close them with close_url)"
+        )
     if threads:
         problems.append("threads " + ", ".join(repr(t.name) for t in threads))
     if ptys:
@@ -69,7 +73,9 @@ def _no_leaks(request):
     registrations_before = _registrations()
     yield
     deadline = time.monotonic() + _GRACE_S
-    while (problems := _leaks(threads_before, ptys_before, registrations_before)) and time.monotonic() < deadline:
+    while (
+        problems := _leaks(threads_before, ptys_before, registrations_before)
+    ) and time.monotonic() < deadline:
         time.sleep(0.01)  # real I/O threads ending, not a wait for clock time
     if problems:
         pytest.fail(f"{request.node.nodeid} leaked " + "; ".join(problems), pytrace=False)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import shutil
 
 import pytest
-
 from support.simavr import FirmwareBuild, build_firmware, build_host_tool, requirements_missing
 
 

@@ -149,7 +149,9 @@ class Link:
                 if body.startswith(prefix):
                     return body
             if time.monotonic() >= deadline:
-                raise AssertionError(f"no frame starting {prefix!r} within {timeout_s} s; got {self.bodies[-5:]}")
+                raise AssertionError(
+                    f"no frame starting {prefix!r} within {timeout_s} s; got {self.bodies[-5:]}"
+                )
             if heartbeat_s is not None and time.monotonic() >= next_beat:
                 self.send("H")
                 next_beat = time.monotonic() + heartbeat_s

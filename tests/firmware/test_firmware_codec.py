@@ -8,7 +8,6 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from ibis_wire import crc16_ccitt_false, encode
 
 CORPUS = Path(__file__).parent / "corpus" / "recorded_frames.txt"
@@ -25,7 +24,11 @@ def test_crc_check_value_and_documented_examples(host_tool):
     assert crc16_ccitt_false(b"123456789") == 0x29B1
     examples = [b"$123456789*29B1\n", b"$C,1,I,1*F24D\n", b"$C,42,U,10*8506\n", b"$S,43*56E1\n", b"$H*283C\n"]
     assert parse(host_tool, b"".join(examples)) == [
-        "FRAME 123456789", "FRAME C,1,I,1", "FRAME C,42,U,10", "FRAME S,43", "FRAME H",
+        "FRAME 123456789",
+        "FRAME C,1,I,1",
+        "FRAME C,42,U,10",
+        "FRAME S,43",
+        "FRAME H",
     ]
 
 

@@ -84,11 +84,11 @@ def test_retries_of_earlier_commands_are_recognised_after_newer_ones(host_tool):
     r = run(
         host_tool,
         "at 5",
-        "send C,1,L,5",   # superseded by 2
+        "send C,1,L,5",  # superseded by 2
         "at 30",
         "send C,2,L,1",
-        "send C,3,Q,1",   # rejected
-        "send C,1,L,5",   # a late retry of 1: answered SUPER again, not run
+        "send C,3,Q,1",  # rejected
+        "send C,1,L,5",  # a late retry of 1: answered SUPER again, not run
         "send C,2,L,1",
         "at 100",
         "state",
@@ -117,20 +117,27 @@ def test_rejects_name_their_reason_and_do_not_move(host_tool):
         "state",
     )
     assert [a.status for _, a in r.acks()] == [
-        "REJ_MOVE", "REJ_STEPS", "REJ_STEPS", "REJ_FORMAT", "REJ_MOVE", "REJ_FORMAT",
+        "REJ_MOVE",
+        "REJ_STEPS",
+        "REJ_STEPS",
+        "REJ_FORMAT",
+        "REJ_MOVE",
+        "REJ_FORMAT",
     ]
     assert r.states[-1].split()[1:5] == ["157", "297", "0.170000", "40"]
 
 
 def test_bad_frames_are_dropped_counted_and_never_move(host_tool):
-    r = run(host_tool, "at 5", "rx $C,1,L,1*0000\\n", "rx $Q*1234\\n", "send Q", "send C,x,L,1", "at 30", "state")
+    r = run(
+        host_tool, "at 5", "rx $C,1,L,1*0000\\n", "rx $Q*1234\\n", "send Q", "send C,x,L,1", "at 30", "state"
+    )
     assert r.acks() == []
     assert r.states[-1].endswith("left 0 bad 4") and r.states[-1].split()[1] == "157"
 
 
 def test_heartbeat_loss_drops_the_move_200_ms_after_the_last_host_frame(host_tool):
     r = run(host_tool, "at 10", "send C,1,L,100", "at 100", "send H", "at 1000")
-    (t, ack), = r.acks()
+    ((t, ack),) = r.acks()
     assert ack == Ack(1, "HOLD", 15, 0) and t == 300
     # Steps at 10, 30, ..., 290 (15 of them), none at or after 300 = 100 + 200.
     moving = [tm.ms for _, tm in r.telemetry() if tm.left > 0]
@@ -149,7 +156,7 @@ def test_a_newer_move_supersedes_and_stop_drops_pending_steps(host_tool):
 def test_clamp_is_acknowledged_with_the_limit_bit(host_tool):
     beats = [line for t in range(100, 1600, 100) for line in (f"at {t}", "send H")]
     r = run(host_tool, "at 5", "send C,1,L,75", *beats, "at 1600")
-    (_, ack), = r.acks()
+    ((_, ack),) = r.acks()
     assert ack == Ack(1, "CLAMP", 75, 0x002)
     assert r.telemetry()[-1][1].limits & 0x002
 
@@ -204,11 +211,25 @@ def test_a_second_host_session_runs_its_seq_1_instead_of_getting_the_first_hosts
     assert before[1] == "157" and after[1] == "165"  # the base moved 4 × 0.02 rad
     assert after[2] == before[2]  # and the zoom ran once (bottom unchanged by the pan)
     boots = [b for _, b in r.out if b.startswith("B,")]
-    assert boots == ["B,2,ravencam-ibis/0.2.0,01,-", "B,2,ravencam-ibis/0.2.0,01,1", "B,2,ravencam-ibis/0.2.0,01,2"]
+    assert boots == [
+        "B,2,ravencam-ibis/0.2.0,01,-",
+        "B,2,ravencam-ibis/0.2.0,01,1",
+        "B,2,ravencam-ibis/0.2.0,01,2",
+    ]
 
 
 def test_within_a_session_a_retry_is_still_answered_not_run(host_tool):
-    r = run(host_tool, "at 5", "send N,9", "send C,1,R,1", "at 30", "send C,1,R,1", "at 60", "state", session=False)
+    r = run(
+        host_tool,
+        "at 5",
+        "send N,9",
+        "send C,1,R,1",
+        "at 30",
+        "send C,1,R,1",
+        "at 60",
+        "state",
+        session=False,
+    )
     assert [a for _, a in r.acks()] == [Ack(1, "DONE", 1, 0)] * 2
     assert r.states[-1].split()[1] == "155"
 
@@ -216,7 +237,10 @@ def test_within_a_session_a_retry_is_still_answered_not_run(host_tool):
 def test_no_command_runs_before_a_session(host_tool):
     r = run(host_tool, "at 5", "send C,1,L,3", "send S,2", "at 100", "state", session=False)
     acks = [a for _, a in r.acks()]
-    assert [(a.status, a.command, a.requested) for a in acks] == [("REJ_SESSION", "L", 3), ("REJ_SESSION", "S", 0)]
+    assert [(a.status, a.command, a.requested) for a in acks] == [
+        ("REJ_SESSION", "L", 3),
+        ("REJ_SESSION", "S", 0),
+    ]
     assert r.states[-1].split()[1] == "157"
     assert all(tm.seq is None for _, tm in r.telemetry())
 
@@ -224,7 +248,12 @@ def test_no_command_runs_before_a_session(host_tool):
 def test_acknowledgements_name_the_command_and_steps_they_acknowledge(host_tool):
     r = run(host_tool, "at 5", "send C,1,U,2", "at 40", "send C,2,X,1", "send C,3,I,0", "send S,4", "at 60")
     named = [(a.seq, a.command, a.requested, a.status) for _, a in r.acks()]
-    assert named == [(1, "U", 2, "CLAMP"), (2, "-", 0, "REJ_MOVE"), (3, "I", 0, "REJ_STEPS"), (4, "S", 0, "DONE")]
+    assert named == [
+        (1, "U", 2, "CLAMP"),
+        (2, "-", 0, "REJ_MOVE"),
+        (3, "I", 0, "REJ_STEPS"),
+        (4, "S", 0, "DONE"),
+    ]
 
 
 def test_a_new_session_stops_the_last_hosts_running_move_and_clears_seq(host_tool):

@@ -49,7 +49,11 @@ def forward_from_issue(base_rad: float, bottom_rad: float, top_rad: float, pos: 
         "upper_end_in": upper_end,
         "camera_point_in": point,
         "sight_plane": sight,
-        "camera_point_mm": (25.4 * point[0] * math.cos(pan), 25.4 * point[1], -25.4 * point[0] * math.sin(pan)),
+        "camera_point_mm": (
+            25.4 * point[0] * math.cos(pan),
+            25.4 * point[1],
+            -25.4 * point[0] * math.sin(pan),
+        ),
         "sight_vector": (sight[0] * math.cos(pan), sight[1], -sight[0] * math.sin(pan)),
     }
 

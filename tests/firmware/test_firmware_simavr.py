@@ -10,13 +10,14 @@ from pathlib import Path
 
 import pytest
 import serial
-
 from ibis_wire import Ack, Link, Telemetry, encode
 from support.simavr import LED_PIN, SERVO_PINS, SimulatedArm, run_firmware
 
 pytestmark = pytest.mark.simavr
 
-VECTORS = json.loads((Path(__file__).resolve().parents[2] / "firmware/vectors/ibis_kinematics.json").read_text())
+VECTORS = json.loads(
+    (Path(__file__).resolve().parents[2] / "firmware/vectors/ibis_kinematics.json").read_text()
+)
 HOLD_WITHIN_S = 0.250
 TELEMETRY_MAX_BYTES = 124  # docs/protocol.md, byte budget
 
@@ -75,7 +76,9 @@ def test_telemetry_every_20_ms_within_the_byte_budget(arm):
     assert all(19 <= g <= 21 for g in gaps), gaps
     assert sum(gaps) == pytest.approx(20 * 29, abs=2)
     assert link.bad == 0
-    assert max(len(line) + 1 for line in link.raw.split(b"\n") if line.startswith(b"$T")) <= TELEMETRY_MAX_BYTES
+    assert (
+        max(len(line) + 1 for line in link.raw.split(b"\n") if line.startswith(b"$T")) <= TELEMETRY_MAX_BYTES
+    )
     # Simulated time agrees with the firmware's millis().
     assert sim.seconds() * 1000 == pytest.approx(frames[-1].ms, abs=40)
     assert_state(frames[-1], VECTORS["forward"][0], "start pose")
@@ -145,7 +148,10 @@ def test_corrupted_frames_never_move_the_arm_and_retries_move_it_once(arm):
     sim.wait(0.3)
     after = link.latest_telemetry()
     assert (after.base_rad, after.bottom_rad, after.top_rad, after.actuator_pos) == (
-        start.base_rad, start.bottom_rad, start.top_rad, start.actuator_pos,
+        start.base_rad,
+        start.bottom_rad,
+        start.top_rad,
+        start.actuator_pos,
     )
     assert after.bad >= len(corrupted) // 2 and not [b for b in link.bodies if b.startswith("A,")]
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import pytest
 
@@ -38,8 +38,13 @@ def settle(server: PtyServer, driver: ArmDriver) -> None:
             pass  # bytes written to a pty the driver has not reopened yet
 
 
-def advance_until(arm: "Arm", predicate: Callable[[], object], step_s: float = 0.01,
-                  limit_s: float = 5.0, what: str = "condition") -> float:
+def advance_until(
+    arm: Arm,
+    predicate: Callable[[], object],
+    step_s: float = 0.01,
+    limit_s: float = 5.0,
+    what: str = "condition",
+) -> float:
     """Advance the manual clock ``step_s`` at a time, letting the I/O of each step settle, until
     ``predicate``; returns the clock time that passed."""
     start = arm.clock.now()

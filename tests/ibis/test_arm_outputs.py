@@ -9,13 +9,13 @@ import subprocess
 import sys
 
 import pytest
+from support.processes import popen_interruptible
 from typer.testing import CliRunner
 
 from ravencam.cli import app
 from ravencam.errors import ArmLinkError, OutputError
 from ravencam.ibis.sim import ArmSimulator, PtyServer
 from ravencam.ibis.telemetry_log import TelemetryLog, read_log, read_log_counted
-from support.processes import popen_interruptible
 
 runner = CliRunner()
 RAVENCAM = [sys.executable, "-m", "ravencam"]
@@ -36,7 +36,9 @@ def test_a_second_simulator_does_not_take_over_a_live_link_and_the_first_keeps_i
     first.start()
     try:
         target = os.readlink(link)
-        with pytest.raises(ArmLinkError, match=r"is the link of another live simulated arm .*refusing to take"):
+        with pytest.raises(
+            ArmLinkError, match=r"is the link of another live simulated arm .*refusing to take"
+        ):
             PtyServer(ArmSimulator("framed"), link).start()
         assert os.readlink(link) == target
     finally:
@@ -102,10 +104,14 @@ def test_the_reader_skips_and_counts_a_torn_line_anywhere(tmp_path):
 def test_a_full_disk_stops_the_log_with_one_sentence(tmp_path):
     sim = ArmSimulator("framed", reboot_delay_s=0.0)
     with PtyServer(sim, tmp_path / "ttyIBIS") as server:
-        result = runner.invoke(app, ["arm", "log", "--port", server.path, "--out", "/dev/full", "--duration", "20"])
+        result = runner.invoke(
+            app, ["arm", "log", "--port", server.path, "--out", "/dev/full", "--duration", "20"]
+        )
     assert result.exit_code == 2
     last = result.output.strip().splitlines()[-1]
-    assert last.startswith("error: cannot write the telemetry log '/dev/full': the disk is full; logging stopped")
+    assert last.startswith(
+        "error: cannot write the telemetry log '/dev/full': the disk is full; logging stopped"
+    )
 
 
 def test_a_full_disk_is_kept_not_raised_into_the_writer():

@@ -12,6 +12,7 @@ import threading
 from pathlib import Path
 
 import pytest
+from support.processes import popen_interruptible
 from typer.testing import CliRunner
 
 from ravencam.cli import app
@@ -19,7 +20,6 @@ from ravencam.ibis.sim import ArmSimulator, PtyServer
 from ravencam.ibis.telemetry_log import read_log
 
 from .conftest import wait_io
-from support.processes import popen_interruptible
 
 runner = CliRunner()
 RAVENCAM = [sys.executable, "-m", "ravencam"]

@@ -65,7 +65,7 @@ def test_framed_firmware_holds_when_the_host_falls_silent(framed_arm):
         while not acks:
             framed_arm.clock.advance(0.01)
             rounds = framed_arm.server.rounds
-            wait_io(lambda: framed_arm.server.rounds >= rounds + 2, what="a pass of the pty server")
+            wait_io(lambda r=rounds: framed_arm.server.rounds >= r + 2, what="a pass of the pty server")
             acks += [m for m in parser.feed(port.read(65536)) if isinstance(m, P.Ack)]
             assert framed_arm.clock.now() - start < 1.0, "no HOLD acknowledgement"
         assert acks[0].status == "HOLD"
@@ -92,7 +92,9 @@ def test_framed_lost_ack_is_retried_with_the_same_sequence_number_and_never_move
 def test_framed_no_ack_after_all_retries_is_a_timeout_naming_the_tries(framed_arm):
     driver = framed_arm.connect()
     framed_arm.sim.stall()
-    with pytest.raises(ArmTimeoutError, match=r"no acknowledgement of R×1 \(seq 1\) .* after 3 tries of 0.2 s"):
+    with pytest.raises(
+        ArmTimeoutError, match=r"no acknowledgement of R×1 \(seq 1\) .* after 3 tries of 0.2 s"
+    ):
         run_while_advancing(framed_arm, lambda: driver.jog("R"))
     assert framed_arm.sim.executed == []
 
@@ -101,7 +103,9 @@ def test_stalled_arm_goes_stale_and_no_command_is_sent(framed_arm):
     driver = framed_arm.connect()
     framed_arm.sim.stall()
     framed_arm.clock.advance(0.6)
-    with pytest.raises(ArmStateError, match=r"pan left ×1 refused: the arm's state is 0\.6\d s old \(limit 0\.5 s\)"):
+    with pytest.raises(
+        ArmStateError, match=r"pan left ×1 refused: the arm's state is 0\.6\d s old \(limit 0\.5 s\)"
+    ):
         driver.jog("L")
     assert framed_arm.sim.executed == [] and driver.link_counters()["refused"] == 1
     framed_arm.sim.stall(False)
@@ -294,7 +298,9 @@ def test_legacy_arm_that_booted_long_before_has_its_joints_recovered_and_moves(l
     assert (got.base_rad, got.bottom_rad, got.actuator_pos) == pytest.approx(
         (truth.base_rad, truth.bottom_rad, truth.actuator_pos), abs=1e-9
     )
-    assert got.top_rad == pytest.approx(truth.top_rad, abs=0.005) and not math.isnan(late.state.pose.position_mm[0])
+    assert got.top_rad == pytest.approx(truth.top_rad, abs=0.005) and not math.isnan(
+        late.state.pose.position_mm[0]
+    )
     assert late.link_counters()["legacy_recoveries"] == 1
     executed = len(legacy_arm.sim.executed)
     for move in "IIOUDLR":
@@ -340,7 +346,7 @@ def test_framed_corrupted_commands_never_move_the_arm_wrongly_or_twice(framed_ar
     for i in range(40):
         letter = "L" if i % 2 else "R"
         try:
-            run_while_advancing(framed_arm, lambda: driver.jog(letter))
+            run_while_advancing(framed_arm, lambda m=letter: driver.jog(m))
             acked.append(letter)
         except ArmTimeoutError:
             timeouts += 1
@@ -398,7 +404,6 @@ def test_framed_reboot_mid_frame_counts_the_cut_frame_and_resyncs(framed_arm):
     framed_arm.clock.advance(0.06)
     framed_arm.fresh_state()
     assert driver.jog("L").seq == 2  # the rebooted firmware remembers no sequence number: it runs
-
 
 
 def test_send_carries_out_a_control_proposal_one_step_per_letter(framed_arm):

@@ -18,28 +18,33 @@ from ravencam.errors import (
 )
 from ravencam.ibis.clock import ManualClock
 from ravencam.ibis.driver import ArmDriver
-from ravencam.ibis.telemetry_log import TelemetryLog, read_log, read_log_counted
-
 from ravencam.ibis.sim import Faults
+from ravencam.ibis.telemetry_log import TelemetryLog, read_log, read_log_counted
 
 from .conftest import advance_until, settle
 from .test_cli import invoke
 
 
 def test_an_unknown_url_scheme_names_the_port():
-    with pytest.raises(ArmConnectionError, match=r"cannot open serial port 'foo://x': invalid URL, protocol 'foo'"):
+    with pytest.raises(
+        ArmConnectionError, match=r"cannot open serial port 'foo://x': invalid URL, protocol 'foo'"
+    ):
         ArmDriver("foo://x").open()
 
 
 def test_an_unregistered_simulator_url_says_how_to_register_one():
-    with pytest.raises(ArmConnectionError, match=r"no simulated arm is registered as 'ibissim://nobody'.*serve_url"):
+    with pytest.raises(
+        ArmConnectionError, match=r"no simulated arm is registered as 'ibissim://nobody'.*serve_url"
+    ):
         ArmDriver("ibissim://nobody").open()
 
 
 def test_driver_rejects_bad_moves_with_the_allowed_values(framed_arm):
     driver = framed_arm.connect()
     # Bad arguments are ValueErrors (ArmValueError); ArmProtocolError is for the wire only.
-    with pytest.raises(ArmValueError, match=r"unknown arm command 'Q'; expected one of I O U D L R") as raised:
+    with pytest.raises(
+        ArmValueError, match=r"unknown arm command 'Q'; expected one of I O U D L R"
+    ) as raised:
         driver.jog("Q")
     assert isinstance(raised.value, ValueError) and not isinstance(raised.value, ArmProtocolError)
     with pytest.raises(ArmValueError, match=r"steps = 0 is outside 1…100"):
@@ -58,7 +63,9 @@ def test_waits_time_out_on_the_drivers_clock(framed_arm):
     driver = framed_arm.connect()
     framed_arm.sim.stall()
     with ThreadPoolExecutor(1) as pool:
-        future = pool.submit(lambda: driver.wait_for_state(newer_than_s=framed_arm.clock.now(), timeout_s=0.5))
+        future = pool.submit(
+            lambda: driver.wait_for_state(newer_than_s=framed_arm.clock.now(), timeout_s=0.5)
+        )
         advance_until(framed_arm, future.done, what="the wait to end")
         with pytest.raises(ArmTimeoutError, match=r"no arm state from .* within 0.5 s"):
             future.result()

@@ -11,7 +11,7 @@ from pathlib import Path
 
 CONFTEST = Path(__file__).resolve().parents[1] / "conftest.py"
 
-LEAKY = '''
+LEAKY = """
 import os, threading
 import pytest
 from ravencam.ibis.sim import ArmSimulator, close_url, serve_url
@@ -37,7 +37,7 @@ def test_clean():
 @pytest.mark.allow_leaks("the test says so")
 def test_allowed():
     serve_url(ArmSimulator("framed"), "allowed")
-'''
+"""
 
 
 def test_the_guard_fails_each_kind_of_leak_and_nothing_else(tmp_path):

@@ -9,9 +9,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from support.processes import popen_interruptible
 
 from ravencam.ibis import kinematics as kin
-from support.processes import popen_interruptible
 
 RAVENCAM = [sys.executable, "-m", "ravencam"]
 
@@ -62,7 +62,10 @@ def test_two_host_processes_one_after_the_other_each_move_runs_once(arm_sim):
     for move in "IIIIILLLL":
         expected, _ = kin.step(expected, move, kin.RAVENCAM)
     assert joints["base_rad"] == pytest.approx(1.65)
-    assert (joints["bottom_rad"], joints["actuator_pos"]) == (pytest.approx(expected.bottom_rad), expected.actuator_pos)
+    assert (joints["bottom_rad"], joints["actuator_pos"]) == (
+        pytest.approx(expected.bottom_rad),
+        expected.actuator_pos,
+    )
 
 
 def test_a_legacy_simulator_started_in_another_shell_can_be_jogged(arm_sim):

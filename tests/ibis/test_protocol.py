@@ -39,12 +39,19 @@ def framed_messages(n: int, seed: int = 0) -> list:
         else:
             out.append(
                 P.Telemetry(
-                    frame=i & 0xFFFF, time_ms=20 * i, base_rad=round(rng.uniform(0.17, 2.97), 4),
-                    bottom_rad=round(rng.uniform(0.17, 2.97), 4), top_rad=round(rng.uniform(0.17, 2.97), 4),
-                    actuator_pos=rng.randrange(40, 146), z_mm=round(rng.uniform(-7, 140), 1),
+                    frame=i & 0xFFFF,
+                    time_ms=20 * i,
+                    base_rad=round(rng.uniform(0.17, 2.97), 4),
+                    bottom_rad=round(rng.uniform(0.17, 2.97), 4),
+                    top_rad=round(rng.uniform(0.17, 2.97), 4),
+                    actuator_pos=rng.randrange(40, 146),
+                    z_mm=round(rng.uniform(-7, 140), 1),
                     camera_mm=tuple(round(rng.uniform(-500, 500), 1) for _ in range(3)),
-                    sight=(0.6, -0.8, 0.0), limits=rng.randrange(0x100), pedals=rng.randrange(64),
-                    last_seq=rng.choice([None, rng.randrange(65536)]), steps_left=rng.randrange(100),
+                    sight=(0.6, -0.8, 0.0),
+                    limits=rng.randrange(0x100),
+                    pedals=rng.randrange(64),
+                    last_seq=rng.choice([None, rng.randrange(65536)]),
+                    steps_left=rng.randrange(100),
                     bad_frames=rng.randrange(65536),
                 )  # fmt: skip
             )
@@ -66,7 +73,8 @@ def legacy_messages(n: int, seed: int = 0) -> list[LegacyTelemetry]:
         tilt = rng.uniform(-1.2, 1.2)
         out.append(
             LegacyTelemetry(
-                time_ms=140 * i, base_rad=round(rng.uniform(0.17, 2.97), 2),
+                time_ms=140 * i,
+                base_rad=round(rng.uniform(0.17, 2.97), 2),
                 camera_in=(round(rng.uniform(0, 20), 2), round(rng.uniform(-5, 15), 2)),
                 sight=(float(arduino_float(math.cos(tilt))), float(arduino_float(math.sin(tilt)))),
             )  # fmt: skip
@@ -102,7 +110,9 @@ def test_crc_check_value_and_the_documented_examples():
     assert P.parse_frame(b"$A,7,-,0,REJ_MOVE,0,000*8269") == P.Ack(7, "REJ_MOVE", 0, 0, "-", 0)
     assert P.parse_frame(b"$A,3,S,0,DONE,0,000*312A") == P.Ack(3, "DONE", 0, 0, "S", 0)
     assert P.encode_session(40517) == b"$N,40517*D705\n"
-    assert P.parse_frame(b"$B,2,ravencam-ibis/0.2.0,02,40517*0DF4") == P.Boot(2, "ravencam-ibis/0.2.0", 2, 40517)
+    assert P.parse_frame(b"$B,2,ravencam-ibis/0.2.0,02,40517*0DF4") == P.Boot(
+        2, "ravencam-ibis/0.2.0", 2, 40517
+    )
     assert P.parse_frame(b"$B,2,ravencam-ibis/0.2.0,01,-*39F1") == P.Boot(2, "ravencam-ibis/0.2.0", 1, None)
     # The version-1 acknowledgement (no command, no steps) is no longer accepted.
     assert P.parse_frame(b"$A,42,CLAMP,10,008*535A") == "body"
@@ -278,9 +288,7 @@ def test_every_solid_burst_up_to_16_bits_and_sampled_bursts_are_rejected(frame):
     assert bursts > 4 * n
 
 
-@pytest.mark.parametrize(
-    "max_bits", [12, pytest.param(16, marks=pytest.mark.slow)], ids=["12-bit", "16-bit"]
-)
+@pytest.mark.parametrize("max_bits", [12, pytest.param(16, marks=pytest.mark.slow)], ids=["12-bit", "16-bit"])
 def test_every_burst_of_an_ack_frame_is_rejected(max_bits):
     """Every burst (first and last bit flipped, any pattern between) of up to ``max_bits`` bits; the
     default suite goes to 12 bits (~1 s), the slow one to 16 (~20 s, 5 million frames)."""

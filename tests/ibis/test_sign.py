@@ -43,7 +43,7 @@ class ClosedLoop:
         # Legacy blocks come every 0.14 s and show the state before that loop's move: wait two.
         for _ in range(2 if self.driver.protocol == "legacy" else 1):
             now = self.clock.advance(self.sim.period_s)
-            wait_io(lambda: self.driver.state is not None and self.driver.state.t_s >= now,
+            wait_io(lambda t=now: self.driver.state is not None and self.driver.state.t_s >= t,
                     what="fresh state")  # fmt: skip
         return self.driver.state
 

@@ -13,14 +13,13 @@ import time
 
 import pytest
 import serial
+from support.simavr import requirements_missing, run_firmware
 
 from ravencam.config.arm import ArmSettings
 from ravencam.errors import ArmStateError
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis import protocol as P
 from ravencam.ibis.driver import ArmDriver
-
-from support.simavr import requirements_missing, run_firmware
 
 pytestmark = [
     pytest.mark.simavr,

@@ -103,7 +103,9 @@ class FirmwareBuild:
 def requirements_missing() -> str | None:
     """None when the firmware can be built and simulated here, else which Debian package is missing."""
     missing = [
-        f"{what} (Debian package {package})" for what, (package, found) in _REQUIREMENTS.items() if not found()
+        f"{what} (Debian package {package})"
+        for what, (package, found) in _REQUIREMENTS.items()
+        if not found()
     ]
     return "missing " + ", ".join(missing) if missing else None
 
@@ -115,7 +117,14 @@ def _make(*targets: str, build_dir: Path = BUILD_DIR, extra_defs: str = "") -> N
     with open(BUILD_DIR / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         result = subprocess.run(
-            ["make", "-C", str(FIRMWARE_DIR / "arduino"), f"BUILD={build_dir}", f"EXTRA_DEFS={extra_defs}", *targets],
+            [
+                "make",
+                "-C",
+                str(FIRMWARE_DIR / "arduino"),
+                f"BUILD={build_dir}",
+                f"EXTRA_DEFS={extra_defs}",
+                *targets,
+            ],
             capture_output=True,
             text=True,
         )
@@ -240,7 +249,9 @@ class SimulatedArm:
         """Latest pulse width on each servo pin (6, 9, 10, 11), microseconds; 0 before the first."""
         reply = self._ask("widths")
         return {
-            pin: int(width) * 1e6 / self.frequency_hz for pin, width in zip(_WIDTH_PINS, reply[2:]) if pin != LED_PIN
+            pin: int(width) * 1e6 / self.frequency_hz
+            for pin, width in zip(_WIDTH_PINS, reply[2:])
+            if pin != LED_PIN
         }
 
     def max_high_us(self) -> dict[int, float]:

@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import json
 import time
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 
@@ -27,7 +26,7 @@ arm_app = typer.Typer(
 app.add_typer(arm_app, name="arm")
 
 
-class Protocol(str, Enum):
+class Protocol(StrEnum):
     framed = "framed"
     legacy = "legacy"
 
@@ -39,7 +38,10 @@ _PROTOCOL = typer.Option(
     None, "--protocol", help="framed: ravencam firmware; legacy: original (default: arm.protocol, framed)"
 )
 _TIMEOUT = typer.Option(
-    None, "--timeout", min=0.05, help="seconds to wait for the arm after opening (default: arm.open_timeout_s, 4)"
+    None,
+    "--timeout",
+    min=0.05,
+    help="seconds to wait for the arm after opening (default: arm.open_timeout_s, 4)",
 )
 _CONFIG = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP)
 _SET = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP)
@@ -57,12 +59,12 @@ def _driver(port, protocol, timeout, config, set_, **kwargs):
 
 @arm_app.command("status")
 def status(
-    port: Optional[str] = _PORT,
-    protocol: Optional[Protocol] = _PROTOCOL,
-    timeout: Optional[float] = _TIMEOUT,
+    port: str | None = _PORT,
+    protocol: Protocol | None = _PROTOCOL,
+    timeout: float | None = _TIMEOUT,
     as_json: bool = typer.Option(False, "--json", help="print one JSON object"),
-    config: Optional[Path] = _CONFIG,
-    set_: Optional[List[str]] = _SET,
+    config: Path | None = _CONFIG,
+    set_: list[str] | None = _SET,
 ) -> None:
     """Connect, wait for the arm's state and print it: joints, camera pose, limits, link counters."""
     from ravencam.ibis.commands import status_info
@@ -82,8 +84,12 @@ def status(
             f"top {j['top_rad']:.4f} rad, actuator {j['actuator_pos']} (z {j['z_in']:.4f} in)"
         )
     c, n = pose["position_mm"], pose["optical_axis"]
-    typer.echo(f"camera: ({c[0]:.1f}, {c[1]:.1f}, {c[2]:.1f}) mm looking ({n[0]:.4f}, {n[1]:.4f}, {n[2]:.4f})")
-    typer.echo(f"limits: {', '.join(info['limits']) or 'none'}; pedals: {', '.join(info['pedals']) or 'none'}")
+    typer.echo(
+        f"camera: ({c[0]:.1f}, {c[1]:.1f}, {c[2]:.1f}) mm looking ({n[0]:.4f}, {n[1]:.4f}, {n[2]:.4f})"
+    )
+    typer.echo(
+        f"limits: {', '.join(info['limits']) or 'none'}; pedals: {', '.join(info['pedals']) or 'none'}"
+    )
     k = info["counters"]
     typer.echo(
         f"link: {k['bytes_in']} bytes in, {k['messages']} messages, {k['parse_errors']} parse errors, "
@@ -93,13 +99,13 @@ def status(
 
 @arm_app.command("jog")
 def jog(
-    moves: List[str] = typer.Argument(..., help="moves: I O U D L R or in/out/up/down/left/right[:steps]"),
-    port: Optional[str] = _PORT,
-    protocol: Optional[Protocol] = _PROTOCOL,
-    timeout: Optional[float] = _TIMEOUT,
+    moves: list[str] = typer.Argument(..., help="moves: I O U D L R or in/out/up/down/left/right[:steps]"),
+    port: str | None = _PORT,
+    protocol: Protocol | None = _PROTOCOL,
+    timeout: float | None = _TIMEOUT,
     dry_run: bool = typer.Option(False, "--dry-run", help="check and print what would be sent; send nothing"),
-    config: Optional[Path] = _CONFIG,
-    set_: Optional[List[str]] = _SET,
+    config: Path | None = _CONFIG,
+    set_: list[str] | None = _SET,
 ) -> None:
     """Move the camera, one move after the other, each acknowledged (framed) before the next."""
     from ravencam.ibis.commands import describe_move, parse_moves
@@ -124,13 +130,13 @@ def jog(
 
 @arm_app.command("log")
 def log_cmd(
-    port: Optional[str] = _PORT,
+    port: str | None = _PORT,
     out: Path = typer.Option(..., "--out", "-o", help="JSONL file to append to"),
-    protocol: Optional[Protocol] = _PROTOCOL,
-    timeout: Optional[float] = _TIMEOUT,
-    duration: Optional[float] = typer.Option(None, "--duration", min=0, help="stop after this many s"),
-    config: Optional[Path] = _CONFIG,
-    set_: Optional[List[str]] = _SET,
+    protocol: Protocol | None = _PROTOCOL,
+    timeout: float | None = _TIMEOUT,
+    duration: float | None = typer.Option(None, "--duration", min=0, help="stop after this many s"),
+    config: Path | None = _CONFIG,
+    set_: list[str] | None = _SET,
 ) -> None:
     """Log every message of the arm to a JSONL file until Ctrl-C, printing live link counters."""
     from ravencam.ibis.telemetry_log import TelemetryLog
@@ -168,10 +174,12 @@ def log_cmd(
 
 @arm_app.command("sim")
 def sim_cmd(
-    protocol: Protocol = typer.Option(Protocol.framed, "--protocol", help="framed: ravencam firmware; legacy: original"),
+    protocol: Protocol = typer.Option(
+        Protocol.framed, "--protocol", help="framed: ravencam firmware; legacy: original"
+    ),
     link: Path = typer.Option(Path("/tmp/ravencam-ibis-sim/ttyIBIS"), "--link", help="stable port path"),
     reboot_delay: float = typer.Option(1.5, "--reboot-delay", min=0, help="boot silence, s"),
-    duration: Optional[float] = typer.Option(None, "--duration", min=0, help="stop after this many s"),
+    duration: float | None = typer.Option(None, "--duration", min=0, help="stop after this many s"),
 ) -> None:
     """Start a simulated IBIS arm on a pseudo-terminal and print its port path (Ctrl-C to stop).
 

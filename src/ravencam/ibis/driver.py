@@ -29,7 +29,8 @@ import errno
 import logging
 import threading
 from collections import deque
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import serial
@@ -177,13 +178,13 @@ class ArmDriver:
         return self.link.boot
 
     # --- life cycle ------------------------------------------------------------------------------------
-    def __enter__(self) -> "ArmDriver":
+    def __enter__(self) -> ArmDriver:
         return self.open()
 
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def open(self, wait: bool = True) -> "ArmDriver":
+    def open(self, wait: bool = True) -> ArmDriver:
         """Open the port, start the reader and (``wait``) wait until the arm can take moves: the first
         telemetry, and for the framed protocol this host's session confirmed.
 
@@ -240,9 +241,7 @@ class ArmDriver:
 
     def _wait_ready(self, timeout_s: float) -> None:
         with self._cond:
-            ok = self.clock.wait_for(
-                self._cond, lambda: self.ready or self.link.fatal is not None, timeout_s
-            )
+            ok = self.clock.wait_for(self._cond, lambda: self.ready or self.link.fatal is not None, timeout_s)
             seen = self._bytes_seen
             messages = self._messages_seen
         if self.link.fatal is not None:
@@ -437,7 +436,8 @@ class ArmDriver:
         """
         stops = self._stops
         return [
-            self._jog(letter, 1, rate_limited=i == 0, stops=stops) for i, letter in enumerate(proposal.commands)
+            self._jog(letter, 1, rate_limited=i == 0, stops=stops)
+            for i, letter in enumerate(proposal.commands)
         ]
 
     def jog(self, move: str, steps: int = 1) -> P.Ack | None:
@@ -484,7 +484,9 @@ class ArmDriver:
         with self._cond:
             ok = self.clock.wait_for(self._cond, idle, timeout_s)
             if not ok:
-                raise ArmTimeoutError(f"the arm on {self.port!r} did not finish its moves within {timeout_s:g} s")
+                raise ArmTimeoutError(
+                    f"the arm on {self.port!r} did not finish its moves within {timeout_s:g} s"
+                )
             return self._state
 
     def _jog(self, move: str, steps: int, rate_limited: bool, stops: int) -> P.Ack | None:

@@ -194,8 +194,14 @@ def limits_now(joints: Joints, geometry: ArmGeometry = DEFAULT_GEOMETRY) -> int:
     return bits
 
 
-def _step_angle(angle_rad: float, sign: int, step_rad: float, variant: Variant, geometry: ArmGeometry,
-                bits: tuple[int, int]) -> tuple[float, int]:
+def _step_angle(
+    angle_rad: float,
+    sign: int,
+    step_rad: float,
+    variant: Variant,
+    geometry: ArmGeometry,
+    bits: tuple[int, int],
+) -> tuple[float, int]:
     lo, hi = geometry.servo_min_rad, geometry.servo_max_rad
     if variant.centiradians:
         crad = round(angle_rad * 100) + sign * round(step_rad * 100)
@@ -231,7 +237,11 @@ def step(
         raise ArmValueError(f"unknown arm command {command!r}; expected one of {' '.join(COMMANDS)}")
     if command in "LR":
         base, clamps = _step_angle(
-            joints.base_rad, 1 if command == "L" else -1, geometry.base_step_rad, variant, geometry,
+            joints.base_rad,
+            1 if command == "L" else -1,
+            geometry.base_step_rad,
+            variant,
+            geometry,
             (BASE_MIN, BASE_MAX),
         )
         return replace(joints, base_rad=base), clamps
@@ -304,7 +314,9 @@ def pose_of_joints(joints: Joints, geometry: ArmGeometry = DEFAULT_GEOMETRY) -> 
     return camera_pose(joints.base_rad, planar.camera_in, planar.sight, geometry)
 
 
-def pose_of_telemetry(base_rad: float, camera_mm, sight, geometry: ArmGeometry = DEFAULT_GEOMETRY) -> CameraPose:
+def pose_of_telemetry(
+    base_rad: float, camera_mm, sight, geometry: ArmGeometry = DEFAULT_GEOMETRY
+) -> CameraPose:
     """The camera's pose from framed telemetry (camera point mm and sight already in the arm frame)."""
     phi = float(base_rad) - geometry.base_ahead_rad
     return CameraPose(

@@ -122,7 +122,9 @@ class FramedLink:
                     self._confirmed = False
                     self._session_sent_s = None
                     self._session_tries = 0
-                if m.protocol < P.PROTOCOL_VERSION or (m.session is None and m.protocol != P.PROTOCOL_VERSION):
+                if m.protocol < P.PROTOCOL_VERSION or (
+                    m.session is None and m.protocol != P.PROTOCOL_VERSION
+                ):
                     if self.fatal is None:
                         self.fatal = self._old_firmware()
                         d._warn(self.fatal)

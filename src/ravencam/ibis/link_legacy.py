@@ -145,9 +145,15 @@ class LegacyLink:
                 for _ in range(i):
                     self._estimates.popleft()
                 self._mismatch_run = 0
-                if self._recovered and len(self._estimates) == 1 and planar_error > d.settings.legacy_tolerance_in:
+                if (
+                    self._recovered
+                    and len(self._estimates) == 1
+                    and planar_error > d.settings.legacy_tolerance_in
+                ):
                     # Idle: resynchronise the approximate estimate to what the arm prints.
-                    found = recover_joints(m.base_rad, m.camera_in, m.sight, geometry, near=self._estimates[0])
+                    found = recover_joints(
+                        m.base_rad, m.camera_in, m.sight, geometry, near=self._estimates[0]
+                    )
                     if found is not None:
                         self._estimates[0] = found.joints
                 # The original takes one queued byte per loop: moves pending but none confirmed for

@@ -13,7 +13,7 @@ import math
 import re
 from dataclasses import dataclass
 
-from ravencam.errors import ArmProtocolError, ArmValueError
+from ravencam.errors import ArmValueError
 from ravencam.ibis.legacy import (
     LegacyBanner,
     LegacyParser,

@@ -32,9 +32,9 @@ from pathlib import Path
 from ravencam.config.arm import ArmGeometry
 from ravencam.errors import ArmConnectionError, ArmError, ArmLinkError
 from ravencam.ibis import kinematics as kin
-from ravencam.ibis.clock import Clock, MonotonicClock
 from ravencam.ibis import protocol as P
 from ravencam.ibis import timing as T
+from ravencam.ibis.clock import Clock, MonotonicClock
 from ravencam.ibis.legacy import BANNER, LegacyTelemetry, format_legacy_block
 
 __all__ = [
@@ -258,7 +258,9 @@ class _Legacy:
         # millis() counts from the sketch's start, after the bootloader's silence
         time_ms = int(round((loop_s - self.sim._boot_s - self.sim.reboot_delay_s) * 1000))
         return LegacyTelemetry(
-            time_ms, j.base_rad, (float(pose.camera_in[0]), float(pose.camera_in[1])),
+            time_ms,
+            j.base_rad,
+            (float(pose.camera_in[0]), float(pose.camera_in[1])),
             (float(pose.sight[0]), float(pose.sight[1])),
         )
 
@@ -461,7 +463,7 @@ class PtyServer:
     def path(self) -> str:
         return str(self.link_path)
 
-    def __enter__(self) -> "PtyServer":
+    def __enter__(self) -> PtyServer:
         self.start()
         return self
 

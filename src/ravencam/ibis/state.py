@@ -68,5 +68,3 @@ class LinkCounters:
         out["round_trip_p50_ms"] = float(np.percentile(rtt, 50) * 1000) if rtt.size else None
         out["round_trip_p99_ms"] = float(np.percentile(rtt, 99) * 1000) if rtt.size else None
         return out
-
-

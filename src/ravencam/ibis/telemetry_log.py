@@ -14,8 +14,9 @@ import dataclasses
 import json
 import os
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, NamedTuple
+from typing import Any, NamedTuple
 
 from ravencam.errors import InputError, OutputError
 from ravencam.outputs import open_output
@@ -42,7 +43,9 @@ class TelemetryLog:
             sentence that names it.
     """
 
-    def __init__(self, path: str | os.PathLike, on_error: Callable[[OutputError], None] | None = None) -> None:
+    def __init__(
+        self, path: str | os.PathLike, on_error: Callable[[OutputError], None] | None = None
+    ) -> None:
         self.path = Path(path)
         self._file = open_output(self.path, "a", what="telemetry log", parents=True, buffering=1)
         self.torn_line_ended = self._file.torn_line_ended  # the last run's final line was cut
@@ -75,7 +78,7 @@ class TelemetryLog:
             except OutputError as err:
                 self.error = self.error or err
 
-    def __enter__(self) -> "TelemetryLog":
+    def __enter__(self) -> TelemetryLog:
         return self
 
     def __exit__(self, *exc) -> None:
