@@ -92,6 +92,45 @@ def round_trips(driver: ArmDriver, count: int) -> np.ndarray:
     return np.asarray(driver.counters.round_trips_s) * 1000.0
 
 
+def legacy_recovery(count: int) -> tuple[str, str, str, str, str]:
+    """Joints recovered from legacy telemetry: the full search once per port opening, the narrow one
+    (known bottom angle) when the arm is idle; as a share of the original's 0.14 s telemetry period."""
+    from ravencam.ibis.legacy import arduino_float
+    from ravencam.ibis.recover import recover_joints
+
+    rng = np.random.default_rng(0)
+    blocks, truths = [], []
+    for _ in range(count):
+        j = kin.start_joints(kin.ORIGINAL)
+        for move in rng.choice(list("IOUDLR"), size=int(rng.integers(0, 60))):
+            j, _ = kin.step(j, str(move), kin.ORIGINAL)
+        planar = kin.forward(j.z_in, j.top_rad, j.bottom_rad)
+        r = lambda v: float(arduino_float(float(v)))  # noqa: E731 - the telemetry's printing
+        blocks.append((r(j.base_rad), (r(planar.camera_in[0]), r(planar.camera_in[1])),
+                       (r(planar.sight[0]), r(planar.sight[1]))))  # fmt: skip
+        truths.append(j)
+    t0 = time.perf_counter()
+    found = [recover_joints(*block) for block in blocks]
+    full_s = (time.perf_counter() - t0) / count
+    t0 = time.perf_counter()
+    for block, f in zip(blocks, found):
+        recover_joints(*block, near=f.joints)
+    near_s = (time.perf_counter() - t0) / count
+    exact = sum(
+        f is not None
+        and abs(f.joints.bottom_rad - t.bottom_rad) < 1e-9
+        and abs(f.joints.base_rad - t.base_rad) < 1e-9
+        for f, t in zip(found, truths)
+    )
+    return (
+        "legacy joint recovery",
+        f"{full_s * 1000:.1f} ms full",
+        f"{near_s * 1000:.2f} ms when idle",
+        f"{full_s / 0.14:.1%} of a 0.14 s block",
+        f"{exact}/{count} bottom+base exact",
+    )
+
+
 def fast_settings() -> ArmSettings:
     # The bench measures the link, not the driver's command-rate limit.
     return ArmSettings(protocol="framed", max_command_rate_hz=1e9, open_timeout_s=5.0)
@@ -112,6 +151,8 @@ def main() -> int:
             rows.append((f"parse {name}, {'64-byte chunks' if chunk else 'one piece'}",
                          f"{rate / 1e6:.2f} MB/s", f"{rate / LINE_9600:,.0f}× 9600 baud",
                          f"{rate / LINE_115200:,.0f}× 115200 baud", f"{messages} messages"))  # fmt: skip
+
+    rows.append(legacy_recovery(20 if args.quick else 100))
 
     sim = ArmSimulator("framed", reboot_delay_s=0.0)
     url = serve_url(sim, "bench")

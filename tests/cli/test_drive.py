@@ -6,7 +6,7 @@ import pytest
 from typer.testing import CliRunner
 
 from ravencam.cli import app
-from ravencam.ibis.sim import ArmSimulator, serve_url
+from ravencam.ibis.sim import ArmSimulator, close_url, serve_url
 from support.cameras import SMALL_SETS
 from support.processes import popen_interruptible
 
@@ -76,6 +76,14 @@ def test_demo_bad_input():
     assert res.exit_code == 2 and "give either --weights W or --perception truth, not both" in res.output
     res = run("demo", "--weights", "nope.pt")
     assert res.exit_code == 2 and "nope.pt: weights file not found" in res.output
+
+
+@pytest.fixture(autouse=True)
+def _close_simulated_arms():
+    """The suite's guard (tests/conftest.py) fails a test that leaves an ibissim:// arm registered."""
+    yield
+    for name in ("drive-cli-shadow", "drive-cli-video", "drive-cli-ckpt"):
+        close_url(f"ibissim://{name}")
 
 
 def test_drive_shadow_on_the_simulated_arm_records_and_never_moves(tmp_path):

@@ -9,7 +9,7 @@ from ravencam.config import Settings
 from ravencam.geometry import StereoDetections
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis.driver import ArmDriver
-from ravencam.ibis.sim import ArmSimulator, serve_url
+from ravencam.ibis.sim import ArmSimulator, close_url, serve_url
 from ravencam.pipeline.loop import Captured, DriveLoop
 from ravencam.pipeline.world import SimWorld, truth_detections
 from support.cameras import SMALL
@@ -24,6 +24,7 @@ def arm(request):
     with ArmDriver(url) as driver:
         driver.wait_for_state()
         yield sim, driver
+    close_url(url)  # the suite's guard (tests/conftest.py) fails a test that leaves it registered
 
 
 def frames(world, sim, n):

@@ -123,8 +123,8 @@ def jog(
                 typer.echo(f"dry run: {NAME_OF[letter]} ×{steps} would be sent")
             else:
                 typer.echo(describe_move(letter, steps, ack))
-        if not dry_run and driver.protocol == "legacy":
-            # The original takes one queued byte per loop: stay until telemetry confirmed them all.
+        if not dry_run:
+            # Stay until telemetry confirmed every move (the original takes one queued byte per loop).
             driver.wait_idle(timeout_s=1.0 + 0.3 * sum(steps for _, steps in parsed))
 
 

@@ -87,11 +87,11 @@ def describe_move(letter: str, steps: int, ack) -> str:
 def status_info(driver) -> dict[str, Any]:
     """The arm's state as one JSON-ready object: firmware, age, pose, limits, pedals, joints, counters."""
     state = driver.wait_for_state(timeout_s=driver.settings.open_timeout_s)
-    legacy = driver.protocol == "legacy"
+    link = driver.link
     out: dict[str, Any] = {
         "port": driver.port,
         "protocol": driver.protocol,
-        "firmware": driver.boot.firmware if driver.boot else ("original IBIS" if legacy else None),
+        "firmware": link.firmware_name,
         "age_s": round(driver.state_age_s() or 0.0, 3),
         "firmware_ms": state.firmware_ms,
         "pose": state.pose.to_json(),
@@ -104,7 +104,7 @@ def status_info(driver) -> dict[str, Any]:
             "base_rad": j.base_rad, "bottom_rad": j.bottom_rad, "top_rad": j.top_rad,
             "actuator_pos": j.actuator_pos, "z_in": j.z_in,
         }  # fmt: skip
-        if legacy:
-            out["joints_source"] = driver.link.joints_source
+        if link.joints_source is not None:
+            out["joints_source"] = link.joints_source
     out["counters"] = driver.link_counters()
     return out

@@ -74,6 +74,12 @@ class FramedLink:
             except ArmError:
                 pass  # the link is gone; the firmware's heartbeat hold stops the move
 
+    joints_source = None  # reported by the firmware
+
+    @property
+    def firmware_name(self) -> str | None:
+        return self.boot.firmware if self.boot else None
+
     def ready(self) -> bool:
         return self.d.dry_run or (self._confirmed and self.fatal is None)
 

@@ -39,6 +39,7 @@ class LegacyLink:
     other_markers = (b"$T,", b"$B,")  # the framed firmware's output
     boot = None
     fatal = None
+    firmware_name = "original IBIS"
 
     def __init__(self, driver) -> None:
         self.d = driver
