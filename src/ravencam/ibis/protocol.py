@@ -480,58 +480,61 @@ class HostFrameParser:
 
     def feed(self, data: bytes) -> list[HostFrame]:
         out: list[HostFrame] = []
-        for byte in data:
-            body = self._push(byte)
-            if body is None:
-                continue
-            message = parse_host_body(body.decode("ascii"))
+        for body in self.bodies(data):
+            message = HostFrame("?") if body is None else parse_host_body(body.decode("ascii"))
             if message.kind == "?" or (message.kind in "CS" and message.seq is None):
                 self.dropped += 1
             else:
                 out.append(message)
         return out
 
-    def _drop(self, skip: bool = True) -> None:
-        self.dropped += 1
-        self._state = "skip" if skip else "idle"
+    def bodies(self, data: bytes) -> list[bytes | None]:
+        """The frame layer alone: each checked body, or ``None`` for a dropped frame, in order (the
+        events of the firmware's ``FrameParser::push``: ``kFrame``, ``kDropped``)."""
+        out: list[bytes | None] = []
+        for byte in data:
+            event = self._push(byte)
+            if event is not _NONE:
+                out.append(event)
+        return out
 
-    def _push(self, byte: int) -> bytes | None:
+    def _push(self, byte: int):
         state = self._state
         if byte == 0x24:  # '$' always starts a new frame; a partial one is dropped
-            if state in ("body", "crc", "cr"):
-                self.dropped += 1
             self._state, self._body, self._crc = "body", bytearray(), b""
-            return None
+            return None if state in ("body", "crc", "cr") else _NONE
         if state == "idle":
-            return None
+            return _NONE
         if state == "skip":
             if byte == 0x0A:
                 self._state = "idle"
-            return None
+            return _NONE
         if state == "body":
             if byte == 0x2A:  # '*'
                 self._state = "crc"
-            elif byte == 0x0A:
-                self._drop(skip=False)
-            elif not 0x20 <= byte <= 0x7E or len(self._body) >= self.body_max:
-                self._drop()
-            else:
-                self._body.append(byte)
-            return None
+                return _NONE
+            if byte == 0x0A:
+                self._state = "idle"
+                return None
+            if not 0x20 <= byte <= 0x7E or len(self._body) >= self.body_max:
+                self._state = "skip"
+                return None
+            self._body.append(byte)
+            return _NONE
         if state == "crc" and len(self._crc) < 4:
             if byte in b"0123456789ABCDEF":
                 self._crc += bytes([byte])
-            else:
-                self._drop(skip=byte != 0x0A)
+                return _NONE
+            self._state = "idle" if byte == 0x0A else "skip"
             return None
         if state == "crc" and byte == 0x0D:
             self._state = "cr"
-            return None
+            return _NONE
         if byte != 0x0A:
-            self._drop()
+            self._state = "skip"
             return None
         self._state = "idle"
-        if crc16_ccitt_false(bytes(self._body)) != int(self._crc, 16):
-            self.dropped += 1
-            return None
-        return bytes(self._body)
+        return bytes(self._body) if crc16_ccitt_false(bytes(self._body)) == int(self._crc, 16) else None
+
+
+_NONE = object()  # no event for this byte

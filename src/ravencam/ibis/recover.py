@@ -30,6 +30,7 @@ from ravencam.ibis import kinematics as kin
 __all__ = ["Recovery", "recover_joints", "telemetry_error"]
 
 _ROUNDING = 0.005 + 1e-6  # two printed decimals, rounded half up
+_FIT_SLACK = 0.001  # the sampled top angle's own error (0.0001 rad steps), in
 _TOP_WINDOW_RAD = 0.03  # the fitted top angle lies this close to the inverse kinematics' answer
 _TOP_SAMPLES = 601
 _Z_MATCH_IN = 0.03  # extensions this close to the inverse kinematics' z are tried
@@ -119,6 +120,6 @@ def recover_joints(
         return None
     joints = best[2]
     error = max(best[0], abs(base - base_rad))
-    if error > _ROUNDING * 2 or not math.isfinite(error):
+    if error > _ROUNDING + _FIT_SLACK or not math.isfinite(error):
         return None
     return Recovery(joints, error)
