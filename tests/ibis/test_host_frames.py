@@ -9,9 +9,9 @@ import subprocess
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support.simavr import build_host_tool
 
 from ravencam.ibis import protocol as P
-from support.simavr import build_host_tool
 
 
 @pytest.fixture(scope="module")
