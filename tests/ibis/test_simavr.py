@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -161,3 +162,33 @@ def test_two_host_processes_one_after_the_other_each_move_runs_once(firmware):
     assert joints["base_rad"] == pytest.approx(expected.base_rad) == pytest.approx(1.65)
     assert joints["bottom_rad"] == pytest.approx(expected.bottom_rad)
     assert joints["actuator_pos"] == expected.actuator_pos
+
+
+def test_stop_from_another_thread_ends_the_firmwares_move_at_once(firmware):
+    """Issue 15: ``stop()`` from another thread (a web view's STOP button) takes effect within 100 ms:
+    measured in the firmware's own cycles, its servo outputs stop changing within one 20 ms pulse frame
+    (and the step in flight) of the stop frame entering its UART."""
+    settings = ArmSettings(protocol="framed", open_timeout_s=5.0, max_command_rate_hz=1e6)
+    d = ArmDriver(str(firmware.pty_path), settings)
+    d.open(wait=False)
+    try:
+        firmware.start()  # the pty is open: the boot frame is not missed
+        d._wait_ready(5.0)
+        result: list = []
+        mover = threading.Thread(target=lambda: result.append(d.jog("L", 60)), name="test-mover")
+        mover.start()
+        d.wait_for_state(newer_than_s=time.monotonic() + 0.2, timeout_s=5.0)  # about ten steps in
+        stop_ack = d.stop()  # from this thread, while the mover waits for its acknowledgement
+        mover.join(timeout=10)
+    finally:
+        d.close()
+    assert stop_ack.status == "DONE" and stop_ack.move == "S"
+    (ack,) = result
+    assert ack.status == "STOP" and 0 < ack.steps_done < 60
+    changes = [c for c, _ in firmware.width_changes(6)]  # the base servo's pin
+    assert len(changes) <= ack.steps_done + 1  # no step after the stop (one pulse frame may carry two)
+    # The host line that came last before the last servo change: the stop frame, or a later heartbeat.
+    stop_cycle = max(c for c in firmware.rx_line_cycles() if c <= changes[-1])
+    after_ms = (changes[-1] - stop_cycle) / firmware.frequency_hz * 1000
+    print(f"last base servo change {after_ms:.1f} ms (simulated) after the stop frame")
+    assert after_ms <= 30.0
