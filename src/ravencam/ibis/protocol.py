@@ -3,8 +3,10 @@
 The framed protocol is ravencam's firmware (docs/protocol.md): ASCII lines ``$<body>*<crc>\\n`` with a
 CRC-16/CCITT-FALSE of the body in 4 upper-case hex digits. :class:`FramedParser` takes bytes in any
 chunks and returns :class:`Boot`, :class:`Ack` and :class:`Telemetry` messages; every rejected frame is
-counted in :class:`FramedStats`, never raised. The legacy protocol of the original firmware lives in
-:mod:`ravencam.ibis.legacy` and is re-exported here.
+counted in :class:`FramedStats`, never raised. :class:`HostFrameParser` and :func:`parse_host_body` read
+host frames as the firmware does (the simulator's input). Version 2 (docs/protocol.md): host sessions
+(``N``) and acknowledgements that name their command. The legacy protocol of the original firmware lives
+in :mod:`ravencam.ibis.legacy` and is re-exported here.
 """
 
 from __future__ import annotations

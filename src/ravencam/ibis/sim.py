@@ -3,9 +3,11 @@
 :class:`ArmSimulator` is the arm: bytes in with :meth:`~ArmSimulator.receive`, bytes out with
 :meth:`~ArmSimulator.poll`, time from an injected clock. Two personalities:
 
-- ``framed``: ravencam's firmware (docs/protocol.md): checked frames, acks, telemetry at 50 Hz, a
-  repeated sequence number (of the running move or the last four commands) never executed again,
-  heartbeat hold after 200 ms of host silence;
+- ``framed``: ravencam's firmware (docs/protocol.md, version 2): checked frames read with
+  :class:`~ravencam.ibis.protocol.HostFrameParser` (the firmware's own rules), host sessions (``N``),
+  acks that name their command, telemetry at 50 Hz, a repeated sequence number (of the running move or
+  the last four commands of the session) never executed again, heartbeat hold after 200 ms of host
+  silence; its timings are :mod:`ravencam.ibis.timing`'s;
 - ``legacy``: the original IBIS firmware at 9600 baud, quirks included: the state starts at z = 0 while
   the actuator is sent to 40, the actuator position is an ``int``, the inverse kinematics uses ``atan``,
   telemetry is printed with two decimals, one block per loop with noise lines around it.
@@ -13,7 +15,8 @@
 Faults on request: dropped, garbled and bit-flipped output bytes, stalls, reboots (mid-block too) with a
 configurable delay. Two ways to reach it: :class:`PtyServer` serves it on a pseudo-terminal behind a
 stable symlink (an unplug removes the pty, a replug makes a new one), and :func:`serve_url` registers
-it for the pyserial URL ``ibissim://NAME`` (handled by ``ravencam.ibis.driver``) for in-process use.
+it for the pyserial URL ``ibissim://NAME`` (handled by ``ravencam.ibis.urlhandler``) for in-process use.
+:class:`PtyServer` never replaces a file that is not a link, nor another live simulator's link.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ravencam.config.arm import ArmGeometry
-from ravencam.errors import ArmConnectionError, ArmError, ArmLinkError
+from ravencam.errors import ArmConnectionError, ArmLinkError, ArmValueError
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis import protocol as P
 from ravencam.ibis import timing as T
@@ -119,7 +122,7 @@ class ArmSimulator:
         inbound: Faults | None = None,
     ) -> None:
         if protocol not in ("framed", "legacy"):
-            raise ArmError(f"unknown arm protocol {protocol!r}; expected 'framed' or 'legacy'")
+            raise ArmValueError(f"unknown arm protocol {protocol!r}; expected 'framed' or 'legacy'")
         self.protocol = protocol
         self.clock = clock or MonotonicClock()
         self.geometry = geometry
