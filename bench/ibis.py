@@ -6,7 +6,8 @@ Parser throughput is measured on long recorded-like streams fed in 64-byte chunk
 them) and in one piece, and compared with the serial line rates it must keep up with (issue 4 asks
 for ≥ 1 MB/s, 1,000× the 9,600-baud line). Round trips are ``driver.jog`` calls, from the write of a
 one-step move frame to its acknowledgement, against the simulator (in process and over a pty) and
-against the real firmware in simavr when its Debian packages are installed.
+against the real firmware in simavr when its Debian packages are installed. Legacy joint recovery
+(``ravencam.ibis.recover``) is timed against the original firmware's 0.14 s telemetry period.
 """
 
 from __future__ import annotations
