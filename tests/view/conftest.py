@@ -1,0 +1,51 @@
+"""Real steps for the view's tests: the closed loop on the rendered scene, its records fed to a hub."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from ravencam.config.settings import Settings
+from ravencam.ibis import kinematics as kin
+from ravencam.ibis.sim import ArmSimulator
+from ravencam.pipeline.loop import Captured, DriveLoop
+from ravencam.pipeline.world import SimWorld, truth_detections
+
+
+class Feeder:
+    """Steps the loop over the simulated scene (truth perception, the arm simulator's pose), handing
+    every step and frame to ``observer`` as the loop does."""
+
+    def __init__(self, observer, settings: Settings, autonomy: str = "shadow") -> None:
+        self.settings = settings
+        self.observer = observer
+        self.world = SimWorld.scenario("transfer", frames=400, camera=settings.camera)
+        self.sim = ArmSimulator("framed", geometry=settings.arm.geometry)
+        for letter in self.world.start:
+            self.sim.move(letter)
+        self.loop = DriveLoop(settings, None, autonomy=autonomy)
+        self.i = 0
+        observer.on_start({"perception": "renderer ground truth", "scenario": "transfer", "source": "sim"})
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            pose = kin.pose_of_joints(self.sim.joints, self.settings.arm.geometry)
+            render, truth = self.world.render(self.i, pose)
+            frame = Captured(self.i, time.monotonic(), render.left.image, render.right.image, 0.0, truth)
+            record = self.loop.step(frame, lambda f: truth_detections(f.truth), pose=pose)
+            self.observer.on_step(record, frame)
+            self.i += 1
+
+
+@pytest.fixture(scope="session")
+def settings() -> Settings:
+    return Settings()
+
+
+@pytest.fixture
+def feeder_of(settings):
+    def make(observer, autonomy: str = "shadow") -> Feeder:
+        return Feeder(observer, settings, autonomy)
+
+    return make
