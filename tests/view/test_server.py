@@ -135,8 +135,9 @@ def test_a_foreign_host_name_is_refused_on_loopback(live):
     assert raw_get(server, "/", {"Host": f"localhost:{server.port}"})[0] == 200
 
 
-async def _ws_messages(ws, want_binary: int):
-    """Text messages and binary frames until ``want_binary`` frames arrived."""
+async def _ws_messages(ws, want_binary: int, ack: bool = True):
+    """Text messages and binary frames until ``want_binary`` frames arrived (each acknowledged, as the
+    page does once it has shown one)."""
     texts, frames = [], []
     while len(frames) < want_binary:
         msg = await asyncio.wait_for(ws.receive(), RECEIVE_TIMEOUT_S)
@@ -144,6 +145,8 @@ async def _ws_messages(ws, want_binary: int):
             texts.append(json.loads(msg.data))
         elif msg.type == aiohttp.WSMsgType.BINARY:
             frames.append(msg.data)
+            if ack:
+                await ws.send_str(json.dumps({"type": "ack"}))
         else:
             raise AssertionError(f"WebSocket ended: {msg}")
     return texts, frames
@@ -199,20 +202,19 @@ def test_websocket_checks_its_origin(live, caplog):
 
 
 def test_a_slow_viewer_misses_steps_and_the_loop_goes_on(live):
-    """A viewer that reads nothing while the loop runs 40 steps: the loop finishes them (on_step never
-    waits), and the viewer then gets the newest step, not a backlog."""
+    """A viewer that does not acknowledge its frame while the loop runs 40 steps: the loop finishes them
+    (on_step never waits), and after its ack the viewer gets the newest step, not a backlog."""
     server, feeder = live
 
     async def run():
         origin = f"http://127.0.0.1:{server.port}"
         async with aiohttp.ClientSession() as s, s.ws_connect(f"{origin}/ws", origin=origin) as ws:
-            await _ws_messages(ws, 1)
-            await asyncio.to_thread(feeder.step, 40)  # nobody reads meanwhile
-            versions = []
-            while not versions or versions[-1] < 43:
-                texts, _ = await _ws_messages(ws, 1)
-                versions += [t["version"] for t in texts if t["type"] == "state"]
-            assert len(versions) < 40  # far fewer messages than steps: the missed ones were never queued
+            texts, _ = await _ws_messages(ws, 1, ack=False)
+            assert texts[-1]["version"] == 3
+            await asyncio.to_thread(feeder.step, 40)  # the viewer is still busy with step 3's frame
+            await ws.send_str(json.dumps({"type": "ack"}))
+            texts, _ = await _ws_messages(ws, 1, ack=False)
+            assert [t["version"] for t in texts if t["type"] == "state"] == [43]  # the newest; 39 were missed
 
     asyncio.run(run())
 

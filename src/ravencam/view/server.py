@@ -6,8 +6,9 @@ Routes (nothing else is served; no part of a request's path reaches the file sys
 - ``GET /ws``: the WebSocket. The server sends a ``hello`` (mode, run info), then per step a ``state``
   text message (the step's run-log line, the run's figures, link counters, controls) followed by one
   binary message, the JPEG of the eye the viewer asked for. The viewer sends ``{"type": "hello",
-  "token": …}``, ``{"type": "eye", "eye": "left" | "right"}`` and, in a replay, ``{"type": "seek",
-  "step": i}``. Each viewer gets the newest step when it is ready for one: a slow one misses steps;
+  "token": …}``, ``{"type": "ack"}`` once it has shown a frame, ``{"type": "eye", "eye": "left" |
+  "right"}`` and, in a replay, ``{"type": "seek", "step": i}``. A viewer gets the next frame after its
+  ack, and then the newest step: a slow one misses the steps between, nothing queues for it;
 - ``GET /api/state``: the newest state as JSON;
 - ``POST /api/autonomy`` (``{"autonomy": "on" | "shadow" | "off"}``) and ``POST /api/stop``: the controls.
 
@@ -360,7 +361,7 @@ class ViewServer:
         ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=64 * 1024)
         await ws.prepare(request)
         wake = asyncio.Event()
-        want: dict[str, Any] = {"eye": "left", "seek": None, "authorised": self.loopback}
+        want: dict[str, Any] = {"eye": "left", "seek": None, "authorised": self.loopback, "ready": True}
         await ws.send_str(self._hello())
         self._viewers.add(wake)
         sender = asyncio.ensure_future(self._send_loop(ws, wake, want))
@@ -382,6 +383,8 @@ class ViewServer:
                         self._refuse(request, "wrong or missing token in the WebSocket hello")
                         await ws.close(code=4403, message=b"wrong token")
                         break
+                elif kind == "ack":  # the viewer has shown the last frame: it may have the next
+                    want["ready"] = True
                 elif kind == "eye" and cmd.get("eye") in ("left", "right"):
                     want["eye"] = cmd["eye"]
                 elif kind == "seek" and self.replay and isinstance(cmd.get("step"), int):
@@ -407,7 +410,7 @@ class ViewServer:
             wake.clear()
             if ws.closed:
                 return
-            if not want["authorised"]:
+            if not (want["authorised"] and want["ready"]):
                 continue
             t0 = time.monotonic()
             snap = self.source.at(want["seek"]) if self.replay else self.source.latest()
@@ -422,6 +425,7 @@ class ViewServer:
             jpeg = None if snap is None else await self._jpeg_of(snap, want["eye"])
             await ws.send_str(self._message(snap, line))
             if jpeg is not None:
+                want["ready"] = False  # until the viewer acknowledges it: a slow one misses the steps between
                 await ws.send_bytes(jpeg)
                 self.frames_sent += 1
             sent = key

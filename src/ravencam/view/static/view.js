@@ -43,7 +43,12 @@ function connect() {
 function showFrame(blob) {
   const url = URL.createObjectURL(blob);
   const img = $("frame");
-  img.onload = () => { if (frameUrl && frameUrl !== url) { URL.revokeObjectURL(frameUrl); } frameUrl = url; };
+  const done = () => {
+    if (frameUrl && frameUrl !== url) { URL.revokeObjectURL(frameUrl); }
+    frameUrl = url;
+    if (ws && ws.readyState === 1) { ws.send(JSON.stringify({type: "ack"})); }  // ready for the next frame
+  };
+  img.onload = done; img.onerror = done;
   img.src = url;
 }
 
