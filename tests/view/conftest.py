@@ -49,3 +49,13 @@ def feeder_of(settings):
         return Feeder(observer, settings, autonomy)
 
     return make
+
+
+@pytest.fixture(scope="session")
+def recorded_run(tmp_path_factory):
+    """A short demo run written to disk (run.jsonl, run.avi, annotated PNGs), as ``ravencam demo`` does."""
+    from ravencam.pipeline.simrun import run_simulated
+
+    out = tmp_path_factory.mktemp("recorded")
+    run_simulated("transfer", steps=12, out_dir=out, annotate_every=5)
+    return out

@@ -102,15 +102,25 @@ def _jsonable(info: Any) -> dict[str, Any]:
 class ViewHub:
     """The loop-side end of the view (see the module doc).
 
+    The loop's start info may bring what the view needs: ``settings`` (the camera model and rules, for
+    the annotation and the figures), ``controls`` (autonomy and STOP, for the page's controls) and
+    ``driver`` (whose ``link_counters`` the server reads at its own pace, never the loop).
+
     Args:
-        settings: the run's configuration (camera model and rules: for the annotation and the figures).
-        link_counters: ``() -> dict`` of the arm link's health (``ArmDriver.link_counters``), read by the
-            server at its own pace, never by the loop.
+        settings: the configuration, until the start info brings the run's own.
+        link_counters: ``() -> dict`` of the arm link's health, if the start info has no driver.
     """
 
-    def __init__(self, settings: Any, *, link_counters: Callable[[], dict[str, Any]] | None = None) -> None:
+    def __init__(
+        self, settings: Any = None, *, link_counters: Callable[[], dict[str, Any]] | None = None
+    ) -> None:
+        if settings is None:
+            from ravencam.config.settings import Settings
+
+            settings = Settings()
         self.settings = settings
         self.link_counters = link_counters
+        self.controls: Any = None
         self.info: dict[str, Any] = {}
         self.summary: dict[str, Any] | None = None
         self.running = False
@@ -123,6 +133,13 @@ class ViewHub:
 
     # -- the loop's side (loop thread; must not block) -------------------------------------------------
     def on_start(self, info: Any = None) -> None:
+        if isinstance(info, dict):
+            self.settings = info.get("settings") or self.settings
+            self.controls = info.get("controls", self.controls)
+            driver = info.get("driver")
+            if getattr(driver, "link_counters", None) is not None:
+                self.link_counters = driver.link_counters
+        self._figures = RunFigures(self.settings)
         self.info = _jsonable(info)
         self.running = True
         self._notify()

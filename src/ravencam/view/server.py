@@ -10,7 +10,8 @@ Routes (nothing else is served; no part of a request's path reaches the file sys
   "right"}`` and, in a replay, ``{"type": "seek", "step": i}``. A viewer gets the next frame after its
   ack, and then the newest step: a slow one misses the steps between, nothing queues for it;
 - ``GET /api/state``: the newest state as JSON;
-- ``POST /api/autonomy`` (``{"autonomy": "on" | "shadow" | "off"}``) and ``POST /api/stop``: the controls.
+- ``POST /api/autonomy`` (``{"autonomy": "on" | "shadow" | "off"}``) and ``POST /api/stop``: the controls;
+  ``POST /api/resume`` lifts a STOP (the loop holds after one until then).
 
 Security: the default address is loopback. A token is made at start (or given); the printed URL carries
 it in its fragment, which browsers never send. Every control is a POST with the token in the
@@ -82,7 +83,8 @@ class ViewServer:
     :class:`~ravencam.view.replay.ReplayRun`) at ``http://host:port/``.
 
     Args:
-        controls: the loop's controls (``autonomy`` settable, ``request_stop()``); ``None``: view only.
+        controls: the loop's controls (``autonomy`` settable, ``request_stop()``); default: the ones the
+            loop's start info gave the hub; none: view only.
         token: the control token (default: a new one, printed with the URL).
         max_fps: at most this many frames per second to each viewer.
     """
@@ -103,7 +105,7 @@ class ViewServer:
         self.replay = hasattr(source, "records")
         self.host = host
         self.port = port
-        self.controls = controls
+        self._controls = controls
         self.token = token or new_token()
         self.loopback = is_loopback(host)
         self.max_fps = max_fps
@@ -120,6 +122,14 @@ class ViewServer:
         self._aux: dict[str, Any] = {"figures": None, "link": None}
         self.frames_sent = 0
         self.refused = 0
+
+    @property
+    def controls(self) -> Any:
+        return self._controls if self._controls is not None else getattr(self.source, "controls", None)
+
+    @controls.setter
+    def controls(self, value: Any) -> None:
+        self._controls = value
 
     # -- lifecycle --------------------------------------------------------------------------------------
     @property
@@ -185,6 +195,7 @@ class ViewServer:
         app.router.add_get("/api/state", self._state_api)
         app.router.add_post("/api/autonomy", self._autonomy)
         app.router.add_post("/api/stop", self._stop)
+        app.router.add_post("/api/resume", self._resume)
         self._runner = web.AppRunner(app, access_log=None, handle_signals=False, shutdown_timeout=1.0)
         await self._runner.setup()
         site = web.TCPSite(self._runner, self.host, self.port)
@@ -476,6 +487,18 @@ class ViewServer:
         log.warning("view: STOP from %s", request.remote)
         self._wake()
         return web.json_response({"stopped": True, "took_ms": round(1000 * (time.monotonic() - t0), 3)})
+
+    async def _resume(self, request: web.Request) -> web.Response:
+        self._need_controls()
+        resume = getattr(self.controls, "resume", None)
+        if resume is None:
+            raise web.HTTPConflict(
+                text=_dumps({"error": "these controls cannot resume"}), content_type="application/json"
+            )
+        resume()
+        log.info("view: resumed from %s", request.remote)
+        self._wake()
+        return web.json_response({"resumed": True})
 
 
 _NO_CACHE = {

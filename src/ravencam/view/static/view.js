@@ -71,7 +71,8 @@ function showControls(c) {
   for (const b of document.querySelectorAll("[data-autonomy]")) {
     b.classList.toggle("active", b.dataset.autonomy === c.autonomy);
   }
-  if (c.stopped || c.stop_requested) { $("ctl-msg").textContent = "stopped: the arm holds"; }
+  $("resume").classList.toggle("hidden", !c.held);
+  $("held").textContent = c.held ? "holding: " + c.held : "";
 }
 
 function state(msg) {
@@ -158,7 +159,7 @@ async function post(path, body) {
     const reply = await r.json().catch(() => ({}));
     if (r.status === 403) { msg.textContent = "refused: wrong token"; $("token-row").classList.remove("hidden"); return; }
     if (!r.ok) { msg.textContent = "refused: " + (reply.error || r.status); return; }
-    msg.textContent = path === "/api/stop" ? "stopped: the arm holds" : "autonomy " + reply.autonomy;
+    msg.textContent = path === "/api/stop" ? "stopped: the arm holds" : (path === "/api/resume" ? "resumed" : "autonomy " + reply.autonomy);
   } catch (err) { msg.textContent = "no answer: " + err; }
 }
 
@@ -166,6 +167,7 @@ for (const b of document.querySelectorAll("[data-autonomy]")) {
   b.addEventListener("click", () => post("/api/autonomy", {autonomy: b.dataset.autonomy}));
 }
 $("stop").addEventListener("click", () => post("/api/stop"));
+$("resume").addEventListener("click", () => post("/api/resume"));
 $("eye-right").addEventListener("change", () => {
   const eye = $("eye-right").checked ? "right" : "left";
   $("eye-title").textContent = eye + " eye";
