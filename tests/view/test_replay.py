@@ -24,6 +24,7 @@ def _frame_of_video(path, i):
     cap = cv2.VideoCapture(str(path))
     for _ in range(i + 1):
         ok, img = cap.read()
+        assert ok
     cap.release()
     return img
 
