@@ -149,7 +149,13 @@ function drawLatency() {
   g.fillStyle = "#9aa4ae"; g.font = "11px sans-serif";
   g.fillText(top.toFixed(0) + " ms", 4, 12);
   const last = latency[latency.length - 1] || {};
-  $("latency-legend").innerHTML = STAGES.map((k, n) => "<span><i style='background:" + COLOURS[n] + "'></i>" + k + " " + fmt(last[k], 1) + "</span>").join("");
+  const legend = $("latency-legend");
+  legend.replaceChildren(...STAGES.map((k, n) => {
+    const item = document.createElement("span"), swatch = document.createElement("i");
+    swatch.style.background = COLOURS[n];  // CSSOM, not an inline style attribute (the page's CSP forbids those)
+    item.append(swatch, k + " " + fmt(last[k], 1));
+    return item;
+  }));
 }
 
 async function post(path, body) {
