@@ -25,6 +25,7 @@ __all__ = [
     "CheckpointError",
     "SceneError",
     "SourceError",
+    "OutputError",
 ]
 
 
@@ -90,3 +91,10 @@ class SceneError(RavencamError, ValueError):
 
 class SourceError(RavencamError, OSError):
     """A camera source cannot be opened or delivered a frame of the wrong kind."""
+
+
+class OutputError(RavencamError, OSError):
+    """An output file cannot be written: it exists, is a link, its folder is missing, the disk is full…
+
+    ``errno`` is that of the underlying :class:`OSError` when there is one.
+    """
