@@ -20,7 +20,7 @@ import torch
 from ravencam.perception.default_model import default_model_path
 from ravencam.perception.detector import Detector
 from ravencam.perception.metrics import PerceptionReport
-from ravencam.pipeline.world import truth_detections
+from ravencam.scene import truth_detections
 from ravencam.scene import SceneConfig, load_scene_config
 from ravencam.scene.dataset import render_pair
 from ravencam.scene.render import Renderer

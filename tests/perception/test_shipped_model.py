@@ -14,7 +14,7 @@ from ravencam.scene import SceneConfig
 from ravencam.scene.dataset import render_pair
 from ravencam.scene.render import Renderer
 from ravencam.scene.truth import pair_truth
-from ravencam.pipeline.world import truth_detections
+from ravencam.scene import truth_detections
 
 
 @pytest.fixture(scope="module")

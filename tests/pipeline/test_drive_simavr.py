@@ -5,6 +5,8 @@ import pytest
 from ravencam.config import Settings
 from ravencam.ibis.driver import ArmDriver
 from ravencam.pipeline.drive import run_drive
+from ravencam.pipeline.perceive import truth_perceiver
+from ravencam.pipeline.session import open_drive_source
 from support.cameras import SMALL
 from support.simavr import requirements_missing, run_firmware
 
@@ -30,7 +32,8 @@ def test_drive_moves_the_firmware_and_every_move_is_acknowledged(tmp_path):
                 break
             state = driver.wait_for_state(newer_than_s=state.t_s, timeout_s=2.0)
         assert state.steps_left == 0
-        result = run_drive(driver, "sim", settings, detect=None, autonomy="on", steps=25, scenario="displaced")
+        with open_drive_source("sim", settings, driver, scenario="displaced", steps=25) as source:
+            result = run_drive(source, driver, settings, perceive=truth_perceiver, autonomy="on", steps=25)
         counters = driver.link_counters()
     assert firmware.log() is not None
     assert result.metrics["commands"] > 0  # the displaced start makes the loop move

@@ -10,8 +10,10 @@ from ravencam.geometry import StereoDetections
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis.driver import ArmDriver
 from ravencam.ibis.sim import ArmSimulator, serve_url
-from ravencam.pipeline.loop import Captured, DriveLoop
-from ravencam.pipeline.world import SimWorld, truth_detections
+from ravencam.pipeline.loop import DriveLoop
+from ravencam.scene import truth_detections
+from ravencam.sources import StereoFrame
+from ravencam.sources.world import SimWorld
 from support.cameras import SMALL
 
 
@@ -30,7 +32,7 @@ def frames(world, sim, n):
     for i in range(n):
         t = time.monotonic()
         render, truth = world.render(i, kin.pose_of_joints(sim.joints))
-        yield Captured(i, t, render.left.image, render.right.image, 0.0, truth)
+        yield StereoFrame(render.left.image, render.right.image, t, i, "sim", truth)
 
 
 def detect(frame):
@@ -93,7 +95,7 @@ def test_a_pressed_pedal_pauses_autonomy(arm):
 
 def test_no_pose_no_proposal():
     loop = DriveLoop(Settings(camera=SMALL), None, autonomy="on")
-    empty = Captured(0, 0.0, np.zeros((180, 320, 3), np.uint8), np.zeros((180, 320, 3), np.uint8))
+    empty = StereoFrame(np.zeros((180, 320, 3), np.uint8), np.zeros((180, 320, 3), np.uint8), 0.0, 0, "test")
     rec = loop.step(empty, lambda f: StereoDetections((), ()))
     assert rec.refused == "no arm state yet" and rec.analysis is None
 

@@ -32,10 +32,10 @@ def test_true_pixel_centres_triangulate_to_the_true_centre_at_250_mm():
     pair = Renderer(CAM).render(scene, pose)
     obj = pair_truth(scene, pair).objects[0]
     assert obj.left.in_view and obj.right.in_view
-    depth = pose.to_camera(obj.centre_mm[None])[0, 2]
+    depth = pose.to_camera(obj.reference_mm[None])[0, 2]
     assert depth == pytest.approx(250.0)
     assert (
-        np.linalg.norm(triangulate(pose, CAM, obj.left.centre_px, obj.right.centre_px) - obj.centre_mm) < 0.5
+        np.linalg.norm(triangulate(pose, CAM, obj.left.centre_px, obj.right.centre_px) - obj.reference_mm) < 0.5
     )
 
 

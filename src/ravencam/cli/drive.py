@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from enum import Enum
 from pathlib import Path
 from typing import Optional
@@ -22,9 +21,6 @@ class Autonomy(str, Enum):
     off = "off"
 
 
-DEMO_MODEL_STALE_S = 3.0  # the demo's hold-on-stale limit with a model (the default is 0.5 s)
-
-
 class Perception(str, Enum):
     truth = "truth"
     model = "model"
@@ -33,32 +29,9 @@ class Perception(str, Enum):
 _SCENARIO_HELP = "simulated scenario: displaced, transfer, leaving, one_grasper"
 
 
-def _status_line(link=None):
-    """A live one-line status (rate, per-stage latency, proposal, what was sent, link health)."""
-
-    def show(rec, line) -> None:
-        if not sys.stderr.isatty():  # a live line only where someone watches it
-            return
-        lat = line.get("latency_ms", {})
-        total = sum(lat.values())
-        prop = (line.get("proposal") or {}).get("commands", "")
-        health = ""
-        if link is not None:
-            c = link.link_counters()
-            health = f"  link {'up' if link.link_up else 'DOWN'} crc {c['crc_errors']} retries {c['retries']}"
-        msg = (f"\rstep {rec.index:5d}  {1000 / total if total else 0:5.1f} Hz  "
-               f"capture {lat.get('capture', 0):5.1f} perception {lat.get('perception', 0):5.1f} "
-               f"geometry {lat.get('geometry', 0):4.1f} ms  proposal {prop or '-':3s} sent {rec.sent or '-':3s}"
-               f"{health}{'  ' + rec.refused[:50] if rec.refused else ''}")
-        sys.stderr.write(msg.ljust(170)[:170])
-        sys.stderr.flush()
-
-    return show
-
-
 @app.command()
 def drive(
-    port: str = typer.Option(..., "--port", "-p", help="arm serial device or pyserial URL (ibissim://NAME)"),
+    port: Optional[str] = typer.Option(None, "--port", "-p", help="arm serial device (default: arm.port)"),
     camera: str = typer.Option(..., "--camera", help="zed:INDEX, video:FILE, pairs:DIR or sim"),
     weights: Optional[Path] = typer.Option(
         None, "--weights", "-w", help="trained Mask R-CNN checkpoint (default: the shipped model)"
@@ -68,6 +41,7 @@ def drive(
     ),
     autonomy: Autonomy = typer.Option(Autonomy.shadow, "--autonomy", help="on: move; shadow: propose and log; off: log"),
     record: Optional[Path] = typer.Option(None, "--record", help="folder for the JSONL run log (and frames)"),
+    overwrite: bool = typer.Option(False, "--overwrite", help="with --record: replace an existing run log"),
     annotate_every: int = typer.Option(0, "--annotate-every", min=0, help="with --record: an annotated frame every N steps"),
     steps: Optional[int] = typer.Option(None, "--steps", min=1, help="stop after N frames (default: until the source ends or Ctrl-C)"),
     protocol: Optional[str] = typer.Option(None, "--protocol", help="framed or legacy (default: arm.protocol)"),
@@ -98,20 +72,25 @@ def drive(
         from ravencam.config.zed import load_zed_conf
 
         calib = load_zed_conf(calibration)
-    from ravencam.ibis.driver import ArmDriver
-    from ravencam.pipeline.drive import model_detector, run_drive
-    from ravencam.pipeline.report import summary_lines
+    if port is None:
+        port = settings.arm.port
+    if not port:
+        fail("give the arm's serial port: --port PATH, or set arm.port in the configuration")
+    from ravencam.pipeline.report import summary_lines, health_lines
+    from ravencam.pipeline.session import drive as run
 
-    detect = model_detector(weights) if weights is not None else None
-    with ArmDriver(port, settings.arm) as driver:
-        result = run_drive(driver, camera, settings, detect=detect, autonomy=autonomy.value, steps=steps,
-                           record=record, annotate_every=annotate_every, scenario=scenario, seed=seed,
-                           calibration=calib, on_step=_status_line(driver))
-    sys.stderr.write("\n")
+    result, label = run(port, camera, settings, weights=weights, autonomy=autonomy.value, steps=steps,
+                        record=record, overwrite=overwrite, annotate_every=annotate_every, scenario=scenario,
+                        seed=seed, calibration=calib)
     if result.interrupted:
         typer.echo("interrupted: the arm holds and the port is closed", err=True)
-    for line in summary_lines(result.metrics, f"model {weights.name}" if weights else "renderer ground truth"):
+    for line in summary_lines(result.metrics, label) + health_lines(result.health):
         typer.echo(line)
+    if result.failure:
+        fail(result.failure, code=1)
+    if result.arm_silent:
+        fail(f"the arm stayed silent for {result.health['longest_silence_s']:.1f} s (limit "
+             f"{result.health['silent_limit_s']:g} s): is the arm or its simulator paused or unplugged?", code=1)
 
 
 def _shipped_model() -> Path:
@@ -145,7 +124,7 @@ def demo(
 ) -> None:
     """The whole system with no hardware: simulated arm on a pty, rendered scene, closed loop."""
     from ravencam.config.loader import settings_from_options
-    from ravencam.pipeline.world import DEMO_OFFSET, SCENARIOS
+    from ravencam.sources.world import DEMO_OFFSET, SCENARIOS
 
     if scenario not in SCENARIOS:
         fail(f"--scenario {scenario!r}: expected one of {', '.join(SCENARIOS)}")
@@ -156,27 +135,19 @@ def demo(
     settings, sources = settings_from_options(config, set_ or ())
     if perception is Perception.model and weights is None:
         weights = _shipped_model()
-    if perception is Perception.model and sources.get("policy.stale_after_s") == "default":
-        # The simulated scene waits for perception, so a slow CPU model makes no frame truly stale.
-        settings = settings.model_copy(
-            update={"policy": settings.policy.model_copy(update={"stale_after_s": DEMO_MODEL_STALE_S})}
-        )
-        typer.echo(
-            f"demo: the simulated scene waits for the model, so policy.stale_after_s is {DEMO_MODEL_STALE_S} s "
-            "instead of 0.5 s (a CPU model takes longer than that per pair; --set policy.stale_after_s=S)",
-            err=True,
-        )
-    from ravencam.pipeline.drive import model_detector
+    from ravencam.pipeline.demo import demo_settings, run_simulated
     from ravencam.pipeline.report import summary_lines
-    from ravencam.pipeline.simrun import run_simulated
+    from ravencam.pipeline.session import StatusLine, perceiver
 
-    label = "renderer ground truth" if perception is Perception.truth else f"model {weights.name}"
-    detect = model_detector(weights) if perception is Perception.model else None
+    settings, note = demo_settings(settings, sources, model=perception is Perception.model)
+    if note:
+        typer.echo(note, err=True)
+    perceive, label = perceiver(weights if perception is Perception.model else None)
     typer.echo(f"demo: scenario {scenario}, {steps} steps, perception: {label}", err=True)
     offset = DEMO_OFFSET if displaced and scenario != "displaced" else None  # "displaced" has its own
-    run = run_simulated(scenario, steps=steps, seed=seed, settings=settings, detect=detect, perception=label,
-                        out_dir=out, offset=offset, on_step=_status_line())
-    sys.stderr.write("\n")
+    run = run_simulated(scenario, steps=steps, seed=seed, settings=settings,
+                        perceive=perceive if perception is Perception.model else None, perception=label,
+                        out_dir=out, offset=offset, observers=[StatusLine()])
     if as_json:
         typer.echo(json.dumps({"metrics": run.metrics, "perception": run.perception_metrics, "link": run.link,
                                "files": [str(f) for f in run.files]}, indent=2))
@@ -196,12 +167,11 @@ def replay(
 ) -> None:
     """Re-score a recorded run with the closed-loop figures, without hardware."""
     from ravencam.config.loader import settings_from_options
-    from ravencam.pipeline.metrics import closed_loop_metrics
-    from ravencam.pipeline.report import read_run_log, summary_lines
+    from ravencam.pipeline.report import summary_lines
+    from ravencam.pipeline.runlog import replay_run
 
     settings, _ = settings_from_options(config, set_ or ())
-    records, bad = read_run_log(log)
-    metrics = closed_loop_metrics(records, settings)
+    metrics, bad = replay_run(log, settings)
     if as_json:
         typer.echo(json.dumps({"metrics": metrics, "unreadable_lines": bad}, indent=2))
         return

@@ -1,137 +1,208 @@
-"""``ravencam drive``: the closed loop on an arm port and a camera source, until the source ends, a step
-count is reached or the user presses Ctrl-C (the arm then holds and the port is closed)."""
+"""The closed loop over a whole run: :func:`run_drive`, what ``ravencam drive``, ``ravencam demo`` and
+``bench/closed_loop.py`` run, on any camera source (:mod:`ravencam.sources`) and any perceiver.
+
+The loop runs in the calling thread until the source ends, ``steps`` are done, the controls ask it to end,
+an observer fails to record, or Ctrl-C / SIGTERM (:func:`interrupt_on_sigterm`) interrupts it. Around it:
+
+- ``observers`` see the run: ``on_start(info)``, ``on_step(step, frame)`` after every step,
+  ``on_end(summary)``; called in the loop thread, they must not block it (a live view copies what it
+  needs and returns). The run log (:class:`~ravencam.pipeline.runlog.RunLog`) is one of them.
+- ``controls`` (:class:`~ravencam.pipeline.controls.LoopControls`): autonomy and STOP from other threads.
+- ``perceive(frame) -> StereoDetections``: the perception stage, timed by the loop like every stage on
+  the injected ``clock``.
+"""
 
 from __future__ import annotations
 
-import json
+import contextlib
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
-
-import cv2
+from typing import Any, Callable, Iterable, Iterator, Protocol
 
 from ravencam.config.settings import Settings
-from ravencam.errors import SourceError
-from ravencam.geometry.detections import StereoDetections
-from ravencam.pipeline.annotate import annotate_left
-from ravencam.pipeline.loop import Captured, DriveLoop, StepRecord
+from ravencam.errors import OutputError, SourceError
+from ravencam.pipeline.controls import LoopControls
+from ravencam.pipeline.loop import DriveLoop, Perceive, StepRecord
 from ravencam.pipeline.metrics import closed_loop_metrics
-from ravencam.pipeline.world import SimWorld, objects_in_view, truth_detections
 
-__all__ = ["DriveResult", "run_drive", "model_detector"]
+__all__ = ["DriveResult", "LoopObserver", "run_drive", "interrupt_on_sigterm", "SILENT_LIMIT_S"]
 
-Detect = Callable[[Captured], StereoDetections]
+SILENT_LIMIT_S = 2.0  # an arm silent longer than this during a run makes it fail (exit status 1)
+
+
+class LoopObserver(Protocol):
+    """What the loop calls; every method runs in the loop thread and must return quickly."""
+
+    def on_start(self, info: dict[str, Any]) -> None: ...
+
+    def on_step(self, step: StepRecord, frame: Any) -> None: ...
+
+    def on_end(self, summary: dict[str, Any]) -> None: ...
 
 
 @dataclass
 class DriveResult:
+    """The outcome of :func:`run_drive`.
+
+    ``records``: the run log's lines; ``metrics``: their figures (:func:`closed_loop_metrics`);
+    ``link``: the driver's counters; ``health``: the arm link over the run (longest silence, steps
+    refused, whether it stayed silent past the limit); ``interrupted``: Ctrl-C, SIGTERM or the controls
+    ended it; ``failure``: the one sentence that stopped it early (recording failed), else None.
+    """
+
     records: list[dict[str, Any]]
     metrics: dict[str, Any]
     link: dict[str, Any]
     interrupted: bool = False
     files: list[Path] = field(default_factory=list)
+    health: dict[str, Any] = field(default_factory=dict)
+    failure: str | None = None
+
+    @property
+    def arm_silent(self) -> bool:
+        return bool(self.health.get("silent"))
 
 
-def model_detector(weights: str | Path, **kwargs: Any) -> Detect:
-    """A ``detect`` function running a trained checkpoint on both eyes in one batch."""
-    from ravencam.perception.detector import Detector  # torch only when a model is asked for
+@contextlib.contextmanager
+def interrupt_on_sigterm() -> Iterator[None]:
+    """SIGTERM (systemd, ``timeout``) behaves like Ctrl-C while inside: the loop ends, the arm holds."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
 
-    detector = Detector.from_checkpoint(weights, **kwargs)
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
 
-    def detect(frame: Captured) -> StereoDetections:
-        left, right = detector.detect([frame.left, frame.right])
-        return StereoDetections(tuple(left), tuple(right))
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
-    return detect
 
+class _Health:
+    """How the arm's link fared: the longest time without a state, and the refused steps."""
 
-def _truth(frame: Captured) -> StereoDetections:
-    return truth_detections(frame.truth)
+    def __init__(self, limit_s: float, t0: float) -> None:
+        self.limit_s, self.t0 = limit_s, t0
+        self.longest_s = 0.0
+        self.refused = 0
+
+    def see(self, driver: Any, step: StepRecord, now: float) -> None:
+        state = driver.state
+        age = now - (state.t_s if state is not None else self.t0)
+        self.longest_s = max(self.longest_s, age)
+        self.refused += step.refused is not None
+
+    def summary(self, driver: Any) -> dict[str, Any]:
+        return {
+            "link_up": bool(getattr(driver, "link_up", True)),
+            "longest_silence_s": round(self.longest_s, 3),
+            "silent_limit_s": self.limit_s,
+            "silent": self.longest_s > self.limit_s,
+            "refused_steps": self.refused,
+        }
 
 
 def run_drive(
+    source: Any,
     driver: Any,
-    camera: str,
     settings: Settings,
     *,
-    detect: Detect | None,
-    autonomy: str = "on",
+    perceive: Perceive,
+    controls: LoopControls | None = None,
+    autonomy: str = "shadow",
     steps: int | None = None,
-    record: Path | None = None,
-    annotate_every: int = 0,
-    scenario: str = "transfer",
-    seed: int = 0,
-    calibration: Any = None,
-    on_step: Callable[[StepRecord, dict], None] | None = None,
+    observers: Iterable[LoopObserver] = (),
+    clock: Callable[[], float] = time.monotonic,
+    perception: str = "",
+    silent_limit_s: float = SILENT_LIMIT_S,
 ) -> DriveResult:
-    """Drive the arm behind ``driver`` (open) from camera ``camera`` (``sim`` or an ``open_camera`` spec).
+    """Drive the arm behind ``driver`` (open) from the camera ``source`` (a ``CameraSource``, open).
 
-    ``detect`` None means the renderer's ground truth, which only ``camera = "sim"`` has.
+    Args:
+        source: the frames; the run ends when it does. Its ``camera`` model replaces ``settings.camera``.
+        driver: the arm (``ArmDriver``'s ``state``, ``state_at``, ``send``, ``stop``, ``link_counters``).
+        settings: the configuration.
+        perceive: ``perceive(frame) -> StereoDetections``.
+        controls: autonomy and STOP (default: new controls with ``autonomy``).
+        steps: stop after this many frames (None: until the source ends or an interrupt).
+        observers: see :class:`LoopObserver`.
+        clock: the loop's clock, the one of the frames' ``t_s`` and the driver's states.
+        perception: what perceives, for ``info`` and the summary ("model tiny.pt").
+        silent_limit_s: an arm silent longer than this marks the run ``health["silent"]``.
+
+    Raises:
+        SourceError: the source delivered frames of another size than its camera model.
+        OutputError: an observer could not start (the run log exists, is a link, …); nothing ran.
     """
-    if camera.strip() == "sim":
-        world = SimWorld.scenario(scenario, seed=seed, frames=steps or 600, camera=settings.camera)
-        source = None
-    else:
-        if detect is None:
-            raise SourceError(f"camera '{camera}' has no ground truth; give --weights W (a trained model)")
-        from ravencam.sources.spec import open_camera
-
-        world = None
-        source = open_camera(camera, camera=settings.camera, calibration=calibration)
-        if source.camera != settings.camera:
-            settings = settings.model_copy(update={"camera": source.camera})
-    detect = detect or _truth
-    loop = DriveLoop(settings, driver, autonomy=autonomy)  # type: ignore[arg-type]
+    controls = controls if controls is not None else LoopControls(autonomy)  # type: ignore[arg-type]
+    camera = getattr(source, "camera", None)
+    if camera is not None and camera != settings.camera:
+        settings = settings.model_copy(update={"camera": camera})
+    loop = DriveLoop(settings, driver, controls=controls, clock=clock)
+    observers = list(observers)
+    controls.attach_stop(getattr(driver, "stop", None))
+    info = {"source": getattr(source, "spec", str(source)), "camera": settings.camera, "settings": settings,
+            "perception": perception, "controls": controls, "driver": driver}
+    started: list[LoopObserver] = []
+    try:
+        for obs in observers:
+            obs.on_start(info)
+            started.append(obs)
+    except BaseException:
+        for obs in started:
+            obs.on_end({"aborted": True})
+        raise
     records: list[dict[str, Any]] = []
-    files: list[Path] = []
-    log = None
-    if record is not None:
-        record.mkdir(parents=True, exist_ok=True)
-        log = (record / "run.jsonl").open("w", encoding="utf-8")
-        files.append(record / "run.jsonl")
-    interrupted = False
+    health = _Health(silent_limit_s, clock())
+    interrupted, failure = False, None
+    from ravencam.sources.world import objects_in_view
+
     try:
         i = 0
         while steps is None or i < steps:
-            t0 = time.monotonic()
-            if world is not None:
-                state = driver.state
-                if state is None:
-                    state = driver.wait_for_state(timeout_s=settings.arm.stale_after_s * 4)
-                render, truth = world.render(i, state.pose)
-                frame = Captured(i, t0, render.left.image, render.right.image, time.monotonic() - t0, truth)
-            else:
-                got = source.read()
-                if got is None:
-                    break
-                w, h = got.size
-                if (w, h) != (settings.camera.width, settings.camera.height):
-                    raise SourceError(
-                        f"camera '{camera}' delivered {w} × {h} px frames, but the camera model is "
-                        f"{settings.camera.width} × {settings.camera.height}; set camera.width/height "
-                        "or give the calibration of this camera"
-                    )
-                frame = Captured(i, got.t_s, got.left, got.right, time.monotonic() - t0)
-            rec = loop.step(frame, detect)
-            line = rec.to_json(in_view=objects_in_view(frame.truth) if frame.truth is not None else None)
-            records.append(line)
-            if log is not None:
-                log.write(json.dumps(line) + "\n")
-                log.flush()  # a killed run loses at most the line being written
-                if annotate_every and i % annotate_every == 0:
-                    img = annotate_left(frame.left, rec.analysis, settings, f"step {i}  sent: {rec.sent or '-'}")
-                    path = record / f"step_{i:05d}.jpg"
-                    cv2.imwrite(str(path), img)
-                    files.append(path)
-            if on_step is not None:
-                on_step(rec, line)
+            if controls.end_requested:
+                interrupted = True
+                break
+            t0 = clock()
+            frame = source.read()
+            if frame is None:
+                break
+            capture_s = clock() - t0
+            w, h = frame.size
+            if (w, h) != (settings.camera.width, settings.camera.height):
+                raise SourceError(
+                    f"camera '{info['source']}' delivered {w} × {h} px frames, but the camera model is "
+                    f"{settings.camera.width} × {settings.camera.height}; set camera.width/height "
+                    "or give the calibration of this camera"
+                )
+            step = loop.step(frame, perceive, capture_s=capture_s)
+            if frame.truth is not None:
+                step.in_view = objects_in_view(frame.truth)
+            records.append(step.line)
+            health.see(driver, step, clock())
+            try:
+                for obs in observers:
+                    obs.on_step(step, frame)
+            except OutputError as err:  # recording failed: say so, stop recording, hold the arm
+                failure = f"{err}; recording stopped and the arm holds"
+                controls.request_stop("recording failed")
+                break
             i += 1
     except KeyboardInterrupt:
         interrupted = True
-    finally:
-        if log is not None:
-            log.close()
-        if source is not None:
-            source.close()
-    return DriveResult(records, closed_loop_metrics(records, settings), driver.link_counters(), interrupted, files)
+    metrics = closed_loop_metrics(records, settings)
+    files: list[Path] = []
+    summary = {"metrics": metrics, "interrupted": interrupted, "failure": failure,
+               "health": health.summary(driver), "perception": perception}
+    for obs in observers:
+        try:
+            obs.on_end(summary)
+        except OutputError as err:
+            failure = failure or str(err)
+        files += getattr(obs, "files", [])
+    return DriveResult(records, metrics, driver.link_counters(), interrupted, files, summary["health"], failure)

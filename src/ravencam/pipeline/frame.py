@@ -15,7 +15,7 @@ from ravencam.geometry.plane import ImagePlane, image_plane
 from ravencam.geometry.pose import CameraPose
 from ravencam.geometry.triangulation import Triangulation, triangulate
 
-__all__ = ["FrameAnalysis", "analyze_frame"]
+__all__ = ["FrameAnalysis", "analyze_frame", "camera_pose_of"]
 
 
 @dataclass(frozen=True)
@@ -75,14 +75,29 @@ class FrameAnalysis:
         }
 
 
+def camera_pose_of(arm_pose: CameraPose, settings: Settings) -> CameraPose:
+    """The camera's pose: the arm's reported pose with the configured mount (``mount.*``) applied."""
+    return arm_pose.with_mount(settings.mount.translation_mm, settings.mount.rotation_rad)
+
+
 def analyze_frame(
-    detections: StereoDetections, pose: CameraPose | None = None, settings: Settings = Settings()
+    detections: StereoDetections,
+    pose: CameraPose | None = None,
+    settings: Settings = Settings(),
+    *,
+    camera_pose: CameraPose | None = None,
 ) -> FrameAnalysis:
     """Pair, triangulate and apply the rules to one stereo pair's detections.
 
-    ``pose`` is what the arm reports; the configured camera mount is applied to it here.
+    ``pose`` is what the arm reports; the configured camera mount is applied to it here. Give
+    ``camera_pose`` instead where the camera's own pose is known (the loop, which logs it; a rendered
+    dataset, whose truth is the camera's pose): the mount is then not applied again.
     """
-    pose = (pose or CameraPose.identity()).with_mount(settings.mount.translation_mm, settings.mount.rotation_rad)
+    if camera_pose is not None and pose is not None:
+        raise ValueError("give the arm's pose or the camera's pose, not both")
+    if camera_pose is None:
+        camera_pose = camera_pose_of(pose or CameraPose.identity(), settings)
+    pose = camera_pose
     camera = settings.camera
     pairing = pair_stereo(detections.left, detections.right, camera, settings.classes, settings.pairing)
     left_px, right_px = pairing.pixel_arrays()

@@ -1,15 +1,17 @@
-"""The closed loop: frames → detections → pairing → triangulation → proposal → policy → commands.
+"""One step of the closed loop: frame → detections → pairing → triangulation → proposal → policy → command.
 
 :class:`DriveLoop` does one step per frame and returns a :class:`StepRecord` with every intermediate
-and the latency of each stage. Capturing frames and detecting objects are passed in (a camera or the
-simulated world; a model or the renderer's truth), so the same loop runs at the bench and in tests.
+and the latency of each stage, timed on the injected clock. Frames come from a camera source
+(:mod:`ravencam.sources`) and detections from a perceiver (``perceive(frame) -> StereoDetections``: a
+model, the renderer's truth, or an asynchronous detector with a tracker), so the same loop runs at the
+bench and in tests. :func:`ravencam.pipeline.drive.run_drive` runs it over a whole source.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Callable, Protocol
 
 import numpy as np
 
@@ -18,28 +20,16 @@ from ravencam.control.policy import CameraPolicy, Observation, PolicyDecision
 from ravencam.errors import ArmError
 from ravencam.geometry.detections import StereoDetections
 from ravencam.geometry.pose import CameraPose
-from ravencam.pipeline.frame import FrameAnalysis, analyze_frame
+from ravencam.pipeline.controls import Autonomy, LoopControls
+from ravencam.pipeline.frame import FrameAnalysis, analyze_frame, camera_pose_of
 
-__all__ = ["Captured", "StepRecord", "DriveLoop", "Autonomy", "ArmLink", "STAGES"]
+if TYPE_CHECKING:
+    from ravencam.sources.frames import StereoFrame
 
-Autonomy = Literal["on", "shadow", "off"]
+__all__ = ["StepRecord", "DriveLoop", "Autonomy", "ArmLink", "Perceive", "STAGES"]
+
 STAGES = ("capture", "perception", "geometry", "policy", "command")
-
-
-@dataclass(frozen=True)
-class Captured:
-    """One stereo frame: ``left``/``right`` ``(H, W, 3)`` uint8 RGB, captured at ``t_s`` (host clock).
-
-    ``truth`` is the simulator's :class:`~ravencam.scene.truth.PairTruth` when there is one.
-    ``capture_s`` is how long capturing (or rendering) took.
-    """
-
-    index: int
-    t_s: float
-    left: np.ndarray
-    right: np.ndarray
-    capture_s: float = 0.0
-    truth: Any = None
+Perceive = Callable[["StereoFrame"], StereoDetections]
 
 
 class ArmLink(Protocol):
@@ -55,7 +45,11 @@ class ArmLink(Protocol):
 
 @dataclass
 class StepRecord:
-    """Everything about one step of the loop (one line of the run log)."""
+    """Everything about one step of the loop (one line of the run log).
+
+    ``pose`` is the camera's pose, the arm's with the configured mount applied: the one triangulation
+    used and the one the figures are scored with. ``arm_pose`` is the arm's own, as it reported it.
+    """
 
     index: int
     t_s: float
@@ -70,10 +64,21 @@ class StepRecord:
     latency_s: dict[str, float] = field(default_factory=dict)
     truth: Any = None
     arm: dict[str, Any] | None = None  # the arm state used: firmware time, joints, limit bits
+    arm_pose: CameraPose | None = None
+    in_view: list[bool] | None = None  # per true object: fully in view (simulated frames)
+    _line: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+
+    @property
+    def line(self) -> dict[str, Any]:
+        """The run log's line of this step (:meth:`to_json`), made once."""
+        if self._line is None:
+            self._line = self.to_json()
+        return self._line
 
     def to_json(self, in_view: list[bool] | None = None) -> dict[str, Any]:
         out: dict[str, Any] = {"t_s": self.t_s, "index": self.index, "autonomy": self.autonomy, "pedals": self.pedals}
         out["pose"] = self.pose.to_json() if self.pose is not None else None
+        out["arm_pose"] = self.arm_pose.to_json() if self.arm_pose is not None else None
         out["arm"] = self.arm
         out["detections"] = self.detections.to_json()
         if self.analysis is not None:
@@ -87,9 +92,9 @@ class StepRecord:
         if self.truth is not None:
             out["truth"] = {
                 "objects": [
-                    {"label": o.label, "position_mm": o.centre_mm.tolist()} for o in self.truth.objects
+                    {"label": o.label, "position_mm": o.reference_mm.tolist()} for o in self.truth.objects
                 ],
-                "in_view": in_view,
+                "in_view": in_view if in_view is not None else self.in_view,
             }
         return out
 
@@ -124,10 +129,11 @@ class DriveLoop:
     """One closed-loop step per frame.
 
     Args:
-        settings: the configuration (camera, pairing, rules, policy).
+        settings: the configuration (camera, mount, pairing, rules, policy).
         arm: the arm driver (``None``: no arm; proposals are made from ``pose`` given to :meth:`step`).
         autonomy: ``on`` sends the policy's moves; ``shadow`` proposes and logs without moving; ``off``
-            only logs frames and detections.
+            only logs frames and detections. Ignored when ``controls`` is given.
+        controls: autonomy and STOP, settable from other threads, read once per step.
         clock: ``() -> s`` on the same clock as the frames' ``t_s`` and the arm's states.
         pedal_pause_s: after a pedal is released, autonomy stays paused this long.
     """
@@ -138,29 +144,36 @@ class DriveLoop:
         arm: ArmLink | None = None,
         *,
         autonomy: Autonomy = "on",
+        controls: LoopControls | None = None,
         clock: Callable[[], float] = time.monotonic,
         pedal_pause_s: float = 2.0,
     ) -> None:
-        if autonomy not in ("on", "shadow", "off"):
-            raise ValueError(f"autonomy must be on, shadow or off, got {autonomy!r}")
+        self.controls = controls if controls is not None else LoopControls(autonomy)
         self.settings = settings
         self.arm = arm
-        self.autonomy = autonomy
         self.clock = clock
         self.pedal_pause_s = pedal_pause_s
         self.policy = CameraPolicy(settings.policy, settings.control)
         self._paused_until = -np.inf
 
+    @property
+    def autonomy(self) -> str:
+        return self.controls.autonomy
+
     def step(
         self,
-        frame: Captured,
-        detect: Callable[[Captured], StereoDetections],
+        frame: "StereoFrame",
+        perceive: Perceive,
         pose: CameraPose | None = None,
+        *,
+        capture_s: float = 0.0,
     ) -> StepRecord:
-        """Run one frame through the loop. ``pose`` overrides the arm's pose at the frame's time."""
-        latency = {"capture": frame.capture_s}
+        """Run one frame through the loop. ``pose`` overrides the arm's pose at the frame's time;
+        ``capture_s`` is how long the frame took to arrive (the capture stage's latency)."""
+        autonomy, held = self.controls.autonomy, self.controls.held
+        latency = {"capture": capture_s}
         t0 = self.clock()
-        detections = detect(frame)
+        detections = perceive(frame)
         t1 = self.clock()
         latency["perception"] = t1 - t0
 
@@ -173,15 +186,16 @@ class DriveLoop:
             current = self.arm.state
             if current is not None:
                 pedals = pedals or current.pedals
-        record = StepRecord(frame.index, frame.t_s, pose, pedals, self.autonomy, detections, None, None,
-                            latency_s=latency, truth=frame.truth, arm=arm_state)
-        if self.autonomy == "off":
+        camera_pose = camera_pose_of(pose, self.settings) if pose is not None else None
+        record = StepRecord(frame.index, frame.t_s, camera_pose, pedals, autonomy, detections, None, None,
+                            latency_s=latency, truth=frame.truth, arm=arm_state, arm_pose=pose)
+        if autonomy == "off":
             return record
-        if pose is None:
+        if camera_pose is None:
             record.refused = "no arm state yet"
             return record
 
-        analysis = analyze_frame(detections, pose, self.settings)
+        analysis = analyze_frame(detections, settings=self.settings, camera_pose=camera_pose)
         t2 = self.clock()
         latency["geometry"] = t2 - t1
         record.analysis = analysis
@@ -194,9 +208,11 @@ class DriveLoop:
         t3 = self.clock()
         latency["policy"] = t3 - t2
         record.decision = decision
-        if now < self._paused_until:
+        if now < self._paused_until:  # the pedal wins over autonomy and the controls
             record.refused = "a pedal is (or was just) pressed: autonomy paused"
-        elif self.autonomy == "on" and decision.commands and self.arm is not None:
+        elif held is not None:
+            record.refused = f"holding: {held}"
+        elif autonomy == "on" and decision.commands and self.arm is not None:
             try:
                 self.arm.send(decision)
                 record.sent = decision.commands

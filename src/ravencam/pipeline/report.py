@@ -1,14 +1,10 @@
-"""Human-readable summaries of closed-loop figures, and the run log reader."""
+"""Human-readable summaries of closed-loop figures and of the arm link's health over a run."""
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 from typing import Any
 
-from ravencam.errors import InputError
-
-__all__ = ["read_run_log", "summary_lines"]
+__all__ = ["summary_lines", "health_lines"]
 
 
 def _pct(x: float | None) -> str:
@@ -23,7 +19,7 @@ def summary_lines(
     metrics: dict[str, Any], perception: str | None = None, perception_metrics: dict[str, Any] | None = None
 ) -> list[str]:
     """The closed-loop figures as aligned ``name  value`` lines; with ``perception_metrics`` (a
-    simulated run's :attr:`~ravencam.pipeline.simrun.SimRun.perception_metrics`) the model's too."""
+    simulated run's :attr:`~ravencam.pipeline.demo.SimRun.perception_metrics`) the model's too."""
     m = metrics
     rows = [
         ("steps", f"{m['steps']} ({_num(m['duration_s'], '.1f')} s)"),
@@ -58,29 +54,15 @@ def _perception_rows(perception: dict[str, Any]) -> list[tuple[str, str]]:
     return rows
 
 
-def read_run_log(path: str | Path) -> tuple[list[dict[str, Any]], int]:
-    """The step records of a JSONL run log, and how many lines could not be read (a run killed mid-write
-    leaves at most its last line cut)."""
-    path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: run log not found") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{path}: cannot read run log ({err})") from err
-    records, bad = [], 0
-    for line in lines:
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            bad += 1
-            continue
-        if isinstance(rec, dict) and "index" in rec and "t_s" in rec:
-            records.append(rec)
-        else:
-            bad += 1
-    if not records:
-        raise InputError(f"{path}: no step records (lines with 't_s' and 'index'); is it a `ravencam drive --record` log?")
-    return records, bad
+def health_lines(health: dict[str, Any]) -> list[str]:
+    """The arm link over a run (:attr:`~ravencam.pipeline.drive.DriveResult.health`), aligned as
+    :func:`summary_lines`."""
+    if not health:
+        return []
+    silent = " (SILENT past the limit)" if health["silent"] else ""
+    rows = [
+        ("arm link", f"{'up' if health['link_up'] else 'DOWN'} at the end; longest silence "
+                     f"{health['longest_silence_s']:.2f} s (limit {health['silent_limit_s']:g} s){silent}"),
+        ("steps refused or held", str(health["refused_steps"])),
+    ]
+    return [f"{k:<33}  {v}" for k, v in rows]

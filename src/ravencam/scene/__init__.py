@@ -21,7 +21,7 @@ from ravencam.scene.model import Bar, Block, Board, Glare, Grasper, Imaging, Lig
 from ravencam.scene.motion import PHASES, BlockTransfer, block_transfer
 from ravencam.scene.randomise import random_scene
 from ravencam.scene.render import EyeRender, Renderer, StereoRender, project_points
-from ravencam.scene.truth import EyeTruth, ObjectTruth, PairTruth, pair_truth
+from ravencam.scene.truth import EyeTruth, ObjectTruth, PairTruth, pair_truth, truth_detections
 
 __all__ = [
     "Scene",
@@ -48,6 +48,7 @@ __all__ = [
     "ObjectTruth",
     "PairTruth",
     "pair_truth",
+    "truth_detections",
     "write_dataset",
     "read_truth",
     "render_pair",

@@ -1,4 +1,4 @@
-"""Exact ground truth of a rendered pair: per instance its 3-D centre, and per eye what is seen of it.
+"""Exact ground truth of a rendered pair: per instance its 3-D reference point, and per eye what is seen of it.
 
 Pixel coordinates are continuous (pixel ``i`` spans ``[i, i + 1)``, its centre at ``i + 0.5``), so a
 projected point and a box from a mask use the same convention as COCO and DESIGN.md's principal point.
@@ -6,6 +6,7 @@ projected point and a box from a mask use the same convention as COCO and DESIGN
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -13,20 +14,21 @@ import numpy as np
 
 from ravencam.config import StereoCamera
 from ravencam.errors import SceneError
+from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.geometry.pose import CameraPose
 from ravencam.scene.model import Grasper, Scene
 from ravencam.scene.raster import PartCoverage
 from ravencam.scene.render import EyeRender, StereoRender, project_points
 from ravencam.scene.rle import encode_rle
 
-__all__ = ["EyeTruth", "ObjectTruth", "PairTruth", "pair_truth"]
+__all__ = ["EyeTruth", "ObjectTruth", "PairTruth", "pair_truth", "truth_detections"]
 
 
 @dataclass(frozen=True)
 class EyeTruth:
     """What one eye sees of one instance.
 
-    ``centre_px`` / ``tip_px``: the exact projections ``(x, y)`` px of the instance's 3-D centre and
+    ``centre_px`` / ``tip_px``: the exact projections ``(x, y)`` px of the instance's reference point and
     (graspers) jaw tip, whether or not that point is visible or inside the image. ``box``
     ``(x1, y1, x2, y2)`` px: the visible mask's bounds (pixel edges, COCO-like), None when nothing is
     visible. ``visible_px``: visible pixels; ``unoccluded_px``: pixels it would cover in this image with
@@ -67,15 +69,15 @@ class EyeTruth:
 class ObjectTruth:
     """One instance: id (its value in the eyes' ``instance_map``), class, 3-D truth, and both eyes.
 
-    ``centre_mm`` ``(3,)`` arm frame: a block's centroid; for a grasper its jaw tip (the reference
-    point perception localises, DESIGN.md). ``tip_mm`` ``(3,)``: graspers only. ``depth_mm``: the
-    centre's distance along the optical axis (negative: behind the camera, where the eyes'
+    ``reference_mm`` ``(3,)`` arm frame: the reference point perception localises (docs/design.md,
+    Reference point): a block's centroid, a grasper's jaw tip. ``tip_mm`` ``(3,)``: graspers only.
+    ``depth_mm``: the reference point's distance along the optical axis (negative: behind the camera, where the eyes'
     ``centre_px`` mean nothing). The same ``instance_id`` in both eyes is the stereo correspondence.
     """
 
     instance_id: int
     label: str
-    centre_mm: np.ndarray
+    reference_mm: np.ndarray
     tip_mm: np.ndarray | None
     depth_mm: float
     left: EyeTruth
@@ -88,7 +90,7 @@ class ObjectTruth:
         out: dict[str, Any] = {
             "instance_id": self.instance_id,
             "label": self.label,
-            "centre_mm": self.centre_mm.tolist(),
+            "centre_mm": self.reference_mm.tolist(),  # the file format's name (docs/formats.md)
             "depth_mm": self.depth_mm,
         }
         if self.tip_mm is not None:
@@ -168,16 +170,58 @@ def pair_truth(scene: Scene, render: StereoRender) -> PairTruth:
     for instance_id, obj in enumerate(scene.instances, start=1):
         if isinstance(obj, Grasper):
             tip = np.asarray(obj.tip_mm, float)
-            centre = tip
+            reference = tip
         else:
             tip = None
-            centre = np.asarray(obj.centre_mm, float)
-        pts = np.vstack([centre, tip]) if tip is not None else centre[None, :]
+            reference = np.asarray(obj.centre_mm, float)
+        pts = np.vstack([reference, tip]) if tip is not None else reference[None, :]
         left_px, right_px, depth = project_points(pts, render.pose, cam)
         eyes = []
         for eye, px in ((render.left, left_px), (render.right, right_px)):
             centre_px = (float(px[0, 0]), float(px[0, 1]))
             tip_px = (float(px[1, 0]), float(px[1, 1])) if tip is not None else None
             eyes.append(_eye_truth(eye, instance_id, centre_px, tip_px, cam.width, cam.height))
-        objects.append(ObjectTruth(instance_id, obj.label, centre, tip, float(depth[0]), eyes[0], eyes[1]))
+        objects.append(ObjectTruth(instance_id, obj.label, reference, tip, float(depth[0]), eyes[0], eyes[1]))
     return PairTruth(render.pose, cam, tuple(objects))
+
+
+def truth_detections(
+    truth: PairTruth | Mapping[str, Any],
+    *,
+    min_visible_px: int = 20,
+    block_points: bool = True,
+    points_inside_only: bool = True,
+) -> StereoDetections:
+    """What a perfect detector reports for one pair: the one converter from truth to detections.
+
+    ``truth`` is a :class:`PairTruth` or its JSON form (a ``truth.jsonl`` entry, docs/formats.md). Every
+    instance with at least ``min_visible_px`` visible pixels in an eye is detected there, with score 1
+    and its visible mask's box. Its point is the exact projection of its reference point (a grasper's
+    jaw tip; a block's centroid unless ``block_points`` is False: then the box centre stands in, as for
+    a model), left out where ``points_inside_only`` and it falls outside the image.
+
+    Raises:
+        KeyError: a JSON entry lacks a field (``box``, ``centre_px`` or ``label``); callers that read
+            files name the file.
+    """
+    if isinstance(truth, PairTruth):
+        camera: StereoCamera | None = truth.camera
+        objects: Any = [o.to_json() for o in truth.objects]
+    else:
+        camera = StereoCamera(**truth["camera"]) if points_inside_only else None
+        objects = truth["objects"]
+    eyes: dict[str, list[Detection]] = {"left": [], "right": []}
+    for obj in objects:
+        for name in ("left", "right"):
+            seen = obj[name]
+            box, label = seen["box"], obj["label"]
+            ref = seen.get("tip_px") or seen["centre_px"]
+            if box is None or seen.get("visible_px", min_visible_px) < min_visible_px:
+                continue
+            point = None
+            if seen.get("tip_px") is not None or block_points:
+                x, y = float(ref[0]), float(ref[1])
+                inside = camera is None or (0.0 <= x <= camera.width and 0.0 <= y <= camera.height)
+                point = (x, y) if inside else None
+            eyes[name].append(Detection(label, 1.0, tuple(float(c) for c in box), point))
+    return StereoDetections(tuple(eyes["left"]), tuple(eyes["right"]))

@@ -1,10 +1,11 @@
-"""What every camera source delivers: :class:`StereoFrame`, and the :class:`CameraSource` protocol."""
+"""What every camera source delivers: :class:`StereoFrame` (the one frame type of ravencam, from the
+sources through the closed loop), and the :class:`CameraSource` protocol."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -24,7 +25,8 @@ class StereoFrame:
     the detector's input; OpenCV's BGR is converted at the source). ``t_s``: capture time on the source's
     injected clock, s (taken when the frame was grabbed, or for a rendered frame when its pose was
     sampled). ``index``: 0, 1, 2, … in delivery order. ``source``: what delivered it, for logs and
-    messages (the camera spec; for an image folder, the left image's path).
+    messages (the camera spec; for an image folder, the left image's path). ``truth``: the renderer's
+    :class:`~ravencam.scene.truth.PairTruth` (positions in the arm frame) for a simulated frame, else None.
     """
 
     left: np.ndarray
@@ -32,6 +34,7 @@ class StereoFrame:
     t_s: float
     index: int
     source: str
+    truth: Any = None
 
     @property
     def size(self) -> tuple[int, int]:
@@ -87,9 +90,9 @@ class SourceBase:
             yield frame
 
     def _frame(
-        self, left: np.ndarray, right: np.ndarray, t_s: float, source: str | None = None
+        self, left: np.ndarray, right: np.ndarray, t_s: float, source: str | None = None, truth: Any = None
     ) -> StereoFrame:
-        frame = StereoFrame(left, right, float(t_s), self._next_index, source or self.spec)
+        frame = StereoFrame(left, right, float(t_s), self._next_index, source or self.spec, truth)
         self._next_index += 1
         return frame
 

@@ -4,7 +4,7 @@
 ``zed:INDEX``      the ZED Mini as a UVC camera (index, or a device path ``zed:/dev/video0``)
 ``video:FILE``     a side-by-side video file, left eye in the left half
 ``pairs:DIR``      ``DIR/left/`` and ``DIR/right/`` images paired by file name
-``sim``            the scene renderer, from a pose provider and a scene provider
+``sim``            the scene renderer, from a pose provider and a scene provider or a simulated world
 =================  ==================================================================================
 """
 
@@ -19,6 +19,7 @@ from ravencam.sources.frames import Clock, SourceBase
 from ravencam.sources.pairs import PairFolderSource
 from ravencam.sources.sidebyside import open_video, open_zed
 from ravencam.sources.sim import PoseProvider, SceneProvider, SimCamera
+from ravencam.sources.world import SimWorld
 
 __all__ = ["open_camera", "SCHEMES"]
 
@@ -32,13 +33,15 @@ def open_camera(
     calibration: StereoCalibration | None = None,
     pose: PoseProvider | None = None,
     scene: SceneProvider | None = None,
+    world: SimWorld | None = None,
     clock: Clock = time.monotonic,
 ) -> SourceBase:
     """Open the source ``spec`` names (see the module's table).
 
     ``camera`` is the model of already rectified frames; ``calibration`` (zed, video, pairs) makes the
     source rectify raw frames and deliver the rectified model as its ``camera``. ``pose`` and ``scene``
-    drive ``sim`` (see :class:`~ravencam.sources.sim.SimCamera`). ``clock`` stamps every frame.
+    (or ``world``) drive ``sim`` (see :class:`~ravencam.sources.sim.SimCamera`). ``clock`` stamps every
+    frame.
 
     Raises:
         SourceError: an unknown scheme, a malformed target, or a source that does not open; the message
@@ -48,12 +51,12 @@ def open_camera(
     if scheme == "sim" and not target:
         if calibration is not None:
             raise SourceError("camera 'sim' renders rectified pairs; drop the calibration for it")
-        if pose is None or scene is None:
+        if pose is None or (scene is None and world is None):
             raise SourceError(
                 "camera 'sim' needs the simulated arm's pose and a scene to render; use it with "
-                "`ravencam demo` or `ravencam drive --port ibissim://`"
+                "`ravencam demo`, or `ravencam drive --camera sim` on a simulated arm (`ravencam arm sim`)"
             )
-        return SimCamera(pose, scene, camera=camera, clock=clock, spec="sim")
+        return SimCamera(pose, scene, world=world, camera=camera, clock=clock, spec="sim")
     if scheme not in ("zed", "video", "pairs") or not sep:
         raise SourceError(f"camera '{spec}' is not a known source; use one of {', '.join(SCHEMES)}")
     if not target:

@@ -1,0 +1,163 @@
+"""What ``ravencam drive`` and ``ravencam demo`` do once their options are parsed: pick the perceiver,
+open the arm and the camera source, attach the run log and the live status line, run the one loop.
+
+The CLI only parses and prints; every decision is here, so a script gets the same behaviour.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any, Iterable
+
+from ravencam.config.settings import Settings
+from ravencam.errors import SourceError
+from ravencam.pipeline.drive import DriveResult, LoopObserver, interrupt_on_sigterm, run_drive
+from ravencam.pipeline.frame import camera_pose_of
+from ravencam.pipeline.loop import Perceive
+from ravencam.pipeline.perceive import TRUTH_LABEL, model_perceiver, truth_perceiver
+
+__all__ = ["perceiver", "open_drive_source", "drive", "StatusLine", "SIM_FRAMES"]
+
+SIM_FRAMES = 600  # frames of scripted motion of `drive --camera sim` without --steps (then it holds still)
+
+
+def perceiver(weights: Path | None) -> tuple[Perceive, str]:
+    """A model's perceiver for ``weights``, or the renderer's ground truth for None; with its label."""
+    if weights is None:
+        return truth_perceiver, TRUTH_LABEL
+    return model_perceiver(weights), f"model {Path(weights).name}"
+
+
+def open_drive_source(
+    camera: str,
+    settings: Settings,
+    driver: Any,
+    *,
+    scenario: str = "transfer",
+    seed: int = 0,
+    steps: int | None = None,
+    calibration: Any = None,
+):
+    """The camera source of ``drive --camera``: ``sim`` is the simulated world rendered from the arm.
+
+    The ``sim`` camera renders from the simulated arm's true joints when the simulator runs in this
+    process (an ``ibissim://`` port); a simulator in another process (``ravencam arm sim``) shows its
+    joints only through telemetry, so the camera renders from the latest state the driver has.
+    """
+    from ravencam.sources.spec import open_camera
+
+    if camera.strip() != "sim":
+        return open_camera(camera, camera=settings.camera, calibration=calibration)
+    from ravencam.sources.world import SimWorld
+
+    world = SimWorld.scenario(scenario, seed=seed, frames=steps or SIM_FRAMES, camera=settings.camera,
+                              geometry=settings.arm.geometry)
+    sim = _in_process_simulator(getattr(driver, "port", ""))
+    if sim is not None:
+        from ravencam.pipeline.demo import sim_pose
+
+        pose = sim_pose(sim, settings)
+    else:
+        timeout_s = settings.arm.stale_after_s * 4
+
+        def pose():
+            state = driver.state or driver.wait_for_state(timeout_s=timeout_s)
+            return camera_pose_of(state.pose, settings)
+
+    return open_camera("sim", world=world, pose=pose, calibration=calibration)
+
+
+def _in_process_simulator(port: str):
+    if not str(port).startswith("ibissim://"):
+        return None
+    from ravencam.errors import ArmConnectionError
+    from ravencam.ibis.sim import lookup_url
+
+    try:
+        return lookup_url(port).sim
+    except ArmConnectionError:
+        return None
+
+
+class StatusLine:
+    """A loop observer printing a live one-line status to a terminal (rate, per-stage latency, proposal,
+    what was sent, link health); silent where nobody watches (not a TTY)."""
+
+    def __init__(self, driver: Any = None, stream: Any = None) -> None:
+        self.driver = driver
+        self.stream = stream or sys.stderr
+        self.shown = False
+
+    def on_start(self, info: dict[str, Any]) -> None:
+        pass
+
+    def on_step(self, step: Any, frame: Any) -> None:
+        if not self.stream.isatty():
+            return
+        line = step.line
+        lat = line.get("latency_ms", {})
+        total = sum(lat.values())
+        prop = (line.get("proposal") or {}).get("commands", "")
+        health = ""
+        if self.driver is not None:
+            c = self.driver.link_counters()
+            health = f"  link {'up' if self.driver.link_up else 'DOWN'} crc {c['crc_errors']} retries {c['retries']}"
+        msg = (f"\rstep {step.index:5d}  {1000 / total if total else 0:5.1f} Hz  "
+               f"capture {lat.get('capture', 0):5.1f} perception {lat.get('perception', 0):5.1f} "
+               f"geometry {lat.get('geometry', 0):4.1f} ms  proposal {prop or '-':3s} sent {step.sent or '-':3s}"
+               f"{health}{'  ' + step.refused[:50] if step.refused else ''}")
+        self.stream.write(msg.ljust(170)[:170])
+        self.stream.flush()
+        self.shown = True
+
+    def on_end(self, summary: dict[str, Any]) -> None:
+        if self.shown:
+            self.stream.write("\n")
+
+
+def drive(
+    port: str,
+    camera: str,
+    settings: Settings,
+    *,
+    weights: Path | None,
+    autonomy: str = "shadow",
+    steps: int | None = None,
+    record: Path | None = None,
+    overwrite: bool = False,
+    annotate_every: int = 0,
+    scenario: str = "transfer",
+    seed: int = 0,
+    calibration: Any = None,
+    observers: Iterable[LoopObserver] = (),
+    controls: Any = None,
+    status: bool = True,
+) -> tuple[DriveResult, str]:
+    """``ravencam drive``: the loop on the arm at ``port`` and the source ``camera``; the result and the
+    perception label. SIGTERM ends the run as Ctrl-C does (the arm holds, the summary is made).
+
+    Raises:
+        SourceError: ground truth asked for a camera that has none.
+        ArmError, OutputError, …: the arm, the source or the record folder cannot be opened.
+    """
+    from ravencam.ibis.driver import ArmDriver
+    from ravencam.pipeline.runlog import AnnotatedFrames, RunLog
+
+    if weights is None and camera.strip() != "sim":
+        raise SourceError(f"camera '{camera}' has no ground truth; give --weights W (a trained model)")
+    perceive, label = perceiver(weights)
+    with interrupt_on_sigterm(), ArmDriver(port, settings.arm) as driver:
+        with open_drive_source(camera, settings, driver, scenario=scenario, seed=seed, steps=steps,
+                               calibration=calibration) as source:
+            extra: list[Any] = []
+            if record is not None:
+                extra += [RunLog(record, overwrite=overwrite)]
+                if annotate_every:
+                    seen = settings.model_copy(update={"camera": source.camera})
+                    extra.append(AnnotatedFrames(record, seen, annotate_every, overwrite=overwrite))
+            if status:
+                extra.append(StatusLine(driver))
+            result = run_drive(source, driver, settings, perceive=perceive, controls=controls, autonomy=autonomy,
+                               steps=steps, observers=[*extra, *observers], perception=label)
+    return result, label

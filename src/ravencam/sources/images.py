@@ -1,0 +1,93 @@
+"""Image files in and out: the one reader of stereo images (``propose``, ``pairs:DIR``, the survey) and
+the one writer of annotated pictures.
+
+:func:`read_image` gives ``(H, W, 3)`` uint8 RGB (grayscale expanded, alpha dropped, 16 bit scaled) or one
+sentence naming the file; :func:`check_pair_colour` refuses a pair with one grey and one colour eye and
+warns about a grey pair (the shipped model was trained on colour and finds far fewer objects in grey).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ravencam.errors import InputError, OutputError
+from ravencam.outputs import open_output, show_path
+
+__all__ = ["read_image", "is_grey", "check_pair_colour", "write_image", "IMAGE_SUFFIXES"]
+
+log = logging.getLogger("ravencam.sources")
+
+IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"})
+
+
+def read_image(path: str | Path, error: type[Exception] = InputError, what: str = "image") -> np.ndarray:
+    """The image file ``path`` as ``(H, W, 3)`` uint8 RGB.
+
+    Raises:
+        ``error`` (InputError by default): the file is missing, empty or not an image, or of a pixel type
+            other than 8 or 16 bit; one sentence naming ``path``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{path}: {what} file not found")
+    try:
+        data = np.fromfile(str(path), dtype=np.uint8)
+    except OSError as err:
+        raise error(f"{path}: cannot read the {what} ({err.strerror or err})") from err
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None or image.size == 0:
+        raise error(f"{path}: not a readable {what} (empty, or not PNG/JPEG/TIFF/BMP/WebP)")
+    if image.dtype == np.uint16:
+        image = (image // 257).astype(np.uint8)
+    elif image.dtype != np.uint8:
+        raise error(f"{path}: unsupported pixel type {image.dtype} (8- or 16-bit images)")
+    if image.ndim == 2 or image.shape[2] == 1:
+        return cv2.cvtColor(image.reshape(image.shape[:2]), cv2.COLOR_GRAY2RGB)
+    if image.shape[2] == 4:
+        return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def is_grey(rgb: np.ndarray) -> bool:
+    """All three channels equal (a grayscale image, however it was stored); checked on a sparse grid."""
+    sample = rgb[::7, ::7]
+    return bool(np.array_equal(sample[..., 0], sample[..., 1]) and np.array_equal(sample[..., 1], sample[..., 2]))
+
+
+def check_pair_colour(left_rgb: np.ndarray, right_rgb: np.ndarray, left: str, right: str,
+                      error: type[Exception] = InputError) -> bool:
+    """Refuse a pair with one grey and one colour eye; warn about (and return True for) a grey pair."""
+    grey = is_grey(left_rgb), is_grey(right_rgb)
+    if grey[0] != grey[1]:
+        g, c = (left, right) if grey[0] else (right, left)
+        raise error(f"{g} is grayscale but {c} is in colour; a stereo pair comes from one camera in one mode")
+    if grey[0]:
+        log.warning("%s and %s are grayscale: the model was trained on colour and finds far fewer objects "
+                    "in grey images", left, right)
+    return grey[0]
+
+
+def write_image(path: str | Path, image_bgr: np.ndarray, *, what: str = "image", overwrite: bool = False) -> Path:
+    """Write ``image_bgr`` to ``path`` (its suffix picks the format); never through a link, never over an
+    existing file unless ``overwrite``.
+
+    Raises:
+        OutputError: the path is refused (see :func:`ravencam.outputs.output_path`), its suffix is no image
+            format, or writing failed; one sentence naming ``path``.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in IMAGE_SUFFIXES:
+        raise OutputError(
+            f"cannot write the {what} {show_path(path)}: {path.suffix or 'no suffix'} is not an image format; "
+            "name it .png or .jpg"
+        )
+    ok, data = cv2.imencode(path.suffix.lower(), image_bgr)
+    if not ok:
+        raise OutputError(f"cannot write the {what} {show_path(path)}: OpenCV cannot encode {path.suffix} images")
+    with open_output(path, "wb", what=what, overwrite=overwrite) as out:
+        out.write(data.tobytes())
+    return path
