@@ -9,13 +9,16 @@ import pytest
 from ravencam.config.settings import Settings
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis.sim import ArmSimulator
-from ravencam.pipeline.loop import Captured, DriveLoop
-from ravencam.pipeline.world import SimWorld, truth_detections
+from ravencam.pipeline.controls import LoopControls
+from ravencam.pipeline.loop import DriveLoop
+from ravencam.scene import truth_detections
+from ravencam.sources.frames import StereoFrame
+from ravencam.sources.world import SimWorld, objects_in_view
 
 
 class Feeder:
-    """Steps the loop over the simulated scene (truth perception, the arm simulator's pose), handing
-    every step and frame to ``observer`` as the loop does."""
+    """Steps the loop over the simulated scene (truth perception, the arm simulator's pose), one call at
+    a time, handing the start info, every step and frame to ``observer`` as ``run_drive`` does."""
 
     def __init__(self, observer, settings: Settings, autonomy: str = "shadow") -> None:
         self.settings = settings
@@ -24,16 +27,19 @@ class Feeder:
         self.sim = ArmSimulator("framed", geometry=settings.arm.geometry)
         for letter in self.world.start:
             self.sim.move(letter)
-        self.loop = DriveLoop(settings, None, autonomy=autonomy)
+        self.controls = LoopControls(autonomy)
+        self.loop = DriveLoop(settings, None, controls=self.controls)
         self.i = 0
-        observer.on_start({"perception": "renderer ground truth", "scenario": "transfer", "source": "sim"})
+        observer.on_start({"perception": "renderer ground truth", "source": "sim", "settings": settings,
+                           "controls": self.controls})
 
     def step(self, n: int = 1) -> None:
         for _ in range(n):
             pose = kin.pose_of_joints(self.sim.joints, self.settings.arm.geometry)
             render, truth = self.world.render(self.i, pose)
-            frame = Captured(self.i, time.monotonic(), render.left.image, render.right.image, 0.0, truth)
+            frame = StereoFrame(render.left.image, render.right.image, time.monotonic(), self.i, "sim", truth)
             record = self.loop.step(frame, lambda f: truth_detections(f.truth), pose=pose)
+            record.in_view = objects_in_view(truth)
             self.observer.on_step(record, frame)
             self.i += 1
 
@@ -54,7 +60,7 @@ def feeder_of(settings):
 @pytest.fixture(scope="session")
 def recorded_run(tmp_path_factory):
     """A short demo run written to disk (run.jsonl, run.avi, annotated PNGs), as ``ravencam demo`` does."""
-    from ravencam.pipeline.simrun import run_simulated
+    from ravencam.pipeline.demo import run_simulated
 
     out = tmp_path_factory.mktemp("recorded")
     run_simulated("transfer", steps=12, out_dir=out, annotate_every=5)

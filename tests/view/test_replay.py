@@ -13,7 +13,7 @@ import pytest
 
 from ravencam.errors import InputError
 from ravencam.pipeline.metrics import closed_loop_metrics
-from ravencam.pipeline.report import read_run_log
+from ravencam.pipeline.runlog import read_run_log
 from ravencam.view import ReplayRun, ViewServer
 from ravencam.view.attach import serve_replay
 

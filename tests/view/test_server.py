@@ -22,11 +22,11 @@ RECEIVE_TIMEOUT_S = (
 
 @pytest.fixture
 def live(settings, feeder_of):
-    """A hub fed by the loop (3 steps done), its loop's autonomy as the controls, a server on a free port."""
+    """A hub fed by the loop (3 steps done; its controls come with the start info), a server on a free port."""
     hub = ViewHub(settings)
     feeder = feeder_of(hub)
     feeder.step(3)
-    with ViewServer(hub, port=0, controls=feeder.loop) as server:
+    with ViewServer(hub, port=0) as server:
         yield server, feeder
 
 
@@ -255,8 +255,26 @@ def test_a_short_token_and_a_busy_port_are_config_errors(settings, live):
         ViewServer(hub, port=server.port).start()
 
 
-def test_replay_has_no_controls(live):
-    server, _ = live
-    server.controls = None
+def test_stop_makes_the_loop_hold_until_resumed(live):
+    server, feeder = live
+    assert post(server, "/api/autonomy", {"autonomy": "on"}, server.token)[0] == 200
+    assert raw_get(server, "/api/stop")[0] == 405 and feeder.controls.held is None
     status, reply = post(server, "/api/stop", {}, server.token)
-    assert status == 409 and reply["error"] == "this run has no controls"
+    assert status == 200 and reply["stopped"] is True
+    assert feeder.controls.held == "STOP requested"
+    feeder.step()
+    assert feeder.loop.autonomy == "on"
+    step = json.loads(raw_get(server, "/api/state")[1])
+    assert step["step"]["refused"] == "holding: STOP requested" and step["step"]["sent"] == ""
+    assert step["controls"] == {"autonomy": "on", "held": "STOP requested"}
+    assert post(server, "/api/resume", {}, server.token) == (200, {"resumed": True})
+    assert feeder.controls.held is None
+
+
+def test_a_run_without_controls_says_so(settings, feeder_of):
+    hub = ViewHub(settings)
+    hub.on_start({"perception": "renderer ground truth"})
+    with ViewServer(hub, port=0) as server:
+        for path in ("/api/stop", "/api/resume"):
+            status, reply = post(server, path, {}, server.token)
+            assert status == 409 and reply["error"] == "this run has no controls"

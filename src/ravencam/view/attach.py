@@ -46,7 +46,7 @@ def serve_replay(
     until: threading.Event | None = None,
 ) -> None:
     """Serve the recorded run ``log`` until Ctrl-C (or ``until`` is set)."""
-    from ravencam.pipeline.report import read_run_log
+    from ravencam.pipeline.runlog import read_run_log
     from ravencam.view.replay import ReplayRun
 
     records, bad = read_run_log(log)

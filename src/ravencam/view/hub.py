@@ -78,17 +78,10 @@ class RunFigures:
 
 
 def _line_of(step: Any) -> dict[str, Any]:
-    """The run-log line of a step (``StepRecord.to_json``) with the objects' in-view flags from truth."""
-    line = getattr(type(step), "line", None)
-    if isinstance(line, property):  # the loop's own, made once and shared with the run log
-        return step.line
-    in_view = getattr(step, "in_view", None)
-    truth = getattr(step, "truth", None)
-    if in_view is None and truth is not None:
-        from ravencam.pipeline.world import objects_in_view
-
-        in_view = objects_in_view(truth)
-    return step.to_json(in_view=in_view)
+    """The run-log line of a step: the loop's own (``StepRecord.line``, made once and shared with the run
+    log), or ``to_json()`` of a step that has none."""
+    line = getattr(step, "line", None)
+    return line if line is not None else step.to_json()
 
 
 def _jsonable(info: Any) -> dict[str, Any]:

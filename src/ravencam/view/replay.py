@@ -22,7 +22,7 @@ __all__ = ["ReplayRun"]
 
 
 class ReplayRun:
-    """The steps of a run log (``records``, from :func:`~ravencam.pipeline.report.read_run_log`)."""
+    """The steps of a run log (``records``, from :func:`~ravencam.pipeline.runlog.read_run_log`)."""
 
     def __init__(self, log_path: Path, records: list[dict[str, Any]], settings: Any) -> None:
         from ravencam.pipeline.metrics import closed_loop_metrics
