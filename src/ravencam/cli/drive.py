@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+from typer.core import TyperCommand
 
 from ravencam.cli.app import app, fail
 from ravencam.cli.config_cmd import CONFIG_OPTION_HELP, SET_OPTION_HELP
@@ -27,9 +28,40 @@ class Perception(str, Enum):
 
 
 _SCENARIO_HELP = "simulated scenario: displaced, transfer, leaving, one_grasper"
+_VIEW_HELP = "serve the live view in the browser at [HOST:]PORT (alone: 127.0.0.1:8765; docs/view.md)"
+_VIEW_TOKEN_HELP = "with --view: the control token (default: a new one, printed in the view's URL)"
 
 
-@app.command()
+class _ViewCommand(TyperCommand):
+    """A command whose ``--view`` may come without its address (``demo --view``)."""
+
+    def parse_args(self, ctx, args):
+        from ravencam.view.address import with_default_view  # pure; no web framework imported
+
+        return super().parse_args(ctx, with_default_view(list(args)))
+
+
+def _view_options(view: Optional[str], token: Optional[str]) -> None:
+    if token is not None and view is None:
+        fail("--view-token needs --view [HOST:]PORT")
+    if view is not None:
+        from ravencam.view.address import parse_address
+
+        parse_address(view)  # a bad address fails before anything opens
+
+
+def _live_view(view: Optional[str], token: Optional[str]):
+    """The view's hub as a loop observer while the block runs, or no observer without --view."""
+    import contextlib
+
+    if view is None:
+        return contextlib.nullcontext(None)
+    from ravencam.view.attach import live_view
+
+    return live_view(view, token, lambda line: typer.echo(line, err=True))
+
+
+@app.command(cls=_ViewCommand)
 def drive(
     port: Optional[str] = typer.Option(None, "--port", "-p", help="arm serial device (default: arm.port)"),
     camera: str = typer.Option(..., "--camera", help="zed:INDEX, video:FILE, pairs:DIR or sim"),
@@ -48,12 +80,15 @@ def drive(
     calibration: Optional[Path] = typer.Option(None, "--calibration", help="ZED SN<serial>.conf to rectify raw frames"),
     scenario: str = typer.Option("transfer", "--scenario", help=_SCENARIO_HELP),
     seed: int = typer.Option(0, "--seed", help="scene seed for --camera sim"),
+    view: Optional[str] = typer.Option(None, "--view", metavar="[HOST:]PORT", help=_VIEW_HELP),
+    view_token: Optional[str] = typer.Option(None, "--view-token", help=_VIEW_TOKEN_HELP),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
     set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
 ) -> None:
     """Run the closed loop on an arm and a camera (shadow mode by default: propose, log, never move)."""
     from ravencam.config.loader import settings_from_options
 
+    _view_options(view, view_token)
     if weights is not None and perception is Perception.truth:
         fail("give either --weights W or --perception truth, not both")
     if perception is Perception.truth and camera.strip() != "sim":
@@ -79,9 +114,10 @@ def drive(
     from ravencam.pipeline.report import summary_lines, health_lines
     from ravencam.pipeline.session import drive as run
 
-    result, label = run(port, camera, settings, weights=weights, autonomy=autonomy.value, steps=steps,
-                        record=record, overwrite=overwrite, annotate_every=annotate_every, scenario=scenario,
-                        seed=seed, calibration=calib)
+    with _live_view(view, view_token) as hub:
+        result, label = run(port, camera, settings, weights=weights, autonomy=autonomy.value, steps=steps,
+                            record=record, overwrite=overwrite, annotate_every=annotate_every, scenario=scenario,
+                            seed=seed, calibration=calib, observers=[hub] if hub else [])
     if result.interrupted:
         typer.echo("interrupted: the arm holds and the port is closed", err=True)
     for line in summary_lines(result.metrics, label) + health_lines(result.health):
@@ -105,7 +141,7 @@ def _shipped_model() -> Path:
     return path
 
 
-@app.command()
+@app.command(cls=_ViewCommand)
 def demo(
     steps: int = typer.Option(200, "--steps", min=10, help="frames to run"),
     out: Path = typer.Option(Path("demo-out"), "--out", help="folder for the run log, frames and video"),
@@ -119,6 +155,8 @@ def demo(
     ),
     displaced: bool = typer.Option(True, "--displaced/--composed", help="start from a poorly placed camera, or where the scene was composed for"),
     as_json: bool = typer.Option(False, "--json", help="print the figures as JSON"),
+    view: Optional[str] = typer.Option(None, "--view", metavar="[HOST:]PORT", help=_VIEW_HELP),
+    view_token: Optional[str] = typer.Option(None, "--view-token", help=_VIEW_TOKEN_HELP),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
     set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
 ) -> None:
@@ -126,6 +164,7 @@ def demo(
     from ravencam.config.loader import settings_from_options
     from ravencam.sources.world import DEMO_OFFSET, SCENARIOS
 
+    _view_options(view, view_token)
     if scenario not in SCENARIOS:
         fail(f"--scenario {scenario!r}: expected one of {', '.join(SCENARIOS)}")
     if weights is not None and perception is Perception.truth:
@@ -145,9 +184,10 @@ def demo(
     perceive, label = perceiver(weights if perception is Perception.model else None)
     typer.echo(f"demo: scenario {scenario}, {steps} steps, perception: {label}", err=True)
     offset = DEMO_OFFSET if displaced and scenario != "displaced" else None  # "displaced" has its own
-    run = run_simulated(scenario, steps=steps, seed=seed, settings=settings,
-                        perceive=perceive if perception is Perception.model else None, perception=label,
-                        out_dir=out, offset=offset, observers=[StatusLine()])
+    with _live_view(view, view_token) as hub:
+        run = run_simulated(scenario, steps=steps, seed=seed, settings=settings,
+                            perceive=perceive if perception is Perception.model else None, perception=label,
+                            out_dir=out, offset=offset, observers=[StatusLine(), *([hub] if hub else [])])
     if as_json:
         typer.echo(json.dumps({"metrics": run.metrics, "perception": run.perception_metrics, "link": run.link,
                                "files": [str(f) for f in run.files]}, indent=2))
@@ -158,19 +198,29 @@ def demo(
                f"{sum(f.suffix == '.png' for f in run.files)} annotated frames)")
 
 
-@app.command()
+@app.command(cls=_ViewCommand)
 def replay(
     log: Path = typer.Argument(..., help="run log (run.jsonl) written by drive --record or demo"),
     as_json: bool = typer.Option(False, "--json", help="print the figures as JSON"),
+    view: Optional[str] = typer.Option(
+        None, "--view", metavar="[HOST:]PORT", help=f"{_VIEW_HELP}: scrub the run step by step until Ctrl-C"
+    ),
+    view_token: Optional[str] = typer.Option(None, "--view-token", help=_VIEW_TOKEN_HELP),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
     set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
 ) -> None:
-    """Re-score a recorded run with the closed-loop figures, without hardware."""
+    """Re-score a recorded run with the closed-loop figures, without hardware (--view: scrub it in the browser)."""
     from ravencam.config.loader import settings_from_options
     from ravencam.pipeline.report import summary_lines
     from ravencam.pipeline.runlog import replay_run
 
+    _view_options(view, view_token)
     settings, _ = settings_from_options(config, set_ or ())
+    if view is not None:
+        from ravencam.view.attach import serve_replay
+
+        serve_replay(log, settings, view, view_token, lambda line: typer.echo(line, err=True))
+        return
     metrics, bad = replay_run(log, settings)
     if as_json:
         typer.echo(json.dumps({"metrics": metrics, "unreadable_lines": bad}, indent=2))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ipaddress
+import re
 import secrets
 
 from ravencam.errors import ConfigError
@@ -11,6 +12,7 @@ __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "is_loopback", "new_token", "parse_ad
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
+_ADDRESS = re.compile(r"(?:(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.\-]+):)?\d{1,5}")
 
 
 def parse_address(text: str | None) -> tuple[str, int]:
@@ -49,3 +51,18 @@ def is_loopback(host: str) -> bool:
 def new_token() -> str:
     """A fresh control token (URL-safe, 128 bits)."""
     return secrets.token_urlsafe(16)
+
+
+def with_default_view(args: list[str], option: str = "--view") -> list[str]:
+    """Command-line ``args`` with the default address after a bare ``--view`` (one followed by nothing,
+    by another option or by something that is not ``[HOST:]PORT``), so ``demo --view`` works."""
+    out: list[str] = []
+    for k, arg in enumerate(args):
+        out.append(arg)
+        if arg == "--":
+            return out + list(args[k + 1:])
+        if arg == option:
+            nxt = args[k + 1] if k + 1 < len(args) else None
+            if nxt is None or not _ADDRESS.fullmatch(nxt):
+                out.append(f"{DEFAULT_HOST}:{DEFAULT_PORT}")
+    return out
