@@ -30,8 +30,14 @@ class Feeder:
         self.controls = LoopControls(autonomy)
         self.loop = DriveLoop(settings, None, controls=self.controls)
         self.i = 0
-        observer.on_start({"perception": "renderer ground truth", "source": "sim", "settings": settings,
-                           "controls": self.controls})
+        observer.on_start(
+            {
+                "perception": "renderer ground truth",
+                "source": "sim",
+                "settings": settings,
+                "controls": self.controls,
+            }
+        )
 
     def step(self, n: int = 1) -> None:
         for _ in range(n):

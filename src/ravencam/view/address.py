@@ -60,7 +60,7 @@ def with_default_view(args: list[str], option: str = "--view") -> list[str]:
     for k, arg in enumerate(args):
         out.append(arg)
         if arg == "--":
-            return out + list(args[k + 1:])
+            return out + list(args[k + 1 :])
         if arg == option:
             nxt = args[k + 1] if k + 1 < len(args) else None
             if nxt is None or not _ADDRESS.fullmatch(nxt):

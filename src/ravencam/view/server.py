@@ -32,11 +32,10 @@ import math
 import threading
 import time
 from importlib import resources
-from typing import Any
+from typing import Any, Self
 from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
-from typing_extensions import Self
 
 from ravencam.errors import ConfigError
 from ravencam.view.address import DEFAULT_HOST, DEFAULT_PORT, is_loopback, new_token
@@ -185,6 +184,7 @@ class ViewServer:
             loop.run_forever()
         finally:
             loop.run_until_complete(loop.shutdown_asyncgens())
+            loop.run_until_complete(loop.shutdown_default_executor())  # the STOP calls' thread
             loop.close()
 
     async def _open(self) -> None:
@@ -340,17 +340,21 @@ class ViewServer:
                 link=self._aux["link"],
                 running=self.source.running,
                 summary=self.source.summary,
+                info=self._info(),  # the loop's start info may come after a viewer connected
             )
         msg["controls"] = self._controls_json()
         return _dumps(msg)
 
-    def _hello(self) -> str:
+    def _info(self) -> dict[str, Any]:
         info = dict(self.source.info)
         info.setdefault("mode", "replay" if self.replay else "live")
+        return info
+
+    def _hello(self) -> str:
         return _dumps(
             {
                 "type": "hello",
-                "info": info,
+                "info": self._info(),
                 "controls": self._controls_json(),
                 "steps": len(self.source) if self.replay else None,
                 "needs_token": not self.loopback,

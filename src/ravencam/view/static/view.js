@@ -10,6 +10,7 @@ let ws = null;
 let frameUrl = null;
 let playing = null;
 let steps = 0;
+let lastStep = null;  // the index of the step whose state came last: the next frame is its image
 
 function token() {
   const fromUrl = new URLSearchParams(location.hash.slice(1)).get("token");
@@ -42,21 +43,26 @@ function connect() {
 
 function showFrame(blob) {
   const url = URL.createObjectURL(blob);
-  const img = $("frame");
+  const img = $("frame"), step = lastStep;
   const done = () => {
     if (frameUrl && frameUrl !== url) { URL.revokeObjectURL(frameUrl); }
     frameUrl = url;
+    img.dataset.shown = step;  // the step this image is of
     if (ws && ws.readyState === 1) { ws.send(JSON.stringify({type: "ack"})); }  // ready for the next frame
   };
   img.onload = done; img.onerror = done;
   img.src = url;
 }
 
+function showInfo(info) {
+  mode = info.mode || "live";
+  $("mode").textContent = mode + (info.source ? " · " + info.source : "");
+  $("model").textContent = info.perception || "-";
+}
+
 function hello(msg) {
   const info = msg.info || {};
-  mode = info.mode || "live";
-  $("mode").textContent = mode + (info.scenario ? " · " + info.scenario : "") + (info.source ? " · " + info.source : "");
-  $("model").textContent = info.perception || info.model || "-";
+  showInfo(info);
   $("token-row").classList.toggle("hidden", !!token());
   if (mode === "replay") {
     steps = msg.steps;
@@ -77,6 +83,7 @@ function showControls(c) {
 
 function state(msg) {
   const s = msg.step;
+  if (msg.info) { showInfo(msg.info); }
   if (msg.controls) { showControls(msg.controls); }
   $("run-state").textContent = mode === "replay" ? "recorded" : (msg.running ? "running" : "ended");
   $("run-state").className = "tag " + (msg.running ? "ok" : "");
@@ -84,7 +91,7 @@ function state(msg) {
   if (msg.link) { showLink(msg.link); }
   if (!s) { return; }
   $("step-index").textContent = s.index;
-  $("frame").dataset.step = s.index;
+  lastStep = s.index;
   if (mode === "replay") {
     $("replay-pos").textContent = (msg.version + 1) + " / " + steps;
     if (!playing) { $("step-slider").value = msg.version; }
@@ -128,7 +135,12 @@ function showFigures(f) {
 
 function showLink(l) {
   if (l.error) { $("link").textContent = l.error; return; }
-  $("link").textContent = Object.entries(l).filter(([, v]) => typeof v !== "object").map(([k, v]) => k + " " + v).join(", ");
+  const keys = ["commands", "retries", "ack_timeouts", "crc_errors", "seq_gaps", "link_downs", "reconnects"];
+  const parts = keys.filter((k) => k in l).map((k) => k.replace("_", " ") + " " + l[k]);
+  if (l.round_trip_p50_ms !== undefined && l.round_trip_p50_ms !== null) {
+    parts.push("round trip p50 " + fmt(l.round_trip_p50_ms, 1) + " ms");
+  }
+  $("link").textContent = parts.join(", ") || "-";
 }
 
 function drawLatency() {
