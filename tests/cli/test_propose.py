@@ -164,13 +164,13 @@ def test_image_errors(tmp_path, tiny_checkpoint):
 def test_images_without_weights_use_the_shipped_model_and_match_the_truth(tmp_path):
     """examples/synthetic-pair: one rendered pair (`ravencam synth examples/synthetic-pair --pairs 1
     --seed 109`), its truth and its pose (pose.json, from truth.jsonl)."""
-    from ravencam.perception.stereo import truth_entry_detections
     from ravencam.scene.dataset import read_truth
+    from ravencam.scene.truth import truth_detections
 
     pair = EXAMPLES / "synthetic-pair"
     (entry,) = read_truth(pair / "truth.jsonl")
     dets = tmp_path / "truth-detections.json"
-    dets.write_text(json.dumps(truth_entry_detections(entry).to_json()))
+    dets.write_text(json.dumps(truth_detections(entry, block_points=False).to_json()))
     pose = pair / "pose.json"
     res = run("propose", str(pair / entry["left_image"]), str(pair / entry["right_image"]), "--pose", str(pose),
               "--json")

@@ -93,8 +93,9 @@ def perception(
 def _stereo_summary(truth_file: Path, by_file: dict, settings) -> dict:
     """3-D errors of the model's pairs and, as the floor geometry leaves, of the truth's own detections."""
     from ravencam.geometry.detections import StereoDetections
-    from ravencam.perception.stereo import stereo_errors, truth_entry_detections
+    from ravencam.perception.stereo import stereo_errors
     from ravencam.scene.dataset import read_truth
+    from ravencam.scene.truth import truth_detections
 
     entries = [
         e for e in read_truth(truth_file) if e["left_image"] in by_file and e["right_image"] in by_file
@@ -104,7 +105,7 @@ def _stereo_summary(truth_file: Path, by_file: dict, settings) -> dict:
         "pairs": len(entries),
         "model": stereo_errors(entries, model, settings).summary(),
         "truth_detections": stereo_errors(
-            entries, [truth_entry_detections(e) for e in entries], settings
+            entries, [truth_detections(e, block_points=False) for e in entries], settings
         ).summary(),
     }
 

@@ -1,10 +1,11 @@
 """3-D error of stereo detections against the renderer's truth, through the geometry layer.
 
-Each pair's detections go through pairing and triangulation exactly as the pipeline runs them
-(:func:`ravencam.geometry.pairing.pair_stereo`, :func:`ravencam.geometry.triangulation.triangulate`, with
-the pair's true camera pose); each triangulated object is matched to the true object of its class whose
-reference point (a grasper's jaw tip, a block's centroid) lies nearest. The same figures from the truth's
-own detections (:func:`truth_entry_detections`) give the floor that geometry alone leaves.
+Each pair's detections go through the pipeline's own path, :func:`ravencam.pipeline.frame.analyze_frame`
+(pairing, triangulation with ``triangulation.row`` and the other settings), with the pair's camera model
+and its true camera pose (the camera's own, so the arm's mount is not applied again); each triangulated
+object is matched to the true object of its class whose reference point (a grasper's jaw tip, a block's
+centroid) lies nearest. The same figures from the truth's own detections
+(:func:`ravencam.scene.truth_detections`) give the floor that geometry alone leaves.
 """
 
 from __future__ import annotations
@@ -17,12 +18,11 @@ import numpy as np
 
 from ravencam.config.camera import StereoCamera
 from ravencam.config.settings import Settings
-from ravencam.geometry.detections import Detection, StereoDetections
-from ravencam.geometry.pairing import pair_stereo
+from ravencam.geometry.detections import StereoDetections
 from ravencam.geometry.pose import CameraPose
-from ravencam.geometry.triangulation import triangulate
+from ravencam.pipeline.frame import analyze_frame
 
-__all__ = ["StereoReport", "stereo_errors", "truth_entry_detections"]
+__all__ = ["StereoReport", "stereo_errors"]
 
 DEPTH_RANGE_MM = (120.0, 350.0)  # the working range of the issue's targets (DESIGN.md)
 
@@ -77,27 +77,6 @@ def _inside(px: Sequence[float], camera: StereoCamera) -> bool:
     return 0.0 <= px[0] <= camera.width and 0.0 <= px[1] <= camera.height
 
 
-def truth_entry_detections(
-    entry: dict[str, Any], min_visible_px: int = 20, block_points: bool = False
-) -> StereoDetections:
-    """What a perfect Mask R-CNN reports for one ``truth.jsonl`` entry: every instance with at least
-    ``min_visible_px`` visible pixels, its visible box and, inside the image, a grasper's exact jaw tip.
-    Blocks get no point (the box centre stands in, as for a model) unless ``block_points``: then the
-    exact projection of their centroid."""
-    camera = StereoCamera(**entry["camera"])
-    eyes: dict[str, list[Detection]] = {"left": [], "right": []}
-    for obj in entry["objects"]:
-        for name in ("left", "right"):
-            eye = obj[name]
-            if eye.get("box") is None or eye["visible_px"] < min_visible_px:
-                continue
-            ref = _eye_reference_px(eye)
-            exact = eye.get("tip_px") is not None or block_points
-            point = (float(ref[0]), float(ref[1])) if exact and _inside(ref, camera) else None
-            eyes[name].append(Detection(obj["label"], 1.0, tuple(float(c) for c in eye["box"]), point))
-    return StereoDetections(tuple(eyes["left"]), tuple(eyes["right"]))
-
-
 def stereo_errors(
     entries: Sequence[dict[str, Any]],
     detections: Sequence[StereoDetections],
@@ -136,11 +115,8 @@ def stereo_errors(
         expected += len(wanted)
         if not wanted:
             continue
-        pairing = pair_stereo(dets.left, dets.right, camera, settings.classes, settings.pairing)
-        if not pairing.pairs:
-            continue
-        left_px, right_px = pairing.pixel_arrays()
-        tri = triangulate(left_px, right_px, camera, pose)
+        analysis = analyze_frame(dets, settings=settings.model_copy(update={"camera": camera}), camera_pose=pose)
+        pairing, tri = analysis.pairing, analysis.triangulation
         candidates = []
         for k, pair in enumerate(pairing.pairs):
             if not tri.valid[k]:

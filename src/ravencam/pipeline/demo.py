@@ -129,7 +129,7 @@ def run_simulated(
     score = PerceptionScore(settings) if perceive is not None else None
     world = SimWorld.scenario(scenario, seed=seed, frames=steps, camera=settings.camera,
                               start=DEFAULT_START if start is None else start, offset=offset,
-                              geometry=settings.arm.geometry)
+                              geometry=settings.arm.geometry, mount=settings.mount)
     observers = list(observers)
     if score is not None:
         observers.append(score)

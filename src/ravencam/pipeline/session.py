@@ -52,7 +52,7 @@ def open_drive_source(
     from ravencam.sources.world import SimWorld
 
     world = SimWorld.scenario(scenario, seed=seed, frames=steps or SIM_FRAMES, camera=settings.camera,
-                              geometry=settings.arm.geometry)
+                              geometry=settings.arm.geometry, mount=settings.mount)
     sim = _in_process_simulator(getattr(driver, "port", ""))
     if sim is not None:
         from ravencam.pipeline.demo import sim_pose

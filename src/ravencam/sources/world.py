@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from ravencam.config.arm import ArmGeometry
-from ravencam.config.camera import StereoCamera
+from ravencam.config.camera import CameraMount, StereoCamera
 from ravencam.geometry.pose import CameraPose
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis.protocol import limit_names
@@ -123,10 +123,12 @@ class SimWorld:
         start: str = DEFAULT_START,
         offset: str | None = None,
         geometry: ArmGeometry = ArmGeometry(),
+        mount: CameraMount = CameraMount(),
     ) -> "SimWorld":
         """One of :data:`SCENARIOS`, from a poorly placed start. The arm is jogged by the command letters
         ``start`` from its boot pose (which sits at its joint limits) before the run; the scene is
-        composed for the pose ``offset`` further on (default: :data:`SCENARIO_OFFSETS`). The scene is
+        composed for the pose ``offset`` further on (default: :data:`SCENARIO_OFFSETS`), as the camera on
+        ``mount`` sees it from there. The scene is
         the first one drawn from ``seed``, ``seed + 1000``, … whose objects are all in view from there.
 
         - ``displaced``: a still scene; the camera must settle on it.
@@ -138,6 +140,7 @@ class SimWorld:
             raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
         offset = SCENARIO_OFFSETS[name] if offset is None else offset
         anchor = kin.pose_of_joints(anchor_joints(start + offset, geometry), geometry)
+        anchor = anchor.with_mount(mount.translation_mm, mount.rotation_rad)
         # a working distance in the paper's regime (its images show the board some 20–30 cm away)
         config = SceneConfig(camera=camera, blocks=(2, 4), p_block_held=0.0, p_bar=0.0, view_margin=0.0,
                              distance_mm=(200.0, 300.0))
