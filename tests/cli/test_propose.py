@@ -182,3 +182,21 @@ def test_images_without_weights_use_the_shipped_model_and_match_the_truth(tmp_pa
     assert {k: from_model["proposal"][k] for k in ("zoom", "tilt", "pan")} == {
         k: from_truth["proposal"][k] for k in ("zoom", "tilt", "pan")
     }
+
+
+def test_a_grey_or_mixed_pair_is_warned_about(tmp_path, tiny_checkpoint):
+    colour, grey = _png(tmp_path / "c.png"), _png(tmp_path / "g.png", channels=1)
+    res = run("propose", str(grey), str(colour), "--weights", str(tiny_checkpoint), *SMALL)
+    assert res.exit_code == 0 and f"warning: {grey} is grayscale but {colour} is in colour" in res.output
+    res = run("propose", str(grey), str(grey), "--weights", str(tiny_checkpoint), *SMALL)
+    assert res.exit_code == 0 and "are grayscale: the model was trained on colour" in res.output
+    res = run("propose", str(colour), str(colour), "--weights", str(tiny_checkpoint), *SMALL)
+    assert res.exit_code == 0 and "grayscale" not in res.output
+
+
+def test_annotate_to_a_name_that_is_no_image_is_one_sentence(tmp_path, tiny_checkpoint):
+    left, right = _png(tmp_path / "l.png"), _png(tmp_path / "r.png")
+    res = run("propose", str(left), str(right), "--weights", str(tiny_checkpoint), "--annotate",
+              str(tmp_path / "x.notanimage"), *SMALL)
+    assert res.exit_code == 2 and "Traceback" not in res.output and "cv2" not in res.output
+    assert "x.notanimage" in res.output and ".notanimage is not an image format; name it .png or .jpg" in res.output

@@ -56,7 +56,7 @@ def test_each_frame_renders_with_truth_that_follows_the_block(start):
     first = pair_truth(tr.scene_at(0), renderer.render(tr.scene_at(0), pose)).objects[1]
     last = pair_truth(tr.scene_at(15), renderer.render(tr.scene_at(15), pose)).objects[1]
     assert first.left.in_view and last.left.in_view
-    assert np.linalg.norm(last.centre_mm - first.centre_mm) == pytest.approx(80.0, abs=25.0)
+    assert np.linalg.norm(last.reference_mm - first.reference_mm) == pytest.approx(80.0, abs=25.0)
     assert last.left.centre_px[0] > first.left.centre_px[0]  # +z is the image's right here
 
 

@@ -303,8 +303,8 @@ def test_sim_needs_its_providers_and_no_calibration():
     with pytest.raises(SourceError) as err:
         open_camera("sim")
     assert message(err) == (
-        "camera 'sim' needs the simulated arm's pose and a scene to render; use it with `ravencam demo` or "
-        "`ravencam drive --port ibissim://`"
+        "camera 'sim' needs the simulated arm's pose and a scene to render; use it with `ravencam demo`, or "
+        "`ravencam drive --camera sim` on a simulated arm (`ravencam arm sim`)"
     )
     calibration = StereoCalibration(
         width=320,

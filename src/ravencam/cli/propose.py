@@ -14,23 +14,6 @@ from ravencam.cli.config_cmd import CONFIG_OPTION_HELP, SET_OPTION_HELP
 __all__ = ["propose"]
 
 
-def _read_image(path: Path):
-    """``(H, W, 3)`` uint8 RGB of an image file (grayscale, alpha and 16-bit images are converted)."""
-    import cv2
-    import numpy as np
-
-    from ravencam.errors import InputError
-    from ravencam.perception.detector import bgr_to_rgb  # images are only read to run a model
-
-    if not path.is_file():
-        raise InputError(f"{path}: image file not found")
-    data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None or image.size == 0:
-        raise InputError(f"{path}: not a readable image (empty or not PNG/JPEG/TIFF/BMP)")
-    return bgr_to_rgb(image, str(path))
-
-
 @app.command()
 def propose(
     left: Optional[Path] = typer.Argument(None, help="Left image of a stereo pair (with RIGHT).", show_default=False),
@@ -62,7 +45,7 @@ def propose(
         fail("--annotate draws on the images: give LEFT RIGHT instead of --detections")
     settings, _ = settings_from_options(config, set_ or ())
     camera_pose = load_pose(pose) if pose is not None else None
-    images = None
+    images, grey = None, None
     if detections is not None:
         dets = load_detections(detections, settings.classes)
     else:
@@ -77,48 +60,25 @@ def propose(
             )
         elif not weights.is_file():
             fail(f"{weights}: weights file not found")
-        images = [_read_image(left), _read_image(right)]
-        (h_l, w_l), (h_r, w_r) = images[0].shape[:2], images[1].shape[:2]
-        if (w_l, h_l) != (w_r, h_r):
-            fail(f"{left} is {w_l} × {h_l} px but {right} is {w_r} × {h_r} px; a stereo pair has one size")
-        if calibration is not None:
-            from ravencam.config.zed import load_zed_conf, zed_resolution_of
-            from ravencam.errors import CalibrationError
-            from ravencam.sources.rectify import Rectifier
+        from ravencam.pipeline.propose import detect_pair, fit_camera, read_pair
 
-            try:
-                resolution = zed_resolution_of(w_l, h_l)
-            except CalibrationError as err:
-                raise CalibrationError(f"{calibration}: cannot rectify {left.name}: {err}") from err
-            rectifier = Rectifier(load_zed_conf(calibration, resolution))
-            images = list(rectifier.rectify(images[0], images[1]))
-            settings = settings.model_copy(update={"camera": rectifier.camera})
-        elif (w_l, h_l) != (settings.camera.width, settings.camera.height):
-            cam = settings.camera
-            typer.echo(
-                f"warning: images are {w_l} × {h_l} px, the camera model {cam.width} × {cam.height}; "
-                "intrinsics scaled to the images (give --calibration or set [camera] for exact ones)",
-                err=True,
-            )
-            settings = settings.model_copy(update={"camera": cam.scaled(w_l, h_l)})
-        from ravencam.geometry.detections import StereoDetections
-        from ravencam.perception.detector import Detector
-
-        detector = Detector.from_checkpoint(weights, classes=settings.classes)
-        found = detector.detect(images)
-        dets = StereoDetections(tuple(found[0]), tuple(found[1]))
+        images, grey = read_pair(left, right)
+        images, settings, note = fit_camera(images, settings, calibration, left.name)
+        if note:
+            typer.echo(note, err=True)
+        if grey and not as_json:  # with --json it is in the output's "warnings"
+            typer.echo(grey, err=True)
+        dets = detect_pair(images, weights, settings)
     analysis = analyze_frame(dets, camera_pose, settings)
     if annotate is not None:
-        import cv2
+        from ravencam.pipeline.propose import write_annotation
 
-        from ravencam.pipeline.annotate import annotate_pair
-
-        picture = annotate_pair(images[0], images[1], analysis, settings, analysis.proposal.summary()[:100])
-        if not cv2.imwrite(str(annotate), picture):
-            fail(f"{annotate}: cannot write the annotated image (folder missing, or not a .png/.jpg name)")
+        write_annotation(annotate, images, analysis, settings)
     if as_json:
         out = analysis.to_json()
         out["detections"] = dets.to_json()
+        if grey:
+            out["warnings"] = [grey]
         typer.echo(json.dumps(out, indent=2))
     else:
         typer.echo(analysis.proposal.summary())

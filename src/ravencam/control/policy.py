@@ -28,12 +28,12 @@ from dataclasses import dataclass, field
 from ravencam.config.policy import PolicyConfig
 from ravencam.config.rules import ControlRules
 from ravencam.control.proposal import COMMAND_LETTERS, Proposal
+from ravencam.moves import LETTER_OF, OPPOSITE, WORD_OF
 
 __all__ = ["Observation", "PolicyDecision", "CameraPolicy"]
 
 _AXES = ("zoom", "tilt", "pan")
 _EDGE_HYSTERESIS = 0.05  # an edge-triggered zoom out goes on until the object is this much further in
-_OPPOSITE = {"in": "out", "out": "in", "up": "down", "down": "up", "left": "right", "right": "left"}
 _EDGE_ZOOM_IN_MARGIN = 0.2  # no zoom in while an object is this close to the edge-zoom-out line
 
 
@@ -43,8 +43,10 @@ class Observation:
 
     ``time_s`` is the frame's capture time on the caller's clock; ``proposal`` the single-frame proposal
     (its numbers are used, its decision only when the policy is off); ``objects`` the seen objects as
-    ``(label, x, y)`` in normalised image coordinates of the left eye (−1 … 1 from the centre to the
-    edge, y down), used to remember where an object left the view.
+    ``(label, x, y)`` in normalised image coordinates (−1 … 1 from the centre to the edge, y down) of
+    both eyes: x the eye in which the object lies further out (the left eye sees it furthest right, the
+    right eye furthest left), y the mean of the eyes' rows; used to remember where an object left the
+    view.
     """
 
     time_s: float
@@ -208,7 +210,7 @@ class CameraPolicy:
                     first = s.pending[axis]
                 last = s.last_sent.get(axis)
                 reversing = (
-                    last is not None and last[0] == _OPPOSITE[w] and w != "out"  # zooming out is the safe way
+                    last is not None and last[0] == WORD_OF[OPPOSITE[LETTER_OF[w]]] and w != "out"  # zooming out is the safe way
                     and t_s - last[1] < self.config.min_reversal_s
                 )
                 if t_s - first[1] >= dwell and not reversing:

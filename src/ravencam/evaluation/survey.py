@@ -275,24 +275,28 @@ def _inter_rater(desired: Mapping[int, DesiredMove]) -> dict[str, float | None]:
 
 
 def _truth_detections(entry: dict[str, Any], where: str, classes: ClassList) -> StereoDetections:
-    """Perfect perception: each eye's visible objects, their exact reference point (a block's centre,
-    a grasper's jaw tip, projected) as the point and the visible mask's bounds as the box."""
-    eyes: dict[str, list[dict[str, Any]]] = {"left": [], "right": []}
-    objects = entry.get("objects")
-    if not isinstance(objects, list):
+    """Perfect perception (:func:`ravencam.scene.truth_detections`): each eye's visible objects, their
+    exact reference point (a block's centre, a grasper's jaw tip, projected) as the point and the visible
+    mask's bounds as the box; labels checked against ``classes``."""
+    from ravencam.scene.truth import truth_detections
+
+    if not isinstance(entry.get("objects"), list):
         raise InputError(f"{where}: 'objects' must be a list of objects")
+    try:
+        found = truth_detections(entry, min_visible_px=0, points_inside_only=False)
+    except (KeyError, TypeError) as err:
+        k = _first_incomplete(entry["objects"])
+        raise InputError(f"{where}: objects[{k}] lacks {err} (label, left/right with box and centre_px)") from None
+    return parse_detections(found.to_json(), where, classes)
+
+
+def _first_incomplete(objects: list[Any]) -> int:
     for k, obj in enumerate(objects):
-        for eye in eyes:
-            try:
-                seen = obj[eye]
-                label, box, point = obj["label"], seen["box"], seen["centre_px"]
-            except (KeyError, TypeError) as err:
-                raise InputError(
-                    f"{where}: objects[{k}] lacks {err} (label, left/right with box and centre_px)"
-                ) from None
-            if box is not None:  # None: nothing of it visible in this eye
-                eyes[eye].append({"label": label, "score": 1.0, "box": box, "point": point})
-    return parse_detections(eyes, where, classes)
+        try:
+            obj["label"], obj["left"]["centre_px"], obj["right"]["centre_px"], obj["left"]["box"], obj["right"]["box"]
+        except (KeyError, TypeError):
+            return k
+    return 0
 
 
 def load_truth_set(path: str | Path, classes: ClassList = DEFAULT_CLASSES) -> dict[int, TruthPair]:
@@ -383,16 +387,17 @@ def detect_pairs(
     detector: PairDetector, truth: Mapping[int, TruthPair], pair_ids: Iterable[int]
 ) -> dict[int, StereoDetections]:
     """Perception's detections of each pair's images (``detector``: e.g. a perception ``Detector``)."""
-    import cv2
+    from ravencam.sources.images import read_image
 
     out = {}
     for pid in pair_ids:
         images = []
         for path in (truth[pid].left_image, truth[pid].right_image):
-            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if image is None:
-                raise InputError(f"{path}: cannot read the image of pair {pid}")
-            images.append(image)
+            try:
+                image = read_image(path)
+            except InputError as err:
+                raise InputError(f"{path}: cannot read the image of pair {pid}") from err
+            images.append(np.ascontiguousarray(image[:, :, ::-1]))  # the detector takes OpenCV's BGR
         out[pid] = detector.detect_pair(*images)
     return out
 

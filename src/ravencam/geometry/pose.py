@@ -8,7 +8,7 @@ import numpy as np
 
 from ravencam.errors import DegenerateBasisError, GeometryError
 
-__all__ = ["CameraPose", "camera_basis", "stack_bases", "VERTICAL_LIMIT"]
+__all__ = ["CameraPose", "camera_basis", "stack_bases", "rotation_of_vector", "VERTICAL_LIMIT"]
 
 # |n_y| above this: the camera looks (nearly) straight up or down and h ∝ (−n_z, 0, n_x) is undefined.
 VERTICAL_LIMIT = 0.999
@@ -133,7 +133,7 @@ class CameraPose:
         h, v, n = self._basis
         basis = np.stack([h, v, n])  # rows
         c = self.position_mm + t @ basis
-        rot = _rodrigues(r @ basis)
+        rot = rotation_of_vector(r @ basis)
         return CameraPose(c, rot @ n, rot @ h)
 
     def to_json(self) -> dict:
@@ -143,7 +143,9 @@ class CameraPose:
         return out
 
 
-def _rodrigues(rvec: np.ndarray) -> np.ndarray:
+def rotation_of_vector(rvec: np.ndarray) -> np.ndarray:
+    """``(3, 3)`` rotation of the rotation vector ``rvec`` (axis × angle, rad; Rodrigues' formula)."""
+    rvec = np.asarray(rvec, dtype=np.float64)
     theta = float(np.linalg.norm(rvec))
     if theta < 1e-15:
         return np.eye(3)

@@ -1,9 +1,9 @@
 """Closed-loop figures of a run, computed from its log records (so ``ravencam replay`` re-scores a run).
 
-From each step's camera pose and object positions (the simulator's truth when the run has it, else
+From each step's camera pose (the arm's with the mount: the pose triangulation used) and object positions (the simulator's truth when the run has it, else
 what perception triangulated):
 
-- ``in_view``: share of frames with every object fully in view (truth: both eyes, DESIGN's reference
+- ``in_view``: share of frames with every object fully in view (truth: both eyes, the reference
   points inside the image; without truth: every triangulated object projects inside the image);
 - centring error: ‖centroid (u, v)‖ / h_visible on the image plane (eqs. 5–6), median and p90;
 - moves per minute; command reversals (a move on an axis followed by its opposite on that axis within
@@ -24,11 +24,10 @@ from ravencam.config.settings import Settings
 from ravencam.errors import GeometryError
 from ravencam.geometry.plane import image_plane, visible_half_height
 from ravencam.geometry.pose import CameraPose
+from ravencam.geometry.projection import project_points
+from ravencam.moves import AXIS_OF, OPPOSITE
 
-__all__ = ["closed_loop_metrics", "OPPOSITE"]
-
-OPPOSITE = {"I": "O", "O": "I", "U": "D", "D": "U", "L": "R", "R": "L"}
-_AXIS = {"I": "zoom", "O": "zoom", "U": "tilt", "D": "tilt", "L": "pan", "R": "pan"}
+__all__ = ["closed_loop_metrics"]
 
 
 def _pose(rec: dict) -> CameraPose | None:
@@ -48,19 +47,11 @@ def _positions(rec: dict) -> tuple[np.ndarray, str]:
 
 def _in_view_projected(points: np.ndarray, pose: CameraPose, settings: Settings) -> bool:
     cam = settings.camera
-    rel = points - pose.position_mm
-    h, v, n = pose.basis
-    z = rel @ n
-    if np.any(z <= 0):
+    left, right, depth = project_points(points, pose, cam)
+    if np.any(depth <= 0):
         return False
-    x, y = rel @ h, rel @ v
-    half = cam.baseline_mm / 2
-    ok = True
-    for shift in (half, -half):
-        px = cam.cx + cam.fx * (x + shift) / z
-        py = cam.cy - cam.fy * y / z
-        ok &= bool(np.all((px >= 0) & (px <= cam.width) & (py >= 0) & (py <= cam.height)))
-    return ok
+    px = np.vstack([left, right])
+    return bool(np.all((px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height)))
 
 
 def _percentile(values: list[float], q: float) -> float | None:
@@ -112,7 +103,7 @@ def closed_loop_metrics(
     last: dict[str, tuple[str, float]] = {}
     settle_t = records[settle]["t_s"] if settle is not None else np.inf
     for t, c in letters:
-        axis = _AXIS[c]
+        axis = AXIS_OF[c]
         prev = last.get(axis)
         if prev is not None and prev[0] == OPPOSITE[c] and t - prev[1] <= reversal_window_s:
             reversals += 1

@@ -12,6 +12,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from ravencam.geometry.pose import rotation_of_vector
+
 __all__ = ["ConvexPart", "prism", "loft", "box", "cylinder", "rotation_about", "frame_from_axis"]
 
 
@@ -123,9 +125,7 @@ def cylinder(
 def rotation_about(axis: np.ndarray, angle_rad: float) -> np.ndarray:
     """``(3, 3)`` rotation by ``angle_rad`` about the unit ``axis`` (right-handed)."""
     k = np.asarray(axis, dtype=np.float64)
-    k = k / np.linalg.norm(k)
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(angle_rad) * kx + (1 - np.cos(angle_rad)) * (kx @ kx)
+    return rotation_of_vector(angle_rad * k / np.linalg.norm(k))
 
 
 def frame_from_axis(axis: np.ndarray, roll_rad: float = 0.0) -> np.ndarray:

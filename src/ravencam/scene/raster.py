@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from ravencam.config import StereoCamera
+from ravencam.geometry.projection import pinhole_px
 
 __all__ = ["PartCoverage", "RasterResult", "rasterise", "clip_near", "NEAR_MM"]
 
@@ -108,9 +109,7 @@ def rasterise(
     z = points_cam[:, 2]
     safe_z = np.where(z > near_mm, z, np.inf)
     # Pixel coordinates shifted by -0.5: OpenCV fills around integer pixel centres.
-    uv = np.column_stack(
-        [fx * points_cam[:, 0] / safe_z + cx - 0.5, fy * points_cam[:, 1] / safe_z + cy - 0.5]
-    )
+    uv = pinhole_px(np.column_stack([points_cam[:, :2], safe_z]), camera) - 0.5
 
     # Plane of each face, n·X = d; front-facing where the eye (origin) is on the outer side (d < 0).
     first = np.array([f[0] for f in faces], dtype=np.intp) if faces else np.zeros(0, np.intp)

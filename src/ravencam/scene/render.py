@@ -21,32 +21,13 @@ import numpy as np
 
 from ravencam.config import StereoCamera
 from ravencam.geometry.pose import CameraPose
+from ravencam.geometry.projection import pinhole_px, project_points
 from ravencam.scene.model import UP, RenderPart, Scene
 from ravencam.scene.raster import NEAR_MM, PartCoverage, rasterise
 
 __all__ = ["Renderer", "EyeRender", "StereoRender", "project_points"]
 
 _TEX_SHIFT = np.array([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]])  # OpenCV index → continuous
-
-
-def project_points(
-    points_arm: np.ndarray, pose: CameraPose, camera: StereoCamera
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pixels of arm-frame points in both eyes: ``(left (N, 2) px, right (N, 2) px, depth (N,) mm)``.
-
-    ``depth`` is the distance along the optical axis (the same for both eyes of a rectified pair).
-    """
-    pts = np.atleast_2d(np.asarray(points_arm, dtype=np.float64))
-    mid = pose.to_camera(pts)
-    out = []
-    for side in (-0.5, 0.5):  # left eye at C - (S/2)·h: x_left = x_mid + S/2
-        x = mid[:, 0] - side * camera.baseline_mm
-        out.append(
-            np.column_stack(
-                [camera.fx * x / mid[:, 2] + camera.cx, camera.fy * mid[:, 1] / mid[:, 2] + camera.cy]
-            )
-        )
-    return out[0], out[1], mid[:, 2]
 
 
 @dataclass(frozen=True, eq=False)
@@ -342,10 +323,7 @@ class Renderer:
         pc = (points_arm - eye) @ rot.T
         if np.any(pc[:, 2] < NEAR_MM):
             return None
-        cam = self.camera
-        return np.column_stack(
-            [cam.fx * pc[:, 0] / pc[:, 2] + cam.cx - 0.5, cam.fy * pc[:, 1] / pc[:, 2] + cam.cy - 0.5]
-        )
+        return pinhole_px(pc, self.camera) - 0.5  # OpenCV's pixel centres are at integers
 
     def _vignette(self, strength: float) -> np.ndarray:
         """``(H, W, 3)`` uint8 gain ×255 falling off from the principal point (smooth: built at 1/8 size).

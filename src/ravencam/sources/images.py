@@ -2,13 +2,12 @@
 the one writer of annotated pictures.
 
 :func:`read_image` gives ``(H, W, 3)`` uint8 RGB (grayscale expanded, alpha dropped, 16 bit scaled) or one
-sentence naming the file; :func:`check_pair_colour` refuses a pair with one grey and one colour eye and
-warns about a grey pair (the shipped model was trained on colour and finds far fewer objects in grey).
+sentence naming the file; :func:`check_pair_colour` warns about a grey pair or a pair with one grey and
+one colour eye (the shipped model was trained on colour and finds far fewer objects in grey).
 """
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 
 import cv2
@@ -18,8 +17,6 @@ from ravencam.errors import InputError, OutputError
 from ravencam.outputs import open_output, show_path
 
 __all__ = ["read_image", "is_grey", "check_pair_colour", "write_image", "IMAGE_SUFFIXES"]
-
-log = logging.getLogger("ravencam.sources")
 
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"})
 
@@ -58,17 +55,18 @@ def is_grey(rgb: np.ndarray) -> bool:
     return bool(np.array_equal(sample[..., 0], sample[..., 1]) and np.array_equal(sample[..., 1], sample[..., 2]))
 
 
-def check_pair_colour(left_rgb: np.ndarray, right_rgb: np.ndarray, left: str, right: str,
-                      error: type[Exception] = InputError) -> bool:
-    """Refuse a pair with one grey and one colour eye; warn about (and return True for) a grey pair."""
+def check_pair_colour(left_rgb: np.ndarray, right_rgb: np.ndarray, left: str, right: str) -> str | None:
+    """A warning for a grey, or a mixed grey and colour, pair (the shipped model was trained on colour and
+    finds far fewer objects in grey); None for a colour pair."""
     grey = is_grey(left_rgb), is_grey(right_rgb)
     if grey[0] != grey[1]:
         g, c = (left, right) if grey[0] else (right, left)
-        raise error(f"{g} is grayscale but {c} is in colour; a stereo pair comes from one camera in one mode")
+        return (f"warning: {g} is grayscale but {c} is in colour: a stereo pair comes from one camera in one "
+                "mode, and the model, trained on colour, finds far fewer objects in grey")
     if grey[0]:
-        log.warning("%s and %s are grayscale: the model was trained on colour and finds far fewer objects "
-                    "in grey images", left, right)
-    return grey[0]
+        return (f"warning: {left} and {right} are grayscale: the model was trained on colour and finds far "
+                "fewer objects in grey images")
+    return None
 
 
 def write_image(path: str | Path, image_bgr: np.ndarray, *, what: str = "image", overwrite: bool = False) -> Path:

@@ -7,18 +7,17 @@ import json
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 from pydantic import ValidationError
 
 from ravencam.config.camera import StereoCalibration, StereoCamera
-from ravencam.errors import SourceError
+from ravencam.errors import InputError, SourceError
 from ravencam.sources.frames import Clock, SourceBase, StereoFrame, check_eye_size
+from ravencam.sources.images import IMAGE_SUFFIXES, read_image
 from ravencam.sources.rectify import Rectifier
 
 __all__ = ["PairFolderSource", "IMAGE_SUFFIXES", "dataset_camera"]
 
-IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"})
 
 
 def dataset_camera(root: Path) -> StereoCamera | None:
@@ -102,9 +101,10 @@ class PairFolderSource(SourceBase):
         return self._frame(left, right, t_s, str(self.root / "left" / name))
 
     def _load(self, path: Path) -> np.ndarray:
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if image is None:
-            raise SourceError(f"camera '{self.spec}': cannot read {path} as an image; replace or remove it")
+        try:
+            image = read_image(path)
+        except InputError as err:
+            raise SourceError(f"camera '{self.spec}': cannot read {path} as an image; replace or remove it") from err
         check_eye_size(
             self.spec,
             str(path),
@@ -112,4 +112,4 @@ class PairFolderSource(SourceBase):
             self._raw_camera,
             "give the camera model of these images (--config) or resize them",
         )
-        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+        return image
