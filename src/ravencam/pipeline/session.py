@@ -20,6 +20,7 @@ from ravencam.pipeline.perceive import TRUTH_LABEL, model_perceiver, truth_perce
 __all__ = ["perceiver", "open_drive_source", "drive", "StatusLine", "SIM_FRAMES"]
 
 SIM_FRAMES = 600  # frames of scripted motion of `drive --camera sim` without --steps (then it holds still)
+SILENT_STALE_FACTOR = 4.0  # `drive` fails when the arm is silent this many arm.stale_after_s (2 s by default)
 
 
 def perceiver(weights: Path | None) -> tuple[Perceive, str]:
@@ -135,7 +136,9 @@ def drive(
     status: bool = True,
 ) -> tuple[DriveResult, str]:
     """``ravencam drive``: the loop on the arm at ``port`` and the source ``camera``; the result and the
-    perception label. SIGTERM ends the run as Ctrl-C does (the arm holds, the summary is made).
+    perception label. SIGTERM ends the run as Ctrl-C does (the arm holds, the summary is made). An arm
+    silent for more than :data:`SILENT_STALE_FACTOR` × ``arm.stale_after_s`` marks the result
+    ``arm_silent``; a record that cannot be written ends the run with ``failure`` set.
 
     Raises:
         SourceError: ground truth asked for a camera that has none.
@@ -159,5 +162,6 @@ def drive(
             if status:
                 extra.append(StatusLine(driver))
             result = run_drive(source, driver, settings, perceive=perceive, controls=controls, autonomy=autonomy,
-                               steps=steps, observers=[*extra, *observers], perception=label)
+                               steps=steps, observers=[*extra, *observers], perception=label,
+                               silent_limit_s=SILENT_STALE_FACTOR * settings.arm.stale_after_s)
     return result, label
