@@ -21,17 +21,32 @@ from ravencam.geometry.pose import CameraPose
 __all__ = ["read_json", "parse_detections", "load_detections", "parse_pose", "load_pose"]
 
 
+def read_input(
+    path: str | Path, name: str, expected: str, encoding: str = "utf-8", error: type[Exception] = InputError
+) -> str:
+    """The text of the input file ``path``: the one reader of a user's input files.
+
+    ``name`` says what it is ("votes file", "run log"), ``expected`` what was wanted ("votes CSV file").
+
+    Raises:
+        ``error`` (InputError by default): the file is missing, a folder, unreadable or not text in
+            ``encoding``; one sentence naming ``path``.
+    """
+    path = Path(path)
+    try:
+        return path.read_text(encoding=encoding)
+    except FileNotFoundError as err:
+        raise error(f"{path}: {name} not found") from err
+    except IsADirectoryError as err:
+        raise error(f"{path}: is a folder, expected a {expected}") from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise error(f"{path}: cannot read the {name} ({err.strerror if isinstance(err, OSError) else err})") from err
+
+
 def read_json(path: str | Path, what: str) -> Any:
     """The parsed JSON of ``path``; a missing file or invalid JSON is an InputError naming it."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: {what} file not found") from err
-    except IsADirectoryError as err:
-        raise InputError(f"{path}: is a directory, expected a {what} JSON file") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{path}: cannot read {what} file ({err})") from err
+    text = read_input(path, f"{what} file", f"{what} JSON file")
     try:
         return json.loads(text)
     except json.JSONDecodeError as err:

@@ -79,7 +79,7 @@ def test_missing_files_and_options(tmp_path):
     res = run("propose", "-d", str(tmp_path / "none.json"))
     assert res.exit_code == 2 and "none.json: detections file not found" in res.output
     res = run("propose", "-d", str(EXAMPLES / "detections.json"), "-p", str(tmp_path))
-    assert res.exit_code == 2 and "is a directory" in res.output
+    assert res.exit_code == 2 and "is a folder, expected a pose JSON file" in res.output
     res = run("propose")
     assert res.exit_code == 2 and "--detections DETS.json" in res.output
 

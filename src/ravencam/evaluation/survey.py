@@ -231,16 +231,10 @@ def parse_votes(text: str, source: str = "<votes>") -> tuple[Vote, ...]:
 
 
 def load_votes(path: str | Path) -> tuple[Vote, ...]:
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")  # a spreadsheet's byte-order mark is not a column name
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: votes file not found") from err
-    except IsADirectoryError as err:
-        raise InputError(f"{path}: is a folder, expected a votes CSV file") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{path}: cannot read the votes file ({err})") from err
-    return parse_votes(text, str(path))
+    from ravencam.formats import read_input
+
+    # utf-8-sig: a spreadsheet's byte-order mark is not a column name
+    return parse_votes(read_input(path, "votes file", "votes CSV file", encoding="utf-8-sig"), str(path))
 
 
 def desired_moves(votes: Iterable[Vote]) -> dict[int, DesiredMove]:

@@ -131,13 +131,10 @@ class AnnotatedFrames:
 def read_run_log(path: str | Path) -> tuple[list[dict[str, Any]], int]:
     """The step records of a JSONL run log, and how many lines could not be read (a run killed mid-write
     leaves at most its last line cut)."""
+    from ravencam.formats import read_input
+
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: run log not found") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{path}: cannot read run log ({err})") from err
+    lines = read_input(path, "run log", "run log (run.jsonl)").splitlines()
     records, bad = [], 0
     for line in lines:
         if not line.strip():
