@@ -27,7 +27,7 @@ from ravencam.geometry.pose import CameraPose
 from ravencam.geometry.projection import project_points
 from ravencam.moves import AXIS_OF, OPPOSITE
 
-__all__ = ["closed_loop_metrics"]
+__all__ = ["closed_loop_metrics", "step_figures"]
 
 
 def _pose(rec: dict) -> CameraPose | None:
@@ -58,6 +58,28 @@ def _percentile(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
+def step_figures(rec: dict[str, Any], settings: Settings = Settings()) -> tuple[bool, float | None, str]:
+    """One step record's figures: every object in view, the centring error (× h_visible; None where the
+    step has no pose, no objects or no image plane) and where the positions came from (truth or
+    perception). :func:`closed_loop_metrics` is made of these; a live view adds them up step by step."""
+    rules, cam = settings.control, settings.camera
+    pose = _pose(rec)
+    points, source = _positions(rec)
+    truth = rec.get("truth")
+    if pose is None or len(points) == 0:
+        return False, None, source
+    if truth is not None and truth.get("in_view") is not None:
+        all_in = bool(all(truth["in_view"]))
+    else:
+        all_in = _in_view_projected(points, pose, settings)
+    try:
+        plane = image_plane(points, pose, None, rules.projection)
+    except GeometryError:
+        return all_in, None, source
+    hv = float(visible_half_height(plane.d_cam_mm, rules.visible_height, rules.half_fov_deg, cam.cy, cam.fy))
+    return all_in, float(np.hypot(*plane.centroid_uv_mm)) / hv, source
+
+
 def closed_loop_metrics(
     records: Iterable[dict[str, Any]],
     settings: Settings = Settings(),
@@ -66,33 +88,14 @@ def closed_loop_metrics(
 ) -> dict[str, Any]:
     """The figures of the module doc for a run's step records (``StepRecord.to_json`` dicts)."""
     records = [r for r in records if "index" in r]
-    rules, cam = settings.control, settings.camera
+    rules = settings.control
     in_view, errors, settled_flags = [], [], []
     source = None
     for rec in records:
-        pose = _pose(rec)
-        points, source = _positions(rec)
-        truth = rec.get("truth")
-        if pose is None or len(points) == 0:
-            in_view.append(False)
-            errors.append(None)
-            settled_flags.append(False)
-            continue
-        if truth is not None and truth.get("in_view") is not None:
-            all_in = bool(all(truth["in_view"]))
-        else:
-            all_in = _in_view_projected(points, pose, settings)
+        all_in, err, source = step_figures(rec, settings)
         in_view.append(all_in)
-        try:
-            plane = image_plane(points, pose, None, rules.projection)
-        except GeometryError:
-            errors.append(None)
-            settled_flags.append(False)
-            continue
-        hv = float(visible_half_height(plane.d_cam_mm, rules.visible_height, rules.half_fov_deg, cam.cy, cam.fy))
-        err = float(np.hypot(*plane.centroid_uv_mm)) / hv
         errors.append(err)
-        settled_flags.append(all_in and err <= rules.tolerance and not rec.get("sent"))
+        settled_flags.append(all_in and err is not None and err <= rules.tolerance and not rec.get("sent"))
 
     n = len(settled_flags)
     settle = next(

@@ -41,8 +41,8 @@ class Snapshot:
 class RunFigures:
     """The run's in-view share and centring error, updated one step line at a time.
 
-    The per-step values come from :func:`ravencam.pipeline.metrics.closed_loop_metrics` of that one line,
-    so the page shows the figures ``replay`` prints, computed the same way.
+    The per-step values come from :func:`ravencam.pipeline.metrics.step_figures`, of which
+    ``closed_loop_metrics`` is made, so the page shows the figures ``replay`` prints, computed the same way.
     """
 
     def __init__(self, settings: Any) -> None:
@@ -53,14 +53,14 @@ class RunFigures:
         self._errors: list[float] = []  # sorted
 
     def add(self, line: dict[str, Any]) -> None:
-        from ravencam.pipeline.metrics import closed_loop_metrics
+        from ravencam.pipeline.metrics import step_figures
 
-        m = closed_loop_metrics([line], self.settings)
+        in_view, error, _ = step_figures(line, self.settings)
         self.steps += 1
-        self.in_view += bool(m["in_view_share"])
-        self.commands += m["commands"]
-        if m["centring_error_median"] is not None:
-            bisect.insort(self._errors, m["centring_error_median"])
+        self.in_view += in_view
+        self.commands += len(line.get("sent") or "")
+        if error is not None:
+            bisect.insort(self._errors, error)
 
     def _quantile(self, q: float) -> float | None:
         if not self._errors:

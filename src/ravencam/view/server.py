@@ -119,6 +119,7 @@ class ViewServer:
         self._renders: dict[tuple[int, str], asyncio.Future] = {}
         self._states: dict[int, asyncio.Future] = {}
         self._aux: dict[str, Any] = {"figures": None, "link": None}
+        self._last_message: tuple[Any, str] = (None, "")
         self.frames_sent = 0
         self.refused = 0
 
@@ -326,6 +327,22 @@ class ViewServer:
         return await self._shared(self._renders, (snap.version, eye), render)
 
     def _message(self, snap, line: dict[str, Any] | None) -> str:
+        """The state message of ``snap``: made once and sent to every viewer until something in it changes."""
+        controls = self._controls_json()
+        key = (
+            None if snap is None else snap.version,
+            id(self._aux["figures"]),
+            id(self._aux["link"]),
+            repr(controls),
+            line is None,
+        )
+        if self._last_message[0] == key:
+            return self._last_message[1]
+        text = self._make_message(snap, line, controls)
+        self._last_message = (key, text)
+        return text
+
+    def _make_message(self, snap, line: dict[str, Any] | None, controls: dict[str, Any] | None) -> str:
         msg: dict[str, Any] = {
             "type": "state",
             "version": None if snap is None else snap.version,
@@ -342,7 +359,7 @@ class ViewServer:
                 summary=self.source.summary,
                 info=self._info(),  # the loop's start info may come after a viewer connected
             )
-        msg["controls"] = self._controls_json()
+        msg["controls"] = controls
         return _dumps(msg)
 
     def _info(self) -> dict[str, Any]:
