@@ -100,7 +100,11 @@ def _trial(steps: int, viewers: int) -> tuple[float, float, list[int]]:
     decided = sum(1 for r in run.records if "decision" in r)
     duration_s = run.records[-1]["t_s"] - run.records[0]["t_s"]
     others_ms = 1000 * ((cpu.p1 - cpu.p0) - (cpu.t1 - cpu.t0)) / (steps - 1)
+    LOOP_CPU_MS.append(1000 * (cpu.t1 - cpu.t0) / (steps - 1))
     return decided / duration_s, others_ms, frames
+
+
+LOOP_CPU_MS: list[float] = []  # the loop thread's own CPU per step, every trial
 
 
 def _post(port: int, path: str, token: str) -> float:
@@ -178,7 +182,8 @@ def main() -> None:
         f"per-trial ratios {', '.join(f'{r:.2f}' for r in pairs)}; the view's CPU in other threads: "
         f"{statistics.median(others[args.viewers]) - statistics.median(others[0]):.2f} ms per step with "
         f"{args.viewers} viewers (median {statistics.median(others[args.viewers]):.2f} against "
-        f"{statistics.median(others[0]):.2f} ms with none: the arm driver and the pty)"
+        f"{statistics.median(others[0]):.2f} ms with none: the arm driver and the pty); the loop thread's "
+        f"own CPU: median {statistics.median(LOOP_CPU_MS):.1f} ms per step"
     )
     if args.stops:
         rtts = _stop_latency(args.stops)
