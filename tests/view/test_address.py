@@ -49,6 +49,10 @@ def test_an_address_is_kept_after_view(port, host):
         (["demo", "--view", "--steps", "10"], ["demo", "--view", "127.0.0.1:8765", "--steps", "10"]),
         (["replay", "--view", "run.jsonl"], ["replay", "--view", "127.0.0.1:8765", "run.jsonl"]),
         (["demo", "--view", "9000"], ["demo", "--view", "9000"]),
+        (
+            ["demo", "--view", "host:http"],
+            ["demo", "--view", "host:http"],
+        ),  # meant as an address: parse_address says why not
         (["demo", "--view=9000"], ["demo", "--view=9000"]),
         (["demo", "--", "--view"], ["demo", "--", "--view"]),
     ],
@@ -72,3 +76,17 @@ def test_a_bare_view_gets_the_default(args, want):
 )
 def test_loopback(host, loopback):
     assert is_loopback(host) is loopback
+
+
+def test_parsing_the_option_loads_no_web_framework():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from ravencam.view.address import parse_address, with_default_view; "
+        "print(','.join(m for m in ('aiohttp', 'cv2', 'numpy', 'torch') if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.strip()
+    assert out == ""

@@ -12,7 +12,7 @@ __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "is_loopback", "new_token", "parse_ad
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
-_ADDRESS = re.compile(r"(?:(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.\-]+):)?\d{1,5}")
+_ADDRESS = re.compile(r"\d+|[^-].*:.*")  # a port, or anything with a colon (HOST:PORT, checked later)
 
 
 def parse_address(text: str | None) -> tuple[str, int]:
@@ -55,7 +55,8 @@ def new_token() -> str:
 
 def with_default_view(args: list[str], option: str = "--view") -> list[str]:
     """Command-line ``args`` with the default address after a bare ``--view`` (one followed by nothing,
-    by another option or by something that is not ``[HOST:]PORT``), so ``demo --view`` works."""
+    by another option, or by a word that is neither a port nor ``HOST:PORT``, such as a run log), so
+    ``demo --view`` and ``replay --view run.jsonl`` work."""
     out: list[str] = []
     for k, arg in enumerate(args):
         out.append(arg)
