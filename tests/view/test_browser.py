@@ -111,6 +111,14 @@ def test_demo_page_shows_a_live_frame_and_figures(browser, demo, tmp_path):
     assert text_of(browser, "model") == "renderer ground truth"
     assert text_of(browser, "fig-inview").endswith("%")
     assert text_of(browser, "detections").count("grasper") >= 2
+    browser.find_element("id", "eye-right").click()
+    wait_until(lambda: text_of(browser, "eye-title") == "RIGHT EYE", "the right eye's title")
+    switched = page_step(browser)
+    wait_until(lambda: shown_step(browser) > switched + 1, "a frame of the right eye")
+    right = element_image(browser, "frame")
+    assert np.abs(right.astype(int) - second.astype(int)).mean() > 0.5
+    browser.find_element("id", "eye-right").click()
+    wait_until(lambda: text_of(browser, "eye-title") == "LEFT EYE", "the left eye again")
     steps_pass(browser, 20)  # past the start-up: the latency chart has a history
     browser.save_screenshot(str(tmp_path / "view.png"))
     assert cv2.imread(str(tmp_path / "view.png")).shape[:2] == (

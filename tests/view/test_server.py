@@ -278,3 +278,16 @@ def test_a_run_without_controls_says_so(settings, feeder_of):
         for path in ("/api/stop", "/api/resume"):
             status, reply = post(server, path, {}, server.token)
             assert status == 409 and reply["error"] == "this run has no controls"
+
+
+def test_closing_the_server_leaves_no_thread(settings, feeder_of):
+    import threading
+
+    before = set(threading.enumerate())
+    hub = ViewHub(settings)
+    feeder = feeder_of(hub)
+    with ViewServer(hub, port=0) as server:
+        feeder.step(2)
+        assert post(server, "/api/stop", {}, server.token)[0] == 200  # runs in the event loop's executor
+        assert raw_get(server, "/api/state")[0] == 200
+    assert set(threading.enumerate()) - before == set()
