@@ -5,7 +5,6 @@ from __future__ import annotations
 import warnings
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 from pycocotools import mask as mask_utils
@@ -32,20 +31,9 @@ def decode_rle(rle: dict[str, Any]) -> np.ndarray:
 def read_rgb(path: Any) -> np.ndarray:
     """An image file as ``(H, W, 3)`` uint8 RGB; grayscale is expanded, 16-bit scaled to 8 bits, alpha
     dropped. Unreadable files raise DatasetError."""
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None or img.size == 0:
-        raise DatasetError(f"{path}: cannot read the image (missing, empty or not an image)")
-    if img.dtype == np.uint16:
-        img = (img // 257).astype(np.uint8)
-    elif img.dtype != np.uint8:
-        raise DatasetError(f"{path}: unsupported pixel type {img.dtype} (8- or 16-bit images)")
-    if img.ndim == 2:
-        img = cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
-    elif img.shape[2] == 4:
-        img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGB)
-    else:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-    return img
+    from ravencam.sources.images import read_image  # the one image reader
+
+    return read_image(path, DatasetError)
 
 
 def instance_mask(inst: Instance, height: int, width: int) -> np.ndarray:

@@ -30,19 +30,9 @@ def encode_mask(mask: np.ndarray) -> dict[str, Any]:
 
 def bgr_to_rgb(image: np.ndarray, what: str = "image") -> np.ndarray:
     """An OpenCV image (BGR, BGRA, grayscale; 8 or 16 bit) as ``(H, W, 3)`` uint8 RGB."""
-    if not isinstance(image, np.ndarray) or image.size == 0 or image.ndim not in (2, 3):
-        raise InputError(f"{what}: expected a non-empty (H, W) or (H, W, C) image array")
-    if image.dtype == np.uint16:
-        image = (image // 257).astype(np.uint8)
-    elif image.dtype != np.uint8:
-        raise InputError(f"{what}: unsupported pixel type {image.dtype} (8- or 16-bit images)")
-    if image.ndim == 2 or image.shape[2] == 1:
-        return cv2.cvtColor(image.reshape(image.shape[:2]), cv2.COLOR_GRAY2RGB)
-    if image.shape[2] == 4:
-        return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
-    if image.shape[2] == 3:
-        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-    raise InputError(f"{what}: {image.shape[2]} channels; expected 1, 3 or 4")
+    from ravencam.sources.images import to_rgb  # the one image conversion
+
+    return to_rgb(image, what)
 
 
 NATIVE_TOLERANCE = 0.15  # relative difference of short sides up to which auto runs at native size

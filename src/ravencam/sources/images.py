@@ -16,7 +16,7 @@ import numpy as np
 from ravencam.errors import InputError, OutputError
 from ravencam.outputs import open_output, show_path
 
-__all__ = ["read_image", "is_grey", "check_pair_colour", "write_image", "IMAGE_SUFFIXES"]
+__all__ = ["read_image", "to_rgb", "is_grey", "check_pair_colour", "write_image", "IMAGE_SUFFIXES"]
 
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"})
 
@@ -35,18 +35,29 @@ def read_image(path: str | Path, error: type[Exception] = InputError, what: str 
         data = np.fromfile(str(path), dtype=np.uint8)
     except OSError as err:
         raise error(f"{path}: cannot read the {what} ({err.strerror or err})") from err
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if not data.size:
+        raise error(f"{path}: not a readable {what}: the file is empty")
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
     if image is None or image.size == 0:
-        raise error(f"{path}: not a readable {what} (empty, or not PNG/JPEG/TIFF/BMP/WebP)")
+        raise error(f"{path}: cannot read the {what}: not a PNG, JPEG, TIFF, BMP or WebP file OpenCV can decode")
+    return to_rgb(image, str(path), error)
+
+
+def to_rgb(image: np.ndarray, what: str = "image", error: type[Exception] = InputError) -> np.ndarray:
+    """An OpenCV image (BGR, BGRA, grayscale; 8 or 16 bit) as ``(H, W, 3)`` uint8 RGB."""
+    if not isinstance(image, np.ndarray) or image.size == 0 or image.ndim not in (2, 3):
+        raise error(f"{what}: expected a non-empty (H, W) or (H, W, C) image array")
     if image.dtype == np.uint16:
         image = (image // 257).astype(np.uint8)
     elif image.dtype != np.uint8:
-        raise error(f"{path}: unsupported pixel type {image.dtype} (8- or 16-bit images)")
+        raise error(f"{what}: unsupported pixel type {image.dtype} (8- or 16-bit images)")
     if image.ndim == 2 or image.shape[2] == 1:
         return cv2.cvtColor(image.reshape(image.shape[:2]), cv2.COLOR_GRAY2RGB)
     if image.shape[2] == 4:
         return cv2.cvtColor(image, cv2.COLOR_BGRA2RGB)
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    if image.shape[2] == 3:
+        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    raise error(f"{what}: {image.shape[2]} channels; expected 1, 3 or 4")
 
 
 def is_grey(rgb: np.ndarray) -> bool:
