@@ -8,20 +8,38 @@ import sys
 import time
 
 import pytest
+from support.cameras import SMALL_SETS
+from support.processes import popen_interruptible
 from typer.testing import CliRunner
 
 from ravencam.cli import app
 from ravencam.ibis.sim import ArmSimulator, serve_url
-from support.cameras import SMALL_SETS
-from support.processes import popen_interruptible
 
 runner = CliRunner()
 SETS = [x for s in SMALL_SETS for x in ("--set", s)]
 
 
 def drive(url, record, *extra):
-    return runner.invoke(app, ["drive", "--port", url, "--camera", "sim", "--perception", "truth", "--steps", "3",
-                               "--record", str(record), "--scenario", "displaced", *SETS, *extra])
+    return runner.invoke(
+        app,
+        [
+            "drive",
+            "--port",
+            url,
+            "--camera",
+            "sim",
+            "--perception",
+            "truth",
+            "--steps",
+            "3",
+            "--record",
+            str(record),
+            "--scenario",
+            "displaced",
+            *SETS,
+            *extra,
+        ],
+    )
 
 
 @pytest.fixture
@@ -61,7 +79,9 @@ def test_a_record_folder_that_cannot_be_made_is_one_sentence(url, tmp_path, wher
     rec = tmp_path / ("x" * 300) if where == "long" else "/proc/x"
     res = drive(url, rec)
     assert res.exit_code == 2 and "Traceback" not in res.output and "Errno" not in res.output
-    assert res.output.startswith("error: cannot write the record folder") and len(res.output.splitlines()) == 1
+    assert (
+        res.output.startswith("error: cannot write the record folder") and len(res.output.splitlines()) == 1
+    )
     if where == "long":
         assert "more than the 255 the file system allows" in res.output
 
@@ -75,24 +95,48 @@ def test_a_full_disk_stops_recording_holds_the_arm_and_says_so(url, tmp_path):
         pytest.skip("creating a device node needs root")
     res = drive(url, rec)
     assert res.exit_code == 1 and "Traceback" not in res.output
-    assert f"cannot write the run log '{rec / 'run.jsonl'}': the disk is full; recording stopped and the arm " \
-           "holds" in res.output
+    assert (
+        f"cannot write the run log '{rec / 'run.jsonl'}': the disk is full; recording stopped and the arm "
+        "holds" in res.output
+    )
     assert "frames with every object in view" in res.output  # the summary of the run so far
 
 
 def _start_sim(tmp_path):
     link = tmp_path / "arm.tty"
-    proc = subprocess.Popen([sys.executable, "-m", "ravencam", "arm", "sim", "--link", str(link), "--reboot-delay",
-                             "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ravencam", "arm", "sim", "--link", str(link), "--reboot-delay", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert proc.stdout.readline().strip() == str(link)  # the port is there
     return proc, link
 
 
 def _drive_process(link, rec, *extra):
     return popen_interruptible(
-        [sys.executable, "-m", "ravencam", "drive", "--port", str(link), "--camera", "sim", "--perception", "truth",
-         "--record", str(rec), "--scenario", "displaced", *SETS, *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "ravencam",
+            "drive",
+            "--port",
+            str(link),
+            "--camera",
+            "sim",
+            "--perception",
+            "truth",
+            "--record",
+            str(rec),
+            "--scenario",
+            "displaced",
+            *SETS,
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
 
 
@@ -126,7 +170,9 @@ def test_an_arm_that_stays_silent_makes_drive_fail_and_say_so(tmp_path):
     try:
         rec = tmp_path / "rec"
         # silent limit 4 × 0.05 s; 80 frames take far longer than that after the pause
-        proc = _drive_process(link, rec, "--steps", "80", "--autonomy", "on", "--set", "arm.stale_after_s=0.05")
+        proc = _drive_process(
+            link, rec, "--steps", "80", "--autonomy", "on", "--set", "arm.stale_after_s=0.05"
+        )
         _wait_for_lines(proc, rec / "run.jsonl", 3)
         sim.send_signal(signal.SIGSTOP)  # the simulator freezes: its port stays open, nothing comes
         out, err = proc.communicate(timeout=120)
@@ -142,8 +188,23 @@ def test_an_arm_that_stays_silent_makes_drive_fail_and_say_so(tmp_path):
 
 
 def test_drive_takes_the_port_from_arm_port_when_no_port_is_given(url, tmp_path):
-    res = runner.invoke(app, ["drive", "--camera", "sim", "--perception", "truth", "--steps", "2", "--scenario",
-                              "displaced", "--set", f"arm.port={url}", *SETS])
+    res = runner.invoke(
+        app,
+        [
+            "drive",
+            "--camera",
+            "sim",
+            "--perception",
+            "truth",
+            "--steps",
+            "2",
+            "--scenario",
+            "displaced",
+            "--set",
+            f"arm.port={url}",
+            *SETS,
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert "steps                             2" in res.output
     res = runner.invoke(app, ["drive", "--camera", "sim", "--perception", "truth", *SETS])

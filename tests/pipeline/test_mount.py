@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+from support.cameras import SMALL
 from typer.testing import CliRunner
 
 from ravencam.cli import app
@@ -12,7 +13,6 @@ from ravencam.config.camera import CameraMount
 from ravencam.geometry.plane import visible_half_height
 from ravencam.pipeline.demo import run_simulated
 from ravencam.pipeline.runlog import replay_run
-from support.cameras import SMALL
 
 MOUNT = CameraMount(translation_mm=(0.0, 12.0, -20.0), rotation_rad=(0.0, 0.06, 0.0))
 
@@ -29,7 +29,9 @@ class Planes:
     def on_step(self, step, frame):
         plane = step.analysis.plane
         rules, cam = self.settings.control, self.settings.camera
-        hv = float(visible_half_height(plane.d_cam_mm, rules.visible_height, rules.half_fov_deg, cam.cy, cam.fy))
+        hv = float(
+            visible_half_height(plane.d_cam_mm, rules.visible_height, rules.half_fov_deg, cam.cy, cam.fy)
+        )
         self.errors.append(float(np.hypot(*plane.centroid_uv_mm)) / hv)
 
     def on_end(self, summary):
@@ -39,8 +41,9 @@ class Planes:
 def test_replay_of_a_mounted_rig_gives_the_figures_the_loop_saw(tmp_path):
     settings = Settings(camera=SMALL, mount=MOUNT)
     planes = Planes(settings)
-    run = run_simulated("transfer", steps=8, settings=settings, autonomy="shadow", out_dir=tmp_path,
-                        observers=[planes])
+    run = run_simulated(
+        "transfer", steps=8, settings=settings, autonomy="shadow", out_dir=tmp_path, observers=[planes]
+    )
     lines = [json.loads(x) for x in (tmp_path / "run.jsonl").read_text().splitlines()]
     # the logged pose is the camera's, mount included; the arm's own is logged beside it
     assert lines[0]["pose"] != lines[0]["arm_pose"]

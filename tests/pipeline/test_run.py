@@ -3,6 +3,7 @@
 import threading
 
 import pytest
+from support.cameras import SMALL
 
 from ravencam.config import Settings
 from ravencam.ibis.driver import ArmDriver
@@ -12,11 +13,12 @@ from ravencam.pipeline.drive import run_drive
 from ravencam.pipeline.perceive import truth_perceiver
 from ravencam.pipeline.session import open_drive_source
 from ravencam.sources import StereoFrame
-from support.cameras import SMALL
 
 
 def settings_fast():
-    policy = Settings().policy.model_copy(update={"min_dwell_s": 0.0, "smoothing_tau_s": 0.0, "lost_after_s": 0.0})
+    policy = Settings().policy.model_copy(
+        update={"min_dwell_s": 0.0, "smoothing_tau_s": 0.0, "lost_after_s": 0.0}
+    )
     return Settings(camera=SMALL).model_copy(update={"policy": policy})
 
 
@@ -52,8 +54,15 @@ def test_observers_see_start_every_step_and_end_in_order(arm):
     sim, driver = arm
     seen = Recorder()
     with open_drive_source("sim", settings_fast(), driver, scenario="displaced", steps=4) as source:
-        result = run_drive(source, driver, settings_fast(), perceive=truth_perceiver, autonomy="shadow",
-                           steps=4, observers=[seen])
+        result = run_drive(
+            source,
+            driver,
+            settings_fast(),
+            perceive=truth_perceiver,
+            autonomy="shadow",
+            steps=4,
+            observers=[seen],
+        )
     assert seen.calls[0] == ("start", "sim", SMALL)
     assert [c[1] for c in seen.calls[1:-1]] == [0, 1, 2, 3]
     assert [c[2] for c in seen.calls[1:-1]] == result.records  # the observers saw the run log's lines
@@ -75,8 +84,15 @@ def test_autonomy_set_from_another_thread_is_read_at_the_next_step(arm):
             _from_another_thread(lambda: setattr(controls, "autonomy", "shadow"))
 
     with open_drive_source("sim", settings_fast(), driver, scenario="displaced", steps=14) as source:
-        result = run_drive(source, driver, settings_fast(), perceive=truth_perceiver, controls=controls, steps=14,
-                           observers=[Recorder(switch)])
+        result = run_drive(
+            source,
+            driver,
+            settings_fast(),
+            perceive=truth_perceiver,
+            controls=controls,
+            steps=14,
+            observers=[Recorder(switch)],
+        )
     autonomy = [r["autonomy"] for r in result.records]
     assert autonomy == ["on"] * 6 + ["shadow"] * 8
     assert "".join(r["sent"] for r in result.records[:6]), "the displaced start moves the arm while on"
@@ -96,8 +112,15 @@ def test_stop_reaches_the_driver_at_once_and_the_loop_holds(arm):
             counted["stop"] = driver.link_counters()["bytes_out"] - before
 
     with open_drive_source("sim", settings_fast(), driver, scenario="displaced", steps=8) as source:
-        result = run_drive(source, driver, settings_fast(), perceive=truth_perceiver, controls=controls, steps=8,
-                           observers=[Recorder(stop)])
+        result = run_drive(
+            source,
+            driver,
+            settings_fast(),
+            perceive=truth_perceiver,
+            controls=controls,
+            steps=8,
+            observers=[Recorder(stop)],
+        )
     assert counted["stop"] > 0 and controls.stop_errors == []  # the stop frame went out from that thread
     assert all(r["sent"] == "" and r["refused"] == "holding: STOP requested" for r in result.records[3:])
     controls.resume()
@@ -108,8 +131,14 @@ def test_end_requested_ends_the_run_after_the_step(arm):
     sim, driver = arm
     controls = LoopControls("shadow")
     with open_drive_source("sim", settings_fast(), driver, scenario="displaced") as source:
-        result = run_drive(source, driver, settings_fast(), perceive=truth_perceiver, controls=controls,
-                           observers=[Recorder(lambda step: step.index == 2 and controls.request_end())])
+        result = run_drive(
+            source,
+            driver,
+            settings_fast(),
+            perceive=truth_perceiver,
+            controls=controls,
+            observers=[Recorder(lambda step: step.index == 2 and controls.request_end())],
+        )
     assert result.interrupted and len(result.records) == 3
 
 
@@ -121,8 +150,9 @@ def test_the_loop_times_every_stage_on_its_injected_clock(arm):
         return float(next(ticks))
 
     with open_drive_source("sim", settings_fast(), driver, scenario="displaced", steps=2) as source:
-        result = run_drive(source, driver, settings_fast(), perceive=truth_perceiver, autonomy="shadow", steps=2,
-                           clock=clock)
+        result = run_drive(
+            source, driver, settings_fast(), perceive=truth_perceiver, autonomy="shadow", steps=2, clock=clock
+        )
     for rec in result.records:
         assert set(rec["latency_ms"]) == {"capture", "perception", "geometry", "policy", "command"}
         assert all(v >= 1000.0 and v % 1000.0 == 0 for v in rec["latency_ms"].values())

@@ -10,7 +10,8 @@ they say, and :meth:`resume` does not lift that pause.
 from __future__ import annotations
 
 import threading
-from typing import Any, Callable, Literal
+from collections.abc import Callable
+from typing import Any, Literal
 
 __all__ = ["LoopControls", "Autonomy", "AUTONOMY_MODES"]
 

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import tempfile
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 from ravencam.config.settings import Settings
 from ravencam.pipeline.controls import LoopControls
@@ -90,8 +91,17 @@ class PerceptionScore:
 
     def summary(self) -> dict[str, Any]:
         full = self.report.summary()
-        return {k: full[k] for k in ("images", "accuracy", "per_group", "rms_centre_error_px", "tip_error_px",
-                                     "group_confusion")}
+        return {
+            k: full[k]
+            for k in (
+                "images",
+                "accuracy",
+                "per_group",
+                "rms_centre_error_px",
+                "tip_error_px",
+                "group_confusion",
+            )
+        }
 
 
 def run_simulated(
@@ -127,31 +137,77 @@ def run_simulated(
 
     settings = settings or Settings()
     score = PerceptionScore(settings) if perceive is not None else None
-    world = SimWorld.scenario(scenario, seed=seed, frames=steps, camera=settings.camera,
-                              start=DEFAULT_START if start is None else start, offset=offset,
-                              geometry=settings.arm.geometry, mount=settings.mount)
+    world = SimWorld.scenario(
+        scenario,
+        seed=seed,
+        frames=steps,
+        camera=settings.camera,
+        start=DEFAULT_START if start is None else start,
+        offset=offset,
+        geometry=settings.arm.geometry,
+        mount=settings.mount,
+    )
     observers = list(observers)
     if score is not None:
         observers.append(score)
     if out_dir is not None:
+
         def caption(step: StepRecord) -> str:
             prop = step.analysis.proposal if step.analysis else None
-            rules = (f"rules: zoom {prop.zoom}, tilt {prop.tilt}, pan {prop.pan} ({prop.n_objects} objects)"
-                     if prop else step.refused or "")
-            return (f"{world.name} step {step.index}  perception: {perception.split(' (')[0]}\n{rules}\n"
-                    f"sent: {step.sent or '-'}")
+            rules = (
+                f"rules: zoom {prop.zoom}, tilt {prop.tilt}, pan {prop.pan} ({prop.n_objects} objects)"
+                if prop
+                else step.refused or ""
+            )
+            return (
+                f"{world.name} step {step.index}  perception: {perception.split(' (')[0]}\n{rules}\n"
+                f"sent: {step.sent or '-'}"
+            )
 
-        observers += [RunLog(out_dir, overwrite=True),
-                      AnnotatedFrames(out_dir, settings, annotate_every, name="step_{:04d}.png", scale=0.5,
-                                      video=True, last=steps - 1, caption=caption, overwrite=True)]
+        observers += [
+            RunLog(out_dir, overwrite=True),
+            AnnotatedFrames(
+                out_dir,
+                settings,
+                annotate_every,
+                name="step_{:04d}.png",
+                scale=0.5,
+                video=True,
+                last=steps - 1,
+                caption=caption,
+                overwrite=True,
+            ),
+        ]
     with tempfile.TemporaryDirectory(prefix="ravencam-sim-") as tmp:
         sim = ArmSimulator("framed", geometry=settings.arm.geometry, reboot_delay_s=0.05)
         for letter in world.start:  # where the camera was left before autonomy starts
             sim.move(letter)
-        with PtyServer(sim, Path(tmp) / "ibis") as server, ArmDriver(server.path, settings.arm) as driver, \
-                open_camera("sim", world=world, pose=sim_pose(sim, settings), clock=clock) as source:
-            result = run_drive(source, driver, settings, perceive=perceive or truth_perceiver, controls=controls,
-                               autonomy=autonomy, steps=steps, observers=observers, clock=clock,
-                               perception=perception)
-    return SimRun(world.name, perception, result.records, result.metrics, result.link, result.files,
-                  score.summary() if score is not None else None, result.interrupted, result.failure)
+        with (
+            PtyServer(sim, Path(tmp) / "ibis") as server,
+            ArmDriver(server.path, settings.arm) as driver,
+            open_camera("sim", world=world, pose=sim_pose(sim, settings), clock=clock) as source,
+        ):
+            driver.wait_for_state(timeout_s=settings.arm.open_timeout_s)  # the first frame has the arm's pose
+            result = run_drive(
+                source,
+                driver,
+                settings,
+                perceive=perceive or truth_perceiver,
+                controls=controls,
+                autonomy=autonomy,
+                steps=steps,
+                observers=observers,
+                clock=clock,
+                perception=perception,
+            )
+    return SimRun(
+        world.name,
+        perception,
+        result.records,
+        result.metrics,
+        result.link,
+        result.files,
+        score.summary() if score is not None else None,
+        result.interrupted,
+        result.failure,
+    )

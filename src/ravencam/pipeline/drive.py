@@ -18,9 +18,10 @@ import contextlib
 import signal
 import threading
 import time
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Protocol
+from typing import Any, Protocol
 
 from ravencam.config.settings import Settings
 from ravencam.errors import OutputError, SourceError
@@ -146,8 +147,14 @@ def run_drive(
     loop = DriveLoop(settings, driver, controls=controls, clock=clock)
     observers = list(observers)
     controls.attach_stop(getattr(driver, "stop", None))
-    info = {"source": getattr(source, "spec", str(source)), "camera": settings.camera, "settings": settings,
-            "perception": perception, "controls": controls, "driver": driver}
+    info = {
+        "source": getattr(source, "spec", str(source)),
+        "camera": settings.camera,
+        "settings": settings,
+        "perception": perception,
+        "controls": controls,
+        "driver": driver,
+    }
     started: list[LoopObserver] = []
     try:
         for obs in observers:
@@ -197,12 +204,19 @@ def run_drive(
         interrupted = True
     metrics = closed_loop_metrics(records, settings)
     files: list[Path] = []
-    summary = {"metrics": metrics, "interrupted": interrupted, "failure": failure,
-               "health": health.summary(driver), "perception": perception}
+    summary = {
+        "metrics": metrics,
+        "interrupted": interrupted,
+        "failure": failure,
+        "health": health.summary(driver),
+        "perception": perception,
+    }
     for obs in observers:
         try:
             obs.on_end(summary)
         except OutputError as err:
             failure = failure or str(err)
         files += getattr(obs, "files", [])
-    return DriveResult(records, metrics, driver.link_counters(), interrupted, files, summary["health"], failure)
+    return DriveResult(
+        records, metrics, driver.link_counters(), interrupted, files, summary["health"], failure
+    )

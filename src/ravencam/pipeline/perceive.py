@@ -22,7 +22,7 @@ __all__ = ["Perceive", "truth_perceiver", "model_perceiver", "TRUTH_LABEL"]
 TRUTH_LABEL = "renderer ground truth"
 
 
-def truth_perceiver(frame: "StereoFrame") -> StereoDetections:
+def truth_perceiver(frame: StereoFrame) -> StereoDetections:
     """What a perfect detector reports for a simulated frame (:func:`ravencam.scene.truth_detections`).
 
     Raises:
@@ -41,7 +41,7 @@ def model_perceiver(weights: str | Path, **kwargs: Any) -> Perceive:
 
     detector = Detector.from_checkpoint(weights, **kwargs)
 
-    def perceive(frame: "StereoFrame") -> StereoDetections:
+    def perceive(frame: StereoFrame) -> StereoDetections:
         left, right = detector.detect([frame.left, frame.right])
         return StereoDetections(tuple(left), tuple(right))
 

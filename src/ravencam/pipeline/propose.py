@@ -30,7 +30,9 @@ def read_pair(left: Path, right: Path) -> tuple[tuple[np.ndarray, np.ndarray], s
     images = read_image(left), read_image(right)
     (h_l, w_l), (h_r, w_r) = images[0].shape[:2], images[1].shape[:2]
     if (w_l, h_l) != (w_r, h_r):
-        raise InputError(f"{left} is {w_l} × {h_l} px but {right} is {w_r} × {h_r} px; a stereo pair has one size")
+        raise InputError(
+            f"{left} is {w_l} × {h_l} px but {right} is {w_r} × {h_r} px; a stereo pair has one size"
+        )
     return images, check_pair_colour(images[0], images[1], str(left), str(right))
 
 
@@ -55,8 +57,10 @@ def fit_camera(
     cam = settings.camera
     if (w, h) == (cam.width, cam.height):
         return images, settings, None
-    note = (f"warning: images are {w} × {h} px, the camera model {cam.width} × {cam.height}; "
-            "intrinsics scaled to the images (give --calibration or set [camera] for exact ones)")
+    note = (
+        f"warning: images are {w} × {h} px, the camera model {cam.width} × {cam.height}; "
+        "intrinsics scaled to the images (give --calibration or set [camera] for exact ones)"
+    )
     return images, settings.model_copy(update={"camera": cam.scaled(w, h)}), note
 
 

@@ -9,8 +9,9 @@ are computed from these lines, live and in ``replay`` alike, so both print the s
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 from ravencam.config.settings import Settings
 from ravencam.errors import InputError
@@ -100,9 +101,12 @@ class AnnotatedFrames:
         if self.video:
             if self._video is None:
                 path = self.folder / "run.avi"
-                open_output(path, "wb", what="video", overwrite=self.overwrite).close()  # no link, no overwrite
-                self._video = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10,
-                                              (img.shape[1], img.shape[0]))
+                open_output(
+                    path, "wb", what="video", overwrite=self.overwrite
+                ).close()  # no link, no overwrite
+                self._video = cv2.VideoWriter(
+                    str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (img.shape[1], img.shape[0])
+                )
                 self.files.append(path)
             self._video.write(img)
             if step.index % 3 == 0:
@@ -124,7 +128,9 @@ class AnnotatedFrames:
             path = self.folder / "run.gif"
             images = [Image.fromarray(f) for f in self._gif]
             with open_output(path, "wb", what="animation", overwrite=self.overwrite) as out:
-                images[0].save(out, format="GIF", save_all=True, append_images=images[1:], duration=200, loop=0)
+                images[0].save(
+                    out, format="GIF", save_all=True, append_images=images[1:], duration=200, loop=0
+                )
             self.files.append(path)
 
 
@@ -149,7 +155,9 @@ def read_run_log(path: str | Path) -> tuple[list[dict[str, Any]], int]:
         else:
             bad += 1
     if not records:
-        raise InputError(f"{path}: no step records (lines with 't_s' and 'index'); is it a `ravencam drive --record` log?")
+        raise InputError(
+            f"{path}: no step records (lines with 't_s' and 'index'); is it a `ravencam drive --record` log?"
+        )
     return records, bad
 
 

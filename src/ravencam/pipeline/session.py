@@ -7,8 +7,9 @@ The CLI only parses and prints; every decision is here, so a script gets the sam
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from ravencam.config.settings import Settings
 from ravencam.errors import SourceError
@@ -52,8 +53,14 @@ def open_drive_source(
         return open_camera(camera, camera=settings.camera, calibration=calibration)
     from ravencam.sources.world import SimWorld
 
-    world = SimWorld.scenario(scenario, seed=seed, frames=steps or SIM_FRAMES, camera=settings.camera,
-                              geometry=settings.arm.geometry, mount=settings.mount)
+    world = SimWorld.scenario(
+        scenario,
+        seed=seed,
+        frames=steps or SIM_FRAMES,
+        camera=settings.camera,
+        geometry=settings.arm.geometry,
+        mount=settings.mount,
+    )
     sim = _in_process_simulator(getattr(driver, "port", ""))
     if sim is not None:
         from ravencam.pipeline.demo import sim_pose
@@ -104,10 +111,12 @@ class StatusLine:
         if self.driver is not None:
             c = self.driver.link_counters()
             health = f"  link {'up' if self.driver.link_up else 'DOWN'} crc {c['crc_errors']} retries {c['retries']}"
-        msg = (f"\rstep {step.index:5d}  {1000 / total if total else 0:5.1f} Hz  "
-               f"capture {lat.get('capture', 0):5.1f} perception {lat.get('perception', 0):5.1f} "
-               f"geometry {lat.get('geometry', 0):4.1f} ms  proposal {prop or '-':3s} sent {step.sent or '-':3s}"
-               f"{health}{'  ' + step.refused[:50] if step.refused else ''}")
+        msg = (
+            f"\rstep {step.index:5d}  {1000 / total if total else 0:5.1f} Hz  "
+            f"capture {lat.get('capture', 0):5.1f} perception {lat.get('perception', 0):5.1f} "
+            f"geometry {lat.get('geometry', 0):4.1f} ms  proposal {prop or '-':3s} sent {step.sent or '-':3s}"
+            f"{health}{'  ' + step.refused[:50] if step.refused else ''}"
+        )
         self.stream.write(msg.ljust(170)[:170])
         self.stream.flush()
         self.shown = True
@@ -151,8 +160,9 @@ def drive(
         raise SourceError(f"camera '{camera}' has no ground truth; give --weights W (a trained model)")
     perceive, label = perceiver(weights)
     with interrupt_on_sigterm(), ArmDriver(port, settings.arm) as driver:
-        with open_drive_source(camera, settings, driver, scenario=scenario, seed=seed, steps=steps,
-                               calibration=calibration) as source:
+        with open_drive_source(
+            camera, settings, driver, scenario=scenario, seed=seed, steps=steps, calibration=calibration
+        ) as source:
             extra: list[Any] = []
             if record is not None:
                 extra += [RunLog(record, overwrite=overwrite)]
@@ -161,7 +171,16 @@ def drive(
                     extra.append(AnnotatedFrames(record, seen, annotate_every, overwrite=overwrite))
             if status:
                 extra.append(StatusLine(driver))
-            result = run_drive(source, driver, settings, perceive=perceive, controls=controls, autonomy=autonomy,
-                               steps=steps, observers=[*extra, *observers], perception=label,
-                               silent_limit_s=SILENT_STALE_FACTOR * settings.arm.stale_after_s)
+            result = run_drive(
+                source,
+                driver,
+                settings,
+                perceive=perceive,
+                controls=controls,
+                autonomy=autonomy,
+                steps=steps,
+                observers=[*extra, *observers],
+                perception=label,
+                silent_limit_s=SILENT_STALE_FACTOR * settings.arm.stale_after_s,
+            )
     return result, label

@@ -39,7 +39,9 @@ def read_image(path: str | Path, error: type[Exception] = InputError, what: str 
         raise error(f"{path}: not a readable {what}: the file is empty")
     image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
     if image is None or image.size == 0:
-        raise error(f"{path}: cannot read the {what}: not a PNG, JPEG, TIFF, BMP or WebP file OpenCV can decode")
+        raise error(
+            f"{path}: cannot read the {what}: not a PNG, JPEG, TIFF, BMP or WebP file OpenCV can decode"
+        )
     return to_rgb(image, str(path), error)
 
 
@@ -63,7 +65,9 @@ def to_rgb(image: np.ndarray, what: str = "image", error: type[Exception] = Inpu
 def is_grey(rgb: np.ndarray) -> bool:
     """All three channels equal (a grayscale image, however it was stored); checked on a sparse grid."""
     sample = rgb[::7, ::7]
-    return bool(np.array_equal(sample[..., 0], sample[..., 1]) and np.array_equal(sample[..., 1], sample[..., 2]))
+    return bool(
+        np.array_equal(sample[..., 0], sample[..., 1]) and np.array_equal(sample[..., 1], sample[..., 2])
+    )
 
 
 def check_pair_colour(left_rgb: np.ndarray, right_rgb: np.ndarray, left: str, right: str) -> str | None:
@@ -72,15 +76,21 @@ def check_pair_colour(left_rgb: np.ndarray, right_rgb: np.ndarray, left: str, ri
     grey = is_grey(left_rgb), is_grey(right_rgb)
     if grey[0] != grey[1]:
         g, c = (left, right) if grey[0] else (right, left)
-        return (f"warning: {g} is grayscale but {c} is in colour: a stereo pair comes from one camera in one "
-                "mode, and the model, trained on colour, finds far fewer objects in grey")
+        return (
+            f"warning: {g} is grayscale but {c} is in colour: a stereo pair comes from one camera in one "
+            "mode, and the model, trained on colour, finds far fewer objects in grey"
+        )
     if grey[0]:
-        return (f"warning: {left} and {right} are grayscale: the model was trained on colour and finds far "
-                "fewer objects in grey images")
+        return (
+            f"warning: {left} and {right} are grayscale: the model was trained on colour and finds far "
+            "fewer objects in grey images"
+        )
     return None
 
 
-def write_image(path: str | Path, image_bgr: np.ndarray, *, what: str = "image", overwrite: bool = False) -> Path:
+def write_image(
+    path: str | Path, image_bgr: np.ndarray, *, what: str = "image", overwrite: bool = False
+) -> Path:
     """Write ``image_bgr`` to ``path`` (its suffix picks the format); never through a link, never over an
     existing file unless ``overwrite``.
 
@@ -96,7 +106,9 @@ def write_image(path: str | Path, image_bgr: np.ndarray, *, what: str = "image",
         )
     ok, data = cv2.imencode(path.suffix.lower(), image_bgr)
     if not ok:
-        raise OutputError(f"cannot write the {what} {show_path(path)}: OpenCV cannot encode {path.suffix} images")
+        raise OutputError(
+            f"cannot write the {what} {show_path(path)}: OpenCV cannot encode {path.suffix} images"
+        )
     with open_output(path, "wb", what=what, overwrite=overwrite) as out:
         out.write(data.tobytes())
     return path
