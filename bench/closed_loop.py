@@ -20,8 +20,8 @@ import argparse
 import statistics
 
 from ravencam.config.loader import load_settings
-from ravencam.pipeline.simrun import run_simulated
-from ravencam.pipeline.world import SCENARIOS
+from ravencam.pipeline.demo import run_simulated
+from ravencam.sources.world import SCENARIOS
 
 
 def main() -> None:
