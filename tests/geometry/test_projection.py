@@ -13,13 +13,9 @@ from ravencam.geometry.projection import pinhole_px, project_points
 unit = st.tuples(*[st.floats(-1, 1)] * 3).filter(
     lambda v: 0.2 < np.linalg.norm(v) and abs(v[1]) < 0.9 * np.linalg.norm(v)
 )
-cameras = st.builds(
-    StereoCamera,
-    fx=st.floats(300, 1500),
-    fy=st.floats(300, 1500),
-    cx=st.floats(200, 1000),
-    cy=st.floats(150, 600),
-    baseline_mm=st.floats(10, 120),
+# two camera models (the property runs over poses and points; test_triangulation varies the cameras)
+cameras = st.sampled_from(
+    [StereoCamera(), StereoCamera(width=320, height=180, fx=175, fy=175, cx=160, cy=90)]
 )
 local = st.lists(
     st.tuples(st.floats(-200, 200), st.floats(-200, 200), st.floats(50, 800)), min_size=1, max_size=8

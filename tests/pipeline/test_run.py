@@ -33,6 +33,12 @@ def arm(request):
         yield sim, driver
 
 
+def _run(driver, steps=None, **kwargs):
+    """run_drive on the displaced scenario's sim source, truth perception, the fast settings."""
+    with open_drive_source("sim", settings_fast(), driver, scenario="displaced", steps=steps) as source:
+        return run_drive(source, driver, settings_fast(), perceive=truth_perceiver, steps=steps, **kwargs)
+
+
 class Recorder:
     def __init__(self, then=None):
         self.calls, self.then = [], then
@@ -53,16 +59,7 @@ class Recorder:
 def test_observers_see_start_every_step_and_end_in_order(arm):
     sim, driver = arm
     seen = Recorder()
-    with open_drive_source("sim", settings_fast(), driver, scenario="displaced", steps=4) as source:
-        result = run_drive(
-            source,
-            driver,
-            settings_fast(),
-            perceive=truth_perceiver,
-            autonomy="shadow",
-            steps=4,
-            observers=[seen],
-        )
+    result = _run(driver, 4, autonomy="shadow", observers=[seen])
     assert seen.calls[0] == ("start", "sim", SMALL)
     assert [c[1] for c in seen.calls[1:-1]] == [0, 1, 2, 3]
     assert [c[2] for c in seen.calls[1:-1]] == result.records  # the observers saw the run log's lines
@@ -83,16 +80,7 @@ def test_autonomy_set_from_another_thread_is_read_at_the_next_step(arm):
         if step.index == 5:
             _from_another_thread(lambda: setattr(controls, "autonomy", "shadow"))
 
-    with open_drive_source("sim", settings_fast(), driver, scenario="displaced", steps=14) as source:
-        result = run_drive(
-            source,
-            driver,
-            settings_fast(),
-            perceive=truth_perceiver,
-            controls=controls,
-            steps=14,
-            observers=[Recorder(switch)],
-        )
+    result = _run(driver, 14, controls=controls, observers=[Recorder(switch)])
     autonomy = [r["autonomy"] for r in result.records]
     assert autonomy == ["on"] * 6 + ["shadow"] * 8
     assert "".join(r["sent"] for r in result.records[:6]), "the displaced start moves the arm while on"
@@ -111,16 +99,7 @@ def test_stop_reaches_the_driver_at_once_and_the_loop_holds(arm):
             _from_another_thread(controls.request_stop)  # ArmDriver.stop waits for the arm's DONE
             counted["stop"] = driver.link_counters()["bytes_out"] - before
 
-    with open_drive_source("sim", settings_fast(), driver, scenario="displaced", steps=8) as source:
-        result = run_drive(
-            source,
-            driver,
-            settings_fast(),
-            perceive=truth_perceiver,
-            controls=controls,
-            steps=8,
-            observers=[Recorder(stop)],
-        )
+    result = _run(driver, 8, controls=controls, observers=[Recorder(stop)])
     assert counted["stop"] > 0 and controls.stop_errors == []  # the stop frame went out from that thread
     assert all(r["sent"] == "" and r["refused"] == "holding: STOP requested" for r in result.records[3:])
     controls.resume()
@@ -130,15 +109,11 @@ def test_stop_reaches_the_driver_at_once_and_the_loop_holds(arm):
 def test_end_requested_ends_the_run_after_the_step(arm):
     sim, driver = arm
     controls = LoopControls("shadow")
-    with open_drive_source("sim", settings_fast(), driver, scenario="displaced") as source:
-        result = run_drive(
-            source,
-            driver,
-            settings_fast(),
-            perceive=truth_perceiver,
-            controls=controls,
-            observers=[Recorder(lambda step: step.index == 2 and controls.request_end())],
-        )
+    result = _run(
+        driver,
+        controls=controls,
+        observers=[Recorder(lambda step: step.index == 2 and controls.request_end())],
+    )
     assert result.interrupted and len(result.records) == 3
 
 
@@ -149,10 +124,7 @@ def test_the_loop_times_every_stage_on_its_injected_clock(arm):
     def clock():  # one tick per reading: every stage of the loop takes a whole number of ticks
         return float(next(ticks))
 
-    with open_drive_source("sim", settings_fast(), driver, scenario="displaced", steps=2) as source:
-        result = run_drive(
-            source, driver, settings_fast(), perceive=truth_perceiver, autonomy="shadow", steps=2, clock=clock
-        )
+    result = _run(driver, 2, autonomy="shadow", clock=clock)
     for rec in result.records:
         assert set(rec["latency_ms"]) == {"capture", "perception", "geometry", "policy", "command"}
         assert all(v >= 1000.0 and v % 1000.0 == 0 for v in rec["latency_ms"].values())
