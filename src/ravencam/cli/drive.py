@@ -76,7 +76,7 @@ def drive(
         port = settings.arm.port
     if not port:
         fail("give the arm's serial port: --port PATH, or set arm.port in the configuration")
-    from ravencam.pipeline.report import summary_lines, health_lines
+    from ravencam.pipeline.report import summary_lines
     from ravencam.pipeline.session import drive as run
 
     result, label = run(port, camera, settings, weights=weights, autonomy=autonomy.value, steps=steps,
@@ -84,7 +84,7 @@ def drive(
                         seed=seed, calibration=calib)
     if result.interrupted:
         typer.echo("interrupted: the arm holds and the port is closed", err=True)
-    for line in summary_lines(result.metrics, label) + health_lines(result.health):
+    for line in summary_lines(result.metrics, label, health=result.health):
         typer.echo(line)
     if result.failure:
         fail(result.failure, code=1)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["summary_lines", "health_lines"]
+__all__ = ["summary_lines"]
 
 
 def _pct(x: float | None) -> str:
@@ -16,7 +16,10 @@ def _num(x: float | None, fmt: str = ".2f") -> str:
 
 
 def summary_lines(
-    metrics: dict[str, Any], perception: str | None = None, perception_metrics: dict[str, Any] | None = None
+    metrics: dict[str, Any],
+    perception: str | None = None,
+    perception_metrics: dict[str, Any] | None = None,
+    health: dict[str, Any] | None = None,
 ) -> list[str]:
     """The closed-loop figures as aligned ``name  value`` lines; with ``perception_metrics`` (a
     simulated run's :attr:`~ravencam.pipeline.demo.SimRun.perception_metrics`) the model's too."""
@@ -35,6 +38,8 @@ def summary_lines(
         rows.append((f"latency {stage}", f"median {_num(lat['median_ms'], '.1f')} ms, p99 {_num(lat['p99_ms'], '.1f')} ms"))
     if perception_metrics is not None:
         rows += _perception_rows(perception_metrics)
+    if health:
+        rows += _health_rows(health)
     width = max(len(k) for k, _ in rows)
     return [f"{k:<{width}}  {v}" for k, v in rows]
 
@@ -54,15 +59,12 @@ def _perception_rows(perception: dict[str, Any]) -> list[tuple[str, str]]:
     return rows
 
 
-def health_lines(health: dict[str, Any]) -> list[str]:
-    """The arm link over a run (:attr:`~ravencam.pipeline.drive.DriveResult.health`), aligned as
-    :func:`summary_lines`."""
-    if not health:
-        return []
+def _health_rows(health: dict[str, Any]) -> list[tuple[str, str]]:
+    """The arm link over a run (:attr:`~ravencam.pipeline.drive.DriveResult.health`)."""
     silent = " (SILENT past the limit)" if health["silent"] else ""
     rows = [
         ("arm link", f"{'up' if health['link_up'] else 'DOWN'} at the end; longest silence "
                      f"{health['longest_silence_s']:.2f} s (limit {health['silent_limit_s']:g} s){silent}"),
         ("steps refused or held", str(health["refused_steps"])),
     ]
-    return [f"{k:<33}  {v}" for k, v in rows]
+    return rows

@@ -51,12 +51,13 @@ def open_drive_source(
 
     if camera.strip() != "sim":
         return open_camera(camera, camera=settings.camera, calibration=calibration)
+    from ravencam.scene import PHASES
     from ravencam.sources.world import SimWorld
 
     world = SimWorld.scenario(
         scenario,
         seed=seed,
-        frames=steps or SIM_FRAMES,
+        frames=max(steps or SIM_FRAMES, len(PHASES)),  # a scripted transfer has one frame per phase at least
         camera=settings.camera,
         geometry=settings.arm.geometry,
         mount=settings.mount,
