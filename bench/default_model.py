@@ -20,8 +20,7 @@ import torch
 from ravencam.perception.default_model import default_model_path
 from ravencam.perception.detector import Detector
 from ravencam.perception.metrics import PerceptionReport
-from ravencam.scene import truth_detections
-from ravencam.scene import SceneConfig, load_scene_config
+from ravencam.scene import SceneConfig, load_scene_config, truth_detections
 from ravencam.scene.dataset import render_pair
 from ravencam.scene.render import Renderer
 from ravencam.scene.truth import pair_truth

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from support.cameras import SMALL
 
-from ravencam.geometry.detections import StereoDetections
 from ravencam.config import Settings
+from ravencam.geometry.detections import StereoDetections
 from ravencam.perception.stereo import stereo_errors
 from ravencam.scene import SceneConfig, truth_detections
 from ravencam.scene.dataset import read_truth, write_dataset

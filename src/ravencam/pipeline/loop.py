@@ -162,7 +162,7 @@ class DriveLoop:
 
     def step(
         self,
-        frame: "StereoFrame",
+        frame: StereoFrame,
         perceive: Perceive,
         pose: CameraPose | None = None,
         *,
