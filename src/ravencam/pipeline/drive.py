@@ -154,6 +154,7 @@ def run_drive(
         "perception": perception,
         "controls": controls,
         "driver": driver,
+        "clock": clock,
     }
     started: list[LoopObserver] = []
     try:
