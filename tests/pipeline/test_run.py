@@ -2,6 +2,7 @@
 
 import threading
 
+import numpy as np
 import pytest
 from support.cameras import SMALL
 
@@ -135,3 +136,18 @@ def test_bad_autonomy_is_refused_by_the_controls():
     with pytest.raises(ValueError, match="autonomy must be on, shadow or off, got 'maybe'"):
         controls.autonomy = "maybe"
     assert controls.autonomy == "shadow"
+
+
+def test_the_sim_source_renders_from_the_simulated_arms_true_joints(arm):
+    from ravencam.ibis import kinematics as kin
+
+    sim, driver = arm
+    with open_drive_source("sim", settings_fast(), driver, scenario="displaced", steps=2) as source:
+        reported = driver.state.pose
+        for letter in "RRRR":  # the arm moves; no telemetry has told the driver yet
+            sim.move(letter)
+        frame = source.read()
+    true = kin.pose_of_joints(sim.joints)
+    np.testing.assert_allclose(frame.truth.pose.position_mm, true.position_mm)
+    np.testing.assert_allclose(frame.truth.pose.optical_axis, true.optical_axis)
+    assert not np.allclose(frame.truth.pose.optical_axis, reported.optical_axis)
