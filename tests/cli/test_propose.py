@@ -79,7 +79,7 @@ def test_missing_files_and_options(tmp_path):
     res = run("propose", "-d", str(tmp_path / "none.json"))
     assert res.exit_code == 2 and "none.json: detections file not found" in res.output
     res = run("propose", "-d", str(EXAMPLES / "detections.json"), "-p", str(tmp_path))
-    assert res.exit_code == 2 and "is a directory" in res.output
+    assert res.exit_code == 2 and "is a folder, expected a pose JSON file" in res.output
     res = run("propose")
     assert res.exit_code == 2 and "--detections DETS.json" in res.output
 
@@ -164,13 +164,13 @@ def test_image_errors(tmp_path, tiny_checkpoint):
 def test_images_without_weights_use_the_shipped_model_and_match_the_truth(tmp_path):
     """examples/synthetic-pair: one rendered pair (`ravencam synth examples/synthetic-pair --pairs 1
     --seed 109`), its truth and its pose (pose.json, from truth.jsonl)."""
-    from ravencam.perception.stereo import truth_entry_detections
     from ravencam.scene.dataset import read_truth
+    from ravencam.scene.truth import truth_detections
 
     pair = EXAMPLES / "synthetic-pair"
     (entry,) = read_truth(pair / "truth.jsonl")
     dets = tmp_path / "truth-detections.json"
-    dets.write_text(json.dumps(truth_entry_detections(entry).to_json()))
+    dets.write_text(json.dumps(truth_detections(entry, block_points=False).to_json()))
     pose = pair / "pose.json"
     res = run("propose", str(pair / entry["left_image"]), str(pair / entry["right_image"]), "--pose", str(pose),
               "--json")
@@ -182,3 +182,21 @@ def test_images_without_weights_use_the_shipped_model_and_match_the_truth(tmp_pa
     assert {k: from_model["proposal"][k] for k in ("zoom", "tilt", "pan")} == {
         k: from_truth["proposal"][k] for k in ("zoom", "tilt", "pan")
     }
+
+
+def test_a_grey_or_mixed_pair_is_warned_about(tmp_path, tiny_checkpoint):
+    colour, grey = _png(tmp_path / "c.png"), _png(tmp_path / "g.png", channels=1)
+    res = run("propose", str(grey), str(colour), "--weights", str(tiny_checkpoint), *SMALL)
+    assert res.exit_code == 0 and f"warning: {grey} is grayscale but {colour} is in colour" in res.output
+    res = run("propose", str(grey), str(grey), "--weights", str(tiny_checkpoint), *SMALL)
+    assert res.exit_code == 0 and "are grayscale: the model was trained on colour" in res.output
+    res = run("propose", str(colour), str(colour), "--weights", str(tiny_checkpoint), *SMALL)
+    assert res.exit_code == 0 and "grayscale" not in res.output
+
+
+def test_annotate_to_a_name_that_is_no_image_is_one_sentence(tmp_path, tiny_checkpoint):
+    left, right = _png(tmp_path / "l.png"), _png(tmp_path / "r.png")
+    res = run("propose", str(left), str(right), "--weights", str(tiny_checkpoint), "--annotate",
+              str(tmp_path / "x.notanimage"), *SMALL)
+    assert res.exit_code == 2 and "Traceback" not in res.output and "cv2" not in res.output
+    assert "x.notanimage" in res.output and ".notanimage is not an image format; name it .png or .jpg" in res.output

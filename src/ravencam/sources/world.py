@@ -1,4 +1,4 @@
-"""The simulated dry lab the demo and ``drive --camera sim`` look at.
+"""The simulated dry lab the ``sim`` camera source (``ravencam demo``, ``drive --camera sim``) looks at.
 
 A synthetic peg-transfer scene (``ravencam.scene``) lives in its own frame; the simulated IBIS arm lives
 in the arm frame. :class:`SimWorld` ties them with one rigid map chosen so that the camera sees the scene
@@ -14,15 +14,17 @@ from typing import Callable
 import numpy as np
 
 from ravencam.config.arm import ArmGeometry
-from ravencam.config.camera import StereoCamera
-from ravencam.geometry.detections import Detection, StereoDetections
+from ravencam.config.camera import CameraMount, StereoCamera
 from ravencam.geometry.pose import CameraPose
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis.protocol import limit_names
 from ravencam.scene import Renderer, Scene, SceneConfig, StereoRender, block_transfer, pair_truth, random_scene
 from ravencam.scene.truth import PairTruth
 
-__all__ = ["Rigid", "SimWorld", "SCENARIOS", "DEFAULT_START", "DEFAULT_OFFSET", "SCENARIO_OFFSETS", "DEMO_OFFSET", "anchor_joints", "truth_detections", "objects_in_view"]
+__all__ = [
+    "Rigid", "SimWorld", "SCENARIOS", "DEFAULT_START", "DEFAULT_OFFSET", "SCENARIO_OFFSETS", "DEMO_OFFSET",
+    "anchor_joints", "objects_in_view",
+]
 
 # The boot pose has the bottom servo, top servo and actuator at their limits (only I, L and R move
 # from it); a surgeon's camera sits further in. The well-placed pose is tilted down, panned right and
@@ -121,10 +123,12 @@ class SimWorld:
         start: str = DEFAULT_START,
         offset: str | None = None,
         geometry: ArmGeometry = ArmGeometry(),
+        mount: CameraMount = CameraMount(),
     ) -> "SimWorld":
         """One of :data:`SCENARIOS`, from a poorly placed start. The arm is jogged by the command letters
         ``start`` from its boot pose (which sits at its joint limits) before the run; the scene is
-        composed for the pose ``offset`` further on (default: :data:`SCENARIO_OFFSETS`). The scene is
+        composed for the pose ``offset`` further on (default: :data:`SCENARIO_OFFSETS`), as the camera on
+        ``mount`` sees it from there. The scene is
         the first one drawn from ``seed``, ``seed + 1000``, … whose objects are all in view from there.
 
         - ``displaced``: a still scene; the camera must settle on it.
@@ -136,6 +140,7 @@ class SimWorld:
             raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
         offset = SCENARIO_OFFSETS[name] if offset is None else offset
         anchor = kin.pose_of_joints(anchor_joints(start + offset, geometry), geometry)
+        anchor = anchor.with_mount(mount.translation_mm, mount.rotation_rad)
         # a working distance in the paper's regime (its images show the board some 20–30 cm away)
         config = SceneConfig(camera=camera, blocks=(2, 4), p_block_held=0.0, p_bar=0.0, view_margin=0.0,
                              distance_mm=(200.0, 300.0))
@@ -162,18 +167,22 @@ class SimWorld:
         return self.scene_from_arm.pose(pose_arm)
 
     def render(self, frame: int, pose_arm: CameraPose, noise_seed: int | None = None) -> tuple[StereoRender, PairTruth]:
-        """The stereo pair seen from ``pose_arm`` at frame ``frame``, and its truth.
+        """The stereo pair seen from ``pose_arm`` at frame ``frame`` (clamped to the run), and its truth.
 
-        Truth positions (``centre_mm``, ``tip_mm``) are returned in the **arm** frame.
+        Truth positions (``reference_mm``, ``tip_mm``) are returned in the **arm** frame.
         """
         i = min(max(frame, 0), self.frames - 1)
-        scene = self.scene_at(i)
-        render = self.renderer.render(scene, self.scene_pose(pose_arm), noise_seed=i if noise_seed is None else noise_seed)
+        return self.view(self.scene_at(i), pose_arm, i if noise_seed is None else noise_seed)
+
+    def view(self, scene: Scene, pose_arm: CameraPose, noise_seed: int) -> tuple[StereoRender, PairTruth]:
+        """``scene`` (in the scene's frame) seen from the arm-frame camera pose ``pose_arm``, and its truth
+        in the arm frame."""
+        render = self.renderer.render(scene, self.scene_pose(pose_arm), noise_seed=noise_seed)
         truth = pair_truth(scene, render)
         objects = tuple(
             replace(
                 o,
-                centre_mm=self.arm_from_scene.points(o.centre_mm[None])[0],
+                reference_mm=self.arm_from_scene.points(o.reference_mm[None])[0],
                 tip_mm=None if o.tip_mm is None else self.arm_from_scene.points(o.tip_mm[None])[0],
             )
             for o in truth.objects
@@ -199,23 +208,6 @@ def _withdrawal(scene: Scene, label: str, frames: int, withdraw_mm: float = 70.0
 def _inside(px, camera: StereoCamera, margin_px: float) -> bool:
     x, y = px
     return margin_px <= x <= camera.width - margin_px and margin_px <= y <= camera.height - margin_px
-
-
-def truth_detections(truth: PairTruth, min_visible_px: int = 20) -> StereoDetections:
-    """Detections a perfect detector would report: every instance with enough visible pixels, its box
-    from the visible mask and, where it lies inside the image, the exact reference point (the grasper's
-    jaw tip, the block's centre)."""
-    cam = truth.camera
-    eyes: dict[str, list[Detection]] = {"left": [], "right": []}
-    for obj in truth.objects:
-        for name in ("left", "right"):
-            et = obj.eye(name)
-            if et.box is None or et.visible_px < min_visible_px:
-                continue
-            ref = et.tip_px if et.tip_px is not None else et.centre_px
-            point = tuple(float(c) for c in ref) if _inside(ref, cam, 0.0) else None
-            eyes[name].append(Detection(obj.label, 1.0, tuple(float(c) for c in et.box), point))
-    return StereoDetections(tuple(eyes["left"]), tuple(eyes["right"]))
 
 
 def objects_in_view(truth: PairTruth, margin: float = 0.02) -> list[bool]:
