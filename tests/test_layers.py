@@ -1,4 +1,4 @@
-"""The layer rules of DESIGN.md, checked: public names are frozen, light layers import nothing heavy."""
+"""The layer rules of docs/design.md, checked: public names are frozen, light layers import nothing heavy."""
 
 import importlib
 import subprocess

@@ -1,6 +1,6 @@
 """ravencam: autonomous stereo endoscope camera control for surgical robots.
 
-Layers (see docs/ and DESIGN): ``config`` → ``geometry`` → ``control``, with ``perception``,
+Layers (docs/design.md): ``config`` → ``geometry`` → ``control``, with ``perception``,
 ``scene``, ``sources`` and ``ibis`` at the edges and ``pipeline``/``cli`` wiring them together.
 Importing ``ravencam`` imports no heavy dependency.
 """

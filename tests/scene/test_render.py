@@ -16,7 +16,7 @@ CAM = StereoCamera()
 
 
 def triangulate(pose: CameraPose, cam: StereoCamera, left_px, right_px) -> np.ndarray:
-    """DESIGN.md's triangulation (paper eqs. 1–4 with a principal point), written out independently."""
+    """docs/design.md's triangulation (paper eqs. 1–4 with a principal point), written out independently."""
     (lx, ly), (rx, ry) = left_px, right_px
     disparity = lx - rx
     d = cam.fx * cam.baseline_mm / disparity  # eq. 1

@@ -50,7 +50,7 @@ def project_raw(points_left: np.ndarray, calibration: StereoCalibration) -> tupl
 
 
 def triangulate_design(left_px: np.ndarray, right_px: np.ndarray, camera) -> np.ndarray:
-    """DESIGN.md's triangulation (paper eqs. 1-4 with cx, cy, fx, fy), written out independently.
+    """docs/design.md's triangulation (paper eqs. 1-4 with cx, cy, fx, fy), written out independently.
 
     Returns points (N, 3) in the rectified left eye's OpenCV frame (x right, y down, z forward).
     """

@@ -1,4 +1,4 @@
-"""An independent pinhole stereo projector (DESIGN's model) to check triangulation against."""
+"""An independent pinhole stereo projector (docs/design.md's model) to check triangulation against."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The paper's single-frame rules (Section II-C), with DESIGN's choices and guards.
+"""The paper's single-frame rules (Section II-C), with ravencam's choices and guards (docs/design.md, Rules).
 
 Zoom: the weighted mean radius r of the projected objects around their centroid against the desired
 ring R = ring·h_visible with band B = band·h_visible: r > R + B → out, r < R − B → in, unless one zoom

@@ -1,4 +1,4 @@
-"""Camera pose in the arm frame and the camera basis (h, v, n) of DESIGN.md."""
+"""Camera pose in the arm frame and the camera basis (h, v, n) of docs/design.md, Camera basis."""
 
 from __future__ import annotations
 

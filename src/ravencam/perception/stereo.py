@@ -24,7 +24,7 @@ from ravencam.pipeline.frame import analyze_frame
 
 __all__ = ["StereoReport", "stereo_errors"]
 
-DEPTH_RANGE_MM = (120.0, 350.0)  # the working range of the targets (DESIGN.md)
+DEPTH_RANGE_MM = (120.0, 350.0)  # the working range of the targets (docs/design.md)
 
 
 @dataclass(frozen=True)

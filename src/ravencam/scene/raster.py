@@ -1,6 +1,6 @@
 """Depth-buffered rasterisation of convex parts into a face-id buffer (numpy + OpenCV).
 
-Pixel convention (as COCO and DESIGN.md's ``cx = width / 2``): pixel ``(i, j)`` covers
+Pixel convention (as COCO and docs/design.md's ``cx = width / 2`` (Stereo)): pixel ``(i, j)`` covers
 ``[i, i + 1) × [j, j + 1)`` and its centre is ``(i + 0.5, j + 0.5)``. A point in the eye's OpenCV
 camera coordinates ``(X, Y, Z)`` lands at ``u = fx·X/Z + cx``, ``v = fy·Y/Z + cy``.
 

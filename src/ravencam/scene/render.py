@@ -1,6 +1,6 @@
 """The stereo renderer: a scene seen from a :class:`CameraPose` through a rectified :class:`StereoCamera`.
 
-Left eye at ``C - (S/2)·h``, right eye at ``C + (S/2)·h`` (DESIGN.md), both with the camera's one
+Left eye at ``C - (S/2)·h``, right eye at ``C + (S/2)·h`` (docs/design.md, Stereo), both with the camera's one
 pinhole model and the arm-to-camera rotation ``cam_from_arm`` (rows h, -v, n). Images are RGB uint8.
 
 Once per pair: the floor texture lit, with exposure, white balance and the parts' soft shadows cast

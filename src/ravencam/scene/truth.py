@@ -1,7 +1,7 @@
 """Exact ground truth of a rendered pair: per instance its 3-D reference point, and per eye what is seen of it.
 
 Pixel coordinates are continuous (pixel ``i`` spans ``[i, i + 1)``, its centre at ``i + 0.5``), so a
-projected point and a box from a mask use the same convention as COCO and DESIGN.md's principal point.
+projected point and a box from a mask use the same convention as COCO and docs/design.md's principal point (Stereo).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 From a :class:`~ravencam.config.StereoCalibration` (per-eye intrinsics and distortion, the right eye's
 pose in the left eye's frame) OpenCV's ``stereoRectify`` rotates both eyes onto one image plane, with
 ``CALIB_ZERO_DISPARITY`` so both rectified eyes share one principal point (disparity = L_px − R_px is
-then exactly f·S/depth, DESIGN.md's triangulation). ``alpha = 0`` by default: the rectified images are
+then exactly f·S/depth, docs/design.md's triangulation). ``alpha = 0`` by default: the rectified images are
 zoomed so that every pixel is valid — no black border a detector could mistake for an edge or that
 would cut boxes — at the price of losing a thin rim of the raw view.
 """
