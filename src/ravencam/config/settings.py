@@ -9,6 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from ravencam.config.arm import ArmSettings
 from ravencam.config.camera import CameraMount, StereoCamera
 from ravencam.config.classes import ClassList
+from ravencam.config.perception import PerceptionSettings
 from ravencam.config.policy import PolicyConfig
 from ravencam.config.rules import ControlRules, PairingConfig, TriangulationConfig
 
@@ -32,6 +33,7 @@ class Settings(BaseModel):
     class_weights: dict[str, float] = Field(
         default_factory=dict, description="centroid weight per class id; missing classes weigh 1.0"
     )
+    perception: PerceptionSettings = PerceptionSettings()
     pairing: PairingConfig = PairingConfig()
     triangulation: TriangulationConfig = TriangulationConfig()
     control: ControlRules = ControlRules()

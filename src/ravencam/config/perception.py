@@ -1,0 +1,30 @@
+"""Settings of perception in the loop: which eyes the detector runs on, the stereo matcher, the tracker."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = ["PerceptionSettings"]
+
+
+class PerceptionSettings(BaseModel):
+    """How the loop perceives: detection in one or both eyes, matching, tracking between detections."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    stereo: Literal["both", "left+match"] = Field(
+        "both",
+        description="both: detect in both eyes, and find an object seen in one eye only in the other by "
+        "matching; left+match: detect in the left eye only and find each object in the right eye by matching",
+    )
+    match_min_score: float = Field(
+        0.5, ge=-1, le=1, description="normalised cross-correlation below which a stereo match is not trusted"
+    )
+    track: bool = Field(
+        True, description="carry detected objects from frame to frame between detections (optical flow)"
+    )
+    track_min_quality: float = Field(
+        0.3, ge=0, le=1, description="a tracked object whose quality (0…1) falls below this is dropped"
+    )

@@ -1,0 +1,307 @@
+"""Find an object detected in one eye of a rectified pair in the other eye: normalised cross-correlation
+along the epipolar band, within a disparity range, with sub-pixel refinement and a score.
+
+In a rectified pair a point at column ``x_left`` of the left eye lies on the same row of the right eye, at
+``x_right = x_left − d``, with the disparity ``d = fx · baseline / depth`` (docs/design.md, Camera basis;
+docs/geometry.md). :func:`match_boxes` slides each left box (or its mask) along its rows of the right
+image over ``d ∈ [lo, hi]``; the correlation's peak, refined by a parabola through it and its two
+neighbours, is the disparity, the peak value its score. :func:`complete_stereo` uses it to build the other
+eye's detection of every object seen in one eye only (the ``perception.stereo`` modes of
+docs/closed-loop.md).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ravencam.config.camera import StereoCamera
+from ravencam.config.rules import PairingConfig
+from ravencam.config.settings import Settings
+from ravencam.errors import InputError
+from ravencam.geometry.detections import Detection, StereoDetections
+
+__all__ = [
+    "MIN_SCORE",
+    "complete_stereo",
+    "disparity_range_px",
+    "match_boxes",
+    "shifted_detection",
+]
+
+MIN_SCORE = 0.5  # zero-mean NCC below which a peak is not trusted
+MAX_TEMPLATE_ROWS = 96  # taller boxes are sampled on every k-th row: rows add no horizontal information
+TIP_WINDOW_PX = 48  # half size of the window matched around a reference point (a grasper's jaw tip)
+RIM_PX = 3  # masks grow by this much: the silhouette's edge moves with the object, its inside is often flat
+
+
+def disparity_range_px(camera: StereoCamera, pairing: PairingConfig) -> tuple[float, float]:
+    """The disparities ``(lo, hi)`` px that the depths a pair may imply (``pairing.min_depth_mm`` …
+    ``max_depth_mm``) allow: ``d = fx · baseline_mm / depth_mm``."""
+    f_b = camera.fx * camera.baseline_mm
+    return f_b / pairing.max_depth_mm, f_b / pairing.min_depth_mm
+
+
+def _gray(image: Any, what: str) -> np.ndarray:
+    if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3 or image.size == 0:
+        shape = getattr(image, "shape", None)
+        raise InputError(f"{what}: expected a non-empty (H, W, 3) uint8 RGB image, got shape {shape}")
+    if image.dtype != np.uint8:
+        raise InputError(f"{what}: expected uint8 pixels, got {image.dtype}")
+    return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32)
+
+
+def _check_boxes(boxes: Any, width: int, height: int) -> np.ndarray:
+    b = np.asarray(boxes, dtype=np.float64)
+    if b.size == 0:
+        return b.reshape(0, 4)
+    if b.ndim != 2 or b.shape[1] != 4:
+        raise InputError(f"boxes_left_px: expected an (N, 4) array of x0, y0, x1, y1, got shape {b.shape}")
+    eps = 1e-6
+    for k, (x0, y0, x1, y1) in enumerate(b):
+        if not np.isfinite([x0, y0, x1, y1]).all() or not (x1 > x0 and y1 > y0):
+            raise InputError(
+                f"boxes_left_px[{k}] = {[x0, y0, x1, y1]} is not a box (x0 < x1, y0 < y1, finite)"
+            )
+        if x0 < -eps or y0 < -eps or x1 > width + eps or y1 > height + eps:
+            raise InputError(
+                f"boxes_left_px[{k}] = {[float(x0), float(y0), float(x1), float(y1)]} lies outside the "
+                f"{width} × {height} px image"
+            )
+    return b
+
+
+def _peak_subpixel(r: np.ndarray, k: int) -> float:
+    """Offset in (−0.5, 0.5) of the parabola's vertex through ``r[k−1], r[k], r[k+1]``."""
+    if k <= 0 or k >= len(r) - 1:
+        return 0.0
+    a, b, c = float(r[k - 1]), float(r[k]), float(r[k + 1])
+    den = a - 2.0 * b + c
+    if den >= 0:  # not a maximum (flat or a saddle)
+        return 0.0
+    return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
+
+
+def _match_one(
+    gl: np.ndarray,
+    gr: np.ndarray,
+    box: np.ndarray,
+    mask: np.ndarray | None,
+    lo: float,
+    hi: float,
+    min_score: float,
+) -> tuple[float, float]:
+    height, width = gl.shape
+    x0, y0 = math.floor(box[0]), math.floor(box[1])
+    x1, y1 = min(width, math.ceil(box[2])), min(height, math.ceil(box[3]))
+    x0, y0 = max(0, x0), max(0, y0)
+    w = x1 - x0
+    if w < 3 or y1 - y0 < 3:
+        return math.nan, 0.0
+    step = max(1, math.ceil((y1 - y0) / MAX_TEMPLATE_ROWS))
+    rows = slice(y0, y1, step)
+    templ = gl[rows, x0:x1]
+    # the template's left edge x0 lands at x0 − d in the right eye; keep it inside the image
+    d_hi = min(math.floor(hi), x0)
+    d_lo = max(math.ceil(lo), x0 + w - width)
+    if d_hi - d_lo < 2:  # not even a peak with two neighbours fits
+        return math.nan, 0.0
+    strip = gr[rows, x0 - d_hi : x0 - d_lo + w]
+    m = None
+    if mask is not None:
+        m = mask[rows, x0:x1].astype(np.float32)
+        if m.sum() < 9:
+            return math.nan, 0.0
+    if templ.std() < 1e-3:  # a uniform patch matches everywhere and nowhere
+        return math.nan, 0.0
+    r = cv2.matchTemplate(strip, templ, cv2.TM_CCOEFF_NORMED, mask=m)[0]
+    r = np.nan_to_num(r, nan=-1.0, posinf=-1.0, neginf=-1.0)
+    k = int(np.argmax(r))
+    score = float(r[k])
+    if score < min_score or k == 0 or k == len(r) - 1:  # below threshold, or at the range's end
+        return math.nan, score
+    # index k puts the template's left edge at column x0 − d_hi + k
+    return float(d_hi - (k + _peak_subpixel(r, k))), score
+
+
+def match_boxes(
+    left_rgb: np.ndarray,
+    right_rgb: np.ndarray,
+    boxes_left_px: Any,
+    disparity_range_px: tuple[float, float] = (0.0, 256.0),
+    *,
+    masks_left: Sequence[np.ndarray | None] | None = None,
+    min_score: float = MIN_SCORE,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Disparity of each box of the left eye in the right eye of a rectified pair.
+
+    Args:
+        left_rgb, right_rgb: ``(H, W, 3)`` uint8, one size.
+        boxes_left_px: ``(N, 4)`` ``x0, y0, x1, y1`` px in the left image, inside it.
+        disparity_range_px: ``(lo, hi)`` px, ``lo < hi``: the object lies at ``x_left − d`` in the right
+            eye for some ``d`` in it.
+        masks_left: per box an optional ``(H, W)`` bool mask of the object; only its pixels are compared
+            (the background inside a box lies at another depth).
+        min_score: zero-mean normalised cross-correlation below which no disparity is given.
+
+    Returns:
+        ``disparity_px`` ``(N,)`` (NaN where nothing scores ``min_score`` or the peak lies at the range's
+        end) and ``score`` ``(N,)`` (the correlation at the peak, −1 … 1; 0 where nothing was compared).
+
+    Raises:
+        InputError: an image is empty or not ``(H, W, 3)`` uint8, the images differ in size, a box is
+            not inside the left image, or ``lo ≥ hi``.
+    """
+    gl, gr = _gray(left_rgb, "left_rgb"), _gray(right_rgb, "right_rgb")
+    if gl.shape != gr.shape:
+        raise InputError(
+            f"left_rgb is {gl.shape[1]} × {gl.shape[0]} px, right_rgb {gr.shape[1]} × {gr.shape[0]} px; "
+            "a rectified pair has one size"
+        )
+    try:
+        lo, hi = (float(v) for v in disparity_range_px)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"disparity_range_px = {disparity_range_px!r} must be two numbers (lo, hi)") from err
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise InputError(f"disparity_range_px = ({lo}, {hi}) must have lo < hi")
+    if not -1.0 <= min_score <= 1.0:
+        raise InputError(f"min_score = {min_score} must lie in [-1, 1]")
+    boxes = _check_boxes(boxes_left_px, gl.shape[1], gl.shape[0])
+    if masks_left is not None and len(masks_left) != len(boxes):
+        raise InputError(f"masks_left has {len(masks_left)} masks for {len(boxes)} boxes")
+    disparity = np.full(len(boxes), np.nan)
+    score = np.zeros(len(boxes))
+    for k, box in enumerate(boxes):
+        mask = None if masks_left is None else masks_left[k]
+        if mask is not None and mask.shape != gl.shape:
+            raise InputError(f"masks_left[{k}] is {mask.shape[::-1]} px; the images are {gl.shape[::-1]} px")
+        disparity[k], score[k] = _match_one(gl, gr, box, mask, lo, hi, min_score)
+    return disparity, score
+
+
+# --- one-eye detections completed by matching -------------------------------------------------------
+
+
+def _mask_of(det: Detection, height: int, width: int, rim_px: int = 0) -> np.ndarray | None:
+    """The detection's mask ``(H, W)`` bool, grown by ``rim_px``; None without one (or of another size)."""
+    if det.mask is None:
+        return None
+    from pycocotools import mask as mask_utils
+
+    rle = dict(det.mask)
+    if isinstance(rle.get("counts"), str):
+        rle["counts"] = rle["counts"].encode("ascii")
+    m = mask_utils.decode(rle).astype(bool)
+    if m.shape != (height, width):
+        return None
+    if rim_px:
+        m = cv2.dilate(m.astype(np.uint8), np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)) > 0
+    return m
+
+
+def _match_window(
+    det: Detection, has_mask: bool, width: int, height: int
+) -> tuple[float, float, float, float]:
+    """The box to match: the whole box, or for a detection with a reference point the part of the box
+    within ``TIP_WINDOW_PX`` of it (a grasper's shaft spans depths; its jaw tip is what is triangulated)."""
+    x0, y0, x1, y1 = det.box
+    r = RIM_PX if has_mask else 0
+    x0, y0, x1, y1 = max(0.0, x0 - r), max(0.0, y0 - r), min(float(width), x1 + r), min(float(height), y1 + r)
+    if det.point is None:
+        return x0, y0, x1, y1
+    px, py = det.point
+    w = TIP_WINDOW_PX
+    bx0, by0, bx1, by1 = max(x0, px - w), max(y0, py - w), min(x1, px + w), min(y1, py + w)
+    return (bx0, by0, bx1, by1) if bx1 - bx0 >= 8 and by1 - by0 >= 8 else (x0, y0, x1, y1)
+
+
+def shifted_detection(det: Detection, disparity_px: float, score: float, width: int) -> Detection:
+    """``det`` moved by ``−disparity_px`` along x (the other eye's view of it, left → right for a positive
+    disparity), its box clipped to the image; the score is the detection's times the match's; no mask."""
+    x0, y0, x1, y1 = det.box
+    box = (max(0.0, x0 - disparity_px), y0, min(float(width), x1 - disparity_px), y1)
+    point = None if det.point is None else (det.point[0] - disparity_px, det.point[1])
+    return replace(det, box=box, point=point, score=det.score * max(0.0, score), mask=None)
+
+
+def _flip_detection(det: Detection, width: int) -> Detection:
+    """``det`` seen in the mirrored image (x → width − x); its mask is dropped (flipped separately)."""
+    x0, y0, x1, y1 = det.box
+    point = None if det.point is None else (width - det.point[0], det.point[1])
+    return replace(det, box=(width - x1, y0, width - x0, y1), point=point, mask=None)
+
+
+def _complete(
+    dets: Sequence[Detection],
+    masks: Sequence[np.ndarray | None],
+    src_rgb: np.ndarray,
+    dst_rgb: np.ndarray,
+    d_range: tuple[float, float],
+    min_score: float,
+) -> list[Detection | None]:
+    """Each of ``dets`` (seen in ``src_rgb``) found in ``dst_rgb``, None where the match fails."""
+    if not dets:
+        return []
+    height, width = src_rgb.shape[:2]
+    boxes = np.array([_match_window(d, m is not None, width, height) for d, m in zip(dets, masks)])
+    disparity, score = match_boxes(src_rgb, dst_rgb, boxes, d_range, masks_left=masks, min_score=min_score)
+    return [
+        None if np.isnan(d) else shifted_detection(det, float(d), float(s), width)
+        for det, d, s in zip(dets, disparity, score)
+    ]
+
+
+def complete_stereo(
+    detections: StereoDetections,
+    left_rgb: np.ndarray,
+    right_rgb: np.ndarray,
+    settings: Settings,
+    *,
+    mode: str = "both",
+    min_score: float = MIN_SCORE,
+) -> tuple[StereoDetections, int]:
+    """The other eye's detection of each object seen in one eye only, found by :func:`match_boxes`.
+
+    ``mode = "left+match"``: ``detections.right`` is ignored and every left detection is matched into
+    the right eye. ``mode = "both"``: detections that :func:`~ravencam.geometry.pairing.pair_stereo`
+    leaves unmatched (seen in one eye, or its partner outside the epipolar band; not those cut by the
+    border, whose box centre is no physical point) are matched into the other eye (the right eye's by flipping both images, which turns right → left into left → right).
+
+    Returns:
+        the completed detections and how many detections were recovered by matching.
+    """
+    if mode not in ("both", "left+match"):
+        raise InputError(f"perception.stereo = {mode!r}; expected 'both' or 'left+match'")
+    d_range = disparity_range_px(settings.camera, settings.pairing)
+    width = left_rgb.shape[1]
+    height = left_rgb.shape[0]
+    if mode == "left+match":
+        masks = [_mask_of(d, height, width, RIM_PX) for d in detections.left]
+        found = _complete(detections.left, masks, left_rgb, right_rgb, d_range, min_score)
+        right = tuple(d for d in found if d is not None)
+        return StereoDetections(detections.left, right), len(right)
+
+    from ravencam.geometry.pairing import pair_stereo
+
+    result = pair_stereo(
+        detections.left, detections.right, settings.camera, settings.classes, settings.pairing
+    )
+    lonely = [u for u in result.unmatched if u.reason != "truncated"]
+    lonely_left = [detections.left[u.index] for u in lonely if u.eye == "left"]
+    lonely_right = [detections.right[u.index] for u in lonely if u.eye == "right"]
+    masks = [_mask_of(d, height, width, RIM_PX) for d in lonely_left]
+    found = _complete(lonely_left, masks, left_rgb, right_rgb, d_range, min_score)
+    new_right = [d for d in found if d is not None]
+    flipped = [_flip_detection(d, width) for d in lonely_right]
+    masks = [
+        None if m is None else m[:, ::-1] for m in (_mask_of(d, height, width, RIM_PX) for d in lonely_right)
+    ]
+    found = _complete(flipped, masks, right_rgb[:, ::-1], left_rgb[:, ::-1], d_range, min_score)
+    new_left = [_flip_detection(d, width) for d in found if d is not None]
+    out = StereoDetections(detections.left + tuple(new_left), detections.right + tuple(new_right))
+    return out, len(new_left) + len(new_right)

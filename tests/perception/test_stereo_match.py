@@ -1,0 +1,257 @@
+"""The stereo matcher: sub-pixel disparity of boxes along the epipolar band, on textures and rendered pairs."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ravencam.config import Settings, StereoCamera
+from ravencam.errors import InputError
+from ravencam.geometry.detections import Detection, StereoDetections
+from ravencam.geometry.pairing import pair_stereo
+from ravencam.perception.stereo_match import complete_stereo, disparity_range_px, match_boxes
+from ravencam.scene import Renderer, pair_truth, random_scene
+from ravencam.scene.rle import encode_rle
+
+
+def shifted_texture(seed: int, disparity_px: float, sigma_px: float, h: int = 64, w: int = 320):
+    """A band-limited random texture and the same texture moved left by ``disparity_px`` (exact, by a
+    phase shift), as the left and right eye of a rectified pair: ``right(x) = left(x + d)``."""
+    rng = np.random.default_rng(seed)
+    spectrum = np.fft.fft2(rng.standard_normal((h, w)))
+    fy, fx = np.fft.fftfreq(h)[:, None], np.fft.fftfreq(w)[None, :]
+    spectrum *= np.exp(-2 * (np.pi * sigma_px) ** 2 * (fx**2 + fy**2))
+    left = np.fft.ifft2(spectrum).real
+    right = np.fft.ifft2(spectrum * np.exp(2j * np.pi * fx * disparity_px)).real
+    mean, std = left.mean(), left.std()
+
+    def to_rgb(a):
+        grey = np.clip(128 + 40 * (a - mean) / std, 0, 255).astype(np.uint8)
+        return np.repeat(grey[..., None], 3, axis=2)
+
+    return to_rgb(left), to_rgb(right)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    disparity_px=st.floats(4.0, 70.0),
+    sigma_px=st.floats(1.0, 3.0),
+    x0=st.integers(90, 160),
+)
+def test_a_texture_shifted_by_a_subpixel_disparity_is_recovered_within_a_quarter_pixel(
+    seed, disparity_px, sigma_px, x0
+):
+    left, right = shifted_texture(seed, disparity_px, sigma_px)
+    d, score = match_boxes(left, right, [[x0, 8, x0 + 64, 56]], disparity_range_px=(2.0, 80.0))
+    assert abs(d[0] - disparity_px) <= 0.25, (d, disparity_px)
+    assert score[0] > 0.9
+
+
+def test_a_disparity_outside_the_range_is_not_reported():
+    left, right = shifted_texture(3, 40.3, 2.0)
+    d, _ = match_boxes(left, right, [[120, 8, 184, 56]], disparity_range_px=(2.0, 30.0))
+    assert np.isnan(d[0])  # the best place inside the range is its end, or scores too low
+    d, _ = match_boxes(left, right, [[120, 8, 184, 56]], disparity_range_px=(30.0, 60.0))
+    assert abs(d[0] - 40.3) < 0.25
+
+
+def test_an_unrelated_right_image_gives_nan_and_a_low_score():
+    left, _ = shifted_texture(1, 10.0, 2.0)
+    other, _ = shifted_texture(2, 10.0, 2.0)
+    d, score = match_boxes(left, other, [[120, 8, 184, 56]], disparity_range_px=(2.0, 80.0), min_score=0.8)
+    assert np.isnan(d[0]) and score[0] < 0.8
+
+
+def test_no_boxes_give_empty_outputs():
+    left, right = shifted_texture(1, 10.0, 2.0)
+    d, score = match_boxes(left, right, np.zeros((0, 4)), (2.0, 80.0))
+    assert d.shape == (0,) and score.shape == (0,)
+
+
+def test_a_mask_keeps_the_background_out_of_the_match():
+    """A patch in front of a background at another disparity: boxed alone it may follow the
+    background; with its mask it follows the patch."""
+    bg_left, bg_right = shifted_texture(5, 12.0, 2.0)
+    fg_left, fg_right = shifted_texture(6, 31.5, 1.5)
+    mask = np.zeros(bg_left.shape[:2], bool)
+    mask[20:44, 150:190] = True
+    left = np.where(mask[..., None], fg_left, bg_left)
+    mask_right = np.roll(mask, -31, axis=1) | np.roll(mask, -32, axis=1)
+    right = np.where(mask_right[..., None], fg_right, bg_right)
+    d, _ = match_boxes(left, right, [[130, 4, 210, 60]], (2.0, 60.0), masks_left=[mask])
+    assert abs(d[0] - 31.5) < 0.5
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    out = []
+    for seed in range(6):
+        scene, pose = random_scene(seed=seed)
+        pair = Renderer().render(scene, pose)
+        out.append((pair, pair_truth(scene, pair)))
+    return out
+
+
+def test_rendered_blocks_are_found_at_their_true_disparity(rendered):
+    """Each block seen whole in both eyes, matched with its (grown) mask: the disparity of its visible
+    surface (the median of the renderer's per-pixel truth) within 2 px in median, no gross mismatch."""
+    camera = StereoCamera()
+    errors = []
+    for pair, truth in rendered:
+        objs = [
+            o
+            for o in truth.objects
+            if o.label.endswith("block")
+            and o.left.in_view
+            and o.right.in_view
+            and not o.left.truncated
+            and not o.right.truncated
+        ]
+        masks = [
+            cv2.dilate((pair.left.instance_map == o.instance_id).astype(np.uint8), np.ones((7, 7))) > 0
+            for o in objs
+        ]
+        boxes = [
+            (
+                max(0, o.left.box[0] - 3),
+                max(0, o.left.box[1] - 3),
+                min(1280, o.left.box[2] + 3),
+                min(720, o.left.box[3] + 3),
+            )
+            for o in objs
+        ]
+        d, _ = match_boxes(
+            pair.left.image,
+            pair.right.image,
+            np.array(boxes).reshape(-1, 4),
+            disparity_range_px(camera, Settings().pairing),
+            masks_left=masks,
+        )
+        for o, dk in zip(objs, d):
+            visible = pair.left.instance_map == o.instance_id
+            true = np.median(camera.fx * camera.baseline_mm * pair.left.inv_depth[visible])
+            errors.append(abs(dk - true))
+    errors = np.asarray(errors)
+    assert len(errors) >= 10
+    assert np.mean(np.isfinite(errors)) >= 0.9
+    finite = errors[np.isfinite(errors)]
+    assert np.median(finite) <= 2.0
+    assert np.max(finite) <= 10.0
+
+
+def _truth_detections(pair, truth, eye: str) -> tuple[Detection, ...]:
+    out = []
+    for o in truth.objects:
+        et = o.eye(eye)
+        if et.box is None or et.visible_px < 20:
+            continue
+        ref = et.tip_px if et.tip_px is not None else et.centre_px
+        point = ref if 0 <= ref[0] <= 1280 and 0 <= ref[1] <= 720 else None
+        mask = encode_rle(getattr(pair, eye).instance_map == o.instance_id)
+        out.append(Detection(o.label, 1.0, et.box, point, mask))
+    return tuple(out)
+
+
+def test_left_plus_match_pairs_the_objects_that_both_eyes_pair(rendered):
+    """``left+match`` on the left eye's truth pairs about as many objects as the truth of both eyes."""
+    cfg = Settings()
+    n_both = n_match = 0
+    for pair, truth in rendered:
+        both = StereoDetections(
+            _truth_detections(pair, truth, "left"), _truth_detections(pair, truth, "right")
+        )
+        n_both += len(pair_stereo(both.left, both.right, cfg.camera, cfg.classes, cfg.pairing).pairs)
+        matched, recovered = complete_stereo(
+            StereoDetections(both.left, ()), pair.left.image, pair.right.image, cfg, mode="left+match"
+        )
+        assert recovered == len(matched.right)
+        n_match += len(pair_stereo(matched.left, matched.right, cfg.camera, cfg.classes, cfg.pairing).pairs)
+    assert n_match >= 0.85 * n_both
+
+
+def test_both_mode_recovers_an_object_missed_in_one_eye(rendered):
+    cfg = Settings()
+    pair, truth = rendered[0]
+    left, right = _truth_detections(pair, truth, "left"), _truth_detections(pair, truth, "right")
+    pairs = pair_stereo(left, right, cfg.camera, cfg.classes, cfg.pairing).pairs
+    target = next(p for p in pairs if "block" in p.label)
+    dropped = tuple(d for k, d in enumerate(right) if k != target.right)
+    completed, recovered = complete_stereo(
+        StereoDetections(left, dropped), pair.left.image, pair.right.image, cfg
+    )
+    assert recovered >= 1
+    again = pair_stereo(completed.left, completed.right, cfg.camera, cfg.classes, cfg.pairing)
+    found = [p for p in again.pairs if p.left == target.left]
+    assert found and abs(found[0].right_px[0] - target.right_px[0]) < 4.0
+    # the same, missing in the left eye: found by matching right → left
+    dropped = tuple(d for k, d in enumerate(left) if k != target.left)
+    completed, recovered = complete_stereo(
+        StereoDetections(dropped, right), pair.left.image, pair.right.image, cfg
+    )
+    again = pair_stereo(completed.left, completed.right, cfg.camera, cfg.classes, cfg.pairing)
+    found = [p for p in again.pairs if p.right == target.right]
+    assert recovered >= 1 and found and abs(found[0].left_px[0] - target.left_px[0]) < 4.0
+
+
+def test_an_unknown_mode_is_one_sentence(rendered):
+    pair, _ = rendered[0]
+    with pytest.raises(InputError, match=r"perception.stereo = 'right'; expected 'both' or 'left\+match'"):
+        complete_stereo(StereoDetections((), ()), pair.left.image, pair.right.image, Settings(), mode="right")
+
+
+IMG = np.zeros((40, 60, 3), np.uint8)
+
+
+@pytest.mark.parametrize(
+    ("left", "right", "boxes", "d_range", "message"),
+    [
+        (
+            np.zeros((0, 0, 3), np.uint8),
+            IMG,
+            [[0, 0, 5, 5]],
+            (0, 10),
+            r"left_rgb: expected a non-empty \(H, W, 3\)",
+        ),
+        (
+            IMG,
+            IMG[:, :, 0],
+            [[0, 0, 5, 5]],
+            (0, 10),
+            r"right_rgb: expected a non-empty \(H, W, 3\) uint8 RGB",
+        ),
+        (
+            IMG.astype(np.float32),
+            IMG,
+            [[0, 0, 5, 5]],
+            (0, 10),
+            "left_rgb: expected uint8 pixels, got float32",
+        ),
+        (
+            IMG,
+            IMG[:30],
+            [[0, 0, 5, 5]],
+            (0, 10),
+            r"left_rgb is 60 × 40 px, right_rgb 60 × 30 px; a rectified",
+        ),
+        (
+            IMG,
+            IMG,
+            [[50, 0, 70, 5]],
+            (0, 10),
+            r"boxes_left_px\[0\] = \[50.0, 0.0, 70.0, 5.0\] lies outside the 60 × 40",
+        ),
+        (IMG, IMG, [[5, 5, 5, 9]], (0, 10), r"boxes_left_px\[0\] = .* is not a box"),
+        (IMG, IMG, [[0, 0, 5]], (0, 10), r"boxes_left_px: expected an \(N, 4\) array"),
+        (IMG, IMG, [[0, 0, 5, 5]], (10, 10), r"disparity_range_px = \(10.0, 10.0\) must have lo < hi"),
+        (IMG, IMG, [[0, 0, 5, 5]], (20, 10), r"disparity_range_px = \(20.0, 10.0\) must have lo < hi"),
+        (IMG, IMG, [[0, 0, 5, 5]], "ab", r"disparity_range_px = 'ab' must be two numbers"),
+    ],
+)
+def test_bad_input_is_one_sentence(left, right, boxes, d_range, message):
+    with pytest.raises(InputError, match=message) as info:
+        match_boxes(left, right, boxes, d_range)
+    assert isinstance(info.value, ValueError) and "\n" not in str(info.value)
