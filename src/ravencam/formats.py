@@ -52,9 +52,11 @@ def _numbers(value: Any, n: int, where: str) -> list[float]:
 def _detection(obj: Any, where: str, classes: ClassList) -> Detection:
     if not isinstance(obj, dict):
         raise InputError(f"{where}: expected an object with label, score and box, got {obj!r}")
-    unknown = sorted(set(obj) - {"label", "score", "box", "point", "mask"})
+    unknown = sorted(set(obj) - {"label", "score", "box", "point", "mask", "age_s", "quality"})
     if unknown:
-        raise InputError(f"{where}: unknown field(s) {unknown}; allowed: label, score, box, point, mask")
+        raise InputError(
+            f"{where}: unknown field(s) {unknown}; allowed: label, score, box, point, mask, age_s, quality"
+        )
     for key in ("label", "box"):
         if key not in obj:
             raise InputError(f"{where}: missing field '{key}'")
@@ -80,7 +82,14 @@ def _detection(obj: Any, where: str, classes: ClassList) -> Detection:
     mask = obj.get("mask")
     if mask is not None and not isinstance(mask, dict):
         raise InputError(f"{where}.mask: expected a COCO RLE object with 'size' and 'counts'")
-    return Detection(label, float(score), (x1, y1, x2, y2), point, mask)
+    tracked = {}
+    for key in ("age_s", "quality"):  # a tracked object's (docs/closed-loop.md, Tracking)
+        v = obj.get(key)
+        if v is not None:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+                raise InputError(f"{where}.{key}: {v!r} must be a number ≥ 0")
+            tracked[key] = float(v)
+    return Detection(label, float(score), (x1, y1, x2, y2), point, mask, **tracked)
 
 
 def parse_detections(obj: Any, source: str = "<detections>", classes: ClassList = DEFAULT_CLASSES) -> StereoDetections:

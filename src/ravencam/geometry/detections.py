@@ -16,6 +16,8 @@ class Detection:
 
     ``box`` is ``(x1, y1, x2, y2)`` px with x1 < x2 and y1 < y2; ``point`` the optional reference point
     ``(x, y)`` px (for graspers the jaw tip); ``mask`` an optional COCO RLE dict, carried, not used here.
+    A tracked object (docs/closed-loop.md, Tracking) also has ``age_s``, the time since the detection
+    behind it was captured, and ``quality`` in 0 … 1; both None for a detection of this very frame.
     """
 
     label: str
@@ -23,6 +25,8 @@ class Detection:
     box: tuple[float, float, float, float]
     point: tuple[float, float] | None = None
     mask: dict[str, Any] | None = field(default=None, compare=False, repr=False)
+    age_s: float | None = field(default=None, compare=False)
+    quality: float | None = field(default=None, compare=False)
 
     @property
     def box_centre(self) -> tuple[float, float]:
@@ -40,6 +44,10 @@ class Detection:
             out["point"] = list(self.point)
         if self.mask is not None:
             out["mask"] = self.mask
+        if self.age_s is not None:
+            out["age_s"] = round(self.age_s, 4)
+        if self.quality is not None:
+            out["quality"] = round(self.quality, 3)
         return out
 
 

@@ -29,6 +29,7 @@ from ravencam.geometry.detections import Detection, StereoDetections
 __all__ = [
     "MIN_SCORE",
     "complete_stereo",
+    "detection_mask",
     "disparity_range_px",
     "match_boxes",
     "shifted_detection",
@@ -187,7 +188,7 @@ def match_boxes(
 # --- one-eye detections completed by matching -------------------------------------------------------
 
 
-def _mask_of(det: Detection, height: int, width: int, rim_px: int = 0) -> np.ndarray | None:
+def detection_mask(det: Detection, height: int, width: int, rim_px: int = 0) -> np.ndarray | None:
     """The detection's mask ``(H, W)`` bool, grown by ``rim_px``; None without one (or of another size)."""
     if det.mask is None:
         return None
@@ -281,7 +282,7 @@ def complete_stereo(
     width = left_rgb.shape[1]
     height = left_rgb.shape[0]
     if mode == "left+match":
-        masks = [_mask_of(d, height, width, RIM_PX) for d in detections.left]
+        masks = [detection_mask(d, height, width, RIM_PX) for d in detections.left]
         found = _complete(detections.left, masks, left_rgb, right_rgb, d_range, min_score)
         right = tuple(d for d in found if d is not None)
         return StereoDetections(detections.left, right), len(right)
@@ -294,12 +295,12 @@ def complete_stereo(
     lonely = [u for u in result.unmatched if u.reason != "truncated"]
     lonely_left = [detections.left[u.index] for u in lonely if u.eye == "left"]
     lonely_right = [detections.right[u.index] for u in lonely if u.eye == "right"]
-    masks = [_mask_of(d, height, width, RIM_PX) for d in lonely_left]
+    masks = [detection_mask(d, height, width, RIM_PX) for d in lonely_left]
     found = _complete(lonely_left, masks, left_rgb, right_rgb, d_range, min_score)
     new_right = [d for d in found if d is not None]
     flipped = [_flip_detection(d, width) for d in lonely_right]
     masks = [
-        None if m is None else m[:, ::-1] for m in (_mask_of(d, height, width, RIM_PX) for d in lonely_right)
+        None if m is None else m[:, ::-1] for m in (detection_mask(d, height, width, RIM_PX) for d in lonely_right)
     ]
     found = _complete(flipped, masks, right_rgb[:, ::-1], left_rgb[:, ::-1], d_range, min_score)
     new_left = [_flip_detection(d, width) for d in found if d is not None]

@@ -1,0 +1,379 @@
+"""Objects carried from frame to frame between detections: pyramidal Lucas–Kanade in both eyes.
+
+A detector that answers in 0.5 s sees a world that has moved on. The :class:`Tracker` keeps one
+:class:`Track` per detected object (a pair of stereo detections): feature points inside its mask (or box)
+in each eye, followed by OpenCV's pyramidal Lucas–Kanade with a forward–backward check (a point that does
+not come back to where it started within ``fb_max_px`` is dropped). The box moves with the median motion of
+its points, the reference point (a grasper's jaw tip) with the median motion of the points nearest it.
+
+Each track carries ``detected_s``, when the detection behind it was captured, and a ``quality`` in 0 … 1:
+the share of its seeded points still followed in the eye that keeps fewer. A track whose quality falls
+below ``min_quality`` (or that leaves the image) is dropped.
+
+A new detection (of a frame that may be older than the newest one: detection is slow) is first carried
+from its own frame to the newest, then associated with the tracks of its class by a minimum-cost
+assignment (:func:`scipy.optimize.linear_sum_assignment`) on box overlap and centre distance, so an
+object keeps its identity (``track_id``) through a crossing; the detections left over start new tracks,
+the tracks left over keep being tracked until their quality falls.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ravencam.config.settings import Settings
+from ravencam.geometry.detections import Detection, StereoDetections
+from ravencam.geometry.pairing import pair_stereo
+from ravencam.perception.stereo_match import RIM_PX, detection_mask
+
+__all__ = ["Track", "Tracker", "box_iou", "flow_points"]
+
+LK_WINDOW = (15, 15)  # larger windows take in the still background around thin instruments
+LK_LEVELS = 3
+GUESSED_LEVELS = 1
+LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
+NEAR_POINT = 8  # the reference point moves with this many of its nearest tracked points
+
+
+def _gray(rgb: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY) if rgb.ndim == 3 else rgb
+
+
+def flow_points(
+    prev_gray: np.ndarray,
+    next_gray: np.ndarray,
+    points_px: np.ndarray,
+    fb_max_px: float = 1.0,
+    guess_shift_px: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``(K, 2)`` px of ``prev_gray`` followed into ``next_gray`` by pyramidal Lucas–Kanade,
+    forward and back, starting from ``guess_shift_px`` ``(2,)`` (the motion a track predicts): returns the
+    new points ``(K, 2)`` px and ``(K,)`` bool, True where the point was found both ways and came back
+    within ``fb_max_px`` of where it started."""
+    if len(points_px) == 0:
+        return np.zeros((0, 2), np.float32), np.zeros(0, bool)
+    p0 = np.ascontiguousarray(points_px, np.float32).reshape(-1, 1, 2)
+    kw = {"winSize": LK_WINDOW, "maxLevel": LK_LEVELS, "criteria": LK_CRITERIA}
+    if guess_shift_px is not None and np.any(guess_shift_px):
+        guess = (p0 + np.asarray(guess_shift_px, np.float32).reshape(1, 1, 2)).astype(np.float32)
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(
+            prev_gray, next_gray, p0, guess, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw
+        )
+    else:
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev_gray, next_gray, p0, None, **kw)
+    p0b, st2, _ = cv2.calcOpticalFlowPyrLK(next_gray, prev_gray, p1, None, **kw)
+    fb = np.linalg.norm((p0 - p0b).reshape(-1, 2), axis=1)
+    ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb <= fb_max_px)
+    return p1.reshape(-1, 2), ok
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Intersection over union of boxes ``a`` ``(N, 4)`` and ``b`` ``(M, 4)`` (x0, y0, x1, y1): ``(N, M)``."""
+    a, b = np.asarray(a, float).reshape(-1, 4), np.asarray(b, float).reshape(-1, 4)
+    x0 = np.maximum(a[:, None, 0], b[None, :, 0])
+    y0 = np.maximum(a[:, None, 1], b[None, :, 1])
+    x1 = np.minimum(a[:, None, 2], b[None, :, 2])
+    y1 = np.minimum(a[:, None, 3], b[None, :, 3])
+    inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    return inter / np.maximum(area_a[:, None] + area_b[None, :] - inter, 1e-9)
+
+
+@dataclass
+class _EyeTrack:
+    """One eye of a track: the detection as carried (its box unclipped), its points, how many were seeded."""
+
+    det: Detection
+    points: np.ndarray  # (K, 2) px
+    seeded: int
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(2))  # px/s of its points, smoothed
+
+    @property
+    def quality(self) -> float:
+        return len(self.points) / max(1, self.seeded)
+
+    def moved(self, new_points: np.ndarray, ok: np.ndarray, dt_s: float) -> _EyeTrack:
+        """The track after its points moved to ``new_points`` (those with ``ok``) in ``dt_s``."""
+        old, new = self.points[ok], new_points[ok].astype(np.float32)
+        if len(new) == 0:
+            return _EyeTrack(self.det, new.reshape(0, 2), self.seeded, self.velocity)
+        shift = np.median(new - old, axis=0)
+        velocity = self.velocity
+        if dt_s > 0:
+            velocity = 0.5 * velocity + 0.5 * shift / dt_s if np.any(velocity) else shift / dt_s
+        x0, y0, x1, y1 = self.det.box
+        box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
+        point = self.det.point
+        if point is not None:  # the reference point moves with the points nearest it
+            near = np.argsort(np.linalg.norm(old - np.asarray(point), axis=1))[:NEAR_POINT]
+            d = np.median(new[near] - old[near], axis=0)
+            point = (float(point[0] + d[0]), float(point[1] + d[1]))
+        det = replace(
+            self.det, box=tuple(float(v) for v in box), point=point, mask=None
+        )  # the mask stays behind
+        return _EyeTrack(det, new, self.seeded, velocity)
+
+
+@dataclass
+class Track:
+    """One object carried between detections.
+
+    ``track_id`` stays the same for the object's life; ``left``/``right`` its detection in each eye as
+    carried to the newest frame (box clipped to the image); ``detected_s`` the capture time of the frame
+    its last detection was made on; ``quality`` 0 … 1 (see the module doc); ``t_s`` the newest frame's
+    time.
+    """
+
+    track_id: int
+    label: str
+    left: Detection
+    right: Detection
+    detected_s: float
+    quality: float
+    t_s: float
+
+    @property
+    def age_s(self) -> float:
+        """Time since the detection behind it, at the newest frame, s."""
+        return self.t_s - self.detected_s
+
+
+def _flow_many(
+    prev: np.ndarray, nxt: np.ndarray, eyes: Sequence[_EyeTrack], dt_s: float, fb_max_px: float
+) -> list[_EyeTrack]:
+    """All ``eyes`` (tracks of one eye) moved from ``prev`` to ``nxt`` with one Lucas–Kanade call (the
+    image pyramids are built once), each from its own predicted motion."""
+    if not eyes:
+        return []
+    counts = [len(e.points) for e in eyes]
+    pts = np.concatenate([e.points for e in eyes]).reshape(-1, 2)
+    guess = np.concatenate([np.repeat(e.velocity[None, :] * dt_s, len(e.points), axis=0) for e in eyes])
+    if len(pts) == 0:
+        return [e.moved(e.points, np.zeros(0, bool), dt_s) for e in eyes]
+    new, ok = _flow_guess(prev, nxt, pts, guess.reshape(-1, 2), fb_max_px)
+    out, k = [], 0
+    for e, n in zip(eyes, counts):
+        out.append(e.moved(new[k : k + n], ok[k : k + n], dt_s))
+        k += n
+    return out
+
+
+def _flow_guess(prev, nxt, pts, guess, fb_max_px):
+    """:func:`flow_points` from a predicted shift per point; with a prediction, two pyramid levels do
+    (the coarse levels, where a thin instrument is lost in the still background, are what it replaces)."""
+    p0 = np.ascontiguousarray(pts, np.float32).reshape(-1, 1, 2)
+    levels = GUESSED_LEVELS if np.any(guess) else LK_LEVELS
+    kw = {"winSize": LK_WINDOW, "maxLevel": levels, "criteria": LK_CRITERIA}
+    p1 = (p0 + guess.astype(np.float32).reshape(-1, 1, 2)).astype(np.float32)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, nxt, p0, p1, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
+    p0b, st2, _ = cv2.calcOpticalFlowPyrLK(nxt, prev, p1, p0.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
+    fb = np.linalg.norm((p0 - p0b).reshape(-1, 2), axis=1)
+    return p1.reshape(-1, 2), (st1.ravel() == 1) & (st2.ravel() == 1) & (fb <= fb_max_px)
+
+
+def _clipped(det: Detection, width: int, height: int) -> Detection:
+    x0, y0, x1, y1 = det.box
+    return replace(det, box=(max(0.0, x0), max(0.0, y0), min(float(width), x1), min(float(height), y1)))
+
+
+def _inside(det: Detection, width: int, height: int) -> bool:
+    """Enough of the box inside the image to be followed (a third of its width and height)."""
+    x0, y0, x1, y1 = det.box
+    w, h = x1 - x0, y1 - y0
+    return min(x1, width) - max(x0, 0) >= w / 3 and min(y1, height) - max(y0, 0) >= h / 3
+
+
+class Tracker:
+    """Tracks of the objects of a stereo stream (see the module doc); :meth:`update` once per frame.
+
+    Args:
+        settings: camera, classes, pairing, and ``perception.track_min_quality``.
+        max_points: feature points seeded per object and eye.
+        fb_max_px: forward–backward error up to which a point is kept.
+        max_centre_px: a detection farther than this from a track (box centres) is not its.
+        history_s: how far back a detection's frame may lie (its points are carried through the frames
+            since, one by one).
+    """
+
+    def __init__(
+        self,
+        settings: Settings,
+        *,
+        max_points: int = 40,
+        fb_max_px: float = 1.0,
+        max_centre_px: float = 120.0,
+        history_s: float = 3.0,
+    ) -> None:
+        self.settings = settings
+        self.min_quality = settings.perception.track_min_quality
+        self.max_points, self.fb_max_px, self.max_centre_px = max_points, fb_max_px, max_centre_px
+        self.history_s = history_s
+        self.tracks: list[Track] = []
+        self._eyes: dict[int, tuple[_EyeTrack, _EyeTrack]] = {}
+        self._frames: list[tuple[float, np.ndarray, np.ndarray]] = []  # (t_s, left gray, right gray)
+        self._next_id = 1
+
+    # -- public ----------------------------------------------------------------------------------
+
+    def update(
+        self,
+        left_rgb: np.ndarray,
+        right_rgb: np.ndarray,
+        t_s: float,
+        detections: StereoDetections | None = None,
+        *,
+        detected_s: float | None = None,
+    ) -> StereoDetections:
+        """Carry the tracks into this frame (``(H, W, 3)`` uint8 RGB, captured at ``t_s``), then take in
+        ``detections`` if there are new ones: of this frame, or of the earlier frame captured at
+        ``detected_s`` (one this tracker was given; an older one than ``history_s`` is ignored). Returns
+        the tracked objects as detections, left[i] and right[i] the same object, each with ``age_s`` and
+        ``quality``."""
+        gray = (_gray(left_rgb), _gray(right_rgb))
+        if self._frames and self._frames[-1][1].shape != gray[0].shape:
+            self.reset()
+        if self._frames:
+            self._carry(self._frames[-1], (t_s, *gray))
+        self._frames.append((t_s, *gray))
+        while self._frames and self._frames[0][0] < t_s - self.history_s:
+            self._frames.pop(0)
+        for track in self.tracks:
+            track.t_s = t_s
+        if detections is not None:
+            self._take(detections, t_s if detected_s is None else detected_s, t_s)
+        return self.detections()
+
+    def detections(self) -> StereoDetections:
+        """The tracked objects as stereo detections (left[i] and right[i] are track i)."""
+        left, right = [], []
+        for t in self.tracks:
+            left.append(replace(t.left, age_s=t.age_s, quality=t.quality))
+            right.append(replace(t.right, age_s=t.age_s, quality=t.quality))
+        return StereoDetections(tuple(left), tuple(right))
+
+    def reset(self) -> None:
+        """Forget every track and frame (a new scene, a jump of the camera)."""
+        self.tracks.clear()
+        self._eyes.clear()
+        self._frames.clear()
+
+    # -- pieces ----------------------------------------------------------------------------------
+
+    def _seed(self, gray: np.ndarray, det: Detection) -> np.ndarray:
+        """Good features to track inside the detection's mask (grown a little: its silhouette's edge moves
+        with it) or the inner part of its box; more near its reference point, which is what is
+        triangulated."""
+        height, width = gray.shape
+        x0, y0, x1, y1 = (round(v) for v in det.box)
+        x0, y0, x1, y1 = max(0, x0), max(0, y0), min(width, x1), min(height, y1)
+        if x1 - x0 < 2 or y1 - y0 < 2:
+            return np.zeros((0, 2), np.float32)
+        region = np.zeros((height, width), np.uint8)
+        mask = detection_mask(det, height, width, RIM_PX)
+        if mask is not None:
+            region[y0:y1, x0:x1] = mask[y0:y1, x0:x1]
+        else:  # without a mask, keep off the box's border, where the background shows
+            mx, my = (x1 - x0) // 8, (y1 - y0) // 8
+            region[y0 + my : y1 - my, x0 + mx : x1 - mx] = 1
+        pts = cv2.goodFeaturesToTrack(gray, self.max_points, 0.01, 4, mask=region, blockSize=5)
+        pts = np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2)
+        if det.point is not None:
+            px, py = (round(v) for v in det.point)
+            near = np.zeros_like(region)
+            near[max(0, py - 40) : py + 40, max(0, px - 40) : px + 40] = 1
+            near &= region
+            if near.any():
+                extra = cv2.goodFeaturesToTrack(gray, self.max_points // 2, 0.01, 3, mask=near, blockSize=5)
+                if extra is not None:
+                    pts = np.concatenate([pts, extra.reshape(-1, 2)])
+        return pts.astype(np.float32)
+
+    def _carry(self, prev, now) -> None:
+        """Every track from frame ``prev`` into frame ``now`` (``(t_s, left, right)``); drop those whose
+        quality falls below ``min_quality`` or that leave the image."""
+        dt = now[0] - prev[0]
+        ids = [t.track_id for t in self.tracks]
+        left = _flow_many(prev[1], now[1], [self._eyes[i][0] for i in ids], dt, self.fb_max_px)
+        right = _flow_many(prev[2], now[2], [self._eyes[i][1] for i in ids], dt, self.fb_max_px)
+        height, width = now[1].shape
+        kept = []
+        for track, el, er in zip(self.tracks, left, right):
+            quality = min(el.quality, er.quality)
+            ok = quality >= self.min_quality and len(el.points) >= 3 and len(er.points) >= 3
+            if not (ok and _inside(el.det, width, height) and _inside(er.det, width, height)):
+                del self._eyes[track.track_id]
+                continue
+            self._eyes[track.track_id] = (el, er)
+            track.left, track.right = _clipped(el.det, width, height), _clipped(er.det, width, height)
+            track.quality = quality
+            kept.append(track)
+        self.tracks = kept
+
+    def _take(self, detections: StereoDetections, detected_s: float, t_s: float) -> None:
+        """Pair the new detections, carry them from their frame through the frames since to this one,
+        and associate them with the tracks of their class."""
+        start = next((k for k, f in enumerate(self._frames) if f[0] == detected_s), None)
+        if start is None:  # a frame this tracker never saw, or one too old
+            return
+        cfg = self.settings
+        paired = pair_stereo(detections.left, detections.right, cfg.camera, cfg.classes, cfg.pairing)
+        frame = self._frames[start]
+        fresh_l, fresh_r = [], []
+        for p in paired.pairs:
+            for eye, dets, out in ((1, detections.left, fresh_l), (2, detections.right, fresh_r)):
+                det = replace(dets[p.left if eye == 1 else p.right], label=p.label)
+                pts = self._seed(frame[eye], det)
+                out.append(_EyeTrack(det, pts, len(pts)))
+        for prev, now in zip(self._frames[start:], self._frames[start + 1 :]):
+            fresh_l = _flow_many(prev[1], now[1], fresh_l, now[0] - prev[0], self.fb_max_px)
+            fresh_r = _flow_many(prev[2], now[2], fresh_r, now[0] - prev[0], self.fb_max_px)
+        height, width = self._frames[-1][1].shape
+        fresh = [
+            (el, er, min(el.quality, er.quality))
+            for el, er in zip(fresh_l, fresh_r)
+            if len(el.points) >= 3 and len(er.points) >= 3 and min(el.quality, er.quality) >= self.min_quality
+        ]
+        for label in sorted({f[0].det.label for f in fresh}):
+            idx = [i for i, f in enumerate(fresh) if f[0].det.label == label]
+            cand = [t for t in self.tracks if t.label == label]
+            assigned = {}
+            for a, b in self._associate([fresh[i][0].det for i in idx], cand):
+                assigned[a] = cand[b]
+            for a, i in enumerate(idx):
+                el, er, quality = fresh[i]
+                track = assigned.get(a)
+                if track is None:
+                    track = Track(self._next_id, label, el.det, er.det, detected_s, quality, t_s)
+                    self._next_id += 1
+                    self.tracks.append(track)
+                else:
+                    track.detected_s = detected_s
+                    old_l, old_r = self._eyes[track.track_id]
+                    el.velocity, er.velocity = old_l.velocity, old_r.velocity  # the track knows how it moves
+                # re-seeded on the new frame: a carried detection restarts with all its points
+                el.seeded, er.seeded = len(el.points), len(er.points)
+                track.left, track.right = _clipped(el.det, width, height), _clipped(er.det, width, height)
+                track.quality = 1.0 if detected_s == t_s else quality
+                self._eyes[track.track_id] = (el, er)
+
+    def _associate(self, dets: Sequence[Detection], tracks: Sequence[Track]) -> list[tuple[int, int]]:
+        """Minimum-cost assignment of detections to tracks of one class: cost 1 − IoU plus the centre
+        distance over ``max_centre_px``; a pair with no overlap and centres farther apart than
+        ``max_centre_px`` is not made."""
+        if not dets or not tracks:
+            return []
+        db = np.array([d.box for d in dets])
+        tb = np.array([t.left.box for t in tracks])
+        iou = box_iou(db, tb)
+        dc = 0.5 * (db[:, None, :2] + db[:, None, 2:]) - 0.5 * (tb[None, :, :2] + tb[None, :, 2:])
+        dist = np.linalg.norm(dc, axis=2)
+        gate = (iou > 0) | (dist < self.max_centre_px)
+        cost = np.where(gate, (1.0 - iou) + dist / self.max_centre_px, 1e6)
+        rows, cols = linear_sum_assignment(cost)
+        return [(int(r), int(c)) for r, c in zip(rows, cols) if gate[r, c]]

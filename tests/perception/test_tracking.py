@@ -1,0 +1,143 @@
+"""The tracker: textured patches moved by known shifts in both eyes, identities through a crossing."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from ravencam.config import Settings
+from ravencam.geometry.detections import Detection, StereoDetections
+from ravencam.perception.tracking import Tracker, box_iou, flow_points
+
+W, H = 640, 360
+
+
+def texture(seed: int, h: int, w: int, sigma: float = 1.5) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = cv2.GaussianBlur(rng.uniform(0, 255, (h, w)).astype(np.float32), (0, 0), sigma)
+    t = (t - t.mean()) / t.std()
+    return np.clip(128 + 45 * t, 0, 255).astype(np.float32)
+
+
+BACKGROUND = texture(0, H, W, 3.0)
+PATCHES = {1: texture(1, 60, 60), 2: texture(2, 60, 60)}
+
+
+def render(objects: dict[int, tuple[float, float]], disparity_px: float = 0.0) -> np.ndarray:
+    """``(H, W, 3)`` uint8: the background with each patch id at its top-left ``(x, y)`` px (sub-pixel,
+    by an affine warp), drawn in id order (higher ids in front), every object shifted by ``−disparity``."""
+    img = BACKGROUND.copy()
+    for pid in sorted(objects):
+        x, y = objects[pid]
+        m = np.float32([[1, 0, x - disparity_px], [0, 1, y]])
+        patch = cv2.warpAffine(PATCHES[pid], m, (W, H), flags=cv2.INTER_LINEAR)
+        alpha = cv2.warpAffine(np.ones((60, 60), np.float32), m, (W, H), flags=cv2.INTER_LINEAR)
+        img = alpha * patch + (1 - alpha) * img
+    g = np.clip(img, 0, 255).astype(np.uint8)
+    return np.repeat(g[..., None], 3, axis=2)
+
+
+def pair(objects, disparity_px=60.0):
+    return render(objects), render(objects, disparity_px)
+
+
+def detections(objects, labels, disparity_px=60.0) -> StereoDetections:
+    left, right = [], []
+    for pid, (x, y) in objects.items():
+        for eye, d in ((left, 0.0), (right, disparity_px)):
+            box = (x - d, y, x - d + 60, y + 60)
+            eye.append(Detection(labels[pid], 0.9, box, (x - d + 30, y + 30)))
+    return StereoDetections(tuple(left), tuple(right))
+
+
+def test_flow_points_follow_a_known_shift():
+    a, b = render({1: (100.0, 100.0)}), render({1: (103.4, 98.7)})
+    pts = np.array([[115, 115], [130, 140], [145, 120]], np.float32)
+    new, ok = flow_points(cv2.cvtColor(a, cv2.COLOR_RGB2GRAY), cv2.cvtColor(b, cv2.COLOR_RGB2GRAY), pts)
+    assert ok.all()
+    np.testing.assert_allclose(new - pts, [[3.4, -1.3]] * 3, atol=0.15)
+
+
+@pytest.mark.parametrize("shift", [(2.5, 0.0), (-3.0, 1.75), (0.4, -4.2)])
+def test_a_patch_moved_by_known_shifts_is_followed_in_both_eyes(shift):
+    labels = {1: "red_block"}
+    tracker = Tracker(Settings())
+    pos = np.array([200.0, 150.0])
+    out = tracker.update(*pair({1: tuple(pos)}), 0.0, detections({1: tuple(pos)}, labels))
+    assert len(out.left) == 1 and out.left[0].age_s == 0.0
+    for k in range(1, 9):
+        pos = pos + shift
+        out = tracker.update(*pair({1: tuple(pos)}), 0.1 * k)
+        (left,), (right,) = out.left, out.right
+        np.testing.assert_allclose(left.point, pos + 30, atol=0.5)
+        np.testing.assert_allclose(right.point, pos + 30 - [60.0, 0.0], atol=0.5)
+        np.testing.assert_allclose(left.box, [*pos, *(pos + 60)], atol=0.5)
+        assert left.age_s == pytest.approx(0.1 * k) and 0.5 < left.quality <= 1.0
+    assert tracker.tracks[0].track_id == 1
+
+
+def test_a_detection_of_an_older_frame_is_carried_to_the_newest():
+    labels = {1: "red_block"}
+    tracker = Tracker(Settings())
+    old = (200.0, 150.0)
+    old_pair = pair({1: old})
+    tracker.update(*old_pair, 0.0)  # nothing detected yet
+    now = (212.0, 146.0)
+    out = tracker.update(*pair({1: now}), 0.4, detections({1: old}, labels), detected_s=0.0)
+    (left,) = out.left
+    np.testing.assert_allclose(left.point, np.add(now, 30), atol=0.5)
+    assert left.age_s == pytest.approx(0.4)
+
+
+def test_a_track_whose_points_are_lost_is_dropped():
+    labels = {1: "red_block"}
+    tracker = Tracker(Settings())
+    tracker.update(*pair({1: (200.0, 150.0)}), 0.0, detections({1: (200.0, 150.0)}, labels))
+    out = tracker.update(*pair({}), 0.1)  # the patch is gone: its points find nothing to follow
+    assert out.left == () and tracker.tracks == []
+
+
+def test_identities_are_kept_through_a_crossing():
+    """Two blocks of one class cross (one passes partly in front of the other); detections come every
+    third frame; each keeps its track id, and each id stays on its own patch."""
+    labels = {1: "red_block", 2: "red_block"}
+    tracker = Tracker(Settings())
+    ids_at_start = None
+    for k in range(25):
+        a = (150.0 + 12.0 * k, 140.0)  # moves right
+        b = (438.0 - 12.0 * k, 176.0)  # moves left, in front; it hides 40 % of the other around k = 12
+        objs = {1: a, 2: b}
+        dets = detections(objs, labels) if k % 3 == 0 else None
+        tracker.update(*pair(objs), 0.1 * k, dets)
+        by_id = {t.track_id: np.asarray(t.left.box[:2]) for t in tracker.tracks}
+        if ids_at_start is None:
+            # the track whose box is at patch 1 and the one at patch 2
+            ids_at_start = {
+                pid: min(by_id, key=lambda i, p=p: np.linalg.norm(by_id[i] - p)) for pid, p in objs.items()
+            }
+            assert len(set(ids_at_start.values())) == 2
+        if dets is not None:  # right after a detection: each id sits on its own patch
+            for pid, p in objs.items():
+                assert np.linalg.norm(by_id[ids_at_start[pid]] - p) < 6.0, (k, pid)
+    assert sorted(t.track_id for t in tracker.tracks) == sorted(ids_at_start.values())
+
+
+def test_association_is_per_class():
+    """A left and a right grasper pass each other between two detections (their tracks meet): the
+    detection after the crossing goes to the track of its class, whichever lies nearer."""
+    labels = {1: "left_grasper", 2: "right_grasper"}
+    tracker = Tracker(Settings())
+    first = None
+    for k in range(13):
+        objs = {1: (200.0 + 10.0 * k, 120.0), 2: (320.0 - 10.0 * k, 190.0)}
+        tracker.update(*pair(objs), 0.1 * k, detections(objs, labels) if k in (0, 12) else None)
+        first = first or {t.label: t.track_id for t in tracker.tracks}
+    assert {t.label: t.track_id for t in tracker.tracks} == first
+    by_label = {t.label: t.left.box[0] for t in tracker.tracks}
+    assert by_label == pytest.approx({"left_grasper": 320.0, "right_grasper": 200.0}, abs=1.0)
+
+
+def test_box_iou():
+    iou = box_iou([[0, 0, 10, 10]], [[0, 0, 10, 10], [5, 0, 15, 10], [20, 20, 30, 30]])
+    np.testing.assert_allclose(iou, [[1.0, 1 / 3, 0.0]])
