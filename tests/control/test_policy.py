@@ -102,6 +102,32 @@ def test_hold_on_stale_perception_and_too_few_objects():
     assert d.commands == "" and d.reason == "hold: 1 objects < 2"
 
 
+def test_hold_when_the_detection_behind_an_object_is_old_move_when_it_is_tracked_fresh():
+    """The stale rule looks at each object's detection, not at the frame: a fresh frame whose objects
+    come from an old detection holds unless tracking vouches for them (good quality, not too old)."""
+    objs = (("left_grasper", 0.1, 0.0), ("red_block", 0.4, 0.0))
+    pol = quick(stale_after_s=0.5, track_min_quality=0.5, track_max_age_s=2.0)
+    # the frame is new (age 0), the block's detection 0.7 s old and its track poor: hold
+    d = pol.step(Observation(1.0, P(0.5, 0, 0.5), objs, (0.1, 0.7), (0.9, 0.3)), 1.0)
+    assert d.commands == ""
+    assert d.reason == ("hold: the detection behind red_block is 0.70 s old > 0.50 s "
+                        "and its tracking quality 0.30 < 0.50")
+    # the same detection age, tracked well: the object counts, the camera moves
+    d = pol.step(Observation(1.1, P(0.5, 0, 0.5), objs, (0.2, 0.8), (0.9, 0.8)), 1.1)
+    assert d.commands == "R"
+    # tracked well but for too long
+    d = pol.step(Observation(3.0, P(0.5, 0, 0.5), objs, (0.1, 2.2), (0.9, 0.9)), 3.0)
+    assert d.commands == "" and d.reason == (
+        "hold: the detection behind red_block is 2.20 s old > 2.00 s (policy.track_max_age_s)")
+    # the frame's own age counts too: 0.3 s in the loop + 0.3 s since the detection
+    pol = quick(stale_after_s=0.5, track_min_quality=0.5)
+    d = pol.step(Observation(1.0, P(0.5, 0, 0.5), objs, (0.3, 0.3), (0.2, 0.2)), 1.3)
+    assert d.commands == "" and "is 0.60 s old > 0.50 s" in d.reason
+    # fresh detections: moves whatever the quality
+    d = pol.step(Observation(2.0, P(0.5, 0, 0.5), objs, (0.1, 0.1), (0.2, 0.2)), 2.0)
+    assert d.commands == "R"
+
+
 def test_zoom_in_guard_holds_inside_the_policy():
     pol = CameraPolicy(PolicyConfig(smoothing_tau_s=0, min_dwell_s=0, expected=()), ControlRules(min_working_distance_mm=100))
     d = pol.step(Observation(0.0, P(0, 0, 0.1, depth=104.0)), 0.0)

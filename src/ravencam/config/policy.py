@@ -28,7 +28,19 @@ class PolicyConfig(BaseModel):
     )
     max_command_rate_hz: float = Field(5.0, gt=0, description="most command frames per second")
     max_moves_per_minute: int = Field(240, gt=0, description="motion budget: most command frames in any 60 s")
-    stale_after_s: float = Field(0.5, gt=0, description="hold when the newest perception is older than this, s")
+    stale_after_s: float = Field(
+        0.5, gt=0,
+        description="hold when the frame, or the detection behind an object that is not tracked well, is older "
+        "than this, s",
+    )
+    track_min_quality: float = Field(
+        0.5, ge=0, le=1,
+        description="an object tracked with at least this quality (0…1) still counts when its detection is "
+        "older than stale_after_s",
+    )
+    track_max_age_s: float = Field(
+        2.0, gt=0, description="a tracked object whose detection is older than this no longer counts (tracking drifts), s"
+    )
     min_objects: int = Field(1, ge=1, description="hold when fewer objects are seen")
     edge_zoom_out: float = Field(
         0.8, gt=0, le=1,

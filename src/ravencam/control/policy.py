@@ -10,7 +10,9 @@ and forth, and a single missed detection moves it. This policy adds, each switch
   and no move undoes one sent on its axis less than ``min_reversal_s`` ago (zoom out excepted: it is
   the safe way);
 - a command-rate limit and a motion budget (moves per minute);
-- hold when perception is stale or sees too few objects;
+- hold when perception is stale or sees too few objects: the frame is older than ``stale_after_s``, or
+  the detection behind an object is, unless the object is tracked (docs/closed-loop.md, Tracking) with a
+  quality of at least ``track_min_quality`` and its detection is younger than ``track_max_age_s``;
 - keep in view: an object nearer an image edge than ``edge_zoom_out`` zooms the camera out, whatever
   the centroid says;
 - lost-object recovery: an object that left the view near an edge is remembered; the camera zooms out
@@ -44,12 +46,16 @@ class Observation:
     ``time_s`` is the frame's capture time on the caller's clock; ``proposal`` the single-frame proposal
     (its numbers are used, its decision only when the policy is off); ``objects`` the seen objects as
     ``(label, x, y)`` in normalised image coordinates of the left eye (−1 … 1 from the centre to the
-    edge, y down), used to remember where an object left the view.
+    edge, y down), used to remember where an object left the view. ``detection_age_s`` and ``quality``,
+    per object of ``objects`` when they are tracked: the age at ``time_s`` of the detection behind it and
+    its tracking quality (0 … 1); empty when every object was detected in this very frame.
     """
 
     time_s: float
     proposal: Proposal
     objects: tuple[tuple[str, float, float], ...] = ()
+    detection_age_s: tuple[float, ...] = ()
+    quality: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -116,6 +122,10 @@ class CameraPolicy:
         if age > cfg.stale_after_s:
             self._hold()
             return PolicyDecision(reason=f"hold: perception is {age:.2f} s old > {cfg.stale_after_s:.2f} s")
+        stale = self._stale_object(obs, age)
+        if stale is not None:
+            self._hold()
+            return PolicyDecision(reason=stale)
         self._remember(obs)
         if p.n_objects < cfg.min_objects or p.h_visible_mm is None:
             return self._recover_blind(obs, now_s)
@@ -134,6 +144,24 @@ class CameraPolicy:
         return self._limited(decision, now_s)
 
     # -- pieces ---------------------------------------------------------------------------------
+
+    def _stale_object(self, obs: Observation, frame_age_s: float) -> str | None:
+        """Why an object's detection is too old to act on, or None: older than ``stale_after_s``, and not
+        tracked well enough (quality below ``track_min_quality``) or for too long (``track_max_age_s``)."""
+        cfg = self.config
+        for k, det_age in enumerate(obs.detection_age_s):
+            age = frame_age_s + det_age
+            if age <= cfg.stale_after_s:
+                continue
+            label = obs.objects[k][0] if k < len(obs.objects) else f"object {k}"
+            q = obs.quality[k] if k < len(obs.quality) else 0.0
+            if q < cfg.track_min_quality:
+                return (f"hold: the detection behind {label} is {age:.2f} s old > {cfg.stale_after_s:.2f} s "
+                        f"and its tracking quality {q:.2f} < {cfg.track_min_quality:.2f}")
+            if age > cfg.track_max_age_s:
+                return (f"hold: the detection behind {label} is {age:.2f} s old > {cfg.track_max_age_s:.2f} s "
+                        "(policy.track_max_age_s)")
+        return None
 
     def _hold(self) -> None:
         self._s.active = dict.fromkeys(_AXES, "none")

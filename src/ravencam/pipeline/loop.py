@@ -125,6 +125,21 @@ def _normalised_objects(analysis: FrameAnalysis, camera) -> tuple[tuple[str, flo
     return tuple(out)
 
 
+def _tracked(analysis: FrameAnalysis, detections: StereoDetections) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Per paired object (as :func:`_normalised_objects`): the age of the detection behind it and its
+    tracking quality, the older and worse of its two eyes; empty when nothing is tracked."""
+    ages, quality = [], []
+    for pair in analysis.pairing.pairs:
+        dl, dr = detections.left[pair.left], detections.right[pair.right]
+        age = [d.age_s for d in (dl, dr) if d.age_s is not None]
+        q = [d.quality for d in (dl, dr) if d.quality is not None]
+        ages.append(max(age, default=0.0))
+        quality.append(min(q, default=1.0))
+    if not any(d.age_s is not None for d in (*detections.left, *detections.right)):
+        return (), ()
+    return tuple(ages), tuple(quality)
+
+
 class DriveLoop:
     """One closed-loop step per frame.
 
@@ -199,7 +214,8 @@ class DriveLoop:
         t2 = self.clock()
         latency["geometry"] = t2 - t1
         record.analysis = analysis
-        obs = Observation(frame.t_s, analysis.proposal, _normalised_objects(analysis, self.settings.camera))
+        obs = Observation(frame.t_s, analysis.proposal, _normalised_objects(analysis, self.settings.camera),
+                          *_tracked(analysis, detections))
         now = self.clock()
         if pedals:
             self._paused_until = now + self.pedal_pause_s
