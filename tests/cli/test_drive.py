@@ -20,11 +20,11 @@ def run(*args):
 
 def test_demo_runs_writes_and_replays(tmp_path):
     out = tmp_path / "demo"
-    res = run("demo", "--steps", "12", "--out", str(out), "--json", "--perception", "truth", *SETS)
+    res = run("demo", "--steps", "12", "--out", str(out), "--json", "--perception", "truth", "--lockstep", *SETS)
     assert res.exit_code == 0, res.output
     payload = json.loads(res.output[res.output.index("{"):])
     metrics = payload["metrics"]
-    assert metrics["steps"] == 12 and metrics["positions_from"] == "truth"
+    assert metrics["steps"] == 12 and metrics["positions_from"] == "truth" and payload["mode"] == "lockstep"
     assert (out / "run.jsonl").is_file() and (out / "run.avi").stat().st_size > 0
     assert (out / "step_0000.png").is_file()
     lines = (out / "run.jsonl").read_text().splitlines()
@@ -163,19 +163,40 @@ def test_ctrl_c_holds_the_arm_closes_the_port_and_leaves_a_readable_log(tmp_path
 
 
 def test_demo_on_a_model_reports_its_accuracy_on_the_frames(tmp_path, tiny_checkpoint):
-    res = run("demo", "--steps", "10", "--out", str(tmp_path / "d"), "--weights", str(tiny_checkpoint), *SETS)
+    res = run("demo", "--steps", "10", "--out", str(tmp_path / "d"), "--weights", str(tiny_checkpoint), "--lockstep",
+              *SETS)
     assert res.exit_code == 0, res.output
     assert "perception: model tiny.pt" in res.output
     assert "policy.stale_after_s is 3.0 s instead of 0.5 s" in res.output  # the scene waits for the model
+    assert "lockstep (the scene waits for perception)" in res.output
     for row in ("perception accuracy (paper's)", "centre RMS error (px)", "grasper tip error (px)",
                 "class confusion in a group", "frames with every object in view"):
         assert row in res.output
-    res = run("demo", "--steps", "10", "--out", str(tmp_path / "j"), "--weights", str(tiny_checkpoint), "--json", *SETS)
+    res = run("demo", "--steps", "10", "--out", str(tmp_path / "j"), "--weights", str(tiny_checkpoint), "--json",
+              "--lockstep", *SETS)
     payload = json.loads(res.output[res.output.index("{"):])
     assert payload["perception"]["images"] == 20  # both eyes of 10 frames
     own = run("demo", "--steps", "10", "--out", str(tmp_path / "o"), "--weights", str(tiny_checkpoint),
-              "--set", "policy.stale_after_s=1.5", *SETS)
+              "--set", "policy.stale_after_s=1.5", "--lockstep", *SETS)
     assert own.exit_code == 0 and "policy.stale_after_s is" not in own.output  # the user's value stands
     assert set(payload["perception"]["group_confusion"]) == {"grasper", "block"}
     truth = run("demo", "--steps", "10", "--out", str(tmp_path / "t"), "--perception", "truth", "--json", *SETS)
     assert json.loads(truth.output[truth.output.index("{"):])["perception"] is None
+
+
+def test_demo_latency_faithful_short_form(tmp_path, tiny_checkpoint):
+    """The default demo: the scene runs on the clock while the model detects in its own thread; the
+    figures say which mode made them, how often it decided and detected, and how old detections were."""
+    res = run("demo", "--steps", "15", "--out", str(tmp_path / "d"), "--weights", str(tiny_checkpoint), *SETS)
+    assert res.exit_code == 0, res.output
+    assert "mode latency-faithful" in res.output and "policy.stale_after_s is" not in res.output
+    for row in ("latency-faithful (the scene runs on the clock while perception works)", "decisions", "detections",
+                "frames skipped while the detector worked", "detection age behind objects", "held for staleness"):
+        assert row in res.output
+    res = run("demo", "--steps", "15", "--out", str(tmp_path / "j"), "--weights", str(tiny_checkpoint), "--json",
+              *SETS)
+    payload = json.loads(res.output[res.output.index("{"):])
+    timing = payload["timing"]
+    assert payload["mode"] == timing["mode"] == "latency-faithful"
+    assert timing["steps"] == payload["metrics"]["steps"] >= 1
+    assert timing["detections"] + timing["dropped_frames"] <= timing["steps"]  # nothing queued

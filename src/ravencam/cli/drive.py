@@ -48,6 +48,7 @@ def drive(
     calibration: Optional[Path] = typer.Option(None, "--calibration", help="ZED SN<serial>.conf to rectify raw frames"),
     scenario: str = typer.Option("transfer", "--scenario", help=_SCENARIO_HELP),
     seed: int = typer.Option(0, "--seed", help="scene seed for --camera sim"),
+    lockstep: bool = typer.Option(False, "--lockstep", help="detect every frame before the next (with --camera sim: the scene waits for perception); default: the detector runs in its own thread on the newest frame and the loop tracks in between"),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
     set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
 ) -> None:
@@ -76,15 +77,15 @@ def drive(
         port = settings.arm.port
     if not port:
         fail("give the arm's serial port: --port PATH, or set arm.port in the configuration")
-    from ravencam.pipeline.report import summary_lines, health_lines
+    from ravencam.pipeline.report import health_lines, summary_lines, timing_lines
     from ravencam.pipeline.session import drive as run
 
     result, label = run(port, camera, settings, weights=weights, autonomy=autonomy.value, steps=steps,
                         record=record, overwrite=overwrite, annotate_every=annotate_every, scenario=scenario,
-                        seed=seed, calibration=calib)
+                        seed=seed, calibration=calib, lockstep=lockstep)
     if result.interrupted:
         typer.echo("interrupted: the arm holds and the port is closed", err=True)
-    for line in summary_lines(result.metrics, label) + health_lines(result.health):
+    for line in timing_lines(result.timing) + summary_lines(result.metrics, label) + health_lines(result.health):
         typer.echo(line)
     if result.failure:
         fail(result.failure, code=1)
@@ -118,6 +119,7 @@ def demo(
         None, "--weights", "-w", help="checkpoint for --perception model (default: the shipped model)"
     ),
     displaced: bool = typer.Option(True, "--displaced/--composed", help="start from a poorly placed camera, or where the scene was composed for"),
+    lockstep: bool = typer.Option(False, "--lockstep", help="the scene waits for perception (reproducible figures); default: it runs on the clock while perception works"),
     as_json: bool = typer.Option(False, "--json", help="print the figures as JSON"),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
     set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
@@ -136,23 +138,31 @@ def demo(
     if perception is Perception.model and weights is None:
         weights = _shipped_model()
     from ravencam.pipeline.demo import demo_settings, run_simulated
-    from ravencam.pipeline.report import summary_lines
-    from ravencam.pipeline.session import StatusLine, perceiver
+    from ravencam.pipeline.perceiver import loop_perceiver
+    from ravencam.pipeline.report import summary_lines, timing_lines
+    from ravencam.pipeline.session import StatusLine
 
-    settings, note = demo_settings(settings, sources, model=perception is Perception.model)
+    model = perception is Perception.model
+    settings, note = demo_settings(settings, sources, model=model and lockstep)
     if note:
         typer.echo(note, err=True)
-    perceive, label = perceiver(weights if perception is Perception.model else None)
-    typer.echo(f"demo: scenario {scenario}, {steps} steps, perception: {label}", err=True)
+    perceive, label = loop_perceiver(weights if model else None, settings, lockstep=lockstep)
+    mode = "lockstep" if lockstep else "latency-faithful"
+    typer.echo(f"demo: scenario {scenario}, {steps} {'steps' if lockstep else 'script frames'}, mode {mode}, "
+               f"perception: {label}", err=True)
     offset = DEMO_OFFSET if displaced and scenario != "displaced" else None  # "displaced" has its own
-    run = run_simulated(scenario, steps=steps, seed=seed, settings=settings,
-                        perceive=perceive if perception is Perception.model else None, perception=label,
-                        out_dir=out, offset=offset, observers=[StatusLine()])
+    try:
+        run = run_simulated(scenario, steps=steps, seed=seed, settings=settings,
+                            perceive=perceive if model else None, perception=label,
+                            out_dir=out, offset=offset, observers=[StatusLine()], lockstep=lockstep)
+    finally:
+        getattr(perceive, "close", lambda: None)()
     if as_json:
-        typer.echo(json.dumps({"metrics": run.metrics, "perception": run.perception_metrics, "link": run.link,
+        typer.echo(json.dumps({"mode": run.mode, "metrics": run.metrics, "timing": run.timing,
+                               "perception": run.perception_metrics, "link": run.link,
                                "files": [str(f) for f in run.files]}, indent=2))
         return
-    for line in summary_lines(run.metrics, label, run.perception_metrics):
+    for line in timing_lines(run.timing) + summary_lines(run.metrics, label, run.perception_metrics):
         typer.echo(line)
     typer.echo(f"{'written':<33}  {out}/ (run.jsonl, run.avi{', run.gif' if any(f.suffix == '.gif' for f in run.files) else ''}, "
                f"{sum(f.suffix == '.png' for f in run.files)} annotated frames)")

@@ -1,7 +1,9 @@
 """A whole closed-loop run with no hardware: the simulated arm on a pty, the ``sim`` camera, a perceiver.
 
 This is what ``ravencam demo`` and ``bench/closed_loop.py`` run: :func:`run_drive` on the simulated
-source. The arm simulator (our firmware's personality) serves a pseudo-terminal; the real
+source, in one of two modes (docs/closed-loop.md, Modes): ``lockstep`` (the scene shows script frame k at
+loop step k, waiting for perception: reproducible figures) or latency-faithful (``lockstep=False``: the
+script runs on the clock, so the grasper moves on while a slow detector works, as with a real camera). The arm simulator (our firmware's personality) serves a pseudo-terminal; the real
 :class:`~ravencam.ibis.driver.ArmDriver` opens it as a serial port; each frame is rendered from the
 simulated arm's *true* joints (with the configured camera mount) while the loop triangulates with the
 pose the driver reported for the frame's time, as on the real system.
@@ -63,6 +65,8 @@ class SimRun:
     perception_metrics: dict[str, Any] | None = None  # a model's accuracy on the run's frames
     interrupted: bool = False
     failure: str | None = None
+    mode: str = "lockstep"
+    timing: dict[str, Any] = field(default_factory=dict)  # rates and ages (pipeline.perceiver.timing_figures)
 
 
 class PerceptionScore:
@@ -110,6 +114,8 @@ def run_simulated(
     offset: str | None = None,
     observers: Iterable[LoopObserver] = (),
     clock: Callable[[], float] = time.monotonic,
+    lockstep: bool = True,
+    fps: float | None = None,
 ) -> SimRun:
     """Run ``steps`` frames of ``scenario`` (see :meth:`~ravencam.sources.world.SimWorld.scenario`) in
     closed loop.
@@ -118,10 +124,16 @@ def run_simulated(
     model's accuracy on the run's frames is measured too. With ``out_dir``: ``run.jsonl`` (the run log),
     annotated PNGs every ``annotate_every`` steps, and ``run.avi`` (and ``run.gif`` where Pillow is
     installed) of the annotated left eye; the demo's own files there are replaced.
+
+    ``lockstep=False``: the scenario's ``steps`` script frames play at ``fps`` (default
+    :data:`~ravencam.sources.sim.SIM_FPS`) on ``clock`` and the run lasts as long, however many loop steps
+    that makes; give an :class:`~ravencam.pipeline.perceiver.AsyncPerceiver` to detect without waiting.
     """
     from ravencam.ibis.driver import ArmDriver
     from ravencam.ibis.sim import ArmSimulator, PtyServer
     from ravencam.pipeline.runlog import AnnotatedFrames, RunLog
+    from ravencam.pipeline.perceiver import timing_figures
+    from ravencam.sources.sim import SIM_FPS, timed_scenes
     from ravencam.sources.spec import open_camera
     from ravencam.sources.world import DEFAULT_START, SimWorld
 
@@ -143,15 +155,20 @@ def run_simulated(
 
         observers += [RunLog(out_dir, overwrite=True),
                       AnnotatedFrames(out_dir, settings, annotate_every, name="step_{:04d}.png", scale=0.5,
-                                      video=True, last=steps - 1, caption=caption, overwrite=True)]
+                                      video=True, last=steps - 1 if lockstep else None, caption=caption,
+                                      overwrite=True)]
+    scenes = None if lockstep else timed_scenes(world, clock, fps or SIM_FPS)
     with tempfile.TemporaryDirectory(prefix="ravencam-sim-") as tmp:
         sim = ArmSimulator("framed", geometry=settings.arm.geometry, reboot_delay_s=0.05)
         for letter in world.start:  # where the camera was left before autonomy starts
             sim.move(letter)
         with PtyServer(sim, Path(tmp) / "ibis") as server, ArmDriver(server.path, settings.arm) as driver, \
-                open_camera("sim", world=world, pose=sim_pose(sim, settings), clock=clock) as source:
-            result = run_drive(source, driver, settings, perceive=perceive or truth_perceiver, controls=controls,
-                               autonomy=autonomy, steps=steps, observers=observers, clock=clock,
-                               perception=perception)
+                open_camera("sim", world=world, pose=sim_pose(sim, settings), scene=scenes, clock=clock) as source:
+            perceive = perceive or truth_perceiver
+            result = run_drive(source, driver, settings, perceive=perceive, controls=controls,
+                               autonomy=autonomy, steps=steps if lockstep else None, observers=observers,
+                               clock=clock, perception=perception)
+    mode = "lockstep" if lockstep else "latency-faithful"
     return SimRun(world.name, perception, result.records, result.metrics, result.link, result.files,
-                  score.summary() if score is not None else None, result.interrupted, result.failure)
+                  score.summary() if score is not None else None, result.interrupted, result.failure, mode,
+                  timing_figures(result.records, perceive, mode))

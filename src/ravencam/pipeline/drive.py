@@ -60,6 +60,7 @@ class DriveResult:
     files: list[Path] = field(default_factory=list)
     health: dict[str, Any] = field(default_factory=dict)
     failure: str | None = None
+    timing: dict[str, Any] = field(default_factory=dict)  # how it kept up (pipeline.perceiver.timing_figures)
 
     @property
     def arm_silent(self) -> bool:

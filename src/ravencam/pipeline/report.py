@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["summary_lines", "health_lines"]
+__all__ = ["summary_lines", "health_lines", "timing_lines"]
 
 
 def _pct(x: float | None) -> str:
@@ -64,5 +64,24 @@ def health_lines(health: dict[str, Any]) -> list[str]:
         ("arm link", f"{'up' if health['link_up'] else 'DOWN'} at the end; longest silence "
                      f"{health['longest_silence_s']:.2f} s (limit {health['silent_limit_s']:g} s){silent}"),
         ("steps refused or held", str(health["refused_steps"])),
+    ]
+    return [f"{k:<33}  {v}" for k, v in rows]
+
+
+def timing_lines(timing: dict[str, Any]) -> list[str]:
+    """How a run kept up (:func:`~ravencam.pipeline.perceiver.timing_figures`), aligned as
+    :func:`summary_lines`; the first line names the mode that produced every figure of the run."""
+    if not timing:
+        return []
+    t = timing
+    rows = [
+        ("mode", t["mode"] + (" (the scene waits for perception)" if t["mode"] == "lockstep"
+                              else " (the scene runs on the clock while perception works)")),
+        ("decisions", f"{_num(t['decisions_hz'], '.1f')} Hz over {t['steps']} steps"),
+        ("detections", f"{_num(t['detections_hz'], '.2f')} Hz ({t['detections']}; {t['dropped_frames']} frames "
+                       "skipped while the detector worked)"),
+        ("detection age behind objects",
+         f"median {_num(t['detection_age_median_s'])} s, p90 {_num(t['detection_age_p90_s'])} s"),
+        ("held for staleness", f"{t['stale_holds_after_first_detection']} steps after the first detection"),
     ]
     return [f"{k:<33}  {v}" for k, v in rows]

@@ -6,6 +6,7 @@ The CLI only parses and prints; every decision is here, so a script gets the sam
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from pathlib import Path
 from typing import Any, Iterable
@@ -38,8 +39,10 @@ def open_drive_source(
     seed: int = 0,
     steps: int | None = None,
     calibration: Any = None,
+    lockstep: bool = False,
 ):
-    """The camera source of ``drive --camera``: ``sim`` is the simulated world rendered from the arm.
+    """The camera source of ``drive --camera``: ``sim`` is the simulated world rendered from the arm,
+    its script on the clock (latency-faithful), or frame k at step k with ``lockstep``.
 
     The ``sim`` camera renders from the simulated arm's true joints when the simulator runs in this
     process (an ``ibissim://`` port); a simulator in another process (``ravencam arm sim``) shows its
@@ -65,7 +68,10 @@ def open_drive_source(
             state = driver.state or driver.wait_for_state(timeout_s=timeout_s)
             return camera_pose_of(state.pose, settings)
 
-    return open_camera("sim", world=world, pose=pose, calibration=calibration)
+    from ravencam.sources.sim import timed_scenes
+
+    scenes = None if lockstep else timed_scenes(world)
+    return open_camera("sim", world=world, pose=pose, scene=scenes, calibration=calibration)
 
 
 def _in_process_simulator(port: str):
@@ -133,9 +139,12 @@ def drive(
     observers: Iterable[LoopObserver] = (),
     controls: Any = None,
     status: bool = True,
+    lockstep: bool = False,
 ) -> tuple[DriveResult, str]:
     """``ravencam drive``: the loop on the arm at ``port`` and the source ``camera``; the result and the
     perception label. SIGTERM ends the run as Ctrl-C does (the arm holds, the summary is made).
+    Without ``lockstep`` a model detects in its own thread while the loop runs at camera rate
+    (:func:`~ravencam.pipeline.perceiver.loop_perceiver`); ``result.timing`` says how it kept up.
 
     Raises:
         SourceError: ground truth asked for a camera that has none.
@@ -146,10 +155,13 @@ def drive(
 
     if weights is None and camera.strip() != "sim":
         raise SourceError(f"camera '{camera}' has no ground truth; give --weights W (a trained model)")
-    perceive, label = perceiver(weights)
-    with interrupt_on_sigterm(), ArmDriver(port, settings.arm) as driver:
+    from ravencam.pipeline.perceiver import loop_perceiver, timing_figures
+
+    perceive, label = loop_perceiver(weights, settings, lockstep=lockstep)
+    closing = contextlib.closing(perceive) if hasattr(perceive, "close") else contextlib.nullcontext()
+    with interrupt_on_sigterm(), closing, ArmDriver(port, settings.arm) as driver:
         with open_drive_source(camera, settings, driver, scenario=scenario, seed=seed, steps=steps,
-                               calibration=calibration) as source:
+                               calibration=calibration, lockstep=lockstep) as source:
             extra: list[Any] = []
             if record is not None:
                 extra += [RunLog(record, overwrite=overwrite)]
@@ -160,4 +172,5 @@ def drive(
                 extra.append(StatusLine(driver))
             result = run_drive(source, driver, settings, perceive=perceive, controls=controls, autonomy=autonomy,
                                steps=steps, observers=[*extra, *observers], perception=label)
+    result.timing = timing_figures(result.records, perceive, "lockstep" if lockstep else "latency-faithful")
     return result, label

@@ -17,7 +17,7 @@ from ravencam.scene import Renderer, Scene, StereoRender, pair_truth
 from ravencam.sources.frames import Clock, SourceBase, StereoFrame
 from ravencam.sources.world import SimWorld
 
-__all__ = ["SimCamera", "PoseProvider", "SceneProvider"]
+__all__ = ["SimCamera", "PoseProvider", "SceneProvider", "SIM_FPS", "timed_scenes"]
 
 PoseProvider = Callable[[], CameraPose]
 SceneProvider = Callable[[int], "Scene | None"]
@@ -83,3 +83,23 @@ class SimCamera(SourceBase):
             truth = pair_truth(scene, render) if self.with_coverage else None
         self.last_scene, self.last_render = scene, render
         return self._frame(render.left.image, render.right.image, t_s, truth=truth)
+
+
+SIM_FPS = 10.0  # the rate a simulated world's script is written at: frame k shows at k / SIM_FPS s
+
+
+def timed_scenes(world: SimWorld, clock: Clock = time.monotonic, fps: float = SIM_FPS) -> SceneProvider:
+    """A scene provider keyed to time, not to frames read (latency-faithful simulation, docs/closed-loop.md):
+    the world's script frame ``int((t − t0) · fps)`` at the clock's time ``t`` (``t0``: the first call),
+    so the scene moves on while perception works; None once the script is over (the source ends)."""
+    t0: float | None = None
+
+    def scene(_index: int) -> Scene | None:
+        nonlocal t0
+        now = clock()
+        if t0 is None:
+            t0 = now
+        k = int((now - t0) * fps)
+        return world.scene_at(k) if k < world.frames else None
+
+    return scene

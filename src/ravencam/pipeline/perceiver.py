@@ -1,0 +1,340 @@
+"""Perception that keeps up with the camera: the detector in its own thread on the newest frame, the
+tracker filling in every frame (docs/closed-loop.md, Asynchronous perception).
+
+:class:`DetectionWorker` runs ``detect(frame)`` in a thread on one frame at a time. It holds one slot:
+a frame submitted while it works replaces the one waiting (which is counted as dropped), so the next
+detection always takes the newest frame and nothing queues behind a slow detector.
+
+:class:`AsyncPerceiver` is a ``perceive(frame) -> StereoDetections`` for :func:`~ravencam.pipeline.drive.run_drive`:
+each call hands the frame to the worker, takes in the worker's latest result if there is one, carries the
+tracks into the frame (:class:`~ravencam.perception.tracking.Tracker`) and returns the tracked objects,
+each with the age of the detection behind it and its quality. It never waits for the detector.
+
+:func:`stereo_detect` wraps a :class:`~ravencam.perception.detector.Detector` for the ``perception.stereo``
+modes (both eyes and recovery of one-eye objects, or the left eye and the matcher).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Callable
+
+from ravencam.config.settings import Settings
+from ravencam.geometry.detections import StereoDetections
+
+if TYPE_CHECKING:
+    from ravencam.sources.frames import StereoFrame
+
+__all__ = [
+    "DetectionWorker",
+    "AsyncPerceiver",
+    "WorkerStats",
+    "stereo_detect",
+    "loop_perceiver",
+    "timing_figures",
+    "set_threads",
+    "DETECT_THREADS",
+]
+
+Detect = Callable[["StereoFrame"], StereoDetections]
+
+# Threads on a 2-core machine where rendering or capture, detection and tracking share the cores
+# (bench/tracking.py measures them): the detector's one intra-op thread on one core, the loop
+# (rendering, tracking, geometry) on the other.
+DETECT_THREADS = 1
+LOOP_CV_THREADS = 1
+
+
+def set_threads(torch_threads: int | None = DETECT_THREADS, cv_threads: int | None = LOOP_CV_THREADS) -> None:
+    """Thread pools of torch's intra-op work and of OpenCV (both are process-wide)."""
+    if cv_threads is not None:
+        import cv2
+
+        cv2.setNumThreads(cv_threads)
+    if torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(torch_threads)
+
+
+@dataclass
+class WorkerStats:
+    """What the worker did: frames ``submitted``, ``dropped`` (replaced while waiting) and ``detected``;
+    per detection its ``latency_s`` (submit → result, on the injected clock)."""
+
+    submitted: int = 0
+    dropped: int = 0
+    detected: int = 0
+    latency_s: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class _Result:
+    frame: Any
+    detections: StereoDetections | None
+    error: BaseException | None
+    submitted_s: float
+    done_s: float
+
+
+class DetectionWorker:
+    """``detect(frame)`` in a thread, always on the newest frame submitted (see the module doc).
+
+    Args:
+        detect: frame → detections; runs in the worker thread.
+        clock: the loop's clock (latencies are measured on it).
+        threads: torch intra-op threads set in the worker (None: leave as they are).
+
+    Use as a context manager or call :meth:`close`. An exception raised by ``detect`` is raised again
+    by the next :meth:`poll`.
+    """
+
+    def __init__(
+        self, detect: Detect, *, clock: Callable[[], float] = time.monotonic, threads: int | None = None
+    ):
+        self.detect, self.clock, self.threads = detect, clock, threads
+        self.stats = WorkerStats()
+        self._cv = threading.Condition()
+        self._waiting: tuple[Any, float] | None = None
+        self._result: _Result | None = None
+        self._busy = False
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="ravencam-detect", daemon=True)
+        self._thread.start()
+
+    def __enter__(self) -> DetectionWorker:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    @property
+    def busy(self) -> bool:
+        """A detection is running."""
+        with self._cv:
+            return self._busy
+
+    def submit(self, frame: Any) -> None:
+        """Offer ``frame``: it replaces a frame still waiting (that one is dropped, never detected)."""
+        with self._cv:
+            if self._closed:
+                return
+            if self._waiting is not None:
+                self.stats.dropped += 1
+            self._waiting = (frame, self.clock())
+            self.stats.submitted += 1
+            self._cv.notify()
+
+    def poll(self) -> _Result | None:
+        """The newest finished detection not taken yet, or None."""
+        with self._cv:
+            result, self._result = self._result, None
+        if result is not None and result.error is not None:
+            raise result.error
+        return result
+
+    def wait_idle(self, timeout_s: float = 10.0) -> bool:
+        """Block until nothing runs or waits (tests and the end of a run); True when idle."""
+        with self._cv:
+            return self._cv.wait_for(lambda: not self._busy and self._waiting is None, timeout=timeout_s)
+
+    def wait_result(self, timeout_s: float = 10.0) -> bool:
+        """Block until a finished detection waits to be polled (tests); True when one does."""
+        with self._cv:
+            return self._cv.wait_for(lambda: self._result is not None, timeout=timeout_s)
+
+    def close(self) -> None:
+        """Stop the thread after the detection that runs (a frame still waiting is never detected)."""
+        with self._cv:
+            self._closed = True
+            self._waiting = None
+            self._cv.notify_all()
+        self._thread.join(timeout=30.0)
+
+    def _run(self) -> None:
+        if self.threads is not None:
+            set_threads(self.threads, None)
+        while True:
+            with self._cv:
+                self._cv.wait_for(lambda: self._closed or self._waiting is not None)
+                if self._closed:
+                    return
+                (frame, submitted_s), self._waiting = self._waiting, None
+                self._busy = True
+            detections, error = None, None
+            try:
+                detections = self.detect(frame)
+            except BaseException as err:  # handed to the loop thread by poll()
+                error = err
+            done = self.clock()
+            with self._cv:
+                self._result = _Result(frame, detections, error, submitted_s, done)
+                self._busy = False
+                if error is None:
+                    self.stats.detected += 1
+                    self.stats.latency_s.append(done - submitted_s)
+                self._cv.notify_all()
+
+
+class AsyncPerceiver:
+    """``perceive(frame)`` that never waits for the detector (see the module doc).
+
+    Args:
+        detect: frame → detections (a model: :func:`stereo_detect`); runs in the worker's thread.
+        settings: camera, classes, pairing and ``perception`` (the tracker's settings).
+        clock: the loop's clock.
+        threads: torch threads of the worker.
+        track: carry objects between detections; False: the latest detection as it is (aged).
+    """
+
+    def __init__(
+        self,
+        detect: Detect,
+        settings: Settings,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        threads: int | None = None,
+        track: bool | None = None,
+    ) -> None:
+        from ravencam.perception.tracking import Tracker
+
+        self.settings = settings
+        self.worker = DetectionWorker(detect, clock=clock, threads=threads)
+        self.track = settings.perception.track if track is None else track
+        self.tracker = Tracker(settings)
+        self.detection_ages_s: list[float] = []  # per frame with objects: the oldest detection behind them
+        self._latest: tuple[StereoDetections, float] | None = None
+
+    def __enter__(self) -> AsyncPerceiver:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.worker.close()
+
+    @property
+    def stats(self) -> WorkerStats:
+        return self.worker.stats
+
+    def __call__(self, frame: StereoFrame) -> StereoDetections:
+        result = self.worker.poll()
+        self.worker.submit(frame)
+        new = result.detections if result is not None else None
+        detected_s = result.frame.t_s if result is not None else None
+        if self.track:
+            out = self.tracker.update(frame.left, frame.right, frame.t_s, new, detected_s=detected_s)
+        else:
+            if new is not None:
+                self._latest = (new, detected_s)
+            out = _aged(*self._latest, frame.t_s) if self._latest is not None else StereoDetections((), ())
+        ages = [d.age_s for d in out.left if d.age_s is not None]
+        if ages:
+            self.detection_ages_s.append(max(ages))
+        return out
+
+
+def _aged(detections: StereoDetections, detected_s: float, t_s: float) -> StereoDetections:
+    from dataclasses import replace
+
+    age = t_s - detected_s
+    return StereoDetections(
+        tuple(replace(d, age_s=age, quality=0.0) for d in detections.left),
+        tuple(replace(d, age_s=age, quality=0.0) for d in detections.right),
+    )
+
+
+def stereo_detect(detector: Any, settings: Settings) -> Detect:
+    """``detect(frame)`` of a :class:`~ravencam.perception.detector.Detector` in the ``perception.stereo``
+    mode: ``both`` detects in both eyes (one batch) and finds objects seen in one eye only in the other
+    by stereo matching; ``left+match`` detects in the left eye and finds every object in the right eye
+    by matching (:func:`~ravencam.perception.stereo_match.complete_stereo`)."""
+    from ravencam.perception.stereo_match import complete_stereo
+
+    mode = settings.perception.stereo
+    min_score = settings.perception.match_min_score
+
+    def detect(frame: StereoFrame) -> StereoDetections:
+        if mode == "left+match":
+            (left,) = detector.detect([frame.left])
+            found = StereoDetections(tuple(left), ())
+        else:
+            left, right = detector.detect([frame.left, frame.right])
+            found = StereoDetections(tuple(left), tuple(right))
+        completed, _ = complete_stereo(
+            found, frame.left, frame.right, settings, mode=mode, min_score=min_score
+        )
+        return completed
+
+    return detect
+
+
+STALE_HOLDS = ("hold: perception is", "hold: the detection behind")
+
+
+def timing_figures(records: list[dict[str, Any]], perceive: Any, mode: str) -> dict[str, Any]:
+    """How a run kept up, from its log lines and its perceiver: the ``mode``; decisions per second
+    (loop steps over the run's time); detections per second and frames dropped (an
+    :class:`AsyncPerceiver`; in lockstep every step detects); the median and 90th percentile age of the
+    detection behind the objects at each step; and the steps held for staleness after the first
+    detection."""
+    import numpy as np
+
+    ts = [r["t_s"] for r in records]
+    duration = ts[-1] - ts[0] if len(ts) > 1 else 0.0
+    out: dict[str, Any] = {"mode": mode, "steps": len(records), "duration_s": round(duration, 3)}
+    rate = (len(records) - 1) / duration if duration > 0 else None
+    out["decisions_hz"] = rate
+    stats = getattr(perceive, "stats", None)
+    if isinstance(stats, WorkerStats):
+        out["detections"] = stats.detected
+        out["detections_hz"] = stats.detected / duration if duration > 0 else None
+        out["dropped_frames"] = stats.dropped
+        out["detection_latency_median_s"] = float(np.median(stats.latency_s)) if stats.latency_s else None
+        ages = list(getattr(perceive, "detection_ages_s", []))
+    else:  # synchronous: every step detects its own frame, the age is the perception latency
+        out["detections"] = len(records)
+        out["detections_hz"] = rate
+        out["dropped_frames"] = 0
+        ages = [r.get("latency_ms", {}).get("perception", 0.0) / 1000 for r in records]
+        out["detection_latency_median_s"] = float(np.median(ages)) if ages else None
+    out["detection_age_median_s"] = float(np.median(ages)) if ages else None
+    out["detection_age_p90_s"] = float(np.percentile(ages, 90)) if ages else None
+    first = next(
+        (k for k, r in enumerate(records) if r["detections"]["left"] or r["detections"]["right"]), None
+    )
+    held = 0
+    if first is not None:
+        for r in records[first + 1 :]:
+            reason = (r.get("decision") or {}).get("reason", "")
+            held += reason.startswith(STALE_HOLDS)
+    out["stale_holds_after_first_detection"] = held
+    return out
+
+
+def loop_perceiver(
+    weights: Any, settings: Settings, *, lockstep: bool, clock: Callable[[], float] = time.monotonic
+) -> tuple[Any, str]:
+    """The perceiver of ``drive``/``demo`` for a model's ``weights`` (None: the renderer's truth, which
+    answers at once): in lockstep the model on every frame, synchronously; otherwise an
+    :class:`AsyncPerceiver` (close it after the run) with the detector on :data:`DETECT_THREADS` threads.
+    Both run the ``perception.stereo`` mode. Returns the perceiver and its label."""
+    from pathlib import Path
+
+    from ravencam.pipeline.perceive import TRUTH_LABEL, truth_perceiver
+
+    if weights is None:
+        return truth_perceiver, TRUTH_LABEL
+    from ravencam.perception.detector import Detector  # torch only when a model is asked for
+
+    label = f"model {Path(weights).name}"
+    if settings.perception.stereo != "both":
+        label += f" ({settings.perception.stereo})"
+    detect = stereo_detect(Detector.from_checkpoint(weights), settings)
+    if lockstep:
+        return detect, label
+    set_threads(None, LOOP_CV_THREADS)
+    return AsyncPerceiver(detect, settings, clock=clock, threads=DETECT_THREADS), label

@@ -1,0 +1,189 @@
+"""Asynchronous perception: the worker takes the newest frame and never queues, the perceiver never waits
+and tracks in between; the simulated scene runs on the clock (latency-faithful) or waits (lockstep)."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from ravencam.config import Settings
+from ravencam.geometry.detections import Detection, StereoDetections
+from ravencam.pipeline.demo import run_simulated
+from ravencam.pipeline.perceiver import AsyncPerceiver, DetectionWorker, timing_figures
+from ravencam.sources import StereoFrame
+from ravencam.sources.sim import timed_scenes
+from ravencam.sources.world import SimWorld
+from support.cameras import SMALL
+
+
+class FakeClock:
+    def __init__(self, t: float = 0.0) -> None:
+        self.t = t
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class GatedDetect:
+    """A detector that reports which frame it was given and waits for the test to let it finish."""
+
+    def __init__(self, clock: FakeClock, seconds: float = 0.6) -> None:
+        self.clock, self.seconds = clock, seconds
+        self.started = threading.Semaphore(0)
+        self.release = threading.Semaphore(0)
+        self.seen: list[int] = []
+
+    def __call__(self, frame) -> StereoDetections:
+        self.seen.append(frame.index)
+        self.started.release()
+        assert self.release.acquire(timeout=10)
+        self.clock.t += self.seconds  # what the detection "took" on the injected clock
+        return StereoDetections((), ())
+
+
+def frame(k: int, t_s: float, left=None, right=None) -> StereoFrame:
+    z = np.zeros((8, 8, 3), np.uint8)
+    return StereoFrame(z if left is None else left, z if right is None else right, t_s, k, "test")
+
+
+def test_the_worker_takes_the_newest_frame_and_never_queues():
+    clock = FakeClock()
+    detect = GatedDetect(clock)
+    with DetectionWorker(detect, clock=clock) as worker:
+        worker.submit(frame(0, 0.0))
+        assert detect.started.acquire(timeout=10)  # frame 0 is being detected
+        for k in range(1, 6):  # five frames arrive while it works: only the newest waits
+            worker.submit(frame(k, 0.1 * k))
+        assert worker.stats.dropped == 4 and worker.busy
+        assert worker.poll() is None  # nothing finished yet, and poll never blocks
+        detect.release.release()
+        assert detect.started.acquire(timeout=10)  # the next detection started at once ...
+        assert detect.seen == [0, 5]  # ... on the newest frame; 1–4 were never detected
+        detect.release.release()
+        assert worker.wait_idle()
+        result = worker.poll()
+        assert result.frame.index == 5 and worker.poll() is None  # one result, the newest
+        s = worker.stats
+        assert (s.submitted, s.dropped, s.detected) == (6, 4, 2)
+        assert s.latency_s[0] == pytest.approx(0.6)  # submitted at 0.0, done at 0.6 on the injected clock
+
+
+def test_an_error_in_the_detector_reaches_the_loop_thread():
+    def broken(frame):
+        raise RuntimeError("the model fell over")
+
+    with DetectionWorker(broken) as worker:
+        worker.submit(frame(0, 0.0))
+        assert worker.wait_idle()
+        with pytest.raises(RuntimeError, match="the model fell over"):
+            worker.poll()
+
+
+def textured(seed: int, x: float, disparity_px: float = 60.0, h: int = 240, w: int = 480):
+    """A still random background with a textured 60 px square at column ``x`` (both eyes)."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    bg = cv2.GaussianBlur(rng.uniform(0, 255, (h, w)).astype(np.float32), (0, 0), 3.0)
+    patch = cv2.GaussianBlur(
+        np.random.default_rng(seed).uniform(0, 255, (60, 60)).astype(np.float32), (0, 0), 1.5
+    )
+    eyes = []
+    for d in (0.0, disparity_px):
+        img = bg.copy()
+        x0 = int(round(x - d))
+        img[90:150, x0 : x0 + 60] = patch
+        g = np.clip((img - img.mean()) * 3 + 128, 0, 255).astype(np.uint8)
+        eyes.append(np.repeat(g[..., None], 3, axis=2))
+    return eyes
+
+
+def test_the_perceiver_never_waits_and_tracks_between_detections():
+    """While the (gated) detector works on frame 0, the loop goes on; its result is carried to the
+    newest frame and followed there, with the age of the detection behind it."""
+    clock = FakeClock()
+    release, started = threading.Semaphore(0), threading.Semaphore(0)
+
+    def detect(f):
+        started.release()
+        assert release.acquire(timeout=10)
+        x = 200.0 + 3.0 * f.index  # where the square is in that frame
+        box = lambda d: (x - d, 90.0, x - d + 60, 150.0)  # noqa: E731
+        return StereoDetections(
+            (Detection("red_block", 0.9, box(0.0), (x + 30, 120.0)),),
+            (Detection("red_block", 0.9, box(60.0), (x - 30, 120.0)),),
+        )
+
+    with AsyncPerceiver(detect, Settings(), clock=clock) as perceive:
+        outs = []
+        for k in range(6):
+            clock.t = 0.1 * k
+            outs.append(perceive(frame(k, 0.1 * k, *textured(1, 200.0 + 3.0 * k))))
+            if k == 0:
+                assert started.acquire(timeout=10)  # the worker is on frame 0
+            if k == 3:
+                release.release()  # frame 0's detection finishes during step 3
+                assert perceive.worker.wait_result()
+        for _ in range(3):
+            release.release()  # let the frame in progress finish, so the worker can close
+        assert [len(o.left) for o in outs[:4]] == [0, 0, 0, 0]  # nothing detected yet: nothing waited for
+        # the result of frame 0 arrived at step 4 and is carried to frames 4 and 5
+        (left,) = outs[5].left
+        assert left.point[0] == pytest.approx(200.0 + 15.0 + 30.0, abs=0.5)
+        assert left.age_s == pytest.approx(0.5)  # frame 5 at 0.5 s, its detection of frame 0 at 0.0 s
+        # frames 1 and 2 were replaced while frame 0 was detected, then 4 or 3 while the next one ran
+        assert perceive.stats.dropped == 3 and perceive.stats.submitted == 6
+        timing = timing_figures(
+            [{"t_s": 0.1 * k, "detections": o.to_json(), "decision": {}} for k, o in enumerate(outs)],
+            perceive,
+            "latency-faithful",
+        )
+        assert timing["mode"] == "latency-faithful" and timing["detection_age_median_s"] == pytest.approx(
+            0.45
+        )
+
+
+def test_timed_scenes_follow_the_clock_not_the_frames_read():
+    clock = FakeClock(100.0)
+    world = SimWorld.scenario("transfer", frames=30, camera=SMALL)
+    scenes = timed_scenes(world, clock, fps=10.0)
+    assert repr(scenes(0)) == repr(world.scene_at(0))
+    clock.t = 100.95  # nearly a second later, one read later: the script is at its 9th frame
+    assert repr(scenes(1)) == repr(world.scene_at(9)) != repr(world.scene_at(1))
+    clock.t = 102.95
+    assert repr(scenes(2)) == repr(world.scene_at(29))
+    clock.t = 103.0  # past the script's 30 frames (3 s): the source ends
+    assert scenes(3) is None
+
+
+def _truth_positions(record):
+    return [o["position_mm"] for o in record["truth"]["objects"]]
+
+
+def test_lockstep_shows_script_frame_k_at_step_k_and_latency_faithful_follows_the_clock():
+    """Lockstep (today's figures): step k renders the script's frame k, however long a step takes.
+    Latency-faithful: the script plays at 10 frames/s whatever the loop does, so a run of 8 script frames
+    lasts 0.8 s of loop time and ends with the script."""
+    settings = Settings(camera=SMALL)
+    world = SimWorld.scenario("transfer", frames=8, camera=SMALL)
+    expected = [world.view(world.scene_at(k), world.anchor_arm, 0)[1] for k in range(8)]
+    lock = run_simulated("transfer", steps=8, settings=settings, lockstep=True)
+    assert lock.mode == "lockstep" and len(lock.records) == 8
+    for record, truth in zip(lock.records, expected):
+        assert np.allclose(_truth_positions(record), [o.reference_mm for o in truth.objects])
+    assert lock.timing["mode"] == "lockstep" and lock.timing["steps"] == 8
+    fast = run_simulated("transfer", steps=8, settings=settings, lockstep=False)
+    assert fast.mode == "latency-faithful" and fast.timing["mode"] == "latency-faithful"
+    ts = [r["t_s"] for r in fast.records]
+    assert ts[-1] - ts[0] < 0.8 + 1e-9  # the source ended when the script did
+    shown = [
+        next(
+            k
+            for k, t in enumerate(expected)
+            if np.allclose(_truth_positions(r), [o.reference_mm for o in t.objects])
+        )
+        for r in fast.records
+    ]
+    assert shown == sorted(shown)  # the script only moves forward
