@@ -7,6 +7,7 @@ import threading
 
 import numpy as np
 import pytest
+from support.cameras import SMALL
 
 from ravencam.config import Settings
 from ravencam.geometry.detections import Detection, StereoDetections
@@ -15,7 +16,6 @@ from ravencam.pipeline.perceiver import AsyncPerceiver, DetectionWorker, timing_
 from ravencam.sources import StereoFrame
 from ravencam.sources.sim import timed_scenes
 from ravencam.sources.world import SimWorld
-from support.cameras import SMALL
 
 
 class FakeClock:
@@ -93,7 +93,7 @@ def textured(seed: int, x: float, disparity_px: float = 60.0, h: int = 240, w: i
     eyes = []
     for d in (0.0, disparity_px):
         img = bg.copy()
-        x0 = int(round(x - d))
+        x0 = round(x - d)
         img[90:150, x0 : x0 + 60] = patch
         g = np.clip((img - img.mean()) * 3 + 128, 0, 255).astype(np.uint8)
         eyes.append(np.repeat(g[..., None], 3, axis=2))
@@ -110,7 +110,7 @@ def test_the_perceiver_never_waits_and_tracks_between_detections():
         started.release()
         assert release.acquire(timeout=10)
         x = 200.0 + 3.0 * f.index  # where the square is in that frame
-        box = lambda d: (x - d, 90.0, x - d + 60, 150.0)  # noqa: E731
+        box = lambda d: (x - d, 90.0, x - d + 60, 150.0)
         return StereoDetections(
             (Detection("red_block", 0.9, box(0.0), (x + 30, 120.0)),),
             (Detection("red_block", 0.9, box(60.0), (x - 30, 120.0)),),

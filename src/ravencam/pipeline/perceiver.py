@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 from ravencam.config.settings import Settings
 from ravencam.geometry.detections import StereoDetections
@@ -28,14 +29,14 @@ if TYPE_CHECKING:
     from ravencam.sources.frames import StereoFrame
 
 __all__ = [
-    "DetectionWorker",
-    "AsyncPerceiver",
-    "WorkerStats",
-    "stereo_detect",
-    "loop_perceiver",
-    "timing_figures",
-    "set_threads",
     "DETECT_THREADS",
+    "AsyncPerceiver",
+    "DetectionWorker",
+    "WorkerStats",
+    "loop_perceiver",
+    "set_threads",
+    "stereo_detect",
+    "timing_figures",
 ]
 
 Detect = Callable[["StereoFrame"], StereoDetections]
@@ -107,7 +108,7 @@ class DetectionWorker:
     def __enter__(self) -> DetectionWorker:
         return self
 
-    def __exit__(self, *exc: Any) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     @property
@@ -166,7 +167,7 @@ class DetectionWorker:
             detections, error = None, None
             try:
                 detections = self.detect(frame)
-            except BaseException as err:  # handed to the loop thread by poll()
+            except Exception as err:  # noqa: BLE001 - any failure is handed to the loop thread by poll()
                 error = err
             done = self.clock()
             with self._cv:
@@ -210,7 +211,7 @@ class AsyncPerceiver:
     def __enter__(self) -> AsyncPerceiver:
         return self
 
-    def __exit__(self, *exc: Any) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def close(self) -> None:
