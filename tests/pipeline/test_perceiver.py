@@ -110,7 +110,7 @@ def test_the_perceiver_never_waits_and_tracks_between_detections():
         started.release()
         assert release.acquire(timeout=10)
         x = 200.0 + 3.0 * f.index  # where the square is in that frame
-        box = lambda d: (x - d, 90.0, x - d + 60, 150.0)
+        box = lambda d: (x - d, 90.0, x - d + 60, 150.0)  # noqa: E731
         return StereoDetections(
             (Detection("red_block", 0.9, box(0.0), (x + 30, 120.0)),),
             (Detection("red_block", 0.9, box(60.0), (x - 30, 120.0)),),

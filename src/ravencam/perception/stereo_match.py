@@ -300,7 +300,8 @@ def complete_stereo(
     new_right = [d for d in found if d is not None]
     flipped = [_flip_detection(d, width) for d in lonely_right]
     masks = [
-        None if m is None else m[:, ::-1] for m in (detection_mask(d, height, width, RIM_PX) for d in lonely_right)
+        None if m is None else m[:, ::-1]
+        for m in (detection_mask(d, height, width, RIM_PX) for d in lonely_right)
     ]
     found = _complete(flipped, masks, right_rgb[:, ::-1], left_rgb[:, ::-1], d_range, min_score)
     new_left = [_flip_detection(d, width) for d in found if d is not None]
