@@ -11,7 +11,12 @@ seeds; how many never settled), and frame-to-command latency (median and p99 of 
 Targets for the defaults: every object in view in ≥ 99 % of block-transfer frames, no reversals once
 settled, settled from the displaced start within 60 steps.
 
-Run: ``.venv/bin/python bench/closed_loop.py [--steps 200] [--seeds 0,1,2] [--scenarios displaced,transfer]``.
+By default the scene runs on the clock while the loop works (latency-faithful: ``steps`` script frames
+at 10 frames/s, however many loop steps that makes); ``--lockstep`` makes step k show script frame k,
+waiting for perception (reproducible figures). The mode heads the output.
+
+Run: ``.venv/bin/python bench/closed_loop.py [--steps 200] [--seeds 0,1,2] [--scenarios displaced,transfer]
+[--lockstep]``.
 """
 
 from __future__ import annotations
@@ -20,8 +25,8 @@ import argparse
 import statistics
 
 from ravencam.config.loader import load_settings
-from ravencam.pipeline.simrun import run_simulated
-from ravencam.pipeline.world import SCENARIOS
+from ravencam.pipeline.demo import run_simulated
+from ravencam.sources.world import SCENARIOS
 
 
 def main() -> None:
@@ -29,17 +34,21 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--scenarios", default=",".join(SCENARIOS))
+    ap.add_argument("--lockstep", action="store_true", help="the scene waits for perception")
     args = ap.parse_args()
+    mode = "lockstep" if args.lockstep else "latency-faithful"
     seeds = [int(s) for s in args.seeds.split(",")]
     presets = {"paper": load_settings(None, {}, {"preset": "paper"}).settings, "ravencam": load_settings(None, {}, {}).settings}
     header = (f"{'scenario':<12} {'rules':<9} {'in view mean/worst':>19} {'centring':>8} {'moves/min':>9} "
               f"{'reversals (after settle)':>24} {'settle med (never)':>18} {'latency ms med/p99':>19}")
-    print(f"{args.steps} steps per run, seeds {seeds}, perception: renderer ground truth")
+    print(f"mode {mode}: {args.steps} {'steps' if args.lockstep else 'script frames (10 per s)'} per run, "
+          f"seeds {seeds}, perception: renderer ground truth")
     print(header)
     print("-" * len(header))
     for scenario in args.scenarios.split(","):
         for name, settings in presets.items():
-            runs = [run_simulated(scenario, steps=args.steps, seed=seed, settings=settings).metrics for seed in seeds]
+            runs = [run_simulated(scenario, steps=args.steps, seed=seed, settings=settings,
+                                  lockstep=args.lockstep).metrics for seed in seeds]
             in_view = [m["in_view_share"] for m in runs]
             settles = [m["settle_step"] for m in runs if m["settle_step"] is not None]
             never = sum(m["settle_step"] is None for m in runs)

@@ -37,7 +37,7 @@ __all__ = [
 
 MIN_SCORE = 0.5  # zero-mean NCC below which a peak is not trusted
 MAX_TEMPLATE_ROWS = 96  # taller boxes are sampled on every k-th row: rows add no horizontal information
-TIP_WINDOW_PX = 48  # half size of the window matched around a reference point (a grasper's jaw tip)
+TIP_WINDOW_PX = 32  # half size of the window matched around a reference point (a grasper's jaw tip)
 RIM_PX = 3  # masks grow by this much: the silhouette's edge moves with the object, its inside is often flat
 
 

@@ -1,0 +1,141 @@
+"""``perception.stereo``: ``left+match`` (detect in the left eye, find each object in the right by
+matching) against ``both`` (detect in both eyes, recover one-eye objects by matching), the shipped model.
+
+Same weights, same rendered pairs (seeds (``--seed``, i), the test-scene ranges of
+recipes/model/test-scenes.toml when present), the two ways interleaved on each pair (a change in load hits
+both alike). Printed: perception time per pair (median) and their ratio; the paper's accuracy on both eyes;
+the stereo figures of ``evaluate perception`` (share of true objects triangulated within 30 mm, median
+3-D error); for ``left+match`` the matched disparity of each paired object against the renderer's truth
+(its reference point's, and the median over its visible pixels); for ``both`` how many one-eye objects
+the matcher recovered, and how many of those lie within 4 px of the truth in the other eye.
+
+Run ``python bench/stereo_match.py [--pairs 12] [--threads 2]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ravencam.config import Settings
+from ravencam.geometry.detections import StereoDetections
+from ravencam.geometry.pairing import pair_stereo
+from ravencam.perception.default_model import default_model_path
+from ravencam.perception.detector import Detector
+from ravencam.perception.metrics import PerceptionReport
+from ravencam.perception.stereo import stereo_errors
+from ravencam.perception.stereo_match import complete_stereo
+from ravencam.scene import SceneConfig, load_scene_config, truth_detections
+from ravencam.scene.dataset import render_pair
+from ravencam.scene.render import Renderer
+from ravencam.scene.truth import pair_truth
+
+TEST_SCENES = Path(__file__).resolve().parents[1] / "recipes" / "model" / "test-scenes.toml"
+
+
+def _ref(eye):
+    return eye.tip_px if eye.tip_px is not None else eye.centre_px
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=int, default=12, help="rendered pairs")
+    ap.add_argument("--seed", type=int, default=77)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    config = load_scene_config(TEST_SCENES) if TEST_SCENES.is_file() else SceneConfig()
+    renderer = Renderer(config.camera)
+    settings = Settings(camera=config.camera)
+    fb = settings.camera.fx * settings.camera.baseline_mm
+    det = Detector.from_checkpoint(default_model_path())
+    ways = ("both", "left+match")
+    times: dict[str, list[float]] = {w: [] for w in ways}
+    reports = {w: PerceptionReport(det.classes) for w in ways}
+    found: dict[str, list[StereoDetections]] = {w: [] for w in ways}
+    entries = []
+    err_ref, err_surface = [], []
+    recovered = recovered_right = 0
+    det.detect([np.zeros((config.camera.height, config.camera.width, 3), np.uint8)])  # warm-up
+    for i in range(args.pairs):
+        scene, render = render_pair(renderer, config, args.seed, i)
+        truth = pair_truth(scene, render)
+        true = truth_detections(truth)
+        entries.append(truth.to_json())
+        left_rgb, right_rgb = render.left.image, render.right.image
+        order = ways if i % 2 == 0 else ways[::-1]
+        for way in order:
+            t0 = time.perf_counter()
+            if way == "both":
+                left, right = det.detect([left_rgb, right_rgb])
+                dets = StereoDetections(tuple(left), tuple(right))
+            else:
+                (left,) = det.detect([left_rgb])
+                dets = StereoDetections(tuple(left), ())
+            out, n = complete_stereo(dets, left_rgb, right_rgb, settings, mode=way)
+            times[way].append(time.perf_counter() - t0)
+            found[way].append(out)
+            reports[way].add_detections(true.left, out.left)
+            reports[way].add_detections(true.right, out.right)
+            if way == "both":
+                recovered += n
+                new = out.right[len(dets.right) :]  # recovered in the right eye: compare with the truth there
+                for d in new:
+                    x = d.point[0] if d.point is not None else 0.5 * (d.box[0] + d.box[2])
+                    near = [
+                        abs(_ref(o.right)[0] - x)
+                        for o in truth.objects
+                        if o.label == d.label and o.right.in_view
+                    ]
+                    recovered_right += bool(near) and min(near) < 4.0
+        # the matched disparity of each paired object against the truth of the nearest true object
+        out = found["left+match"][-1]
+        result = pair_stereo(out.left, out.right, settings.camera, settings.classes, settings.pairing)
+        for p in result.pairs:
+            cands = [o for o in truth.objects if o.label == p.label and o.left.in_view]
+            if not cands:
+                continue
+            o = min(cands, key=lambda o: np.hypot(*(np.subtract(_ref(o.left), p.left_px))))
+            if np.hypot(*(np.subtract(_ref(o.left), p.left_px))) > 20.0:
+                continue
+            d = p.left_px[0] - p.right_px[0]
+            err_ref.append(abs(d - (_ref(o.left)[0] - _ref(o.right)[0])))
+            visible = render.left.instance_map == o.instance_id
+            err_surface.append(abs(d - float(np.median(fb * render.left.inv_depth[visible]))))
+        print(
+            f"pair {i}: both {times['both'][-1]:.2f} s, left+match {times['left+match'][-1]:.2f} s",
+            flush=True,
+        )
+    med = {w: float(np.median(times[w])) for w in ways}
+    print(
+        f"\n{args.pairs} pairs {config.camera.width}×{config.camera.height}, torch threads {args.threads}, "
+        f"shipped model {default_model_path().name}"
+    )
+    for w in ways:
+        acc = reports[w].summary()["accuracy"]
+        st = stereo_errors(entries, found[w], settings).summary()
+        e = st["error_mm"]
+        print(
+            f"{w:<11} perception {med[w]:.3f} s/pair (median)  accuracy (paper's, both eyes) {100 * acc:.1f} %  "
+            f"stereo found {100 * (st['found'] or 0):.1f} % of {st['expected']}, 3-D error median "
+            f"{e['median'] if e['median'] is None else round(e['median'], 2)} mm"
+        )
+    print(f"speed-up left+match / both: {med['both'] / med['left+match']:.2f}×")
+    if err_ref:
+        print(
+            f"left+match matched disparity error: median {np.median(err_ref):.2f} px against the reference "
+            f"point's truth, {np.median(err_surface):.2f} px against the visible surface's "
+            f"(median per-pixel truth), over {len(err_ref)} paired objects"
+        )
+    print(
+        f"both: {recovered} one-eye detections recovered by matching, {recovered_right} of those in the "
+        "right eye within 4 px of a true object there"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,186 @@
+"""Tracking between detections, and the loop that keeps up on a CPU (asynchronous detection + tracking).
+
+Part 1, the tracker alone (``--part tracker``): the transfer scenario rendered from the arm's anchor
+pose at 10 script frames per second; a perfect detector (the renderer's truth, with masks) whose answer
+for frame k arrives ``--latency`` frames later, one detection every ``--every`` frames; the tracker
+carries the objects through every frame. Printed: the tracked reference points (grasper jaw tips, block
+centres) against their true projections on the frames between detections (median and p90, px, per
+group), the graspers' image speed, and identity: per true object the number of track ids it had, and
+the frames on which a track sat on another object of its class than the one it started on (swaps).
+
+Part 2, the loop (``--part loop``): ``run_simulated`` on the transfer scenario with the shipped model,
+latency-faithful (the scene on the clock, the detector in its worker on the newest frame, the tracker
+in between), ``policy.stale_after_s`` at its default, for each ``--threads`` (torch threads of the
+detector; OpenCV 1 thread in the loop) and, with ``--lockstep-steps N``, a lockstep run of N steps
+beside it (today's demo, stale limit 3 s). Printed per run: its mode, decisions/s, detections/s,
+frames skipped, the median age of the detection behind the objects, steps held for staleness after
+the first detection, commands sent, and the share of frames with every object in view.
+
+Run ``python bench/tracking.py --part tracker`` (about a minute) or ``--part loop [--frames 200]
+[--threads 1,2] [--lockstep-steps 60]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from ravencam.config import Settings
+from ravencam.geometry.detections import Detection, StereoDetections
+from ravencam.perception.tracking import Tracker
+from ravencam.scene import truth_detections
+from ravencam.scene.rle import encode_rle
+from ravencam.sources.world import SimWorld
+
+
+def _with_masks(dets: StereoDetections, render, truth) -> StereoDetections:
+    """Truth detections with their visible masks (what a Mask R-CNN gives), matched by label and box."""
+    out = []
+    for eye, name in ((dets.left, "left"), (dets.right, "right")):
+        emap = getattr(render, name).instance_map
+        with_mask = []
+        for d in eye:
+            obj = next(o for o in truth.objects if o.label == d.label and o.eye(name).box == d.box)
+            with_mask.append(Detection(d.label, d.score, d.box, d.point, encode_rle(emap == obj.instance_id)))
+        out.append(tuple(with_mask))
+    return StereoDetections(*out)
+
+
+def _ref(eye):
+    return np.asarray(eye.tip_px if eye.tip_px is not None else eye.centre_px)
+
+
+def tracker_part(args) -> None:
+    settings = Settings()
+    world = SimWorld.scenario("transfer", frames=args.frames, seed=args.seed)
+    pose = world.anchor_arm
+    tracker = Tracker(settings)
+    frames, pending = [], {}
+    errors: dict[str, list[float]] = {"grasper": [], "block": [], "moving": []}
+    previous: dict[int, np.ndarray] = {}  # true instance → its reference point in the previous frame
+    speed, last_tip = [], None
+    owner: dict[int, int] = {}  # track id → the true instance it started on
+    ids_of: dict[int, set[int]] = {}  # true instance → the track ids it had
+    swaps = 0
+    t_track = []
+    for k in range(args.frames):
+        render, truth = world.view(world.scene_at(k), pose, k)
+        t_s = k / 10.0
+        frames.append(t_s)
+        if k % args.every == 0:
+            pending[k + args.latency] = (_with_masks(truth_detections(truth), render, truth), t_s)
+        new = pending.pop(k, None)
+        t0 = time.perf_counter()
+        dets, detected_s = new if new else (None, None)
+        out = tracker.update(render.left.image, render.right.image, t_s, dets, detected_s=detected_s)
+        t_track.append(time.perf_counter() - t0)
+        grasper = next(o for o in truth.objects if o.label == "right_grasper")
+        tip = _ref(grasper.left)
+        if last_tip is not None:
+            speed.append(float(np.linalg.norm(tip - last_tip)))
+        last_tip = tip
+        for track, det in zip(tracker.tracks, out.left):
+            same = [o for o in truth.objects if o.label == det.label and o.left.in_view]
+            if not same:
+                continue
+            point = np.asarray(det.point if det.point is not None else det.box_centre)
+            nearest = min(same, key=lambda o: np.linalg.norm(_ref(o.left) - point))
+            first = owner.setdefault(track.track_id, nearest.instance_id)
+            ids_of.setdefault(first, set()).add(track.track_id)
+            swaps += nearest.instance_id != first
+            if new is None:  # between detections: how far the tracked point is from the truth
+                group = "grasper" if "grasper" in det.label else "block"
+                target = next(o for o in truth.objects if o.instance_id == first)
+                err = float(np.linalg.norm(_ref(target.left) - point))
+                errors[group].append(err)
+                if first in previous and np.linalg.norm(_ref(target.left) - previous[first]) > 1.0:
+                    errors["moving"].append(err)  # an object moving more than 1 px per frame
+        previous = {o.instance_id: _ref(o.left) for o in truth.objects}
+    print(
+        f"tracker: transfer, {args.frames} frames at 10/s, detection every {args.every} frames arriving "
+        f"{args.latency} frames ({args.latency / 10:.1f} s) late, perfect detector with masks"
+    )
+    print(
+        f"right grasper tip speed in the image: median {np.median(speed):.1f} px/frame, max {np.max(speed):.1f}"
+    )
+    for group, e in errors.items():
+        if e:
+            print(
+                f"tracked {group + ('s' if group != 'moving' else ' objects')} between detections: median {np.median(e):.2f} px, "
+                f"p90 {np.percentile(e, 90):.2f} px over {len(e)} object-frames"
+            )
+    per_object = {i: len(v) for i, v in sorted(ids_of.items())}
+    print(f"identity: track ids per true object {per_object}; frames on another object of the class: {swaps}")
+    print(f"tracker update: median {1000 * np.median(t_track):.1f} ms per frame (both eyes)")
+
+
+def loop_part(args) -> None:
+    from ravencam.perception.default_model import default_model_path
+    from ravencam.pipeline.demo import DEMO_MODEL_STALE_S, run_simulated
+    from ravencam.pipeline.perceiver import AsyncPerceiver, set_threads, stereo_detect
+    from ravencam.perception.detector import Detector
+
+    settings = Settings()
+    detector = Detector.from_checkpoint(default_model_path())
+    detect = stereo_detect(detector, settings)
+    rows = []
+    for threads in [int(t) for t in args.threads.split(",")]:
+        set_threads(threads, 1)
+        with AsyncPerceiver(detect, settings, threads=threads) as perceive:
+            run = run_simulated(
+                "transfer",
+                steps=args.frames,
+                seed=args.seed,
+                settings=settings,
+                perceive=perceive,
+                perception="shipped model",
+                lockstep=False,
+            )
+        rows.append((f"latency-faithful, detector {threads} thread(s)", run))
+    if args.lockstep_steps:
+        set_threads(2, None)
+        slow = settings.model_copy(
+            update={"policy": settings.policy.model_copy(update={"stale_after_s": DEMO_MODEL_STALE_S})}
+        )
+        run = run_simulated(
+            "transfer",
+            steps=args.lockstep_steps,
+            seed=args.seed,
+            settings=slow,
+            perceive=detect,
+            perception="shipped model",
+            lockstep=True,
+        )
+        rows.append((f"lockstep, {args.lockstep_steps} steps, stale limit {DEMO_MODEL_STALE_S} s", run))
+    print(f"\nloop: transfer, shipped model {default_model_path().name}, seed {args.seed}")
+    for name, run in rows:
+        t, m = run.timing, run.metrics
+        acc = run.perception_metrics["accuracy"] if run.perception_metrics else None
+        print(
+            f"{name}: mode {t['mode']}; decisions {t['decisions_hz']:.1f} Hz; detections {t['detections_hz']:.2f} Hz "
+            f"({t['detections']}, {t['dropped_frames']} frames skipped); detection age median "
+            f"{t['detection_age_median_s']} s, p90 {t['detection_age_p90_s']} s; stale holds after the first "
+            f"detection {t['stale_holds_after_first_detection']}; commands {m['commands']}; every object in "
+            f"view {100 * m['in_view_share']:.1f} % of {m['steps']} frames; perception accuracy on the frames "
+            f"{'n/a' if acc is None else f'{100 * acc:.1f} %'}",
+            flush=True,
+        )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--part", choices=("tracker", "loop"), default="tracker")
+    ap.add_argument("--frames", type=int, default=200, help="script frames (10 per second)")
+    ap.add_argument("--every", type=int, default=5, help="tracker part: a detection every N frames")
+    ap.add_argument("--latency", type=int, default=5, help="tracker part: frames until a detection arrives")
+    ap.add_argument("--threads", default="1,2", help="loop part: torch threads of the detector to compare")
+    ap.add_argument("--lockstep-steps", type=int, default=0, help="loop part: also a lockstep run of N steps")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    (tracker_part if args.part == "tracker" else loop_part)(args)
+
+
+if __name__ == "__main__":
+    main()
