@@ -118,9 +118,9 @@ def tracker_part(args) -> None:
 
 def loop_part(args) -> None:
     from ravencam.perception.default_model import default_model_path
+    from ravencam.perception.detector import Detector
     from ravencam.pipeline.demo import DEMO_MODEL_STALE_S, run_simulated
     from ravencam.pipeline.perceiver import AsyncPerceiver, set_threads, stereo_detect
-    from ravencam.perception.detector import Detector
 
     settings = Settings()
     detector = Detector.from_checkpoint(default_model_path())
