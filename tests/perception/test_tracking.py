@@ -141,3 +141,19 @@ def test_association_is_per_class():
 def test_box_iou():
     iou = box_iou([[0, 0, 10, 10]], [[0, 0, 10, 10], [5, 0, 15, 10], [20, 20, 30, 30]])
     np.testing.assert_allclose(iou, [[1.0, 1 / 3, 0.0]])
+
+
+def test_a_dropped_track_gets_its_id_back_when_detected_again_soon():
+    """An object hidden for a moment (its points lost, the track dropped) and detected again near where
+    it was lost keeps its id; one detected again after ``lost_s`` is a new object."""
+    labels = {1: "red_block"}
+    tracker = Tracker(Settings(), lost_s=2.0)
+    tracker.update(*pair({1: (200.0, 150.0)}), 0.0, detections({1: (200.0, 150.0)}, labels))
+    (first,) = [t.track_id for t in tracker.tracks]
+    assert tracker.update(*pair({}), 0.1).left == ()  # hidden: dropped
+    tracker.update(*pair({1: (204.0, 150.0)}), 0.5, detections({1: (204.0, 150.0)}, labels))
+    assert [t.track_id for t in tracker.tracks] == [first]
+    tracker.update(*pair({}), 0.6)
+    tracker.update(*pair({}), 3.0)
+    tracker.update(*pair({1: (204.0, 150.0)}), 3.1, detections({1: (204.0, 150.0)}, labels))
+    assert [t.track_id for t in tracker.tracks] != [first] and len(tracker.tracks) == 1

@@ -14,7 +14,8 @@ A new detection (of a frame that may be older than the newest one: detection is 
 from its own frame to the newest, then associated with the tracks of its class by a minimum-cost
 assignment (:func:`scipy.optimize.linear_sum_assignment`) on box overlap and centre distance, so an
 object keeps its identity (``track_id``) through a crossing; the detections left over start new tracks,
-the tracks left over keep being tracked until their quality falls.
+the tracks left over keep being tracked until their quality falls. A dropped track's id is kept for
+``lost_s``: a detection of its class near where it was lost takes it back.
 """
 
 from __future__ import annotations
@@ -199,6 +200,8 @@ class Tracker:
         max_centre_px: a detection farther than this from a track (box centres) is not its.
         history_s: how far back a detection's frame may lie (its points are carried through the frames
             since, one by one).
+        lost_s: a dropped track's id is given back to a detection of its class near where it was lost
+            within this long (a grasper whose points were lost as its jaws closed stays the same object).
     """
 
     def __init__(
@@ -209,14 +212,16 @@ class Tracker:
         fb_max_px: float = 1.0,
         max_centre_px: float = 120.0,
         history_s: float = 3.0,
+        lost_s: float = 2.0,
     ) -> None:
         self.settings = settings
         self.min_quality = settings.perception.track_min_quality
         self.max_points, self.fb_max_px, self.max_centre_px = max_points, fb_max_px, max_centre_px
-        self.history_s = history_s
+        self.history_s, self.lost_s = history_s, lost_s
         self.tracks: list[Track] = []
         self._eyes: dict[int, tuple[_EyeTrack, _EyeTrack]] = {}
         self._frames: list[tuple[float, np.ndarray, np.ndarray]] = []  # (t_s, left gray, right gray)
+        self._lost: list[tuple[Track, float]] = []  # dropped tracks and when, kept lost_s for their ids
         self._next_id = 1
 
     # -- public ----------------------------------------------------------------------------------
@@ -262,6 +267,7 @@ class Tracker:
         self.tracks.clear()
         self._eyes.clear()
         self._frames.clear()
+        self._lost.clear()
 
     # -- pieces ----------------------------------------------------------------------------------
 
@@ -308,12 +314,14 @@ class Tracker:
             ok = quality >= self.min_quality and len(el.points) >= 3 and len(er.points) >= 3
             if not (ok and _inside(el.det, width, height) and _inside(er.det, width, height)):
                 del self._eyes[track.track_id]
+                self._lost.append((track, now[0]))  # its id comes back if it is detected again soon
                 continue
             self._eyes[track.track_id] = (el, er)
             track.left, track.right = _clipped(el.det, width, height), _clipped(er.det, width, height)
             track.quality = quality
             kept.append(track)
         self.tracks = kept
+        self._lost = [(t, when) for t, when in self._lost if now[0] - when <= self.lost_s]
 
     def _take(self, detections: StereoDetections, detected_s: float, t_s: float) -> None:
         """Pair the new detections, carry them from their frame through the frames since to this one,
@@ -342,9 +350,19 @@ class Tracker:
         for label in sorted({f[0].det.label for f in fresh}):
             idx = [i for i, f in enumerate(fresh) if f[0].det.label == label]
             cand = [t for t in self.tracks if t.label == label]
+            lost = [t for t, _ in self._lost if t.label == label]
             assigned = {}
             for a, b in self._associate([fresh[i][0].det for i in idx], cand):
                 assigned[a] = cand[b]
+            rest = [a for a in range(len(idx)) if a not in assigned]
+            for a, b in self._associate(
+                [fresh[idx[r]][0].det for r in rest], lost
+            ):  # a dropped track is back
+                track = lost[b]
+                assigned[rest[a]] = track
+                self._lost = [(t, w) for t, w in self._lost if t is not track]
+                self.tracks.append(track)
+                self._eyes[track.track_id] = fresh[idx[rest[a]]][:2]
             for a, i in enumerate(idx):
                 el, er, quality = fresh[i]
                 track = assigned.get(a)
