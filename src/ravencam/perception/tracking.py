@@ -211,7 +211,7 @@ class Tracker:
         max_points: int = 40,
         fb_max_px: float = 1.0,
         max_centre_px: float = 120.0,
-        history_s: float = 3.0,
+        history_s: float = 5.0,
         lost_s: float = 2.0,
     ) -> None:
         self.settings = settings
