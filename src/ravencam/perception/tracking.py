@@ -148,28 +148,39 @@ class Track:
 def _flow_many(
     prev: np.ndarray, nxt: np.ndarray, eyes: Sequence[_EyeTrack], dt_s: float, fb_max_px: float
 ) -> list[_EyeTrack]:
-    """All ``eyes`` (tracks of one eye) moved from ``prev`` to ``nxt`` with one Lucas–Kanade call (the
-    image pyramids are built once), each from its own predicted motion."""
-    if not eyes:
-        return []
-    counts = [len(e.points) for e in eyes]
-    pts = np.concatenate([e.points for e in eyes]).reshape(-1, 2)
-    guess = np.concatenate([np.repeat(e.velocity[None, :] * dt_s, len(e.points), axis=0) for e in eyes])
-    if len(pts) == 0:
-        return [e.moved(e.points, np.zeros(0, bool), dt_s) for e in eyes]
-    new, ok = _flow_guess(prev, nxt, pts, guess.reshape(-1, 2), fb_max_px)
-    out, k = [], 0
-    for e, n in zip(eyes, counts):
-        out.append(e.moved(new[k : k + n], ok[k : k + n], dt_s))
-        k += n
+    """All ``eyes`` (tracks of one eye) moved from ``prev`` to ``nxt``, each from its own predicted
+    motion, by Lucas–Kanade on a crop around its points (the pyramids of a crop cost a fraction of the
+    whole image's)."""
+    height, width = prev.shape
+    out = []
+    for e in eyes:
+        if len(e.points) == 0:
+            out.append(e.moved(e.points, np.zeros(0, bool), dt_s))
+            continue
+        shift = (e.velocity * dt_s).astype(np.float32)
+        levels = GUESSED_LEVELS if np.any(shift) else LK_LEVELS
+        margin = LK_WINDOW[0] * 2**levels + 8  # the window at the coarsest level, and some
+        lo = np.minimum(e.points.min(axis=0), e.points.min(axis=0) + shift) - margin
+        hi = np.maximum(e.points.max(axis=0), e.points.max(axis=0) + shift) + margin
+        x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
+        x1, y1 = min(width, int(hi[0]) + 1), min(height, int(hi[1]) + 1)
+        offset = np.array([x0, y0], np.float32)
+        new, ok = _flow_guess(
+            np.ascontiguousarray(prev[y0:y1, x0:x1]),
+            np.ascontiguousarray(nxt[y0:y1, x0:x1]),
+            e.points - offset,
+            np.broadcast_to(shift, e.points.shape),
+            fb_max_px,
+            levels,
+        )
+        out.append(e.moved(new + offset, ok, dt_s))
     return out
 
 
-def _flow_guess(prev, nxt, pts, guess, fb_max_px):
+def _flow_guess(prev, nxt, pts, guess, fb_max_px, levels):
     """:func:`flow_points` from a predicted shift per point; with a prediction, two pyramid levels do
     (the coarse levels, where a thin instrument is lost in the still background, are what it replaces)."""
     p0 = np.ascontiguousarray(pts, np.float32).reshape(-1, 1, 2)
-    levels = GUESSED_LEVELS if np.any(guess) else LK_LEVELS
     kw = {"winSize": LK_WINDOW, "maxLevel": levels, "criteria": LK_CRITERIA}
     p1 = (p0 + guess.astype(np.float32).reshape(-1, 1, 2)).astype(np.float32)
     p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, nxt, p0, p1, flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **kw)
@@ -274,31 +285,35 @@ class Tracker:
     def _seed(self, gray: np.ndarray, det: Detection) -> np.ndarray:
         """Good features to track inside the detection's mask (grown a little: its silhouette's edge moves
         with it) or the inner part of its box; more near its reference point, which is what is
-        triangulated."""
+        triangulated. Worked out on the box's crop: a whole-image search costs ten times as much."""
         height, width = gray.shape
+        pad = RIM_PX + 3
         x0, y0, x1, y1 = (round(v) for v in det.box)
-        x0, y0, x1, y1 = max(0, x0), max(0, y0), min(width, x1), min(height, y1)
-        if x1 - x0 < 2 or y1 - y0 < 2:
+        x0, y0, x1, y1 = max(0, x0 - pad), max(0, y0 - pad), min(width, x1 + pad), min(height, y1 + pad)
+        if x1 - x0 < 2 * pad + 2 or y1 - y0 < 2 * pad + 2:
             return np.zeros((0, 2), np.float32)
-        region = np.zeros((height, width), np.uint8)
-        mask = detection_mask(det, height, width, RIM_PX)
+        crop = np.ascontiguousarray(gray[y0:y1, x0:x1])
+        mask = detection_mask(det, height, width)
         if mask is not None:
-            region[y0:y1, x0:x1] = mask[y0:y1, x0:x1]
+            k = 2 * RIM_PX + 1
+            region = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), np.ones((k, k), np.uint8))
         else:  # without a mask, keep off the box's border, where the background shows
-            mx, my = (x1 - x0) // 8, (y1 - y0) // 8
-            region[y0 + my : y1 - my, x0 + mx : x1 - mx] = 1
-        pts = cv2.goodFeaturesToTrack(gray, self.max_points, 0.01, 4, mask=region, blockSize=5)
+            region = np.zeros(crop.shape, np.uint8)
+            h, w = crop.shape
+            mx, my = pad + (w - 2 * pad) // 8, pad + (h - 2 * pad) // 8
+            region[my : h - my, mx : w - mx] = 1
+        pts = cv2.goodFeaturesToTrack(crop, self.max_points, 0.01, 4, mask=region, blockSize=5)
         pts = np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2)
         if det.point is not None:
-            px, py = (round(v) for v in det.point)
+            px, py = round(det.point[0]) - x0, round(det.point[1]) - y0
             near = np.zeros_like(region)
-            near[max(0, py - 40) : py + 40, max(0, px - 40) : px + 40] = 1
+            near[max(0, py - 40) : max(0, py + 40), max(0, px - 40) : max(0, px + 40)] = 1
             near &= region
             if near.any():
-                extra = cv2.goodFeaturesToTrack(gray, self.max_points // 2, 0.01, 3, mask=near, blockSize=5)
+                extra = cv2.goodFeaturesToTrack(crop, self.max_points // 2, 0.01, 3, mask=near, blockSize=5)
                 if extra is not None:
                     pts = np.concatenate([pts, extra.reshape(-1, 2)])
-        return pts.astype(np.float32)
+        return (pts + np.array([x0, y0], np.float32)).astype(np.float32)
 
     def _carry(self, prev, now) -> None:
         """Every track from frame ``prev`` into frame ``now`` (``(t_s, left, right)``); drop those whose
