@@ -6,8 +6,9 @@ recipes/model/test-scenes.toml when present), the two ways interleaved on each p
 both alike). Printed: perception time per pair (median) and their ratio; the paper's accuracy on both eyes;
 the stereo figures of ``evaluate perception`` (share of true objects triangulated within 30 mm, median
 3-D error); for ``left+match`` the matched disparity of each paired object against the renderer's truth
-(its reference point's, and the median over its visible pixels); for ``both`` how many one-eye objects
-the matcher recovered, and how many of those lie within 4 px of the truth in the other eye.
+(its reference point's, and the median over its visible pixels); for ``both`` how many one-eye
+detections the matcher completed in the other eye, and the figures without that recovery (the paper's
+way: such objects are dropped).
 
 Run ``python bench/stereo_match.py [--pairs 12] [--threads 2]``.
 """
@@ -55,11 +56,12 @@ def main() -> None:
     det = Detector.from_checkpoint(default_model_path())
     ways = ("both", "left+match")
     times: dict[str, list[float]] = {w: [] for w in ways}
-    reports = {w: PerceptionReport(det.classes) for w in ways}
-    found: dict[str, list[StereoDetections]] = {w: [] for w in ways}
+    rows = ("both, no recovery", *ways)
+    reports = {w: PerceptionReport(det.classes) for w in rows}
+    found: dict[str, list[StereoDetections]] = {w: [] for w in rows}
     entries = []
     err_ref, err_surface = [], []
-    recovered = recovered_right = 0
+    recovered = 0
     det.detect([np.zeros((config.camera.height, config.camera.width, 3), np.uint8)])  # warm-up
     for i in range(args.pairs):
         scene, render = render_pair(renderer, config, args.seed, i)
@@ -83,15 +85,9 @@ def main() -> None:
             reports[way].add_detections(true.right, out.right)
             if way == "both":
                 recovered += n
-                new = out.right[len(dets.right) :]  # recovered in the right eye: compare with the truth there
-                for d in new:
-                    x = d.point[0] if d.point is not None else 0.5 * (d.box[0] + d.box[2])
-                    near = [
-                        abs(_ref(o.right)[0] - x)
-                        for o in truth.objects
-                        if o.label == d.label and o.right.in_view
-                    ]
-                    recovered_right += bool(near) and min(near) < 4.0
+                found["both, no recovery"].append(dets)
+                reports["both, no recovery"].add_detections(true.left, dets.left)
+                reports["both, no recovery"].add_detections(true.right, dets.right)
         # the matched disparity of each paired object against the truth of the nearest true object
         out = found["left+match"][-1]
         result = pair_stereo(out.left, out.right, settings.camera, settings.classes, settings.pairing)
@@ -115,12 +111,12 @@ def main() -> None:
         f"\n{args.pairs} pairs {config.camera.width}×{config.camera.height}, torch threads {args.threads}, "
         f"shipped model {default_model_path().name}"
     )
-    for w in ways:
+    for w in rows:
         acc = reports[w].summary()["accuracy"]
         st = stereo_errors(entries, found[w], settings).summary()
         e = st["error_mm"]
         print(
-            f"{w:<11} perception {med[w]:.3f} s/pair (median)  accuracy (paper's, both eyes) {100 * acc:.1f} %  "
+            f"{w:<17} {f'perception {med[w]:.3f} s/pair (median)' if w in med else '':<35}  accuracy (paper's, both eyes) {100 * acc:.1f} %  "
             f"stereo found {100 * (st['found'] or 0):.1f} % of {st['expected']}, 3-D error median "
             f"{e['median'] if e['median'] is None else round(e['median'], 2)} mm"
         )
@@ -131,10 +127,7 @@ def main() -> None:
             f"point's truth, {np.median(err_surface):.2f} px against the visible surface's "
             f"(median per-pixel truth), over {len(err_ref)} paired objects"
         )
-    print(
-        f"both: {recovered} one-eye detections recovered by matching, {recovered_right} of those in the "
-        "right eye within 4 px of a true object there"
-    )
+    print(f"both: {recovered} one-eye detections completed in the other eye by matching")
 
 
 if __name__ == "__main__":
