@@ -8,7 +8,8 @@ centres) against their true projections on the frames between detections (median
 group), the graspers' image speed, and identity: per true object the number of track ids it had, and
 the frames on which a track sat on another object of its class than the one it started on (swaps).
 
-Part 2, the loop (``--part loop``): ``run_simulated`` on the transfer scenario with the shipped model,
+Part 2, the loop (``--part loop``): ``run_simulated`` on the transfer scenario from the demo's displaced
+start (what ``make demo`` runs) with the shipped model,
 latency-faithful (the scene on the clock, the detector in its worker on the newest frame, the tracker
 in between), ``policy.stale_after_s`` at its default, for each ``--threads`` (torch threads of the
 detector; OpenCV 1 thread in the loop) and, with ``--lockstep-steps N``, a lockstep run of N steps
@@ -121,6 +122,7 @@ def loop_part(args) -> None:
     from ravencam.perception.detector import Detector
     from ravencam.pipeline.demo import DEMO_MODEL_STALE_S, run_simulated
     from ravencam.pipeline.perceiver import AsyncPerceiver, set_threads, stereo_detect
+    from ravencam.sources.world import DEMO_OFFSET
 
     settings = Settings()
     detector = Detector.from_checkpoint(default_model_path())
@@ -136,6 +138,7 @@ def loop_part(args) -> None:
                 settings=settings,
                 perceive=perceive,
                 perception="shipped model",
+                offset=DEMO_OFFSET,
                 lockstep=False,
             )
         rows.append((f"latency-faithful, detector {threads} thread(s)", run))
@@ -151,6 +154,7 @@ def loop_part(args) -> None:
             settings=slow,
             perceive=detect,
             perception="shipped model",
+            offset=DEMO_OFFSET,
             lockstep=True,
         )
         rows.append((f"lockstep, {args.lockstep_steps} steps, stale limit {DEMO_MODEL_STALE_S} s", run))
