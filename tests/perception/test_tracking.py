@@ -157,3 +157,19 @@ def test_a_dropped_track_gets_its_id_back_when_detected_again_soon():
     tracker.update(*pair({}), 3.0)
     tracker.update(*pair({1: (204.0, 150.0)}), 3.1, detections({1: (204.0, 150.0)}, labels))
     assert [t.track_id for t in tracker.tracks] != [first] and len(tracker.tracks) == 1
+
+
+def test_a_track_that_two_detections_in_a_row_do_not_find_is_dropped():
+    """The patch is still there to follow, but the detector no longer reports it (a false detection
+    once, or an object it now sees as something else): one miss is forgiven, the second drops it."""
+    labels = {1: "red_block"}
+    tracker = Tracker(Settings())
+    objs = {1: (200.0, 150.0)}
+    tracker.update(*pair(objs), 0.0, detections(objs, labels))
+    tracker.update(*pair(objs), 0.1, StereoDetections((), ()))
+    assert len(tracker.tracks) == 1 and tracker.tracks[0].misses == 1
+    tracker.update(*pair(objs), 0.2, detections(objs, labels))  # found again: forgiven
+    assert tracker.tracks[0].misses == 0
+    tracker.update(*pair(objs), 0.3, StereoDetections((), ()))
+    tracker.update(*pair(objs), 0.4, StereoDetections((), ()))
+    assert tracker.tracks == []

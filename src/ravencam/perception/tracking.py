@@ -14,7 +14,8 @@ A new detection (of a frame that may be older than the newest one: detection is 
 from its own frame to the newest, then associated with the tracks of its class by a minimum-cost
 assignment (:func:`scipy.optimize.linear_sum_assignment`) on box overlap and centre distance, so an
 object keeps its identity (``track_id``) through a crossing; the detections left over start new tracks,
-the tracks left over keep being tracked until their quality falls. A dropped track's id is kept for
+the tracks left over keep being tracked until their quality falls, or until a second detection in a
+row does not find them. A dropped track's id is kept for
 ``lost_s``: a detection of its class near where it was lost takes it back.
 """
 
@@ -138,6 +139,7 @@ class Track:
     detected_s: float
     quality: float
     t_s: float
+    misses: int = 0  # detections since its last one that did not find it
 
     @property
     def age_s(self) -> float:
@@ -211,6 +213,8 @@ class Tracker:
         max_centre_px: a detection farther than this from a track (box centres) is not its.
         history_s: how far back a detection's frame may lie (its points are carried through the frames
             since, one by one).
+        max_misses: a track that this many detections in a row (made after its own) did not find, and
+            one more, is dropped (the detector's word wins over a track that drifted or never was).
         lost_s: a dropped track's id is given back to a detection of its class near where it was lost
             within this long (a grasper whose points were lost as its jaws closed stays the same object).
     """
@@ -224,11 +228,12 @@ class Tracker:
         max_centre_px: float = 120.0,
         history_s: float = 5.0,
         lost_s: float = 2.0,
+        max_misses: int = 1,
     ) -> None:
         self.settings = settings
         self.min_quality = settings.perception.track_min_quality
         self.max_points, self.fb_max_px, self.max_centre_px = max_points, fb_max_px, max_centre_px
-        self.history_s, self.lost_s = history_s, lost_s
+        self.history_s, self.lost_s, self.max_misses = history_s, lost_s, max_misses
         self.tracks: list[Track] = []
         self._eyes: dict[int, tuple[_EyeTrack, _EyeTrack]] = {}
         self._frames: list[tuple[float, np.ndarray, np.ndarray]] = []  # (t_s, left gray, right gray)
@@ -362,6 +367,8 @@ class Tracker:
             for el, er in zip(fresh_l, fresh_r)
             if len(el.points) >= 3 and len(er.points) >= 3 and min(el.quality, er.quality) >= self.min_quality
         ]
+        before = list(self.tracks)
+        confirmed: set[int] = set()
         for label in sorted({f[0].det.label for f in fresh}):
             idx = [i for i, f in enumerate(fresh) if f[0].det.label == label]
             cand = [t for t in self.tracks if t.label == label]
@@ -393,7 +400,15 @@ class Tracker:
                 el.seeded, er.seeded = len(el.points), len(er.points)
                 track.left, track.right = _clipped(el.det, width, height), _clipped(er.det, width, height)
                 track.quality = 1.0 if detected_s == t_s else quality
+                track.misses = 0
+                confirmed.add(track.track_id)
                 self._eyes[track.track_id] = (el, er)
+        for track in before:  # not found by this detection: once may be the detector, twice is the track
+            if track.track_id not in confirmed:
+                track.misses += 1
+                if track.misses > self.max_misses:
+                    self.tracks.remove(track)
+                    del self._eyes[track.track_id]
 
     def _associate(self, dets: Sequence[Detection], tracks: Sequence[Track]) -> list[tuple[int, int]]:
         """Minimum-cost assignment of detections to tracks of one class: cost 1 − IoU plus the centre

@@ -205,7 +205,7 @@ class AsyncPerceiver:
         self.worker = DetectionWorker(detect, clock=clock, threads=threads)
         self.track = settings.perception.track if track is None else track
         self.tracker = Tracker(settings)
-        self.detection_ages_s: list[float] = []  # per frame with objects: the oldest detection behind them
+        self.detection_ages_s: list[float] = []  # per object and frame: the age of the detection behind it
         self._latest: tuple[StereoDetections, float] | None = None
 
     def __enter__(self) -> AsyncPerceiver:
@@ -232,9 +232,7 @@ class AsyncPerceiver:
             if new is not None:
                 self._latest = (new, detected_s)
             out = _aged(*self._latest, frame.t_s) if self._latest is not None else StereoDetections((), ())
-        ages = [d.age_s for d in out.left if d.age_s is not None]
-        if ages:
-            self.detection_ages_s.append(max(ages))
+        self.detection_ages_s += [d.age_s for d in out.left if d.age_s is not None]
         return out
 
 
