@@ -16,6 +16,7 @@ Run ``python bench/stereo_match.py [--pairs 12] [--threads 2]``.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from pathlib import Path
 
@@ -107,6 +108,7 @@ def main() -> None:
             flush=True,
         )
     med = {w: float(np.median(times[w])) for w in ways}
+    print(f"load average {os.getloadavg()[0]:.1f} on 2 cores")
     print(
         f"\n{args.pairs} pairs {config.camera.width}×{config.camera.height}, torch threads {args.threads}, "
         f"shipped model {default_model_path().name}"

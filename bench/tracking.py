@@ -24,6 +24,7 @@ Run ``python bench/tracking.py --part tracker`` (about a minute) or ``--part loo
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -51,6 +52,10 @@ def _with_masks(dets: StereoDetections, render, truth) -> StereoDetections:
 
 def _ref(eye):
     return np.asarray(eye.tip_px if eye.tip_px is not None else eye.centre_px)
+
+
+def _s(x) -> str:
+    return "n/a" if x is None else f"{x:.2f} s"
 
 
 def tracker_part(args) -> None:
@@ -124,6 +129,7 @@ def loop_part(args) -> None:
     from ravencam.pipeline.perceiver import AsyncPerceiver, set_threads, stereo_detect
     from ravencam.sources.world import DEMO_OFFSET
 
+    load = os.getloadavg()
     settings = Settings()
     detector = Detector.from_checkpoint(default_model_path())
     detect = stereo_detect(detector, settings)
@@ -158,14 +164,18 @@ def loop_part(args) -> None:
             lockstep=True,
         )
         rows.append((f"lockstep, {args.lockstep_steps} steps, stale limit {DEMO_MODEL_STALE_S} s", run))
-    print(f"\nloop: transfer, shipped model {default_model_path().name}, seed {args.seed}")
+    print(
+        f"\nloop: transfer, shipped model {default_model_path().name}, seed {args.seed}; load average at the "
+        f"start {load[0]:.1f}, at the end {os.getloadavg()[0]:.1f} (2 cores)"
+    )
     for name, run in rows:
         t, m = run.timing, run.metrics
         acc = run.perception_metrics["accuracy"] if run.perception_metrics else None
         print(
             f"{name}: mode {t['mode']}; decisions {t['decisions_hz']:.1f} Hz; detections {t['detections_hz']:.2f} Hz "
-            f"({t['detections']}, {t['dropped_frames']} frames skipped); detection age median "
-            f"{t['detection_age_median_s']} s, p90 {t['detection_age_p90_s']} s; stale holds after the first "
+            f"({t['detections']}, {t['dropped_frames']} frames skipped, each took {_s(t['detection_latency_median_s'])} "
+            f"(median)); detection age median "
+            f"{_s(t['detection_age_median_s'])}, p90 {_s(t['detection_age_p90_s'])}; stale holds after the first "
             f"detection {t['stale_holds_after_first_detection']}; commands {m['commands']}; every object in "
             f"view {100 * m['in_view_share']:.1f} % of {m['steps']} frames; perception accuracy on the frames "
             f"{'n/a' if acc is None else f'{100 * acc:.1f} %'}",
