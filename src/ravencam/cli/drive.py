@@ -77,7 +77,7 @@ def drive(
         port = settings.arm.port
     if not port:
         fail("give the arm's serial port: --port PATH, or set arm.port in the configuration")
-    from ravencam.pipeline.report import health_lines, summary_lines, timing_lines
+    from ravencam.pipeline.report import summary_lines
     from ravencam.pipeline.session import drive as run
 
     result, label = run(port, camera, settings, weights=weights, autonomy=autonomy.value, steps=steps,
@@ -85,7 +85,7 @@ def drive(
                         seed=seed, calibration=calib, lockstep=lockstep)
     if result.interrupted:
         typer.echo("interrupted: the arm holds and the port is closed", err=True)
-    for line in timing_lines(result.timing) + summary_lines(result.metrics, label) + health_lines(result.health):
+    for line in summary_lines(result.metrics, label, health=result.health, timing=result.timing):
         typer.echo(line)
     if result.failure:
         fail(result.failure, code=1)
@@ -139,7 +139,7 @@ def demo(
         weights = _shipped_model()
     from ravencam.pipeline.demo import demo_settings, run_simulated
     from ravencam.pipeline.perceiver import loop_perceiver
-    from ravencam.pipeline.report import summary_lines, timing_lines
+    from ravencam.pipeline.report import summary_lines
     from ravencam.pipeline.session import StatusLine
 
     model = perception is Perception.model
@@ -162,7 +162,7 @@ def demo(
                                "perception": run.perception_metrics, "link": run.link,
                                "files": [str(f) for f in run.files]}, indent=2))
         return
-    for line in timing_lines(run.timing) + summary_lines(run.metrics, label, run.perception_metrics):
+    for line in summary_lines(run.metrics, label, run.perception_metrics, timing=run.timing):
         typer.echo(line)
     typer.echo(f"{'written':<33}  {out}/ (run.jsonl, run.avi{', run.gif' if any(f.suffix == '.gif' for f in run.files) else ''}, "
                f"{sum(f.suffix == '.png' for f in run.files)} annotated frames)")

@@ -217,6 +217,16 @@ class AsyncPerceiver:
     def close(self) -> None:
         self.worker.close()
 
+    # as a loop observer (run_drive's observers): the run's end stops the worker
+    def on_start(self, info: dict[str, Any]) -> None:
+        pass
+
+    def on_step(self, step: Any, frame: Any) -> None:
+        pass
+
+    def on_end(self, summary: dict[str, Any]) -> None:
+        self.close()
+
     @property
     def stats(self) -> WorkerStats:
         return self.worker.stats

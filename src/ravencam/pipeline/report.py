@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["summary_lines", "health_lines", "timing_lines"]
+__all__ = ["summary_lines"]
 
 
 def _pct(x: float | None) -> str:
@@ -16,12 +16,19 @@ def _num(x: float | None, fmt: str = ".2f") -> str:
 
 
 def summary_lines(
-    metrics: dict[str, Any], perception: str | None = None, perception_metrics: dict[str, Any] | None = None
+    metrics: dict[str, Any],
+    perception: str | None = None,
+    perception_metrics: dict[str, Any] | None = None,
+    health: dict[str, Any] | None = None,
+    timing: dict[str, Any] | None = None,
 ) -> list[str]:
     """The closed-loop figures as aligned ``name  value`` lines; with ``perception_metrics`` (a
-    simulated run's :attr:`~ravencam.pipeline.demo.SimRun.perception_metrics`) the model's too."""
+    simulated run's :attr:`~ravencam.pipeline.demo.SimRun.perception_metrics`) the model's too; with
+    ``timing`` (:func:`~ravencam.pipeline.perceiver.timing_figures`) first the mode that produced every
+    figure and how the run kept up."""
     m = metrics
-    rows = [
+    rows = _timing_rows(timing) if timing else []
+    rows += [
         ("steps", f"{m['steps']} ({_num(m['duration_s'], '.1f')} s)"),
         ("perception", perception or "-"),
         ("positions scored from", m.get("positions_from") or "-"),
@@ -35,6 +42,8 @@ def summary_lines(
         rows.append((f"latency {stage}", f"median {_num(lat['median_ms'], '.1f')} ms, p99 {_num(lat['p99_ms'], '.1f')} ms"))
     if perception_metrics is not None:
         rows += _perception_rows(perception_metrics)
+    if health:
+        rows += _health_rows(health)
     width = max(len(k) for k, _ in rows)
     return [f"{k:<{width}}  {v}" for k, v in rows]
 
@@ -54,29 +63,23 @@ def _perception_rows(perception: dict[str, Any]) -> list[tuple[str, str]]:
     return rows
 
 
-def health_lines(health: dict[str, Any]) -> list[str]:
-    """The arm link over a run (:attr:`~ravencam.pipeline.drive.DriveResult.health`), aligned as
-    :func:`summary_lines`."""
-    if not health:
-        return []
+def _health_rows(health: dict[str, Any]) -> list[tuple[str, str]]:
+    """The arm link over a run (:attr:`~ravencam.pipeline.drive.DriveResult.health`)."""
     silent = " (SILENT past the limit)" if health["silent"] else ""
     rows = [
         ("arm link", f"{'up' if health['link_up'] else 'DOWN'} at the end; longest silence "
                      f"{health['longest_silence_s']:.2f} s (limit {health['silent_limit_s']:g} s){silent}"),
         ("steps refused or held", str(health["refused_steps"])),
     ]
-    return [f"{k:<33}  {v}" for k, v in rows]
+    return rows
 
 
-def timing_lines(timing: dict[str, Any]) -> list[str]:
-    """How a run kept up (:func:`~ravencam.pipeline.perceiver.timing_figures`), aligned as
-    :func:`summary_lines`; the first line names the mode that produced every figure of the run."""
-    if not timing:
-        return []
+def _timing_rows(timing: dict[str, Any]) -> list[tuple[str, str]]:
+    """The mode of the run and how it kept up: decisions, detections, skipped frames, detection ages."""
     t = timing
-    rows = [
-        ("mode", t["mode"] + (" (the scene waits for perception)" if t["mode"] == "lockstep"
-                              else " (the scene runs on the clock while perception works)")),
+    how = "the scene waits for perception" if t["mode"] == "lockstep" else "the scene runs on the clock while perception works"
+    return [
+        ("mode", f"{t['mode']} ({how})"),
         ("decisions", f"{_num(t['decisions_hz'], '.1f')} Hz over {t['steps']} steps"),
         ("detections", f"{_num(t['detections_hz'], '.2f')} Hz ({t['detections']}; {t['dropped_frames']} frames "
                        "skipped while the detector worked)"),
@@ -84,4 +87,3 @@ def timing_lines(timing: dict[str, Any]) -> list[str]:
          f"median {_num(t['detection_age_median_s'])} s, p90 {_num(t['detection_age_p90_s'])} s"),
         ("held for staleness", f"{t['stale_holds_after_first_detection']} steps after the first detection"),
     ]
-    return [f"{k:<33}  {v}" for k, v in rows]
