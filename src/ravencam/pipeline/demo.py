@@ -141,8 +141,8 @@ def run_simulated(
     """
     from ravencam.ibis.driver import ArmDriver
     from ravencam.ibis.sim import ArmSimulator, PtyServer
-    from ravencam.pipeline.runlog import AnnotatedFrames, RunLog
     from ravencam.pipeline.perceiver import timing_figures
+    from ravencam.pipeline.runlog import AnnotatedFrames, RunLog
     from ravencam.sources.sim import SIM_FPS, timed_scenes
     from ravencam.sources.spec import open_camera
     from ravencam.sources.world import DEFAULT_START, SimWorld
@@ -198,7 +198,9 @@ def run_simulated(
         with (
             PtyServer(sim, Path(tmp) / "ibis") as server,
             ArmDriver(server.path, settings.arm) as driver,
-            open_camera("sim", world=world, pose=sim_pose(sim, settings), scene=scenes, clock=clock) as source,
+            open_camera(
+                "sim", world=world, pose=sim_pose(sim, settings), scene=scenes, clock=clock
+            ) as source,
         ):
             driver.wait_for_state(timeout_s=settings.arm.open_timeout_s)  # the first frame has the arm's pose
             perceive = perceive or truth_perceiver

@@ -174,7 +174,13 @@ def drive(
     closing = contextlib.closing(perceive) if hasattr(perceive, "close") else contextlib.nullcontext()
     with interrupt_on_sigterm(), closing, ArmDriver(port, settings.arm) as driver:
         with open_drive_source(
-            camera, settings, driver, scenario=scenario, seed=seed, steps=steps, calibration=calibration,
+            camera,
+            settings,
+            driver,
+            scenario=scenario,
+            seed=seed,
+            steps=steps,
+            calibration=calibration,
             lockstep=lockstep,
         ) as source:
             extra: list[Any] = []
