@@ -20,11 +20,15 @@ def summary_lines(
     perception: str | None = None,
     perception_metrics: dict[str, Any] | None = None,
     health: dict[str, Any] | None = None,
+    timing: dict[str, Any] | None = None,
 ) -> list[str]:
     """The closed-loop figures as aligned ``name  value`` lines; with ``perception_metrics`` (a
-    simulated run's :attr:`~ravencam.pipeline.demo.SimRun.perception_metrics`) the model's too."""
+    simulated run's :attr:`~ravencam.pipeline.demo.SimRun.perception_metrics`) the model's too; with
+    ``timing`` (:func:`~ravencam.pipeline.perceiver.timing_figures`) first the mode that produced every
+    figure and how the run kept up."""
     m = metrics
-    rows = [
+    rows = _timing_rows(timing) if timing else []
+    rows += [
         ("steps", f"{m['steps']} ({_num(m['duration_s'], '.1f')} s)"),
         ("perception", perception or "-"),
         ("positions scored from", m.get("positions_from") or "-"),
@@ -68,3 +72,18 @@ def _health_rows(health: dict[str, Any]) -> list[tuple[str, str]]:
         ("steps refused or held", str(health["refused_steps"])),
     ]
     return rows
+
+
+def _timing_rows(timing: dict[str, Any]) -> list[tuple[str, str]]:
+    """The mode of the run and how it kept up: decisions, detections, skipped frames, detection ages."""
+    t = timing
+    how = "the scene waits for perception" if t["mode"] == "lockstep" else "the scene runs on the clock while perception works"
+    return [
+        ("mode", f"{t['mode']} ({how})"),
+        ("decisions", f"{_num(t['decisions_hz'], '.1f')} Hz over {t['steps']} steps"),
+        ("detections", f"{_num(t['detections_hz'], '.2f')} Hz ({t['detections']}; {t['dropped_frames']} frames "
+                       "skipped while the detector worked)"),
+        ("detection age behind objects",
+         f"median {_num(t['detection_age_median_s'])} s, p90 {_num(t['detection_age_p90_s'])} s"),
+        ("held for staleness", f"{t['stale_holds_after_first_detection']} steps after the first detection"),
+    ]
