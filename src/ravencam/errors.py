@@ -20,6 +20,9 @@ __all__ = [
     "ArmTimeoutError",
     "ArmProtocolError",
     "ArmStateError",
+    "ArmValueError",
+    "ArmBusyError",
+    "ArmLinkError",
     "PerceptionError",
     "DatasetError",
     "CheckpointError",
@@ -73,6 +76,18 @@ class ArmProtocolError(ArmError, ValueError):
 
 class ArmStateError(ArmError, RuntimeError):
     """A command was refused because the arm's state is unknown, stale or inconsistent."""
+
+
+class ArmValueError(ArmError, ValueError):
+    """An argument for the arm is invalid (an unknown move letter, steps out of range): not the wire."""
+
+
+class ArmBusyError(ArmConnectionError):
+    """The arm's serial port is held by another process."""
+
+
+class ArmLinkError(ArmError, FileExistsError):
+    """A simulator's link path is taken: a file that is not a link, or another live simulator's link."""
 
 
 class PerceptionError(RavencamError):

@@ -21,17 +21,32 @@ from ravencam.geometry.pose import CameraPose
 __all__ = ["read_json", "parse_detections", "load_detections", "parse_pose", "load_pose"]
 
 
+def read_input(
+    path: str | Path, name: str, expected: str, encoding: str = "utf-8", error: type[Exception] = InputError
+) -> str:
+    """The text of the input file ``path``: the one reader of a user's input files.
+
+    ``name`` says what it is ("votes file", "run log"), ``expected`` what was wanted ("votes CSV file").
+
+    Raises:
+        ``error`` (InputError by default): the file is missing, a folder, unreadable or not text in
+            ``encoding``; one sentence naming ``path``.
+    """
+    path = Path(path)
+    try:
+        return path.read_text(encoding=encoding)
+    except FileNotFoundError as err:
+        raise error(f"{path}: {name} not found") from err
+    except IsADirectoryError as err:
+        raise error(f"{path}: is a folder, expected a {expected}") from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise error(f"{path}: cannot read the {name} ({err.strerror if isinstance(err, OSError) else err})") from err
+
+
 def read_json(path: str | Path, what: str) -> Any:
     """The parsed JSON of ``path``; a missing file or invalid JSON is an InputError naming it."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: {what} file not found") from err
-    except IsADirectoryError as err:
-        raise InputError(f"{path}: is a directory, expected a {what} JSON file") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{path}: cannot read {what} file ({err})") from err
+    text = read_input(path, f"{what} file", f"{what} JSON file")
     try:
         return json.loads(text)
     except json.JSONDecodeError as err:
@@ -52,9 +67,11 @@ def _numbers(value: Any, n: int, where: str) -> list[float]:
 def _detection(obj: Any, where: str, classes: ClassList) -> Detection:
     if not isinstance(obj, dict):
         raise InputError(f"{where}: expected an object with label, score and box, got {obj!r}")
-    unknown = sorted(set(obj) - {"label", "score", "box", "point", "mask"})
+    unknown = sorted(set(obj) - {"label", "score", "box", "point", "mask", "age_s", "quality"})
     if unknown:
-        raise InputError(f"{where}: unknown field(s) {unknown}; allowed: label, score, box, point, mask")
+        raise InputError(
+            f"{where}: unknown field(s) {unknown}; allowed: label, score, box, point, mask, age_s, quality"
+        )
     for key in ("label", "box"):
         if key not in obj:
             raise InputError(f"{where}: missing field '{key}'")
@@ -80,7 +97,14 @@ def _detection(obj: Any, where: str, classes: ClassList) -> Detection:
     mask = obj.get("mask")
     if mask is not None and not isinstance(mask, dict):
         raise InputError(f"{where}.mask: expected a COCO RLE object with 'size' and 'counts'")
-    detection = Detection(label, float(score), (x1, y1, x2, y2), point, mask)
+    tracked = {}
+    for key in ("age_s", "quality"):  # a tracked object's (docs/closed-loop.md, Tracking)
+        v = obj.get(key)
+        if v is not None:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+                raise InputError(f"{where}.{key}: {v!r} must be a number ≥ 0")
+            tracked[key] = float(v)
+    detection = Detection(label, float(score), (x1, y1, x2, y2), point, mask, **tracked)
     if detection.point_outside_box():
         raise InputError(
             f"{where}.point: ({point[0]:g}, {point[1]:g}) lies outside its box [{x1:g}, {y1:g}, {x2:g}, {y2:g}] "

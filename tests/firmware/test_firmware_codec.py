@@ -8,7 +8,6 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
 from ibis_wire import crc16_ccitt_false, encode
 
 CORPUS = Path(__file__).parent / "corpus" / "recorded_frames.txt"
@@ -25,7 +24,11 @@ def test_crc_check_value_and_documented_examples(host_tool):
     assert crc16_ccitt_false(b"123456789") == 0x29B1
     examples = [b"$123456789*29B1\n", b"$C,1,I,1*F24D\n", b"$C,42,U,10*8506\n", b"$S,43*56E1\n", b"$H*283C\n"]
     assert parse(host_tool, b"".join(examples)) == [
-        "FRAME 123456789", "FRAME C,1,I,1", "FRAME C,42,U,10", "FRAME S,43", "FRAME H",
+        "FRAME 123456789",
+        "FRAME C,1,I,1",
+        "FRAME C,42,U,10",
+        "FRAME S,43",
+        "FRAME H",
     ]
 
 
@@ -98,9 +101,9 @@ def first_of_each_type() -> list[str]:
 
 def test_recorded_frames_survive_no_single_double_or_burst_error(host_tool):
     """Every single and double bit flip and every burst of up to 16 bits of one recorded frame of
-    each type (B T A C S H V) is rejected; the whole corpus is the slow test below."""
+    each type (B T A C S H V N) is rejected; the whole corpus is the slow test below."""
     frames = first_of_each_type()
-    assert sorted(f[1] for f in frames) == sorted("BTACSHV")
+    assert sorted(f[1] for f in frames) == sorted("BTACSHVN")
     lines = flipcheck(host_tool, frames)
     assert len(lines) == len(frames)
     for line in lines:

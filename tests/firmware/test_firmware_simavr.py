@@ -10,13 +10,14 @@ from pathlib import Path
 
 import pytest
 import serial
-
 from ibis_wire import Ack, Link, Telemetry, encode
 from support.simavr import LED_PIN, SERVO_PINS, SimulatedArm, run_firmware
 
 pytestmark = pytest.mark.simavr
 
-VECTORS = json.loads((Path(__file__).resolve().parents[2] / "firmware/vectors/ibis_kinematics.json").read_text())
+VECTORS = json.loads(
+    (Path(__file__).resolve().parents[2] / "firmware/vectors/ibis_kinematics.json").read_text()
+)
 HOLD_WITHIN_S = 0.250
 TELEMETRY_MAX_BYTES = 124  # docs/protocol.md, byte budget
 
@@ -28,6 +29,7 @@ def arm(firmware, tmp_path) -> Iterator[tuple[SimulatedArm, Link]]:
         with serial.Serial(str(sim.pty_path), 115200, timeout=0.05) as port:
             link = Link(port)
             sim.start()
+            link.open_session()
             yield sim, link
 
 
@@ -61,8 +63,8 @@ def assert_state(telemetry: Telemetry, expected: dict, where: str) -> None:
 
 def test_boot_frame_comes_first(arm):
     _, link = arm
-    first = link.wait_for("")
-    assert first.startswith("B,1,ravencam-ibis/0.1.0,")
+    first = link.bodies[0]  # the fixture opened a session after it
+    assert first.startswith("B,2,ravencam-ibis/0.2.0,") and first.endswith(",-")
     assert len(first.split(",")[3]) == 2
 
 
@@ -74,7 +76,9 @@ def test_telemetry_every_20_ms_within_the_byte_budget(arm):
     assert all(19 <= g <= 21 for g in gaps), gaps
     assert sum(gaps) == pytest.approx(20 * 29, abs=2)
     assert link.bad == 0
-    assert max(len(line) + 1 for line in link.raw.split(b"\n") if line.startswith(b"$T")) <= TELEMETRY_MAX_BYTES
+    assert (
+        max(len(line) + 1 for line in link.raw.split(b"\n") if line.startswith(b"$T")) <= TELEMETRY_MAX_BYTES
+    )
     # Simulated time agrees with the firmware's millis().
     assert sim.seconds() * 1000 == pytest.approx(frames[-1].ms, abs=40)
     assert_state(frames[-1], VECTORS["forward"][0], "start pose")
@@ -144,7 +148,10 @@ def test_corrupted_frames_never_move_the_arm_and_retries_move_it_once(arm):
     sim.wait(0.3)
     after = link.latest_telemetry()
     assert (after.base_rad, after.bottom_rad, after.top_rad, after.actuator_pos) == (
-        start.base_rad, start.bottom_rad, start.top_rad, start.actuator_pos,
+        start.base_rad,
+        start.bottom_rad,
+        start.top_rad,
+        start.actuator_pos,
     )
     assert after.bad >= len(corrupted) // 2 and not [b for b in link.bodies if b.startswith("A,")]
 
@@ -210,6 +217,7 @@ def test_no_pass_of_the_loop_lasts_as_long_as_64_received_bytes(firmware, tmp_pa
         with serial.Serial(str(sim.pty_path), 115200, timeout=0.05) as port:
             link = Link(port)
             sim.start()
+            link.open_session()
             link.telemetry()
             sim.max_high_us()
             link.send("C,1,I,20")
@@ -228,7 +236,8 @@ def test_the_watchdog_resets_a_hung_loop(firmware, tmp_path):
         with serial.Serial(str(sim.pty_path), 115200, timeout=0.05) as port:
             link = Link(port)
             sim.start()
-            assert link.wait_for("B,").endswith(",01")  # power-on reset
+            assert link.wait_for("B,").endswith(",01,-")  # power-on reset
+            link.open_session()
             link.send("C,1,L,3")
             assert link.ack(1).status == "DONE"
             for pedal in ("A0", "A1", "A2", "A3", "A4", "A5"):
@@ -238,7 +247,7 @@ def test_the_watchdog_resets_a_hung_loop(firmware, tmp_path):
             rebooted_at = sim.cycles()
             for pedal in ("A0", "A1", "A2", "A3", "A4", "A5"):
                 sim.set_pedal(pedal, False)
-            assert boot.endswith(",08")  # watchdog reset flag
+            assert boot.endswith(",08,-")  # watchdog reset flag, and no session: a fresh start
             assert (rebooted_at - hung_at) / sim.frequency_hz < 1.0
             after = link.latest_telemetry()
             assert after.base_rad == 1.57 and after.seq is None  # a fresh start
@@ -256,7 +265,7 @@ def test_frames_back_to_back_never_overflow_the_receive_buffer(arm):
 
 
 def test_version_request_repeats_the_boot_frame(arm):
-    _, link = arm
-    link.wait_for("B,")
+    _, link = arm  # the fixture saw the boot frame and the session's
     link.send("V")
-    assert link.wait_for("B,").startswith("B,1,ravencam-ibis/0.1.0,")
+    boot = link.wait_for("B,")
+    assert boot.startswith("B,2,ravencam-ibis/0.2.0,") and boot.endswith(",1")  # and the session

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import pytest
 
@@ -38,8 +38,13 @@ def settle(server: PtyServer, driver: ArmDriver) -> None:
             pass  # bytes written to a pty the driver has not reopened yet
 
 
-def advance_until(arm: "Arm", predicate: Callable[[], object], step_s: float = 0.01,
-                  limit_s: float = 5.0, what: str = "condition") -> float:
+def advance_until(
+    arm: Arm,
+    predicate: Callable[[], object],
+    step_s: float = 0.01,
+    limit_s: float = 5.0,
+    what: str = "condition",
+) -> float:
     """Advance the manual clock ``step_s`` at a time, letting the I/O of each step settle, until
     ``predicate``; returns the clock time that passed."""
     start = arm.clock.now()
@@ -71,7 +76,8 @@ class Arm:
 
     def connect(self) -> ArmDriver:
         self.driver.open(wait=False)
-        advance_until(self, lambda: self.driver.state is not None, what="first state")
+        # The first state, and (framed) the session confirmed: only then does the arm take moves.
+        advance_until(self, lambda: self.driver.ready, what="first state")
         return self.driver
 
     def fresh_state(self):

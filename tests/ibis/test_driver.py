@@ -8,14 +8,22 @@ import math
 import pytest
 import serial
 
-from ravencam.errors import ArmStateError, ArmTimeoutError
+from ravencam.errors import ArmProtocolError, ArmStateError, ArmTimeoutError
 from ravencam.ibis import protocol as P
 from ravencam.ibis.sim import Faults
 from ravencam.ibis.telemetry_log import TelemetryLog, read_log
 
 from .conftest import advance_until, settle, wait_io
 
-pool = futures.ThreadPoolExecutor(max_workers=2)
+pool: futures.ThreadPoolExecutor  # a fresh one per test: the suite's guard fails a test that leaves threads
+
+
+@pytest.fixture(autouse=True)
+def _pool():
+    global pool
+    pool = futures.ThreadPoolExecutor(max_workers=2, thread_name_prefix="test-driver")
+    yield pool
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def run_while_advancing(arm, call, step_s=0.01, limit_s=5.0):
@@ -32,7 +40,7 @@ def test_framed_state_pose_and_single_step_ack(framed_arm):
     assert state.joints.bottom_rad == 2.97 and state.limits == 0x058
     assert state.pose.position_mm == pytest.approx([65.1, 65.1, 0.1])
     ack = driver.jog("I")
-    assert ack == P.Ack(1, "DONE", 1, 0)
+    assert ack == P.Ack(1, "DONE", 1, 0, "I", 1)
     assert framed_arm.sim.executed == ["I"]
     state = framed_arm.fresh_state()
     assert state.joints.bottom_rad == pytest.approx(2.95) and state.message.last_seq == 1
@@ -57,7 +65,7 @@ def test_framed_firmware_holds_when_the_host_falls_silent(framed_arm):
         while not acks:
             framed_arm.clock.advance(0.01)
             rounds = framed_arm.server.rounds
-            wait_io(lambda: framed_arm.server.rounds >= rounds + 2, what="a pass of the pty server")
+            wait_io(lambda r=rounds: framed_arm.server.rounds >= r + 2, what="a pass of the pty server")
             acks += [m for m in parser.feed(port.read(65536)) if isinstance(m, P.Ack)]
             assert framed_arm.clock.now() - start < 1.0, "no HOLD acknowledgement"
         assert acks[0].status == "HOLD"
@@ -76,7 +84,7 @@ def test_framed_lost_ack_is_retried_with_the_same_sequence_number_and_never_move
     settle(framed_arm.server, driver)
     sim.faults.drop = 0.0
     advance_until(framed_arm, future.done, what="the retry")
-    assert future.result() == P.Ack(1, "DONE", 1, 0)
+    assert future.result() == P.Ack(1, "DONE", 1, 0, "R", 1)
     assert sim.executed == ["R"]
     assert driver.link_counters()["retries"] == 1
 
@@ -84,7 +92,9 @@ def test_framed_lost_ack_is_retried_with_the_same_sequence_number_and_never_move
 def test_framed_no_ack_after_all_retries_is_a_timeout_naming_the_tries(framed_arm):
     driver = framed_arm.connect()
     framed_arm.sim.stall()
-    with pytest.raises(ArmTimeoutError, match=r"no acknowledgement of R×1 \(seq 1\) .* after 3 tries of 0.2 s"):
+    with pytest.raises(
+        ArmTimeoutError, match=r"no acknowledgement of R×1 \(seq 1\) .* after 3 tries of 0.2 s"
+    ):
         run_while_advancing(framed_arm, lambda: driver.jog("R"))
     assert framed_arm.sim.executed == []
 
@@ -93,7 +103,9 @@ def test_stalled_arm_goes_stale_and_no_command_is_sent(framed_arm):
     driver = framed_arm.connect()
     framed_arm.sim.stall()
     framed_arm.clock.advance(0.6)
-    with pytest.raises(ArmStateError, match=r"pan left ×1 refused: the arm's state is 0\.6\d s old \(limit 0\.5 s\)"):
+    with pytest.raises(
+        ArmStateError, match=r"pan left ×1 refused: the arm's state is 0\.6\d s old \(limit 0\.5 s\)"
+    ):
         driver.jog("L")
     assert framed_arm.sim.executed == [] and driver.link_counters()["refused"] == 1
     framed_arm.sim.stall(False)
@@ -260,18 +272,69 @@ def test_legacy_reboot_mid_block_rehomes_the_estimate(legacy_arm):
     assert driver.jog("L") is None
 
 
-def test_legacy_arm_without_banner_has_unknown_joints(tmp_path, legacy_arm):
-    legacy_arm.connect()
-    # A second driver opening the same running arm sees telemetry but no banner (no DTR reset here).
+def _late_driver(arm, settings=None):
+    """A second driver opening the same running arm: telemetry, but no banner (no DTR reset here)."""
     from ravencam.ibis.driver import ArmDriver
 
-    legacy_arm.driver.close()
-    late = ArmDriver(legacy_arm.server.path, legacy_arm.settings, clock=legacy_arm.clock)
-    legacy_arm.driver = late
+    arm.driver.close()
+    late = ArmDriver(arm.server.path, settings or arm.settings, clock=arm.clock)
+    arm.driver = late
     late.open(wait=False)
-    advance_until(legacy_arm, lambda: late.state is not None, step_s=0.07, what="telemetry")
-    assert late.state.joints is None and not math.isnan(late.state.pose.position_mm[0])
-    with pytest.raises(ArmStateError, match="no boot banner seen, so the joints are unknown"):
+    advance_until(arm, lambda: late.state is not None, step_s=0.07, what="telemetry")
+    return late
+
+
+def test_legacy_arm_that_booted_long_before_has_its_joints_recovered_and_moves(legacy_arm):
+    """Issue 15: a legacy arm that did not just reset could not be moved ("no boot banner seen"). The
+    joints come back from the telemetry with the original's inverse kinematics, and moves follow."""
+    driver = legacy_arm.connect()
+    for move, steps in (("I", 6), ("U", 3), ("L", 4)):
+        driver.jog(move, steps)
+        advance_until(legacy_arm, lambda: driver.state.steps_left == 0, step_s=0.07, what="the moves")
+        legacy_arm.clock.advance(0.2)
+    late = _late_driver(legacy_arm)
+    truth = legacy_arm.sim.joints
+    got = late.state.joints
+    assert (got.base_rad, got.bottom_rad, got.actuator_pos) == pytest.approx(
+        (truth.base_rad, truth.bottom_rad, truth.actuator_pos), abs=1e-9
+    )
+    assert got.top_rad == pytest.approx(truth.top_rad, abs=0.005) and not math.isnan(
+        late.state.pose.position_mm[0]
+    )
+    assert late.link_counters()["legacy_recoveries"] == 1
+    executed = len(legacy_arm.sim.executed)
+    for move in "IIOUDLR":
+        late.jog(move)
+        advance_until(legacy_arm, lambda: late.state.steps_left == 0, step_s=0.07, what="the move")
+        legacy_arm.clock.advance(0.2)
+    assert legacy_arm.sim.executed[executed:] == list("IIOUDLR")
+    assert late.link_counters()["legacy_mismatches"] == 0
+    end = late.state.joints
+    assert (end.bottom_rad, end.base_rad) == pytest.approx(
+        (legacy_arm.sim.joints.bottom_rad, legacy_arm.sim.joints.base_rad), abs=1e-9
+    )
+
+
+def test_legacy_arm_at_its_boot_pose_is_recovered_with_the_z_quirk(legacy_arm):
+    legacy_arm.connect()
+    late = _late_driver(legacy_arm)
+    # The original keeps z = 0 at boot while the actuator sits at 40: the recovery says the same.
+    j = late.state.joints
+    assert (j.z_in, j.actuator_pos, j.bottom_rad, j.base_rad) == (0.0, 40, 2.97, 1.57)
+    assert j.top_rad == pytest.approx(0.17, abs=0.002)
+    late.jog("I")
+    advance_until(legacy_arm, lambda: late.state.steps_left == 0, step_s=0.07, what="the move")
+    assert late.state.joints.actuator_pos == legacy_arm.sim.joints.actuator_pos
+
+
+def test_legacy_telemetry_that_fits_no_joints_refuses_moves_naming_why(legacy_arm):
+    legacy_arm.connect()
+    other = legacy_arm.settings.model_copy(
+        update={"geometry": legacy_arm.settings.geometry.model_copy(update={"lower_arm_in": 9.5})}
+    )
+    late = _late_driver(legacy_arm, other)
+    assert late.state.joints is None
+    with pytest.raises(ArmStateError, match=r"fits no joint state of the original firmware's kinematics"):
         late.jog("I")
 
 
@@ -283,7 +346,7 @@ def test_framed_corrupted_commands_never_move_the_arm_wrongly_or_twice(framed_ar
     for i in range(40):
         letter = "L" if i % 2 else "R"
         try:
-            run_while_advancing(framed_arm, lambda: driver.jog(letter))
+            run_while_advancing(framed_arm, lambda m=letter: driver.jog(m))
             acked.append(letter)
         except ArmTimeoutError:
             timeouts += 1
@@ -343,7 +406,6 @@ def test_framed_reboot_mid_frame_counts_the_cut_frame_and_resyncs(framed_arm):
     assert driver.jog("L").seq == 2  # the rebooted firmware remembers no sequence number: it runs
 
 
-
 def test_send_carries_out_a_control_proposal_one_step_per_letter(framed_arm):
     from ravencam.control import Proposal
 
@@ -352,3 +414,91 @@ def test_send_carries_out_a_control_proposal_one_step_per_letter(framed_arm):
     assert [a.status for a in acks] == ["DONE", "DONE"]
     assert framed_arm.sim.executed == ["I", "R"]
     assert driver.send(Proposal()) == []  # no move, nothing sent
+
+
+# --- host sessions and acknowledgements that name their command (issue 13, item 1) ------------------------
+def test_a_new_driver_opens_a_new_session_and_its_seq_1_runs(framed_arm):
+    """Two hosts one after the other on one arm that did not reset: the second's seq 1 is executed, not
+    answered with the first's acknowledgement."""
+    from ravencam.ibis.driver import ArmDriver
+
+    first = framed_arm.connect()
+    zoom = pool.submit(lambda: first.jog("I", 5))  # acknowledged when the five steps end
+    advance_until(framed_arm, zoom.done, what="the zoom")
+    assert zoom.result() == P.Ack(1, "DONE", 5, 0, "I", 5)
+    first.close()
+    second = ArmDriver(framed_arm.server.path, framed_arm.settings, clock=framed_arm.clock)
+    framed_arm.driver = second
+    second.open(wait=False)
+    advance_until(framed_arm, lambda: second.ready, what="the second session")
+    assert second.boot.session is not None and second.link_counters()["sessions"] == 1
+    ack = second.jog("L", 1)
+    assert ack == P.Ack(1, "DONE", 1, 0, "L", 1)
+    assert framed_arm.sim.executed == list("IIIIIL")
+
+
+def test_an_acknowledgement_of_another_command_is_refused_and_moves_stop(framed_arm):
+    """A firmware that answers a sequence number with a remembered acknowledgement of another command
+    (version 1 did, across hosts) cannot fake a move: the driver checks what the ack names."""
+    driver = framed_arm.connect()
+    framed_arm.sim._personality.ended[1] = P.format_ack(P.Ack(1, "DONE", 5, 0, "I", 5))
+    with pytest.raises(ArmProtocolError, match=r"acknowledged seq 1 as I×5 \(DONE\), but L×4 was sent"):
+        driver.jog("L", 4)
+    assert driver.link_counters()["ack_mismatches"] == 1
+    framed_arm.clock.advance(0.1)
+    with pytest.raises(ArmStateError, match=r"refused: the arm acknowledged seq 1 as I×5"):
+        driver.jog("R")
+    assert framed_arm.sim.executed == []
+
+
+def test_moves_wait_for_the_session_to_be_confirmed(framed_arm):
+    framed_arm.sim.inbound.drop = 1.0  # the arm hears nothing: no N, no session
+    driver = framed_arm.driver
+    driver.open(wait=False)
+    advance_until(framed_arm, lambda: driver.state is not None, what="telemetry")
+    with pytest.raises(ArmStateError, match=r"refused: the arm has not confirmed this host's session yet"):
+        driver.jog("L")
+
+
+def test_a_version_1_firmware_is_named_and_refused(framed_arm):
+    framed_arm.sim._personality.banner_frame = lambda: P.frame("B,1,ravencam-ibis/0.1.0,01")
+    framed_arm.sim.reboot()
+    driver = framed_arm.driver
+    driver.open(wait=False)
+    advance_until(framed_arm, lambda: driver.link.fatal and driver.state, what="the boot frame and telemetry")
+    with pytest.raises(ArmStateError, match=r"firmware speaks protocol version 1 \(ravencam-ibis/0.1.0\); this "
+                       r"ravencam needs version 2"):  # fmt: skip
+        driver.jog("L")
+
+
+# --- stop() from another thread (issue 15) -----------------------------------------------------------------
+def test_stop_from_another_thread_ends_a_running_move_at_once(framed_arm):
+    driver = framed_arm.connect()
+    future = pool.submit(lambda: driver.jog("L", 50))
+    advance_until(framed_arm, lambda: len(framed_arm.sim.executed) >= 5, what="the move to start")
+    done = len(framed_arm.sim.executed)
+    stopped = pool.submit(driver.stop)  # as a web view's STOP button would, from its own thread
+    # No clock time passes: the stop frame takes effect before the next step is due (within 20 ms).
+    wait_io(future.done, what="the move's acknowledgement")
+    ack = future.result()
+    assert ack.status == "STOP" and ack.steps_done == done
+    assert stopped.result(timeout=5) == P.Ack(2, "DONE", 0, 0, "S", 0)
+    framed_arm.clock.advance(0.2)
+    settle(framed_arm.server, driver)
+    assert len(framed_arm.sim.executed) == done
+
+
+def test_stop_keeps_the_rest_of_a_proposal_from_being_sent(legacy_arm):
+    driver = legacy_arm.connect()
+
+    class Proposal:
+        @property
+        def commands(self):
+            yield "I"
+            driver.stop()  # pressed between two letters
+            yield "I"
+
+    with pytest.raises(ArmStateError, match=r"zoom in ×1 not sent: the arm was stopped"):
+        driver.send(Proposal())
+    advance_until(legacy_arm, lambda: legacy_arm.sim.executed, step_s=0.07, what="the first letter")
+    assert legacy_arm.sim.executed == ["I"] and driver.link_counters()["stops"] == 1

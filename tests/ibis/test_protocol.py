@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ravencam.errors import ArmProtocolError
+from ravencam.errors import ArmProtocolError, ArmValueError
 from ravencam.ibis import protocol as P
 from ravencam.ibis.legacy import (
     LegacyBanner,
@@ -31,20 +31,27 @@ TELEMETRY = P.Telemetry(
 
 def framed_messages(n: int, seed: int = 0) -> list:
     rng = random.Random(seed)
-    out: list = [P.Boot(1, "ravencam-ibis/0.1.0", 0x02)]
+    out: list = [P.Boot(2, "ravencam-ibis/0.2.0", 0x02, rng.choice([None, 1, 65535]))]
     for i in range(n):
         if rng.random() < 0.2:
             out.append(P.Ack(rng.randrange(65536), rng.choice(P.ACK_STATUSES), rng.randrange(101),
-                             rng.randrange(0x200)))  # fmt: skip
+                             rng.randrange(0x200), rng.choice("IOUDLRS-"), rng.randrange(101)))  # fmt: skip
         else:
             out.append(
                 P.Telemetry(
-                    frame=i & 0xFFFF, time_ms=20 * i, base_rad=round(rng.uniform(0.17, 2.97), 4),
-                    bottom_rad=round(rng.uniform(0.17, 2.97), 4), top_rad=round(rng.uniform(0.17, 2.97), 4),
-                    actuator_pos=rng.randrange(40, 146), z_mm=round(rng.uniform(-7, 140), 1),
+                    frame=i & 0xFFFF,
+                    time_ms=20 * i,
+                    base_rad=round(rng.uniform(0.17, 2.97), 4),
+                    bottom_rad=round(rng.uniform(0.17, 2.97), 4),
+                    top_rad=round(rng.uniform(0.17, 2.97), 4),
+                    actuator_pos=rng.randrange(40, 146),
+                    z_mm=round(rng.uniform(-7, 140), 1),
                     camera_mm=tuple(round(rng.uniform(-500, 500), 1) for _ in range(3)),
-                    sight=(0.6, -0.8, 0.0), limits=rng.randrange(0x100), pedals=rng.randrange(64),
-                    last_seq=rng.choice([None, rng.randrange(65536)]), steps_left=rng.randrange(100),
+                    sight=(0.6, -0.8, 0.0),
+                    limits=rng.randrange(0x100),
+                    pedals=rng.randrange(64),
+                    last_seq=rng.choice([None, rng.randrange(65536)]),
+                    steps_left=rng.randrange(100),
                     bad_frames=rng.randrange(65536),
                 )  # fmt: skip
             )
@@ -66,7 +73,8 @@ def legacy_messages(n: int, seed: int = 0) -> list[LegacyTelemetry]:
         tilt = rng.uniform(-1.2, 1.2)
         out.append(
             LegacyTelemetry(
-                time_ms=140 * i, base_rad=round(rng.uniform(0.17, 2.97), 2),
+                time_ms=140 * i,
+                base_rad=round(rng.uniform(0.17, 2.97), 2),
                 camera_in=(round(rng.uniform(0, 20), 2), round(rng.uniform(-5, 15), 2)),
                 sight=(float(arduino_float(math.cos(tilt))), float(arduino_float(math.sin(tilt)))),
             )  # fmt: skip
@@ -98,11 +106,21 @@ def test_crc_check_value_and_the_documented_examples():
     assert P.encode_stop(43) == b"$S,43*56E1\n"
     assert P.encode_heartbeat() == b"$H*283C\n"
     assert P.encode_version() == b"$V*DBC3\n"
-    assert P.parse_frame(b"$A,42,CLAMP,10,008*535A") == P.Ack(42, "CLAMP", 10, 0x008)
+    assert P.parse_frame(b"$A,42,U,10,CLAMP,10,008*EB25") == P.Ack(42, "CLAMP", 10, 0x008, "U", 10)
+    assert P.parse_frame(b"$A,7,-,0,REJ_MOVE,0,000*8269") == P.Ack(7, "REJ_MOVE", 0, 0, "-", 0)
+    assert P.parse_frame(b"$A,3,S,0,DONE,0,000*312A") == P.Ack(3, "DONE", 0, 0, "S", 0)
+    assert P.encode_session(40517) == b"$N,40517*D705\n"
+    assert P.parse_frame(b"$B,2,ravencam-ibis/0.2.0,02,40517*0DF4") == P.Boot(
+        2, "ravencam-ibis/0.2.0", 2, 40517
+    )
+    assert P.parse_frame(b"$B,2,ravencam-ibis/0.2.0,01,-*39F1") == P.Boot(2, "ravencam-ibis/0.2.0", 1, None)
+    # The version-1 acknowledgement (no command, no steps) is no longer accepted.
+    assert P.parse_frame(b"$A,42,CLAMP,10,008*535A") == "body"
     example = b"$T,0,0,1.5700,2.9700,0.1700,40,-7.0,65.1,65.1,0.1,0.9943,-0.1064,0.0008,058,00,-,0,0*D80D"
     t = P.parse_frame(example)
     assert isinstance(t, P.Telemetry) and t.limits == 0x058 and t.last_seq is None
     assert P.format_telemetry(t) == example + b"\n"
+    # A version-1 boot frame is still read, so that the driver can name the old firmware.
     assert P.parse_frame(b"$B,1,ravencam-ibis/0.1.0,01*ED2E") == P.Boot(1, "ravencam-ibis/0.1.0", 1)
 
 
@@ -115,11 +133,15 @@ def test_crc_check_value_and_the_documented_examples():
         (lambda: P.encode_move(70000, "I", 1), r"sequence number 70000 is outside 0…65535"),
         (lambda: P.encode_stop(-1), r"sequence number -1 is outside 0…65535"),
         (lambda: encode_legacy("d"), r"unknown arm command 'd'; expected one of I O U D L R"),
+        (lambda: P.encode_session(0), r"session = 0 is outside 1…65535"),
+        (lambda: P.encode_session(65536), r"session = 65536 is outside 1…65535"),
     ],
 )
 def test_encoders_reject_bad_arguments_with_the_allowed_range(call, message):
-    with pytest.raises(ArmProtocolError, match=message):
+    # A bad argument is a ValueError (ArmValueError), not a wire error (ArmProtocolError).
+    with pytest.raises(ArmValueError, match=message) as raised:
         call()
+    assert isinstance(raised.value, ValueError) and not isinstance(raised.value, ArmProtocolError)
 
 
 def test_parse_frame_names_the_check_that_failed():
@@ -216,8 +238,8 @@ def test_fuzz_100k_inputs_never_raise_out_of_either_parser():
 
 # --- framed: bit errors ----------------------------------------------------------------------------------
 CORPUS = [
-    P.format_ack(P.Ack(42, "CLAMP", 10, 0x008)),
-    P.format_boot(P.Boot(1, "ravencam-ibis/0.1.0", 0x01)),
+    P.format_ack(P.Ack(42, "CLAMP", 10, 0x008, "U", 10)),
+    P.format_boot(P.Boot(2, "ravencam-ibis/0.2.0", 0x01, 40517)),
     P.format_telemetry(TELEMETRY),
 ]
 
@@ -266,9 +288,7 @@ def test_every_solid_burst_up_to_16_bits_and_sampled_bursts_are_rejected(frame):
     assert bursts > 4 * n
 
 
-@pytest.mark.parametrize(
-    "max_bits", [12, pytest.param(16, marks=pytest.mark.slow)], ids=["12-bit", "16-bit"]
-)
+@pytest.mark.parametrize("max_bits", [12, pytest.param(16, marks=pytest.mark.slow)], ids=["12-bit", "16-bit"])
 def test_every_burst_of_an_ack_frame_is_rejected(max_bits):
     """Every burst (first and last bit flipped, any pattern between) of up to ``max_bits`` bits; the
     default suite goes to 12 bits (~1 s), the slow one to 16 (~20 s, 5 million frames)."""

@@ -10,6 +10,7 @@ from ravencam.config.arm import ArmSettings
 from ravencam.config.camera import CameraMount, StereoCamera
 from ravencam.config.classes import ClassList
 from ravencam.config.limits import InputLimits
+from ravencam.config.perception import PerceptionSettings
 from ravencam.config.policy import PolicyConfig
 from ravencam.config.rules import ControlRules, PairingConfig, TriangulationConfig
 
@@ -33,6 +34,7 @@ class Settings(BaseModel):
     class_weights: dict[str, float] = Field(
         default_factory=dict, description="centroid weight per class id; missing classes weigh 1.0"
     )
+    perception: PerceptionSettings = PerceptionSettings()
     pairing: PairingConfig = PairingConfig()
     triangulation: TriangulationConfig = TriangulationConfig()
     control: ControlRules = ControlRules()

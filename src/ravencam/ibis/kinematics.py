@@ -5,7 +5,7 @@ axis) that the base servo turns about the vertical axis. :func:`forward`, :func:
 :func:`step` follow the firmware formulas exactly (issue 3; the original ``Kinematics`` and
 ``InverseKinematics`` libraries) and agree with ``firmware/vectors/ibis_kinematics.json`` to 1e-6;
 :func:`plane_to_arm` and the ``*pose*`` functions leave the firmware's units for the arm frame of
-DESIGN.md (+x into the field, +y up, +z right, mm).
+docs/design.md, "Frames" (+x into the field, +y up, +z right, mm).
 
 Pan convention (pinned by the closed-loop sign test, ``tests/ibis/test_sign.py``): ``φ = base − π/2``
 (π/2 looks straight ahead along +x, as docs/protocol.md and the firmware have it; the start pose's
@@ -23,8 +23,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ravencam.config.arm import ArmGeometry
-from ravencam.errors import ArmProtocolError, GeometryError
+from ravencam.errors import ArmValueError, GeometryError
 from ravencam.geometry.pose import CameraPose
+from ravencam.moves import MOVES
 
 __all__ = [
     "MM_PER_INCH",
@@ -58,7 +59,7 @@ __all__ = [
 ]
 
 MM_PER_INCH = 25.4
-COMMANDS = "IOUDLR"
+COMMANDS = MOVES  # the move alphabet of ravencam.moves
 DEFAULT_GEOMETRY = ArmGeometry()
 
 
@@ -193,8 +194,14 @@ def limits_now(joints: Joints, geometry: ArmGeometry = DEFAULT_GEOMETRY) -> int:
     return bits
 
 
-def _step_angle(angle_rad: float, sign: int, step_rad: float, variant: Variant, geometry: ArmGeometry,
-                bits: tuple[int, int]) -> tuple[float, int]:
+def _step_angle(
+    angle_rad: float,
+    sign: int,
+    step_rad: float,
+    variant: Variant,
+    geometry: ArmGeometry,
+    bits: tuple[int, int],
+) -> tuple[float, int]:
     lo, hi = geometry.servo_min_rad, geometry.servo_max_rad
     if variant.centiradians:
         crad = round(angle_rad * 100) + sign * round(step_rad * 100)
@@ -224,13 +231,17 @@ def step(
     the joints are unchanged (the inverse kinematics had no solution).
 
     Raises:
-        ArmProtocolError: ``command`` is not one of ``I O U D L R``.
+        ArmValueError: ``command`` is not one of ``I O U D L R``.
     """
-    if len(command) != 1 or command not in COMMANDS:
-        raise ArmProtocolError(f"unknown arm command {command!r}; expected one of {' '.join(COMMANDS)}")
+    if not isinstance(command, str) or len(command) != 1 or command not in COMMANDS:
+        raise ArmValueError(f"unknown arm command {command!r}; expected one of {' '.join(COMMANDS)}")
     if command in "LR":
         base, clamps = _step_angle(
-            joints.base_rad, 1 if command == "L" else -1, geometry.base_step_rad, variant, geometry,
+            joints.base_rad,
+            1 if command == "L" else -1,
+            geometry.base_step_rad,
+            variant,
+            geometry,
             (BASE_MIN, BASE_MAX),
         )
         return replace(joints, base_rad=base), clamps
@@ -303,7 +314,9 @@ def pose_of_joints(joints: Joints, geometry: ArmGeometry = DEFAULT_GEOMETRY) -> 
     return camera_pose(joints.base_rad, planar.camera_in, planar.sight, geometry)
 
 
-def pose_of_telemetry(base_rad: float, camera_mm, sight, geometry: ArmGeometry = DEFAULT_GEOMETRY) -> CameraPose:
+def pose_of_telemetry(
+    base_rad: float, camera_mm, sight, geometry: ArmGeometry = DEFAULT_GEOMETRY
+) -> CameraPose:
     """The camera's pose from framed telemetry (camera point mm and sight already in the arm frame)."""
     phi = float(base_rad) - geometry.base_ahead_rad
     return CameraPose(

@@ -1,9 +1,9 @@
 """Closed-loop figures of a run, computed from its log records (so ``ravencam replay`` re-scores a run).
 
-From each step's camera pose and object positions (the simulator's truth when the run has it, else
+From each step's camera pose (the arm's with the mount: the pose triangulation used) and object positions (the simulator's truth when the run has it, else
 what perception triangulated):
 
-- ``in_view``: share of frames with every object fully in view (truth: both eyes, DESIGN's reference
+- ``in_view``: share of frames with every object fully in view (truth: both eyes, the reference
   points inside the image; without truth: every triangulated object projects inside the image);
 - centring error: ‖centroid (u, v)‖ / h_visible on the image plane (eqs. 5–6), median and p90;
 - moves per minute; command reversals (a move on an axis followed by its opposite on that axis within
@@ -24,11 +24,10 @@ from ravencam.config.settings import Settings
 from ravencam.errors import GeometryError
 from ravencam.geometry.plane import image_plane, visible_half_height
 from ravencam.geometry.pose import CameraPose
+from ravencam.geometry.projection import project_points
+from ravencam.moves import AXIS_OF, OPPOSITE
 
-__all__ = ["closed_loop_metrics", "OPPOSITE"]
-
-OPPOSITE = {"I": "O", "O": "I", "U": "D", "D": "U", "L": "R", "R": "L"}
-_AXIS = {"I": "zoom", "O": "zoom", "U": "tilt", "D": "tilt", "L": "pan", "R": "pan"}
+__all__ = ["closed_loop_metrics", "step_figures"]
 
 
 def _pose(rec: dict) -> CameraPose | None:
@@ -48,23 +47,37 @@ def _positions(rec: dict) -> tuple[np.ndarray, str]:
 
 def _in_view_projected(points: np.ndarray, pose: CameraPose, settings: Settings) -> bool:
     cam = settings.camera
-    rel = points - pose.position_mm
-    h, v, n = pose.basis
-    z = rel @ n
-    if np.any(z <= 0):
+    left, right, depth = project_points(points, pose, cam)
+    if np.any(depth <= 0):
         return False
-    x, y = rel @ h, rel @ v
-    half = cam.baseline_mm / 2
-    ok = True
-    for shift in (half, -half):
-        px = cam.cx + cam.fx * (x + shift) / z
-        py = cam.cy - cam.fy * y / z
-        ok &= bool(np.all((px >= 0) & (px <= cam.width) & (py >= 0) & (py <= cam.height)))
-    return ok
+    px = np.vstack([left, right])
+    return bool(np.all((px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height)))
 
 
 def _percentile(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
+
+
+def step_figures(rec: dict[str, Any], settings: Settings = Settings()) -> tuple[bool, float | None, str]:
+    """One step record's figures: every object in view, the centring error (× h_visible; None where the
+    step has no pose, no objects or no image plane) and where the positions came from (truth or
+    perception). :func:`closed_loop_metrics` is made of these; a live view adds them up step by step."""
+    rules, cam = settings.control, settings.camera
+    pose = _pose(rec)
+    points, source = _positions(rec)
+    truth = rec.get("truth")
+    if pose is None or len(points) == 0:
+        return False, None, source
+    if truth is not None and truth.get("in_view") is not None:
+        all_in = bool(all(truth["in_view"]))
+    else:
+        all_in = _in_view_projected(points, pose, settings)
+    try:
+        plane = image_plane(points, pose, None, rules.projection)
+    except GeometryError:
+        return all_in, None, source
+    hv = float(visible_half_height(plane.d_cam_mm, rules.visible_height, rules.half_fov_deg, cam.cy, cam.fy))
+    return all_in, float(np.hypot(*plane.centroid_uv_mm)) / hv, source
 
 
 def closed_loop_metrics(
@@ -75,33 +88,14 @@ def closed_loop_metrics(
 ) -> dict[str, Any]:
     """The figures of the module doc for a run's step records (``StepRecord.to_json`` dicts)."""
     records = [r for r in records if "index" in r]
-    rules, cam = settings.control, settings.camera
+    rules = settings.control
     in_view, errors, settled_flags = [], [], []
     source = None
     for rec in records:
-        pose = _pose(rec)
-        points, source = _positions(rec)
-        truth = rec.get("truth")
-        if pose is None or len(points) == 0:
-            in_view.append(False)
-            errors.append(None)
-            settled_flags.append(False)
-            continue
-        if truth is not None and truth.get("in_view") is not None:
-            all_in = bool(all(truth["in_view"]))
-        else:
-            all_in = _in_view_projected(points, pose, settings)
+        all_in, err, source = step_figures(rec, settings)
         in_view.append(all_in)
-        try:
-            plane = image_plane(points, pose, None, rules.projection)
-        except GeometryError:
-            errors.append(None)
-            settled_flags.append(False)
-            continue
-        hv = float(visible_half_height(plane.d_cam_mm, rules.visible_height, rules.half_fov_deg, cam.cy, cam.fy))
-        err = float(np.hypot(*plane.centroid_uv_mm)) / hv
         errors.append(err)
-        settled_flags.append(all_in and err <= rules.tolerance and not rec.get("sent"))
+        settled_flags.append(all_in and err is not None and err <= rules.tolerance and not rec.get("sent"))
 
     n = len(settled_flags)
     settle = next(
@@ -112,7 +106,7 @@ def closed_loop_metrics(
     last: dict[str, tuple[str, float]] = {}
     settle_t = records[settle]["t_s"] if settle is not None else np.inf
     for t, c in letters:
-        axis = _AXIS[c]
+        axis = AXIS_OF[c]
         prev = last.get(axis)
         if prev is not None and prev[0] == OPPOSITE[c] and t - prev[1] <= reversal_window_s:
             reversals += 1

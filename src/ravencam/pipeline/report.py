@@ -1,14 +1,10 @@
-"""Human-readable summaries of closed-loop figures, and the run log reader."""
+"""Human-readable summaries of closed-loop figures and of the arm link's health over a run."""
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
 from typing import Any
 
-from ravencam.errors import InputError
-
-__all__ = ["read_run_log", "summary_lines"]
+__all__ = ["summary_lines"]
 
 
 def _pct(x: float | None) -> str:
@@ -20,12 +16,19 @@ def _num(x: float | None, fmt: str = ".2f") -> str:
 
 
 def summary_lines(
-    metrics: dict[str, Any], perception: str | None = None, perception_metrics: dict[str, Any] | None = None
+    metrics: dict[str, Any],
+    perception: str | None = None,
+    perception_metrics: dict[str, Any] | None = None,
+    health: dict[str, Any] | None = None,
+    timing: dict[str, Any] | None = None,
 ) -> list[str]:
     """The closed-loop figures as aligned ``name  value`` lines; with ``perception_metrics`` (a
-    simulated run's :attr:`~ravencam.pipeline.simrun.SimRun.perception_metrics`) the model's too."""
+    simulated run's :attr:`~ravencam.pipeline.demo.SimRun.perception_metrics`) the model's too; with
+    ``timing`` (:func:`~ravencam.pipeline.perceiver.timing_figures`) first the mode that produced every
+    figure and how the run kept up."""
     m = metrics
-    rows = [
+    rows = _timing_rows(timing) if timing else []
+    rows += [
         ("steps", f"{m['steps']} ({_num(m['duration_s'], '.1f')} s)"),
         ("perception", perception or "-"),
         ("positions scored from", m.get("positions_from") or "-"),
@@ -39,6 +42,8 @@ def summary_lines(
         rows.append((f"latency {stage}", f"median {_num(lat['median_ms'], '.1f')} ms, p99 {_num(lat['p99_ms'], '.1f')} ms"))
     if perception_metrics is not None:
         rows += _perception_rows(perception_metrics)
+    if health:
+        rows += _health_rows(health)
     width = max(len(k) for k, _ in rows)
     return [f"{k:<{width}}  {v}" for k, v in rows]
 
@@ -58,29 +63,27 @@ def _perception_rows(perception: dict[str, Any]) -> list[tuple[str, str]]:
     return rows
 
 
-def read_run_log(path: str | Path) -> tuple[list[dict[str, Any]], int]:
-    """The step records of a JSONL run log, and how many lines could not be read (a run killed mid-write
-    leaves at most its last line cut)."""
-    path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError as err:
-        raise InputError(f"{path}: run log not found") from err
-    except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"{path}: cannot read run log ({err})") from err
-    records, bad = [], 0
-    for line in lines:
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            bad += 1
-            continue
-        if isinstance(rec, dict) and "index" in rec and "t_s" in rec:
-            records.append(rec)
-        else:
-            bad += 1
-    if not records:
-        raise InputError(f"{path}: no step records (lines with 't_s' and 'index'); is it a `ravencam drive --record` log?")
-    return records, bad
+def _health_rows(health: dict[str, Any]) -> list[tuple[str, str]]:
+    """The arm link over a run (:attr:`~ravencam.pipeline.drive.DriveResult.health`)."""
+    silent = " (SILENT past the limit)" if health["silent"] else ""
+    rows = [
+        ("arm link", f"{'up' if health['link_up'] else 'DOWN'} at the end; longest silence "
+                     f"{health['longest_silence_s']:.2f} s (limit {health['silent_limit_s']:g} s){silent}"),
+        ("steps refused or held", str(health["refused_steps"])),
+    ]
+    return rows
+
+
+def _timing_rows(timing: dict[str, Any]) -> list[tuple[str, str]]:
+    """The mode of the run and how it kept up: decisions, detections, skipped frames, detection ages."""
+    t = timing
+    how = "the scene waits for perception" if t["mode"] == "lockstep" else "the scene runs on the clock while perception works"
+    return [
+        ("mode", f"{t['mode']} ({how})"),
+        ("decisions", f"{_num(t['decisions_hz'], '.1f')} Hz over {t['steps']} steps"),
+        ("detections", f"{_num(t['detections_hz'], '.2f')} Hz ({t['detections']}; {t['dropped_frames']} frames "
+                       "skipped while the detector worked)"),
+        ("detection age behind objects",
+         f"median {_num(t['detection_age_median_s'])} s, p90 {_num(t['detection_age_p90_s'])} s"),
+        ("held for staleness", f"{t['stale_holds_after_first_detection']} steps after the first detection"),
+    ]

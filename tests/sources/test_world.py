@@ -6,7 +6,8 @@ from ravencam.config import Settings
 from ravencam.geometry import CameraPose
 from ravencam.ibis import kinematics as kin
 from ravencam.pipeline import analyze_frame
-from ravencam.pipeline.world import Rigid, SimWorld, anchor_joints, objects_in_view, truth_detections
+from ravencam.scene import truth_detections
+from ravencam.sources.world import Rigid, SimWorld, anchor_joints, objects_in_view
 
 from support.cameras import SMALL
 
@@ -35,7 +36,7 @@ def test_the_anchor_pose_sees_the_scene_as_composed_and_truth_is_in_the_arm_fram
     found = {p.label: analysis.triangulation.points_arm[k] for k, p in enumerate(analysis.pairing.pairs)}
     for obj in truth.objects:
         if obj.label in found and obj.label.endswith("grasper"):
-            assert np.linalg.norm(found[obj.label] - obj.centre_mm) < 1e-6
+            assert np.linalg.norm(found[obj.label] - obj.reference_mm) < 1e-6
 
 
 def test_the_displaced_start_is_off_and_moving_the_arm_changes_the_view():
