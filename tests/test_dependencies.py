@@ -57,7 +57,11 @@ def pair(tmp_path_factory):
 def test_without_torch_a_command_that_needs_it_says_what_to_install(args, pair):
     argv = [a.format(root=pair) for a in args]
     res = subprocess.run(
-        [sys.executable, "-c", NO_TORCH, *argv], capture_output=True, text=True, env=dict(os.environ), timeout=120
+        [sys.executable, "-c", NO_TORCH, *argv],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ),
+        timeout=120,
     )
     assert res.returncode == 2, res.stderr
     errors = [line for line in res.stderr.splitlines() if line.startswith("error:")]
@@ -73,7 +77,9 @@ def test_without_torch_the_commands_that_do_not_need_it_work():
     examples = ROOT / "examples"
     res = subprocess.run(
         [sys.executable, "-c", NO_TORCH, "propose", "-d", str(examples / "detections.json")],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert res.returncode == 0 and res.stdout.startswith("zoom "), res.stderr
     res = subprocess.run([sys.executable, "-c", NO_TORCH, "config", "keys"], capture_output=True, text=True)
@@ -84,7 +90,9 @@ def test_a_broken_install_is_recognised_by_where_it_fails(tmp_path):
     # a torch that is present but fails inside itself (a missing shared library) has no module name
     fake = tmp_path / "torch"
     fake.mkdir()
-    (fake / "__init__.py").write_text("raise ImportError('libtorch_cpu.so: cannot open shared object file')\n")
+    (fake / "__init__.py").write_text(
+        "raise ImportError('libtorch_cpu.so: cannot open shared object file')\n"
+    )
     sys.path.insert(0, str(tmp_path))
     saved = sys.modules.pop("torch", None)
     try:

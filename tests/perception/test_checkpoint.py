@@ -136,7 +136,9 @@ def test_nan_weights_are_refused_as_init_path_too(saved, tmp_path):
         ckpt["model"]["backbone.body.0.0.weight"].view(-1)[5] = float("inf")
 
     bad = _rewritten(path, tmp_path, poison)
-    with pytest.raises(CheckpointError, match=r"changed.pt: the weights are damaged, backbone.body.0.0.weight holds 1 of"):
+    with pytest.raises(
+        CheckpointError, match=r"changed.pt: the weights are damaged, backbone.body.0.0.weight holds 1 of"
+    ):
         create_model("mobilenet_v3_fpn", 5, init=str(bad))
 
 
@@ -165,7 +167,9 @@ def test_a_model_that_does_not_fit_says_what_it_has_and_expected(saved):
     with pytest.raises(CheckpointError) as err:
         model_from_checkpoint(ckpt)
     message = str(err.value)
-    assert message.startswith(
-        "the checkpoint's weights are a mobilenet_v3_fpn with 4 classes, box head "
-    ) and "do not fit the mobilenet_v3_fpn with 4 classes, box head 32 it describes (size mismatch for" in message
+    assert (
+        message.startswith("the checkpoint's weights are a mobilenet_v3_fpn with 4 classes, box head ")
+        and "do not fit the mobilenet_v3_fpn with 4 classes, box head 32 it describes (size mismatch for"
+        in message
+    )
     assert "Error(s) in loading state_dict" not in message and "torch.Size" not in message

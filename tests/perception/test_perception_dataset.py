@@ -89,7 +89,9 @@ def test_image_size_must_match_the_annotation(tmp_path):
             }
         )
     )
-    with pytest.raises(DatasetError, match=r"image 'a.png': the image is 40 × 30 px but the annotations say 80 × 60"):
+    with pytest.raises(
+        DatasetError, match=r"image 'a.png': the image is 40 × 30 px but the annotations say 80 × 60"
+    ):
         load_annotations(tmp_path)  # read from the image's header when the file is loaded
     ds = DetectionDataset(load_annotations(tmp_path, check_images=False))
     with pytest.raises(DatasetError, match=r"a.png: image is 40 × 30 px but the annotations say 80 × 60"):

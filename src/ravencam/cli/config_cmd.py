@@ -66,7 +66,6 @@ def write(
     """Write the effective configuration (or the defaults) as TOML that loads back to the same settings."""
     from ravencam.config.loader import save_settings, settings_from_options
     from ravencam.config.settings import Settings
-
     from ravencam.outputs import output_path
 
     output_path(file, what="config file", overwrite=force)  # refused before any work; checked on writing

@@ -80,11 +80,10 @@ def train_command(
     import warnings
 
     from ravencam.config.loader import settings_from_options
+    from ravencam.outputs import output_dir
     from ravencam.perception.annotations import DatasetWarning, load_annotations
     from ravencam.perception.models import parse_train_layers
     from ravencam.perception.train import TrainConfig, TrainingInterrupted, train
-
-    from ravencam.outputs import output_dir
 
     settings = settings_from_options(config).settings
     with warnings.catch_warnings(record=True) as caught:

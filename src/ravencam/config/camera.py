@@ -45,13 +45,16 @@ class StereoCamera(_Frozen):
         return data
 
     @model_validator(mode="after")
-    def _principal_point_in_image(self) -> "StereoCamera":
-        for name, value, size, size_name in (("cx", self.cx, self.width, "width"), ("cy", self.cy, self.height, "height")):
+    def _principal_point_in_image(self) -> StereoCamera:
+        for name, value, size, size_name in (
+            ("cx", self.cx, self.width, "width"),
+            ("cy", self.cy, self.height, "height"),
+        ):
             if not 0 <= value <= size:
                 raise ValueError(f"{name} = {value:g} must lie within the image, 0 to {size_name} = {size}")
         return self
 
-    def scaled(self, width: int, height: int) -> "StereoCamera":
+    def scaled(self, width: int, height: int) -> StereoCamera:
         """The same camera seen at another image size (intrinsics scale with the pixel grid)."""
         sx, sy = width / self.width, height / self.height
         return self.model_copy(
@@ -101,7 +104,7 @@ class StereoCalibration(_Frozen):
     source: str | None = Field(None, description="file the calibration came from, for messages")
 
     @model_validator(mode="after")
-    def _baseline_positive(self) -> "StereoCalibration":
+    def _baseline_positive(self) -> StereoCalibration:
         if self.translation_mm[0] >= 0:
             raise ValueError(
                 f"translation_mm[0] = {self.translation_mm[0]} must be negative "

@@ -72,5 +72,8 @@ class ControlRules(_Section):
         100.0, ge=0, le=1000, description="zoom in never takes the nearest object closer than this, mm"
     )
     zoom_step_mm: float = Field(
-        6.35, ge=0, le=100, description="how far one zoom-in step moves the camera along n (0.25 in on the IBIS), mm"
+        6.35,
+        ge=0,
+        le=100,
+        description="how far one zoom-in step moves the camera along n (0.25 in on the IBIS), mm",
     )

@@ -63,8 +63,9 @@ def save_checkpoint_dict(path: str | Path, state: dict[str, Any]) -> Path:
     """
     from ravencam.outputs import atomic_output, writing
 
-    with atomic_output(path, "wb", what="checkpoint", overwrite=True, parents=True) as f, writing(
-        path, what="checkpoint"
+    with (
+        atomic_output(path, "wb", what="checkpoint", overwrite=True, parents=True) as f,
+        writing(path, what="checkpoint"),
     ):
         torch.save(state, f)
     return Path(path)
@@ -97,8 +98,14 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         raise CheckpointError(f"{path}: the checkpoint's 'classes' is not a list of classes with ids")
     check_finite(state, path)
     found, expected = state_shape(state), _described_shape(ckpt)
-    if found.arch != expected.arch or found.classes != expected.classes or (
-        found.box_head is not None and expected.box_head is not None and found.box_head != expected.box_head
+    if (
+        found.arch != expected.arch
+        or found.classes != expected.classes
+        or (
+            found.box_head is not None
+            and expected.box_head is not None
+            and found.box_head != expected.box_head
+        )
     ):
         raise CheckpointError(
             f"{path}: its weights are a {found.describe()}, but the checkpoint says {expected.describe()}; "
