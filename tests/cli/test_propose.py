@@ -200,3 +200,24 @@ def test_annotate_to_a_name_that_is_no_image_is_one_sentence(tmp_path, tiny_chec
               str(tmp_path / "x.notanimage"), *SMALL)
     assert res.exit_code == 2 and "Traceback" not in res.output and "cv2" not in res.output
     assert "x.notanimage" in res.output and ".notanimage is not an image format; name it .png or .jpg" in res.output
+
+
+def test_an_oversized_pair_is_refused_from_its_header_before_decoding(tmp_path, tiny_checkpoint):
+    import struct
+    import zlib
+
+    # A PNG header of 8000×8000 px with no pixel data: decoding it would fail, so a refusal naming
+    # the size and the setting proves the check read only the header.
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    ihdr = struct.pack(">IIBBBBB", 8000, 8000, 8, 2, 0, 0, 0)
+    huge = tmp_path / "huge.png"
+    huge.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", b"") + chunk(b"IEND", b""))
+    res = run("propose", str(huge), str(huge), "-w", str(tiny_checkpoint))
+    assert res.exit_code == 2
+    assert "8000×8000 px (64.0 MP), more than limits.max_frame_megapixels = 20" in res.output
+    assert "Traceback" not in res.output
+    left = EXAMPLES / "synthetic-pair" / "left" / "000000.jpg"
+    res = run("propose", str(left), str(left), "-w", str(tiny_checkpoint), "--set", "limits.max_frame_megapixels=0.5")
+    assert res.exit_code == 2 and "1280×720 px (0.9 MP), more than limits.max_frame_megapixels = 0.5" in res.output

@@ -62,7 +62,7 @@ def propose(
             fail(f"{weights}: weights file not found")
         from ravencam.pipeline.propose import detect_pair, fit_camera, read_pair
 
-        images, grey = read_pair(left, right)
+        images, grey = read_pair(left, right, settings.limits)
         images, settings, note = fit_camera(images, settings, calibration, left.name)
         if note:
             typer.echo(note, err=True)

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ravencam.config.limits import InputLimits
 from ravencam.config.settings import Settings
 from ravencam.errors import CalibrationError, InputError
 from ravencam.geometry.detections import StereoDetections
@@ -19,15 +20,18 @@ from ravencam.geometry.detections import StereoDetections
 __all__ = ["read_pair", "fit_camera", "detect_pair", "write_annotation"]
 
 
-def read_pair(left: Path, right: Path) -> tuple[tuple[np.ndarray, np.ndarray], str | None]:
+def read_pair(
+    left: Path, right: Path, limits: InputLimits = InputLimits()
+) -> tuple[tuple[np.ndarray, np.ndarray], str | None]:
     """Both images ``(H, W, 3)`` uint8 RGB, and a warning to show for a grey or mixed pair (or None).
 
     Raises:
-        InputError: a file is missing or no image, or the sizes differ.
+        InputError: a file is missing or no image, larger than ``limits`` allow (checked from its header,
+            before decoding), or the sizes differ.
     """
     from ravencam.sources.images import check_pair_colour, read_image
 
-    images = read_image(left), read_image(right)
+    images = read_image(left, limits=limits), read_image(right, limits=limits)
     (h_l, w_l), (h_r, w_r) = images[0].shape[:2], images[1].shape[:2]
     if (w_l, h_l) != (w_r, h_r):
         raise InputError(

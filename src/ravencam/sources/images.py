@@ -13,24 +13,49 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ravencam.config.limits import InputLimits, check_frame_size
 from ravencam.errors import InputError, OutputError
 from ravencam.outputs import open_output, show_path
 
-__all__ = ["read_image", "to_rgb", "is_grey", "check_pair_colour", "write_image", "IMAGE_SUFFIXES"]
+__all__ = ["read_image", "image_size", "to_rgb", "is_grey", "check_pair_colour", "write_image", "IMAGE_SUFFIXES"]
 
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"})
 
 
-def read_image(path: str | Path, error: type[Exception] = InputError, what: str = "image") -> np.ndarray:
+def image_size(path: str | Path) -> tuple[int, int] | None:
+    """``(width, height)`` px of an image file from its header, nothing decoded; None where the header
+    cannot tell (the decoder then has the last word)."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as img:
+            return int(img.width), int(img.height)
+    except (OSError, UnidentifiedImageError, ValueError, Image.DecompressionBombError):
+        return None
+
+
+def read_image(
+    path: str | Path,
+    error: type[Exception] = InputError,
+    what: str = "image",
+    limits: InputLimits | None = None,
+) -> np.ndarray:
     """The image file ``path`` as ``(H, W, 3)`` uint8 RGB.
+
+    With ``limits`` (the settings' ``limits``), an image larger than ``limits.max_frame_megapixels`` is
+    refused from its header, before it is decoded (an 8000×8000 pair took 44 s and 8.3 GB to reach
+    perception).
 
     Raises:
         ``error`` (InputError by default): the file is missing, empty or not an image, or of a pixel type
             other than 8 or 16 bit; one sentence naming ``path``.
+        InputError: the image is larger than ``limits`` allow.
     """
     path = Path(path)
     if not path.is_file():
         raise error(f"{path}: {what} file not found")
+    if limits is not None and (size := image_size(path)) is not None:
+        check_frame_size(*size, limits, what=str(path))
     try:
         data = np.fromfile(str(path), dtype=np.uint8)
     except OSError as err:
@@ -42,6 +67,8 @@ def read_image(path: str | Path, error: type[Exception] = InputError, what: str 
         raise error(
             f"{path}: cannot read the {what}: not a PNG, JPEG, TIFF, BMP or WebP file OpenCV can decode"
         )
+    if limits is not None:
+        check_frame_size(image.shape[1], image.shape[0], limits, what=str(path))
     return to_rgb(image, str(path), error)
 
 
