@@ -38,17 +38,28 @@ def main() -> None:
     args = ap.parse_args()
     mode = "lockstep" if args.lockstep else "latency-faithful"
     seeds = [int(s) for s in args.seeds.split(",")]
-    presets = {"paper": load_settings(None, {}, {"preset": "paper"}).settings, "ravencam": load_settings(None, {}, {}).settings}
-    header = (f"{'scenario':<12} {'rules':<9} {'in view mean/worst':>19} {'centring':>8} {'moves/min':>9} "
-              f"{'reversals (after settle)':>24} {'settle med (never)':>18} {'latency ms med/p99':>19}")
-    print(f"mode {mode}: {args.steps} {'steps' if args.lockstep else 'script frames (10 per s)'} per run, "
-          f"seeds {seeds}, perception: renderer ground truth")
+    presets = {
+        "paper": load_settings(None, {}, {"preset": "paper"}).settings,
+        "ravencam": load_settings(None, {}, {}).settings,
+    }
+    header = (
+        f"{'scenario':<12} {'rules':<9} {'in view mean/worst':>19} {'centring':>8} {'moves/min':>9} "
+        f"{'reversals (after settle)':>24} {'settle med (never)':>18} {'latency ms med/p99':>19}"
+    )
+    print(
+        f"mode {mode}: {args.steps} {'steps' if args.lockstep else 'script frames (10 per s)'} per run, "
+        f"seeds {seeds}, perception: renderer ground truth"
+    )
     print(header)
     print("-" * len(header))
     for scenario in args.scenarios.split(","):
         for name, settings in presets.items():
-            runs = [run_simulated(scenario, steps=args.steps, seed=seed, settings=settings,
-                                  lockstep=args.lockstep).metrics for seed in seeds]
+            runs = [
+                run_simulated(
+                    scenario, steps=args.steps, seed=seed, settings=settings, lockstep=args.lockstep
+                ).metrics
+                for seed in seeds
+            ]
             in_view = [m["in_view_share"] for m in runs]
             settles = [m["settle_step"] for m in runs if m["settle_step"] is not None]
             never = sum(m["settle_step"] is None for m in runs)

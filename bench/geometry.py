@@ -20,7 +20,14 @@ import numpy as np
 
 from ravencam.config import Settings, StereoCamera
 from ravencam.control import propose, propose_batch
-from ravencam.geometry import CameraPose, Detection, StereoDetections, stack_bases, triangulate, triangulate_batch
+from ravencam.geometry import (
+    CameraPose,
+    Detection,
+    StereoDetections,
+    stack_bases,
+    triangulate,
+    triangulate_batch,
+)
 from ravencam.pipeline import analyze_frame
 
 
@@ -60,7 +67,10 @@ def replay(frames: int) -> tuple[float, float, int]:
     rng = np.random.default_rng(1)
     camera = StereoCamera()
     n = 8
-    poses = [CameraPose(rng.normal(size=3) * 20, [1, rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5)]) for _ in range(frames)]
+    poses = [
+        CameraPose(rng.normal(size=3) * 20, [1, rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5)])
+        for _ in range(frames)
+    ]
     left = np.stack([rng.uniform([200, 100], [1100, 600], (n, 2)) for _ in range(frames)])
     right = left - np.stack([rng.uniform(110, 300, (frames, n)), rng.normal(0, 1, (frames, n))], axis=-1)
     right[rng.random((frames, n)) < 0.2] = np.nan  # unpaired slots

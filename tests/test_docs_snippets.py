@@ -65,7 +65,9 @@ def test_every_snippet_of_the_page_runs(page: Path, tmp_path: Path, monkeypatch:
             try:
                 exec(compile(code, f"{page.name}:{line}", "exec"), namespace)  # noqa: S102 - the docs' own code
             except Exception as err:
-                pytest.fail(f"{page.relative_to(ROOT)}:{line}: the snippet fails: {type(err).__name__}: {err}")
+                pytest.fail(
+                    f"{page.relative_to(ROOT)}:{line}: the snippet fails: {type(err).__name__}: {err}"
+                )
     finally:
         for line, code in teardown:
             exec(compile(code, f"{page.name}:{line}", "exec"), namespace)  # noqa: S102

@@ -40,7 +40,9 @@ def read_input(
     except IsADirectoryError as err:
         raise error(f"{path}: is a folder, expected a {expected}") from err
     except (OSError, UnicodeDecodeError) as err:
-        raise error(f"{path}: cannot read the {name} ({err.strerror if isinstance(err, OSError) else err})") from err
+        raise error(
+            f"{path}: cannot read the {name} ({err.strerror if isinstance(err, OSError) else err})"
+        ) from err
 
 
 def read_json(path: str | Path, what: str) -> Any:
@@ -90,7 +92,9 @@ def _detection(obj: Any, where: str, classes: ClassList) -> Detection:
         if hi < lo:
             raise InputError(f"{where}.box: {axis}2 = {hi:g} < {axis}1 = {lo:g}; boxes are [x1, y1, x2, y2]")
         if hi == lo:
-            raise InputError(f"{where}.box: zero {'width' if axis == 'x' else 'height'} ({axis}1 = {axis}2 = {lo:g})")
+            raise InputError(
+                f"{where}.box: zero {'width' if axis == 'x' else 'height'} ({axis}1 = {axis}2 = {lo:g})"
+            )
     point = None
     if obj.get("point") is not None:
         point = tuple(_numbers(obj["point"], 2, f"{where}.point"))
@@ -113,7 +117,9 @@ def _detection(obj: Any, where: str, classes: ClassList) -> Detection:
     return detection
 
 
-def parse_detections(obj: Any, source: str = "<detections>", classes: ClassList = DEFAULT_CLASSES) -> StereoDetections:
+def parse_detections(
+    obj: Any, source: str = "<detections>", classes: ClassList = DEFAULT_CLASSES
+) -> StereoDetections:
     """Detections of one stereo pair from ``{"left": [D…], "right": [D…]}`` (labels → class ids)."""
     if not isinstance(obj, dict):
         raise InputError(f"{source}: expected an object with 'left' and 'right' lists")
@@ -140,7 +146,9 @@ def parse_pose(obj: Any, source: str = "<pose>") -> CameraPose:
         raise InputError(f"{source}: expected an object with position_mm and optical_axis")
     unknown = sorted(set(obj) - {"position_mm", "optical_axis", "horizontal"})
     if unknown:
-        raise InputError(f"{source}: unknown field(s) {unknown}; allowed: position_mm, optical_axis, horizontal")
+        raise InputError(
+            f"{source}: unknown field(s) {unknown}; allowed: position_mm, optical_axis, horizontal"
+        )
     for key in ("position_mm", "optical_axis"):
         if key not in obj:
             raise InputError(f"{source}: missing field '{key}'")

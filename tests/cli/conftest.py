@@ -14,6 +14,11 @@ def tiny_checkpoint(tmp_path_factory):
     kwargs = {"rpn_pre_nms_top_n_test": 50, "rpn_post_nms_top_n_test": 20}
     model = build_model("mobilenet_v3_fpn", len(DEFAULT_CLASSES.ids) + 1, preprocess=preprocess, **kwargs)
     path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
-    return save_checkpoint(path, model, arch="mobilenet_v3_fpn", classes=DEFAULT_CLASSES, preprocess=preprocess, model_kwargs=kwargs)
-
-
+    return save_checkpoint(
+        path,
+        model,
+        arch="mobilenet_v3_fpn",
+        classes=DEFAULT_CLASSES,
+        preprocess=preprocess,
+        model_kwargs=kwargs,
+    )

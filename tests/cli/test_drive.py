@@ -3,12 +3,12 @@ import subprocess
 import sys
 
 import pytest
+from support.cameras import SMALL_SETS
+from support.processes import popen_interruptible
 from typer.testing import CliRunner
 
 from ravencam.cli import app
 from ravencam.ibis.sim import ArmSimulator, close_url, serve_url
-from support.cameras import SMALL_SETS
-from support.processes import popen_interruptible
 
 runner = CliRunner()
 SETS = [x for s in SMALL_SETS for x in ("--set", s)]
@@ -20,9 +20,11 @@ def run(*args):
 
 def test_demo_runs_writes_and_replays(tmp_path):
     out = tmp_path / "demo"
-    res = run("demo", "--steps", "12", "--out", str(out), "--json", "--perception", "truth", "--lockstep", *SETS)
+    res = run(
+        "demo", "--steps", "12", "--out", str(out), "--json", "--perception", "truth", "--lockstep", *SETS
+    )
     assert res.exit_code == 0, res.output
-    payload = json.loads(res.output[res.output.index("{"):])
+    payload = json.loads(res.output[res.output.index("{") :])
     metrics = payload["metrics"]
     assert metrics["steps"] == 12 and metrics["positions_from"] == "truth" and payload["mode"] == "lockstep"
     assert (out / "run.jsonl").is_file() and (out / "run.avi").stat().st_size > 0
@@ -42,7 +44,9 @@ def test_replay_survives_a_cut_last_line(tmp_path):
     log = out / "run.jsonl"
     log.write_text(log.read_text()[:-40])  # as if killed mid-write
     res = run("replay", str(log), "--json", *SETS)
-    assert res.exit_code == 0 and json.loads(res.output[: res.output.rindex("}") + 1])["unreadable_lines"] == 1
+    assert (
+        res.exit_code == 0 and json.loads(res.output[: res.output.rindex("}") + 1])["unreadable_lines"] == 1
+    )
 
 
 def test_replay_errors(tmp_path):
@@ -56,8 +60,14 @@ def test_replay_errors(tmp_path):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--port", "x", "--camera", "video:a.avi", "--perception", "truth"], "only --camera sim has (got 'video:a.avi')"),
-        (["--port", "x", "--camera", "sim", "--weights", "w.pt", "--perception", "truth"], "give either --weights W or --perception truth, not both"),
+        (
+            ["--port", "x", "--camera", "video:a.avi", "--perception", "truth"],
+            "only --camera sim has (got 'video:a.avi')",
+        ),
+        (
+            ["--port", "x", "--camera", "sim", "--weights", "w.pt", "--perception", "truth"],
+            "give either --weights W or --perception truth, not both",
+        ),
         (["--port", "x", "--camera", "sim", "--weights", "nope.pt"], "nope.pt: weights file not found"),
         (["--port", "/dev/ttyNOPE", "--camera", "sim", "--perception", "truth"], "/dev/ttyNOPE"),
         (["--port", "ibissim://nobody", "--camera", "sim", "--perception", "truth"], "nobody"),
@@ -91,8 +101,24 @@ def test_drive_shadow_on_the_simulated_arm_records_and_never_moves(tmp_path):
     for letter in "I" * 20:
         sim.move(letter)
     url = serve_url(sim, "drive-cli-shadow")
-    res = run("drive", "--port", url, "--camera", "sim", "--perception", "truth", "--steps", "6",
-              "--record", str(tmp_path / "rec"), "--annotate-every", "3", "--scenario", "displaced", *SETS)
+    res = run(
+        "drive",
+        "--port",
+        url,
+        "--camera",
+        "sim",
+        "--perception",
+        "truth",
+        "--steps",
+        "6",
+        "--record",
+        str(tmp_path / "rec"),
+        "--annotate-every",
+        "3",
+        "--scenario",
+        "displaced",
+        *SETS,
+    )
     assert res.exit_code == 0, res.output
     assert "commands sent                     0" in res.output
     assert sim.executed == list("I" * 20)
@@ -128,7 +154,16 @@ def test_drive_refuses_weights_that_are_no_checkpoint(tmp_path):
     weights = tmp_path / "w.pt"
     weights.write_bytes(b"not a checkpoint")
     url = serve_url(ArmSimulator("framed", reboot_delay_s=0.0), "drive-cli-ckpt")
-    res = run("drive", "--port", url, "--camera", f"video:{_video(tmp_path / 'v.avi', 320, 180)}", "--weights", str(weights), *SETS)
+    res = run(
+        "drive",
+        "--port",
+        url,
+        "--camera",
+        f"video:{_video(tmp_path / 'v.avi', 320, 180)}",
+        "--weights",
+        str(weights),
+        *SETS,
+    )
     assert res.exit_code == 2 and "Traceback" not in res.output and "w.pt" in res.output
 
 
@@ -151,9 +186,28 @@ def test_ctrl_c_holds_the_arm_closes_the_port_and_leaves_a_readable_log(tmp_path
     rec = tmp_path / "rec"
     with PtyServer(sim, tmp_path / "ibis") as server:
         proc = popen_interruptible(
-            [sys.executable, "-m", "ravencam", "drive", "--port", server.path, "--camera", "sim", "--perception",
-             "truth", "--autonomy", "on", "--record", str(rec), "--scenario", "displaced", *SETS],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            [
+                sys.executable,
+                "-m",
+                "ravencam",
+                "drive",
+                "--port",
+                server.path,
+                "--camera",
+                "sim",
+                "--perception",
+                "truth",
+                "--autonomy",
+                "on",
+                "--record",
+                str(rec),
+                "--scenario",
+                "displaced",
+                *SETS,
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
         )
         log = rec / "run.jsonl"
         deadline = time.monotonic() + 60
@@ -171,25 +225,62 @@ def test_ctrl_c_holds_the_arm_closes_the_port_and_leaves_a_readable_log(tmp_path
 
 
 def test_demo_on_a_model_reports_its_accuracy_on_the_frames(tmp_path, tiny_checkpoint):
-    res = run("demo", "--steps", "10", "--out", str(tmp_path / "d"), "--weights", str(tiny_checkpoint), "--lockstep",
-              *SETS)
+    res = run(
+        "demo",
+        "--steps",
+        "10",
+        "--out",
+        str(tmp_path / "d"),
+        "--weights",
+        str(tiny_checkpoint),
+        "--lockstep",
+        *SETS,
+    )
     assert res.exit_code == 0, res.output
     assert "perception: model tiny.pt" in res.output
     assert "policy.stale_after_s is 3.0 s instead of 0.5 s" in res.output  # the scene waits for the model
     assert "lockstep (the scene waits for perception)" in res.output
-    for row in ("perception accuracy (paper's)", "centre RMS error (px)", "grasper tip error (px)",
-                "class confusion in a group", "frames with every object in view"):
+    for row in (
+        "perception accuracy (paper's)",
+        "centre RMS error (px)",
+        "grasper tip error (px)",
+        "class confusion in a group",
+        "frames with every object in view",
+    ):
         assert row in res.output
-    res = run("demo", "--steps", "10", "--out", str(tmp_path / "j"), "--weights", str(tiny_checkpoint), "--json",
-              "--lockstep", *SETS)
-    payload = json.loads(res.output[res.output.index("{"):])
+    res = run(
+        "demo",
+        "--steps",
+        "10",
+        "--out",
+        str(tmp_path / "j"),
+        "--weights",
+        str(tiny_checkpoint),
+        "--json",
+        "--lockstep",
+        *SETS,
+    )
+    payload = json.loads(res.output[res.output.index("{") :])
     assert payload["perception"]["images"] == 20  # both eyes of 10 frames
-    own = run("demo", "--steps", "10", "--out", str(tmp_path / "o"), "--weights", str(tiny_checkpoint),
-              "--set", "policy.stale_after_s=1.5", "--lockstep", *SETS)
+    own = run(
+        "demo",
+        "--steps",
+        "10",
+        "--out",
+        str(tmp_path / "o"),
+        "--weights",
+        str(tiny_checkpoint),
+        "--set",
+        "policy.stale_after_s=1.5",
+        "--lockstep",
+        *SETS,
+    )
     assert own.exit_code == 0 and "policy.stale_after_s is" not in own.output  # the user's value stands
     assert set(payload["perception"]["group_confusion"]) == {"grasper", "block"}
-    truth = run("demo", "--steps", "10", "--out", str(tmp_path / "t"), "--perception", "truth", "--json", *SETS)
-    assert json.loads(truth.output[truth.output.index("{"):])["perception"] is None
+    truth = run(
+        "demo", "--steps", "10", "--out", str(tmp_path / "t"), "--perception", "truth", "--json", *SETS
+    )
+    assert json.loads(truth.output[truth.output.index("{") :])["perception"] is None
 
 
 def test_demo_latency_faithful_short_form(tmp_path, tiny_checkpoint):
@@ -198,12 +289,27 @@ def test_demo_latency_faithful_short_form(tmp_path, tiny_checkpoint):
     res = run("demo", "--steps", "15", "--out", str(tmp_path / "d"), "--weights", str(tiny_checkpoint), *SETS)
     assert res.exit_code == 0, res.output
     assert "mode latency-faithful" in res.output and "policy.stale_after_s is" not in res.output
-    for row in ("latency-faithful (the scene runs on the clock while perception works)", "decisions", "detections",
-                "frames skipped while the detector worked", "detection age behind objects", "held for staleness"):
+    for row in (
+        "latency-faithful (the scene runs on the clock while perception works)",
+        "decisions",
+        "detections",
+        "frames skipped while the detector worked",
+        "detection age behind objects",
+        "held for staleness",
+    ):
         assert row in res.output
-    res = run("demo", "--steps", "15", "--out", str(tmp_path / "j"), "--weights", str(tiny_checkpoint), "--json",
-              *SETS)
-    payload = json.loads(res.output[res.output.index("{"):])
+    res = run(
+        "demo",
+        "--steps",
+        "15",
+        "--out",
+        str(tmp_path / "j"),
+        "--weights",
+        str(tiny_checkpoint),
+        "--json",
+        *SETS,
+    )
+    payload = json.loads(res.output[res.output.index("{") :])
     timing = payload["timing"]
     assert payload["mode"] == timing["mode"] == "latency-faithful"
     assert timing["steps"] == payload["metrics"]["steps"] >= 1

@@ -29,7 +29,9 @@ def test_example_proposal_line_and_json():
     res = run("propose", "-d", str(EXAMPLES / "detections.json"), "--json")
     out = json.loads(res.output)
     assert len(out["pairs"]) == 4 and out["unmatched"] == []
-    assert {"centroid_uv_mm", "mean_radius_mm", "ring_mm", "band_mm", "tolerance_mm", "commands"} <= set(out["proposal"])
+    assert {"centroid_uv_mm", "mean_radius_mm", "ring_mm", "band_mm", "tolerance_mm", "commands"} <= set(
+        out["proposal"]
+    )
     assert out["commands"] == out["proposal"]["commands"]
 
 
@@ -41,9 +43,15 @@ GOOD = {"label": "red_block", "score": 0.9, "box": [10, 10, 50, 40]}
     [
         ("{nope", "invalid JSON at line 1 column 2"),
         ({"left": []}, "missing field 'right'"),
-        ({"left": [dict(GOOD, label="scalpel")], "right": []}, "left[0].label: unknown label 'scalpel'; known: left_grasper"),
+        (
+            {"left": [dict(GOOD, label="scalpel")], "right": []},
+            "left[0].label: unknown label 'scalpel'; known: left_grasper",
+        ),
         ({"left": [], "right": [dict(GOOD, box=[50, 10, 10, 40])]}, "right[0].box: x2 = 10 < x1 = 50"),
-        ({"left": [dict(GOOD, box=[10, 10, 50, 10])], "right": []}, "left[0].box: zero height (y1 = y2 = 10)"),
+        (
+            {"left": [dict(GOOD, box=[10, 10, 50, 10])], "right": []},
+            "left[0].box: zero height (y1 = y2 = 10)",
+        ),
         ({"left": [dict(GOOD, box=[10, 10, 50])], "right": []}, "left[0].box: expected a list of 4 numbers"),
         ({"left": [dict(GOOD, score=1.5)], "right": []}, "left[0].score: 1.5 must be a number in [0, 1]"),
         ({"left": [dict(GOOD, colour="red")], "right": []}, "left[0]: unknown field(s) ['colour']"),
@@ -62,15 +70,23 @@ def test_bad_detections_one_line_exit_2(tmp_path, payload, message):
 @pytest.mark.parametrize(
     "pose, message",
     [
-        ({"position_mm": [0, 0, 0], "optical_axis": [0, -1, 0]}, "pose.json: optical_axis [0.0, -1.0, 0.0] has |n_y| = 1.000000 > 0.999"),
+        (
+            {"position_mm": [0, 0, 0], "optical_axis": [0, -1, 0]},
+            "pose.json: optical_axis [0.0, -1.0, 0.0] has |n_y| = 1.000000 > 0.999",
+        ),
         ({"position_mm": [0, 0], "optical_axis": [1, 0, 0]}, "position_mm: expected a list of 3 numbers"),
         ({"position_mm": [0, 0, 0], "optical_axis": [0, 0, 0]}, "optical_axis: must not be the zero vector"),
         ({"position_mm": [0, 0, 0]}, "missing field 'optical_axis'"),
-        ({"position_mm": [0, 0, 0], "optical_axis": [1, 0, 0], "horizontal": [1, 0, 0]}, "pose.json: horizontal [1.0, 0.0, 0.0] is parallel to optical_axis [1.0, 0.0, 0.0]"),
+        (
+            {"position_mm": [0, 0, 0], "optical_axis": [1, 0, 0], "horizontal": [1, 0, 0]},
+            "pose.json: horizontal [1.0, 0.0, 0.0] is parallel to optical_axis [1.0, 0.0, 0.0]",
+        ),
     ],
 )
 def test_bad_pose(tmp_path, pose, message):
-    res = run("propose", "-d", str(EXAMPLES / "detections.json"), "-p", str(write(tmp_path, "pose.json", pose)))
+    res = run(
+        "propose", "-d", str(EXAMPLES / "detections.json"), "-p", str(write(tmp_path, "pose.json", pose))
+    )
     assert res.exit_code == 2
     assert message in res.output and "pose.json" in res.output
 
@@ -86,11 +102,17 @@ def test_missing_files_and_options(tmp_path):
 
 def test_real_subprocess_error_has_no_traceback(tmp_path):
     path = write(tmp_path, "dets.json", {"left": [dict(GOOD, label="scalpel")], "right": []})
-    proc = subprocess.run([sys.executable, "-m", "ravencam", "propose", "-d", str(path)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "ravencam", "propose", "-d", str(path)], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().startswith("error: ") and "unknown label 'scalpel'" in proc.stderr
     assert "Traceback" not in proc.stderr
-    ok = subprocess.run([sys.executable, "-m", "ravencam", "propose", "-d", str(EXAMPLES / "detections.json")], capture_output=True, text=True)
+    ok = subprocess.run(
+        [sys.executable, "-m", "ravencam", "propose", "-d", str(EXAMPLES / "detections.json")],
+        capture_output=True,
+        text=True,
+    )
     assert ok.returncode == 0 and ok.stdout.startswith("zoom ")
 
 
@@ -117,14 +139,36 @@ def _png(path, width=320, height=180, dtype="uint8", channels=3):
     return path
 
 
-SMALL = ["--set", "camera.width=320", "--set", "camera.height=180", "--set", "camera.fx=175", "--set",
-         "camera.fy=175", "--set", "camera.cx=160", "--set", "camera.cy=90"]
+SMALL = [
+    "--set",
+    "camera.width=320",
+    "--set",
+    "camera.height=180",
+    "--set",
+    "camera.fx=175",
+    "--set",
+    "camera.fy=175",
+    "--set",
+    "camera.cx=160",
+    "--set",
+    "camera.cy=90",
+]
 
 
 def test_images_through_a_model_and_annotation(tmp_path, tiny_checkpoint):
     left, right = _png(tmp_path / "l.png"), _png(tmp_path / "r.png", dtype="uint16", channels=1)
     out = tmp_path / "ann.png"
-    res = run("propose", str(left), str(right), "--weights", str(tiny_checkpoint), "--annotate", str(out), "--json", *SMALL)
+    res = run(
+        "propose",
+        str(left),
+        str(right),
+        "--weights",
+        str(tiny_checkpoint),
+        "--annotate",
+        str(out),
+        "--json",
+        *SMALL,
+    )
     assert res.exit_code == 0, res.output
     payload = json.loads(res.output)
     assert set(payload["detections"]) == {"left", "right"} and "proposal" in payload
@@ -135,7 +179,9 @@ def test_images_through_a_model_and_annotation(tmp_path, tiny_checkpoint):
 
 def test_images_of_another_size_scale_the_intrinsics_with_a_warning(tmp_path, tiny_checkpoint):
     left, right = _png(tmp_path / "l.png"), _png(tmp_path / "r.png")
-    res = run("propose", str(left), str(right), "--weights", str(tiny_checkpoint))  # default camera: 1280 × 720
+    res = run(
+        "propose", str(left), str(right), "--weights", str(tiny_checkpoint)
+    )  # default camera: 1280 × 720
     assert res.exit_code == 0, res.output
     assert "warning: images are 320 × 180 px, the camera model 1280 × 720; intrinsics scaled" in res.output
 
@@ -146,14 +192,19 @@ def test_image_errors(tmp_path, tiny_checkpoint):
     cases = [
         (["propose", str(left)], "give the LEFT and RIGHT images"),
         (["propose", str(left), str(left), "-d", str(EXAMPLES / "detections.json")], "not both"),
-        (["propose", "-d", str(EXAMPLES / "detections.json"), "--annotate", "x.png"], "--annotate draws on the images"),
+        (
+            ["propose", "-d", str(EXAMPLES / "detections.json"), "--annotate", "x.png"],
+            "--annotate draws on the images",
+        ),
         (["propose", str(left), str(tmp_path / "none.png"), "-w", w], "none.png: image file not found"),
         (["propose", str(left), str(left), "-w", str(tmp_path / "no.pt")], "no.pt: weights file not found"),
         (["propose", str(left), str(_png(tmp_path / "big.png", 400, 200)), "-w", w], "is 320 × 180 px but"),
         (["propose", str(left), str(left), "-w", w, "--calibration", str(tmp_path / "SN1.conf")], "SN1.conf"),
     ]
     (tmp_path / "empty.png").write_bytes(b"")
-    cases.append((["propose", str(left), str(tmp_path / "empty.png"), "-w", w], "empty.png: not a readable image"))
+    cases.append(
+        (["propose", str(left), str(tmp_path / "empty.png"), "-w", w], "empty.png: not a readable image")
+    )
     for args, message in cases:
         res = run(*args)
         assert res.exit_code == 2, (args, res.output)
@@ -172,11 +223,17 @@ def test_images_without_weights_use_the_shipped_model_and_match_the_truth(tmp_pa
     dets = tmp_path / "truth-detections.json"
     dets.write_text(json.dumps(truth_detections(entry, block_points=False).to_json()))
     pose = pair / "pose.json"
-    res = run("propose", str(pair / entry["left_image"]), str(pair / entry["right_image"]), "--pose", str(pose),
-              "--json")
+    res = run(
+        "propose",
+        str(pair / entry["left_image"]),
+        str(pair / entry["right_image"]),
+        "--pose",
+        str(pose),
+        "--json",
+    )
     assert res.exit_code == 0, res.output
     assert res.output.count("using the shipped model synthetic-mobilenet-v3.pt") == 1
-    from_model = json.loads(res.output[res.output.index("{"):])
+    from_model = json.loads(res.output[res.output.index("{") :])
     from_truth = json.loads(run("propose", "--detections", str(dets), "--pose", str(pose), "--json").output)
     assert len(from_truth["pairs"]) >= 3 and abs(len(from_model["pairs"]) - len(from_truth["pairs"])) <= 1
     assert {k: from_model["proposal"][k] for k in ("zoom", "tilt", "pan")} == {
@@ -196,10 +253,21 @@ def test_a_grey_or_mixed_pair_is_warned_about(tmp_path, tiny_checkpoint):
 
 def test_annotate_to_a_name_that_is_no_image_is_one_sentence(tmp_path, tiny_checkpoint):
     left, right = _png(tmp_path / "l.png"), _png(tmp_path / "r.png")
-    res = run("propose", str(left), str(right), "--weights", str(tiny_checkpoint), "--annotate",
-              str(tmp_path / "x.notanimage"), *SMALL)
+    res = run(
+        "propose",
+        str(left),
+        str(right),
+        "--weights",
+        str(tiny_checkpoint),
+        "--annotate",
+        str(tmp_path / "x.notanimage"),
+        *SMALL,
+    )
     assert res.exit_code == 2 and "Traceback" not in res.output and "cv2" not in res.output
-    assert "x.notanimage" in res.output and ".notanimage is not an image format; name it .png or .jpg" in res.output
+    assert (
+        "x.notanimage" in res.output
+        and ".notanimage is not an image format; name it .png or .jpg" in res.output
+    )
 
 
 def test_an_oversized_pair_is_refused_from_its_header_before_decoding(tmp_path, tiny_checkpoint):
@@ -219,5 +287,16 @@ def test_an_oversized_pair_is_refused_from_its_header_before_decoding(tmp_path, 
     assert "8000×8000 px (64.0 MP), more than limits.max_frame_megapixels = 20" in res.output
     assert "Traceback" not in res.output
     left = EXAMPLES / "synthetic-pair" / "left" / "000000.jpg"
-    res = run("propose", str(left), str(left), "-w", str(tiny_checkpoint), "--set", "limits.max_frame_megapixels=0.5")
-    assert res.exit_code == 2 and "1280×720 px (0.9 MP), more than limits.max_frame_megapixels = 0.5" in res.output
+    res = run(
+        "propose",
+        str(left),
+        str(left),
+        "-w",
+        str(tiny_checkpoint),
+        "--set",
+        "limits.max_frame_megapixels=0.5",
+    )
+    assert (
+        res.exit_code == 2
+        and "1280×720 px (0.9 MP), more than limits.max_frame_megapixels = 0.5" in res.output
+    )

@@ -16,8 +16,16 @@ DT = 1 / 30
 
 
 def P(u=0.0, v=0.0, r=0.5, n=2, depth=300.0, zoom="none", tilt="none", pan="none"):
-    return Proposal(zoom=zoom, tilt=tilt, pan=pan, n_objects=n, centroid_uv_mm=(100 * u, 100 * v),
-                    mean_radius_mm=100 * r, h_visible_mm=100.0, nearest_depth_mm=depth)
+    return Proposal(
+        zoom=zoom,
+        tilt=tilt,
+        pan=pan,
+        n_objects=n,
+        centroid_uv_mm=(100 * u, 100 * v),
+        mean_radius_mm=100 * r,
+        h_visible_mm=100.0,
+        nearest_depth_mm=depth,
+    )
 
 
 def run(policy, values, start=0.0, dt=DT, objects=()):
@@ -30,7 +38,9 @@ def run(policy, values, start=0.0, dt=DT, objects=()):
 
 
 def quick(**kw):
-    base = dict(smoothing_tau_s=0.0, min_dwell_s=0.0, max_command_rate_hz=1000.0, expected=(), min_reversal_s=0.0)
+    base = dict(
+        smoothing_tau_s=0.0, min_dwell_s=0.0, max_command_rate_hz=1000.0, expected=(), min_reversal_s=0.0
+    )
     base.update(kw)
     return CameraPolicy(PolicyConfig(**base))
 
@@ -43,7 +53,10 @@ def test_policy_off_passes_the_frame_proposal_through():
 
 def test_hysteresis_keeps_a_started_pan_going_until_well_inside():
     pol = quick()
-    pans = [d.pan for d in run(pol, [(0.35, 0, 0.5), (0.2, 0, 0.5), (0.16, 0, 0.5), (0.14, 0, 0.5), (0.2, 0, 0.5)])]
+    pans = [
+        d.pan
+        for d in run(pol, [(0.35, 0, 0.5), (0.2, 0, 0.5), (0.16, 0, 0.5), (0.14, 0, 0.5), (0.2, 0, 0.5)])
+    ]
     assert pans == ["right", "right", "right", "none", "none"]  # 0.2 after stopping does not restart
     pol = quick(hysteresis=0.0)
     assert [d.pan for d in run(pol, [(0.35, 0, 0.5), (0.2, 0, 0.5)])] == ["right", "none"]
@@ -51,7 +64,12 @@ def test_hysteresis_keeps_a_started_pan_going_until_well_inside():
 
 def test_zoom_hysteresis_both_ways():
     pol = quick()
-    zooms = [d.zoom for d in run(pol, [(0, 0, 0.61), (0, 0, 0.56), (0, 0, 0.54), (0, 0, 0.39), (0, 0, 0.44), (0, 0, 0.46)])]
+    zooms = [
+        d.zoom
+        for d in run(
+            pol, [(0, 0, 0.61), (0, 0, 0.56), (0, 0, 0.54), (0, 0, 0.39), (0, 0, 0.44), (0, 0, 0.46)]
+        )
+    ]
     assert zooms == ["out", "out", "none", "in", "in", "none"]
 
 
@@ -98,7 +116,15 @@ def test_hold_on_stale_perception_and_too_few_objects():
     d = pol.step(Observation(1.0, P(0.5, 0, 0.5, n=1)), 1.0)
     assert d.commands == "R"
     pol = CameraPolicy(PolicyConfig(min_objects=2, smoothing_tau_s=0, min_dwell_s=0, expected=()))
-    d = pol.step(Observation(1.0, Proposal(n_objects=1, centroid_uv_mm=(50, 0), mean_radius_mm=0, h_visible_mm=100, nearest_depth_mm=300)), 1.0)
+    d = pol.step(
+        Observation(
+            1.0,
+            Proposal(
+                n_objects=1, centroid_uv_mm=(50, 0), mean_radius_mm=0, h_visible_mm=100, nearest_depth_mm=300
+            ),
+        ),
+        1.0,
+    )
     assert d.commands == "" and d.reason == "hold: 1 objects < 2"
 
 
@@ -110,15 +136,17 @@ def test_hold_when_the_detection_behind_an_object_is_old_move_when_it_is_tracked
     # the frame is new (age 0), the block's detection 0.7 s old and its track poor: hold
     d = pol.step(Observation(1.0, P(0.5, 0, 0.5), objs, (0.1, 0.7), (0.9, 0.3)), 1.0)
     assert d.commands == ""
-    assert d.reason == ("hold: the detection behind red_block is 0.70 s old > 0.50 s "
-                        "and its tracking quality 0.30 < 0.50")
+    assert d.reason == (
+        "hold: the detection behind red_block is 0.70 s old > 0.50 s and its tracking quality 0.30 < 0.50"
+    )
     # the same detection age, tracked well: the object counts, the camera moves
     d = pol.step(Observation(1.1, P(0.5, 0, 0.5), objs, (0.2, 0.8), (0.9, 0.8)), 1.1)
     assert d.commands == "R"
     # tracked well but for too long
     d = pol.step(Observation(3.0, P(0.5, 0, 0.5), objs, (0.1, 2.2), (0.9, 0.9)), 3.0)
     assert d.commands == "" and d.reason == (
-        "hold: the detection behind red_block is 2.20 s old > 2.00 s (policy.track_max_age_s)")
+        "hold: the detection behind red_block is 2.20 s old > 2.00 s (policy.track_max_age_s)"
+    )
     # the frame's own age counts too: 0.3 s in the loop + 0.3 s since the detection
     pol = quick(stale_after_s=0.5, track_min_quality=0.5)
     d = pol.step(Observation(1.0, P(0.5, 0, 0.5), objs, (0.3, 0.3), (0.2, 0.2)), 1.3)
@@ -129,7 +157,9 @@ def test_hold_when_the_detection_behind_an_object_is_old_move_when_it_is_tracked
 
 
 def test_zoom_in_guard_holds_inside_the_policy():
-    pol = CameraPolicy(PolicyConfig(smoothing_tau_s=0, min_dwell_s=0, expected=()), ControlRules(min_working_distance_mm=100))
+    pol = CameraPolicy(
+        PolicyConfig(smoothing_tau_s=0, min_dwell_s=0, expected=()), ControlRules(min_working_distance_mm=100)
+    )
     d = pol.step(Observation(0.0, P(0, 0, 0.1, depth=104.0)), 0.0)
     assert d.zoom == "none" and "minimum working distance" in d.reason
 

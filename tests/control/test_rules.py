@@ -94,7 +94,9 @@ def test_intrinsics_visible_height():
 
 def test_no_objects_no_move():
     p = propose(np.zeros((0, 3)))
-    assert p == Proposal() and p.commands == "" and p.summary() == "zoom none, tilt none, pan none (no objects)"
+    assert (
+        p == Proposal() and p.commands == "" and p.summary() == "zoom none, tilt none, pan none (no objects)"
+    )
     assert propose(frame((0, 0), 10), weights=np.zeros(2)).commands == ""
 
 
@@ -110,7 +112,9 @@ def test_commands_and_summary():
     p = propose(frame((60, -60), 0.0))
     assert (p.zoom, p.tilt, p.pan) == ("in", "down", "right")
     assert p.commands == "IDR"
-    assert p.summary().startswith("zoom in, tilt down, pan right (2 objects; centroid u = +60.0 mm, v = -60.0 mm")
+    assert p.summary().startswith(
+        "zoom in, tilt down, pan right (2 objects; centroid u = +60.0 mm, v = -60.0 mm"
+    )
     assert p.to_json()["commands"] == "IDR"
 
 
@@ -124,12 +128,23 @@ def test_pose_rotates_the_decision():
 def test_batch_equals_per_frame():
     rng = np.random.default_rng(11)
     frames, n = 300, 5
-    poses = [CameraPose(rng.normal(size=3) * 20, [1, rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6)]) for _ in range(frames)]
-    pts = np.stack([p.position_mm + rng.uniform([-150, -150, 80], [150, 150, 400], (n, 3)) @ np.stack(p.basis) for p in poses])
+    poses = [
+        CameraPose(rng.normal(size=3) * 20, [1, rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6)])
+        for _ in range(frames)
+    ]
+    pts = np.stack(
+        [
+            p.position_mm + rng.uniform([-150, -150, 80], [150, 150, 400], (n, 3)) @ np.stack(p.basis)
+            for p in poses
+        ]
+    )
     valid = rng.random((frames, n)) > 0.25
     valid[:7] = False  # some frames with no objects
     positions, bases = stack_bases(poses)
-    for rules in (ControlRules(), ControlRules(tolerance_shape="disk", projection="paper", min_working_distance_mm=0)):
+    for rules in (
+        ControlRules(),
+        ControlRules(tolerance_shape="disk", projection="paper", min_working_distance_mm=0),
+    ):
         batch = propose_batch(pts, valid, positions, bases, rules=rules)
         for f, pose in enumerate(poses):
             one = propose(pts[f][valid[f]], pose, rules=rules)

@@ -4,7 +4,6 @@ import json
 from pathlib import Path
 
 import pytest
-
 from support.survey_data import BLOCKS_YZ, VOTES_CSV, truth_entry
 
 

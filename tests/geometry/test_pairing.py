@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ravencam.config import DEFAULT_CLASSES, PairingConfig, StereoCamera
 from ravencam.errors import InputError
@@ -41,14 +42,18 @@ def test_optimal_survives_a_missed_detection_where_paper_order_breaks():
     paper = pair_stereo(left, right, CAM, DEFAULT_CLASSES, PAPER)
     assert pairs_of(paper) == []
     assert reasons(paper) == {
-        ("left", 0): "row_mismatch", ("right", 0): "row_mismatch",
-        ("left", 1): "row_mismatch", ("right", 1): "row_mismatch",
+        ("left", 0): "row_mismatch",
+        ("right", 0): "row_mismatch",
+        ("left", 1): "row_mismatch",
+        ("right", 1): "row_mismatch",
         ("left", 2): "no_partner",
     }
 
 
 def test_paper_drops_class_mismatch():
-    got = pair_stereo([det("red_block", 600, 400)], [det("green_block", 500, 400)], CAM, DEFAULT_CLASSES, PAPER)
+    got = pair_stereo(
+        [det("red_block", 600, 400)], [det("green_block", 500, 400)], CAM, DEFAULT_CLASSES, PAPER
+    )
     assert pairs_of(got) == [] and set(reasons(got).values()) == {"class_mismatch"}
 
 
@@ -73,7 +78,9 @@ def test_never_pairs_across_groups_or_rows_or_with_wrong_disparity():
         assert reasons(got) == {("left", 0): "no_candidate", ("right", 0): "no_candidate"}, name
     # 1050 px of disparity → 42 mm, nearer than min_depth_mm = 50
     for name, (lx, rx) in {"too near": (1100, 50)}.items():
-        got = pair_stereo([det("red_block", lx, 400, w=10)], [det("red_block", rx, 400, w=10)], CAM, DEFAULT_CLASSES)
+        got = pair_stereo(
+            [det("red_block", lx, 400, w=10)], [det("red_block", rx, 400, w=10)], CAM, DEFAULT_CLASSES
+        )
         assert got.pairs == (), name
         assert reasons(got) == {("left", 0): "no_candidate", ("right", 0): "no_candidate"}, name
 
@@ -93,8 +100,13 @@ def test_truncated_box_is_not_paired_unless_it_carries_a_point():
     got = pair_stereo(left, right, CAM, DEFAULT_CLASSES)
     assert got.pairs[0].left_px == (290, 390)
     # the paper paired box centres regardless
-    got = pair_stereo([Detection("left_grasper", 0.9, (0, 300, 300, 400))], [Detection("left_grasper", 0.9, (0, 300, 200, 400))],
-                      CAM, DEFAULT_CLASSES, PairingConfig(strategy="paper", use_truncated=True))
+    got = pair_stereo(
+        [Detection("left_grasper", 0.9, (0, 300, 300, 400))],
+        [Detection("left_grasper", 0.9, (0, 300, 200, 400))],
+        CAM,
+        DEFAULT_CLASSES,
+        PairingConfig(strategy="paper", use_truncated=True),
+    )
     assert len(got.pairs) == 1
 
 
@@ -112,10 +124,14 @@ def test_display_names_are_accepted():
 scene = st.lists(
     st.tuples(
         st.sampled_from(DEFAULT_CLASSES.ids),
-        st.floats(100, 1100), st.floats(50, 650), st.floats(20, 200),
-        st.booleans(), st.floats(-3, 3),
+        st.floats(100, 1100),
+        st.floats(50, 650),
+        st.floats(20, 200),
+        st.booleans(),
+        st.floats(-3, 3),
     ),
-    min_size=0, max_size=8,
+    min_size=0,
+    max_size=8,
 )
 
 
@@ -148,7 +164,11 @@ def test_detections_at_the_same_point_pair_the_same_whatever_their_order():
     for cfg in (PairingConfig(), PAPER):
         a = pair_stereo(left, right, CAM, DEFAULT_CLASSES, cfg)
         b = pair_stereo(left[::-1], right[::-1], CAM, DEFAULT_CLASSES, cfg)
-        assert sorted(p.label for p in a.pairs) == sorted(p.label for p in b.pairs) == ["green_block", "red_block"]
+        assert (
+            sorted(p.label for p in a.pairs)
+            == sorted(p.label for p in b.pairs)
+            == ["green_block", "red_block"]
+        )
         assert all(left[p.left].label == right[p.right].label for p in a.pairs)
 
 
@@ -181,8 +201,10 @@ def test_more_detections_than_the_cap_are_refused_naming_the_setting():
 
 
 def _total(result, left, right, tol=20.0):
-    return sum(abs(p.left_px[1] - p.right_px[1]) / tol + (left[p.left].label != right[p.right].label)
-               for p in result.pairs)
+    return sum(
+        abs(p.left_px[1] - p.right_px[1]) / tol + (left[p.left].label != right[p.right].label)
+        for p in result.pairs
+    )
 
 
 def _solve(left, right, config, dense_max):
@@ -194,8 +216,12 @@ def _solve(left, right, config, dense_max):
 
 
 @settings(max_examples=120, derandomize=True, deadline=None)
-@given(objs=scene, extra=st.lists(st.tuples(st.sampled_from(DEFAULT_CLASSES.ids), st.floats(100, 1100),
-                                            st.floats(50, 650)), max_size=6))
+@given(
+    objs=scene,
+    extra=st.lists(
+        st.tuples(st.sampled_from(DEFAULT_CLASSES.ids), st.floats(100, 1100), st.floats(50, 650)), max_size=6
+    ),
+)
 def test_the_sparse_solver_finds_as_many_pairs_at_the_same_cost_as_the_dense_one(objs, extra):
     left = [det(lab, x, y) for lab, x, y, disp, seen, dy in objs]
     right = [det(lab, x - disp, y + dy) for lab, x, y, disp, seen, dy in objs if seen]
@@ -204,8 +230,11 @@ def test_the_sparse_solver_finds_as_many_pairs_at_the_same_cost_as_the_dense_one
     dense_found, dense_rest = _solve(left, right, cfg, dense_max=10**12)
     sparse_found, sparse_rest = _solve(left, right, cfg, dense_max=0)
     assert len(sparse_found) == len(dense_found)
-    cost = lambda found: sum(abs(left[i].box_centre[1] - right[j].box_centre[1]) / 20 +  # noqa: E731
-                             (left[i].label != right[j].label) for i, j in found)
+    cost = lambda found: sum(
+        abs(left[i].box_centre[1] - right[j].box_centre[1]) / 20  # noqa: E731
+        + (left[i].label != right[j].label)
+        for i, j in found
+    )
     assert cost(sparse_found) == pytest.approx(cost(dense_found), abs=1e-3)
     # the reasons differ only where equally good partners were chosen differently
     assert {r for _, _, r in sparse_rest} <= {"no_candidate", "not_assigned", "truncated"}

@@ -1,9 +1,17 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ravencam.errors import GeometryError
-from ravencam.geometry import CameraPose, image_plane, image_plane_batch, stack_bases, visible_half_height, weighted_centroid
+from ravencam.geometry import (
+    CameraPose,
+    image_plane,
+    image_plane_batch,
+    stack_bases,
+    visible_half_height,
+    weighted_centroid,
+)
 
 
 def test_equal_weights_give_the_mean():
@@ -48,8 +56,12 @@ def test_central_and_paper_projection_hand_computed():
 
 @settings(max_examples=150, derandomize=True)
 @given(
-    n=st.tuples(*[st.floats(-1, 1)] * 3).filter(lambda n: np.linalg.norm(n) > 0.3 and abs(n[1]) / np.linalg.norm(n) < 0.95),
-    local=st.lists(st.tuples(st.floats(-100, 100), st.floats(-100, 100), st.floats(50, 500)), min_size=1, max_size=8),
+    n=st.tuples(*[st.floats(-1, 1)] * 3).filter(
+        lambda n: np.linalg.norm(n) > 0.3 and abs(n[1]) / np.linalg.norm(n) < 0.95
+    ),
+    local=st.lists(
+        st.tuples(st.floats(-100, 100), st.floats(-100, 100), st.floats(50, 500)), min_size=1, max_size=8
+    ),
     projection=st.sampled_from(["central", "paper"]),
 )
 def test_projected_points_lie_on_the_plane(n, local, projection):
@@ -75,8 +87,16 @@ def test_object_behind_the_camera_is_refused_for_central_projection():
 
 def test_batch_matches_per_frame():
     rng = np.random.default_rng(3)
-    poses = [CameraPose(rng.normal(size=3) * 10, [1, rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5)]) for _ in range(10)]
-    pts = np.stack([p.position_mm + (rng.uniform([-80, -80, 100], [80, 80, 400], (6, 3))) @ np.stack(p.basis) for p in poses])
+    poses = [
+        CameraPose(rng.normal(size=3) * 10, [1, rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5)])
+        for _ in range(10)
+    ]
+    pts = np.stack(
+        [
+            p.position_mm + (rng.uniform([-80, -80, 100], [80, 80, 400], (6, 3))) @ np.stack(p.basis)
+            for p in poses
+        ]
+    )
     valid = rng.random((10, 6)) > 0.3
     valid[:, 0] = True
     w = rng.uniform(0.5, 2, (10, 6))

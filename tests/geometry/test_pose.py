@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ravencam.errors import DegenerateBasisError, GeometryError
 from ravencam.geometry import CameraPose, camera_basis
@@ -28,7 +29,9 @@ def test_derived_basis_is_orthonormal_left_handed_and_h_horizontal(n):
 
 
 def test_straight_down_without_horizontal_names_the_fix():
-    with pytest.raises(DegenerateBasisError, match=r"\|n_y\| = 1\.000000 > 0\.999.*'horizontal' must be given"):
+    with pytest.raises(
+        DegenerateBasisError, match=r"\|n_y\| = 1\.000000 > 0\.999.*'horizontal' must be given"
+    ):
         CameraPose(np.zeros(3), np.array([0.0, -1.0, 0.0]))
 
 
@@ -56,7 +59,9 @@ def test_cam_from_arm_round_trip_and_opencv_axes():
     r = pose.cam_from_arm
     assert np.linalg.det(r) == pytest.approx(1)  # OpenCV axes are right-handed
     h, v, n = pose.basis
-    np.testing.assert_allclose(pose.to_camera((pose.position_mm + v)[None])[0], [0, -1, 0], atol=1e-12)  # up is −y
+    np.testing.assert_allclose(
+        pose.to_camera((pose.position_mm + v)[None])[0], [0, -1, 0], atol=1e-12
+    )  # up is −y
 
 
 def test_mount_offset_moves_and_turns_the_camera():

@@ -1,10 +1,11 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from support.stereo import project
 
 from ravencam.config import StereoCamera
 from ravencam.geometry import CameraPose, stack_bases, triangulate, triangulate_batch
-from support.stereo import project
 
 unit = st.tuples(*[st.floats(-1, 1)] * 3).filter(lambda v: 0.2 < np.linalg.norm(v))
 positions = st.tuples(*[st.floats(-500, 500)] * 3)
@@ -30,7 +31,9 @@ def _pose(c, n):
     c=positions,
     n=unit,
     cam=cameras,
-    local=st.lists(st.tuples(st.floats(-200, 200), st.floats(-200, 200), st.floats(50, 800)), min_size=1, max_size=12),
+    local=st.lists(
+        st.tuples(st.floats(-200, 200), st.floats(-200, 200), st.floats(50, 800)), min_size=1, max_size=12
+    ),
 )
 def test_projected_points_triangulate_back(c, n, cam, local):
     pose = _pose(c, n)
@@ -70,7 +73,11 @@ def test_row_mean_versus_paper_right_row():
 @pytest.mark.parametrize("right_x", [700.0, 720.0, np.nan, np.inf])
 def test_zero_negative_or_nonfinite_disparity_is_invalid_never_nan(right_x):
     with np.errstate(all="raise"):  # any division by zero would raise here
-        tri = triangulate(np.array([[700.0, 300.0], [700.0, 300.0]]), np.array([[right_x, 300.0], [600.0, 300.0]]), StereoCamera())
+        tri = triangulate(
+            np.array([[700.0, 300.0], [700.0, 300.0]]),
+            np.array([[right_x, 300.0], [600.0, 300.0]]),
+            StereoCamera(),
+        )
     assert tri.valid.tolist() == [False, True]
     assert np.isfinite(tri.points_arm).all() and np.isfinite(tri.depth_mm).all()
     assert (tri.points_arm[0] == 0).all()

@@ -30,8 +30,14 @@ def test_box_head_size_narrows_the_head_and_round_trips(tmp_path):
     assert narrow.roi_heads.box_predictor.cls_score.out_features == 5
     # the box head is most of the MobileNet model: 256 wide takes about half the weights away
     assert _params(narrow) < 0.55 * _params(wide)
-    path = save_checkpoint(tmp_path / "n.pt", narrow, arch="mobilenet_v3_fpn", classes=DEFAULT_CLASSES,
-                           preprocess=PRE, model_kwargs={"box_head_size": 256})
+    path = save_checkpoint(
+        tmp_path / "n.pt",
+        narrow,
+        arch="mobilenet_v3_fpn",
+        classes=DEFAULT_CLASSES,
+        preprocess=PRE,
+        model_kwargs={"box_head_size": 256},
+    )
     again, _, _ = model_from_checkpoint(load_checkpoint(path))
     assert again.roi_heads.box_head.fc6.out_features == 256
 
@@ -68,9 +74,15 @@ def test_export_halves_the_weights_drops_the_optimiser_and_still_detects(tmp_pat
     torch.manual_seed(3)
     model = build_model("mobilenet_v3_fpn", 5, preprocess=PRE, **TINY_MODEL).eval()
     opt = torch.optim.SGD(model.parameters(), lr=0.1, momentum=0.9)
-    source = save_checkpoint(tmp_path / "last.pt", model, arch="mobilenet_v3_fpn", classes=DEFAULT_CLASSES,
-                             preprocess=PRE, model_kwargs=TINY_MODEL,
-                             train={"step": 9, "optimizer": opt.state_dict()})
+    source = save_checkpoint(
+        tmp_path / "last.pt",
+        model,
+        arch="mobilenet_v3_fpn",
+        classes=DEFAULT_CLASSES,
+        preprocess=PRE,
+        model_kwargs=TINY_MODEL,
+        train={"step": 9, "optimizer": opt.state_dict()},
+    )
     target = export_checkpoint(source, tmp_path / "ship.pt", provenance={"recipe": "make model"})
     ckpt = load_checkpoint(target)
     floats = [v for v in ckpt["model"].values() if v.is_floating_point()]

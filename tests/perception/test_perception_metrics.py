@@ -99,21 +99,32 @@ def test_group_confusion_counts_swaps_within_a_group_only():
     boxes = np.array([[0, 0, 10, 10], [20, 0, 30, 10], [40, 0, 50, 10], [60, 0, 70, 10]], float)
     truth = GroundTruth(("left_grasper", "right_grasper", "red_block", "green_block"), boxes, nan2)
     # left/right swapped, red right, green seen as a left grasper (a cross-group error)
-    report.add(truth, ["right_grasper", "left_grasper", "red_block", "left_grasper"], boxes,
-               np.ones(4), [None] * 4)
-    report.add(truth, ["left_grasper", "right_grasper", "red_block", "green_block"], boxes,
-               np.ones(4), [None] * 4)
+    report.add(
+        truth, ["right_grasper", "left_grasper", "red_block", "left_grasper"], boxes, np.ones(4), [None] * 4
+    )
+    report.add(
+        truth, ["left_grasper", "right_grasper", "red_block", "green_block"], boxes, np.ones(4), [None] * 4
+    )
     g = report.summary()["group_confusion"]
-    assert g["grasper"] == {"classes": ["left_grasper", "right_grasper"], "matched": 4, "confused": 2, "rate": 0.5}
+    assert g["grasper"] == {
+        "classes": ["left_grasper", "right_grasper"],
+        "matched": 4,
+        "confused": 2,
+        "rate": 0.5,
+    }
     assert g["block"] == {"classes": ["red_block", "green_block"], "matched": 3, "confused": 0, "rate": 0.0}
     assert PerceptionReport(DEFAULT_CLASSES).summary()["group_confusion"]["block"]["rate"] is None
 
 
 def test_truth_given_as_detections_keeps_grasper_tips_only():
-    truth = [Detection("left_grasper", 1.0, (0, 0, 40, 20), (38.0, 10.0)),
-             Detection("red_block", 1.0, (50, 50, 60, 60), (55.0, 56.0))]
-    found = [Detection("left_grasper", 0.9, (1, 0, 41, 20), (36.0, 10.0)),
-             Detection("red_block", 0.8, (51, 50, 61, 60), None)]
+    truth = [
+        Detection("left_grasper", 1.0, (0, 0, 40, 20), (38.0, 10.0)),
+        Detection("red_block", 1.0, (50, 50, 60, 60), (55.0, 56.0)),
+    ]
+    found = [
+        Detection("left_grasper", 0.9, (1, 0, 41, 20), (36.0, 10.0)),
+        Detection("red_block", 0.8, (51, 50, 61, 60), None),
+    ]
     report = PerceptionReport(DEFAULT_CLASSES)
     report.add_detections(truth, found)
     s = report.summary()

@@ -10,11 +10,10 @@ import torch
 from ravencam.config import DEFAULT_CLASSES
 from ravencam.perception.checkpoint import load_checkpoint
 from ravencam.perception.default_model import default_model_path
-from ravencam.scene import SceneConfig
+from ravencam.scene import SceneConfig, truth_detections
 from ravencam.scene.dataset import render_pair
 from ravencam.scene.render import Renderer
 from ravencam.scene.truth import pair_truth
-from ravencam.scene import truth_detections
 
 
 @pytest.fixture(scope="module")

@@ -41,9 +41,14 @@ def test_a_one_pixel_disparity_error_moves_the_point_by_the_expected_depth(entri
     shifted = []
     for e in entries:
         dets = truth_detections(e)
-        left = tuple(replace(d, box=(d.box[0] + 1, d.box[1], d.box[2] + 1, d.box[3]),
-                             point=None if d.point is None else (d.point[0] + 1.0, d.point[1]))
-                     for d in dets.left)
+        left = tuple(
+            replace(
+                d,
+                box=(d.box[0] + 1, d.box[1], d.box[2] + 1, d.box[3]),
+                point=None if d.point is None else (d.point[0] + 1.0, d.point[1]),
+            )
+            for d in dets.left
+        )
         shifted.append(StereoDetections(left, dets.right))
     report = stereo_errors(entries, shifted, match_mm=60.0)
     depth_change = np.square(report.depth_mm) / (SMALL.fx * SMALL.baseline_mm)
@@ -65,9 +70,14 @@ def _lowered_right_eye(entries, dy_px=3.0):
     out = []
     for e in entries:
         dets = truth_detections(e)
-        right = tuple(replace(d, box=(d.box[0], d.box[1] + dy_px, d.box[2], d.box[3] + dy_px),
-                              point=None if d.point is None else (d.point[0], d.point[1] + dy_px))
-                      for d in dets.right)
+        right = tuple(
+            replace(
+                d,
+                box=(d.box[0], d.box[1] + dy_px, d.box[2], d.box[3] + dy_px),
+                point=None if d.point is None else (d.point[0], d.point[1] + dy_px),
+            )
+            for d in dets.right
+        )
         out.append(StereoDetections(dets.left, right))
     return out
 

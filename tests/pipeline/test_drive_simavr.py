@@ -1,14 +1,14 @@
 """The closed loop driving the real IBIS firmware running in simavr (a short run)."""
 
 import pytest
+from support.cameras import SMALL
+from support.simavr import requirements_missing, run_firmware
 
 from ravencam.config import Settings
 from ravencam.ibis.driver import ArmDriver
 from ravencam.pipeline.drive import run_drive
 from ravencam.pipeline.perceive import truth_perceiver
 from ravencam.pipeline.session import open_drive_source
-from support.cameras import SMALL
-from support.simavr import requirements_missing, run_firmware
 
 pytestmark = pytest.mark.simavr
 
@@ -22,7 +22,10 @@ def _needs_simavr():
 
 def test_drive_moves_the_firmware_and_every_move_is_acknowledged(tmp_path):
     settings = Settings(camera=SMALL)
-    with run_firmware(tmp_path / "ibis.pty") as firmware, ArmDriver(str(tmp_path / "ibis.pty"), settings.arm) as driver:
+    with (
+        run_firmware(tmp_path / "ibis.pty") as firmware,
+        ArmDriver(str(tmp_path / "ibis.pty"), settings.arm) as driver,
+    ):
         driver.wait_for_state(timeout_s=5.0)  # the boot banner came; a move needs telemetry too
         ack = driver.jog("I", 20)  # off the boot pose's joint limits, as a surgeon would leave it
         assert ack is not None and ack.status == "DONE", ack

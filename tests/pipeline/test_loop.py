@@ -4,6 +4,7 @@ import time
 
 import numpy as np
 import pytest
+from support.cameras import SMALL
 
 from ravencam.config import Settings
 from ravencam.geometry import StereoDetections
@@ -14,7 +15,6 @@ from ravencam.pipeline.loop import DriveLoop
 from ravencam.scene import truth_detections
 from ravencam.sources import StereoFrame
 from ravencam.sources.world import SimWorld
-from support.cameras import SMALL
 
 
 @pytest.fixture
@@ -43,7 +43,11 @@ def detect(frame):
 def settings_fast():
     # no dwell or smoothing, and a missing grasper is looked for at once: frames here come faster than 0.3 s
     return Settings(camera=SMALL).model_copy(
-        update={"policy": Settings().policy.model_copy(update={"min_dwell_s": 0.0, "smoothing_tau_s": 0.0, "lost_after_s": 0.0})}
+        update={
+            "policy": Settings().policy.model_copy(
+                update={"min_dwell_s": 0.0, "smoothing_tau_s": 0.0, "lost_after_s": 0.0}
+            )
+        }
     )
 
 
@@ -56,7 +60,9 @@ def test_shadow_proposes_and_logs_but_never_moves(arm):
     assert all(r.sent == "" for r in records) and sim.executed == list("I" * 20)  # …but never does
     line = records[0].to_json()
     assert line["t_s"] == records[0].t_s and list(line)[0] == "t_s" and "proposal" in line
-    assert line["arm"]["joints"]["actuator_pos"] == sim.joints.actuator_pos and line["arm"]["firmware_ms"] >= 0
+    assert (
+        line["arm"]["joints"]["actuator_pos"] == sim.joints.actuator_pos and line["arm"]["firmware_ms"] >= 0
+    )
 
 
 def test_on_moves_the_arm_and_the_view_follows(arm):

@@ -11,9 +11,18 @@ def rec(i, t, sent="", centre=(0.0, 0.0), in_view=(True, True), r=0.5):
     # two objects at 300 mm, ±r·h_visible around a centroid at centre·h_visible (identity pose: h = +z, v = +y)
     hv = 300 * np.tan(np.pi / 6)
     u, v = centre[0] * hv, centre[1] * hv
-    objs = [{"label": "red_block", "position_mm": [300.0, v, u - r * hv]}, {"label": "green_block", "position_mm": [300.0, v, u + r * hv]}]
-    return {"t_s": t, "index": i, "pose": POSE, "sent": sent, "latency_ms": {"capture": 10.0, "geometry": 1.0},
-            "truth": {"objects": objs, "in_view": list(in_view)}}
+    objs = [
+        {"label": "red_block", "position_mm": [300.0, v, u - r * hv]},
+        {"label": "green_block", "position_mm": [300.0, v, u + r * hv]},
+    ]
+    return {
+        "t_s": t,
+        "index": i,
+        "pose": POSE,
+        "sent": sent,
+        "latency_ms": {"capture": 10.0, "geometry": 1.0},
+        "truth": {"objects": objs, "in_view": list(in_view)},
+    }
 
 
 def test_figures_of_a_hand_made_run():

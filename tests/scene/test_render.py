@@ -35,7 +35,8 @@ def test_true_pixel_centres_triangulate_to_the_true_centre_at_250_mm():
     depth = pose.to_camera(obj.reference_mm[None])[0, 2]
     assert depth == pytest.approx(250.0)
     assert (
-        np.linalg.norm(triangulate(pose, CAM, obj.left.centre_px, obj.right.centre_px) - obj.reference_mm) < 0.5
+        np.linalg.norm(triangulate(pose, CAM, obj.left.centre_px, obj.right.centre_px) - obj.reference_mm)
+        < 0.5
     )
 
 

@@ -1,6 +1,8 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from support.cameras import SMALL
 
 from ravencam.config import Settings
 from ravencam.geometry import CameraPose
@@ -9,15 +11,18 @@ from ravencam.pipeline import analyze_frame
 from ravencam.scene import truth_detections
 from ravencam.sources.world import Rigid, SimWorld, anchor_joints, objects_in_view
 
-from support.cameras import SMALL
-
-axes = st.tuples(*[st.floats(-1, 1)] * 3).filter(lambda n: np.linalg.norm(n) > 0.3 and abs(n[1]) / np.linalg.norm(n) < 0.9)
+axes = st.tuples(*[st.floats(-1, 1)] * 3).filter(
+    lambda n: np.linalg.norm(n) > 0.3 and abs(n[1]) / np.linalg.norm(n) < 0.9
+)
 
 
 @settings(max_examples=60, derandomize=True)
 @given(n1=axes, n2=axes, c1=st.tuples(*[st.floats(-300, 300)] * 3), c2=st.tuples(*[st.floats(-300, 300)] * 3))
 def test_rigid_maps_compose_and_invert(n1, n2, c1, c2):
-    a, b = Rigid.of_pose(CameraPose(np.array(c1), np.array(n1))), Rigid.of_pose(CameraPose(np.array(c2), np.array(n2)))
+    a, b = (
+        Rigid.of_pose(CameraPose(np.array(c1), np.array(n1))),
+        Rigid.of_pose(CameraPose(np.array(c2), np.array(n2))),
+    )
     pts = np.random.default_rng(0).normal(size=(5, 3)) * 100
     np.testing.assert_allclose((a @ a.inverse()).points(pts), pts, atol=1e-9)
     np.testing.assert_allclose((a @ b).points(pts), a.points(b.points(pts)), atol=1e-9)
@@ -53,7 +58,9 @@ def test_an_offset_that_clamps_is_refused_with_the_limit_named():
 
 
 def test_unknown_scenario():
-    with pytest.raises(ValueError, match="unknown scenario 'juggling'; known: displaced, transfer, leaving, one_grasper"):
+    with pytest.raises(
+        ValueError, match="unknown scenario 'juggling'; known: displaced, transfer, leaving, one_grasper"
+    ):
         SimWorld.scenario("juggling", camera=SMALL)
 
 

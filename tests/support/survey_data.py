@@ -13,9 +13,6 @@ pair  blocks (y, z) mm            centroid (u, v)   mean radius   proposal (zoom
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 
 from ravencam.config import StereoCamera

@@ -6,14 +6,16 @@ Keep their top-level imports light (no torch, cv2, serial): ``ravencam --help`` 
 
 from __future__ import annotations
 
+from ravencam.cli import (
+    arm,  # noqa: E402,F401
+    config_cmd,  # noqa: E402,F401
+    drive,  # noqa: E402,F401
+    evaluate,  # noqa: E402,F401
+    evaluate_control,  # noqa: E402,F401
+    propose,  # noqa: E402,F401  (one line per command module)
+    synth,  # noqa: E402,F401
+    train,  # noqa: E402,F401
+)
 from ravencam.cli.app import app, main
-from ravencam.cli import propose  # noqa: E402,F401  (one line per command module)
-from ravencam.cli import config_cmd  # noqa: E402,F401
-from ravencam.cli import arm  # noqa: E402,F401
-from ravencam.cli import synth  # noqa: E402,F401
-from ravencam.cli import train  # noqa: E402,F401
-from ravencam.cli import evaluate  # noqa: E402,F401
-from ravencam.cli import evaluate_control  # noqa: E402,F401
-from ravencam.cli import drive  # noqa: E402,F401
 
 __all__ = ["app", "main"]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import warnings
-from typing import NoReturn, Optional
+from typing import NoReturn
 
 import typer
 from typer.core import TyperGroup
@@ -13,6 +13,7 @@ from ravencam.errors import RavencamError, RavencamWarning
 __all__ = ["app", "main", "fail", "EXIT_USAGE"]
 
 EXIT_USAGE = 2
+
 
 class _Group(TyperGroup):
     """Turns any RavencamError raised by a command into one line on stderr and exit code 2, and each
@@ -65,7 +66,7 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _root(
-    version: Optional[bool] = typer.Option(
+    version: bool | None = typer.Option(
         None, "--version", callback=_version, is_eager=True, help="Print the version and exit."
     ),
 ) -> None:

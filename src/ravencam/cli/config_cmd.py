@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -25,8 +24,8 @@ app.add_typer(config_app, name="config")
 
 @config_app.command("show")
 def show(
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
-    set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
+    config: Path | None = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
+    set_: list[str] | None = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print settings and sources as one JSON object."),
 ) -> None:
     """Print the effective configuration, each value with where it came from (valid TOML)."""
@@ -56,8 +55,8 @@ def show(
 @config_app.command("write")
 def write(
     file: Path = typer.Argument(..., help="TOML file to write.", dir_okay=False),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
-    set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
+    config: Path | None = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
+    set_: list[str] | None = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
     defaults: bool = typer.Option(
         False, "--defaults", help="Write the built-in defaults, ignoring file, environment and --set."
     ),

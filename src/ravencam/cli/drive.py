@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import json
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
-from typing import Optional
 
 import typer
 from typer.core import TyperCommand
@@ -16,13 +15,13 @@ from ravencam.cli.config_cmd import CONFIG_OPTION_HELP, SET_OPTION_HELP
 __all__ = ["drive", "demo", "replay"]
 
 
-class Autonomy(str, Enum):
+class Autonomy(StrEnum):
     on = "on"
     shadow = "shadow"
     off = "off"
 
 
-class Perception(str, Enum):
+class Perception(StrEnum):
     truth = "truth"
     model = "model"
 
@@ -41,7 +40,7 @@ class _ViewCommand(TyperCommand):
         return super().parse_args(ctx, with_default_view(list(args)))
 
 
-def _view_options(view: Optional[str], token: Optional[str]) -> None:
+def _view_options(view: str | None, token: str | None) -> None:
     if token is not None and view is None:
         fail("--view-token needs --view [HOST:]PORT")
     if view is not None:
@@ -50,7 +49,7 @@ def _view_options(view: Optional[str], token: Optional[str]) -> None:
         parse_address(view)  # a bad address fails before anything opens
 
 
-def _live_view(view: Optional[str], token: Optional[str]):
+def _live_view(view: str | None, token: str | None):
     """The view's hub as a loop observer while the block runs, or no observer without --view."""
     import contextlib
 
@@ -63,28 +62,42 @@ def _live_view(view: Optional[str], token: Optional[str]):
 
 @app.command(cls=_ViewCommand)
 def drive(
-    port: Optional[str] = typer.Option(None, "--port", "-p", help="arm serial device (default: arm.port)"),
+    port: str | None = typer.Option(None, "--port", "-p", help="arm serial device (default: arm.port)"),
     camera: str = typer.Option(..., "--camera", help="zed:INDEX, video:FILE, pairs:DIR or sim"),
-    weights: Optional[Path] = typer.Option(
+    weights: Path | None = typer.Option(
         None, "--weights", "-w", help="trained Mask R-CNN checkpoint (default: the shipped model)"
     ),
     perception: Perception = typer.Option(
-        Perception.model, "--perception", help="model: --weights or the shipped model; truth: the renderer's ground truth (--camera sim only)"
+        Perception.model,
+        "--perception",
+        help="model: --weights or the shipped model; truth: the renderer's ground truth (--camera sim only)",
     ),
-    autonomy: Autonomy = typer.Option(Autonomy.shadow, "--autonomy", help="on: move; shadow: propose and log; off: log"),
-    record: Optional[Path] = typer.Option(None, "--record", help="folder for the JSONL run log (and frames)"),
+    autonomy: Autonomy = typer.Option(
+        Autonomy.shadow, "--autonomy", help="on: move; shadow: propose and log; off: log"
+    ),
+    record: Path | None = typer.Option(None, "--record", help="folder for the JSONL run log (and frames)"),
     overwrite: bool = typer.Option(False, "--overwrite", help="with --record: replace an existing run log"),
-    annotate_every: int = typer.Option(0, "--annotate-every", min=0, help="with --record: an annotated frame every N steps"),
-    steps: Optional[int] = typer.Option(None, "--steps", min=1, help="stop after N frames (default: until the source ends or Ctrl-C)"),
-    protocol: Optional[str] = typer.Option(None, "--protocol", help="framed or legacy (default: arm.protocol)"),
-    calibration: Optional[Path] = typer.Option(None, "--calibration", help="ZED SN<serial>.conf to rectify raw frames"),
+    annotate_every: int = typer.Option(
+        0, "--annotate-every", min=0, help="with --record: an annotated frame every N steps"
+    ),
+    steps: int | None = typer.Option(
+        None, "--steps", min=1, help="stop after N frames (default: until the source ends or Ctrl-C)"
+    ),
+    protocol: str | None = typer.Option(None, "--protocol", help="framed or legacy (default: arm.protocol)"),
+    calibration: Path | None = typer.Option(
+        None, "--calibration", help="ZED SN<serial>.conf to rectify raw frames"
+    ),
     scenario: str = typer.Option("transfer", "--scenario", help=_SCENARIO_HELP),
     seed: int = typer.Option(0, "--seed", help="scene seed for --camera sim"),
-    lockstep: bool = typer.Option(False, "--lockstep", help="detect every frame before the next (with --camera sim: the scene waits for perception); default: the detector runs in its own thread on the newest frame and the loop tracks in between"),
-    view: Optional[str] = typer.Option(None, "--view", metavar="[HOST:]PORT", help=_VIEW_HELP),
-    view_token: Optional[str] = typer.Option(None, "--view-token", help=_VIEW_TOKEN_HELP),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
-    set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
+    lockstep: bool = typer.Option(
+        False,
+        "--lockstep",
+        help="detect every frame before the next (with --camera sim: the scene waits for perception); default: the detector runs in its own thread on the newest frame and the loop tracks in between",
+    ),
+    view: str | None = typer.Option(None, "--view", metavar="[HOST:]PORT", help=_VIEW_HELP),
+    view_token: str | None = typer.Option(None, "--view-token", help=_VIEW_TOKEN_HELP),
+    config: Path | None = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
+    set_: list[str] | None = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
 ) -> None:
     """Run the closed loop on an arm and a camera (shadow mode by default: propose, log, never move)."""
     from ravencam.config.loader import settings_from_options
@@ -93,7 +106,9 @@ def drive(
     if weights is not None and perception is Perception.truth:
         fail("give either --weights W or --perception truth, not both")
     if perception is Perception.truth and camera.strip() != "sim":
-        fail(f"--perception truth needs the renderer's ground truth, which only --camera sim has (got '{camera}')")
+        fail(
+            f"--perception truth needs the renderer's ground truth, which only --camera sim has (got '{camera}')"
+        )
     if weights is not None and not weights.is_file():
         fail(f"{weights}: weights file not found")
     settings, _ = settings_from_options(config, set_ or ())
@@ -116,9 +131,22 @@ def drive(
     from ravencam.pipeline.session import drive as run
 
     with _live_view(view, view_token) as hub:
-        result, label = run(port, camera, settings, weights=weights, autonomy=autonomy.value, steps=steps,
-                            record=record, overwrite=overwrite, annotate_every=annotate_every, scenario=scenario,
-                            seed=seed, calibration=calib, lockstep=lockstep, observers=[hub] if hub else [])
+        result, label = run(
+            port,
+            camera,
+            settings,
+            weights=weights,
+            autonomy=autonomy.value,
+            steps=steps,
+            record=record,
+            overwrite=overwrite,
+            annotate_every=annotate_every,
+            scenario=scenario,
+            seed=seed,
+            calibration=calib,
+            lockstep=lockstep,
+            observers=[hub] if hub else [],
+        )
     if result.interrupted:
         typer.echo("interrupted: the arm holds and the port is closed", err=True)
     for line in summary_lines(result.metrics, label, health=result.health, timing=result.timing):
@@ -126,8 +154,11 @@ def drive(
     if result.failure:
         fail(result.failure, code=1)
     if result.arm_silent:
-        fail(f"the arm stayed silent for {result.health['longest_silence_s']:.1f} s (limit "
-             f"{result.health['silent_limit_s']:g} s): is the arm or its simulator paused or unplugged?", code=1)
+        fail(
+            f"the arm stayed silent for {result.health['longest_silence_s']:.1f} s (limit "
+            f"{result.health['silent_limit_s']:g} s): is the arm or its simulator paused or unplugged?",
+            code=1,
+        )
 
 
 def _shipped_model() -> Path:
@@ -149,18 +180,28 @@ def demo(
     scenario: str = typer.Option("transfer", "--scenario", help=_SCENARIO_HELP),
     seed: int = typer.Option(0, "--seed", help="scene seed"),
     perception: Perception = typer.Option(
-        Perception.model, "--perception", help="model: --weights or the shipped model; truth: the renderer's ground truth"
+        Perception.model,
+        "--perception",
+        help="model: --weights or the shipped model; truth: the renderer's ground truth",
     ),
-    weights: Optional[Path] = typer.Option(
+    weights: Path | None = typer.Option(
         None, "--weights", "-w", help="checkpoint for --perception model (default: the shipped model)"
     ),
-    displaced: bool = typer.Option(True, "--displaced/--composed", help="start from a poorly placed camera, or where the scene was composed for"),
-    lockstep: bool = typer.Option(False, "--lockstep", help="the scene waits for perception (reproducible figures); default: it runs on the clock while perception works"),
+    displaced: bool = typer.Option(
+        True,
+        "--displaced/--composed",
+        help="start from a poorly placed camera, or where the scene was composed for",
+    ),
+    lockstep: bool = typer.Option(
+        False,
+        "--lockstep",
+        help="the scene waits for perception (reproducible figures); default: it runs on the clock while perception works",
+    ),
     as_json: bool = typer.Option(False, "--json", help="print the figures as JSON"),
-    view: Optional[str] = typer.Option(None, "--view", metavar="[HOST:]PORT", help=_VIEW_HELP),
-    view_token: Optional[str] = typer.Option(None, "--view-token", help=_VIEW_TOKEN_HELP),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
-    set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
+    view: str | None = typer.Option(None, "--view", metavar="[HOST:]PORT", help=_VIEW_HELP),
+    view_token: str | None = typer.Option(None, "--view-token", help=_VIEW_TOKEN_HELP),
+    config: Path | None = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
+    set_: list[str] | None = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
 ) -> None:
     """The whole system with no hardware: simulated arm on a pty, rendered scene, closed loop."""
     from ravencam.config.loader import settings_from_options
@@ -187,38 +228,61 @@ def demo(
         typer.echo(note, err=True)
     perceive, label = loop_perceiver(weights if model else None, settings, lockstep=lockstep)
     mode = "lockstep" if lockstep else "latency-faithful"
-    typer.echo(f"demo: scenario {scenario}, {steps} {'steps' if lockstep else 'script frames'}, mode {mode}, "
-               f"perception: {label}", err=True)
+    typer.echo(
+        f"demo: scenario {scenario}, {steps} {'steps' if lockstep else 'script frames'}, mode {mode}, "
+        f"perception: {label}",
+        err=True,
+    )
     offset = DEMO_OFFSET if displaced and scenario != "displaced" else None  # "displaced" has its own
     try:
         with _live_view(view, view_token) as hub:
-            run = run_simulated(scenario, steps=steps, seed=seed, settings=settings,
-                                perceive=perceive if model else None, perception=label, out_dir=out,
-                                offset=offset, observers=[StatusLine(), *([hub] if hub else [])],
-                                lockstep=lockstep)
+            run = run_simulated(
+                scenario,
+                steps=steps,
+                seed=seed,
+                settings=settings,
+                perceive=perceive if model else None,
+                perception=label,
+                out_dir=out,
+                offset=offset,
+                observers=[StatusLine(), *([hub] if hub else [])],
+                lockstep=lockstep,
+            )
     finally:
         getattr(perceive, "close", lambda: None)()
     if as_json:
-        typer.echo(json.dumps({"mode": run.mode, "metrics": run.metrics, "timing": run.timing,
-                               "perception": run.perception_metrics, "link": run.link,
-                               "files": [str(f) for f in run.files]}, indent=2))
+        typer.echo(
+            json.dumps(
+                {
+                    "mode": run.mode,
+                    "metrics": run.metrics,
+                    "timing": run.timing,
+                    "perception": run.perception_metrics,
+                    "link": run.link,
+                    "files": [str(f) for f in run.files],
+                },
+                indent=2,
+            )
+        )
         return
     for line in summary_lines(run.metrics, label, run.perception_metrics, timing=run.timing):
         typer.echo(line)
-    typer.echo(f"{'written':<33}  {out}/ (run.jsonl, run.avi{', run.gif' if any(f.suffix == '.gif' for f in run.files) else ''}, "
-               f"{sum(f.suffix == '.png' for f in run.files)} annotated frames)")
+    typer.echo(
+        f"{'written':<33}  {out}/ (run.jsonl, run.avi{', run.gif' if any(f.suffix == '.gif' for f in run.files) else ''}, "
+        f"{sum(f.suffix == '.png' for f in run.files)} annotated frames)"
+    )
 
 
 @app.command(cls=_ViewCommand)
 def replay(
     log: Path = typer.Argument(..., help="run log (run.jsonl) written by drive --record or demo"),
     as_json: bool = typer.Option(False, "--json", help="print the figures as JSON"),
-    view: Optional[str] = typer.Option(
+    view: str | None = typer.Option(
         None, "--view", metavar="[HOST:]PORT", help=f"{_VIEW_HELP}: scrub the run step by step until Ctrl-C"
     ),
-    view_token: Optional[str] = typer.Option(None, "--view-token", help=_VIEW_TOKEN_HELP),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
-    set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
+    view_token: str | None = typer.Option(None, "--view-token", help=_VIEW_TOKEN_HELP),
+    config: Path | None = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
+    set_: list[str] | None = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
 ) -> None:
     """Re-score a recorded run with the closed-loop figures, without hardware (--view: scrub it in the browser)."""
     from ravencam.config.loader import settings_from_options

@@ -64,7 +64,9 @@ def perception(
         from ravencam.perception.default_model import default_model_path
 
         weights = default_model_path()
-        typer.echo(f"using the shipped model {weights.name} (synthetic scenes; --weights W for yours)", err=True)
+        typer.echo(
+            f"using the shipped model {weights.name} (synthetic scenes; --weights W for yours)", err=True
+        )
     detector = Detector.from_checkpoint(
         weights,
         classes=settings.classes,
@@ -146,7 +148,7 @@ def _print_tables(summary: dict, classes) -> None:
         f"grasper tip error, median / RMS (px), {tip['count']} tips",
         f"{px(tip['median'])} / {px(tip['rms'])}",
     )
-    for g, row in summary.get("group_confusion", {}).items():
+    for row in summary.get("group_confusion", {}).values():
         names = " / ".join(classes.name_of(c) for c in row["classes"])
         err.add_row(f"{names} confused, of {row['matched']} matched", pct(row["rate"]))
     for key in ("bbox_AP", "bbox_AP50", "segm_AP", "segm_AP50"):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -17,26 +16,26 @@ __all__ = ["control"]
 
 @evaluate_app.command("control")
 def control(
-    votes: Optional[Path] = typer.Option(
+    votes: Path | None = typer.Option(
         None,
         "--votes",
         help="Raters' choices, CSV with pair_id,rater,zoom,tilt,pan (docs/formats.md).",
         show_default=False,
     ),
-    truth: Optional[Path] = typer.Option(
+    truth: Path | None = typer.Option(
         None,
         "--truth",
         help="The pairs' dataset folder written by `ravencam synth` (its truth.jsonl).",
         show_default=False,
     ),
-    detections: Optional[Path] = typer.Option(
+    detections: Path | None = typer.Option(
         None,
         "--detections",
         "-d",
         help="Perception's detections: a folder with one JSON per pair (000012.json).",
         show_default=False,
     ),
-    weights: Optional[Path] = typer.Option(
+    weights: Path | None = typer.Option(
         None,
         "--weights",
         "-w",
@@ -46,15 +45,15 @@ def control(
     as_json: bool = typer.Option(
         False, "--json", help="Print every figure and each pair's votes as one JSON object."
     ),
-    plot: Optional[Path] = typer.Option(
+    plot: Path | None = typer.Option(
         None, "--plot", help="Write the confusion matrices as a PNG (Fig. 5).", show_default=False
     ),
     device: str = typer.Option("auto", "--device", help="With --weights: auto, cpu, cuda…"),
     score_thresh: float = typer.Option(
         0.5, "--score-thresh", help="With --weights: drop detections scoring below."
     ),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
-    set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
+    config: Path | None = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
+    set_: list[str] | None = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
 ) -> None:
     """Compare the proposed camera moves with the majority of raters' choices: confusion matrices of zoom,
     tilt and pan (rows desired, columns proposed), agreement and Cohen's kappa, from ground truth and,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -16,21 +15,39 @@ __all__ = ["propose"]
 
 @app.command()
 def propose(
-    left: Optional[Path] = typer.Argument(None, help="Left image of a stereo pair (with RIGHT).", show_default=False),
-    right: Optional[Path] = typer.Argument(None, help="Right image of the pair.", show_default=False),
-    detections: Optional[Path] = typer.Option(
-        None, "--detections", "-d", help="Detections JSON of one stereo pair (docs/formats.md), instead of images.",
+    left: Path | None = typer.Argument(
+        None, help="Left image of a stereo pair (with RIGHT).", show_default=False
+    ),
+    right: Path | None = typer.Argument(None, help="Right image of the pair.", show_default=False),
+    detections: Path | None = typer.Option(
+        None,
+        "--detections",
+        "-d",
+        help="Detections JSON of one stereo pair (docs/formats.md), instead of images.",
         show_default=False,
     ),
-    weights: Optional[Path] = typer.Option(None, "--weights", "-w", help="Mask R-CNN checkpoint for images; default: the shipped model (synthetic scenes)."),
-    pose: Optional[Path] = typer.Option(
-        None, "--pose", "-p", help="Camera pose JSON in the arm frame; default: the camera frame.", show_default=False
+    weights: Path | None = typer.Option(
+        None,
+        "--weights",
+        "-w",
+        help="Mask R-CNN checkpoint for images; default: the shipped model (synthetic scenes).",
     ),
-    calibration: Optional[Path] = typer.Option(None, "--calibration", help="ZED SN<serial>.conf: rectify the images first."),
-    annotate: Optional[Path] = typer.Option(None, "--annotate", help="Write both eyes with detections, pairs and the image-plane figure (PNG)."),
+    pose: Path | None = typer.Option(
+        None,
+        "--pose",
+        "-p",
+        help="Camera pose JSON in the arm frame; default: the camera frame.",
+        show_default=False,
+    ),
+    calibration: Path | None = typer.Option(
+        None, "--calibration", help="ZED SN<serial>.conf: rectify the images first."
+    ),
+    annotate: Path | None = typer.Option(
+        None, "--annotate", help="Write both eyes with detections, pairs and the image-plane figure (PNG)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print every intermediate number as one JSON object."),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
-    set_: Optional[list[str]] = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
+    config: Path | None = typer.Option(None, "--config", "-c", help=CONFIG_OPTION_HELP),
+    set_: list[str] | None = typer.Option(None, "--set", "-s", help=SET_OPTION_HELP),
 ) -> None:
     """Propose a camera move (zoom, tilt, pan) for one stereo pair: its images, or its detections."""
     from ravencam.config.loader import settings_from_options

@@ -4,8 +4,8 @@ from ravencam.config.arm import ArmGeometry, ArmSettings
 from ravencam.config.camera import CameraMount, EyeCalibration, StereoCalibration, StereoCamera
 from ravencam.config.classes import DEFAULT_CLASSES, GROUPS, ClassList, ObjectClass
 from ravencam.config.limits import FRAME_LIMIT_KEY, InputLimits, check_frame_size
-from ravencam.config.rules import ControlRules, PairingConfig, TriangulationConfig
 from ravencam.config.loader import LoadedSettings, load_settings, save_settings, settings_from_options
+from ravencam.config.rules import ControlRules, PairingConfig, TriangulationConfig
 from ravencam.config.settings import PRESETS, Settings, preset_values
 from ravencam.config.zed import ZED_RESOLUTIONS, load_zed_conf
 

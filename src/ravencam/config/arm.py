@@ -47,7 +47,7 @@ class ArmGeometry(_Frozen):
     base_step_rad: float = Field(0.02, gt=0, description="base servo change per pan step, rad")
 
     @model_validator(mode="after")
-    def _ranges(self) -> "ArmGeometry":
+    def _ranges(self) -> ArmGeometry:
         if self.actuator_pos_min >= self.actuator_pos_max:
             raise ValueError(
                 f"actuator_pos_min = {self.actuator_pos_min} must be below "
@@ -103,7 +103,7 @@ class ArmSettings(_Frozen):
         return self.baud if self.baud is not None else BAUD_BY_PROTOCOL[self.protocol]
 
     @model_validator(mode="after")
-    def _backoff(self) -> "ArmSettings":
+    def _backoff(self) -> ArmSettings:
         if self.reconnect_min_s > self.reconnect_max_s:
             raise ValueError(
                 f"reconnect_min_s = {self.reconnect_min_s} must not exceed "

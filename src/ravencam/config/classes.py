@@ -36,9 +36,8 @@ class ClassList(BaseModel):
         min_length=1,
     )
 
-
     @model_validator(mode="after")
-    def _unique(self) -> "ClassList":
+    def _unique(self) -> ClassList:
         ids = [c.id for c in self.classes]
         if len(set(ids)) != len(ids):
             raise ValueError(f"class ids must be unique, got {ids}")

@@ -23,6 +23,7 @@ import difflib
 import math
 import os
 import re
+import tomllib
 import types
 import warnings
 from collections.abc import Iterable, Mapping
@@ -30,7 +31,6 @@ from pathlib import Path
 from typing import Any, Literal, NamedTuple, Union, get_args, get_origin
 
 import tomli_w
-import tomllib
 from pydantic import BaseModel, ValidationError
 from pydantic.fields import FieldInfo
 

@@ -38,7 +38,7 @@ class PairingConfig(_Section):
     )
 
     @model_validator(mode="after")
-    def _range(self) -> "PairingConfig":
+    def _range(self) -> PairingConfig:
         if self.min_depth_mm >= self.max_depth_mm:
             raise ValueError(
                 f"min_depth_mm = {self.min_depth_mm} must be below max_depth_mm = {self.max_depth_mm}"

@@ -51,8 +51,11 @@ class Settings(BaseModel):
         return v
 
     @model_validator(mode="after")
-    def _weights_known(self) -> "Settings":
-        for field, names in (("class_weights", self.class_weights), ("policy.expected", self.policy.expected)):
+    def _weights_known(self) -> Settings:
+        for field, names in (
+            ("class_weights", self.class_weights),
+            ("policy.expected", self.policy.expected),
+        ):
             unknown = sorted(set(names) - set(self.classes.ids))
             if unknown:
                 raise ValueError(f"{field} names unknown classes {unknown}; known: {list(self.classes.ids)}")

@@ -113,13 +113,17 @@ class CameraPolicy:
     @property
     def lost_labels(self) -> tuple[str, ...]:
         """Classes being looked for: objects that left the view, and expected classes not in view."""
-        return tuple(sorted({k for k, v in self._s.lost.items() if v} | (set(self._s.missing) - self._s.given_up)))
+        return tuple(
+            sorted({k for k, v in self._s.lost.items() if v} | (set(self._s.missing) - self._s.given_up))
+        )
 
     def step(self, obs: Observation, now_s: float) -> PolicyDecision:
         """The moves to send at ``now_s`` for the newest observation."""
         p, cfg = obs.proposal, self.config
         if not cfg.enabled:
-            return self._sent(PolicyDecision(p.zoom, p.tilt, p.pan, "policy off: the frame's proposal"), now_s)
+            return self._sent(
+                PolicyDecision(p.zoom, p.tilt, p.pan, "policy off: the frame's proposal"), now_s
+            )
         age = now_s - obs.time_s
         if age > cfg.stale_after_s:
             self._hold()
@@ -142,7 +146,9 @@ class CameraPolicy:
             want["zoom"] = "out"
             reasons.append(f"zoom out to find {', '.join(self._sought(obs.time_s))}")
         moves = self._dwell(want, obs.time_s)
-        decision = PolicyDecision(moves["zoom"], moves["tilt"], moves["pan"], "; ".join(reasons), self._s.smoothed)
+        decision = PolicyDecision(
+            moves["zoom"], moves["tilt"], moves["pan"], "; ".join(reasons), self._s.smoothed
+        )
         return self._limited(decision, now_s)
 
     # -- pieces ---------------------------------------------------------------------------------
@@ -158,11 +164,15 @@ class CameraPolicy:
             label = obs.objects[k][0] if k < len(obs.objects) else f"object {k}"
             q = obs.quality[k] if k < len(obs.quality) else 0.0
             if q < cfg.track_min_quality:
-                return (f"hold: the detection behind {label} is {age:.2f} s old > {cfg.stale_after_s:.2f} s "
-                        f"and its tracking quality {q:.2f} < {cfg.track_min_quality:.2f}")
+                return (
+                    f"hold: the detection behind {label} is {age:.2f} s old > {cfg.stale_after_s:.2f} s "
+                    f"and its tracking quality {q:.2f} < {cfg.track_min_quality:.2f}"
+                )
             if age > cfg.track_max_age_s:
-                return (f"hold: the detection behind {label} is {age:.2f} s old > {cfg.track_max_age_s:.2f} s "
-                        "(policy.track_max_age_s)")
+                return (
+                    f"hold: the detection behind {label} is {age:.2f} s old > {cfg.track_max_age_s:.2f} s "
+                    "(policy.track_max_age_s)"
+                )
         return None
 
     def _hold(self) -> None:
@@ -183,7 +193,9 @@ class CameraPolicy:
         """Each axis's wanted move from smoothed values, with hysteresis on every threshold."""
         p, r, h = obs.proposal, self.rules, self.config.hysteresis
         hv = p.h_visible_mm
-        u, v, rad = self._smooth(obs.time_s, (p.centroid_uv_mm[0] / hv, p.centroid_uv_mm[1] / hv, p.mean_radius_mm / hv))
+        u, v, rad = self._smooth(
+            obs.time_s, (p.centroid_uv_mm[0] / hv, p.centroid_uv_mm[1] / hv, p.mean_radius_mm / hv)
+        )
         active = self._s.active
         reasons = [f"u = {u:+.2f}, v = {v:+.2f}, r = {rad:.2f} (× h_visible)"]
 
@@ -205,7 +217,9 @@ class CameraPolicy:
             # the centroid rules let one object drift out while the others are centred: keep it in
             if reach > edge or (active["zoom"] == "out" and reach > edge - _EDGE_HYSTERESIS):
                 zoom = "out"
-                reasons.append(f"{name} at {reach:.2f} of the half view > {edge:.2f}: zoom out to keep it in view")
+                reasons.append(
+                    f"{name} at {reach:.2f} of the half view > {edge:.2f}: zoom out to keep it in view"
+                )
             elif zoom == "in" and reach > edge - _EDGE_ZOOM_IN_MARGIN:
                 zoom = "none"
                 reasons.append(f"zoom in held: {name} at {reach:.2f} of the half view would leave it")
@@ -238,7 +252,9 @@ class CameraPolicy:
                     first = s.pending[axis]
                 last = s.last_sent.get(axis)
                 reversing = (
-                    last is not None and last[0] == WORD_OF[OPPOSITE[LETTER_OF[w]]] and w != "out"  # zooming out is the safe way
+                    last is not None
+                    and last[0] == WORD_OF[OPPOSITE[LETTER_OF[w]]]
+                    and w != "out"  # zooming out is the safe way
                     and t_s - last[1] < self.config.min_reversal_s
                 )
                 if t_s - first[1] >= dwell and not reversing:
@@ -257,9 +273,15 @@ class CameraPolicy:
         while sent and now_s - sent[0] >= 60.0:
             sent.popleft()
         if sent and now_s - sent[-1] < 1.0 / cfg.max_command_rate_hz:
-            return PolicyDecision(reason=f"{decision.reason}; wait: rate limit {cfg.max_command_rate_hz:g} Hz", smoothed=decision.smoothed)
+            return PolicyDecision(
+                reason=f"{decision.reason}; wait: rate limit {cfg.max_command_rate_hz:g} Hz",
+                smoothed=decision.smoothed,
+            )
         if len(sent) >= cfg.max_moves_per_minute:
-            return PolicyDecision(reason=f"{decision.reason}; hold: motion budget {cfg.max_moves_per_minute}/min spent", smoothed=decision.smoothed)
+            return PolicyDecision(
+                reason=f"{decision.reason}; hold: motion budget {cfg.max_moves_per_minute}/min spent",
+                smoothed=decision.smoothed,
+            )
         return self._sent(decision, now_s)
 
     def _sent(self, decision: PolicyDecision, now_s: float) -> PolicyDecision:
@@ -287,7 +309,7 @@ class CameraPolicy:
         for label in list(s.lost):
             back = len(now.get(label, ())) - len(prev.get(label, ()))  # objects of this class that came back
             keep = [x for x in s.lost[label] if obs.time_s - x.since_s <= cfg.remember_s]
-            s.lost[label] = keep[max(back, 0):]
+            s.lost[label] = keep[max(back, 0) :]
             if not s.lost[label]:
                 del s.lost[label]
         for label, positions in prev.items():
@@ -316,7 +338,9 @@ class CameraPolicy:
         """Labels missing for at least ``lost_after_s``: objects that left near an edge, expected classes."""
         lag = self.config.lost_after_s
         labels = {k for k, v in self._s.lost.items() for x in v if t_s - x.since_s >= lag}
-        labels |= {k for k, since in self._s.missing.items() if t_s - since >= lag and k not in self._s.given_up}
+        labels |= {
+            k for k, since in self._s.missing.items() if t_s - since >= lag and k not in self._s.given_up
+        }
         return sorted(labels)
 
     def _searching(self, t_s: float) -> bool:
@@ -327,7 +351,11 @@ class CameraPolicy:
         cfg, s = self.config, self._s
         if not (self._searching(obs.time_s) and s.recovery_moves < cfg.recovery_max_moves):
             self._hold()
-            why = "lost objects not found" if s.lost else f"{obs.proposal.n_objects} objects < {cfg.min_objects}"
+            why = (
+                "lost objects not found"
+                if s.lost
+                else f"{obs.proposal.n_objects} objects < {cfg.min_objects}"
+            )
             return PolicyDecision(reason=f"hold: {why}")
         pan = tilt = "none"
         lost = [x for v in s.lost.values() for x in v]
@@ -335,5 +363,7 @@ class CameraPolicy:
             last = max(lost, key=lambda x: x.since_s)
             pan = ("right" if last.x > 0 else "left") if abs(last.x) > cfg.edge_fraction else "none"
             tilt = ("up" if last.y < 0 else "down") if abs(last.y) > cfg.edge_fraction else "none"
-        decision = PolicyDecision("out", tilt, pan, f"recover: looking for {', '.join(self._sought(obs.time_s))}; zoom out")
+        decision = PolicyDecision(
+            "out", tilt, pan, f"recover: looking for {', '.join(self._sought(obs.time_s))}; zoom out"
+        )
         return self._limited(decision, now_s)

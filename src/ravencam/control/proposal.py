@@ -55,9 +55,11 @@ class Proposal:
         elif self.zoom == "in":
             zoom = f"mean radius {r:.1f} mm < ring − band {ring - band:.1f} mm"
         elif self.zoom_guarded:
-            zoom = (f"mean radius {r:.1f} mm < ring − band {ring - band:.1f} mm, but the nearest object at "
-                    f"{self.nearest_depth_mm:.1f} mm would come inside the minimum working distance "
-                    f"{self.min_working_distance_mm:.1f} mm")
+            zoom = (
+                f"mean radius {r:.1f} mm < ring − band {ring - band:.1f} mm, but the nearest object at "
+                f"{self.nearest_depth_mm:.1f} mm would come inside the minimum working distance "
+                f"{self.min_working_distance_mm:.1f} mm"
+            )
         else:
             zoom = f"mean radius {r:.1f} mm within ring {ring:.1f} ± {band:.1f} mm"
         if self.tolerance_shape == "disk":

@@ -280,14 +280,22 @@ def _truth_detections(entry: dict[str, Any], where: str, classes: ClassList) -> 
         found = truth_detections(entry, min_visible_px=0, points_inside_only=False)
     except (KeyError, TypeError) as err:
         k = _first_incomplete(entry["objects"])
-        raise InputError(f"{where}: objects[{k}] lacks {err} (label, left/right with box and centre_px)") from None
+        raise InputError(
+            f"{where}: objects[{k}] lacks {err} (label, left/right with box and centre_px)"
+        ) from None
     return parse_detections(found.to_json(), where, classes)
 
 
 def _first_incomplete(objects: list[Any]) -> int:
     for k, obj in enumerate(objects):
         try:
-            obj["label"], obj["left"]["centre_px"], obj["right"]["centre_px"], obj["left"]["box"], obj["right"]["box"]
+            (
+                obj["label"],
+                obj["left"]["centre_px"],
+                obj["right"]["centre_px"],
+                obj["left"]["box"],
+                obj["right"]["box"],
+            )
         except (KeyError, TypeError):
             return k
     return 0

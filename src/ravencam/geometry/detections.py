@@ -97,12 +97,16 @@ def reference_points(
     if boxes is None:
         boxes = np.array([d.box for d in detections], dtype=np.float64).reshape(-1, 4)
     if points is None:
-        points = np.array([d.point if d.point is not None else (np.nan, np.nan) for d in detections],
-                          dtype=np.float64).reshape(-1, 2)
+        points = np.array(
+            [d.point if d.point is not None else (np.nan, np.nan) for d in detections], dtype=np.float64
+        ).reshape(-1, 2)
     has_point = ~np.isnan(points[:, 0])
     pts = np.where(has_point[:, None], points, 0.5 * (boxes[:, :2] + boxes[:, 2:]))
     margin = 1.0  # as Detection.touches_border
     border = (
-        (boxes[:, 0] <= margin) | (boxes[:, 1] <= margin) | (boxes[:, 2] >= width - margin) | (boxes[:, 3] >= height - margin)
+        (boxes[:, 0] <= margin)
+        | (boxes[:, 1] <= margin)
+        | (boxes[:, 2] >= width - margin)
+        | (boxes[:, 3] >= height - margin)
     )
     return pts, border & ~has_point

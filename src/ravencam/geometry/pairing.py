@@ -8,8 +8,9 @@ the range the working distances imply). Every detection left unpaired is returne
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal, Sequence
+from typing import Literal
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -121,9 +122,14 @@ def pair_stereo(
         label = a.label if (a.label == b.label or a.score >= b.score) else b.label
         pairs.append(Pair(i, j, table[label].id, tuple(left_xy[i]), tuple(right_xy[j])))
     if rest:
-        unmatched += [Unmatched(eye, i, (left if eye == "left" else right)[i].label, why) for eye, i, why in rest]
+        unmatched += [
+            Unmatched(eye, i, (left if eye == "left" else right)[i].label, why) for eye, i, why in rest
+        ]
         unmatched.sort(key=lambda u: (u.eye, u.index))
-    arrays = (eyes[0].points[[i for i, _ in found]].reshape(-1, 2), eyes[1].points[[j for _, j in found]].reshape(-1, 2))
+    arrays = (
+        eyes[0].points[[i for i, _ in found]].reshape(-1, 2),
+        eyes[1].points[[j for _, j in found]].reshape(-1, 2),
+    )
     for a in arrays:
         a.flags.writeable = False  # the result is frozen; so are its arrays
     return PairingResult(tuple(pairs), tuple(unmatched), arrays)
@@ -141,16 +147,27 @@ class _Eye:
     boxes: np.ndarray
 
     @classmethod
-    def both(cls, left: Sequence[Detection], right: Sequence[Detection], codes: dict, camera: StereoCamera,
-             config: PairingConfig) -> tuple["_Eye", "_Eye"]:
+    def both(
+        cls,
+        left: Sequence[Detection],
+        right: Sequence[Detection],
+        codes: dict,
+        camera: StereoCamera,
+        config: PairingConfig,
+    ) -> tuple[_Eye, _Eye]:
         """Both eyes from one array of (box, score, class code, group code, point or NaN) per detection:
         a handful of numpy calls per frame, whatever the number of detections."""
         rows = np.array(
-            [(*d.box, d.score, *codes[d.label], *(d.point if d.point is not None else _NO_POINT))
-             for dets in (left, right) for d in dets],
+            [
+                (*d.box, d.score, *codes[d.label], *(d.point if d.point is not None else _NO_POINT))
+                for dets in (left, right)
+                for d in dets
+            ],
             dtype=np.float64,
         ).reshape(-1, 9)
-        points, truncated = reference_points((), camera.width, camera.height, boxes=rows[:, :4], points=rows[:, 7:])
+        points, truncated = reference_points(
+            (), camera.width, camera.height, boxes=rows[:, :4], points=rows[:, 7:]
+        )
         if config.use_truncated:
             truncated = np.zeros_like(truncated)
         n = len(left)
@@ -166,13 +183,17 @@ class _Eye:
         pts = self.points[idx]
         order = np.lexsort((pts[:, 1], pts[:, 0]))
         xy = pts[order]
-        if len(xy) > 1 and np.any((xy[1:] == xy[:-1]).all(axis=1)):  # same point twice: break the tie by content
-            keys = np.concatenate([self.boxes[idx, ::-1], -self.score[idx, None], self.label[idx, None], pts[:, ::-1]], axis=1)
+        if len(xy) > 1 and np.any(
+            (xy[1:] == xy[:-1]).all(axis=1)
+        ):  # same point twice: break the tie by content
+            keys = np.concatenate(
+                [self.boxes[idx, ::-1], -self.score[idx, None], self.label[idx, None], pts[:, ::-1]], axis=1
+            )
             order = np.lexsort(keys.T)
         return idx[order]
 
 
-def _canonical(le: "_Eye", re: "_Eye") -> tuple[np.ndarray, np.ndarray]:
+def _canonical(le: _Eye, re: _Eye) -> tuple[np.ndarray, np.ndarray]:
     """:meth:`_Eye.canonical` of both eyes with one sort: eye first, then x, then y."""
     n_l, n_r = len(le.points), len(re.points)
     if (le.truncated.any() or re.truncated.any()) or n_l < 2 or n_r < 2:
@@ -205,10 +226,19 @@ def _pair_in_order(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, config: P
     return found, rest
 
 
-def _pair_optimal(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: StereoCamera, config: PairingConfig,
-                  dense_max: int | None = None):
+def _pair_optimal(
+    le: _Eye,
+    re: _Eye,
+    lo: np.ndarray,
+    ro: np.ndarray,
+    camera: StereoCamera,
+    config: PairingConfig,
+    dense_max: int | None = None,
+):
     if len(lo) == 0 or len(ro) == 0:
-        return [], [("left", i, "no_candidate") for i in lo.tolist()] + [("right", j, "no_candidate") for j in ro.tolist()]
+        return [], [("left", i, "no_candidate") for i in lo.tolist()] + [
+            ("right", j, "no_candidate") for j in ro.tolist()
+        ]
     if len(lo) * len(ro) > (_DENSE_MAX if dense_max is None else dense_max):
         return _pair_sparse(le, re, lo, ro, camera, config)
     lp, rp = le.points[lo], re.points[ro]
@@ -230,12 +260,18 @@ def _pair_optimal(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: St
     rest: list[tuple[str, int, str]] = []
     if len(rows) < len(lo_list):
         any_l, taken = feasible.any(axis=1), set(rows)
-        rest += [("left", lo_list[r], "not_assigned" if any_l[r] else "no_candidate")
-                 for r in range(len(lo_list)) if r not in taken]
+        rest += [
+            ("left", lo_list[r], "not_assigned" if any_l[r] else "no_candidate")
+            for r in range(len(lo_list))
+            if r not in taken
+        ]
     if len(cols) < len(ro_list):
         any_r, taken = feasible.any(axis=0), set(cols)
-        rest += [("right", ro_list[c], "not_assigned" if any_r[c] else "no_candidate")
-                 for c in range(len(ro_list)) if c not in taken]
+        rest += [
+            ("right", ro_list[c], "not_assigned" if any_r[c] else "no_candidate")
+            for c in range(len(ro_list))
+            if c not in taken
+        ]
     return found, rest
 
 
@@ -246,7 +282,9 @@ _CHUNK_CANDIDATES = 1 << 18  # candidates of the row band examined at once (boun
 _SPARSE_COST_STEPS = 10_000  # the sparse solver's cost resolution: 1e-4 of the row tolerance
 
 
-def _candidates(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: StereoCamera, config: PairingConfig):
+def _candidates(
+    le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: StereoCamera, config: PairingConfig
+):
     """The epipolar-consistent pairs, as :func:`_pair_optimal`'s dense ``feasible`` holds them, without an
     N×M matrix: the right points sorted by row, each left point's row band found by bisection, the bands
     examined a chunk at a time. Returns left and right positions in ``lo``/``ro`` and the row differences,
@@ -282,7 +320,9 @@ def _candidates(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: Ster
     return np.concatenate(out_l), np.concatenate(out_r), np.concatenate(out_dy)
 
 
-def _pair_sparse(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: StereoCamera, config: PairingConfig):
+def _pair_sparse(
+    le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: StereoCamera, config: PairingConfig
+):
     """:func:`_pair_optimal` for many detections: the same objective (most pairs, then least cost) on a
     sparse graph of the candidates, memory linear in their number.
 
@@ -298,7 +338,9 @@ def _pair_sparse(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: Ste
     n, m, k = len(lo), len(ro), len(li)
     lo_list, ro_list = lo.tolist(), ro.tolist()
     if k == 0:
-        return [], [("left", i, "no_candidate") for i in lo_list] + [("right", j, "no_candidate") for j in ro_list]
+        return [], [("left", i, "no_candidate") for i in lo_list] + [
+            ("right", j, "no_candidate") for j in ro_list
+        ]
     cost = dy * (1.0 / config.vertical_tolerance_px)
     cost += _LABEL_MISMATCH_COST * (le.label[lo[li]] != re.label[ro[ri]])
     # Whole numbers: the solver loops forever on some float costs (exact sums of integers avoid it).
@@ -321,6 +363,14 @@ def _pair_sparse(le: _Eye, re: _Eye, lo: np.ndarray, ro: np.ndarray, camera: Ste
     any_l[li] = True
     any_r[ri] = True
     taken_l, taken_r = set(rows_l), set(cols_r)
-    rest = [("left", lo_list[r], "not_assigned" if any_l[r] else "no_candidate") for r in range(n) if r not in taken_l]
-    rest += [("right", ro_list[c], "not_assigned" if any_r[c] else "no_candidate") for c in range(m) if c not in taken_r]
+    rest = [
+        ("left", lo_list[r], "not_assigned" if any_l[r] else "no_candidate")
+        for r in range(n)
+        if r not in taken_l
+    ]
+    rest += [
+        ("right", ro_list[c], "not_assigned" if any_r[c] else "no_candidate")
+        for c in range(m)
+        if c not in taken_r
+    ]
     return found, rest

@@ -99,14 +99,20 @@ def image_plane(
     centroid_along = (centroid - c) @ rows.T
     d_cam = float(centroid_along[2])  # eq. 5
     if d_cam <= 0:
-        raise GeometryError(f"the centroid lies {d_cam:.3f} mm along the optical axis: not in front of the camera")
+        raise GeometryError(
+            f"the centroid lies {d_cam:.3f} mm along the optical axis: not in front of the camera"
+        )
     origin = c + d_cam * rows[2]
     depth = along[:, 2]
     if projection == "central":
         if np.any(depth <= 0):
             bad = int(np.flatnonzero(depth <= 0)[0])
-            raise GeometryError(f"object {bad} lies {depth[bad]:.3f} mm along the optical axis: not in front of the camera")
-        uv = along[:, :2] * (d_cam / depth)[:, None]  # the ray C → p meets the plane at C + (d_cam/depth)·(p − C)
+            raise GeometryError(
+                f"object {bad} lies {depth[bad]:.3f} mm along the optical axis: not in front of the camera"
+            )
+        uv = (
+            along[:, :2] * (d_cam / depth)[:, None]
+        )  # the ray C → p meets the plane at C + (d_cam/depth)·(p − C)
     else:
         uv = along[:, :2].copy()  # along n: (p − O)·h = (p − C)·h since n ⟂ h, v
     centroid_uv = centroid_along[:2]
@@ -161,7 +167,9 @@ def image_plane_batch(
     cv = np.einsum("fk,fk->f", centroid - origin, v)
     radii = np.hypot(u - cu[:, None], vv - cv[:, None])
     mean_radius = (w * radii).sum(axis=1) / safe_total
-    nearest = np.where(valid, depth, np.inf).min(axis=1, initial=np.inf)  # guard: every object, weighted or not
+    nearest = np.where(valid, depth, np.inf).min(
+        axis=1, initial=np.inf
+    )  # guard: every object, weighted or not
     zero = np.zeros_like(d_cam)
     return {
         "ok": ok,

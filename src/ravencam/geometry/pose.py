@@ -89,7 +89,7 @@ class CameraPose:
         object.__setattr__(self, "_rows", rows)
 
     @classmethod
-    def identity(cls) -> "CameraPose":
+    def identity(cls) -> CameraPose:
         return cls(np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]))
 
     @property
@@ -121,7 +121,7 @@ class CameraPose:
         h = self._basis[0]
         return self.position_mm - 0.5 * baseline_mm * h, self.position_mm + 0.5 * baseline_mm * h
 
-    def with_mount(self, translation_mm, rotation_rad) -> "CameraPose":
+    def with_mount(self, translation_mm, rotation_rad) -> CameraPose:
         """The pose of the stereo camera given the arm's reported pose and a mount offset.
 
         Both vectors are in the reported basis (h, v, n); the rotation is a rotation vector.

@@ -51,9 +51,7 @@ def export_checkpoint(
     ckpt = load_checkpoint(source)
     if not all(isinstance(v, torch.Tensor) for v in ckpt["model"].values()):
         raise CheckpointError(f"{source}: its model entry is not a state dict of tensors")
-    state = {
-        k: (v.half() if half and v.is_floating_point() else v) for k, v in ckpt["model"].items()
-    }
+    state = {k: (v.half() if half and v.is_floating_point() else v) for k, v in ckpt["model"].items()}
     train = {k: v for k, v in ckpt.get("train", {}).items() if k != "optimizer"}
     if provenance is not None:
         train["provenance"] = provenance

@@ -115,7 +115,9 @@ def stereo_errors(
         expected += len(wanted)
         if not wanted:
             continue
-        analysis = analyze_frame(dets, settings=settings.model_copy(update={"camera": camera}), camera_pose=pose)
+        analysis = analyze_frame(
+            dets, settings=settings.model_copy(update={"camera": camera}), camera_pose=pose
+        )
         pairing, tri = analysis.pairing, analysis.triangulation
         candidates = []
         for k, pair in enumerate(pairing.pairs):

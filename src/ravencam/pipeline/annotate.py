@@ -15,7 +15,9 @@ __all__ = ["annotate_left", "annotate_pair", "CLASS_COLOURS_BGR"]
 CLASS_COLOURS_BGR = {label: rgb[::-1] for label, rgb in CLASS_COLOURS.items()}
 
 
-def annotate_left(left_rgb: np.ndarray, analysis: FrameAnalysis | None, settings: Settings, caption: str = "") -> np.ndarray:
+def annotate_left(
+    left_rgb: np.ndarray, analysis: FrameAnalysis | None, settings: Settings, caption: str = ""
+) -> np.ndarray:
     """``(H, W, 3)`` BGR: the left image with boxes, reference points and, when there are objects,
     the view centre (black), centroid (red), pan/tilt tolerance (grey), desired zoom ring (pink) and the
     mean-radius circle around the centroid (red), all at the image plane's depth."""
@@ -28,7 +30,9 @@ def annotate_left(left_rgb: np.ndarray, analysis: FrameAnalysis | None, settings
             x1, y1, x2, y2 = (int(round(c * scale)) for c in det.box)
             cv2.rectangle(img, (x1, y1), (x2, y2), colour, 2, cv2.LINE_AA)
             if det.point is not None:
-                cv2.circle(img, (int(det.point[0] * scale), int(det.point[1] * scale)), 4, colour, -1, cv2.LINE_AA)
+                cv2.circle(
+                    img, (int(det.point[0] * scale), int(det.point[1] * scale)), 4, colour, -1, cv2.LINE_AA
+                )
         plane, prop = analysis.plane, analysis.proposal
         if plane is not None and prop.h_visible_mm:
             centre = (int(cam.cx * scale), int(cam.cy * scale))
@@ -39,7 +43,13 @@ def annotate_left(left_rgb: np.ndarray, analysis: FrameAnalysis | None, settings
             if rules.tolerance_shape == "disk":
                 cv2.circle(img, centre, tol, (200, 200, 200), 2, cv2.LINE_AA)
             else:
-                cv2.rectangle(img, (centre[0] - tol, centre[1] - tol), (centre[0] + tol, centre[1] + tol), (200, 200, 200), 2)
+                cv2.rectangle(
+                    img,
+                    (centre[0] - tol, centre[1] - tol),
+                    (centre[0] + tol, centre[1] + tol),
+                    (200, 200, 200),
+                    2,
+                )
             for r in (prop.ring_mm - prop.band_mm, prop.ring_mm + prop.band_mm):
                 cv2.circle(img, centre, max(1, int(r * px_per_mm)), (203, 102, 255), 2, cv2.LINE_AA)
             cv2.circle(img, cen, max(1, int(prop.mean_radius_mm * px_per_mm)), (40, 40, 230), 2, cv2.LINE_AA)
@@ -58,12 +68,20 @@ def _overlay_mask(img: np.ndarray, rle: dict, colour, scale: float) -> None:
 
     mask = decode_rle(rle)
     if scale != 1.0:
-        mask = cv2.resize(mask.astype(np.uint8), (img.shape[1], img.shape[0]), interpolation=cv2.INTER_NEAREST) > 0
+        mask = (
+            cv2.resize(mask.astype(np.uint8), (img.shape[1], img.shape[0]), interpolation=cv2.INTER_NEAREST)
+            > 0
+        )
     img[mask] = (0.55 * img[mask] + 0.45 * np.array(colour)).astype(np.uint8)
 
 
-def annotate_pair(left_rgb: np.ndarray, right_rgb: np.ndarray, analysis: FrameAnalysis, settings: Settings,
-                  caption: str = "") -> np.ndarray:
+def annotate_pair(
+    left_rgb: np.ndarray,
+    right_rgb: np.ndarray,
+    analysis: FrameAnalysis,
+    settings: Settings,
+    caption: str = "",
+) -> np.ndarray:
     """Both eyes side by side (BGR): masks, boxes, reference points and a line joining each stereo pair,
     with the image-plane figure of :func:`annotate_left` on the left eye."""
     left = annotate_left(left_rgb, analysis, settings, caption)

@@ -35,7 +35,7 @@ class FrameAnalysis:
     def objects(self) -> list[dict]:
         """The triangulated objects: label, weight, arm-frame position and depth."""
         out = []
-        for k, pair in enumerate(self.pairing.pairs):
+        for k in range(len(self.pairing.pairs)):
             if self.triangulation.valid[k]:
                 out.append(
                     {
@@ -62,11 +62,18 @@ class FrameAnalysis:
         return {
             "pose": self.pose.to_json(),
             "pairs": [
-                {"left": p.left, "right": p.right, "label": p.label, "left_px": list(p.left_px), "right_px": list(p.right_px)}
+                {
+                    "left": p.left,
+                    "right": p.right,
+                    "label": p.label,
+                    "left_px": list(p.left_px),
+                    "right_px": list(p.right_px),
+                }
                 for p in self.pairing.pairs
             ],
             "unmatched": [
-                {"eye": u.eye, "index": u.index, "label": u.label, "reason": u.reason} for u in self.pairing.unmatched
+                {"eye": u.eye, "index": u.index, "label": u.label, "reason": u.reason}
+                for u in self.pairing.unmatched
             ],
             "objects": self.objects,
             "plane": plane,

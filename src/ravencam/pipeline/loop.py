@@ -10,8 +10,9 @@ bench and in tests. :func:`ravencam.pipeline.drive.run_drive` runs it over a who
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -76,14 +77,21 @@ class StepRecord:
         return self._line
 
     def to_json(self, in_view: list[bool] | None = None) -> dict[str, Any]:
-        out: dict[str, Any] = {"t_s": self.t_s, "index": self.index, "autonomy": self.autonomy, "pedals": self.pedals}
+        out: dict[str, Any] = {
+            "t_s": self.t_s,
+            "index": self.index,
+            "autonomy": self.autonomy,
+            "pedals": self.pedals,
+        }
         out["pose"] = self.pose.to_json() if self.pose is not None else None
         out["arm_pose"] = self.arm_pose.to_json() if self.arm_pose is not None else None
         out["arm"] = self.arm
         out["detections"] = self.detections.to_json()
         if self.analysis is not None:
             a = self.analysis.to_json()
-            out.update(pairs=a["pairs"], unmatched=a["unmatched"], objects=a["objects"], proposal=a["proposal"])
+            out.update(
+                pairs=a["pairs"], unmatched=a["unmatched"], objects=a["objects"], proposal=a["proposal"]
+            )
         if self.decision is not None:
             out["decision"] = {"commands": self.decision.commands, "reason": self.decision.reason}
         out["sent"] = self.sent
@@ -106,9 +114,14 @@ def _arm_json(state: Any) -> dict[str, Any]:
         "t_s": state.t_s,
         "firmware_ms": state.firmware_ms,
         "limits": state.limits,
-        "joints": None if joints is None else {
-            "base_rad": joints.base_rad, "bottom_rad": joints.bottom_rad, "top_rad": joints.top_rad,
-            "actuator_pos": joints.actuator_pos, "z_in": joints.z_in,
+        "joints": None
+        if joints is None
+        else {
+            "base_rad": joints.base_rad,
+            "bottom_rad": joints.bottom_rad,
+            "top_rad": joints.top_rad,
+            "actuator_pos": joints.actuator_pos,
+            "z_in": joints.z_in,
         },
     }
 
@@ -125,7 +138,9 @@ def _normalised_objects(analysis: FrameAnalysis, camera) -> tuple[tuple[str, flo
     return tuple(out)
 
 
-def _tracked(analysis: FrameAnalysis, detections: StereoDetections) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def _tracked(
+    analysis: FrameAnalysis, detections: StereoDetections
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Per paired object (as :func:`_normalised_objects`): the age of the detection behind it and its
     tracking quality, the older and worse of its two eyes; empty when nothing is tracked."""
     ages, quality = [], []
@@ -202,8 +217,20 @@ class DriveLoop:
             if current is not None:
                 pedals = pedals or current.pedals
         camera_pose = camera_pose_of(pose, self.settings) if pose is not None else None
-        record = StepRecord(frame.index, frame.t_s, camera_pose, pedals, autonomy, detections, None, None,
-                            latency_s=latency, truth=frame.truth, arm=arm_state, arm_pose=pose)
+        record = StepRecord(
+            frame.index,
+            frame.t_s,
+            camera_pose,
+            pedals,
+            autonomy,
+            detections,
+            None,
+            None,
+            latency_s=latency,
+            truth=frame.truth,
+            arm=arm_state,
+            arm_pose=pose,
+        )
         if autonomy == "off":
             return record
         if camera_pose is None:
@@ -214,8 +241,12 @@ class DriveLoop:
         t2 = self.clock()
         latency["geometry"] = t2 - t1
         record.analysis = analysis
-        obs = Observation(frame.t_s, analysis.proposal, _normalised_objects(analysis, self.settings.camera),
-                          *_tracked(analysis, detections))
+        obs = Observation(
+            frame.t_s,
+            analysis.proposal,
+            _normalised_objects(analysis, self.settings.camera),
+            *_tracked(analysis, detections),
+        )
         now = self.clock()
         if pedals:
             self._paused_until = now + self.pedal_pause_s

@@ -16,7 +16,8 @@ what perception triangulated):
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 
@@ -34,15 +35,22 @@ def _pose(rec: dict) -> CameraPose | None:
     p = rec.get("pose")
     if not p:
         return None
-    return CameraPose(np.array(p["position_mm"]), np.array(p["optical_axis"]),
-                      None if p.get("horizontal") is None else np.array(p["horizontal"]))
+    return CameraPose(
+        np.array(p["position_mm"]),
+        np.array(p["optical_axis"]),
+        None if p.get("horizontal") is None else np.array(p["horizontal"]),
+    )
 
 
 def _positions(rec: dict) -> tuple[np.ndarray, str]:
     truth = rec.get("truth")
     if truth is not None:
-        return np.array([o["position_mm"] for o in truth["objects"]], dtype=np.float64).reshape(-1, 3), "truth"
-    return np.array([o["position_mm"] for o in rec.get("objects", [])], dtype=np.float64).reshape(-1, 3), "perception"
+        return np.array([o["position_mm"] for o in truth["objects"]], dtype=np.float64).reshape(
+            -1, 3
+        ), "truth"
+    return np.array([o["position_mm"] for o in rec.get("objects", [])], dtype=np.float64).reshape(
+        -1, 3
+    ), "perception"
 
 
 def _in_view_projected(points: np.ndarray, pose: CameraPose, settings: Settings) -> bool:
@@ -51,7 +59,9 @@ def _in_view_projected(points: np.ndarray, pose: CameraPose, settings: Settings)
     if np.any(depth <= 0):
         return False
     px = np.vstack([left, right])
-    return bool(np.all((px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height)))
+    return bool(
+        np.all((px[:, 0] >= 0) & (px[:, 0] <= cam.width) & (px[:, 1] >= 0) & (px[:, 1] <= cam.height))
+    )
 
 
 def _percentile(values: list[float], q: float) -> float | None:
@@ -99,7 +109,8 @@ def closed_loop_metrics(
 
     n = len(settled_flags)
     settle = next(
-        (k for k in range(n) if n - k >= min(5, settle_window) and all(settled_flags[k:k + settle_window])), None
+        (k for k in range(n) if n - k >= min(5, settle_window) and all(settled_flags[k : k + settle_window])),
+        None,
     )
     letters = [(rec["t_s"], c) for rec in records for c in rec.get("sent", "")]
     reversals, reversals_after = 0, 0

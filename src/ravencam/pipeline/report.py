@@ -34,12 +34,20 @@ def summary_lines(
         ("positions scored from", m.get("positions_from") or "-"),
         ("commands sent", f"{m['commands']} ({_num(m['moves_per_minute'], '.1f')} per minute)"),
         ("frames with every object in view", _pct(m["in_view_share"])),
-        ("centring error (× h_visible)", f"median {_num(m['centring_error_median'])}, p90 {_num(m['centring_error_p90'])}"),
+        (
+            "centring error (× h_visible)",
+            f"median {_num(m['centring_error_median'])}, p90 {_num(m['centring_error_p90'])}",
+        ),
         ("settled at step", "never" if m["settle_step"] is None else str(m["settle_step"])),
         ("reversals", f"{m['reversals']} ({m['reversals_after_settle']} after settling)"),
     ]
     for stage, lat in m["latency"].items():
-        rows.append((f"latency {stage}", f"median {_num(lat['median_ms'], '.1f')} ms, p99 {_num(lat['p99_ms'], '.1f')} ms"))
+        rows.append(
+            (
+                f"latency {stage}",
+                f"median {_num(lat['median_ms'], '.1f')} ms, p99 {_num(lat['p99_ms'], '.1f')} ms",
+            )
+        )
     if perception_metrics is not None:
         rows += _perception_rows(perception_metrics)
     if health:
@@ -55,8 +63,14 @@ def _perception_rows(perception: dict[str, Any]) -> list[tuple[str, str]]:
     groups = ", ".join(f"{g}s {_pct(v['accuracy'])}" for g, v in p["per_group"].items())
     confusion = ", ".join(f"{g}s {_pct(v['rate'])}" for g, v in p["group_confusion"].items())
     rows = [
-        ("perception accuracy (paper's)", f"{_pct(p['accuracy'])} of objects in {p['images']} images ({groups})"),
-        ("centre RMS error (px)", f"horizontal {_num(rms['horizontal'], '.2f')}, vertical {_num(rms['vertical'], '.2f')}"),
+        (
+            "perception accuracy (paper's)",
+            f"{_pct(p['accuracy'])} of objects in {p['images']} images ({groups})",
+        ),
+        (
+            "centre RMS error (px)",
+            f"horizontal {_num(rms['horizontal'], '.2f')}, vertical {_num(rms['vertical'], '.2f')}",
+        ),
         ("grasper tip error (px)", f"median {_num(tip['median'], '.2f')} over {tip['count']} tips"),
         ("class confusion in a group", confusion or "-"),
     ]
@@ -67,8 +81,11 @@ def _health_rows(health: dict[str, Any]) -> list[tuple[str, str]]:
     """The arm link over a run (:attr:`~ravencam.pipeline.drive.DriveResult.health`)."""
     silent = " (SILENT past the limit)" if health["silent"] else ""
     rows = [
-        ("arm link", f"{'up' if health['link_up'] else 'DOWN'} at the end; longest silence "
-                     f"{health['longest_silence_s']:.2f} s (limit {health['silent_limit_s']:g} s){silent}"),
+        (
+            "arm link",
+            f"{'up' if health['link_up'] else 'DOWN'} at the end; longest silence "
+            f"{health['longest_silence_s']:.2f} s (limit {health['silent_limit_s']:g} s){silent}",
+        ),
         ("steps refused or held", str(health["refused_steps"])),
     ]
     return rows
@@ -77,13 +94,22 @@ def _health_rows(health: dict[str, Any]) -> list[tuple[str, str]]:
 def _timing_rows(timing: dict[str, Any]) -> list[tuple[str, str]]:
     """The mode of the run and how it kept up: decisions, detections, skipped frames, detection ages."""
     t = timing
-    how = "the scene waits for perception" if t["mode"] == "lockstep" else "the scene runs on the clock while perception works"
+    how = (
+        "the scene waits for perception"
+        if t["mode"] == "lockstep"
+        else "the scene runs on the clock while perception works"
+    )
     return [
         ("mode", f"{t['mode']} ({how})"),
         ("decisions", f"{_num(t['decisions_hz'], '.1f')} Hz over {t['steps']} steps"),
-        ("detections", f"{_num(t['detections_hz'], '.2f')} Hz ({t['detections']}; {t['dropped_frames']} frames "
-                       "skipped while the detector worked)"),
-        ("detection age behind objects",
-         f"median {_num(t['detection_age_median_s'])} s, p90 {_num(t['detection_age_p90_s'])} s"),
+        (
+            "detections",
+            f"{_num(t['detections_hz'], '.2f')} Hz ({t['detections']}; {t['dropped_frames']} frames "
+            "skipped while the detector worked)",
+        ),
+        (
+            "detection age behind objects",
+            f"median {_num(t['detection_age_median_s'])} s, p90 {_num(t['detection_age_p90_s'])} s",
+        ),
         ("held for staleness", f"{t['stale_holds_after_first_detection']} steps after the first detection"),
     ]

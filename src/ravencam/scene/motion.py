@@ -87,7 +87,10 @@ class BlockTransfer:
         above_target = place_tip + self.lift_mm * UP
         name, s = self.phase_at(frame)
         s = _smooth(s)
-        lerp = lambda a, b: (1 - s) * np.asarray(a, float) + s * np.asarray(b, float)
+
+        def lerp(a, b):
+            return (1 - s) * np.asarray(a, float) + s * np.asarray(b, float)
+
         opening = g0.opening_rad
         held = False
         block_centre = b0.centre_mm

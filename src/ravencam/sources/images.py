@@ -17,7 +17,15 @@ from ravencam.config.limits import InputLimits, check_frame_size
 from ravencam.errors import InputError, OutputError
 from ravencam.outputs import open_output, show_path
 
-__all__ = ["read_image", "image_size", "to_rgb", "is_grey", "check_pair_colour", "write_image", "IMAGE_SUFFIXES"]
+__all__ = [
+    "read_image",
+    "image_size",
+    "to_rgb",
+    "is_grey",
+    "check_pair_colour",
+    "write_image",
+    "IMAGE_SUFFIXES",
+]
 
 IMAGE_SUFFIXES = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"})
 

@@ -19,7 +19,6 @@ from ravencam.sources.rectify import Rectifier
 __all__ = ["PairFolderSource", "IMAGE_SUFFIXES", "dataset_camera"]
 
 
-
 def dataset_camera(root: Path) -> StereoCamera | None:
     """The camera a ``ravencam synth`` dataset was rendered with (from its ``synth.json``), else None."""
     manifest = root / "synth.json"
@@ -104,7 +103,9 @@ class PairFolderSource(SourceBase):
         try:
             image = read_image(path)
         except InputError as err:
-            raise SourceError(f"camera '{self.spec}': cannot read {path} as an image; replace or remove it") from err
+            raise SourceError(
+                f"camera '{self.spec}': cannot read {path} as an image; replace or remove it"
+            ) from err
         check_eye_size(
             self.spec,
             str(path),

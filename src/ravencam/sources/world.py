@@ -8,8 +8,8 @@ boots (the poorly placed start). Moving the arm changes the view exactly as movi
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Callable
 
 import numpy as np
 
@@ -18,12 +18,27 @@ from ravencam.config.camera import CameraMount, StereoCamera
 from ravencam.geometry.pose import CameraPose
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis.protocol import limit_names
-from ravencam.scene import Renderer, Scene, SceneConfig, StereoRender, block_transfer, pair_truth, random_scene
+from ravencam.scene import (
+    Renderer,
+    Scene,
+    SceneConfig,
+    StereoRender,
+    block_transfer,
+    pair_truth,
+    random_scene,
+)
 from ravencam.scene.truth import PairTruth
 
 __all__ = [
-    "Rigid", "SimWorld", "SCENARIOS", "DEFAULT_START", "DEFAULT_OFFSET", "SCENARIO_OFFSETS", "DEMO_OFFSET",
-    "anchor_joints", "objects_in_view",
+    "Rigid",
+    "SimWorld",
+    "SCENARIOS",
+    "DEFAULT_START",
+    "DEFAULT_OFFSET",
+    "SCENARIO_OFFSETS",
+    "DEMO_OFFSET",
+    "anchor_joints",
+    "objects_in_view",
 ]
 
 # The boot pose has the bottom servo, top servo and actuator at their limits (only I, L and R move
@@ -47,14 +62,14 @@ class Rigid:
     translation: np.ndarray
 
     @classmethod
-    def of_pose(cls, pose: CameraPose) -> "Rigid":
+    def of_pose(cls, pose: CameraPose) -> Rigid:
         """Camera coordinates along (h, v, n) → the pose's frame: x = C + [h v n] · a."""
         return cls(np.column_stack(pose.basis), pose.position_mm.copy())
 
-    def inverse(self) -> "Rigid":
+    def inverse(self) -> Rigid:
         return Rigid(self.rotation.T, -self.rotation.T @ self.translation)
 
-    def __matmul__(self, other: "Rigid") -> "Rigid":
+    def __matmul__(self, other: Rigid) -> Rigid:
         return Rigid(self.rotation @ other.rotation, self.rotation @ other.translation + self.translation)
 
     def points(self, points: np.ndarray) -> np.ndarray:
@@ -76,7 +91,9 @@ def anchor_joints(offset: str, geometry: ArmGeometry = ArmGeometry()) -> kin.Joi
     for k, letter in enumerate(offset):
         joints, clamps = kin.step(joints, letter, kin.RAVENCAM, geometry)
         if clamps:
-            raise ValueError(f"step {k} ({letter!r}) of {offset!r} clamps at {', '.join(limit_names(clamps))}")
+            raise ValueError(
+                f"step {k} ({letter!r}) of {offset!r} clamps at {', '.join(limit_names(clamps))}"
+            )
     return joints
 
 
@@ -124,7 +141,7 @@ class SimWorld:
         offset: str | None = None,
         geometry: ArmGeometry = ArmGeometry(),
         mount: CameraMount = CameraMount(),
-    ) -> "SimWorld":
+    ) -> SimWorld:
         """One of :data:`SCENARIOS`, from a poorly placed start. The arm is jogged by the command letters
         ``start`` from its boot pose (which sits at its joint limits) before the run; the scene is
         composed for the pose ``offset`` further on (default: :data:`SCENARIO_OFFSETS`), as the camera on
@@ -142,11 +159,17 @@ class SimWorld:
         anchor = kin.pose_of_joints(anchor_joints(start + offset, geometry), geometry)
         anchor = anchor.with_mount(mount.translation_mm, mount.rotation_rad)
         # a working distance in the paper's regime (its images show the board some 20–30 cm away)
-        config = SceneConfig(camera=camera, blocks=(2, 4), p_block_held=0.0, p_bar=0.0, view_margin=0.0,
-                             distance_mm=(200.0, 300.0))
+        config = SceneConfig(
+            camera=camera,
+            blocks=(2, 4),
+            p_block_held=0.0,
+            p_bar=0.0,
+            view_margin=0.0,
+            distance_mm=(200.0, 300.0),
+        )
         for attempt in range(50):
             scene, scene_pose = random_scene(config, seed + 1000 * attempt)
-            probe = cls(lambda i: scene, scene_pose, anchor, camera, frames=1, antialias=False)
+            probe = cls(lambda i, scene=scene: scene, scene_pose, anchor, camera, frames=1, antialias=False)
             if all(objects_in_view(probe.render(0, anchor)[1], margin=0.05)):
                 break
         if name == "one_grasper":
@@ -166,7 +189,9 @@ class SimWorld:
         """Where an arm-frame camera pose is in the scene's frame."""
         return self.scene_from_arm.pose(pose_arm)
 
-    def render(self, frame: int, pose_arm: CameraPose, noise_seed: int | None = None) -> tuple[StereoRender, PairTruth]:
+    def render(
+        self, frame: int, pose_arm: CameraPose, noise_seed: int | None = None
+    ) -> tuple[StereoRender, PairTruth]:
         """The stereo pair seen from ``pose_arm`` at frame ``frame`` (clamped to the run), and its truth.
 
         Truth positions (``reference_mm``, ``tip_mm``) are returned in the **arm** frame.
