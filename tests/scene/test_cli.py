@@ -55,7 +55,10 @@ def test_an_unwritable_output_fails_with_its_path(tmp_path, small_config):
     blocker.write_text("x")
     result = run(blocker / "ds", "--pairs", 1, "--config", small_config, "--no-progress")
     assert result.exit_code == 2
-    assert f"error: output folder {blocker / 'ds'} is not writable" in result.output
+    assert (
+        f"error: cannot write the dataset folder '{blocker / 'ds'}': a part of its path is not a folder"
+        in (result.output)
+    )
 
 
 def test_unknown_config_keys_fail_with_the_key(tmp_path):
@@ -82,4 +85,6 @@ def test_an_unwritable_preview_fails_with_its_path(tmp_path, small_config):
     blocker.write_text("x")
     result = run("--preview", blocker / "p.png", "--preview-pairs", 1, "--config", small_config)
     assert result.exit_code == 2
-    assert f"error: cannot write preview {blocker / 'p.png'}" in result.output
+    assert f"error: cannot write the preview '{blocker / 'p.png'}': a part of its path is not a folder" in (
+        result.output
+    )
