@@ -230,11 +230,12 @@ def test_the_sparse_solver_finds_as_many_pairs_at_the_same_cost_as_the_dense_one
     dense_found, dense_rest = _solve(left, right, cfg, dense_max=10**12)
     sparse_found, sparse_rest = _solve(left, right, cfg, dense_max=0)
     assert len(sparse_found) == len(dense_found)
-    cost = lambda found: sum(
-        abs(left[i].box_centre[1] - right[j].box_centre[1]) / 20  # noqa: E731
-        + (left[i].label != right[j].label)
-        for i, j in found
-    )
+    def cost(found):
+        return sum(
+            abs(left[i].box_centre[1] - right[j].box_centre[1]) / 20 + (left[i].label != right[j].label)
+            for i, j in found
+        )
+
     assert cost(sparse_found) == pytest.approx(cost(dense_found), abs=1e-3)
     # the reasons differ only where equally good partners were chosen differently
     assert {r for _, _, r in sparse_rest} <= {"no_candidate", "not_assigned", "truncated"}
