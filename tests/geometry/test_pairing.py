@@ -230,6 +230,7 @@ def test_the_sparse_solver_finds_as_many_pairs_at_the_same_cost_as_the_dense_one
     dense_found, dense_rest = _solve(left, right, cfg, dense_max=10**12)
     sparse_found, sparse_rest = _solve(left, right, cfg, dense_max=0)
     assert len(sparse_found) == len(dense_found)
+
     def cost(found):
         return sum(
             abs(left[i].box_centre[1] - right[j].box_centre[1]) / 20 + (left[i].label != right[j].label)
