@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # torch/torchvision pinned to the builds this project is tested with; pyproject declares ranges.
 TORCH_PINS ?= torch==2.14.1 torchvision==0.29.1
 
-.PHONY: help venv demo test test-slow bench wheel firmware model model-data model-train model-eval model-ship clean
+.PHONY: help venv demo test test-slow bench wheel firmware model model-poses model-data model-train model-eval model-ship clean
 
 help:
 	@echo "make demo       create .venv, install, run the closed loop on the simulated arm and scene"
@@ -46,13 +46,21 @@ wheel: $(STAMP)
 firmware:
 	$(MAKE) -C firmware/arduino
 
-# The shipped default model (docs/model-card.md). About 1 h 45 min on 2 CPU cores; every step resumes where a
-# cut-off run stopped (synth skips written pairs, training continues from last.pt).
+# The shipped default model (docs/model-card.md). Every step resumes where a cut-off run stopped (synth skips
+# written pairs, training continues from last.pt). The model is fine-tuned from the first shipped model
+# (synthetic-mobilenet-v3 v1, taken from git at MODEL_V1_COMMIT) with the jaw-tip keypoint branch added, on
+# scenes widened to the closed loop's views (recipes/model/train-scenes.toml) and 20 % on-policy scenes:
+# fresh scenes composed for the camera poses of closed-loop runs of the v1 model (ravencam synth --poses).
 MODEL_DIR   ?= build/model
 RAVENCAM    := $(VENV)/bin/ravencam
-MODEL_TRAIN := --arch mobilenet_v3_fpn --init none --train-layers all --epochs 11 --steps-per-epoch 170 \
-	--batch-size 2 --lr 0.01 --warmup-steps 100 --lr-schedule cosine --patience 0 --val-images 40 \
-	--min-size 540 --max-size 960 --rois-per-image 128 --proposals 500 --box-head-size 256 --seed 0
+MODEL_V1_COMMIT := 6519213
+MODEL_INIT  := $(MODEL_DIR)/init-v1.pt
+MODEL_SCENARIOS := transfer displaced leaving one_grasper
+MODEL_TRAIN := --arch mobilenet_v3_fpn --init $(MODEL_INIT) --tip-keypoint --freeze-bn --train-layers all \
+	--epochs 8 --steps-per-epoch 100 --batch-size 2 --lr 0.01 --warmup-steps 50 --lr-schedule cosine \
+	--patience 0 --val-images 30 --min-size 540 --max-size 960 --rois-per-image 128 --proposals 500 \
+	--box-head-size 256 --seed 0
+MODEL_DATA  := $(MODEL_DIR)/train $(foreach s,$(MODEL_SCENARIOS),$(MODEL_DIR)/onpolicy-$(s))
 
 MODEL_FILE  := src/ravencam/data/models/synthetic-mobilenet-v3.pt
 
@@ -65,13 +73,27 @@ model-ship: model-eval
 	cp $(MODEL_DIR)/run/metrics.csv docs/model/metrics.csv
 	cp $(MODEL_DIR)/test-eval.json $(MODEL_DIR)/val-eval.json $(MODEL_DIR)/learning-curve.png docs/model/
 
-model-data: $(STAMP)
-	$(RAVENCAM) synth $(MODEL_DIR)/train --pairs 2000 --seed 1 --no-progress
-	$(RAVENCAM) synth $(MODEL_DIR)/val --pairs 60 --seed 2 --no-progress
+$(MODEL_INIT):
+	mkdir -p $(MODEL_DIR)
+	git show $(MODEL_V1_COMMIT):$(MODEL_FILE) > $@.part && mv $@.part $@
+
+# Closed-loop runs of the v1 model (its own views: the DAgger idea), then fresh scenes from their poses.
+model-poses: $(STAMP) $(MODEL_INIT)
+	for s in $(MODEL_SCENARIOS); do test -s $(MODEL_DIR)/runs/$$s/run.jsonl || \
+		$(RAVENCAM) demo --scenario $$s --steps 80 --seed 0 --weights $(MODEL_INIT) --out $(MODEL_DIR)/runs/$$s \
+		> /dev/null || exit 1; done
+
+model-data: $(STAMP) model-poses
+	$(RAVENCAM) synth $(MODEL_DIR)/train --pairs 1200 --seed 1 -c recipes/model/train-scenes.toml --no-progress
+	k=4; for s in $(MODEL_SCENARIOS); do $(RAVENCAM) synth $(MODEL_DIR)/onpolicy-$$s --pairs 75 --seed $$k \
+		-c recipes/model/train-scenes.toml --poses $(MODEL_DIR)/runs/$$s/run.jsonl --run-scenario $$s \
+		--no-progress || exit 1; k=$$((k + 1)); done
+	$(RAVENCAM) synth $(MODEL_DIR)/val --pairs 60 --seed 2 -c recipes/model/train-scenes.toml --no-progress
 	$(RAVENCAM) synth $(MODEL_DIR)/test --pairs 200 --seed 3 -c recipes/model/test-scenes.toml --no-progress
+	$(RAVENCAM) synth $(MODEL_DIR)/test-v1 --pairs 200 --seed 3 -c recipes/model/test-scenes-v1.toml --no-progress
 
 model-train: model-data
-	$(RAVENCAM) train $(MODEL_DIR)/train --val $(MODEL_DIR)/val --out $(MODEL_DIR)/run $(MODEL_TRAIN) \
+	$(RAVENCAM) train $(MODEL_DATA) --val $(MODEL_DIR)/val --out $(MODEL_DIR)/run $(MODEL_TRAIN) \
 		--no-progress $(if $(wildcard $(MODEL_DIR)/run/last.pt),--resume)
 
 

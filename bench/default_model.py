@@ -1,10 +1,13 @@
-"""The shipped model on rendered pairs: latency and accuracy at its training size against native 720p.
+"""The shipped model (or ``--weights``) on rendered pairs: latency and accuracy of the inference options,
+each as a ratio against native 720p in the same run.
 
 The shipped model was trained at 540 px (short side). ``Detector`` runs it at that size on 1280×720
 frames (``native_resolution=None``, auto) instead of at the frames' own size (``True``, what a model
-trained near 720 px gets). Both ways use the same weights, in the same run, on the same rendered pairs
-(seeds (``--seed``, i), test-scene ranges of recipes/model/test-scenes.toml when present): stereo-pair
-latency (fastest of ``--repeats``, the two interleaved) and the paper's accuracy on both eyes.
+trained near 720 px gets). The other ways (issue 14): bfloat16 autocast (``Detector(bf16=True)``), fewer
+RPN proposals for the box head (``proposals``; torchvision's default keeps 1000), a smaller working size
+(480 px). All use the same weights, in the same run, on the same rendered pairs (seeds (``--seed``, i),
+test-scene ranges of recipes/model/test-scenes.toml when present): stereo-pair latency (median of
+``--repeats`` per pair, the ways interleaved) and the paper's accuracy on both eyes.
 Run ``python bench/default_model.py --help``.
 """
 
@@ -17,8 +20,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoint
 from ravencam.perception.default_model import default_model_path
 from ravencam.perception.detector import Detector
+from ravencam.perception.models import Preprocess
 from ravencam.perception.metrics import PerceptionReport
 from ravencam.pipeline.world import truth_detections
 from ravencam.scene import SceneConfig, load_scene_config
@@ -35,14 +40,30 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="timed calls per pair and way")
     ap.add_argument("--seed", type=int, default=77)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--weights", type=Path, default=None, help="a checkpoint (default: the shipped model)")
+    ap.add_argument("--ways", default=None, help="comma-separated subset of the ways")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     config = load_scene_config(TEST_SCENES) if TEST_SCENES.is_file() else SceneConfig()
     renderer = Renderer(config.camera)
-    ways = {
-        "training size (auto)": Detector.from_checkpoint(default_model_path()),
-        "native 720p": Detector.from_checkpoint(default_model_path(), native_resolution=True),
+    weights = args.weights or default_model_path()
+
+    def small(min_size: int, max_size: int, **kw) -> Detector:
+        model, classes, _ = model_from_checkpoint(load_checkpoint(weights))
+        return Detector(model, classes, preprocess=Preprocess(min_size=min_size, max_size=max_size),
+                        native_resolution=False, **kw)
+
+    makers = {
+        "native 720p": lambda: Detector.from_checkpoint(weights, native_resolution=True),
+        "training size (auto)": lambda: Detector.from_checkpoint(weights),
+        "bf16": lambda: Detector.from_checkpoint(weights, bf16=True),
+        "300 proposals": lambda: Detector.from_checkpoint(weights, proposals=300),
+        "100 proposals": lambda: Detector.from_checkpoint(weights, proposals=100),
+        "480 px": lambda: small(480, 854),
+        "bf16 + 300 proposals": lambda: Detector.from_checkpoint(weights, bf16=True, proposals=300),
     }
+    chosen = args.ways.split(",") if args.ways else list(makers)
+    ways = {k: makers[k]() for k in makers if k in chosen or k == "native 720p"}
     times = {k: [] for k in ways}
     reports = {k: PerceptionReport(next(iter(ways.values())).classes) for k in ways}
     for i in range(args.pairs):
@@ -59,7 +80,7 @@ def main() -> None:
                 det.detect(images)
                 times[name].append(time.perf_counter() - t0)
     base = float(np.median(times["native 720p"]))
-    print(f"shipped model on {args.pairs} rendered 1280×720 pairs, {args.threads} threads, "
+    print(f"{weights.name} on {args.pairs} rendered 1280×720 pairs, {args.threads} threads, "
           f"median of {args.repeats} calls per pair")
     print(f"{'way':<22} {'s/pair':>8} {'speed-up':>9} {'accuracy':>9} {'graspers':>9} {'blocks':>8}")
     for name in ways:

@@ -23,6 +23,7 @@ SERIES = [  # column, colour (BGR), thickness
     ("loss_mask", (160, 0, 160), 1),
     ("loss_objectness", (0, 140, 200), 1),
     ("loss_rpn_box_reg", (120, 120, 120), 1),
+    ("loss_keypoint", (0, 200, 200), 1),
 ]
 
 
@@ -31,7 +32,8 @@ def main(metrics_csv: str, out_png: str) -> None:
     if not rows:
         raise SystemExit(f"{metrics_csv}: no epochs")
     steps = np.array([float(r["step"]) for r in rows])
-    values = {c: np.array([float(r[c]) for r in rows]) for c, _, _ in SERIES}
+    # a column a run did not log (loss_keypoint of a model without the branch) is left out
+    values = {c: np.array([float(r[c]) for r in rows]) for c, _, _ in SERIES if rows[0].get(c) not in (None, "")}
     finite = np.concatenate([v[np.isfinite(v) & (v > 0)] for v in values.values()])
     lo, hi = math.log10(finite.min()) - 0.1, math.log10(min(finite.max(), 100.0)) + 0.1
     w, h, ml, mr, mt, mb = 900, 520, 70, 200, 30, 50
@@ -56,7 +58,7 @@ def main(metrics_csv: str, out_png: str) -> None:
     cv2.putText(img, "step", (w // 2 - 60, h - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, f"0 .. {int(steps.max())}", (ml, h - mb + 20), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
                 (0, 0, 0), 1, cv2.LINE_AA)
-    for k, (col, colour, thick) in enumerate(SERIES):
+    for k, (col, colour, thick) in enumerate(s for s in SERIES if s[0] in values):
         pts = [xy(s, v) for s, v in zip(steps, values[col]) if math.isfinite(v) and v > 0]
         for a, b in zip(pts, pts[1:]):
             cv2.line(img, a, b, colour, thick, cv2.LINE_AA)

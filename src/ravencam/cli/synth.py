@@ -26,6 +26,22 @@ def synth_command(
         None, "--preview", help="Also draw the first pairs with their truth into this PNG."
     ),
     preview_pairs: int = typer.Option(3, "--preview-pairs", help="Pairs in the preview."),
+    poses: Optional[list[Path]] = typer.Option(
+        None,
+        "--poses",
+        help="Run log(s) (run.jsonl of demo or drive --record): compose each pair's fresh scene for a "
+        "camera pose recorded there (on-policy scenes).",
+    ),
+    run_scenario: str = typer.Option(
+        "transfer",
+        "--run-scenario",
+        help="The simulated run that wrote --poses (demo --scenario), whose world maps its arm-frame poses "
+        "into the scene's frame; 'none': the poses are in the scene's frame already.",
+    ),
+    run_seed: int = typer.Option(0, "--run-seed", help="That run's scene seed (demo --seed)."),
+    run_displaced: bool = typer.Option(
+        True, "--run-displaced/--run-composed", help="That run's start (demo --displaced/--composed)."
+    ),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
 ) -> None:
     """Render random dry-lab peg-transfer scenes with exact ground truth (deterministic for a seed)."""
@@ -39,13 +55,24 @@ def synth_command(
     from ravencam.scene.config import SceneConfig, load_scene_config
 
     cfg = load_scene_config(config) if config is not None else SceneConfig()
+    recorded = None
+    if poses:
+        if out is None:
+            fail("--poses needs an output folder OUT")
+        from ravencam.scene.onpolicy import run_poses
+
+        scenario = None if run_scenario == "none" else run_scenario
+        recorded = [
+            p for log in poses
+            for p in run_poses(log, scenario=scenario, seed=run_seed, displaced=run_displaced)
+        ]
     if out is not None:
-        _write(out, pairs, seed, cfg, progress)
+        _write(out, pairs, seed, cfg, progress, recorded)
     if preview is not None:
         _preview(preview, cfg, seed, min(preview_pairs, pairs))
 
 
-def _write(out: Path, pairs: int, seed: int, cfg, show_progress: bool) -> None:
+def _write(out: Path, pairs: int, seed: int, cfg, show_progress: bool, poses=None) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from ravencam.scene.dataset import write_dataset
@@ -53,8 +80,10 @@ def _write(out: Path, pairs: int, seed: int, cfg, show_progress: bool) -> None:
     columns = (TextColumn("synth"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     with Progress(*columns, disable=not show_progress, transient=True) as bar:
         task = bar.add_task("pairs", total=pairs)
-        write_dataset(out, pairs, seed, cfg, progress=lambda done, total: bar.update(task, completed=done))
-    typer.echo(f"wrote {pairs} pairs to {out}")
+        write_dataset(
+            out, pairs, seed, cfg, progress=lambda done, total: bar.update(task, completed=done), poses=poses
+        )
+    typer.echo(f"wrote {pairs} pairs to {out}" + (f" from {len(poses)} recorded poses" if poses else ""))
 
 
 def _preview(path: Path, cfg, seed: int, pairs: int) -> None:

@@ -15,7 +15,10 @@ ANNOTATION_HELP = "A COCO or VIA annotation file, or a dataset folder holding co
 
 @app.command("train")
 def train_command(
-    data: Path = typer.Argument(..., help="Training data. " + ANNOTATION_HELP),
+    data: list[Path] = typer.Argument(
+        ..., help="Training data, one or more (joined: each one's share is its share of the images). "
+        + ANNOTATION_HELP
+    ),
     val: Path | None = typer.Option(
         None, "--val", help="Validation data (early stopping). " + ANNOTATION_HELP
     ),
@@ -68,6 +71,14 @@ def train_command(
     seed: int = typer.Option(0, "--seed", help="Seed of weights, order and augmentation."),
     device: str = typer.Option("auto", "--device", help="auto (CUDA when present), cpu, cuda, cuda:1…"),
     amp: bool = typer.Option(False, "--amp", help="Mixed precision (CUDA only)."),
+    bf16: bool = typer.Option(False, "--bf16", help="bfloat16 autocast (CPUs with AVX512-BF16 or AMX; CUDA)."),
+    freeze_bn: bool = typer.Option(
+        False, "--freeze-bn", help="BatchNorm statistics fixed (for fine-tuning from trained weights)."
+    ),
+    channels_last: bool = typer.Option(False, "--channels-last", help="Channels-last memory order."),
+    tip_keypoint: bool = typer.Option(
+        False, "--tip-keypoint", help="Add the jaw-tip keypoint branch (trained on the annotations' points)."
+    ),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
     class_attribute: str = typer.Option(
         "class", "--class-attribute", help="VIA region attribute with the class."
@@ -82,13 +93,13 @@ def train_command(
     from ravencam.config.loader import settings_from_options
     from ravencam.perception.annotations import DatasetWarning, load_annotations
     from ravencam.perception.models import parse_train_layers
-    from ravencam.perception.train import TrainConfig, TrainingInterrupted, train
+    from ravencam.perception.train import TrainConfig, TrainingInterrupted, join_annotations, train
 
     settings = settings_from_options(config).settings
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DatasetWarning)
         kw = dict(classes=settings.classes, class_attribute=class_attribute, skip_bad=skip_bad)
-        train_data = load_annotations(data, **kw)
+        train_data = join_annotations([load_annotations(d, **kw) for d in data])
         val_data = load_annotations(val, **kw) if val is not None else None
     for w in caught:
         typer.echo(f"warning: {w.message}", err=True)
@@ -113,12 +124,16 @@ def train_command(
         seed=seed,
         device=device,
         amp=amp,
+        bf16=bf16,
+        freeze_bn=freeze_bn,
+        channels_last=channels_last,
         min_size=min_size,
         max_size=max_size,
         model_kwargs={
             "box_batch_size_per_image": rois_per_image,
             "rpn_post_nms_top_n_train": proposals,
             **({"box_head_size": box_head_size} if box_head_size is not None else {}),
+            **({"tip_keypoint": True} if tip_keypoint else {}),
         },
     )
     try:

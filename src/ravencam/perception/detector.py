@@ -69,6 +69,8 @@ class Detector:
         channels_last: keep the convolution weights in channels-last memory order (oneDNN's and
             cuDNN's faster layout; the results are the same).
         with_masks: attach each detection's mask as COCO RLE.
+        bf16: run the network under bfloat16 autocast (CPUs with AVX512-BF16 / AMX, and CUDA); boxes,
+            masks and keypoints come out in float32.
     """
 
     def __init__(
@@ -86,6 +88,7 @@ class Detector:
         native_resolution: bool | None = None,
         channels_last: bool = True,
         with_masks: bool = True,
+        bf16: bool = False,
     ) -> None:
         for name, v in (("score_thresh", score_thresh), ("nms_iou", nms_iou), ("mask_thresh", mask_thresh)):
             if not 0.0 <= v <= 1.0:
@@ -107,6 +110,7 @@ class Detector:
             self.model.rpn._post_nms_top_n["testing"] = proposals  # torchvision keeps it in this dict
         self.classes, self.preprocess = classes, preprocess
         self.mask_thresh, self.native_resolution, self.with_masks = mask_thresh, native_resolution, with_masks
+        self.bf16 = bf16
         self._tip_labels = set(classes.members("grasper"))
 
     @classmethod
@@ -153,7 +157,12 @@ class Detector:
             transform.min_size, transform.max_size = (min(h, w),), max(h, w)
         else:
             transform.min_size, transform.max_size = (self.preprocess.min_size,), self.preprocess.max_size
-        outputs = self.model(tensors)
+        if self.bf16:
+            with torch.autocast(self.device.type, dtype=torch.bfloat16):
+                outputs = self.model(tensors)
+            outputs = [{k: v.float() if v.is_floating_point() else v for k, v in o.items()} for o in outputs]
+        else:
+            outputs = self.model(tensors)
         return [self._detections(o) for o in outputs]
 
     def _detections(self, out: dict[str, torch.Tensor]) -> tuple[Detection, ...]:
@@ -161,13 +170,20 @@ class Detector:
         labels = out["labels"].cpu().numpy()
         scores = out["scores"].cpu().numpy().astype(np.float64)
         masks = (out["masks"][:, 0] > self.mask_thresh).cpu().numpy() if "masks" in out else None
+        # the keypoint branch's jaw tip where the model has one (continuous px); else from the mask
+        tips = out["keypoints"][:, 0, :2].cpu().numpy().astype(np.float64) if "keypoints" in out else None
         dets = []
         for k in range(len(boxes)):
             label = self.classes.ids[int(labels[k]) - 1]
             x1, y1, x2, y2 = (float(v) for v in boxes[k])
             if not (x2 > x1 and y2 > y1):
                 continue
-            point = jaw_tip(masks[k]) if masks is not None and label in self._tip_labels else None
+            point = None
+            if label in self._tip_labels:
+                if tips is not None:
+                    point = (float(tips[k, 0]), float(tips[k, 1]))
+                elif masks is not None:
+                    point = jaw_tip(masks[k])
             rle = encode_mask(masks[k]) if masks is not None and self.with_masks else None
             dets.append(
                 Detection(label=label, score=float(scores[k]), box=(x1, y1, x2, y2), point=point, mask=rle)

@@ -26,7 +26,9 @@ from torchvision.models.detection import (
 from torchvision.models.detection.anchor_utils import AnchorGenerator
 from torchvision.models.detection.backbone_utils import mobilenet_backbone
 from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
+from torchvision.models.detection.keypoint_rcnn import KeypointRCNNHeads, KeypointRCNNPredictor
 from torchvision.models.detection.mask_rcnn import MaskRCNNPredictor
+from torchvision.ops import MultiScaleRoIAlign
 from torchvision.ops import misc as misc_ops
 
 from ravencam.errors import CheckpointError
@@ -35,8 +37,11 @@ __all__ = [
     "ARCHITECTURES",
     "COCO_WEIGHTS",
     "Preprocess",
+    "TIP_KEYPOINT_LAYERS",
     "TrainLayers",
+    "add_tip_keypoint",
     "backbone_stages",
+    "has_tip_keypoint",
     "build_model",
     "coco_weights_path",
     "create_model",
@@ -57,6 +62,10 @@ COCO_WEIGHTS = {
 }
 
 TrainLayers = Literal["heads", "all"] | int
+
+TIP_KEYPOINT_LAYERS = (128, 128, 128, 128)
+"""Widths of the jaw-tip keypoint head's 3 × 3 convolutions on 14 × 14 RoI features. torchvision's
+person-keypoint head has eight of 512: ten times the work, which a CPU step cannot afford."""
 
 
 @dataclass(frozen=True)
@@ -103,11 +112,14 @@ def build_model(
     ``kwargs`` go to :class:`MaskRCNN` (``box_score_thresh``, ``rpn_batch_size_per_image``, …), except
     ``box_head_size``: the width of the box head's two fully connected layers (torchvision's 1024 when
     absent). The box head holds most of a MobileNet model's weights: 256 makes a 22 MB half-precision
-    checkpoint instead of 43 MB. A head of another width starts fresh, also from COCO weights.
+    checkpoint instead of 43 MB. A head of another width starts fresh, also from COCO weights. And
+    ``tip_keypoint`` (bool, default False): add the jaw-tip keypoint branch (:func:`add_tip_keypoint`);
+    a checkpoint's ``model_kwargs`` carry it, so a model rebuilds with or without it as it was trained.
     """
     if arch not in ARCHITECTURES:
         raise CheckpointError(f"unknown architecture {arch!r}; known: {', '.join(ARCHITECTURES)}")
     box_head_size = kwargs.pop("box_head_size", None)
+    tip_keypoint = bool(kwargs.pop("tip_keypoint", False))
     if box_head_size is not None and (not isinstance(box_head_size, int) or box_head_size < 1):
         raise CheckpointError(f"box_head_size = {box_head_size!r} must be a positive integer")
     if box_head_size is not None and arch == "resnet50_fpn_v2":
@@ -138,8 +150,30 @@ def build_model(
         model.roi_heads.box_predictor = FastRCNNPredictor(box_head_size, n_build)
     if n_build != num_classes:
         replace_heads(model, num_classes)
+    if tip_keypoint:
+        add_tip_keypoint(model)
     set_trainable_layers(model, "all")
     return model
+
+
+def add_tip_keypoint(model: MaskRCNN) -> None:
+    """Add a one-keypoint branch (the grasper's jaw tip) to the RoI heads, beside the mask branch.
+
+    torchvision's RoIHeads runs it like Keypoint R-CNN's: on the positive proposals in training (its
+    ``loss_keypoint``, cross-entropy over a 56 × 56 heatmap of each box; objects without a visible tip
+    carry visibility 0 and add nothing), on the final detections at inference (``keypoints`` ``(N, 1, 3)``).
+    """
+    heads = model.roi_heads
+    names = list(heads.mask_roi_pool.featmap_names) if heads.mask_roi_pool is not None else ["0", "1", "2", "3"]
+    heads.keypoint_roi_pool = MultiScaleRoIAlign(featmap_names=names, output_size=14, sampling_ratio=2)
+    channels = model.backbone.out_channels
+    heads.keypoint_head = KeypointRCNNHeads(channels, TIP_KEYPOINT_LAYERS)
+    heads.keypoint_predictor = KeypointRCNNPredictor(TIP_KEYPOINT_LAYERS[-1], 1)
+
+
+def has_tip_keypoint(model: MaskRCNN) -> bool:
+    """Whether ``model`` has the jaw-tip keypoint branch."""
+    return bool(model.roi_heads.has_keypoint())
 
 
 def _maskrcnn_mobilenet_v3(weights: Any, weights_backbone: Any, num_classes: int, kw: dict) -> MaskRCNN:
@@ -259,7 +293,10 @@ def create_model(
         state = remap_heads(state, stored_ids, class_ids)
     model = build_model(arch, int(state[key].shape[0]), preprocess=preprocess, **kwargs)
     try:
-        model.load_state_dict(state)
+        # a model with the tip keypoint branch starts it fresh from a checkpoint trained without it
+        missing, unexpected = model.load_state_dict(state, strict=False)
+        if unexpected or any(not k.startswith("roi_heads.keypoint_") for k in missing):
+            raise RuntimeError(f"missing keys {missing[:3]}, unexpected keys {unexpected[:3]}")
     except RuntimeError as err:
         raise CheckpointError(
             f"{init}: does not fit a {arch} Mask R-CNN ({str(err).splitlines()[0]}); "

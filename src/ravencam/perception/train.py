@@ -16,7 +16,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, nullcontext
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +35,13 @@ from ravencam.perception.checkpoint import (
     save_checkpoint,
 )
 from ravencam.perception.dataset import DetectionDataset, collate
-from ravencam.perception.models import Preprocess, TrainLayers, create_model, set_trainable_layers
+from ravencam.perception.models import (
+    Preprocess,
+    TrainLayers,
+    create_model,
+    has_tip_keypoint,
+    set_trainable_layers,
+)
 
 __all__ = [
     "LOSS_TERMS",
@@ -44,11 +50,19 @@ __all__ = [
     "TrainResult",
     "TrainingInterrupted",
     "early_stopping",
+    "join_annotations",
     "learning_rate",
     "train",
 ]
 
-LOSS_TERMS = ("loss_classifier", "loss_box_reg", "loss_mask", "loss_objectness", "loss_rpn_box_reg")
+LOSS_TERMS = (
+    "loss_classifier",
+    "loss_box_reg",
+    "loss_mask",
+    "loss_objectness",
+    "loss_rpn_box_reg",
+    "loss_keypoint",
+)
 METRICS_FILE = "metrics.csv"
 LR_SCHEDULES = ("constant", "cosine")
 
@@ -79,6 +93,9 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     amp: bool = False
+    bf16: bool = False
+    freeze_bn: bool = False
+    channels_last: bool = False
     min_size: int = 800
     max_size: int = 1333
     model_kwargs: dict[str, Any] = field(default_factory=dict)
@@ -93,6 +110,26 @@ class TrainConfig:
             raise ConfigError("--patience and --warmup-steps must be ≥ 0")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ConfigError(f"--lr-schedule {self.lr_schedule!r}: use {' or '.join(LR_SCHEDULES)}")
+
+
+def join_annotations(parts: list[Annotations]) -> Annotations:
+    """Several loaded datasets as one training set (their images in order; each one's share of the
+    training is its share of the images). They must use one class list."""
+    if not parts:
+        raise ConfigError("no training data given")
+    first = parts[0]
+    for p in parts[1:]:
+        if p.classes.ids != first.classes.ids:
+            raise ConfigError(
+                f"{p.source} uses classes {list(p.classes.ids)}, {first.source} {list(first.classes.ids)}"
+            )
+    if len(parts) == 1:
+        return first
+    return replace(
+        first,
+        images=tuple(im for p in parts for im in p.images),
+        skipped=tuple(s for p in parts for s in p.skipped),
+    )
 
 
 def learning_rate(config: TrainConfig, step: int) -> float:
@@ -192,8 +229,48 @@ def _to(device: torch.device, images: list, targets: list) -> tuple[list, list]:
     )
 
 
-def _model_targets(targets: list) -> list:
-    return [{k: t[k] for k in ("boxes", "labels", "masks")} for t in targets]
+def _model_targets(targets: list, images: list | None = None, tip_labels: set[int] | None = None) -> list:
+    """torchvision's targets; with ``tip_labels`` (model labels of the graspers) also ``keypoints``
+    ``(N, 1, 3)``: the jaw tip ``(x, y)`` px and its visibility, 1 where the tip is known and inside the
+    image, 0 otherwise (blocks, tips out of view: no keypoint loss)."""
+    out = [{k: t[k] for k in ("boxes", "labels", "masks")} for t in targets]
+    if tip_labels is None or images is None:
+        return out
+    for o, t, im in zip(out, targets, images):
+        o["keypoints"] = tip_keypoints(t["points"], t["labels"], tip_labels, im.shape[-2], im.shape[-1])
+    return out
+
+
+def tip_keypoints(
+    points: torch.Tensor, labels: torch.Tensor, tip_labels: set[int], height: int, width: int
+) -> torch.Tensor:
+    """Keypoint targets ``(N, 1, 3)`` float32 from reference points ``(N, 2)`` px (NaN: none) and labels
+    ``(N,)``: visibility 1 for a grasper's tip inside the ``height`` × ``width`` image, else 0."""
+    pts = points.reshape(-1, 2).to(torch.float32)
+    x, y = pts[:, 0], pts[:, 1]
+    is_tip = torch.tensor([int(v) in tip_labels for v in labels.tolist()], dtype=torch.bool)
+    vis = is_tip & torch.isfinite(x) & torch.isfinite(y) & (x >= 0) & (x <= width) & (y >= 0) & (y <= height)
+    kp = torch.zeros((len(pts), 1, 3), dtype=torch.float32, device=points.device)
+    kp[:, 0, 0] = torch.where(vis, x, torch.zeros_like(x))
+    kp[:, 0, 1] = torch.where(vis, y, torch.zeros_like(y))
+    kp[:, 0, 2] = vis.to(torch.float32)
+    return kp
+
+
+def _freeze_batchnorm(model: nn.Module) -> None:
+    # BatchNorm in eval mode (running statistics fixed; scale and shift still learn): batches of two
+    # images give noisy statistics, and a model fine-tuned from trained weights keeps its own.
+    for m in model.modules():
+        if isinstance(m, nn.modules.batchnorm._BatchNorm):
+            m.eval()
+
+
+def _autocast(device: torch.device, config: TrainConfig):
+    if config.amp and device.type == "cuda":
+        return torch.autocast("cuda")
+    if config.bf16:
+        return torch.autocast(device.type, dtype=torch.bfloat16)
+    return nullcontext()
 
 
 def train(
@@ -250,7 +327,7 @@ def train(
         device = torch.device("cuda", local_rank)
         torch.cuda.set_device(device)
     if config.amp and device.type != "cuda":
-        raise ConfigError("--amp (mixed precision) needs a CUDA device")
+        raise ConfigError("--amp (mixed precision) needs a CUDA device; on a CPU use --bf16")
     if world > 1 and not torch.distributed.is_initialized():
         torch.distributed.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
 
@@ -269,6 +346,9 @@ def train(
         )
     set_trainable_layers(model, config.train_layers)
     model.to(device)
+    if config.channels_last:
+        model.to(memory_format=torch.channels_last)
+    tip_labels = set(classes.index_of(c) for c in classes.members("grasper")) if has_tip_keypoint(model) else None
     params = [p for p in model.parameters() if p.requires_grad]
     optimizer = torch.optim.SGD(
         params, lr=config.lr, momentum=config.momentum, weight_decay=config.weight_decay
@@ -319,14 +399,16 @@ def train(
                 sums = dict.fromkeys(("loss",) + LOSS_TERMS, 0.0)
                 t0, steps_now = clock(), 0
                 net.train()
+                if config.freeze_bn:
+                    _freeze_batchnorm(model)
                 for s in range(state["epoch_step"], config.steps_per_epoch):
                     lr = learning_rate(config, state["step"])
                     for g in optimizer.param_groups:
                         g["lr"] = lr
                     idx = order[s * per_step + rank * config.batch_size :][: config.batch_size]
                     images, targets = _to(device, *collate([train_set[int(i)] for i in idx]))
-                    with torch.autocast("cuda") if scaler is not None else nullcontext():  # CUDA only
-                        losses = net(images, _model_targets(targets))
+                    with _autocast(device, config):
+                        losses = net(images, _model_targets(targets, images, tip_labels))
                         total = sum(losses.values())
                     if not torch.isfinite(total):
                         raise PerceptionError(
@@ -355,7 +437,7 @@ def train(
                     if on_step is not None and rank == 0:
                         on_step(state["step"], values)
                 elapsed = max(clock() - t0, 1e-9)
-                val_loss = _validate(model, val_set, device, config.val_images, world, rank)
+                val_loss = _validate(model, val_set, device, config.val_images, world, rank, tip_labels)
                 row = {
                     "epoch": epoch + 1,
                     "step": state["step"],
@@ -403,6 +485,7 @@ def _validate(
     limit: int | None,
     world: int,
     rank: int,
+    tip_labels: set[int] | None = None,
 ) -> float:
     """Mean total loss over the validation images (each rank its share, averaged over ranks)."""
     if val_set is None:
@@ -413,7 +496,7 @@ def _validate(
     total, count = 0.0, 0
     for i in range(rank, n, world):
         images, targets = _to(device, *collate([val_set[i]]))
-        total += float(sum(model(images, _model_targets(targets)).values()))
+        total += float(sum(model(images, _model_targets(targets, images, tip_labels)).values()))
         count += 1
     if world > 1:
         t = torch.tensor([total, count], dtype=torch.float64, device=device)
@@ -506,6 +589,7 @@ class _Progress:
                 "loss_mask": "mask",
                 "loss_objectness": "obj",
                 "loss_rpn_box_reg": "rpn",
+                "loss_keypoint": "tip",
             }
             text = " ".join(f"{short[k]} {v:.3f}" for k, v in values.items() if k in short)
             self.progress.update(self.task, advance=1, losses=text)

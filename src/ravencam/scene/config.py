@@ -41,6 +41,7 @@ class SceneConfig(BaseModel):
     distance_mm: Range = Field((120.0, 350.0), description="camera to the viewed board point, along n")
     elevation_deg: Range = Field((35.0, 75.0), description="optical axis below the horizontal")
     azimuth_deg: Range = Field((-20.0, 20.0), description="optical axis about +y, from arm +x")
+    roll_deg: Range = Field((0.0, 0.0), description="image horizontal turned about the optical axis")
     target_spread_mm: float = Field(30.0, ge=0, description="viewed point's spread around the board centre")
     blocks: IntRange = Field((1, 6), description="number of blocks")
     block_side_mm: Range = (14.0, 20.0)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ import numpy as np
 
 from ravencam.config import DEFAULT_CLASSES, ClassList
 from ravencam.errors import SceneError
+from ravencam.geometry.pose import CameraPose
 from ravencam.scene.config import SceneConfig
 from ravencam.scene.model import Scene
 from ravencam.scene.randomise import random_scene
@@ -53,13 +54,21 @@ def _check_writable(out: Path) -> None:
         raise SceneError(f"output folder {out} is not writable: {err.strerror or err}") from err
 
 
-def _manifest(seed: int, config: SceneConfig) -> dict[str, Any]:
-    return {
+def _manifest(seed: int, config: SceneConfig, poses: Sequence[Any] | None = None) -> dict[str, Any]:
+    out = {
         "format": "ravencam-synth",
         "version": FORMAT_VERSION,
         "seed": seed,
         "config": json.loads(config.model_dump_json()),
     }
+    if poses:
+        out["poses"] = {"count": len(poses), "sources": sorted({p.source for p in poses})}
+    return out
+
+
+def _pose_order(seed: int, n: int) -> np.ndarray:
+    # recorded poses in a fixed shuffled order: consecutive frames of a run are nearly the same view
+    return np.random.default_rng([seed, 14]).permutation(n)
 
 
 def read_truth(path: str | Path) -> list[dict[str, Any]]:
@@ -96,10 +105,14 @@ def write_dataset(
     *,
     classes: ClassList = DEFAULT_CLASSES,
     progress: Callable[[int, int], None] | None = None,
+    poses: Sequence[Any] | None = None,
 ) -> Path:
     """Write (or finish writing) a dataset of ``pairs`` stereo pairs into ``out``; returns ``out``.
 
     ``progress(done, total)`` is called after each pair (and once at the start with what was done).
+    ``poses``: :class:`~ravencam.scene.onpolicy.RecordedPose` s (camera poses of closed-loop runs); pair
+    ``i`` is a fresh scene composed for one of them (in a shuffled order fixed by ``seed``, cycling when
+    there are fewer poses than pairs), and its truth line names the pose (``recorded_pose``).
 
     Raises:
         SceneError: ``pairs`` ≤ 0 or ``seed`` < 0; ``out`` not writable, not a synth dataset, made
@@ -113,7 +126,7 @@ def write_dataset(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise SceneError(f"output {out} exists and is not a folder")
-    manifest = _manifest(seed, cfg)
+    manifest = _manifest(seed, cfg, poses)
     manifest_path = out / MANIFEST
     if manifest_path.exists():
         try:
@@ -133,6 +146,11 @@ def write_dataset(
                 f"{out} was written with another scene config (differing keys: {', '.join(differ)}); "
                 "resume with the same config or pick an empty folder"
             )
+        if old.get("poses") != manifest.get("poses"):
+            raise SceneError(
+                f"{out} was written with other recorded poses ({old.get('poses')}); resume with the same "
+                "--poses or pick an empty folder"
+            )
     elif out.exists() and any(out.iterdir()):
         raise SceneError(f"output folder {out} is not empty and holds no {MANIFEST}; pick an empty folder")
     _check_writable(out)
@@ -149,12 +167,14 @@ def write_dataset(
         progress(len(done), pairs)
 
     renderer = Renderer(cfg.camera)
+    order = _pose_order(seed, len(poses)) if poses else None
     ext = cfg.image_format
     params = [cv2.IMWRITE_JPEG_QUALITY, 95] if ext == "jpg" else [cv2.IMWRITE_PNG_COMPRESSION, 1]
     try:
         with truth_path.open("a", encoding="utf-8") as log:
             for i in range(len(done), pairs):
-                entry = _make_pair(renderer, cfg, seed, i, ext, params, out)
+                recorded = poses[order[i % len(poses)]] if poses else None
+                entry = _make_pair(renderer, cfg, seed, i, ext, params, out, recorded)
                 log.write(json.dumps(entry, separators=(",", ":")) + "\n")
                 log.flush()
                 done.append(entry)
@@ -168,18 +188,26 @@ def write_dataset(
 
 
 def render_pair(
-    renderer: Renderer, config: SceneConfig, seed: int, pair_id: int
+    renderer: Renderer, config: SceneConfig, seed: int, pair_id: int, pose: CameraPose | None = None
 ) -> tuple[Scene, StereoRender]:
-    """Pair ``pair_id`` of the dataset of ``seed``: its scene (seed ``[seed, pair_id]``) and rendering."""
-    scene, pose = random_scene(config, [seed, pair_id])
+    """Pair ``pair_id`` of the dataset of ``seed``: its scene (seed ``[seed, pair_id]``, composed for
+    ``pose`` when given) and rendering."""
+    scene, pose = random_scene(config, [seed, pair_id], pose=pose)
     noise_seed = int(np.random.SeedSequence([seed, pair_id, 1]).generate_state(1)[0])
     return scene, renderer.render(scene, pose, noise_seed=noise_seed)
 
 
 def _make_pair(
-    renderer: Renderer, cfg: SceneConfig, seed: int, i: int, ext: str, params: list[int], out: Path
+    renderer: Renderer,
+    cfg: SceneConfig,
+    seed: int,
+    i: int,
+    ext: str,
+    params: list[int],
+    out: Path,
+    recorded: Any = None,
 ) -> dict[str, Any]:
-    scene, render = render_pair(renderer, cfg, seed, i)
+    scene, render = render_pair(renderer, cfg, seed, i, None if recorded is None else recorded.scene_pose)
     truth = pair_truth(scene, render)
     names = {}
     for eye_name, eye in (("left", render.left), ("right", render.right)):
@@ -193,6 +221,8 @@ def _make_pair(
         names[eye_name] = rel
     entry = {"pair_id": i, "seed": [seed, i], **{f"{k}_image": v for k, v in names.items()}}
     entry.update(truth.to_json(render))
+    if recorded is not None:
+        entry["recorded_pose"] = recorded.to_json()
     return entry
 
 

@@ -59,10 +59,14 @@ def board_point_at_pixel(
     return pose.position_mm + t * ray
 
 
-def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -> tuple[Scene, CameraPose]:
+def random_scene(
+    config: SceneConfig | None = None, seed: int | list[int] = 0, pose: CameraPose | None = None
+) -> tuple[Scene, CameraPose]:
     """A random scene and the camera pose it is meant to be seen from.
 
-    ``seed`` is anything ``numpy.random.default_rng`` takes (an int ≥ 0, or ``[seed, pair]``).
+    ``seed`` is anything ``numpy.random.default_rng`` takes (an int ≥ 0, or ``[seed, pair]``). ``pose``:
+    compose the scene for this camera pose (in the scene's frame, e.g. one recorded in a closed-loop
+    run) instead of drawing one; the objects are placed in its view as in a drawn one's.
 
     Raises:
         SceneError: the seed is negative or not an integer.
@@ -85,8 +89,14 @@ def random_scene(config: SceneConfig | None = None, seed: int | list[int] = 0) -
     spread = cfg.target_spread_mm
     target = board_c + np.array([rng.uniform(-spread, spread), 0.0, rng.uniform(-spread, spread)])
     distance = rng.uniform(*cfg.distance_mm)
-    pose = CameraPose(target - distance * n, n)
+    if pose is None:
+        pose = CameraPose(target - distance * n, n)
+        if cfg.roll_deg != (0.0, 0.0):  # drawn only when asked: default scenes keep their seeds' draws
+            h0, v0, _ = pose.basis
+            roll = np.deg2rad(rng.uniform(*cfg.roll_deg))
+            pose = CameraPose(pose.position_mm, n, np.cos(roll) * h0 + np.sin(roll) * v0)
     h = pose.basis[0]
+    n = pose.basis[2]
 
     def pixel_to_board(u_frac: float, v_frac: float, height_mm: float) -> np.ndarray | None:
         return board_point_at_pixel(

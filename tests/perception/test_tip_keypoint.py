@@ -1,0 +1,101 @@
+"""The jaw-tip keypoint branch (issue 14): trains on rendered pairs, round-trips through checkpoints,
+and leaves checkpoints without it working as before."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from perception_shapes import TINY_MODEL, tiny_config
+
+from ravencam.config import StereoCamera
+from ravencam.perception.annotations import load_annotations
+from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoint
+from ravencam.perception.detector import Detector
+from ravencam.perception.models import create_model, has_tip_keypoint
+from ravencam.perception.train import tip_keypoints, train
+from ravencam.scene.config import SceneConfig
+from ravencam.scene.dataset import write_dataset
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    """Three rendered pairs at 320 × 180 px (the ZED Mini's intrinsics scaled down)."""
+    out = tmp_path_factory.mktemp("synth-kp")
+    write_dataset(out, 3, seed=5, config=SceneConfig(camera=StereoCamera().scaled(320, 180)))
+    return out
+
+
+def _kp_config(**kw):
+    return tiny_config(min_size=180, max_size=320, model_kwargs={**TINY_MODEL, "tip_keypoint": True}, **kw)
+
+
+def test_tip_keypoint_targets_only_for_grasper_tips_inside_the_image():
+    points = torch.tensor([[10.0, 20.0], [float("nan"), float("nan")], [-3.0, 5.0], [50.0, 60.0]])
+    labels = torch.tensor([1, 2, 2, 3])
+    kp = tip_keypoints(points, labels, {1, 2}, height=100, width=100)
+    assert kp.shape == (4, 1, 3) and kp.dtype == torch.float32
+    assert kp[:, 0, 2].tolist() == [1.0, 0.0, 0.0, 0.0]  # a block's point, a NaN and an outside tip: 0
+    assert kp[0, 0, :2].tolist() == [10.0, 20.0]
+
+
+def test_keypoint_loss_falls_on_rendered_pairs_and_round_trips(rendered, tmp_path):
+    data = load_annotations(rendered)
+    losses: list[float] = []
+    result = train(
+        _kp_config(epochs=1, steps_per_epoch=10, batch_size=2, lr=0.005),
+        data,
+        None,
+        tmp_path,
+        progress=False,
+        on_step=lambda step, values: losses.append(values["loss_keypoint"]),
+    )
+    assert len(losses) == 10 and all(np.isfinite(losses))
+    assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3]), losses  # starts near ln(56²) ≈ 8
+
+    ckpt = load_checkpoint(result.best)
+    assert ckpt["model_kwargs"]["tip_keypoint"] is True  # the checkpoint says it has the branch
+    model, _, _ = model_from_checkpoint(ckpt)
+    assert has_tip_keypoint(model)
+    trained = result.model.state_dict()
+    for k, v in model.state_dict().items():
+        if k.startswith("roi_heads.keypoint_"):
+            assert torch.equal(v, trained[k].cpu()), k
+
+    det = Detector.from_checkpoint(result.best, score_thresh=0.0, device="cpu")
+    image = data.images[0]
+    left = cv2.imread(str(image.path))
+    dets = det.detect_pair(left, left).left
+    graspers = [d for d in dets if d.label.endswith("grasper")]
+    assert graspers and all(d.point is not None for d in graspers)
+    # the point is the keypoint branch's: inside the detection's box (a mask's tip need not be)
+    for d in graspers:
+        x1, y1, x2, y2 = d.box
+        assert x1 - 1 <= d.point[0] <= x2 + 1 and y1 - 1 <= d.point[1] <= y2 + 1
+
+
+def test_a_checkpoint_without_the_branch_loads_detects_and_seeds_one_with_it(rendered, tmp_path):
+    data = load_annotations(rendered)
+    plain = train(
+        tiny_config(epochs=1, steps_per_epoch=1, batch_size=1, min_size=180, max_size=320),
+        data,
+        None,
+        tmp_path / "plain",
+        progress=False,
+    )
+    ckpt = load_checkpoint(plain.best)
+    assert "tip_keypoint" not in ckpt["model_kwargs"]
+    model, _, _ = model_from_checkpoint(ckpt)
+    assert not has_tip_keypoint(model)
+    det = Detector.from_checkpoint(plain.best, score_thresh=0.0, device="cpu")
+    left = cv2.imread(str(data.images[0].path))
+    dets = det.detect_pair(left, left).left
+    assert all(d.point is not None for d in dets if d.label.endswith("grasper"))  # from the masks
+
+    # --init PATH of a checkpoint without the branch: its weights, and a fresh branch
+    seeded = create_model("mobilenet_v3_fpn", 5, init=str(plain.best), **TINY_MODEL, tip_keypoint=True)
+    assert has_tip_keypoint(seeded)
+    state = seeded.state_dict()
+    for k, v in ckpt["model"].items():
+        assert torch.equal(state[k], v), k
