@@ -46,21 +46,22 @@ wheel: $(STAMP)
 firmware:
 	$(MAKE) -C firmware/arduino
 
-# The shipped default model (docs/model-card.md). Every step resumes where a cut-off run stopped (synth skips
-# written pairs, training continues from last.pt). The model is fine-tuned from the first shipped model
-# (synthetic-mobilenet-v3 v1, taken from git at MODEL_V1_COMMIT) with the jaw-tip keypoint branch added, on
-# scenes widened to the closed loop's views (recipes/model/train-scenes.toml) and 20 % on-policy scenes:
-# fresh scenes composed for the camera poses of closed-loop runs of the v1 model (ravencam synth --poses).
+# The default model (docs/model-card.md). Every step resumes where a cut-off run stopped (synth skips written
+# pairs, training continues from last.pt). It is fine-tuned from the first shipped model (v1, taken from git
+# at MODEL_V1_COMMIT) with the jaw-tip keypoint branch added, on scenes widened to the closed loop's views
+# (recipes/model/train-scenes.toml) mixed with 28 % on-policy scenes: fresh scenes composed for the camera
+# poses of closed-loop runs (ravencam synth --poses) of the v1 model and of the renderer's truth.
 MODEL_DIR   ?= build/model
 RAVENCAM    := $(VENV)/bin/ravencam
 MODEL_V1_COMMIT := 6519213
 MODEL_INIT  := $(MODEL_DIR)/init-v1.pt
 MODEL_SCENARIOS := transfer displaced leaving one_grasper
-MODEL_TRAIN := --arch mobilenet_v3_fpn --init $(MODEL_INIT) --tip-keypoint --freeze-bn --train-layers all \
-	--epochs 8 --steps-per-epoch 100 --batch-size 2 --lr 0.01 --warmup-steps 50 --lr-schedule cosine \
-	--patience 0 --val-images 30 --min-size 540 --max-size 960 --rois-per-image 128 --proposals 500 \
-	--box-head-size 256 --seed 0
-MODEL_DATA  := $(MODEL_DIR)/train $(foreach s,$(MODEL_SCENARIOS),$(MODEL_DIR)/onpolicy-$(s))
+MODEL_TRAIN := --arch mobilenet_v3_fpn --init $(MODEL_INIT) --tip-keypoint --freeze-bn --channels-last \
+	--train-layers all --epochs 12 --steps-per-epoch 50 --batch-size 2 --lr 0.006 --warmup-steps 30 \
+	--lr-schedule cosine --patience 0 --val-images 20 --min-size 540 --max-size 960 --rois-per-image 128 \
+	--proposals 500 --box-head-size 256 --seed 0
+MODEL_DATA  := $(MODEL_DIR)/train $(MODEL_DIR)/onpolicy-model-transfer \
+	$(foreach s,$(MODEL_SCENARIOS),$(MODEL_DIR)/onpolicy-truth-$(s))
 
 MODEL_FILE  := src/ravencam/data/models/synthetic-mobilenet-v3.pt
 
@@ -77,20 +78,24 @@ $(MODEL_INIT):
 	mkdir -p $(MODEL_DIR)
 	git show $(MODEL_V1_COMMIT):$(MODEL_FILE) > $@.part && mv $@.part $@
 
-# Closed-loop runs of the v1 model (its own views: the DAgger idea), then fresh scenes from their poses.
+# Closed-loop runs (the DAgger idea): the v1 model's own (31 steps of the demo's transfer), and the truth's
+# (60 steps of each scenario); then fresh scenes composed for their camera poses.
 model-poses: $(STAMP) $(MODEL_INIT)
-	for s in $(MODEL_SCENARIOS); do test -s $(MODEL_DIR)/runs/$$s/run.jsonl || \
-		$(RAVENCAM) demo --scenario $$s --steps 80 --seed 0 --weights $(MODEL_INIT) --out $(MODEL_DIR)/runs/$$s \
+	test -s $(MODEL_DIR)/runs/transfer-model/run.jsonl || $(RAVENCAM) demo --scenario transfer --steps 31 \
+		--seed 0 --weights $(MODEL_INIT) --out $(MODEL_DIR)/runs/transfer-model > /dev/null
+	for s in $(MODEL_SCENARIOS); do test -s $(MODEL_DIR)/runs/$$s-truth/run.jsonl || \
+		$(RAVENCAM) demo --perception truth --scenario $$s --steps 60 --seed 0 --out $(MODEL_DIR)/runs/$$s-truth \
 		> /dev/null || exit 1; done
 
 model-data: $(STAMP) model-poses
-	$(RAVENCAM) synth $(MODEL_DIR)/train --pairs 1200 --seed 1 -c recipes/model/train-scenes.toml --no-progress
-	k=4; for s in $(MODEL_SCENARIOS); do $(RAVENCAM) synth $(MODEL_DIR)/onpolicy-$$s --pairs 75 --seed $$k \
-		-c recipes/model/train-scenes.toml --poses $(MODEL_DIR)/runs/$$s/run.jsonl --run-scenario $$s \
+	$(RAVENCAM) synth $(MODEL_DIR)/train --pairs 607 --seed 1 -c recipes/model/train-scenes.toml --no-progress
+	$(RAVENCAM) synth $(MODEL_DIR)/onpolicy-model-transfer --pairs 120 --seed 4 -c recipes/model/train-scenes.toml \
+		--poses $(MODEL_DIR)/runs/transfer-model/run.jsonl --run-scenario transfer --no-progress
+	k=5; for s in $(MODEL_SCENARIOS); do $(RAVENCAM) synth $(MODEL_DIR)/onpolicy-truth-$$s --pairs 30 --seed $$k \
+		-c recipes/model/train-scenes.toml --poses $(MODEL_DIR)/runs/$$s-truth/run.jsonl --run-scenario $$s \
 		--no-progress || exit 1; k=$$((k + 1)); done
-	$(RAVENCAM) synth $(MODEL_DIR)/val --pairs 60 --seed 2 -c recipes/model/train-scenes.toml --no-progress
-	$(RAVENCAM) synth $(MODEL_DIR)/test --pairs 200 --seed 3 -c recipes/model/test-scenes.toml --no-progress
-	$(RAVENCAM) synth $(MODEL_DIR)/test-v1 --pairs 200 --seed 3 -c recipes/model/test-scenes-v1.toml --no-progress
+	$(RAVENCAM) synth $(MODEL_DIR)/val --pairs 40 --seed 2 -c recipes/model/train-scenes.toml --no-progress
+	$(RAVENCAM) synth $(MODEL_DIR)/test --pairs 120 --seed 3 -c recipes/model/test-scenes.toml --no-progress
 
 model-train: model-data
 	$(RAVENCAM) train $(MODEL_DATA) --val $(MODEL_DIR)/val --out $(MODEL_DIR)/run $(MODEL_TRAIN) \
