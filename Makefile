@@ -55,13 +55,11 @@ MODEL_DIR   ?= build/model
 RAVENCAM    := $(VENV)/bin/ravencam
 MODEL_V1_COMMIT := 6519213
 MODEL_INIT  := $(MODEL_DIR)/init-v1.pt
-MODEL_SCENARIOS := transfer displaced leaving one_grasper
 MODEL_TRAIN := --arch mobilenet_v3_fpn --init $(MODEL_INIT) --tip-keypoint --freeze-bn --channels-last \
 	--train-layers all --epochs 12 --steps-per-epoch 50 --batch-size 2 --lr 0.006 --warmup-steps 30 \
 	--lr-schedule cosine --patience 0 --val-images 20 --min-size 540 --max-size 960 --rois-per-image 128 \
 	--proposals 500 --box-head-size 256 --seed 0
-MODEL_DATA  := $(MODEL_DIR)/train $(MODEL_DIR)/onpolicy-model-transfer \
-	$(foreach s,$(MODEL_SCENARIOS),$(MODEL_DIR)/onpolicy-truth-$(s))
+MODEL_DATA  := $(MODEL_DIR)/train $(MODEL_DIR)/onpolicy-model-transfer $(MODEL_DIR)/onpolicy-truth
 
 MODEL_FILE  := src/ravencam/data/models/synthetic-mobilenet-v3.pt
 
@@ -79,21 +77,20 @@ $(MODEL_INIT):
 	git show $(MODEL_V1_COMMIT):$(MODEL_FILE) > $@.part && mv $@.part $@
 
 # Closed-loop runs (the DAgger idea): the v1 model's own (31 steps of the demo's transfer), and the truth's
-# (60 steps of each scenario); then fresh scenes composed for their camera poses.
+# (bench/loop_views.py: 60 steps of each scenario, seeds 0 and 1, their poses in the scene's frame); then
+# fresh scenes composed for their camera poses.
 model-poses: $(STAMP) $(MODEL_INIT)
 	test -s $(MODEL_DIR)/runs/transfer-model/run.jsonl || $(RAVENCAM) demo --scenario transfer --steps 31 \
 		--seed 0 --weights $(MODEL_INIT) --out $(MODEL_DIR)/runs/transfer-model > /dev/null
-	for s in $(MODEL_SCENARIOS); do test -s $(MODEL_DIR)/runs/$$s-truth/run.jsonl || \
-		$(RAVENCAM) demo --perception truth --scenario $$s --steps 60 --seed 0 --out $(MODEL_DIR)/runs/$$s-truth \
-		> /dev/null || exit 1; done
+	test -s $(MODEL_DIR)/runs/truth-poses.jsonl || $(PY) bench/loop_views.py --steps 60 --seeds 0,1 \
+		--poses-out $(MODEL_DIR)/runs/truth-poses.jsonl
 
 model-data: $(STAMP) model-poses
 	$(RAVENCAM) synth $(MODEL_DIR)/train --pairs 607 --seed 1 -c recipes/model/train-scenes.toml --no-progress
 	$(RAVENCAM) synth $(MODEL_DIR)/onpolicy-model-transfer --pairs 120 --seed 4 -c recipes/model/train-scenes.toml \
 		--poses $(MODEL_DIR)/runs/transfer-model/run.jsonl --run-scenario transfer --no-progress
-	k=5; for s in $(MODEL_SCENARIOS); do $(RAVENCAM) synth $(MODEL_DIR)/onpolicy-truth-$$s --pairs 30 --seed $$k \
-		-c recipes/model/train-scenes.toml --poses $(MODEL_DIR)/runs/$$s-truth/run.jsonl --run-scenario $$s \
-		--no-progress || exit 1; k=$$((k + 1)); done
+	$(RAVENCAM) synth $(MODEL_DIR)/onpolicy-truth --pairs 120 --seed 5 -c recipes/model/train-scenes.toml \
+		--poses $(MODEL_DIR)/runs/truth-poses.jsonl --run-scenario none --no-progress
 	$(RAVENCAM) synth $(MODEL_DIR)/val --pairs 40 --seed 2 -c recipes/model/train-scenes.toml --no-progress
 	$(RAVENCAM) synth $(MODEL_DIR)/test --pairs 120 --seed 3 -c recipes/model/test-scenes.toml --no-progress
 

@@ -9,7 +9,9 @@ camera's horizontal out of the board plane), where the axis meets the board rela
 (``target_spread_mm``), the camera-to-object distances, the share of objects cut by the image border, of
 grasper tips outside the image, and the graspers' visible length in the image (their box diagonal, px).
 Prints p5 / median / p95 and the range of each, and with ``--poses-out`` writes every frame's scene-frame
-pose as JSON lines.
+pose as JSON lines (``ravencam synth --poses FILE --run-scenario none`` renders fresh scenes from them).
+The policy's stale-frame limit is raised to 3 s, as ``ravencam demo`` does with a model: the simulated
+scene waits for each frame, and on a loaded machine rendering alone can exceed the 0.5 s default.
 
 Run: ``python bench/loop_views.py [--steps 80] [--seeds 0,1] [--scenarios ...] [--weights W]``.
 """
@@ -61,12 +63,14 @@ def main() -> None:
     ap.add_argument("--poses-out", type=Path, default=None)
     args = ap.parse_args()
     settings = load_settings(None, {}, {}).settings
+    # The simulated scene waits for perception (and rendering): on a loaded machine a frame takes longer than
+    # the policy's 0.5 s stale limit, and a loop that holds on every frame records no views (the demo does so).
+    settings = settings.model_copy(update={"policy": settings.policy.model_copy(update={"stale_after_s": 3.0})})
     detect = None
     if args.weights is not None:
         from ravencam.pipeline.drive import model_detector
 
         detect = model_detector(args.weights)
-        settings = settings.model_copy(update={"policy": settings.policy.model_copy(update={"stale_after_s": 3.0})})
     totals: dict[str, list[float]] = {k: [] for k in FIELDS}
     poses = open(args.poses_out, "w", encoding="utf-8") if args.poses_out else None
     for scenario in args.scenarios.split(","):
