@@ -61,6 +61,10 @@ def main() -> None:
         "100 proposals": lambda: Detector.from_checkpoint(weights, proposals=100),
         "480 px": lambda: small(480, 854),
         "bf16 + 300 proposals": lambda: Detector.from_checkpoint(weights, bf16=True, proposals=300),
+        "native + 300 proposals": lambda: Detector.from_checkpoint(weights, native_resolution=True, proposals=300),
+        "native + bf16 + 300 proposals": lambda: Detector.from_checkpoint(
+            weights, native_resolution=True, bf16=True, proposals=300
+        ),
     }
     chosen = args.ways.split(",") if args.ways else list(makers)
     ways = {k: makers[k]() for k in makers if k in chosen or k == "native 720p"}

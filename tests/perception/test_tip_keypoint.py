@@ -64,6 +64,7 @@ def test_keypoint_loss_falls_on_rendered_pairs_and_round_trips(rendered, tmp_pat
             assert torch.equal(v, trained[k].cpu()), k
 
     det = Detector.from_checkpoint(result.best, score_thresh=0.0, device="cpu")
+    assert det.tips_from == "keypoint"
     image = data.images[0]
     left = cv2.imread(str(image.path))
     dets = det.detect_pair(left, left).left
@@ -89,6 +90,7 @@ def test_a_checkpoint_without_the_branch_loads_detects_and_seeds_one_with_it(ren
     model, _, _ = model_from_checkpoint(ckpt)
     assert not has_tip_keypoint(model)
     det = Detector.from_checkpoint(plain.best, score_thresh=0.0, device="cpu")
+    assert det.tips_from == "mask"
     left = cv2.imread(str(data.images[0].path))
     dets = det.detect_pair(left, left).left
     assert all(d.point is not None for d in dets if d.label.endswith("grasper"))  # from the masks

@@ -112,6 +112,8 @@ class Detector:
         self.mask_thresh, self.native_resolution, self.with_masks = mask_thresh, native_resolution, with_masks
         self.bf16 = bf16
         self._tip_labels = set(classes.members("grasper"))
+        self.tips_from = "keypoint" if model.roi_heads.has_keypoint() else "mask"
+        """Where the graspers' jaw tips come from: the model's keypoint branch, or the masks."""
 
     @classmethod
     def from_checkpoint(
