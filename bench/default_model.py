@@ -23,8 +23,8 @@ import torch
 from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoint
 from ravencam.perception.default_model import default_model_path
 from ravencam.perception.detector import Detector
-from ravencam.perception.models import Preprocess
 from ravencam.perception.metrics import PerceptionReport
+from ravencam.perception.models import Preprocess
 from ravencam.pipeline.world import truth_detections
 from ravencam.scene import SceneConfig, load_scene_config
 from ravencam.scene.dataset import render_pair

@@ -26,7 +26,6 @@ import time
 from contextlib import nullcontext
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from ravencam.perception.annotations import load_annotations

@@ -40,6 +40,34 @@ def test_tip_keypoint_targets_only_for_grasper_tips_inside_the_image():
     assert kp[0, 0, :2].tolist() == [10.0, 20.0]
 
 
+def test_new_training_options_are_checked(rendered):
+    from ravencam.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"--clip-grad-norm = 0.0 must be > 0"):
+        tiny_config(clip_grad_norm=0.0)
+    with pytest.raises(ConfigError, match=r"on a CPU use --bf16"):
+        train(tiny_config(amp=True, device="cpu"), load_annotations(rendered), None, rendered / "x", progress=False)
+
+
+def test_bf16_frozen_bn_channels_last_train_and_freeze_the_statistics(rendered, tmp_path):
+    data = load_annotations(rendered)
+    result = train(
+        _kp_config(epochs=1, steps_per_epoch=2, batch_size=1, bf16=True, freeze_bn=True, channels_last=True,
+                   clip_grad_norm=5.0),
+        data,
+        None,
+        tmp_path,
+        progress=False,
+    )
+    ckpt = load_checkpoint(result.last)
+    fresh = create_model("mobilenet_v3_fpn", 5, init="none", **TINY_MODEL)
+    torch.manual_seed(0)
+    # frozen BatchNorm: the running statistics are those the model started with (random init: 0 and 1)
+    stats = {k: v for k, v in ckpt["model"].items() if k.endswith("running_mean")}
+    assert stats and all(torch.equal(v, fresh.state_dict()[k]) for k, v in stats.items())
+    assert result.steps == 2 and np.isfinite(result.history[-1]["loss"])
+
+
 def test_keypoint_loss_falls_on_rendered_pairs_and_round_trips(rendered, tmp_path):
     data = load_annotations(rendered)
     losses: list[float] = []

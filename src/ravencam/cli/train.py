@@ -76,6 +76,9 @@ def train_command(
         False, "--freeze-bn", help="BatchNorm statistics fixed (for fine-tuning from trained weights)."
     ),
     channels_last: bool = typer.Option(False, "--channels-last", help="Channels-last memory order."),
+    clip_grad_norm: float | None = typer.Option(
+        None, "--clip-grad-norm", help="Clip the gradients' total norm to this (CPU and --bf16 runs)."
+    ),
     tip_keypoint: bool = typer.Option(
         False, "--tip-keypoint", help="Add the jaw-tip keypoint branch (trained on the annotations' points)."
     ),
@@ -127,6 +130,7 @@ def train_command(
         bf16=bf16,
         freeze_bn=freeze_bn,
         channels_last=channels_last,
+        clip_grad_norm=clip_grad_norm,
         min_size=min_size,
         max_size=max_size,
         model_kwargs={

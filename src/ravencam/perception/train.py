@@ -96,6 +96,7 @@ class TrainConfig:
     bf16: bool = False
     freeze_bn: bool = False
     channels_last: bool = False
+    clip_grad_norm: float | None = None
     min_size: int = 800
     max_size: int = 1333
     model_kwargs: dict[str, Any] = field(default_factory=dict)
@@ -108,6 +109,8 @@ class TrainConfig:
             raise ConfigError(f"--lr = {self.lr} must be > 0")
         if self.patience < 0 or self.warmup_steps < 0:
             raise ConfigError("--patience and --warmup-steps must be ≥ 0")
+        if self.clip_grad_norm is not None and not self.clip_grad_norm > 0:
+            raise ConfigError(f"--clip-grad-norm = {self.clip_grad_norm} must be > 0")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ConfigError(f"--lr-schedule {self.lr_schedule!r}: use {' or '.join(LR_SCHEDULES)}")
 
@@ -423,6 +426,10 @@ def train(
                         scaler.update()
                     else:
                         total.backward()
+                        if config.clip_grad_norm is not None:
+                            # a fresh head (the tip keypoint's loss starts near ln(56²) ≈ 8) must not
+                            # throw trained weights off in its first steps
+                            nn.utils.clip_grad_norm_(params, config.clip_grad_norm)
                         optimizer.step()
                     values = {
                         "loss": float(total.detach()),
