@@ -6,15 +6,16 @@ Today's recipe (Makefile MODEL_TRAIN of the first shipped model): MobileNetV3-FP
 learning, every parameter trained. Each variant changes one thing (or adds the jaw-tip keypoint branch, what
 the new recipe trains); all start from the shipped model's weights and take SGD steps on the same rendered
 training images (written once into a temporary dataset and decoded from JPEG, as ``ravencam train`` reads
-them), rounds interleaved so a change in the machine's load hits all alike. Printed: images/s (median
-over the timed steps) and the ratio to today's recipe.
+them). Each round takes one step of every variant back to back, so a change in the machine's load (it is
+shared) hits a round's steps alike; printed: images/s (median over the rounds) and the speed-up over
+today's recipe, the median (and range) over the rounds of the ratio within a round.
 
 bfloat16 is also checked for what it changes: the relative difference of the loss and the cosine of the
 gradients against fp32 on one batch. The data side is timed apart: decoding a JPEG pair and rasterising
 its masks (what a training step reads) against rendering the pair on the fly, and what share of a step the
 data takes (the most that data-loader workers could hide, on cores the step already uses).
 
-Run: ``python bench/train_speed.py [--steps 3] [--rounds 2] [--threads 2]``.
+Run: ``python bench/train_speed.py [--rounds 4] [--threads 2]``.
 """
 
 from __future__ import annotations
@@ -105,8 +106,7 @@ def bf16_check(images, targets) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=3, help="timed steps per variant and round")
-    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=4, help="rounds of one timed step per variant")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--variants", default=",".join(VARIANTS))
     args = ap.parse_args()
@@ -135,20 +135,26 @@ def main() -> None:
         times: dict[str, list[float]] = {n: [] for n in names}
         for n in names:  # warm-up: oneDNN picks its kernels on the first step
             step(*models[n], *batches[0], tip_labels, VARIANTS[n][3])
-        for r in range(args.rounds):
+        ratios: dict[str, list[float]] = {n: [] for n in names}
+        for r in range(args.rounds):  # one step of every variant per round: the load moves between rounds
+            this = {}
             for n in names:
-                for s in range(args.steps):
-                    images, targets = batches[(r + s) % len(batches)]
-                    times[n].append(step(*models[n], images, targets, tip_labels, VARIANTS[n][3]))
+                images, targets = batches[r % len(batches)]
+                this[n] = step(*models[n], images, targets, tip_labels, VARIANTS[n][3])
+                times[n].append(this[n])
+            for n in names:
+                ratios[n].append(this[names[0]] / this[n])
         loss_diff, cosine = bf16_check(*batches[0])
 
     base = statistics.median(times[names[0]])
-    print(f"training steps of 2 rendered 1280×720 images, {args.threads} threads, {args.rounds} rounds × "
-          f"{args.steps} steps per variant, from the shipped model's weights")
-    print(f"{'variant':<24} {'s/step':>7} {'images/s':>9} {'vs today':>9}")
+    print(f"training steps of 2 rendered 1280×720 images, {args.threads} threads, {args.rounds} rounds of one "
+          "step per variant, from the shipped model's weights; speed-up: median over rounds of today's step "
+          "time over the variant's in the same round")
+    print(f"{'variant':<24} {'s/step':>7} {'images/s':>9} {'vs today':>9} {'range':>13}")
     for n in names:
         t = statistics.median(times[n])
-        print(f"{n:<24} {t:7.2f} {2 / t:9.2f} {base / t:8.2f}×")
+        r = ratios[n]
+        print(f"{n:<24} {t:7.2f} {2 / t:9.2f} {statistics.median(r):8.2f}× {min(r):5.2f}–{max(r):.2f}×")
     print(f"bf16 against fp32 on one batch: loss differs by {100 * loss_diff:.2f} %, gradient cosine {cosine:.4f}")
     print(f"data per image: decode JPEG + masks + augment {1000 * t_decode:.0f} ms, render on the fly "
           f"{1000 * t_render:.0f} ms ({t_render / t_decode:.1f}× the decode); the data is "

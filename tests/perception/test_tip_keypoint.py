@@ -102,6 +102,12 @@ def test_keypoint_loss_falls_on_rendered_pairs_and_round_trips(rendered, tmp_pat
     for d in graspers:
         x1, y1, x2, y2 = d.box
         assert x1 - 1 <= d.point[0] <= x2 + 1 and y1 - 1 <= d.point[1] <= y2 + 1
+    by_mask = Detector.from_checkpoint(result.best, score_thresh=0.0, device="cpu", tips="mask")
+    assert by_mask.tips_from == "mask"
+    from ravencam.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="tips = 'sideways': use auto, keypoint or mask"):
+        Detector.from_checkpoint(result.best, device="cpu", tips="sideways")
 
 
 def test_a_checkpoint_without_the_branch_loads_detects_and_seeds_one_with_it(rendered, tmp_path):
@@ -119,6 +125,10 @@ def test_a_checkpoint_without_the_branch_loads_detects_and_seeds_one_with_it(ren
     assert not has_tip_keypoint(model)
     det = Detector.from_checkpoint(plain.best, score_thresh=0.0, device="cpu")
     assert det.tips_from == "mask"
+    from ravencam.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="this model has no jaw-tip keypoint branch"):
+        Detector.from_checkpoint(plain.best, device="cpu", tips="keypoint")
     left = cv2.imread(str(data.images[0].path))
     dets = det.detect_pair(left, left).left
     assert all(d.point is not None for d in dets if d.label.endswith("grasper"))  # from the masks

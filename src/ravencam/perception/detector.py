@@ -71,6 +71,8 @@ class Detector:
         with_masks: attach each detection's mask as COCO RLE.
         bf16: run the network under bfloat16 autocast (CPUs with AVX512-BF16 / AMX, and CUDA); boxes,
             masks and keypoints come out in float32.
+        tips: where the graspers' jaw tips come from: ``"auto"`` (the keypoint branch when the model has
+            one, else the masks), ``"keypoint"`` (an error for a model without the branch) or ``"mask"``.
     """
 
     def __init__(
@@ -89,6 +91,7 @@ class Detector:
         channels_last: bool = True,
         with_masks: bool = True,
         bf16: bool = False,
+        tips: str = "auto",
     ) -> None:
         for name, v in (("score_thresh", score_thresh), ("nms_iou", nms_iou), ("mask_thresh", mask_thresh)):
             if not 0.0 <= v <= 1.0:
@@ -112,7 +115,12 @@ class Detector:
         self.mask_thresh, self.native_resolution, self.with_masks = mask_thresh, native_resolution, with_masks
         self.bf16 = bf16
         self._tip_labels = set(classes.members("grasper"))
-        self.tips_from = "keypoint" if model.roi_heads.has_keypoint() else "mask"
+        if tips not in ("auto", "keypoint", "mask"):
+            raise ConfigError(f"tips = {tips!r}: use auto, keypoint or mask")
+        if tips == "keypoint" and not model.roi_heads.has_keypoint():
+            raise ConfigError("tips = 'keypoint': this model has no jaw-tip keypoint branch (use auto or mask)")
+        has_kp = model.roi_heads.has_keypoint()
+        self.tips_from = "keypoint" if has_kp and tips != "mask" else "mask"
         """Where the graspers' jaw tips come from: the model's keypoint branch, or the masks."""
 
     @classmethod
@@ -173,7 +181,11 @@ class Detector:
         scores = out["scores"].cpu().numpy().astype(np.float64)
         masks = (out["masks"][:, 0] > self.mask_thresh).cpu().numpy() if "masks" in out else None
         # the keypoint branch's jaw tip where the model has one (continuous px); else from the mask
-        tips = out["keypoints"][:, 0, :2].cpu().numpy().astype(np.float64) if "keypoints" in out else None
+        tips = (
+            out["keypoints"][:, 0, :2].cpu().numpy().astype(np.float64)
+            if "keypoints" in out and self.tips_from == "keypoint"
+            else None
+        )
         dets = []
         for k in range(len(boxes)):
             label = self.classes.ids[int(labels[k]) - 1]
