@@ -15,8 +15,9 @@ from ravencam.errors import SceneError
 from ravencam.geometry.pose import CameraPose
 from ravencam.scene.config import SceneConfig
 from ravencam.scene.dataset import read_truth, write_dataset
-from ravencam.scene.onpolicy import read_run_poses, run_poses, view_of_pose
+from ravencam.scene.onpolicy import read_run_poses, view_of_pose
 from ravencam.scene.randomise import random_scene
+from ravencam.sources.world import run_poses
 
 SMALL = SceneConfig(camera=StereoCamera().scaled(160, 90))
 
@@ -30,7 +31,7 @@ def demo_log(tmp_path_factory):
     """A real run log: 12 steps of the transfer demo on the renderer's truth (simulated arm on a pty)."""
     out = tmp_path_factory.mktemp("demo")
     res = CliRunner().invoke(
-        app, ["demo", "--perception", "truth", "--steps", "12", "--out", str(out), "--json"]
+        app, ["demo", "--perception", "truth", "--lockstep", "--steps", "12", "--out", str(out), "--json"]
     )
     assert res.exit_code == 0, res.output
     return out / "run.jsonl"

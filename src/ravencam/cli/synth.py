@@ -65,7 +65,7 @@ def synth_command(
     if poses:
         if out is None:
             fail("--poses needs an output folder OUT")
-        from ravencam.scene.onpolicy import run_poses
+        from ravencam.sources.world import run_poses
 
         scenario = None if run_scenario == "none" else run_scenario
         recorded = [

@@ -2,7 +2,7 @@
 
 A run log (``run.jsonl`` of ``ravencam demo`` or ``drive --record``) holds per line the camera ``pose``
 in the arm frame. The scene randomiser draws in the scene's frame; a simulated run ties the two with its
-world's rigid map (``ravencam.pipeline.world.SimWorld``), which :func:`run_poses` rebuilds from the run's
+world's rigid map (``ravencam.sources.world.SimWorld``), which :func:`ravencam.sources.world.run_poses` rebuilds from the run's
 scenario and seed. A log line that is itself a scene-frame pose (``{"scene_pose": {...}}``, as
 ``bench/loop_views.py --poses-out`` writes under ``pose``) needs no world.
 """
@@ -18,7 +18,7 @@ import numpy as np
 from ravencam.errors import SceneError
 from ravencam.geometry.pose import CameraPose
 
-__all__ = ["RecordedPose", "read_run_poses", "run_poses", "view_of_pose"]
+__all__ = ["RecordedPose", "read_run_poses", "view_of_pose"]
 
 BOARD_CENTRE_MM = (300.0, -150.0, 0.0)  # SceneConfig's default board centre
 
@@ -88,32 +88,6 @@ def read_run_poses(path: str | Path) -> list[tuple[int, CameraPose]]:
     if not out:
         raise SceneError(f"run log {path} has no line with a camera pose")
     return out
-
-
-def run_poses(
-    path: str | Path,
-    *,
-    scenario: str | None = "transfer",
-    seed: int = 0,
-    displaced: bool = True,
-) -> list[RecordedPose]:
-    """The poses of a run log with their scene-frame views.
-
-    ``scenario`` / ``seed`` / ``displaced`` name the simulated run that wrote the log (as ``ravencam demo
-    --scenario --seed --displaced/--composed``); its world maps arm-frame poses into the scene's frame.
-    ``scenario=None``: the poses are already in the scene's frame (a real arm's run, with the scene config's
-    board placed in the arm frame, or ``bench/loop_views.py --poses-out``).
-    """
-    poses = read_run_poses(path)
-    if scenario is None:
-        return [RecordedPose(str(path), n, p, p) for n, p in poses]
-    from ravencam.pipeline.world import DEMO_OFFSET, SCENARIOS, SimWorld
-
-    if scenario not in SCENARIOS:
-        raise SceneError(f"run scenario {scenario!r}: expected one of {', '.join(SCENARIOS)}")
-    offset = DEMO_OFFSET if displaced and scenario != "displaced" else None
-    world = SimWorld.scenario(scenario, seed=seed, frames=240, offset=offset)  # the map needs no frames
-    return [RecordedPose(str(path), n, p, world.scene_pose(p)) for n, p in poses]
 
 
 def view_of_pose(pose: CameraPose, board_centre_mm=BOARD_CENTRE_MM) -> dict[str, float]:

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
 from ravencam.config.arm import ArmGeometry
 from ravencam.config.camera import CameraMount, StereoCamera
+from ravencam.errors import SceneError
 from ravencam.geometry.pose import CameraPose
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis.protocol import limit_names
@@ -27,6 +29,7 @@ from ravencam.scene import (
     pair_truth,
     random_scene,
 )
+from ravencam.scene.onpolicy import RecordedPose, read_run_poses
 from ravencam.scene.truth import PairTruth
 
 __all__ = [
@@ -39,6 +42,7 @@ __all__ = [
     "DEMO_OFFSET",
     "anchor_joints",
     "objects_in_view",
+    "run_poses",
 ]
 
 # The boot pose has the bottom servo, top servo and actuator at their limits (only I, L and R move
@@ -249,3 +253,27 @@ def objects_in_view(truth: PairTruth, margin: float = 0.02) -> list[bool]:
             ok &= _inside(ref, cam, m) and not (obj.tip_mm is None and et.truncated)
         out.append(bool(ok))
     return out
+
+
+def run_poses(
+    path: str | Path,
+    *,
+    scenario: str | None = "transfer",
+    seed: int = 0,
+    displaced: bool = True,
+) -> list[RecordedPose]:
+    """The poses of a run log with their scene-frame views.
+
+    ``scenario`` / ``seed`` / ``displaced`` name the simulated run that wrote the log (as ``ravencam demo
+    --scenario --seed --displaced/--composed``); its world maps arm-frame poses into the scene's frame.
+    ``scenario=None``: the poses are already in the scene's frame (a real arm's run, with the scene config's
+    board placed in the arm frame, or ``bench/loop_views.py --poses-out``).
+    """
+    poses = read_run_poses(path)
+    if scenario is None:
+        return [RecordedPose(str(path), n, p, p) for n, p in poses]
+    if scenario not in SCENARIOS:
+        raise SceneError(f"run scenario {scenario!r}: expected one of {', '.join(SCENARIOS)}")
+    offset = DEMO_OFFSET if displaced and scenario != "displaced" else None
+    world = SimWorld.scenario(scenario, seed=seed, frames=240, offset=offset)  # the map needs no frames
+    return [RecordedPose(str(path), n, p, world.scene_pose(p)) for n, p in poses]
