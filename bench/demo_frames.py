@@ -16,10 +16,10 @@ from pathlib import Path
 
 from ravencam.config.loader import load_settings
 from ravencam.perception.default_model import default_model_path
-from ravencam.pipeline.drive import model_detector
+from ravencam.pipeline.demo import run_simulated
+from ravencam.pipeline.perceive import model_perceiver
 from ravencam.pipeline.report import summary_lines
-from ravencam.pipeline.simrun import run_simulated
-from ravencam.pipeline.world import DEMO_OFFSET
+from ravencam.sources.world import DEMO_OFFSET
 
 
 def main() -> None:
@@ -38,7 +38,7 @@ def main() -> None:
     settings = settings.model_copy(
         update={"policy": settings.policy.model_copy(update={"stale_after_s": 3.0})}
     )
-    detect = model_detector(
+    perceive = model_perceiver(
         weights, native_resolution=True if args.native else None, proposals=args.proposals, bf16=args.bf16
     )
     label = (
@@ -53,7 +53,7 @@ def main() -> None:
         steps=args.steps,
         seed=args.seed,
         settings=settings,
-        detect=detect,
+        perceive=perceive,
         perception=label,
         out_dir=args.out,
         offset=offset,

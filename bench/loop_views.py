@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from ravencam.config.loader import load_settings
-from ravencam.pipeline.simrun import run_simulated
-from ravencam.pipeline.world import DEMO_OFFSET, SCENARIOS, SimWorld
+from ravencam.pipeline.demo import run_simulated
 from ravencam.scene.onpolicy import view_of_pose
+from ravencam.sources.world import DEMO_OFFSET, SCENARIOS, SimWorld
 
 FIELDS = (
     "distance_mm",
@@ -63,6 +63,19 @@ def frame_figures(truth, world: SimWorld) -> dict[str, list[float]]:
     return out
 
 
+class Observer:
+    """A loop observer that hands each step to ``on_step(step, frame)``."""
+
+    def __init__(self, on_step) -> None:
+        self.on_step = on_step
+
+    def on_start(self, info) -> None:
+        pass
+
+    def on_end(self, summary) -> None:
+        pass
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=80)
@@ -77,11 +90,11 @@ def main() -> None:
     settings = settings.model_copy(
         update={"policy": settings.policy.model_copy(update={"stale_after_s": 3.0})}
     )
-    detect = None
+    perceive = None
     if args.weights is not None:
-        from ravencam.pipeline.drive import model_detector
+        from ravencam.pipeline.perceive import model_perceiver
 
-        detect = model_detector(args.weights)
+        perceive = model_perceiver(args.weights)
     totals: dict[str, list[float]] = {k: [] for k in FIELDS}
     poses = open(args.poses_out, "w", encoding="utf-8") if args.poses_out else None
     for scenario in args.scenarios.split(","):
@@ -97,7 +110,7 @@ def main() -> None:
             )
             per_run: dict[str, list[float]] = {k: [] for k in FIELDS}
 
-            def on_step(record, line, world=world, per_run=per_run, scenario=scenario, seed=seed):
+            def on_step(record, frame, world=world, per_run=per_run, scenario=scenario, seed=seed):
                 for k, v in frame_figures(record.truth, world).items():
                     per_run[k].extend(v)
                 if poses is not None:
@@ -114,9 +127,9 @@ def main() -> None:
                 steps=args.steps,
                 seed=seed,
                 settings=settings,
-                detect=detect,
+                perceive=perceive,
                 offset=offset,
-                on_step=on_step,
+                observers=[Observer(on_step)],
             )
             d, e = np.array(per_run["distance_mm"]), np.array(per_run["elevation_deg"])
             print(
