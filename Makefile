@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # torch/torchvision pinned to the builds this project is tested with; pyproject declares ranges.
 TORCH_PINS ?= torch==2.14.1 torchvision==0.29.1
 
-.PHONY: help venv demo lint test test-slow bench wheel firmware model model-data model-train model-eval model-ship clean
+.PHONY: help venv demo lint test test-slow bench wheel firmware model model-poses model-data model-train model-eval model-ship clean
 
 help:
 	@echo "make demo       create .venv, install, run the closed loop on the simulated arm and scene"
@@ -52,13 +52,20 @@ wheel: $(STAMP)
 firmware:
 	$(MAKE) -C firmware/arduino
 
-# The shipped default model (docs/model-card.md). About 1 h 45 min on 2 CPU cores; every step resumes where a
-# cut-off run stopped (synth skips written pairs, training continues from last.pt).
+# The default model (docs/model-card.md). Every step resumes where a cut-off run stopped (synth skips written
+# pairs, training continues from last.pt). It is fine-tuned from the first shipped model (v1, taken from git
+# at MODEL_V1_COMMIT) with the jaw-tip keypoint branch added, on scenes widened to the closed loop's views
+# (recipes/model/train-scenes.toml) mixed with 28 % on-policy scenes: fresh scenes composed for the camera
+# poses of closed-loop runs (ravencam synth --poses) of the v1 model and of the renderer's truth.
 MODEL_DIR   ?= build/model
 RAVENCAM    := $(VENV)/bin/ravencam
-MODEL_TRAIN := --arch mobilenet_v3_fpn --init none --train-layers all --epochs 11 --steps-per-epoch 170 \
-	--batch-size 2 --lr 0.01 --warmup-steps 100 --lr-schedule cosine --patience 0 --val-images 40 \
-	--min-size 540 --max-size 960 --rois-per-image 128 --proposals 500 --box-head-size 256 --seed 0
+MODEL_V1_COMMIT := 6519213
+MODEL_INIT  := $(MODEL_DIR)/init-v1.pt
+MODEL_TRAIN := --arch mobilenet_v3_fpn --init $(MODEL_INIT) --tip-keypoint --freeze-bn --channels-last \
+	--train-layers all --epochs 12 --steps-per-epoch 50 --batch-size 2 --lr 0.006 --warmup-steps 30 \
+	--lr-schedule cosine --patience 0 --val-images 20 --min-size 540 --max-size 960 --rois-per-image 128 \
+	--proposals 500 --box-head-size 256 --seed 0
+MODEL_DATA  := $(MODEL_DIR)/train $(MODEL_DIR)/onpolicy-model-transfer $(MODEL_DIR)/onpolicy-truth
 
 MODEL_FILE  := src/ravencam/data/models/synthetic-mobilenet-v3.pt
 
@@ -71,13 +78,30 @@ model-ship: model-eval
 	cp $(MODEL_DIR)/run/metrics.csv docs/model/metrics.csv
 	cp $(MODEL_DIR)/test-eval.json $(MODEL_DIR)/val-eval.json $(MODEL_DIR)/learning-curve.png docs/model/
 
-model-data: $(STAMP)
-	$(RAVENCAM) synth $(MODEL_DIR)/train --pairs 2000 --seed 1 --no-progress
-	$(RAVENCAM) synth $(MODEL_DIR)/val --pairs 60 --seed 2 --no-progress
-	$(RAVENCAM) synth $(MODEL_DIR)/test --pairs 200 --seed 3 -c recipes/model/test-scenes.toml --no-progress
+$(MODEL_INIT):
+	mkdir -p $(MODEL_DIR)
+	git show $(MODEL_V1_COMMIT):$(MODEL_FILE) > $@.part && mv $@.part $@
+
+# Closed-loop runs (the DAgger idea): the v1 model's own (31 steps of the demo's transfer), and the truth's
+# (bench/loop_views.py: 60 steps of each scenario, seeds 0 and 1, their poses in the scene's frame); then
+# fresh scenes composed for their camera poses.
+model-poses: $(STAMP) $(MODEL_INIT)
+	test -s $(MODEL_DIR)/runs/transfer-model/run.jsonl || $(RAVENCAM) demo --scenario transfer --steps 31 \
+		--seed 0 --weights $(MODEL_INIT) --out $(MODEL_DIR)/runs/transfer-model > /dev/null
+	test -s $(MODEL_DIR)/runs/truth-poses.jsonl || $(PY) bench/loop_views.py --steps 60 --seeds 0,1 \
+		--poses-out $(MODEL_DIR)/runs/truth-poses.jsonl
+
+model-data: $(STAMP) model-poses
+	$(RAVENCAM) synth $(MODEL_DIR)/train --pairs 607 --seed 1 -c recipes/model/train-scenes.toml --no-progress
+	$(RAVENCAM) synth $(MODEL_DIR)/onpolicy-model-transfer --pairs 120 --seed 4 -c recipes/model/train-scenes.toml \
+		--poses $(MODEL_DIR)/runs/transfer-model/run.jsonl --run-scenario transfer --no-progress
+	$(RAVENCAM) synth $(MODEL_DIR)/onpolicy-truth --pairs 120 --seed 5 -c recipes/model/train-scenes.toml \
+		--poses $(MODEL_DIR)/runs/truth-poses.jsonl --run-scenario none --no-progress
+	$(RAVENCAM) synth $(MODEL_DIR)/val --pairs 40 --seed 2 -c recipes/model/train-scenes.toml --no-progress
+	$(RAVENCAM) synth $(MODEL_DIR)/test --pairs 120 --seed 3 -c recipes/model/test-scenes.toml --no-progress
 
 model-train: model-data
-	$(RAVENCAM) train $(MODEL_DIR)/train --val $(MODEL_DIR)/val --out $(MODEL_DIR)/run $(MODEL_TRAIN) \
+	$(RAVENCAM) train $(MODEL_DATA) --val $(MODEL_DIR)/val --out $(MODEL_DIR)/run $(MODEL_TRAIN) \
 		--no-progress $(if $(wildcard $(MODEL_DIR)/run/last.pt),--resume)
 
 

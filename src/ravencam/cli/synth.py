@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -14,18 +13,36 @@ __all__ = ["synth_command"]
 
 @app.command("synth")
 def synth_command(
-    out: Optional[Path] = typer.Argument(
+    out: Path | None = typer.Argument(
         None, help="Dataset folder to write (or resume): left/, right/, coco.json, via.json, truth.jsonl."
     ),
     pairs: int = typer.Option(100, "--pairs", "-n", help="Number of stereo pairs."),
-    seed: int = typer.Option(0, "--seed", help="Dataset seed: pair i is drawn from the seed sequence (SEED, i)."),
-    config: Optional[Path] = typer.Option(
+    seed: int = typer.Option(
+        0, "--seed", help="Dataset seed: pair i is drawn from the seed sequence (SEED, i)."
+    ),
+    config: Path | None = typer.Option(
         None, "--config", "-c", help="Scene config TOML (SceneConfig keys, see docs/scenes.md)."
     ),
-    preview: Optional[Path] = typer.Option(
+    preview: Path | None = typer.Option(
         None, "--preview", help="Also draw the first pairs with their truth into this PNG."
     ),
     preview_pairs: int = typer.Option(3, "--preview-pairs", help="Pairs in the preview."),
+    poses: list[Path] | None = typer.Option(
+        None,
+        "--poses",
+        help="Run log(s) (run.jsonl of demo or drive --record): compose each pair's fresh scene for a "
+        "camera pose recorded there (on-policy scenes).",
+    ),
+    run_scenario: str = typer.Option(
+        "transfer",
+        "--run-scenario",
+        help="The simulated run that wrote --poses (demo --scenario), whose world maps its arm-frame poses "
+        "into the scene's frame; 'none': the poses are in the scene's frame already.",
+    ),
+    run_seed: int = typer.Option(0, "--run-seed", help="That run's scene seed (demo --seed)."),
+    run_displaced: bool = typer.Option(
+        True, "--run-displaced/--run-composed", help="That run's start (demo --displaced/--composed)."
+    ),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
 ) -> None:
     """Render random dry-lab peg-transfer scenes with exact ground truth (deterministic for a seed)."""
@@ -44,13 +61,25 @@ def synth_command(
     if preview is not None:
         output_path(preview, what="preview", overwrite=True, parents=True)
     cfg = load_scene_config(config) if config is not None else SceneConfig()
+    recorded = None
+    if poses:
+        if out is None:
+            fail("--poses needs an output folder OUT")
+        from ravencam.sources.world import run_poses
+
+        scenario = None if run_scenario == "none" else run_scenario
+        recorded = [
+            p
+            for log in poses
+            for p in run_poses(log, scenario=scenario, seed=run_seed, displaced=run_displaced)
+        ]
     if out is not None:
-        _write(out, pairs, seed, cfg, progress)
+        _write(out, pairs, seed, cfg, progress, recorded)
     if preview is not None:
         _preview(preview, cfg, seed, min(preview_pairs, pairs))
 
 
-def _write(out: Path, pairs: int, seed: int, cfg, show_progress: bool) -> None:
+def _write(out: Path, pairs: int, seed: int, cfg, show_progress: bool, poses=None) -> None:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from ravencam.scene.dataset import write_dataset
@@ -58,8 +87,10 @@ def _write(out: Path, pairs: int, seed: int, cfg, show_progress: bool) -> None:
     columns = (TextColumn("synth"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     with Progress(*columns, disable=not show_progress, transient=True) as bar:
         task = bar.add_task("pairs", total=pairs)
-        write_dataset(out, pairs, seed, cfg, progress=lambda done, total: bar.update(task, completed=done))
-    typer.echo(f"wrote {pairs} pairs to {out}")
+        write_dataset(
+            out, pairs, seed, cfg, progress=lambda done, total: bar.update(task, completed=done), poses=poses
+        )
+    typer.echo(f"wrote {pairs} pairs to {out}" + (f" from {len(poses)} recorded poses" if poses else ""))
 
 
 def _preview(path: Path, cfg, seed: int, pairs: int) -> None:
