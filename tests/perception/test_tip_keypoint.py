@@ -46,7 +46,8 @@ def test_new_training_options_are_checked(rendered):
     with pytest.raises(ConfigError, match=r"--clip-grad-norm = 0.0 must be > 0"):
         tiny_config(clip_grad_norm=0.0)
     with pytest.raises(ConfigError, match=r"on a CPU use --bf16"):
-        train(tiny_config(amp=True, device="cpu"), load_annotations(rendered), None, rendered / "x", progress=False)
+        train(tiny_config(amp=True, device="cpu"), load_annotations(rendered), None, rendered / "x",
+              progress=False)
 
 
 def test_bf16_frozen_bn_channels_last_train_and_freeze_the_statistics(rendered, tmp_path):

@@ -29,7 +29,8 @@ def _pose_json(pose: CameraPose) -> dict:
 def demo_log(tmp_path_factory):
     """A real run log: 12 steps of the transfer demo on the renderer's truth (simulated arm on a pty)."""
     out = tmp_path_factory.mktemp("demo")
-    res = CliRunner().invoke(app, ["demo", "--perception", "truth", "--steps", "12", "--out", str(out), "--json"])
+    args = ["demo", "--perception", "truth", "--steps", "12", "--out", str(out), "--json"]
+    res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
     return out / "run.jsonl"
 
@@ -82,7 +83,10 @@ def test_scene_frame_poses_need_no_world_and_resume_checks_the_poses(tmp_path):
         ('{"pose": null}\n[1, 2]\n', "line 2 is a JSON list, expected an object"),
         ('{"index": 0}\n', "line 1 has no 'pose'"),
         ('{"pose": {"position_mm": [1, 2, 3]}}\n', "line 1: 'pose' has no 'optical_axis'"),
-        ('{"pose": {"position_mm": [1, 2], "optical_axis": [1, 0, 0]}}\n', "line 1: 'pose' is not a camera pose"),
+        (
+            '{"pose": {"position_mm": [1, 2], "optical_axis": [1, 0, 0]}}\n',
+            "line 1: 'pose' is not a camera pose",
+        ),
         ('{"pose": null}\n', "has no line with a camera pose"),
     ],
 )
@@ -92,7 +96,8 @@ def test_bad_or_truncated_run_logs_name_the_file_and_line(tmp_path, text, messag
     with pytest.raises(SceneError, match=message) as err:
         read_run_poses(log)
     assert str(log) in str(err.value) and "\n" not in str(err.value)
-    res = CliRunner().invoke(app, ["synth", str(tmp_path / "out"), "--poses", str(log), "--run-scenario", "none"])
+    args = ["synth", str(tmp_path / "out"), "--poses", str(log), "--run-scenario", "none"]
+    res = CliRunner().invoke(app, args)
     assert res.exit_code == 2 and res.output.count("\n") == 1 and message.split("'")[0] in res.output
 
 

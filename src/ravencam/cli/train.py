@@ -71,7 +71,9 @@ def train_command(
     seed: int = typer.Option(0, "--seed", help="Seed of weights, order and augmentation."),
     device: str = typer.Option("auto", "--device", help="auto (CUDA when present), cpu, cuda, cuda:1…"),
     amp: bool = typer.Option(False, "--amp", help="Mixed precision (CUDA only)."),
-    bf16: bool = typer.Option(False, "--bf16", help="bfloat16 autocast (CPUs with AVX512-BF16 or AMX; CUDA)."),
+    bf16: bool = typer.Option(
+        False, "--bf16", help="bfloat16 autocast (CPUs with AVX512-BF16 or AMX; CUDA)."
+    ),
     freeze_bn: bool = typer.Option(
         False, "--freeze-bn", help="BatchNorm statistics fixed (for fine-tuning from trained weights)."
     ),

@@ -118,7 +118,9 @@ class Detector:
         if tips not in ("auto", "keypoint", "mask"):
             raise ConfigError(f"tips = {tips!r}: use auto, keypoint or mask")
         if tips == "keypoint" and not model.roi_heads.has_keypoint():
-            raise ConfigError("tips = 'keypoint': this model has no jaw-tip keypoint branch (use auto or mask)")
+            raise ConfigError(
+                "tips = 'keypoint': this model has no jaw-tip keypoint branch (use auto or mask)"
+            )
         has_kp = model.roi_heads.has_keypoint()
         self.tips_from = "keypoint" if has_kp and tips != "mask" else "mask"
         """Where the graspers' jaw tips come from: the model's keypoint branch, or the masks."""

@@ -164,7 +164,8 @@ def add_tip_keypoint(model: MaskRCNN) -> None:
     carry visibility 0 and add nothing), on the final detections at inference (``keypoints`` ``(N, 1, 3)``).
     """
     heads = model.roi_heads
-    names = list(heads.mask_roi_pool.featmap_names) if heads.mask_roi_pool is not None else ["0", "1", "2", "3"]
+    pool = heads.mask_roi_pool
+    names = list(pool.featmap_names) if pool is not None else ["0", "1", "2", "3"]
     heads.keypoint_roi_pool = MultiScaleRoIAlign(featmap_names=names, output_size=14, sampling_ratio=2)
     channels = model.backbone.out_channels
     heads.keypoint_head = KeypointRCNNHeads(channels, TIP_KEYPOINT_LAYERS)

@@ -351,7 +351,9 @@ def train(
     model.to(device)
     if config.channels_last:
         model.to(memory_format=torch.channels_last)
-    tip_labels = set(classes.index_of(c) for c in classes.members("grasper")) if has_tip_keypoint(model) else None
+    tip_labels = None
+    if has_tip_keypoint(model):
+        tip_labels = {classes.index_of(c) for c in classes.members("grasper")}
     params = [p for p in model.parameters() if p.requires_grad]
     optimizer = torch.optim.SGD(
         params, lr=config.lr, momentum=config.momentum, weight_decay=config.weight_decay

@@ -112,8 +112,8 @@ def view_of_pose(pose: CameraPose, board_centre_mm=BOARD_CENTRE_MM) -> dict[str,
     """A scene-frame pose in the terms of ``SceneConfig``: ``distance_mm`` (camera to the board plane
     along the optical axis; inf when it looks above the horizon), ``elevation_deg`` (axis below the
     horizontal), ``azimuth_deg`` (about +y from +x, as the randomiser draws it), ``roll_deg`` (the
-    image's horizontal turned about the optical axis out of the level) and ``target_offset_mm`` (where the axis meets the board,
-    from its centre, in the board plane)."""
+    image's horizontal turned about the optical axis out of the level) and ``target_offset_mm`` (where
+    the axis meets the board, from its centre, in the board plane)."""
     h, v, n = pose.basis
     c = pose.position_mm
     board = np.asarray(board_centre_mm, float)
