@@ -1,4 +1,4 @@
-"""Detector: both eyes in one forward pass at native resolution, DESIGN's detection format, jaw tips."""
+"""Detector: both eyes in one forward pass at native resolution, the detection format of docs/formats.md, jaw tips."""
 
 from __future__ import annotations
 
