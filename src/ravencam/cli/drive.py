@@ -175,7 +175,12 @@ def _shipped_model() -> Path:
 
 @app.command(cls=_ViewCommand)
 def demo(
-    steps: int = typer.Option(200, "--steps", min=10, help="script frames to run (10 a second on the clock; with --lockstep, one per loop step)"),
+    steps: int = typer.Option(
+        200,
+        "--steps",
+        min=10,
+        help="script frames to run (10 a second on the clock; with --lockstep, one per loop step)",
+    ),
     out: Path = typer.Option(Path("demo-out"), "--out", help="folder for the run log, frames and video"),
     scenario: str = typer.Option("transfer", "--scenario", help=_SCENARIO_HELP),
     seed: int = typer.Option(0, "--seed", help="scene seed"),
