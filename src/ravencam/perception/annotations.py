@@ -335,13 +335,11 @@ def _checked_size(
     path: Path, where: str, declared: tuple[int, int] | None, limits: InputLimits
 ) -> tuple[int, int]:
     """The image's size from its header (nothing is decoded), checked against ``declared`` and ``limits``."""
-    from PIL import Image, UnidentifiedImageError
+    from ravencam.sources.images import image_size
 
-    try:
-        with Image.open(path) as img:
-            size = (int(img.width), int(img.height))
-    except (OSError, UnidentifiedImageError, ValueError) as err:
-        raise _Bad(f"{where}: cannot read the image {path.name} ({type(err).__name__}: {err})") from err
+    size = image_size(path)
+    if size is None:
+        raise _Bad(f"{where}: cannot read the image {path.name} (no PNG, JPEG, TIFF, BMP or WebP header)")
     if declared is not None and size != declared:
         raise _Bad(
             f"{where}: the image is {size[0]} × {size[1]} px but the annotations say "
