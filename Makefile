@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # torch/torchvision pinned to the builds this project is tested with; pyproject declares ranges.
 TORCH_PINS ?= torch==2.14.1 torchvision==0.29.1
 
-.PHONY: help venv demo lint test test-slow bench wheel firmware model model-poses model-data model-train model-eval model-ship clean
+.PHONY: help venv demo lint test test-slow bench wheel firmware model model-poses model-data model-train-tip model-train model-eval model-ship clean
 
 help:
 	@echo "make demo       create .venv, install, run the closed loop on the simulated arm and scene"
@@ -61,10 +61,15 @@ MODEL_DIR   ?= build/model
 RAVENCAM    := $(VENV)/bin/ravencam
 MODEL_V1_COMMIT := 6519213
 MODEL_INIT  := $(MODEL_DIR)/init-v1.pt
-MODEL_TRAIN := --arch mobilenet_v3_fpn --init $(MODEL_INIT) --tip-keypoint --freeze-bn --channels-last \
-	--train-layers all --epochs 12 --steps-per-epoch 50 --batch-size 2 --lr 0.006 --warmup-steps 30 \
-	--lr-schedule cosine --patience 0 --val-images 20 --min-size 540 --max-size 960 --rois-per-image 128 \
-	--proposals 500 --box-head-size 256 --seed 0
+# Two phases: the fresh keypoint branch alone on v1's frozen weights (its first, large gradients would
+# throw the trained heads off), then everything.
+MODEL_COMMON := --arch mobilenet_v3_fpn --tip-keypoint --freeze-bn --channels-last --batch-size 2 \
+	--patience 0 --val-images 20 --min-size 540 --max-size 960 --rois-per-image 128 --proposals 500 \
+	--box-head-size 256 --clip-grad-norm 10 --seed 0
+MODEL_TIP   := --init $(MODEL_INIT) --train-layers tip --epochs 4 --steps-per-epoch 50 --lr 0.01 \
+	--warmup-steps 20 --lr-schedule constant
+MODEL_TRAIN := --init $(MODEL_DIR)/run-tip/last.pt --train-layers all --epochs 16 --steps-per-epoch 100 \
+	--lr 0.004 --warmup-steps 50 --lr-schedule cosine
 MODEL_DATA  := $(MODEL_DIR)/train $(MODEL_DIR)/onpolicy-model-transfer $(MODEL_DIR)/onpolicy-truth
 
 MODEL_FILE  := src/ravencam/data/models/synthetic-mobilenet-v3.pt
@@ -100,9 +105,13 @@ model-data: $(STAMP) model-poses
 	$(RAVENCAM) synth $(MODEL_DIR)/val --pairs 40 --seed 2 -c recipes/model/train-scenes.toml --no-progress
 	$(RAVENCAM) synth $(MODEL_DIR)/test --pairs 120 --seed 3 -c recipes/model/test-scenes.toml --no-progress
 
-model-train: model-data
-	$(RAVENCAM) train $(MODEL_DATA) --val $(MODEL_DIR)/val --out $(MODEL_DIR)/run $(MODEL_TRAIN) \
-		--no-progress $(if $(wildcard $(MODEL_DIR)/run/last.pt),--resume)
+model-train-tip: model-data
+	$(RAVENCAM) train $(MODEL_DATA) --val $(MODEL_DIR)/val --out $(MODEL_DIR)/run-tip $(MODEL_COMMON) \
+		$(MODEL_TIP) --no-progress $(if $(wildcard $(MODEL_DIR)/run-tip/last.pt),--resume)
+
+model-train: model-train-tip
+	$(RAVENCAM) train $(MODEL_DATA) --val $(MODEL_DIR)/val --out $(MODEL_DIR)/run $(MODEL_COMMON) \
+		$(MODEL_TRAIN) --no-progress $(if $(wildcard $(MODEL_DIR)/run/last.pt),--resume)
 
 
 model-eval: model-train

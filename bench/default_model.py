@@ -5,7 +5,7 @@ The shipped model was trained at 540 px (short side). ``Detector`` runs it at th
 frames (``native_resolution=None``, auto) instead of at the frames' own size (``True``, what a model
 trained near 720 px gets). The other ways (issue 14): bfloat16 autocast (``Detector(bf16=True)``), fewer
 RPN proposals for the box head (``proposals``; torchvision's default keeps 1000), a smaller working size
-(480 px). All use the same weights, in the same run, on the same rendered pairs (seeds (``--seed``, i),
+(``short_side_px``: 480 and 432 px). All use the same weights, in the same run, on the same rendered pairs (seeds (``--seed``, i),
 test-scene ranges of recipes/model/test-scenes.toml when present): stereo-pair latency (median of
 ``--repeats`` per pair, the ways interleaved) and the paper's accuracy on both eyes.
 Run ``python bench/default_model.py --help``.
@@ -20,11 +20,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoint
 from ravencam.perception.default_model import default_model_path
 from ravencam.perception.detector import Detector
 from ravencam.perception.metrics import PerceptionReport
-from ravencam.perception.models import Preprocess
 from ravencam.scene import SceneConfig, load_scene_config, truth_detections
 from ravencam.scene.dataset import render_pair
 from ravencam.scene.render import Renderer
@@ -47,23 +45,16 @@ def main() -> None:
     renderer = Renderer(config.camera)
     weights = args.weights or default_model_path()
 
-    def small(min_size: int, max_size: int, **kw) -> Detector:
-        model, classes, _ = model_from_checkpoint(load_checkpoint(weights))
-        return Detector(
-            model,
-            classes,
-            preprocess=Preprocess(min_size=min_size, max_size=max_size),
-            native_resolution=False,
-            **kw,
-        )
-
     makers = {
         "native 720p": lambda: Detector.from_checkpoint(weights, native_resolution=True),
         "training size (auto)": lambda: Detector.from_checkpoint(weights),
         "bf16": lambda: Detector.from_checkpoint(weights, bf16=True),
         "300 proposals": lambda: Detector.from_checkpoint(weights, proposals=300),
         "100 proposals": lambda: Detector.from_checkpoint(weights, proposals=100),
-        "480 px": lambda: small(480, 854),
+        "480 px": lambda: Detector.from_checkpoint(weights, short_side_px=480),
+        "432 px": lambda: Detector.from_checkpoint(weights, short_side_px=432),
+        "100 proposals + 480 px": lambda: Detector.from_checkpoint(weights, proposals=100, short_side_px=480),
+        "100 proposals + 432 px": lambda: Detector.from_checkpoint(weights, proposals=100, short_side_px=432),
         "bf16 + 300 proposals": lambda: Detector.from_checkpoint(weights, bf16=True, proposals=300),
         "native + 300 proposals": lambda: Detector.from_checkpoint(
             weights, native_resolution=True, proposals=300
@@ -94,13 +85,13 @@ def main() -> None:
         f"{weights.name} on {args.pairs} rendered 1280×720 pairs, {args.threads} threads, "
         f"median of {args.repeats} calls per pair"
     )
-    print(f"{'way':<22} {'s/pair':>8} {'speed-up':>9} {'accuracy':>9} {'graspers':>9} {'blocks':>8}")
+    print(f"{'way':<24} {'s/pair':>8} {'speed-up':>9} {'accuracy':>9} {'graspers':>9} {'blocks':>8}")
     for name in ways:
         t = float(np.median(times[name]))
         s = reports[name].summary()
         g = s["per_group"]
         print(
-            f"{name:<22} {t:8.3f} {base / t:8.2f}× {100 * s['accuracy']:8.1f}% "
+            f"{name:<24} {t:8.3f} {base / t:8.2f}× {100 * s['accuracy']:8.1f}% "
             f"{100 * g['grasper']['accuracy']:8.1f}% {100 * g['block']['accuracy']:7.1f}%"
         )
 

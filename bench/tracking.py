@@ -9,7 +9,8 @@ group), the graspers' image speed, and identity: per true object the number of t
 the frames on which a track sat on another object of its class than the one it started on (swaps).
 
 Part 2, the loop (``--part loop``): ``run_simulated`` on the transfer scenario from the demo's displaced
-start (what ``make demo`` runs) with the shipped model,
+start (what ``make demo`` runs) with the shipped model (or ``--weights``), for each of ``--variants``
+(settings as ``--set`` gives them: the stereo mode, the detector's proposals and working size),
 latency-faithful (the scene on the clock, the detector in its worker on the newest frame, the tracker
 in between), ``policy.stale_after_s`` at its default, for each ``--threads`` (torch threads of the
 detector; OpenCV 1 thread in the loop) and, with ``--lockstep-steps N``, a lockstep run of N steps
@@ -18,7 +19,7 @@ frames skipped, the median age of the detection behind the objects, steps held f
 the first detection, commands sent, and the share of frames with every object in view.
 
 Run ``python bench/tracking.py --part tracker`` (about a minute) or ``--part loop [--frames 200]
-[--threads 1,2] [--lockstep-steps 60]``.
+[--threads 1,2] [--lockstep-steps 60] [--variants defaults 'perception.stereo=left+match']``.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -123,32 +125,36 @@ def tracker_part(args) -> None:
 
 
 def loop_part(args) -> None:
+    from ravencam.config.loader import settings_from_options
     from ravencam.perception.default_model import default_model_path
-    from ravencam.perception.detector import Detector
     from ravencam.pipeline.demo import DEMO_MODEL_STALE_S, run_simulated
-    from ravencam.pipeline.perceiver import AsyncPerceiver, set_threads, stereo_detect
+    from ravencam.pipeline.perceiver import AsyncPerceiver, detector_for_loop, set_threads, stereo_detect
     from ravencam.sources.world import DEMO_OFFSET
 
     load = os.getloadavg()
-    settings = Settings()
-    detector = Detector.from_checkpoint(default_model_path())
-    detect = stereo_detect(detector, settings)
+    weights = args.weights or default_model_path()
     rows = []
-    for threads in [int(t) for t in args.threads.split(",")]:
-        set_threads(threads, 1)
-        with AsyncPerceiver(detect, settings, threads=threads) as perceive:
-            run = run_simulated(
-                "transfer",
-                steps=args.frames,
-                seed=args.seed,
-                settings=settings,
-                perceive=perceive,
-                perception="shipped model",
-                offset=DEMO_OFFSET,
-                lockstep=False,
-            )
-        rows.append((f"latency-faithful, detector {threads} thread(s)", run))
+    for variant in args.variants:
+        assignments = [] if variant == "defaults" else variant.split()
+        settings = settings_from_options(None, assignments, env={}).settings
+        detect = stereo_detect(detector_for_loop(weights, settings), settings)
+        for threads in [int(t) for t in args.threads.split(",")]:
+            set_threads(threads, 1)
+            with AsyncPerceiver(detect, settings, threads=threads) as perceive:
+                run = run_simulated(
+                    "transfer",
+                    steps=args.frames,
+                    seed=args.seed,
+                    settings=settings,
+                    perceive=perceive,
+                    perception="model",
+                    offset=DEMO_OFFSET,
+                    lockstep=False,
+                )
+            rows.append((f"{variant}: latency-faithful, detector {threads} thread(s)", run))
     if args.lockstep_steps:
+        settings = Settings()
+        detect = stereo_detect(detector_for_loop(weights, settings), settings)
         set_threads(2, None)
         slow = settings.model_copy(
             update={"policy": settings.policy.model_copy(update={"stale_after_s": DEMO_MODEL_STALE_S})}
@@ -159,13 +165,15 @@ def loop_part(args) -> None:
             seed=args.seed,
             settings=slow,
             perceive=detect,
-            perception="shipped model",
+            perception="model",
             offset=DEMO_OFFSET,
             lockstep=True,
         )
-        rows.append((f"lockstep, {args.lockstep_steps} steps, stale limit {DEMO_MODEL_STALE_S} s", run))
+        rows.append(
+            (f"defaults: lockstep, {args.lockstep_steps} steps, stale limit {DEMO_MODEL_STALE_S} s", run)
+        )
     print(
-        f"\nloop: transfer, shipped model {default_model_path().name}, seed {args.seed}; load average at the "
+        f"\nloop: transfer, model {weights.name}, seed {args.seed}; load average at the "
         f"start {load[0]:.1f}, at the end {os.getloadavg()[0]:.1f} (2 cores)"
     )
     for name, run in rows:
@@ -191,6 +199,16 @@ def main() -> None:
     ap.add_argument("--latency", type=int, default=5, help="tracker part: frames until a detection arrives")
     ap.add_argument("--threads", default="1,2", help="loop part: torch threads of the detector to compare")
     ap.add_argument("--lockstep-steps", type=int, default=0, help="loop part: also a lockstep run of N steps")
+    ap.add_argument(
+        "--weights", type=Path, default=None, help="loop part: a checkpoint (default: the shipped model)"
+    )
+    ap.add_argument(
+        "--variants",
+        nargs="+",
+        default=["defaults"],
+        help="loop part: settings to compare, each 'defaults' or space-separated KEY=VALUE assignments "
+        "(as --set takes them), e.g. 'perception.stereo=left+match perception.proposals=100'",
+    )
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     (tracker_part if args.part == "tracker" else loop_part)(args)

@@ -5,8 +5,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+import torch
 
-from ravencam.errors import ConfigError, InputError
+from ravencam.errors import CheckpointError, ConfigError, InputError
 from ravencam.geometry.detections import StereoDetections
 from ravencam.perception.dataset import decode_rle
 from ravencam.perception.detector import Detector, detect_pair
@@ -108,6 +109,44 @@ def test_proposals_knob(tiny_run):
         Detector.from_checkpoint(tiny_run.out / "best.pt", proposals=5, max_detections=10)
 
 
+def test_short_side_px_sets_the_working_size_and_keeps_boxes_in_image_pixels(tiny_run):
+    # the tiny model was trained at 120 / 160 px; at 64 px its long side follows: 160 · 64 / 120 ≈ 85
+    det = Detector.from_checkpoint(tiny_run.out / "best.pt", short_side_px=64, score_thresh=0.0, device="cpu")
+    assert (det.preprocess.min_size, det.preprocess.max_size) == (64, 85)
+    image = cv2.cvtColor(
+        cv2.imread(str(tiny_run.train_file.parent / "images" / "000.png")), cv2.COLOR_BGR2RGB
+    )
+    calls = []
+    hook = det.model.backbone.register_forward_hook(lambda m, inp, out: calls.append(tuple(inp[0].shape)))
+    try:
+        (dets,) = det.detect([image])
+    finally:
+        hook.remove()
+    assert calls[0][2:] == (64, 96)  # 85 × 64, padded to multiples of 32
+    assert all(d.box[2] <= 160 and d.box[3] <= 120 for d in dets)
+    with pytest.raises(ConfigError, match=r"short_side_px = 10 must lie in \[64, 4096\] px"):
+        Detector.from_checkpoint(tiny_run.out / "best.pt", short_side_px=10)
+
+
+def test_folded_batch_norms_give_the_same_detections(tiny_run):
+    from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoint
+    from ravencam.perception.models import fuse_batch_norm
+
+    image = cv2.imread(str(tiny_run.train_file.parent / "images" / "002.png"))
+    kw = dict(score_thresh=0.0, device="cpu")
+    fused = Detector.from_checkpoint(tiny_run.out / "best.pt", fuse_bn=True, **kw)
+    plain = Detector.from_checkpoint(tiny_run.out / "best.pt", fuse_bn=False, **kw)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.model.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in plain.model.modules())
+    a, b = fused.detect_pair(image, image), plain.detect_pair(image, image)
+    assert [d.label for d in a.left] == [d.label for d in b.left] and a.left
+    assert np.allclose([d.box for d in a.left], [d.box for d in b.left], atol=1e-2)
+    assert np.allclose([d.score for d in a.left], [d.score for d in b.left], atol=1e-4)
+    model, _, _ = model_from_checkpoint(load_checkpoint(tiny_run.out / "best.pt"))
+    with pytest.raises(CheckpointError, match=r"fuse_batch_norm: put the model in eval mode first"):
+        fuse_batch_norm(model.train())
+
+
 def test_channels_last_gives_the_same_detections(tiny_run):
     image = cv2.imread(str(tiny_run.train_file.parent / "images" / "002.png"))
     kw = dict(score_thresh=0.0, device="cpu")
@@ -119,3 +158,18 @@ def test_channels_last_gives_the_same_detections(tiny_run):
     )
     assert [d.label for d in fast.left] == [d.label for d in plain.left] and fast.left
     assert np.allclose([d.box for d in fast.left], [d.box for d in plain.left], atol=1e-2)
+
+
+def test_the_loops_detector_takes_perception_proposals_and_short_side(tiny_run):
+    from ravencam.config.loader import settings_from_options
+    from ravencam.pipeline.perceiver import detector_for_loop
+
+    settings = settings_from_options(
+        None, ["perception.proposals=20", "perception.short_side_px=64"], env={}
+    ).settings
+    det = detector_for_loop(tiny_run.out / "best.pt", settings)
+    assert det.model.rpn.post_nms_top_n() == 20 and det.model.roi_heads.detections_per_img == 20
+    assert det.preprocess.min_size == 64
+    default = detector_for_loop(tiny_run.out / "best.pt", settings_from_options(None, env={}).settings)
+    assert default.model.rpn.post_nms_top_n() == 100
+    assert default.preprocess.min_size == 120  # the model's training size

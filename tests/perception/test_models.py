@@ -44,11 +44,24 @@ def test_train_layers_heads_all_and_n():
     assert [trainable(s) for s in stages] == [False] * (len(stages) - 2) + [True, True]
     set_trainable_layers(model, "all")
     assert all(p.requires_grad for p in model.parameters())
-    with pytest.raises(CheckpointError, match=rf"--train-layers 99: use heads, all or 0..{len(stages)}"):
+    with pytest.raises(CheckpointError, match=rf"--train-layers 99: use heads, all, tip or 0..{len(stages)}"):
         set_trainable_layers(model, 99)
     assert parse_train_layers("3") == 3 and parse_train_layers("heads") == "heads"
-    with pytest.raises(CheckpointError, match=r"--train-layers 'some': use heads, all or a number"):
+    with pytest.raises(CheckpointError, match=r"--train-layers 'some': use heads, all, tip or a number"):
         parse_train_layers("some")
+
+
+def test_train_layers_tip_trains_the_keypoint_branch_alone():
+    model = build_model("mobilenet_v3_fpn", 3, tip_keypoint=True)
+    set_trainable_layers(model, "tip")
+    trainable = {n for n, p in model.named_parameters() if p.requires_grad}
+    assert trainable and all(n.startswith("roi_heads.keypoint_") for n in trainable)
+    assert not any(p.requires_grad for p in model.roi_heads.box_predictor.parameters())
+    assert parse_train_layers("tip") == "tip"
+    with pytest.raises(
+        CheckpointError, match=r"--train-layers tip: the model has no jaw-tip keypoint branch"
+    ):
+        set_trainable_layers(build_model("mobilenet_v3_fpn", 3), "tip")
 
 
 def test_unknown_arch_and_too_few_classes():

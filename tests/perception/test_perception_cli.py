@@ -115,7 +115,7 @@ def test_evaluate_table(tiny_run):
         ),
         (
             ["train", "{data}", "--out", "{tmp}/r", "--train-layers", "some"],
-            "--train-layers 'some': use heads, all or a number of backbone stages",
+            "--train-layers 'some': use heads, all, tip or a number of backbone stages",
         ),
         (
             ["train", "{data}", "--out", "{tmp}/r", "--arch", "vgg16", "--init", "none"],

@@ -37,7 +37,8 @@ def train_command(
     train_layers: str = typer.Option(
         "heads",
         "--train-layers",
-        help="heads (the paper's), all, or N: the heads and the last N backbone stages.",
+        help="heads (the paper's), all, N: the heads and the last N backbone stages, or tip: the jaw-tip "
+        "keypoint branch alone (a warm-up for a fresh branch; needs --tip-keypoint).",
     ),
     epochs: int | None = typer.Option(
         None, "--epochs", help="Most epochs (default 20, the paper's; with --resume: the run's own)."

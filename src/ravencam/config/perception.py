@@ -19,6 +19,20 @@ class PerceptionSettings(BaseModel):
         description="both: detect in both eyes, and find an object seen in one eye only in the other by "
         "matching; left+match: detect in the left eye only and find each object in the right eye by matching",
     )
+    proposals: int = Field(
+        100,
+        ge=1,
+        le=2000,
+        description="RPN proposals per image kept for the model's box head in the loop; its cost scales with "
+        "them, and a scene of a few objects needs far fewer than torchvision's 1000",
+    )
+    short_side_px: int | None = Field(
+        None,
+        ge=64,
+        le=4096,
+        description="the model works at this short side in the loop (unset: its training size); fewer pixels "
+        "are faster, smaller objects are harder",
+    )
     match_min_score: float = Field(
         0.5, ge=-1, le=1, description="normalised cross-correlation below which a stereo match is not trusted"
     )

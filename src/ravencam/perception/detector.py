@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +16,7 @@ from ravencam.config import ClassList
 from ravencam.errors import ConfigError, InputError
 from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoint
-from ravencam.perception.models import Preprocess
+from ravencam.perception.models import Preprocess, fuse_batch_norm
 from ravencam.perception.tips import jaw_tip
 
 __all__ = ["Detector", "bgr_to_rgb", "detect_pair", "encode_mask"]
@@ -62,6 +63,13 @@ class Detector:
             masks and keypoints come out in float32.
         tips: where the graspers' jaw tips come from: ``"auto"`` (the keypoint branch when the model has
             one, else the masks), ``"keypoint"`` (an error for a model without the branch) or ``"mask"``.
+        short_side_px: work at this short side instead of the training ``min_size`` (the long side
+            scaled alike): fewer pixels for the backbone, smaller objects for the heads
+            (``bench/default_model.py`` measures both). ``native_resolution`` still applies when the
+            images' short side is within ``NATIVE_TOLERANCE`` of it.
+        fuse_bn: fold the BatchNorms into the convolutions before them
+            (:func:`~ravencam.perception.models.fuse_batch_norm`; the same detections, faster). The
+            model is then for inference only.
     """
 
     def __init__(
@@ -81,6 +89,8 @@ class Detector:
         with_masks: bool = True,
         bf16: bool = False,
         tips: str = "auto",
+        short_side_px: int | None = None,
+        fuse_bn: bool = True,
     ) -> None:
         for name, v in (("score_thresh", score_thresh), ("nms_iou", nms_iou), ("mask_thresh", mask_thresh)):
             if not 0.0 <= v <= 1.0:
@@ -89,10 +99,18 @@ class Detector:
             raise ConfigError(f"max_detections = {max_detections} must be ≥ 1")
         if proposals is not None and proposals < max_detections:
             raise ConfigError(f"proposals = {proposals} must be ≥ max_detections = {max_detections}")
+        if short_side_px is not None:
+            if not 64 <= short_side_px <= 4096:
+                raise ConfigError(f"short_side_px = {short_side_px} must lie in [64, 4096] px")
+            # the long side keeps the trained proportion (960 / 540 for the shipped model)
+            long_px = round(preprocess.max_size * short_side_px / preprocess.min_size)
+            preprocess = replace(preprocess, min_size=short_side_px, max_size=long_px)
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
         self.model = model.eval().to(self.device)
+        if fuse_bn:
+            fuse_batch_norm(self.model)
         if channels_last:
             self.model.to(memory_format=torch.channels_last)
         self.model.roi_heads.score_thresh = score_thresh

@@ -49,6 +49,7 @@ __all__ = [
     "TIP_KEYPOINT_LAYERS",
     "TrainLayers",
     "add_tip_keypoint",
+    "fuse_batch_norm",
     "backbone_stages",
     "has_tip_keypoint",
     "build_model",
@@ -71,7 +72,7 @@ COCO_WEIGHTS = {
     "mobilenet_v3_fpn": FasterRCNN_MobileNet_V3_Large_FPN_Weights.COCO_V1,
 }
 
-TrainLayers = Literal["heads", "all"] | int
+TrainLayers = Literal["heads", "all", "tip"] | int
 
 TIP_KEYPOINT_LAYERS = (128, 128, 128, 128)
 """Widths of the jaw-tip keypoint head's 3 × 3 convolutions on 14 × 14 RoI features. torchvision's
@@ -229,6 +230,35 @@ def _load_coco(model: MaskRCNN, arch: str) -> None:
         )
 
 
+def fuse_batch_norm(model: nn.Module) -> int:
+    """Fold every BatchNorm that follows a convolution into that convolution's weights, for inference
+    (the network's arithmetic in fewer passes over memory: MobileNetV3's 46 BatchNorms cost about 15 % of
+    a CPU detection, ``bench/default_model.py``); returns how many were folded. The model must be in
+    eval mode and is not trainable afterwards."""
+    from torch.nn.utils.fusion import fuse_conv_bn_weights
+    from torchvision.ops.misc import FrozenBatchNorm2d
+
+    if model.training:
+        raise CheckpointError("fuse_batch_norm: put the model in eval mode first (it is for inference)")
+    folded = 0
+    for parent in model.modules():
+        names = list(parent._modules)
+        for a, b in zip(names, names[1:]):
+            conv, norm = parent._modules[a], parent._modules[b]
+            if not (isinstance(conv, nn.Conv2d) and isinstance(norm, (nn.BatchNorm2d, FrozenBatchNorm2d))):
+                continue
+            if norm.running_mean is None:  # a BatchNorm without running statistics cannot be folded
+                continue
+            eps = norm.eps
+            weight, bias = fuse_conv_bn_weights(
+                conv.weight, conv.bias, norm.running_mean, norm.running_var, eps, norm.weight, norm.bias
+            )
+            conv.weight, conv.bias = weight, bias
+            parent._modules[b] = nn.Identity()
+            folded += 1
+    return folded
+
+
 def _freeze_batch_norm(module: nn.Module, eps: float) -> None:
     for name, child in module.named_children():
         if isinstance(child, nn.BatchNorm2d):
@@ -261,11 +291,21 @@ def backbone_stages(model: MaskRCNN) -> list[list[nn.Module]]:
 
 def set_trainable_layers(model: MaskRCNN, layers: TrainLayers) -> None:
     """Choose what trains: ``"heads"`` (the paper: FPN, RPN and ROI heads; the backbone body frozen),
-    ``"all"``, or ``N`` — the heads and the last ``N`` backbone stages."""
+    ``"all"``, ``N`` — the heads and the last ``N`` backbone stages — or ``"tip"``: the jaw-tip keypoint
+    branch alone, a warm-up for a fresh branch on a trained model (docs/model-card.md) so that its first,
+    large gradients cannot disturb the trained weights."""
+    if layers == "tip":
+        if not has_tip_keypoint(model):
+            raise CheckpointError(
+                "--train-layers tip: the model has no jaw-tip keypoint branch; add --tip-keypoint"
+            )
+        for name, p in model.named_parameters():
+            p.requires_grad_(name.startswith(("roi_heads.keypoint_head.", "roi_heads.keypoint_predictor.")))
+        return
     stages = backbone_stages(model)
     n = {"heads": 0, "all": len(stages)}.get(layers, layers)  # type: ignore[call-overload]
     if not isinstance(n, int) or not 0 <= n <= len(stages):
-        raise CheckpointError(f"--train-layers {layers!r}: use heads, all or 0..{len(stages)}")
+        raise CheckpointError(f"--train-layers {layers!r}: use heads, all, tip or 0..{len(stages)}")
     for p in model.parameters():
         p.requires_grad_(True)
     for stage in stages[: len(stages) - n]:
@@ -276,11 +316,11 @@ def set_trainable_layers(model: MaskRCNN, layers: TrainLayers) -> None:
 
 def parse_train_layers(text: str) -> TrainLayers:
     """``heads``, ``all`` or a non-negative integer, as typed on the command line."""
-    if text in ("heads", "all"):
+    if text in ("heads", "all", "tip"):
         return text  # type: ignore[return-value]
     if text.isdigit():
         return int(text)
-    raise CheckpointError(f"--train-layers {text!r}: use heads, all or a number of backbone stages")
+    raise CheckpointError(f"--train-layers {text!r}: use heads, all, tip or a number of backbone stages")
 
 
 def coco_weights_path(arch: str) -> Path:

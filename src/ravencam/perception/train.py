@@ -404,7 +404,8 @@ def train(
                 sums = dict.fromkeys(("loss",) + LOSS_TERMS, 0.0)
                 t0, steps_now = clock(), 0
                 net.train()
-                if config.freeze_bn:
+                if config.freeze_bn or config.train_layers == "tip":
+                    # training the tip branch alone must not move the statistics of the frozen layers
                     _freeze_batchnorm(model)
                 for s in range(state["epoch_step"], config.steps_per_epoch):
                     lr = learning_rate(config, state["step"])

@@ -33,6 +33,7 @@ __all__ = [
     "AsyncPerceiver",
     "DetectionWorker",
     "WorkerStats",
+    "detector_for_loop",
     "loop_perceiver",
     "set_threads",
     "stereo_detect",
@@ -324,6 +325,20 @@ def timing_figures(records: list[dict[str, Any]], perceive: Any, mode: str) -> d
     return out
 
 
+def detector_for_loop(weights: Any, settings: Settings) -> Any:
+    """The :class:`~ravencam.perception.detector.Detector` of ``weights`` with the loop's
+    ``perception.proposals`` and ``perception.short_side_px`` (torch loaded here)."""
+    from ravencam.perception.detector import Detector
+
+    p = settings.perception
+    return Detector.from_checkpoint(
+        weights,
+        proposals=p.proposals,
+        max_detections=min(p.proposals, 50),
+        short_side_px=p.short_side_px,
+    )
+
+
 def loop_perceiver(
     weights: Any, settings: Settings, *, lockstep: bool, clock: Callable[[], float] = time.monotonic
 ) -> tuple[Any, str]:
@@ -337,12 +352,10 @@ def loop_perceiver(
 
     if weights is None:
         return truth_perceiver, TRUTH_LABEL
-    from ravencam.perception.detector import Detector  # torch only when a model is asked for
-
     label = f"model {Path(weights).name}"
     if settings.perception.stereo != "both":
         label += f" ({settings.perception.stereo})"
-    detect = stereo_detect(Detector.from_checkpoint(weights), settings)
+    detect = stereo_detect(detector_for_loop(weights, settings), settings)
     if lockstep:
         return detect, label
     set_threads(None, LOOP_CV_THREADS)
