@@ -10,7 +10,11 @@ the stereo figures of ``evaluate perception`` (share of true objects triangulate
 detections the matcher completed in the other eye, and the figures without that recovery (the paper's
 way: such objects are dropped).
 
-Run ``python bench/stereo_match.py [--pairs 12] [--threads 2]``.
+First, the matcher alone on the renderer's objects (what a perfect detector would give it: box, jaw tip,
+visible mask): its disparity against the truth of the pixels it compared and of the reference points
+(``--matcher-only`` stops there; no model is loaded).
+
+Run ``python bench/stereo_match.py [--pairs 12] [--threads 2] [--matcher-only]``.
 """
 
 from __future__ import annotations
@@ -24,16 +28,23 @@ import numpy as np
 import torch
 
 from ravencam.config import Settings
-from ravencam.geometry.detections import StereoDetections
+from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.geometry.pairing import pair_stereo
 from ravencam.perception.default_model import default_model_path
 from ravencam.perception.detector import Detector
 from ravencam.perception.metrics import PerceptionReport
 from ravencam.perception.stereo import stereo_errors
-from ravencam.perception.stereo_match import complete_stereo
+from ravencam.perception.stereo_match import (
+    RIM_PX,
+    complete_stereo,
+    detection_mask,
+    disparity_range_px,
+    match_detections,
+)
 from ravencam.scene import SceneConfig, load_scene_config, truth_detections
 from ravencam.scene.dataset import render_pair
 from ravencam.scene.render import Renderer
+from ravencam.scene.rle import encode_rle
 from ravencam.scene.truth import pair_truth
 
 TEST_SCENES = Path(__file__).resolve().parents[1] / "recipes" / "model" / "test-scenes.toml"
@@ -43,16 +54,62 @@ def _ref(eye):
     return eye.tip_px if eye.tip_px is not None else eye.centre_px
 
 
+def matcher_on_truth(pairs: int, seed: int, config, renderer, settings) -> None:
+    """The matcher alone: each object in view in the left eye given as the renderer draws it (its box,
+    reference point and visible mask, as a perfect detector would), matched into the right eye as
+    ``left+match`` does; its disparity against the truth of the pixels it compared (the median of
+    ``fx · baseline / depth`` over the object's visible pixels inside the window) and of the reference
+    point (a grasper's jaw tip; a block's box centre, whose disparity differs from its faces')."""
+    fb = settings.camera.fx * settings.camera.baseline_mm
+    d_range = disparity_range_px(settings.camera, settings.pairing)
+    err_window, err_ref, found, total = [], {"grasper": [], "block": []}, 0, 0
+    for i in range(pairs):
+        scene, render = render_pair(renderer, config, seed, i)
+        truth = pair_truth(scene, render)
+        height, width = render.left.image.shape[:2]
+        objs = [o for o in truth.objects if o.left.in_view and o.left.box is not None]
+        dets = []
+        for o in objs:
+            visible = render.left.instance_map == o.instance_id
+            point = o.left.tip_px if o.left.tip_px is not None else None
+            dets.append(Detection(o.label, 1.0, tuple(o.left.box), point, encode_rle(visible)))
+        masks = [detection_mask(d, height, width, RIM_PX) for d in dets]
+        disparity, _, windows = match_detections(dets, masks, render.left.image, render.right.image, d_range)
+        for o, d, (x0, y0, x1, y1) in zip(objs, disparity, windows):
+            total += 1
+            if np.isnan(d):
+                continue
+            found += 1
+            visible = render.left.instance_map == o.instance_id
+            inside = np.zeros_like(visible)
+            inside[int(y0) : int(np.ceil(y1)), int(x0) : int(np.ceil(x1))] = True
+            pix = visible & inside
+            err_window.append(abs(d - float(np.median(fb * render.left.inv_depth[pix]))))
+            if o.right.in_view:
+                group = "grasper" if o.left.tip_px is not None else "block"
+                err_ref[group].append(abs(d - (_ref(o.left)[0] - _ref(o.right)[0])))
+    print(
+        f"matcher on the renderer's objects ({pairs} pairs, {total} objects in the left eye, {found} matched): "
+        f"disparity error against the truth of the compared pixels median {np.median(err_window):.2f} px, "
+        f"p90 {np.percentile(err_window, 90):.2f} px; against the reference point's: graspers' jaw tips "
+        f"median {np.median(err_ref['grasper']):.2f} px, blocks' box centres {np.median(err_ref['block']):.2f} px"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=12, help="rendered pairs")
     ap.add_argument("--seed", type=int, default=77)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--matcher-only", action="store_true", help="the matcher on the renderer's objects only")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     config = load_scene_config(TEST_SCENES) if TEST_SCENES.is_file() else SceneConfig()
     renderer = Renderer(config.camera)
     settings = Settings(camera=config.camera)
+    matcher_on_truth(args.pairs, args.seed, config, renderer, settings)
+    if args.matcher_only:
+        return
     fb = settings.camera.fx * settings.camera.baseline_mm
     det = Detector.from_checkpoint(default_model_path())
     ways = ("both", "left+match")

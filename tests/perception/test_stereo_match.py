@@ -66,6 +66,20 @@ def test_an_unrelated_right_image_gives_nan_and_a_low_score():
     assert np.isnan(d[0]) and score[0] < 0.8
 
 
+def test_two_places_that_fit_alike_give_nan_not_a_guess():
+    left, _ = shifted_texture(5, 0.0, 1.5)
+    patch = left[:, 150:190]
+    right = np.full_like(left, 128)
+    right[:, 90:130] = patch  # the patch at disparity 60 …
+    right[:, 40:80] = patch  # … and at 110, alike
+    box = [[150, 0, 190, 64]]
+    d, score = match_boxes(left, right, box, disparity_range_px=(20, 140))
+    assert np.isnan(d[0]) and score[0] > 0.9
+    right[:, 40:80] = 128  # one place left: found
+    d, _ = match_boxes(left, right, box, disparity_range_px=(20, 140))
+    assert abs(d[0] - 60) < 0.25
+
+
 def test_no_boxes_give_empty_outputs():
     left, right = shifted_texture(1, 10.0, 2.0)
     d, score = match_boxes(left, right, np.zeros((0, 4)), (2.0, 80.0))
@@ -137,7 +151,7 @@ def test_rendered_blocks_are_found_at_their_true_disparity(rendered):
             errors.append(abs(dk - true))
     errors = np.asarray(errors)
     assert len(errors) >= 10
-    assert np.mean(np.isfinite(errors)) >= 0.9
+    assert np.mean(np.isfinite(errors)) >= 0.85  # the rest ambiguous (another block alike on its rows)
     finite = errors[np.isfinite(errors)]
     assert np.median(finite) <= 2.0
     assert np.max(finite) <= 10.0

@@ -32,12 +32,16 @@ __all__ = [
     "detection_mask",
     "disparity_range_px",
     "match_boxes",
+    "match_detections",
     "shifted_detection",
 ]
 
 MIN_SCORE = 0.5  # zero-mean NCC below which a peak is not trusted
 MAX_TEMPLATE_ROWS = 96  # taller boxes are sampled on every k-th row: rows add no horizontal information
 TIP_WINDOW_PX = 32  # half size of the window matched around a reference point (a grasper's jaw tip)
+REFINE_WINDOW_PX = 12  # half size of the second, finer window around a reference point
+REFINE_RANGE_PX = 3.0  # how far from the first answer the second may move
+UNIQUE_MARGIN = 0.1  # a second peak (outside the best one's lobe) within this of its score: ambiguous
 RIM_PX = 3  # masks grow by this much: the silhouette's edge moves with the object, its inside is often flat
 
 
@@ -125,6 +129,15 @@ def _match_one(
     k = int(np.argmax(r))
     score = float(r[k])
     if score < min_score or k == 0 or k == len(r) - 1:  # below threshold, or at the range's end
+        return math.nan, score
+    # the peak's own lobe: from it down to the first rise on each side
+    a, b = k, k
+    while a > 0 and r[a - 1] <= r[a]:
+        a -= 1
+    while b < len(r) - 1 and r[b + 1] <= r[b]:
+        b += 1
+    away = np.concatenate([r[:a], r[b + 1 :]])
+    if away.size and float(away.max()) > score - UNIQUE_MARGIN:  # two places fit alike: say neither
         return math.nan, score
     # index k puts the template's left edge at column x0 − d_hi + k
     return float(d_hi - (k + _peak_subpixel(r, k))), score
@@ -237,6 +250,40 @@ def _flip_detection(det: Detection, width: int) -> Detection:
     return replace(det, box=(width - x1, y0, width - x0, y1), point=point, mask=None)
 
 
+def match_detections(
+    dets: Sequence[Detection],
+    masks: Sequence[np.ndarray | None],
+    src_rgb: np.ndarray,
+    dst_rgb: np.ndarray,
+    d_range: tuple[float, float],
+    min_score: float = MIN_SCORE,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What :func:`complete_stereo` matches for each of ``dets`` (seen in ``src_rgb``; ``masks`` grown as
+    :func:`detection_mask` with ``RIM_PX`` gives them, or None): ``disparity_px`` ``(N,)``, ``score``
+    ``(N,)`` as :func:`match_boxes` returns them, and the windows compared ``(N, 4)`` px (the box, or the
+    part of it around the reference point)."""
+    height, width = src_rgb.shape[:2]
+    windows = np.array([_match_window(d, m is not None, width, height) for d, m in zip(dets, masks)])
+    windows = windows.reshape(-1, 4)
+    disparity, score = match_boxes(src_rgb, dst_rgb, windows, d_range, masks_left=masks, min_score=min_score)
+    # a reference point's own disparity: a smaller window around it, near the first answer (the first,
+    # larger window is what finds the object; its disparity is that of the window's texture, not the point's)
+    for k, det in enumerate(dets):
+        if det.point is None or np.isnan(disparity[k]) or REFINE_WINDOW_PX <= 0:
+            continue
+        px, py = det.point
+        x0, y0, x1, y1 = windows[k]
+        r = REFINE_WINDOW_PX
+        small = (max(x0, px - r), max(y0, py - r), min(x1, px + r), min(y1, py + r))
+        if small[2] - small[0] < 8 or small[3] - small[1] < 8:
+            continue
+        lo, hi = disparity[k] - REFINE_RANGE_PX, disparity[k] + REFINE_RANGE_PX
+        d2, s2 = match_boxes(src_rgb, dst_rgb, [small], (lo, hi), masks_left=[masks[k]], min_score=min_score)
+        if not np.isnan(d2[0]):
+            disparity[k], windows[k] = d2[0], small
+    return disparity, score, windows
+
+
 def _complete(
     dets: Sequence[Detection],
     masks: Sequence[np.ndarray | None],
@@ -248,9 +295,8 @@ def _complete(
     """Each of ``dets`` (seen in ``src_rgb``) found in ``dst_rgb``, None where the match fails."""
     if not dets:
         return []
-    height, width = src_rgb.shape[:2]
-    boxes = np.array([_match_window(d, m is not None, width, height) for d, m in zip(dets, masks)])
-    disparity, score = match_boxes(src_rgb, dst_rgb, boxes, d_range, masks_left=masks, min_score=min_score)
+    width = src_rgb.shape[1]
+    disparity, score, _ = match_detections(dets, masks, src_rgb, dst_rgb, d_range, min_score)
     return [
         None if np.isnan(d) else shifted_detection(det, float(d), float(s), width)
         for det, d, s in zip(dets, disparity, score)
