@@ -3,7 +3,8 @@ each as a ratio against native 720p in the same run.
 
 The shipped model was trained at 540 px (short side). ``Detector`` runs it at that size on 1280×720
 frames (``native_resolution=None``, auto) instead of at the frames' own size (``True``, what a model
-trained near 720 px gets). The other ways (issue 14): bfloat16 autocast (``Detector(bf16=True)``), fewer
+trained near 720 px gets). Every way but one folds the BatchNorms into the convolutions
+(``fuse_bn``, the default); "BatchNorm not folded" shows what that saves. The other ways (issue 14): bfloat16 autocast (``Detector(bf16=True)``), fewer
 RPN proposals for the box head (``proposals``; torchvision's default keeps 1000), a smaller working size
 (``short_side_px``: 480 and 432 px). All use the same weights, in the same run, on the same rendered pairs (seeds (``--seed``, i),
 test-scene ranges of recipes/model/test-scenes.toml when present): stereo-pair latency (median of
@@ -48,6 +49,7 @@ def main() -> None:
     makers = {
         "native 720p": lambda: Detector.from_checkpoint(weights, native_resolution=True),
         "training size (auto)": lambda: Detector.from_checkpoint(weights),
+        "BatchNorm not folded": lambda: Detector.from_checkpoint(weights, fuse_bn=False),
         "bf16": lambda: Detector.from_checkpoint(weights, bf16=True),
         "300 proposals": lambda: Detector.from_checkpoint(weights, proposals=300),
         "100 proposals": lambda: Detector.from_checkpoint(weights, proposals=100),

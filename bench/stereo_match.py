@@ -31,7 +31,6 @@ from ravencam.config import Settings
 from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.geometry.pairing import pair_stereo
 from ravencam.perception.default_model import default_model_path
-from ravencam.perception.detector import Detector
 from ravencam.perception.metrics import PerceptionReport
 from ravencam.perception.stereo import stereo_errors
 from ravencam.perception.stereo_match import (
@@ -41,6 +40,7 @@ from ravencam.perception.stereo_match import (
     disparity_range_px,
     match_detections,
 )
+from ravencam.pipeline.perceiver import detector_for_loop
 from ravencam.scene import SceneConfig, load_scene_config, truth_detections
 from ravencam.scene.dataset import render_pair
 from ravencam.scene.render import Renderer
@@ -101,6 +101,7 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=12, help="rendered pairs")
     ap.add_argument("--seed", type=int, default=77)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--weights", type=Path, default=None, help="a checkpoint (default: the shipped model)")
     ap.add_argument("--matcher-only", action="store_true", help="the matcher on the renderer's objects only")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -111,7 +112,8 @@ def main() -> None:
     if args.matcher_only:
         return
     fb = settings.camera.fx * settings.camera.baseline_mm
-    det = Detector.from_checkpoint(default_model_path())
+    weights = args.weights or default_model_path()
+    det = detector_for_loop(weights, settings)  # as the loop runs it (perception.proposals)
     ways = ("both", "left+match")
     times: dict[str, list[float]] = {w: [] for w in ways}
     rows = ("both, no recovery", *ways)
@@ -168,7 +170,7 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.1f} on 2 cores")
     print(
         f"\n{args.pairs} pairs {config.camera.width}×{config.camera.height}, torch threads {args.threads}, "
-        f"shipped model {default_model_path().name}"
+        f"model {weights.name}, {settings.perception.proposals} proposals"
     )
     for w in rows:
         acc = reports[w].summary()["accuracy"]

@@ -187,6 +187,24 @@ def test_left_plus_match_pairs_the_objects_that_both_eyes_pair(rendered):
     assert n_match >= 0.85 * n_both
 
 
+def test_a_reference_point_gets_its_own_disparity_not_its_windows_mean():
+    """A slanted surface (disparity 60 px at x = 80, rising 0.05 px per px): a detection with its point
+    at x = 80 is placed in the right eye by the disparity there, not by the mean over its box."""
+    left, _ = shifted_texture(11, 0.0, 1.5, h=64, w=400)
+    d0, slope, x_ref = 60.0, 0.05, 80.0
+    # right(x_r) = left(x_l) where x_l − D(x_l) = x_r, D(x) = d0 + slope · (x − x_ref)
+    x_r = np.arange(400, dtype=np.float32)
+    x_l = (x_r + d0 - slope * x_ref) / (1 - slope)
+    map_x = np.repeat(x_l[None, :], 64, axis=0).astype(np.float32)
+    map_y = np.repeat(np.arange(64, dtype=np.float32)[:, None], 400, axis=1)
+    right = cv2.remap(left, map_x, map_y, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    det = Detection("left_grasper", 0.9, (70.0, 4.0, 330.0, 60.0), (x_ref, 32.0), None)
+    cfg = Settings()
+    out, _ = complete_stereo(StereoDetections((det,), ()), left, right, cfg, mode="left+match")
+    (found,) = out.right
+    assert abs((x_ref - found.point[0]) - d0) < 0.5
+
+
 def test_both_mode_recovers_an_object_missed_in_one_eye(rendered):
     cfg = Settings()
     pair, truth = rendered[0]
