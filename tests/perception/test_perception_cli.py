@@ -118,6 +118,14 @@ def test_evaluate_table(tiny_run):
             "--train-layers 'some': use heads, all, tip or a number of backbone stages",
         ),
         (
+            ["train", "{data}", "--out", "{tmp}/r", "--keypoint-loss-weight", "0"],
+            "--keypoint-loss-weight = 0.0 must lie in (0, 100]",
+        ),
+        (
+            ["train", "{data}", "--out", "{tmp}/r", "--train-layers", "tip", "--init", "none"],
+            "--train-layers tip: the model has no jaw-tip keypoint branch; add --tip-keypoint",
+        ),
+        (
             ["train", "{data}", "--out", "{tmp}/r", "--arch", "vgg16", "--init", "none"],
             "unknown architecture 'vgg16'; known: resnet50_fpn, resnet50_fpn_v2, mobilenet_v3_fpn",
         ),

@@ -86,6 +86,11 @@ def train_command(
     tip_keypoint: bool = typer.Option(
         False, "--tip-keypoint", help="Add the jaw-tip keypoint branch (trained on the annotations' points)."
     ),
+    keypoint_loss_weight: float = typer.Option(
+        1.0,
+        "--keypoint-loss-weight",
+        help="Weight of the jaw-tip keypoint loss in the total (its gradient outweighs the others' 4–5×).",
+    ),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its last.pt."),
     class_attribute: str = typer.Option(
         "class", "--class-attribute", help="VIA region attribute with the class."
@@ -142,6 +147,7 @@ def train_command(
         freeze_bn=freeze_bn,
         channels_last=channels_last,
         clip_grad_norm=clip_grad_norm,
+        keypoint_loss_weight=keypoint_loss_weight,
         min_size=min_size,
         max_size=max_size,
         model_kwargs={

@@ -97,6 +97,7 @@ class TrainConfig:
     freeze_bn: bool = False
     channels_last: bool = False
     clip_grad_norm: float | None = None
+    keypoint_loss_weight: float = 1.0
     min_size: int = 800
     max_size: int = 1333
     model_kwargs: dict[str, Any] = field(default_factory=dict)
@@ -111,6 +112,8 @@ class TrainConfig:
             raise ConfigError("--patience and --warmup-steps must be ≥ 0")
         if self.clip_grad_norm is not None and not self.clip_grad_norm > 0:
             raise ConfigError(f"--clip-grad-norm = {self.clip_grad_norm} must be > 0")
+        if not 0 < self.keypoint_loss_weight <= 100:
+            raise ConfigError(f"--keypoint-loss-weight = {self.keypoint_loss_weight} must lie in (0, 100]")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ConfigError(f"--lr-schedule {self.lr_schedule!r}: use {' or '.join(LR_SCHEDULES)}")
 
@@ -415,7 +418,7 @@ def train(
                     images, targets = _to(device, *collate([train_set[int(i)] for i in idx]))
                     with _autocast(device, config):
                         losses = net(images, _model_targets(targets, images, tip_labels))
-                        total = sum(losses.values())
+                        total = _weighted_total(losses, config.keypoint_loss_weight)
                     if not torch.isfinite(total):
                         raise PerceptionError(
                             f"the training loss became {float(total.detach())} at step "
@@ -447,7 +450,16 @@ def train(
                     if on_step is not None and rank == 0:
                         on_step(state["step"], values)
                 elapsed = max(clock() - t0, 1e-9)
-                val_loss = _validate(model, val_set, device, config.val_images, world, rank, tip_labels)
+                val_loss = _validate(
+                    model,
+                    val_set,
+                    device,
+                    config.val_images,
+                    world,
+                    rank,
+                    tip_labels,
+                    config.keypoint_loss_weight,
+                )
                 row = {
                     "epoch": epoch + 1,
                     "step": state["step"],
@@ -488,6 +500,13 @@ def train(
 
 
 @torch.no_grad()
+def _weighted_total(losses: dict[str, torch.Tensor], keypoint_loss_weight: float) -> torch.Tensor:
+    """The loss that is minimised: the sum of the terms, the jaw-tip keypoint's times its weight (its
+    cross-entropy over a 56 × 56 heatmap is 4–8 against the others' 0.1–0.5, and its gradient through
+    the shared layers 4–5 × theirs; docs/model-card.md)."""
+    return sum(v * keypoint_loss_weight if k == "loss_keypoint" else v for k, v in losses.items())
+
+
 def _validate(
     model: nn.Module,
     val_set: DetectionDataset | None,
@@ -496,8 +515,10 @@ def _validate(
     world: int,
     rank: int,
     tip_labels: set[int] | None = None,
+    keypoint_loss_weight: float = 1.0,
 ) -> float:
-    """Mean total loss over the validation images (each rank its share, averaged over ranks)."""
+    """Mean total loss (weighted as in training) over the validation images (each rank its share,
+    averaged over ranks)."""
     if val_set is None:
         return math.nan
     model.train()
@@ -506,7 +527,8 @@ def _validate(
     total, count = 0.0, 0
     for i in range(rank, n, world):
         images, targets = _to(device, *collate([val_set[i]]))
-        total += float(sum(model(images, _model_targets(targets, images, tip_labels)).values()))
+        losses = model(images, _model_targets(targets, images, tip_labels))
+        total += float(_weighted_total(losses, keypoint_loss_weight))
         count += 1
     if world > 1:
         t = torch.tensor([total, count], dtype=torch.float64, device=device)
