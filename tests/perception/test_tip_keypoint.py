@@ -81,6 +81,24 @@ def test_bf16_frozen_bn_channels_last_train_and_freeze_the_statistics(rendered, 
     assert result.steps == 2 and np.isfinite(result.history[-1]["loss"])
 
 
+def test_train_layers_tip_moves_the_keypoint_branch_alone(rendered, tmp_path):
+    data = load_annotations(rendered)
+    plain = train(
+        _kp_config(epochs=1, steps_per_epoch=1, batch_size=1), data, None, tmp_path / "a", progress=False
+    )
+    before = {k: v.clone() for k, v in load_checkpoint(plain.last)["model"].items()}
+    result = train(
+        _kp_config(epochs=1, steps_per_epoch=3, batch_size=1, init=str(plain.last), train_layers="tip"),
+        data,
+        None,
+        tmp_path / "b",
+        progress=False,
+    )
+    after = load_checkpoint(result.last)["model"]
+    moved = {k for k, v in after.items() if v.is_floating_point() and not torch.equal(v, before[k])}
+    assert moved and all(k.startswith("roi_heads.keypoint_") for k in moved), sorted(moved)[:5]
+
+
 def test_keypoint_loss_falls_on_rendered_pairs_and_round_trips(rendered, tmp_path):
     data = load_annotations(rendered)
     losses: list[float] = []

@@ -133,3 +133,18 @@ def test_early_stopping_rule():
     assert early_stopping(9.0, 2.0, 50, 0) == (False, 2.0, 51, False)  # patience 0: never stop
     improved, best, bad, stop = early_stopping(nan, inf, 0, 3)
     assert (improved, best, bad, stop) == (True, inf, 0, False)  # no validation data
+
+
+def test_the_keypoint_loss_weight_scales_its_term_and_keeps_the_graph():
+    import torch
+
+    from ravencam.perception.train import _weighted_total
+
+    a = torch.tensor(2.0, requires_grad=True)
+    b = torch.tensor(3.0, requires_grad=True)
+    total = _weighted_total({"loss_classifier": a * 1.0, "loss_keypoint": b * 1.0}, 0.2)
+    assert total.requires_grad and float(total) == pytest.approx(2.6)
+    total.backward()
+    assert float(a.grad) == 1.0 and float(b.grad) == pytest.approx(0.2)
+    with pytest.raises(ConfigError, match=r"--keypoint-loss-weight = 0.0 must lie in \(0, 100\]"):
+        tiny_config(keypoint_loss_weight=0.0)

@@ -499,7 +499,6 @@ def train(
     )
 
 
-@torch.no_grad()
 def _weighted_total(losses: dict[str, torch.Tensor], keypoint_loss_weight: float) -> torch.Tensor:
     """The loss that is minimised: the sum of the terms, the jaw-tip keypoint's times its weight (its
     cross-entropy over a 56 × 56 heatmap is 4–8 against the others' 0.1–0.5, and its gradient through
@@ -507,6 +506,7 @@ def _weighted_total(losses: dict[str, torch.Tensor], keypoint_loss_weight: float
     return sum(v * keypoint_loss_weight if k == "loss_keypoint" else v for k, v in losses.items())
 
 
+@torch.no_grad()
 def _validate(
     model: nn.Module,
     val_set: DetectionDataset | None,
