@@ -154,7 +154,7 @@ def loop_part(args) -> None:
             rows.append((f"{variant}: latency-faithful, detector {threads} thread(s)", run))
     if args.lockstep_steps:
         settings = Settings()
-        detect = stereo_detect(detector_for_loop(weights, settings), settings)
+        detect = stereo_detect(detector_for_loop(weights, settings), settings, lockstep=True)
         set_threads(2, None)
         slow = settings.model_copy(
             update={"policy": settings.policy.model_copy(update={"stale_after_s": DEMO_MODEL_STALE_S})}

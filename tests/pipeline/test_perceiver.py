@@ -187,3 +187,16 @@ def test_lockstep_shows_script_frame_k_at_step_k_and_latency_faithful_follows_th
         for r in fast.records
     ]
     assert shown == sorted(shown)  # the script only moves forward
+
+
+def test_auto_stereo_is_one_eye_on_a_cpu_in_real_time_and_both_otherwise():
+    from ravencam.config.loader import settings_from_options
+    from ravencam.pipeline.perceiver import stereo_mode
+
+    auto = Settings()
+    assert auto.perception.stereo == "auto"
+    assert stereo_mode(auto, "cpu", lockstep=False) == "left+match"
+    assert stereo_mode(auto, "cpu", lockstep=True) == "both"
+    assert stereo_mode(auto, "cuda:0", lockstep=False) == "both"
+    both = settings_from_options(None, ["perception.stereo=both"], env={}).settings
+    assert stereo_mode(both, "cpu", lockstep=False) == "both"

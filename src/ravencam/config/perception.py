@@ -14,10 +14,11 @@ class PerceptionSettings(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)  # every float finite
 
-    stereo: Literal["both", "left+match"] = Field(
-        "both",
+    stereo: Literal["auto", "both", "left+match"] = Field(
+        "auto",
         description="both: detect in both eyes, and find an object seen in one eye only in the other by "
-        "matching; left+match: detect in the left eye only and find each object in the right eye by matching",
+        "matching; left+match: detect in the left eye only and find each object in the right eye by matching "
+        "(half the detection time); auto: left+match on a CPU in real time, both on a GPU or in lockstep",
     )
     proposals: int = Field(
         100,

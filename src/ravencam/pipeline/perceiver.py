@@ -37,6 +37,7 @@ __all__ = [
     "loop_perceiver",
     "set_threads",
     "stereo_detect",
+    "stereo_mode",
     "timing_figures",
 ]
 
@@ -257,14 +258,25 @@ def _aged(detections: StereoDetections, detected_s: float, t_s: float) -> Stereo
     )
 
 
-def stereo_detect(detector: Any, settings: Settings) -> Detect:
+def stereo_mode(settings: Settings, device: str, *, lockstep: bool) -> str:
+    """The ``perception.stereo`` mode a loop runs: ``auto`` is ``both`` where the detector's time does not
+    age the objects (lockstep) or is short (a CUDA device), and ``left+match`` on a CPU in real time,
+    where one eye instead of two halves the detection time and with it the age of what the loop acts on
+    (docs/closed-loop.md)."""
+    mode = settings.perception.stereo
+    if mode != "auto":
+        return mode
+    return "both" if lockstep or device.startswith("cuda") else "left+match"
+
+
+def stereo_detect(detector: Any, settings: Settings, *, lockstep: bool = False) -> Detect:
     """``detect(frame)`` of a :class:`~ravencam.perception.detector.Detector` in the ``perception.stereo``
-    mode: ``both`` detects in both eyes (one batch) and finds objects seen in one eye only in the other
-    by stereo matching; ``left+match`` detects in the left eye and finds every object in the right eye
-    by matching (:func:`~ravencam.perception.stereo_match.complete_stereo`)."""
+    mode (:func:`stereo_mode`): ``both`` detects in both eyes (one batch) and finds objects seen in one
+    eye only in the other by stereo matching; ``left+match`` detects in the left eye and finds every
+    object in the right eye by matching (:func:`~ravencam.perception.stereo_match.complete_stereo`)."""
     from ravencam.perception.stereo_match import complete_stereo
 
-    mode = settings.perception.stereo
+    mode = stereo_mode(settings, str(detector.device), lockstep=lockstep)
     min_score = settings.perception.match_min_score
 
     def detect(frame: StereoFrame) -> StereoDetections:
@@ -352,10 +364,10 @@ def loop_perceiver(
 
     if weights is None:
         return truth_perceiver, TRUTH_LABEL
-    label = f"model {Path(weights).name}"
-    if settings.perception.stereo != "both":
-        label += f" ({settings.perception.stereo})"
-    detect = stereo_detect(detector_for_loop(weights, settings), settings)
+    detector = detector_for_loop(weights, settings)
+    mode = stereo_mode(settings, str(detector.device), lockstep=lockstep)
+    label = f"model {Path(weights).name} ({mode})"
+    detect = stereo_detect(detector, settings, lockstep=lockstep)
     if lockstep:
         return detect, label
     set_threads(None, LOOP_CV_THREADS)
