@@ -68,7 +68,7 @@ MODEL_COMMON := --arch mobilenet_v3_fpn --tip-keypoint --freeze-bn --channels-la
 	--box-head-size 256 --clip-grad-norm 10 --seed 0
 MODEL_TIP   := --init $(MODEL_INIT) --train-layers tip --epochs 4 --steps-per-epoch 50 --lr 0.01 \
 	--warmup-steps 20 --lr-schedule constant
-MODEL_TRAIN := --init $(MODEL_DIR)/run-tip/last.pt --train-layers all --epochs 10 --steps-per-epoch 100 \
+MODEL_TRAIN := --init $(MODEL_DIR)/run-tip/last.pt --train-layers all --epochs 8 --steps-per-epoch 100 \
 	--lr 0.004 --warmup-steps 50 --lr-schedule cosine --keypoint-loss-weight 0.2
 MODEL_DATA  := $(MODEL_DIR)/train $(MODEL_DIR)/onpolicy-model-transfer $(MODEL_DIR)/onpolicy-truth
 

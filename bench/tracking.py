@@ -133,6 +133,19 @@ def loop_part(args) -> None:
 
     load = os.getloadavg()
     weights = args.weights or default_model_path()
+
+    def transfer(steps, settings, perceive, *, lockstep):  # the demo's run: transfer, displaced start
+        return run_simulated(
+            "transfer",
+            steps=steps,
+            seed=args.seed,
+            settings=settings,
+            perceive=perceive,
+            perception="model",
+            offset=DEMO_OFFSET,
+            lockstep=lockstep,
+        )
+
     rows = []
     for variant in args.variants:
         assignments = [] if variant == "defaults" else variant.split()
@@ -141,16 +154,7 @@ def loop_part(args) -> None:
         for threads in [int(t) for t in args.threads.split(",")]:
             set_threads(threads, 1)
             with AsyncPerceiver(detect, settings, threads=threads) as perceive:
-                run = run_simulated(
-                    "transfer",
-                    steps=args.frames,
-                    seed=args.seed,
-                    settings=settings,
-                    perceive=perceive,
-                    perception="model",
-                    offset=DEMO_OFFSET,
-                    lockstep=False,
-                )
+                run = transfer(args.frames, settings, perceive, lockstep=False)
             rows.append((f"{variant}: latency-faithful, detector {threads} thread(s)", run))
     if args.lockstep_steps:
         settings = Settings()
@@ -159,16 +163,7 @@ def loop_part(args) -> None:
         slow = settings.model_copy(
             update={"policy": settings.policy.model_copy(update={"stale_after_s": DEMO_MODEL_STALE_S})}
         )
-        run = run_simulated(
-            "transfer",
-            steps=args.lockstep_steps,
-            seed=args.seed,
-            settings=slow,
-            perceive=detect,
-            perception="model",
-            offset=DEMO_OFFSET,
-            lockstep=True,
-        )
+        run = transfer(args.lockstep_steps, slow, detect, lockstep=True)
         rows.append(
             (f"defaults: lockstep, {args.lockstep_steps} steps, stale limit {DEMO_MODEL_STALE_S} s", run)
         )

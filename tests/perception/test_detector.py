@@ -75,6 +75,20 @@ def test_thresholds_are_checked(tiny_run):
         Detector.from_checkpoint(tiny_run.out / "best.pt", score_thresh=1.5)
 
 
+def _detect_first_image(det, tiny_run):
+    """The detections of the tiny run's first image and the input shapes the backbone saw."""
+    image = cv2.cvtColor(
+        cv2.imread(str(tiny_run.train_file.parent / "images" / "000.png")), cv2.COLOR_BGR2RGB
+    )
+    calls = []
+    hook = det.model.backbone.register_forward_hook(lambda m, inp, out: calls.append(tuple(inp[0].shape)))
+    try:
+        (dets,) = det.detect([image])
+    finally:
+        hook.remove()
+    return dets, calls
+
+
 def test_training_resize_mode_reports_boxes_in_original_pixels(tiny_run):
     from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoint
     from ravencam.perception.models import Preprocess
@@ -88,15 +102,7 @@ def test_training_resize_mode_reports_boxes_in_original_pixels(tiny_run):
         score_thresh=0.0,
         device="cpu",
     )
-    image = cv2.cvtColor(
-        cv2.imread(str(tiny_run.train_file.parent / "images" / "000.png")), cv2.COLOR_BGR2RGB
-    )
-    calls = []
-    hook = det.model.backbone.register_forward_hook(lambda m, inp, out: calls.append(tuple(inp[0].shape)))
-    try:
-        (dets,) = det.detect([image])
-    finally:
-        hook.remove()
+    dets, calls = _detect_first_image(det, tiny_run)
     assert calls == [(1, 3, 64, 96)]  # 160 × 120 resized to 80 × 60, padded to multiples of 32
     assert dets and all(d.box[2] <= 160 and d.box[3] <= 120 for d in dets)
     assert all(decode_rle(d.mask).shape == (120, 160) for d in dets)
@@ -113,15 +119,7 @@ def test_short_side_px_sets_the_working_size_and_keeps_boxes_in_image_pixels(tin
     # the tiny model was trained at 120 / 160 px; at 64 px its long side follows: 160 · 64 / 120 ≈ 85
     det = Detector.from_checkpoint(tiny_run.out / "best.pt", short_side_px=64, score_thresh=0.0, device="cpu")
     assert (det.preprocess.min_size, det.preprocess.max_size) == (64, 85)
-    image = cv2.cvtColor(
-        cv2.imread(str(tiny_run.train_file.parent / "images" / "000.png")), cv2.COLOR_BGR2RGB
-    )
-    calls = []
-    hook = det.model.backbone.register_forward_hook(lambda m, inp, out: calls.append(tuple(inp[0].shape)))
-    try:
-        (dets,) = det.detect([image])
-    finally:
-        hook.remove()
+    dets, calls = _detect_first_image(det, tiny_run)
     assert calls[0][2:] == (64, 96)  # 85 × 64, padded to multiples of 32
     assert all(d.box[2] <= 160 and d.box[3] <= 120 for d in dets)
     with pytest.raises(ConfigError, match=r"short_side_px = 10 must lie in \[64, 4096\] px"):

@@ -228,10 +228,18 @@ def _match_window(
     x0, y0, x1, y1 = max(0.0, x0 - r), max(0.0, y0 - r), min(float(width), x1 + r), min(float(height), y1 + r)
     if det.point is None:
         return x0, y0, x1, y1
-    px, py = det.point
-    w = TIP_WINDOW_PX
-    bx0, by0, bx1, by1 = max(x0, px - w), max(y0, py - w), min(x1, px + w), min(y1, py + w)
-    return (bx0, by0, bx1, by1) if bx1 - bx0 >= 8 and by1 - by0 >= 8 else (x0, y0, x1, y1)
+    return _around((x0, y0, x1, y1), det.point, TIP_WINDOW_PX) or (x0, y0, x1, y1)
+
+
+def _around(
+    bounds: Sequence[float], point: tuple[float, float], half_px: float
+) -> tuple[float, float, float, float] | None:
+    """The part of ``bounds`` within ``half_px`` of ``point`` (a square), None where under 8 px a side."""
+    x0, y0, x1, y1 = bounds
+    px, py = point
+    bx0, by0 = max(x0, px - half_px), max(y0, py - half_px)
+    bx1, by1 = min(x1, px + half_px), min(y1, py + half_px)
+    return (bx0, by0, bx1, by1) if bx1 - bx0 >= 8 and by1 - by0 >= 8 else None
 
 
 def shifted_detection(det: Detection, disparity_px: float, score: float, width: int) -> Detection:
@@ -271,14 +279,11 @@ def match_detections(
     for k, det in enumerate(dets):
         if det.point is None or np.isnan(disparity[k]) or REFINE_WINDOW_PX <= 0:
             continue
-        px, py = det.point
-        x0, y0, x1, y1 = windows[k]
-        r = REFINE_WINDOW_PX
-        small = (max(x0, px - r), max(y0, py - r), min(x1, px + r), min(y1, py + r))
-        if small[2] - small[0] < 8 or small[3] - small[1] < 8:
+        small = _around(windows[k], det.point, REFINE_WINDOW_PX)
+        if small is None:
             continue
         lo, hi = disparity[k] - REFINE_RANGE_PX, disparity[k] + REFINE_RANGE_PX
-        d2, s2 = match_boxes(src_rgb, dst_rgb, [small], (lo, hi), masks_left=[masks[k]], min_score=min_score)
+        d2, _ = match_boxes(src_rgb, dst_rgb, [small], (lo, hi), masks_left=[masks[k]], min_score=min_score)
         if not np.isnan(d2[0]):
             disparity[k], windows[k] = d2[0], small
     return disparity, score, windows
