@@ -200,6 +200,18 @@ def test_existing_run_and_skip_bad(shapes_data, tmp_path, tiny_run):
     assert "warning: skipped:" in res.output and "missing.png" in res.output
 
 
+def test_evaluate_tips_from_masks_or_refused(shapes_data, tiny_run):
+    w = str(tiny_run.out / "best.pt")
+    res = runner.invoke(app, ["evaluate", "perception", str(shapes_data[1]), "-w", w, "--tips", "sideways"])
+    assert res.exit_code == 2 and "tips = 'sideways': use auto, keypoint or mask" in res.output
+    res = runner.invoke(app, ["evaluate", "perception", str(shapes_data[1]), "-w", w, "--tips", "keypoint"])
+    assert res.exit_code == 2 and "this model has no jaw-tip keypoint branch" in res.output
+    res = runner.invoke(
+        app, ["evaluate", "perception", str(shapes_data[1]), "-w", w, "--tips", "mask", "--json"]
+    )
+    assert res.exit_code == 0, res.output
+
+
 @pytest.mark.parametrize(
     "out, message",
     [

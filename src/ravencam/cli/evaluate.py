@@ -36,6 +36,11 @@ def perception(
         None, "--proposals", help="RPN proposals per image (default: the model's, torchvision's 1000)."
     ),
     device: str = typer.Option("auto", "--device", help="auto, cpu, cuda…"),
+    tips: str = typer.Option(
+        "auto",
+        "--tips",
+        help="Where grasper tips come from: auto (the keypoint branch if any), keypoint, mask.",
+    ),
     class_attribute: str = typer.Option(
         "class", "--class-attribute", help="VIA region attribute with the class."
     ),
@@ -74,6 +79,7 @@ def perception(
         score_thresh=score_thresh,
         nms_iou=nms_iou,
         proposals=proposals,
+        tips=tips,
     )
     evaluation = evaluate_detector(detector, annotations)
     summary = evaluation.report.summary()
