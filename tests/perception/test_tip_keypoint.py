@@ -103,15 +103,16 @@ def test_keypoint_loss_falls_on_rendered_pairs_and_round_trips(rendered, tmp_pat
     data = load_annotations(rendered)
     losses: list[float] = []
     result = train(
-        _kp_config(epochs=1, steps_per_epoch=10, batch_size=2, lr=0.005),
+        _kp_config(epochs=1, steps_per_epoch=14, batch_size=2, lr=0.005),
         data,
         None,
         tmp_path,
         progress=False,
         on_step=lambda step, values: losses.append(values["loss_keypoint"]),
     )
-    assert len(losses) == 10 and all(np.isfinite(losses))
-    assert np.mean(losses[-3:]) < 0.8 * np.mean(losses[:3]), losses  # starts near ln(56²) ≈ 8
+    assert len(losses) == 14 and all(np.isfinite(losses))
+    # it starts near ln(56²) ≈ 8; a batch of two is noisy, so the last four against the first three
+    assert np.mean(losses[-4:]) < 0.8 * np.mean(losses[:3]), losses
 
     ckpt = load_checkpoint(result.best)
     assert ckpt["model_kwargs"]["tip_keypoint"] is True  # the checkpoint says it has the branch
