@@ -232,9 +232,9 @@ def _load_coco(model: MaskRCNN, arch: str) -> None:
 
 def fuse_batch_norm(model: nn.Module) -> int:
     """Fold every BatchNorm that follows a convolution into that convolution's weights, for inference
-    (the network's arithmetic in fewer passes over memory: MobileNetV3's 46 BatchNorms cost about 15 % of
-    a CPU detection, ``bench/default_model.py``); returns how many were folded. The model must be in
-    eval mode and is not trainable afterwards."""
+    (the same arithmetic in fewer passes over memory: the shipped model's 46 BatchNorms took 10–15 % of a
+    CPU detection, ``bench/default_model.py``); returns how many were folded. The model must be in eval
+    mode and is not trainable afterwards."""
     from torch.nn.utils.fusion import fuse_conv_bn_weights
     from torchvision.ops.misc import FrozenBatchNorm2d
 
@@ -249,9 +249,8 @@ def fuse_batch_norm(model: nn.Module) -> int:
                 continue
             if norm.running_mean is None:  # a BatchNorm without running statistics cannot be folded
                 continue
-            eps = norm.eps
             weight, bias = fuse_conv_bn_weights(
-                conv.weight, conv.bias, norm.running_mean, norm.running_var, eps, norm.weight, norm.bias
+                conv.weight, conv.bias, norm.running_mean, norm.running_var, norm.eps, norm.weight, norm.bias
             )
             conv.weight, conv.bias = weight, bias
             parent._modules[b] = nn.Identity()
