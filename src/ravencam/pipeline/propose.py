@@ -69,11 +69,16 @@ def fit_camera(
 
 
 def detect_pair(images: tuple[np.ndarray, np.ndarray], weights: Path, settings: Settings) -> StereoDetections:
-    """The checkpoint ``weights`` run on both eyes (torch loaded here)."""
+    """The checkpoint ``weights`` run on a pair as the loop runs it in the ``perception.stereo`` mode
+    (``auto`` is ``both`` for one pair: no clock to keep up with), so an object that pairing leaves
+    seen in one eye only is found in the other by stereo matching (torch loaded here)."""
     from ravencam.perception.detector import Detector
+    from ravencam.pipeline.perceiver import stereo_detect
+    from ravencam.sources.frames import StereoFrame
 
-    found = Detector.from_checkpoint(weights, classes=settings.classes).detect(list(images))
-    return StereoDetections(tuple(found[0]), tuple(found[1]))
+    detector = Detector.from_checkpoint(weights, classes=settings.classes)
+    detect = stereo_detect(detector, settings, lockstep=True)
+    return detect(StereoFrame(images[0], images[1], 0.0, 0, "pair"))
 
 
 def write_annotation(path: Path, images: Any, analysis: Any, settings: Settings) -> Path:
