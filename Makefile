@@ -62,7 +62,8 @@ RAVENCAM    := $(VENV)/bin/ravencam
 MODEL_V1_COMMIT := 6519213
 MODEL_INIT  := $(MODEL_DIR)/init-v1.pt
 # Two phases: the fresh keypoint branch alone on v1's frozen weights (its first, large gradients would
-# throw the trained heads off), then everything.
+# throw the trained heads off), then everything with the keypoint loss weighted 0.2 (its gradient through
+# the shared layers is 4–5 times the other losses'; docs/model-card.md).
 MODEL_COMMON := --arch mobilenet_v3_fpn --tip-keypoint --freeze-bn --channels-last --batch-size 2 \
 	--patience 0 --val-images 20 --min-size 540 --max-size 960 --rois-per-image 128 --proposals 500 \
 	--box-head-size 256 --clip-grad-norm 10 --seed 0
