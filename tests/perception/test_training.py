@@ -143,7 +143,7 @@ def test_the_keypoint_loss_weight_scales_its_term_and_keeps_the_graph():
     a = torch.tensor(2.0, requires_grad=True)
     b = torch.tensor(3.0, requires_grad=True)
     total = _weighted_total({"loss_classifier": a * 1.0, "loss_keypoint": b * 1.0}, 0.2)
-    assert total.requires_grad and float(total) == pytest.approx(2.6)
+    assert total.requires_grad and float(total.detach()) == pytest.approx(2.6)
     total.backward()
     assert float(a.grad) == 1.0 and float(b.grad) == pytest.approx(0.2)
     with pytest.raises(ConfigError, match=r"--keypoint-loss-weight = 0.0 must lie in \(0, 100\]"):
