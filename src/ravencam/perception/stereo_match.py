@@ -61,6 +61,16 @@ def _gray(image: Any, what: str) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32)
 
 
+def _gray_pair(left_rgb: Any, right_rgb: Any) -> tuple[np.ndarray, np.ndarray]:
+    gl, gr = _gray(left_rgb, "left_rgb"), _gray(right_rgb, "right_rgb")
+    if gl.shape != gr.shape:
+        raise InputError(
+            f"left_rgb is {gl.shape[1]} × {gl.shape[0]} px, right_rgb {gr.shape[1]} × {gr.shape[0]} px; "
+            "a rectified pair has one size"
+        )
+    return gl, gr
+
+
 def _check_boxes(boxes: Any, width: int, height: int) -> np.ndarray:
     b = np.asarray(boxes, dtype=np.float64)
     if b.size == 0:
@@ -171,12 +181,7 @@ def match_boxes(
         InputError: an image is empty or not ``(H, W, 3)`` uint8, the images differ in size, a box is
             not inside the left image, or ``lo ≥ hi``.
     """
-    gl, gr = _gray(left_rgb, "left_rgb"), _gray(right_rgb, "right_rgb")
-    if gl.shape != gr.shape:
-        raise InputError(
-            f"left_rgb is {gl.shape[1]} × {gl.shape[0]} px, right_rgb {gr.shape[1]} × {gr.shape[0]} px; "
-            "a rectified pair has one size"
-        )
+    gl, gr = _gray_pair(left_rgb, right_rgb)
     try:
         lo, hi = (float(v) for v in disparity_range_px)
     except (TypeError, ValueError) as err:
@@ -270,22 +275,25 @@ def match_detections(
     :func:`detection_mask` with ``RIM_PX`` gives them, or None): ``disparity_px`` ``(N,)``, ``score``
     ``(N,)`` as :func:`match_boxes` returns them, and the windows compared ``(N, 4)`` px (the box, or the
     part of it around the reference point)."""
-    height, width = src_rgb.shape[:2]
+    gl, gr = _gray_pair(src_rgb, dst_rgb)  # once for both passes: the worker's hot path
+    height, width = gl.shape
+    lo, hi = d_range
     windows = np.array([_match_window(d, m is not None, width, height) for d, m in zip(dets, masks)])
     windows = windows.reshape(-1, 4)
-    disparity, score = match_boxes(src_rgb, dst_rgb, windows, d_range, masks_left=masks, min_score=min_score)
-    # a reference point's own disparity: a smaller window around it, near the first answer (the first,
-    # larger window is what finds the object; its disparity is that of the window's texture, not the point's)
-    for k, det in enumerate(dets):
-        if det.point is None or np.isnan(disparity[k]) or REFINE_WINDOW_PX <= 0:
+    disparity, score = np.full(len(dets), np.nan), np.zeros(len(dets))
+    for k, (det, mask) in enumerate(zip(dets, masks)):
+        disparity[k], score[k] = _match_one(gl, gr, windows[k], mask, lo, hi, min_score)
+        if det.point is None or np.isnan(disparity[k]):
             continue
+        # the reference point's own disparity: a smaller window around it, near the first answer (the
+        # larger window finds the object; its disparity is that of its texture, not the point's)
         small = _around(windows[k], det.point, REFINE_WINDOW_PX)
         if small is None:
             continue
-        lo, hi = disparity[k] - REFINE_RANGE_PX, disparity[k] + REFINE_RANGE_PX
-        d2, _ = match_boxes(src_rgb, dst_rgb, [small], (lo, hi), masks_left=[masks[k]], min_score=min_score)
-        if not np.isnan(d2[0]):
-            disparity[k], windows[k] = d2[0], small
+        d = disparity[k]
+        fine, _ = _match_one(gl, gr, small, mask, d - REFINE_RANGE_PX, d + REFINE_RANGE_PX, min_score)
+        if not np.isnan(fine):
+            disparity[k], windows[k] = fine, small
     return disparity, score, windows
 
 
