@@ -338,13 +338,15 @@ def timing_figures(records: list[dict[str, Any]], perceive: Any, mode: str) -> d
 
 
 def detector_for_loop(weights: Any, settings: Settings) -> Any:
-    """The :class:`~ravencam.perception.detector.Detector` of ``weights`` with the loop's
+    """The :class:`~ravencam.perception.detector.Detector` of ``weights`` with the configured class list
+    (heads remapped by class id, as ``propose`` and ``evaluate`` do) and the loop's
     ``perception.proposals`` and ``perception.short_side_px`` (torch loaded here)."""
     from ravencam.perception.detector import Detector
 
     p = settings.perception
     return Detector.from_checkpoint(
         weights,
+        classes=settings.classes,
         proposals=p.proposals,
         max_detections=min(p.proposals, 50),
         short_side_px=p.short_side_px,
