@@ -53,6 +53,7 @@ def main() -> None:
         "bf16": lambda: Detector.from_checkpoint(weights, bf16=True),
         "300 proposals": lambda: Detector.from_checkpoint(weights, proposals=300),
         "100 proposals": lambda: Detector.from_checkpoint(weights, proposals=100),
+        "50 proposals": lambda: Detector.from_checkpoint(weights, proposals=50),
         "480 px": lambda: Detector.from_checkpoint(weights, short_side_px=480),
         "432 px": lambda: Detector.from_checkpoint(weights, short_side_px=432),
         "100 proposals + 480 px": lambda: Detector.from_checkpoint(weights, proposals=100, short_side_px=480),

@@ -12,7 +12,12 @@ from ravencam.config import Settings, StereoCamera
 from ravencam.errors import InputError
 from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.geometry.pairing import pair_stereo
-from ravencam.perception.stereo_match import complete_stereo, disparity_range_px, match_boxes
+from ravencam.perception.stereo_match import (
+    complete_stereo,
+    detection_mask,
+    disparity_range_px,
+    match_boxes,
+)
 from ravencam.scene import Renderer, pair_truth, random_scene
 from ravencam.scene.rle import encode_rle
 
@@ -287,3 +292,22 @@ def test_bad_input_is_one_sentence(left, right, boxes, d_range, message):
     with pytest.raises(InputError, match=message) as info:
         match_boxes(left, right, boxes, d_range)
     assert isinstance(info.value, ValueError) and "\n" not in str(info.value)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    y=st.integers(0, 71),
+    x=st.integers(0, 127),
+    h=st.integers(1, 30),
+    w=st.integers(1, 40),
+    rim=st.integers(0, 4),
+    seed=st.integers(0, 2**16),
+)
+def test_the_grown_mask_is_the_whole_image_dilation(y, x, h, w, rim, seed):
+    # detection_mask dilates the object's crop only; it must give what dilating the whole image gives
+    m = np.zeros((72, 128), bool)
+    m[y : y + h, x : x + w] = True
+    m &= np.random.default_rng(seed).random(m.shape) > 0.3
+    grown = detection_mask(Detection("red_block", 1.0, (0, 0, 1, 1), None, encode_rle(m)), 72, 128, rim)
+    k = np.ones((2 * rim + 1, 2 * rim + 1), np.uint8)
+    assert np.array_equal(grown, cv2.dilate(m.astype(np.uint8), k) > 0)

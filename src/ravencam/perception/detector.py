@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import math
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 from pycocotools import mask as mask_utils
 from torchvision.models.detection import MaskRCNN
+from torchvision.models.detection.image_list import ImageList
 
 from ravencam.config import ClassList
 from ravencam.errors import ConfigError, InputError
@@ -121,6 +125,9 @@ class Detector:
         self.classes, self.preprocess = classes, preprocess
         self.mask_thresh, self.native_resolution, self.with_masks = mask_thresh, native_resolution, with_masks
         self.bf16 = bf16
+        mean = torch.tensor(self.model.transform.image_mean, dtype=torch.float32).view(3, 1, 1)
+        std = torch.tensor(self.model.transform.image_std, dtype=torch.float32).view(3, 1, 1)
+        self._scale_c, self._offset_c = 1.0 / (255.0 * std), mean / std
         self._tip_labels = set(classes.members("grasper"))
         if tips not in ("auto", "keypoint", "mask"):
             raise ConfigError(f"tips = {tips!r}: use auto, keypoint or mask")
@@ -156,33 +163,62 @@ class Detector:
         """Detections of each ``(H, W, 3)`` uint8 RGB image, all in one batch."""
         if not images_rgb:
             return []
-        tensors = [
-            torch.from_numpy(np.ascontiguousarray(im)).to(self.device).permute(2, 0, 1).float().div_(255)
-            for im in images_rgb
-        ]
-        transform = self.model.transform
         sizes = {im.shape[:2] for im in images_rgb}
         native = self.native_resolution
         if native is None:
             short = min(min(hw) for hw in sizes)
             native = abs(short / self.preprocess.min_size - 1.0) <= NATIVE_TOLERANCE
-        if native:
-            if len(sizes) != 1:
-                raise InputError(
-                    f"images of one batch must share a size for native resolution, got {sorted(sizes)}"
-                )
-            h, w = sizes.pop()
-            # torchvision scales by min(min_size / short side, max_size / long side): 1 here.
-            transform.min_size, transform.max_size = (min(h, w),), max(h, w)
-        else:
-            transform.min_size, transform.max_size = (self.preprocess.min_size,), self.preprocess.max_size
+        if native and len(sizes) != 1:
+            raise InputError(f"images of one batch must share a size for native resolution, got {sorted(sizes)}")
+        images = self._batch(images_rgb, native)
+        originals = [tuple(im.shape[:2]) for im in images_rgb]
         if self.bf16:
             with torch.autocast(self.device.type, dtype=torch.bfloat16):
-                outputs = self.model(tensors)
+                outputs = self._forward(images, originals)
             outputs = [{k: v.float() if v.is_floating_point() else v for k, v in o.items()} for o in outputs]
         else:
-            outputs = self.model(tensors)
+            outputs = self._forward(images, originals)
         return [self._detections(o) for o in outputs]
+
+    def _batch(self, images_rgb: Sequence[np.ndarray], native: bool) -> ImageList:
+        """The network's input: each image resized by torchvision's rule (short side ``min_size`` unless
+        the long side would pass ``max_size``; none when ``native``) while still uint8, then normalised
+        into one zero-padded batch (sides multiples of 32) in channels-last order. torchvision's own
+        transform does the same on float images, after the conversion: three times the memory traffic
+        (the same pixels up to the uint8 rounding of the resize)."""
+        work = []
+        for im in images_rgb:
+            h, w = im.shape[:2]
+            if not native:
+                scale = min(self.preprocess.min_size / min(h, w), self.preprocess.max_size / max(h, w))
+                size = (int(math.floor(w * scale)), int(math.floor(h * scale)))  # torchvision's floor
+                if size != (w, h):
+                    im = cv2.resize(im, size, interpolation=cv2.INTER_LINEAR)
+            work.append(np.ascontiguousarray(im))
+        div = self.model.transform.size_divisible
+        height = max(im.shape[0] for im in work)
+        width = max(im.shape[1] for im in work)
+        height, width = -(-height // div) * div, -(-width // div) * div
+        batch = torch.zeros((len(work), height, width, 3), device=self.device).permute(0, 3, 1, 2)
+        scale_c = self._scale_c.to(self.device)
+        offset_c = self._offset_c.to(self.device)
+        for k, im in enumerate(work):
+            h, w = im.shape[:2]
+            view = batch[k, :, :h, :w]
+            view.copy_(torch.from_numpy(im).to(self.device).permute(2, 0, 1))
+            view.mul_(scale_c).sub_(offset_c)  # (x / 255 − mean) / std
+        return ImageList(batch, [tuple(im.shape[:2]) for im in work])
+
+    def _forward(self, images: ImageList, originals: list[tuple[int, int]]) -> list[dict[str, torch.Tensor]]:
+        """torchvision's ``GeneralizedRCNN.forward`` after its transform: boxes, masks and keypoints in the
+        pixels of the ``originals`` ``(H, W)``."""
+        model = self.model
+        features = model.backbone(images.tensors)
+        if isinstance(features, torch.Tensor):
+            features = OrderedDict([("0", features)])
+        proposals, _ = model.rpn(images, features)
+        detections, _ = model.roi_heads(features, proposals, images.image_sizes)
+        return model.transform.postprocess(detections, images.image_sizes, originals)
 
     def _detections(self, out: dict[str, torch.Tensor]) -> tuple[Detection, ...]:
         boxes = out["boxes"].cpu().numpy().astype(np.float64)

@@ -219,7 +219,12 @@ def detection_mask(det: Detection, height: int, width: int, rim_px: int = 0) -> 
     if m.shape != (height, width):
         return None
     if rim_px:
-        m = cv2.dilate(m.astype(np.uint8), np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)) > 0
+        cols, rows = np.flatnonzero(m.any(axis=0)), np.flatnonzero(m.any(axis=1))
+        if cols.size:  # dilated on the object's crop: the whole image costs ten times as much
+            x0, x1 = max(0, cols[0] - rim_px), min(width, cols[-1] + rim_px + 1)
+            y0, y1 = max(0, rows[0] - rim_px), min(height, rows[-1] + rim_px + 1)
+            kernel = np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)
+            m[y0:y1, x0:x1] = cv2.dilate(m[y0:y1, x0:x1].astype(np.uint8), kernel) > 0
     return m
 
 
