@@ -5,7 +5,7 @@ pose at 10 script frames per second; a perfect detector (the renderer's truth, w
 for frame k arrives ``--latency`` frames later, one detection every ``--every`` frames; the tracker
 carries the objects through every frame. Printed: the tracked reference points (grasper jaw tips, block
 centres) against their true projections on the frames between detections (median and p90, px, per
-group), the graspers' image speed, and identity: per true object the number of track ids it had, and
+group, and by the track's quality), the graspers' image speed, and identity: per true object the number of track ids it had, and
 the frames on which a track sat on another object of its class than the one it started on (swaps).
 
 Part 2, the loop (``--part loop``): ``run_simulated`` on the transfer scenario from the demo's displaced
@@ -62,6 +62,9 @@ def _s(x) -> str:
 
 def tracker_part(args) -> None:
     settings = Settings()
+    if args.min_quality is not None:  # to see the errors of tracks the default would drop
+        perception = settings.perception.model_copy(update={"track_min_quality": args.min_quality})
+        settings = settings.model_copy(update={"perception": perception})
     world = SimWorld.scenario("transfer", frames=args.frames, seed=args.seed)
     pose = world.anchor_arm
     tracker = Tracker(settings)
@@ -73,6 +76,7 @@ def tracker_part(args) -> None:
     ids_of: dict[int, set[int]] = {}  # true instance → the track ids it had
     swaps = 0
     t_track = []
+    by_quality: list[tuple[float, float]] = []  # (quality, error px) of tracked points between detections
     for k in range(args.frames):
         render, truth = world.view(world.scene_at(k), pose, k)
         t_s = k / 10.0
@@ -103,6 +107,7 @@ def tracker_part(args) -> None:
                 target = next(o for o in truth.objects if o.instance_id == first)
                 err = float(np.linalg.norm(_ref(target.left) - point))
                 errors[group].append(err)
+                by_quality.append((track.quality, err))
                 if first in previous and np.linalg.norm(_ref(target.left) - previous[first]) > 1.0:
                     errors["moving"].append(err)  # an object moving more than 1 px per frame
         previous = {o.instance_id: _ref(o.left) for o in truth.objects}
@@ -119,6 +124,17 @@ def tracker_part(args) -> None:
                 f"tracked {group + ('s' if group != 'moving' else ' objects')} between detections: median {np.median(e):.2f} px, "
                 f"p90 {np.percentile(e, 90):.2f} px over {len(e)} object-frames"
             )
+    q, e = np.array(by_quality).reshape(-1, 2).T
+    bands = [(0.0, 0.3), (0.3, 0.5), (0.5, 0.75), (0.75, 1.01)]
+    print(
+        "error by tracking quality: "
+        + "; ".join(
+            f"{a:.2f}–{min(b, 1.0):.2f}: median {np.median(e[m]):.2f} px, p90 {np.percentile(e[m], 90):.2f} px "
+            f"({m.sum()})"
+            for a, b in bands
+            if (m := (q >= a) & (q < b)).any()
+        )
+    )
     per_object = {i: len(v) for i, v in sorted(ids_of.items())}
     print(f"identity: track ids per true object {per_object}; frames on another object of the class: {swaps}")
     print(f"tracker update: median {1000 * np.median(t_track):.1f} ms per frame (both eyes)")
@@ -128,7 +144,13 @@ def loop_part(args) -> None:
     from ravencam.config.loader import settings_from_options
     from ravencam.perception.default_model import default_model_path
     from ravencam.pipeline.demo import DEMO_MODEL_STALE_S, run_simulated
-    from ravencam.pipeline.perceiver import AsyncPerceiver, detector_for_loop, set_threads, stereo_detect
+    from ravencam.pipeline.perceiver import (
+        AsyncPerceiver,
+        detector_for_loop,
+        loop_detect,
+        set_threads,
+        stereo_detect,
+    )
     from ravencam.sources.world import DEMO_OFFSET
 
     load = os.getloadavg()
@@ -150,10 +172,10 @@ def loop_part(args) -> None:
     for variant in args.variants:
         assignments = [] if variant == "defaults" else variant.split()
         settings = settings_from_options(None, assignments, env={}).settings
-        detect = stereo_detect(detector_for_loop(weights, settings), settings)
         for threads in [int(t) for t in args.threads.split(",")]:
-            set_threads(threads, 1)
-            with AsyncPerceiver(detect, settings, threads=threads) as perceive:
+            set_threads(None, 1)
+            detect, _ = loop_detect(weights, settings, lockstep=False, threads=threads)
+            with AsyncPerceiver(detect, settings) as perceive:
                 run = transfer(args.frames, settings, perceive, lockstep=False)
             rows.append((f"{variant}: latency-faithful, detector {threads} thread(s)", run))
     if args.lockstep_steps:
@@ -192,6 +214,9 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=200, help="script frames (10 per second)")
     ap.add_argument("--every", type=int, default=5, help="tracker part: a detection every N frames")
     ap.add_argument("--latency", type=int, default=5, help="tracker part: frames until a detection arrives")
+    ap.add_argument(
+        "--min-quality", type=float, default=None, help="tracker part: perception.track_min_quality"
+    )
     ap.add_argument("--threads", default="1,2", help="loop part: torch threads of the detector to compare")
     ap.add_argument("--lockstep-steps", type=int, default=0, help="loop part: also a lockstep run of N steps")
     ap.add_argument(

@@ -34,6 +34,11 @@ class PerceptionSettings(BaseModel):
         description="the model works at this short side in the loop (unset: its training size); fewer pixels "
         "are faster, smaller objects are harder",
     )
+    worker: Literal["process", "thread"] = Field(
+        "process",
+        description="where the real-time loop's detector runs: a process of its own (it shares no "
+        "interpreter lock with the loop), or a thread of the loop's process",
+    )
     match_min_score: float = Field(
         0.5, ge=-1, le=1, description="normalised cross-correlation below which a stereo match is not trusted"
     )

@@ -169,7 +169,9 @@ class Detector:
             short = min(min(hw) for hw in sizes)
             native = abs(short / self.preprocess.min_size - 1.0) <= NATIVE_TOLERANCE
         if native and len(sizes) != 1:
-            raise InputError(f"images of one batch must share a size for native resolution, got {sorted(sizes)}")
+            raise InputError(
+                f"images of one batch must share a size for native resolution, got {sorted(sizes)}"
+            )
         images = self._batch(images_rgb, native)
         originals = [tuple(im.shape[:2]) for im in images_rgb]
         if self.bf16:

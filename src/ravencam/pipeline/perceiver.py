@@ -34,6 +34,7 @@ __all__ = [
     "DetectionWorker",
     "WorkerStats",
     "detector_for_loop",
+    "loop_detect",
     "loop_perceiver",
     "set_threads",
     "stereo_detect",
@@ -217,7 +218,9 @@ class AsyncPerceiver:
         self.close()
 
     def close(self) -> None:
+        """Stop the worker, then the detector's process if it runs in one."""
         self.worker.close()
+        getattr(self.worker.detect, "close", lambda: None)()
 
     # as a loop observer (run_drive's observers): the run's end stops the worker
     def on_start(self, info: dict[str, Any]) -> None:
@@ -353,24 +356,44 @@ def detector_for_loop(weights: Any, settings: Settings) -> Any:
     )
 
 
+def loop_detect(
+    weights: Any, settings: Settings, *, lockstep: bool, threads: int | None = DETECT_THREADS
+) -> tuple[Detect, str]:
+    """The real-time loop's ``detect(frame)`` of the model ``weights`` (:func:`stereo_detect`) and its
+    torch device: with ``perception.worker = "process"`` in a process of its own
+    (:class:`~ravencam.pipeline.detect_process.DetectProcess`; close it after the run), else here, where
+    the worker's thread runs it; ``threads`` torch threads for the detector."""
+    if settings.perception.worker == "process":
+        from ravencam.pipeline.detect_process import DetectProcess
+
+        process = DetectProcess(weights, settings, lockstep=lockstep, threads=threads)
+        return process, process.device
+    detector = detector_for_loop(weights, settings)
+    if threads is not None:
+        set_threads(threads, None)
+    return stereo_detect(detector, settings, lockstep=lockstep), str(detector.device)
+
+
 def loop_perceiver(
     weights: Any, settings: Settings, *, lockstep: bool, clock: Callable[[], float] = time.monotonic
 ) -> tuple[Any, str]:
     """The perceiver of ``drive``/``demo`` for a model's ``weights`` (None: the renderer's truth, which
     answers at once): in lockstep the model on every frame, synchronously; otherwise an
-    :class:`AsyncPerceiver` (close it after the run) with the detector on :data:`DETECT_THREADS` threads.
-    Both run the ``perception.stereo`` mode. Returns the perceiver and its label."""
+    :class:`AsyncPerceiver` (close it after the run) around :func:`loop_detect` (the detector in its own
+    process by default, on :data:`DETECT_THREADS` threads). Both run the ``perception.stereo`` mode.
+    Returns the perceiver and its label."""
     from pathlib import Path
 
     from ravencam.pipeline.perceive import TRUTH_LABEL, truth_perceiver
 
     if weights is None:
         return truth_perceiver, TRUTH_LABEL
-    detector = detector_for_loop(weights, settings)
-    mode = stereo_mode(settings, str(detector.device), lockstep=lockstep)
-    label = f"model {Path(weights).name} ({mode})"
-    detect = stereo_detect(detector, settings, lockstep=lockstep)
     if lockstep:
-        return detect, label
+        detector = detector_for_loop(weights, settings)
+        mode = stereo_mode(settings, str(detector.device), lockstep=True)
+        return stereo_detect(detector, settings, lockstep=True), f"model {Path(weights).name} ({mode})"
     set_threads(None, LOOP_CV_THREADS)
-    return AsyncPerceiver(detect, settings, clock=clock, threads=DETECT_THREADS), label
+    detect, device = loop_detect(weights, settings, lockstep=False)
+    mode = stereo_mode(settings, device, lockstep=False)
+    label = f"model {Path(weights).name} ({mode})"
+    return AsyncPerceiver(detect, settings, clock=clock), label

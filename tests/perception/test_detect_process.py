@@ -1,0 +1,58 @@
+"""The loop's detector in a process of its own: the same detections as here, its errors raised here, and
+its process ended with the perceiver."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from ravencam.config.loader import settings_from_options
+from ravencam.errors import CheckpointError, PerceptionError
+from ravencam.pipeline.detect_process import DetectProcess
+from ravencam.pipeline.perceiver import detector_for_loop, loop_perceiver, stereo_detect
+from ravencam.sources import StereoFrame
+
+
+def _frame(tiny_run, k: int = 0) -> StereoFrame:
+    images = tiny_run.train_file.parent / "images"
+    left, right = (cv2.imread(str(images / f"{i:03d}.png"))[:, :, ::-1].copy() for i in (2 * k, 2 * k + 1))
+    return StereoFrame(left, right, 0.5, 0, "test")
+
+
+def test_the_detector_process_gives_the_detections_made_here_and_ends_with_the_perceiver(tiny_run):
+    weights = tiny_run.out / "best.pt"
+    settings = settings_from_options(None, ["perception.stereo=both"], env={}).settings
+    frame = _frame(tiny_run)
+    threads = torch.get_num_threads()
+    here = stereo_detect(detector_for_loop(weights, settings), settings)(frame)
+    with DetectProcess(weights, settings, threads=threads) as process:
+        assert process.device == "cpu"
+        there = process(frame)
+        assert process(_frame(tiny_run, 1)) is not None  # it keeps answering
+    assert [d.label for d in there.left] == [d.label for d in here.left]
+    assert [d.label for d in there.right] == [d.label for d in here.right]
+    if here.left:
+        np.testing.assert_allclose([d.box for d in there.left], [d.box for d in here.left], atol=1e-3)
+    assert not process._proc.is_alive()
+    with pytest.raises(PerceptionError, match=r"detector process: used after close\(\)"):
+        process(frame)
+    process.close()  # twice is fine
+
+    perceive, label = loop_perceiver(weights, settings, lockstep=False)
+    assert label == "model best.pt (both)"
+    child = perceive.worker.detect._proc
+    assert child.is_alive()
+    perceive.close()
+    assert not child.is_alive()
+
+
+def test_a_file_that_is_no_checkpoint_is_refused_by_the_detector_process_with_its_name(tmp_path):
+    bad = tmp_path / "weights.pt"
+    torch.save({"format": "something else"}, bad)
+    settings = settings_from_options(None, [], env={}).settings
+    with pytest.raises(
+        CheckpointError, match=r"weights\.pt: not a ravencam checkpoint \(format 'something else'"
+    ):
+        DetectProcess(bad, settings)
