@@ -169,15 +169,16 @@ def loop_part(args) -> None:
         )
 
     rows = []
-    for variant in args.variants:
-        assignments = [] if variant == "defaults" else variant.split()
-        settings = settings_from_options(None, assignments, env={}).settings
-        for threads in [int(t) for t in args.threads.split(",")]:
-            set_threads(None, 1)
-            detect, _ = loop_detect(weights, settings, lockstep=False, threads=threads)
-            with AsyncPerceiver(detect, settings) as perceive:
-                run = transfer(args.frames, settings, perceive, lockstep=False)
-            rows.append((f"{variant}: latency-faithful, detector {threads} thread(s)", run))
+    for _ in range(args.repeats):  # repeat-major: a change in the machine's load hits every variant alike
+        for variant in args.variants:
+            assignments = [] if variant == "defaults" else variant.split()
+            settings = settings_from_options(None, assignments, env={}).settings
+            for threads in [int(t) for t in args.threads.split(",")]:
+                set_threads(None, 1)
+                detect, _ = loop_detect(weights, settings, lockstep=False, threads=threads)
+                with AsyncPerceiver(detect, settings) as perceive:
+                    run = transfer(args.frames, settings, perceive, lockstep=False)
+                rows.append((f"{variant}: latency-faithful, detector {threads} thread(s)", run))
     if args.lockstep_steps:
         settings = Settings()
         detect = stereo_detect(detector_for_loop(weights, settings), settings, lockstep=True)
@@ -206,12 +207,27 @@ def loop_part(args) -> None:
             f"{'n/a' if acc is None else f'{100 * acc:.1f} %'}",
             flush=True,
         )
+    if args.repeats > 1:
+        print(f"\nmedians over {args.repeats} runs (each run above)")
+        for name in dict.fromkeys(n for n, _ in rows):
+            runs = [r for n, r in rows if n == name]
+            med = lambda f, runs=runs: float(np.median([f(r) for r in runs]))  # noqa: E731
+            print(
+                f"{name}: decisions {med(lambda r: r.timing['decisions_hz']):.1f} Hz; detections "
+                f"{med(lambda r: r.timing['detections_hz']):.2f} Hz; detection age median "
+                f"{med(lambda r: r.timing['detection_age_median_s']):.2f} s; stale holds "
+                f"{med(lambda r: r.timing['stale_holds_after_first_detection']):.0f} "
+                f"(runs: {[r.timing['stale_holds_after_first_detection'] for r in runs]}); every object in view "
+                f"{100 * med(lambda r: r.metrics['in_view_share']):.1f} % "
+                f"(runs: {[round(100 * r.metrics['in_view_share'], 1) for r in runs]})"
+            )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--part", choices=("tracker", "loop"), default="tracker")
     ap.add_argument("--frames", type=int, default=200, help="script frames (10 per second)")
+    ap.add_argument("--repeats", type=int, default=1, help="loop part: runs of each variant")
     ap.add_argument("--every", type=int, default=5, help="tracker part: a detection every N frames")
     ap.add_argument("--latency", type=int, default=5, help="tracker part: frames until a detection arrives")
     ap.add_argument(

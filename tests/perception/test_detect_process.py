@@ -35,17 +35,17 @@ def test_the_detector_process_gives_the_detections_made_here_and_ends_with_the_p
     assert [d.label for d in there.right] == [d.label for d in here.right]
     if here.left:
         np.testing.assert_allclose([d.box for d in there.left], [d.box for d in here.left], atol=1e-3)
-    assert not process._proc.is_alive()
+    assert not process.alive
     with pytest.raises(PerceptionError, match=r"detector process: used after close\(\)"):
         process(frame)
     process.close()  # twice is fine
 
     perceive, label = loop_perceiver(weights, settings, lockstep=False)
     assert label == "model best.pt (both)"
-    child = perceive.worker.detect._proc
-    assert child.is_alive()
+    child = perceive.worker.detect
+    assert child.alive
     perceive.close()
-    assert not child.is_alive()
+    assert not child.alive
 
 
 def test_a_file_that_is_no_checkpoint_is_refused_by_the_detector_process_with_its_name(tmp_path):

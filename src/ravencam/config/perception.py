@@ -39,6 +39,11 @@ class PerceptionSettings(BaseModel):
         description="where the real-time loop's detector runs: a process of its own (it shares no "
         "interpreter lock with the loop), or a thread of the loop's process",
     )
+    match_from_tracks: bool = Field(
+        True,
+        description="the stereo matcher searches near the disparity an object's track has before the whole "
+        "range (fewer places that fit alike)",
+    )
     match_min_score: float = Field(
         0.5, ge=-1, le=1, description="normalised cross-correlation below which a stereo match is not trusted"
     )

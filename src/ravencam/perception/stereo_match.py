@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -29,6 +29,7 @@ from ravencam.geometry.detections import Detection, StereoDetections
 __all__ = [
     "MIN_SCORE",
     "complete_stereo",
+    "DisparityHint",
     "detection_mask",
     "disparity_range_px",
     "match_boxes",
@@ -43,6 +44,18 @@ REFINE_WINDOW_PX = 12  # half size of the second, finer window around a referenc
 REFINE_RANGE_PX = 3.0  # how far from the first answer the second may move
 UNIQUE_MARGIN = 0.1  # a second peak (outside the best one's lobe) within this of its score: ambiguous
 RIM_PX = 3  # masks grow by this much: the silhouette's edge moves with the object, its inside is often flat
+HINT_MARGIN_PX = 10.0  # a hinted search spans the hint ± this, or ± HINT_MARGIN_SHARE of it if that is more
+HINT_MARGIN_SHARE = 0.1
+HINT_MIN_IOU = 0.3  # a hint belongs to a detection of its class whose box it overlaps this much
+
+
+class DisparityHint(NamedTuple):
+    """Where an object was a moment ago: its class, its box ``(x0, y0, x1, y1)`` px in the left eye and
+    its disparity px (a track's, carried to the frame being matched)."""
+
+    label: str
+    box_left: tuple[float, float, float, float]
+    disparity_px: float
 
 
 def disparity_range_px(camera: StereoCamera, pairing: PairingConfig) -> tuple[float, float]:
@@ -268,6 +281,25 @@ def _flip_detection(det: Detection, width: int) -> Detection:
     return replace(det, box=(width - x1, y0, width - x0, y1), point=point, mask=None)
 
 
+def _hinted(det: Detection, hints: Sequence[DisparityHint]) -> float | None:
+    """The disparity of the hint of ``det``'s class whose box overlaps ``det``'s most (at least
+    ``HINT_MIN_IOU``), or None."""
+    best, best_iou = None, HINT_MIN_IOU
+    for h in hints:
+        if h.label != det.label or not math.isfinite(h.disparity_px):
+            continue
+        a, b = det.box, h.box_left
+        iw = min(a[2], b[2]) - max(a[0], b[0])
+        ih = min(a[3], b[3]) - max(a[1], b[1])
+        if iw <= 0 or ih <= 0:
+            continue
+        inter = iw * ih
+        iou = inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
+        if iou >= best_iou:
+            best, best_iou = h.disparity_px, iou
+    return best
+
+
 def match_detections(
     dets: Sequence[Detection],
     masks: Sequence[np.ndarray | None],
@@ -275,11 +307,15 @@ def match_detections(
     dst_rgb: np.ndarray,
     d_range: tuple[float, float],
     min_score: float = MIN_SCORE,
+    hints: Sequence[DisparityHint] = (),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """What :func:`complete_stereo` matches for each of ``dets`` (seen in ``src_rgb``; ``masks`` grown as
     :func:`detection_mask` with ``RIM_PX`` gives them, or None): ``disparity_px`` ``(N,)``, ``score``
     ``(N,)`` as :func:`match_boxes` returns them, and the windows compared ``(N, 4)`` px (the box, or the
-    part of it around the reference point)."""
+    part of it around the reference point). A detection with a hint (:func:`_hinted`) is searched near
+    the hint's disparity first (``± max(HINT_MARGIN_PX, HINT_MARGIN_SHARE · d)``, inside ``d_range``): a
+    short search has fewer places that fit alike (another block of the same colour along the row); where
+    it finds nothing, the whole range is searched."""
     gl, gr = _gray_pair(src_rgb, dst_rgb)  # once for both passes: the worker's hot path
     height, width = gl.shape
     lo, hi = d_range
@@ -287,7 +323,14 @@ def match_detections(
     windows = windows.reshape(-1, 4)
     disparity, score = np.full(len(dets), np.nan), np.zeros(len(dets))
     for k, (det, mask) in enumerate(zip(dets, masks)):
-        disparity[k], score[k] = _match_one(gl, gr, windows[k], mask, lo, hi, min_score)
+        hint = _hinted(det, hints) if hints else None
+        if hint is not None:
+            margin = max(HINT_MARGIN_PX, HINT_MARGIN_SHARE * abs(hint))
+            h_lo, h_hi = max(lo, hint - margin), min(hi, hint + margin)
+            if h_hi - h_lo >= 3:
+                disparity[k], score[k] = _match_one(gl, gr, windows[k], mask, h_lo, h_hi, min_score)
+        if np.isnan(disparity[k]):
+            disparity[k], score[k] = _match_one(gl, gr, windows[k], mask, lo, hi, min_score)
         if det.point is None or np.isnan(disparity[k]):
             continue
         # the reference point's own disparity: a smaller window around it, near the first answer (the
@@ -309,12 +352,13 @@ def _complete(
     dst_rgb: np.ndarray,
     d_range: tuple[float, float],
     min_score: float,
+    hints: Sequence[DisparityHint] = (),
 ) -> list[Detection | None]:
     """Each of ``dets`` (seen in ``src_rgb``) found in ``dst_rgb``, None where the match fails."""
     if not dets:
         return []
     width = src_rgb.shape[1]
-    disparity, score, _ = match_detections(dets, masks, src_rgb, dst_rgb, d_range, min_score)
+    disparity, score, _ = match_detections(dets, masks, src_rgb, dst_rgb, d_range, min_score, hints)
     return [
         None if np.isnan(d) else shifted_detection(det, float(d), float(s), width)
         for det, d, s in zip(dets, disparity, score)
@@ -329,6 +373,7 @@ def complete_stereo(
     *,
     mode: str = "both",
     min_score: float = MIN_SCORE,
+    hints: Sequence[DisparityHint] = (),
 ) -> tuple[StereoDetections, int]:
     """The other eye's detection of each object seen in one eye only, found by :func:`match_boxes`.
 
@@ -336,6 +381,8 @@ def complete_stereo(
     the right eye. ``mode = "both"``: detections that :func:`~ravencam.geometry.pairing.pair_stereo`
     leaves unmatched (seen in one eye, or its partner outside the epipolar band; not those cut by the
     border, whose box centre is no physical point) are matched into the other eye (the right eye's by flipping both images, which turns right → left into left → right).
+    ``hints`` (the loop's tracks, :class:`DisparityHint`) narrow each match to near where its object was
+    (:func:`match_detections`).
 
     Returns:
         the completed detections and how many detections were recovered by matching.
@@ -347,7 +394,7 @@ def complete_stereo(
     height = left_rgb.shape[0]
     if mode == "left+match":
         masks = [detection_mask(d, height, width, RIM_PX) for d in detections.left]
-        found = _complete(detections.left, masks, left_rgb, right_rgb, d_range, min_score)
+        found = _complete(detections.left, masks, left_rgb, right_rgb, d_range, min_score, hints)
         right = tuple(d for d in found if d is not None)
         return StereoDetections(detections.left, right), len(right)
 
@@ -360,14 +407,22 @@ def complete_stereo(
     lonely_left = [detections.left[u.index] for u in lonely if u.eye == "left"]
     lonely_right = [detections.right[u.index] for u in lonely if u.eye == "right"]
     masks = [detection_mask(d, height, width, RIM_PX) for d in lonely_left]
-    found = _complete(lonely_left, masks, left_rgb, right_rgb, d_range, min_score)
+    found = _complete(lonely_left, masks, left_rgb, right_rgb, d_range, min_score, hints)
     new_right = [d for d in found if d is not None]
     flipped = [_flip_detection(d, width) for d in lonely_right]
     masks = [
         None if m is None else m[:, ::-1]
         for m in (detection_mask(d, height, width, RIM_PX) for d in lonely_right)
     ]
-    found = _complete(flipped, masks, right_rgb[:, ::-1], left_rgb[:, ::-1], d_range, min_score)
+    # a hint's box seen from the right eye, mirrored as the right eye's detections are
+    flipped_hints = [
+        DisparityHint(h.label, (width - x1 + d, y0, width - x0 + d, y1), d)
+        for h in hints
+        for (x0, y0, x1, y1), d in [(h.box_left, h.disparity_px)]
+    ]
+    found = _complete(
+        flipped, masks, right_rgb[:, ::-1], left_rgb[:, ::-1], d_range, min_score, flipped_hints
+    )
     new_left = [_flip_detection(d, width) for d in found if d is not None]
     out = StereoDetections(detections.left + tuple(new_left), detections.right + tuple(new_right))
     return out, len(new_left) + len(new_right)

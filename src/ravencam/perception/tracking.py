@@ -6,9 +6,13 @@ in each eye, followed by OpenCV's pyramidal Lucas–Kanade with a forward–back
 not come back to where it started within ``fb_max_px`` is dropped). The box moves with the median motion of
 its points, the reference point (a grasper's jaw tip) with the median motion of the points nearest it.
 
-Each track carries ``detected_s``, when the detection behind it was captured, and a ``quality`` in 0 … 1:
-the share of its seeded points still followed in the eye that keeps fewer. A track whose quality falls
-below ``min_quality`` (or that leaves the image) is dropped.
+Each track carries ``detected_s``, when the detection behind it was captured, and a ``quality`` in 0 … 1,
+in the eye that does worse: the share of its points that the newest frame kept (of those the frame
+before had), where that is lower than before, else rising back towards it over ``QUALITY_TAU_S``. It
+says how well tracking works now: a frame that loses most of the points (the object hidden, blurred,
+gone) brings it down at once, while points lost once, as a grasper's jaws open, do not count against the
+track for the rest of its life (the share of the points seeded would). A track whose quality falls below
+``min_quality`` (or that leaves the image) is dropped.
 
 A new detection (of a frame that may be older than the newest one: detection is slow) is first carried
 from its own frame to the newest, then associated with the tracks of its class by a minimum-cost
@@ -40,6 +44,7 @@ LK_LEVELS = 3
 GUESSED_LEVELS = 1
 LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
 NEAR_POINT = 8  # the reference point moves with this many of its nearest tracked points
+QUALITY_TAU_S = 0.2  # the share of points each frame keeps is smoothed over this long, s
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -89,22 +94,29 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @dataclass
 class _EyeTrack:
-    """One eye of a track: the detection as carried (its box unclipped), its points, how many were seeded."""
+    """One eye of a track: the detection as carried (its box unclipped), its points, and how well the
+    recent frames kept them (``kept``, smoothed over ``QUALITY_TAU_S``)."""
 
     det: Detection
     points: np.ndarray  # (K, 2) px
-    seeded: int
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(2))  # px/s of its points, smoothed
+    kept: float = 1.0
 
     @property
     def quality(self) -> float:
-        return len(self.points) / max(1, self.seeded)
+        """How far the track is to be trusted now, 0 … 1 (see the module doc)."""
+        return self.kept
 
     def moved(self, new_points: np.ndarray, ok: np.ndarray, dt_s: float) -> _EyeTrack:
         """The track after its points moved to ``new_points`` (those with ``ok``) in ``dt_s``."""
         old, new = self.points[ok], new_points[ok].astype(np.float32)
+        share = len(new) / max(1, len(self.points))  # what this frame kept of what the last one had
+        a = 1.0 - np.exp(-max(dt_s, 0.0) / QUALITY_TAU_S)
+        kept = float(
+            min(share, (1.0 - a) * self.kept + a * share)
+        )  # a loss counts at once, trust returns slowly
         if len(new) == 0:
-            return _EyeTrack(self.det, new.reshape(0, 2), self.seeded, self.velocity)
+            return _EyeTrack(self.det, new.reshape(0, 2), self.velocity, 0.0)
         shift = np.median(new - old, axis=0)
         velocity = self.velocity
         if dt_s > 0:
@@ -119,7 +131,7 @@ class _EyeTrack:
         det = replace(
             self.det, box=tuple(float(v) for v in box), point=point, mask=None
         )  # the mask stays behind
-        return _EyeTrack(det, new, self.seeded, velocity)
+        return _EyeTrack(det, new, velocity, kept)
 
 
 @dataclass
@@ -357,7 +369,7 @@ class Tracker:
             for eye, dets, out in ((1, detections.left, fresh_l), (2, detections.right, fresh_r)):
                 det = replace(dets[p.left if eye == 1 else p.right], label=p.label)
                 pts = self._seed(frame[eye], det)
-                out.append(_EyeTrack(det, pts, len(pts)))
+                out.append(_EyeTrack(det, pts))
         for prev, now in zip(self._frames[start:], self._frames[start + 1 :]):
             fresh_l = _flow_many(prev[1], now[1], fresh_l, now[0] - prev[0], self.fb_max_px)
             fresh_r = _flow_many(prev[2], now[2], fresh_r, now[0] - prev[0], self.fb_max_px)
@@ -396,8 +408,6 @@ class Tracker:
                     track.detected_s = detected_s
                     old_l, old_r = self._eyes[track.track_id]
                     el.velocity, er.velocity = old_l.velocity, old_r.velocity  # the track knows how it moves
-                # re-seeded on the new frame: a carried detection restarts with all its points
-                el.seeded, er.seeded = len(el.points), len(er.points)
                 track.left, track.right = _clipped(el.det, width, height), _clipped(er.det, width, height)
                 track.quality = 1.0 if detected_s == t_s else quality
                 track.misses = 0

@@ -6,15 +6,18 @@ policy, the log) and the detector's (torchvision's detection code calls some thr
 frame, each taking the lock back) run by turns on one interpreter lock. On a 2-core machine the
 detector's thread then waits for it for about an eighth of each detection (``bench/tracking.py``
 compares ``perception.worker = process`` with ``thread``). :class:`DetectProcess` is a
-``detect(frame) -> StereoDetections`` for :class:`~ravencam.pipeline.perceiver.DetectionWorker` that runs
-:func:`~ravencam.pipeline.perceiver.stereo_detect` in a spawned process: the frame's two images go
-over a pipe, the detections come back, and the worker's thread waits without holding the lock.
+``detect(frame, hints) -> StereoDetections`` for :class:`~ravencam.pipeline.perceiver.DetectionWorker`
+that runs :func:`~ravencam.pipeline.perceiver.stereo_detect` in a child interpreter: the frame's two
+images go over a pipe, the detections come back, and the worker's thread waits without holding the lock.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
+import os
 import pickle
+import subprocess
+import sys
+from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -44,35 +47,37 @@ def _sendable(err: BaseException) -> BaseException:
     return err
 
 
-def _serve(conn: Any, weights: str, settings: Settings, lockstep: bool, threads: int | None) -> None:
-    """The child: load the detector, then answer frames until ``None`` or the parent's end of the pipe
-    closes."""
+def _serve(inbox: Connection, outbox: Connection) -> None:
+    """The child: take the model and the settings, load the detector, then answer frames until ``None``
+    comes or the parent's end of the pipe closes."""
     from ravencam.pipeline.perceiver import LOOP_CV_THREADS, detector_for_loop, set_threads, stereo_detect
 
     try:
+        weights, settings, lockstep, threads = inbox.recv()
         set_threads(threads, LOOP_CV_THREADS)
         detector = detector_for_loop(weights, settings)
         detect = stereo_detect(detector, settings, lockstep=lockstep)
     except Exception as err:  # noqa: BLE001 - handed to the parent, which raises it
-        conn.send(("error", _sendable(err)))
+        outbox.send(("error", _sendable(err)))
         return
-    conn.send(("ready", str(detector.device)))
+    outbox.send(("ready", str(detector.device)))
     while True:
         try:
-            msg = conn.recv()
+            msg = inbox.recv()
         except (EOFError, OSError):
             return
         if msg is None:
             return
+        left, right, t_s, hints = msg
         try:
-            conn.send(("ok", detect(_Frame(*msg))))
+            outbox.send(("ok", detect(_Frame(left, right, t_s), hints)))
         except Exception as err:  # noqa: BLE001 - raised again in the parent by __call__
-            conn.send(("error", _sendable(err)))
+            outbox.send(("error", _sendable(err)))
 
 
 class DetectProcess:
-    """``detect(frame)``: :func:`~ravencam.pipeline.perceiver.stereo_detect` of the model ``weights``
-    in a spawned process (see the module doc). Starting it waits until the model is loaded.
+    """``detect(frame, hints=())``: :func:`~ravencam.pipeline.perceiver.stereo_detect` of the model
+    ``weights`` in a child interpreter (see the module doc). Starting it waits until the model is loaded.
 
     Args:
         weights: the checkpoint.
@@ -97,42 +102,63 @@ class DetectProcess:
         threads: int | None = 1,
         start_timeout_s: float = START_TIMEOUT_S,
     ) -> None:
-        ctx = mp.get_context("spawn")  # torch's OpenMP pools do not survive a fork
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(
-            target=_serve,
-            args=(child, str(weights), settings, lockstep, threads),
-            name="ravencam-detector",
-            daemon=True,
-        )
-        self._proc.start()
-        child.close()
+        # a fresh interpreter (`python -m` this module), not multiprocessing's spawn, which imports the
+        # caller's main script again (a script without an `if __name__ == "__main__"` guard would run
+        # twice); nor a fork: torch's OpenMP pools do not survive one
+        from_parent, to_child = os.pipe()  # (read end, write end)
+        from_child, to_parent = os.pipe()
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-m", "ravencam.pipeline.detect_process", str(from_parent), str(to_parent)],
+                pass_fds=(from_parent, to_parent),
+                env=env,
+            )
+        except OSError as err:
+            os.close(to_child)
+            os.close(from_child)
+            raise PerceptionError(f"detector process: cannot start {sys.executable}: {err}") from err
+        finally:
+            os.close(from_parent)
+            os.close(to_parent)
+        self._outbox = Connection(to_child, readable=False)
+        self._inbox = Connection(from_child, writable=False)
         self._closed = False
         try:
+            self._outbox.send((str(weights), settings, lockstep, threads))
             self.device: str = self._answer(start_timeout_s, "to load the model")
             """The child's torch device (``cpu``, ``cuda:0``…)."""
         except BaseException:
             self.close()
             raise
 
-    def __call__(self, frame: Any) -> StereoDetections:
-        """Detections of ``frame`` (its ``left``, ``right`` and ``t_s``), made in the child."""
+    @property
+    def alive(self) -> bool:
+        """The child runs."""
+        return self._proc.poll() is None
+
+    def __call__(self, frame: Any, hints: Any = ()) -> StereoDetections:
+        """Detections of ``frame`` (its ``left``, ``right`` and ``t_s``), made in the child; ``hints`` as
+        :func:`~ravencam.pipeline.perceiver.stereo_detect` takes them."""
         if self._closed:
             raise PerceptionError("detector process: used after close()")
         try:
-            self._conn.send((frame.left, frame.right, frame.t_s))
-        except (BrokenPipeError, OSError) as err:
-            raise PerceptionError(f"detector process ended (exit code {self._proc.exitcode})") from err
+            self._outbox.send((frame.left, frame.right, frame.t_s, tuple(hints)))
+        except OSError as err:  # BrokenPipeError: the child is gone
+            raise PerceptionError(f"detector process ended (exit code {self._proc.poll()})") from err
         return self._answer(None, "to detect")
 
     def _answer(self, timeout_s: float | None, what: str) -> Any:
-        if timeout_s is not None and not self._conn.poll(timeout_s):
+        if timeout_s is not None and not self._inbox.poll(timeout_s):
             raise PerceptionError(f"detector process: no answer within {timeout_s:.0f} s {what}")
         try:
-            kind, payload = self._conn.recv()
+            kind, payload = self._inbox.recv()
         except (EOFError, OSError) as err:
-            self._proc.join(timeout=5.0)
-            raise PerceptionError(f"detector process ended {what} (exit code {self._proc.exitcode})") from err
+            try:
+                code = self._proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                code = None
+            raise PerceptionError(f"detector process ended when asked {what} (exit code {code})") from err
         if kind == "error":
             raise payload
         return payload
@@ -143,17 +169,23 @@ class DetectProcess:
             return
         self._closed = True
         try:
-            self._conn.send(None)
-        except (BrokenPipeError, OSError):
+            self._outbox.send(None)
+        except OSError:
             pass
-        self._proc.join(timeout=10.0)
-        if self._proc.is_alive():
+        try:
+            self._proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
             self._proc.terminate()
-            self._proc.join(timeout=5.0)
-        self._conn.close()
+            self._proc.wait(timeout=5.0)
+        self._outbox.close()
+        self._inbox.close()
 
     def __enter__(self) -> DetectProcess:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+if __name__ == "__main__":  # the child: python -m ravencam.pipeline.detect_process IN_FD OUT_FD
+    _serve(Connection(int(sys.argv[1]), writable=False), Connection(int(sys.argv[2]), readable=False))

@@ -34,6 +34,7 @@ __all__ = [
     "DetectionWorker",
     "WorkerStats",
     "detector_for_loop",
+    "disparity_hints",
     "loop_detect",
     "loop_perceiver",
     "set_threads",
@@ -120,14 +121,15 @@ class DetectionWorker:
         with self._cv:
             return self._busy
 
-    def submit(self, frame: Any) -> None:
-        """Offer ``frame``: it replaces a frame still waiting (that one is dropped, never detected)."""
+    def submit(self, frame: Any, hints: Any = None) -> None:
+        """Offer ``frame``: it replaces a frame still waiting (that one is dropped, never detected).
+        ``hints`` (if not None) go with it: ``detect(frame, hints)``."""
         with self._cv:
             if self._closed:
                 return
             if self._waiting is not None:
                 self.stats.dropped += 1
-            self._waiting = (frame, self.clock())
+            self._waiting = (frame, hints, self.clock())
             self.stats.submitted += 1
             self._cv.notify()
 
@@ -165,11 +167,11 @@ class DetectionWorker:
                 self._cv.wait_for(lambda: self._closed or self._waiting is not None)
                 if self._closed:
                     return
-                (frame, submitted_s), self._waiting = self._waiting, None
+                (frame, hints, submitted_s), self._waiting = self._waiting, None
                 self._busy = True
             detections, error = None, None
             try:
-                detections = self.detect(frame)
+                detections = self.detect(frame) if hints is None else self.detect(frame, hints)
             except Exception as err:  # noqa: BLE001 - any failure is handed to the loop thread by poll()
                 error = err
             done = self.clock()
@@ -191,6 +193,10 @@ class AsyncPerceiver:
         clock: the loop's clock.
         threads: torch threads of the worker.
         track: carry objects between detections; False: the latest detection as it is (aged).
+
+    A ``detect`` that takes two arguments (:func:`stereo_detect`'s) is called as ``detect(frame,
+    hints)`` with the :func:`disparity_hints` of the tracks carried into that frame, unless
+    ``perception.match_from_tracks`` is off.
     """
 
     def __init__(
@@ -207,6 +213,8 @@ class AsyncPerceiver:
         self.settings = settings
         self.worker = DetectionWorker(detect, clock=clock, threads=threads)
         self.track = settings.perception.track if track is None else track
+        # a detect(frame, hints) (stereo_detect's, DetectProcess) gets where the tracks are
+        self.hints = self.track and settings.perception.match_from_tracks and _takes_hints(detect)
         self.tracker = Tracker(settings)
         self.detection_ages_s: list[float] = []  # per object and frame: the age of the detection behind it
         self._latest: tuple[StereoDetections, float] | None = None
@@ -238,7 +246,6 @@ class AsyncPerceiver:
 
     def __call__(self, frame: StereoFrame) -> StereoDetections:
         result = self.worker.poll()
-        self.worker.submit(frame)
         new = result.detections if result is not None else None
         detected_s = result.frame.t_s if result is not None else None
         if self.track:
@@ -247,8 +254,35 @@ class AsyncPerceiver:
             if new is not None:
                 self._latest = (new, detected_s)
             out = _aged(*self._latest, frame.t_s) if self._latest is not None else StereoDetections((), ())
+        # the frame goes to the detector with where its objects are now (the tracks, carried into it)
+        self.worker.submit(frame, disparity_hints(out) if self.hints else None)
         self.detection_ages_s += [d.age_s for d in out.left if d.age_s is not None]
         return out
+
+
+def _takes_hints(detect: Any) -> bool:
+    import inspect
+
+    try:
+        params = inspect.signature(detect).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    positional = [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    return len(positional) >= 2 or any(p.kind is p.VAR_POSITIONAL for p in params)
+
+
+def disparity_hints(tracked: StereoDetections) -> list[Any]:
+    """:class:`~ravencam.perception.stereo_match.DisparityHint` of each tracked object (``left[i]`` and
+    ``right[i]`` one object): its left box and the disparity of its reference point (a grasper's jaw tip,
+    else the box centre)."""
+    from ravencam.perception.stereo_match import DisparityHint
+
+    hints = []
+    for lt, rt in zip(tracked.left, tracked.right):
+        pl = lt.point if lt.point is not None else lt.box_centre
+        pr = rt.point if rt.point is not None else rt.box_centre
+        hints.append(DisparityHint(lt.label, tuple(lt.box), float(pl[0] - pr[0])))
+    return hints
 
 
 def _aged(detections: StereoDetections, detected_s: float, t_s: float) -> StereoDetections:
@@ -276,13 +310,14 @@ def stereo_detect(detector: Any, settings: Settings, *, lockstep: bool = False) 
     """``detect(frame)`` of a :class:`~ravencam.perception.detector.Detector` in the ``perception.stereo``
     mode (:func:`stereo_mode`): ``both`` detects in both eyes (one batch) and finds objects seen in one
     eye only in the other by stereo matching; ``left+match`` detects in the left eye and finds every
-    object in the right eye by matching (:func:`~ravencam.perception.stereo_match.complete_stereo`)."""
+    object in the right eye by matching (:func:`~ravencam.perception.stereo_match.complete_stereo`).
+    ``detect(frame, hints)`` takes the tracks' :func:`disparity_hints` for the matcher."""
     from ravencam.perception.stereo_match import complete_stereo
 
     mode = stereo_mode(settings, str(detector.device), lockstep=lockstep)
     min_score = settings.perception.match_min_score
 
-    def detect(frame: StereoFrame) -> StereoDetections:
+    def detect(frame: StereoFrame, hints: Any = ()) -> StereoDetections:
         if mode == "left+match":
             (left,) = detector.detect([frame.left])
             found = StereoDetections(tuple(left), ())
@@ -290,7 +325,7 @@ def stereo_detect(detector: Any, settings: Settings, *, lockstep: bool = False) 
             left, right = detector.detect([frame.left, frame.right])
             found = StereoDetections(tuple(left), tuple(right))
         completed, _ = complete_stereo(
-            found, frame.left, frame.right, settings, mode=mode, min_score=min_score
+            found, frame.left, frame.right, settings, mode=mode, min_score=min_score, hints=hints
         )
         return completed
 
