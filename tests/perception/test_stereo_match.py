@@ -13,6 +13,7 @@ from ravencam.errors import InputError
 from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.geometry.pairing import pair_stereo
 from ravencam.perception.stereo_match import (
+    DisparityHint,
     complete_stereo,
     detection_mask,
     disparity_range_px,
@@ -311,3 +312,45 @@ def test_the_grown_mask_is_the_whole_image_dilation(y, x, h, w, rim, seed):
     grown = detection_mask(Detection("red_block", 1.0, (0, 0, 1, 1), None, encode_rle(m)), 72, 128, rim)
     k = np.ones((2 * rim + 1, 2 * rim + 1), np.uint8)
     assert np.array_equal(grown, cv2.dilate(m.astype(np.uint8), k) > 0)
+
+
+def _two_places():
+    """A patch at x 150…190 of the left eye, and two copies of it in the right eye: disparities 60 and
+    110 (another block of the same colour along the row)."""
+    left, _ = shifted_texture(5, 0.0, 1.5)
+    patch = left[:, 150:190]
+    right = np.full_like(left, 128)
+    right[:, 90:130] = patch
+    right[:, 40:80] = patch
+    return left, right
+
+
+def test_a_tracks_disparity_picks_between_two_places_that_fit_alike():
+    left, right = _two_places()
+    det = Detection("red_block", 0.9, (150.0, 0.0, 190.0, 64.0), None, None)
+    cfg = Settings()
+    found = StereoDetections((det,), ())
+    out, n = complete_stereo(found, left, right, cfg, mode="left+match")
+    assert n == 0 and out.right == ()  # ambiguous: neither
+    for hint_px, true_px in ((62.0, 60.0), (107.0, 110.0)):
+        hints = [DisparityHint("red_block", (152.0, 0.0, 192.0, 64.0), hint_px)]
+        out, n = complete_stereo(found, left, right, cfg, mode="left+match", hints=hints)
+        assert n == 1 and abs((det.box[0] - out.right[0].box[0]) - true_px) < 0.25
+    # a hint of another class, or of a box elsewhere, is no hint
+    for hint in (
+        DisparityHint("green_block", (150.0, 0.0, 190.0, 64.0), 62.0),
+        DisparityHint("red_block", (250.0, 0.0, 290.0, 64.0), 62.0),
+    ):
+        out, n = complete_stereo(found, left, right, cfg, mode="left+match", hints=[hint])
+        assert n == 0
+    # in both mode, an object the left eye missed is found there near its track's disparity too
+    right_det = Detection("red_block", 0.9, (90.0, 4.0, 130.0, 60.0), None, None)  # inside: not cut
+    twice = np.full_like(left, 128)
+    twice[:, 150:190] = left[:, 150:190]  # in the left eye at disparity 60 from the right one …
+    twice[:, 200:240] = left[:, 150:190]  # … and at 110
+    lonely = StereoDetections((), (right_det,))
+    out, n = complete_stereo(lonely, twice, right, cfg, mode="both")
+    assert n == 0
+    hints = [DisparityHint("red_block", (148.0, 4.0, 188.0, 60.0), 58.0)]
+    out, n = complete_stereo(lonely, twice, right, cfg, mode="both", hints=hints)
+    assert n == 1 and abs(out.left[0].box[0] - 150.0) < 0.25

@@ -173,3 +173,29 @@ def test_a_track_that_two_detections_in_a_row_do_not_find_is_dropped():
     tracker.update(*pair(objs), 0.3, StereoDetections((), ()))
     tracker.update(*pair(objs), 0.4, StereoDetections((), ()))
     assert tracker.tracks == []
+
+
+def test_points_lost_once_cost_quality_for_a_moment_not_for_the_tracks_life():
+    """Half the patch goes flat in one frame (a grasper's jaw turning away): the quality drops to about
+    the share of points that frame kept, then climbs back while the rest is followed; a track losing
+    most of its points in one frame falls at once."""
+    labels = {1: "red_block"}
+    tracker = Tracker(Settings())
+    objs = {1: (200.0, 150.0)}
+    tracker.update(*pair(objs), 0.0, detections(objs, labels))
+
+    def half_flat(img):
+        img = img.copy()
+        img[150:210, 230:260] = 128  # the right half of the patch in the left eye
+        img[150:210, 170:200] = 128  # and in the right eye (disparity 60)
+        return img
+
+    left, right = (half_flat(e) for e in pair(objs))
+    q1 = tracker.update(left, right, 0.1).left[0].quality
+    assert 0.3 <= q1 < 0.8
+    qualities = [tracker.update(left, right, 0.1 * k).left[0].quality for k in range(2, 9)]
+    assert all(b >= a for a, b in zip(qualities, qualities[1:])) and qualities[-1] > 0.95
+    # the patch gone but for a sliver: the few points left say little, and the track is dropped
+    left[150:210, 200:228] = 128
+    right[150:210, 140:168] = 128
+    assert tracker.update(left, right, 0.9).left == ()
