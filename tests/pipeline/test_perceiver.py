@@ -239,3 +239,12 @@ def test_each_frame_goes_to_the_detector_with_where_its_tracks_are():
     with AsyncPerceiver(lambda f: seen.append(f.index) or StereoDetections((), ()), Settings()) as perceive:
         perceive(frame(0, 0.0))
         assert perceive.worker.wait_idle() and seen == [0] and not perceive.hints
+
+
+def test_the_detector_is_warmed_up_on_grey_frames_of_the_cameras_size():
+    from ravencam.pipeline.perceiver import WARM_UP_PASSES, warm_up
+
+    seen = []
+    warm_up(lambda f: seen.append((f.left.shape, int(f.left.mean()), f.source)), Settings())
+    cam = Settings().camera
+    assert seen == [((cam.height, cam.width, 3), 128, "warm-up")] * WARM_UP_PASSES

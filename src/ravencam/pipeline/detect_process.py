@@ -50,13 +50,20 @@ def _sendable(err: BaseException) -> BaseException:
 def _serve(inbox: Connection, outbox: Connection) -> None:
     """The child: take the model and the settings, load the detector, then answer frames until ``None``
     comes or the parent's end of the pipe closes."""
-    from ravencam.pipeline.perceiver import LOOP_CV_THREADS, detector_for_loop, set_threads, stereo_detect
+    from ravencam.pipeline.perceiver import (
+        LOOP_CV_THREADS,
+        detector_for_loop,
+        set_threads,
+        stereo_detect,
+        warm_up,
+    )
 
     try:
         weights, settings, lockstep, threads = inbox.recv()
         set_threads(threads, LOOP_CV_THREADS)
         detector = detector_for_loop(weights, settings)
         detect = stereo_detect(detector, settings, lockstep=lockstep)
+        warm_up(detect, settings)
     except Exception as err:  # noqa: BLE001 - handed to the parent, which raises it
         outbox.send(("error", _sendable(err)))
         return

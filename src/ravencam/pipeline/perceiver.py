@@ -41,6 +41,7 @@ __all__ = [
     "stereo_detect",
     "stereo_mode",
     "timing_figures",
+    "warm_up",
 ]
 
 Detect = Callable[["StereoFrame"], StereoDetections]
@@ -391,13 +392,29 @@ def detector_for_loop(weights: Any, settings: Settings) -> Any:
     )
 
 
+WARM_UP_PASSES = 2  # torch's first passes set up its kernels: 0.41, 0.32, then 0.23–0.27 s on 2 cores
+
+
+def warm_up(detect: Detect, settings: Settings, passes: int = WARM_UP_PASSES) -> None:
+    """Run ``detect`` on ``passes`` grey frames of the camera's size, so that the run's first detection
+    is as fast as the others (the objects of a run's first second are otherwise the oldest)."""
+    import numpy as np
+
+    from ravencam.sources.frames import StereoFrame
+
+    grey = np.full((settings.camera.height, settings.camera.width, 3), 128, np.uint8)
+    for k in range(passes):
+        detect(StereoFrame(grey, grey, 0.0, k, "warm-up"))
+
+
 def loop_detect(
     weights: Any, settings: Settings, *, lockstep: bool, threads: int | None = DETECT_THREADS
 ) -> tuple[Detect, str]:
     """The real-time loop's ``detect(frame)`` of the model ``weights`` (:func:`stereo_detect`) and its
     torch device: with ``perception.worker = "process"`` in a process of its own
     (:class:`~ravencam.pipeline.detect_process.DetectProcess`; close it after the run), else here, where
-    the worker's thread runs it; ``threads`` torch threads for the detector."""
+    the worker's thread runs it; ``threads`` torch threads for the detector. Either way :func:`warm_up`
+    runs it first."""
     if settings.perception.worker == "process":
         from ravencam.pipeline.detect_process import DetectProcess
 
@@ -406,7 +423,9 @@ def loop_detect(
     detector = detector_for_loop(weights, settings)
     if threads is not None:
         set_threads(threads, None)
-    return stereo_detect(detector, settings, lockstep=lockstep), str(detector.device)
+    detect = stereo_detect(detector, settings, lockstep=lockstep)
+    warm_up(detect, settings)
+    return detect, str(detector.device)
 
 
 def loop_perceiver(
