@@ -203,8 +203,8 @@ def test_auto_stereo_is_one_eye_on_a_cpu_in_real_time_and_both_otherwise():
 
 
 def test_each_frame_goes_to_the_detector_with_where_its_tracks_are():
-    """A ``detect(frame, hints)`` gets the tracks carried into the frame it is given: each object's left
-    box and the disparity of its reference point; a one-argument ``detect`` is called without them."""
+    """A ``detect(frame, hints)`` gets the tracks as the frame before left them: each object's left box
+    and the disparity of its reference point; a one-argument ``detect`` is called without them."""
     from ravencam.config.loader import settings_from_options
     from ravencam.perception.stereo_match import DisparityHint
 
@@ -219,7 +219,8 @@ def test_each_frame_goes_to_the_detector_with_where_its_tracks_are():
             (Detection("red_block", 0.9, (x - 60, 90.0, x, 150.0), None),),
         )
 
-    with AsyncPerceiver(detect, Settings(), clock=clock) as perceive:
+    on = settings_from_options(None, ["perception.match_from_tracks=true"], env={}).settings
+    with AsyncPerceiver(detect, on, clock=clock) as perceive:
         for k in range(3):
             clock.t = 0.1 * k
             perceive(frame(k, 0.1 * k, *textured(1, 200.0 + 3.0 * k)))
@@ -230,13 +231,12 @@ def test_each_frame_goes_to_the_detector_with_where_its_tracks_are():
     (hint,) = hints
     assert isinstance(hint, DisparityHint) and hint.label == "red_block"
     assert hint.disparity_px == pytest.approx(60.0, abs=0.5)
-    assert hint.box_left[0] == pytest.approx(206.0, abs=0.5)  # the track, carried into frame 2
+    assert hint.box_left[0] == pytest.approx(203.0, abs=0.5)  # the track in frame 1
 
-    off = settings_from_options(None, ["perception.match_from_tracks=false"], env={}).settings
-    with AsyncPerceiver(detect, off, clock=clock) as perceive:
-        assert not perceive.hints
+    with AsyncPerceiver(detect, Settings(), clock=clock) as perceive:
+        assert not perceive.hints  # off by default
     seen = []
-    with AsyncPerceiver(lambda f: seen.append(f.index) or StereoDetections((), ()), Settings()) as perceive:
+    with AsyncPerceiver(lambda f: seen.append(f.index) or StereoDetections((), ()), on) as perceive:
         perceive(frame(0, 0.0))
         assert perceive.worker.wait_idle() and seen == [0] and not perceive.hints
 

@@ -40,9 +40,9 @@ class PerceptionSettings(BaseModel):
         "interpreter lock with the loop), or a thread of the loop's process",
     )
     match_from_tracks: bool = Field(
-        True,
+        False,
         description="the stereo matcher searches near the disparity an object's track has before the whole "
-        "range (fewer places that fit alike)",
+        "range (fewer places that fit alike, but a wrong match can then hold on)",
     )
     match_min_score: float = Field(
         0.5, ge=-1, le=1, description="normalised cross-correlation below which a stereo match is not trusted"

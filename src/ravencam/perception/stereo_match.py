@@ -7,7 +7,8 @@ docs/geometry.md). :func:`match_boxes` slides each left box (or its mask) along 
 image over ``d ∈ [lo, hi]``; the correlation's peak, refined by a parabola through it and its two
 neighbours, is the disparity, the peak value its score. :func:`complete_stereo` uses it to build the other
 eye's detection of every object seen in one eye only (the ``perception.stereo`` modes of
-docs/closed-loop.md).
+docs/closed-loop.md); in the loop, a :class:`DisparityHint` per tracked object narrows each search to
+near where the object was.
 """
 
 from __future__ import annotations

@@ -44,7 +44,7 @@ LK_LEVELS = 3
 GUESSED_LEVELS = 1
 LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
 NEAR_POINT = 8  # the reference point moves with this many of its nearest tracked points
-QUALITY_TAU_S = 0.2  # the share of points each frame keeps is smoothed over this long, s
+QUALITY_TAU_S = 0.2  # after a frame that lost points, quality climbs back over this long, s
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -112,9 +112,8 @@ class _EyeTrack:
         old, new = self.points[ok], new_points[ok].astype(np.float32)
         share = len(new) / max(1, len(self.points))  # what this frame kept of what the last one had
         a = 1.0 - np.exp(-max(dt_s, 0.0) / QUALITY_TAU_S)
-        kept = float(
-            min(share, (1.0 - a) * self.kept + a * share)
-        )  # a loss counts at once, trust returns slowly
+        # a loss counts at once; trust comes back slowly
+        kept = float(min(share, (1.0 - a) * self.kept + a * share))
         if len(new) == 0:
             return _EyeTrack(self.det, new.reshape(0, 2), self.velocity, 0.0)
         shift = np.median(new - old, axis=0)

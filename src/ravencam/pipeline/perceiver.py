@@ -1,17 +1,21 @@
-"""Perception that keeps up with the camera: the detector in its own thread on the newest frame, the
-tracker filling in every frame (docs/closed-loop.md, Asynchronous perception).
+"""Perception that keeps up with the camera: the detector in its own thread (by default driving a
+process of its own) on the newest frame, the tracker filling in every frame (docs/closed-loop.md,
+Asynchronous perception).
 
 :class:`DetectionWorker` runs ``detect(frame)`` in a thread on one frame at a time. It holds one slot:
 a frame submitted while it works replaces the one waiting (which is counted as dropped), so the next
 detection always takes the newest frame and nothing queues behind a slow detector.
 
 :class:`AsyncPerceiver` is a ``perceive(frame) -> StereoDetections`` for :func:`~ravencam.pipeline.drive.run_drive`:
-each call hands the frame to the worker, takes in the worker's latest result if there is one, carries the
-tracks into the frame (:class:`~ravencam.perception.tracking.Tracker`) and returns the tracked objects,
-each with the age of the detection behind it and its quality. It never waits for the detector.
+each call hands the frame to the worker with where the tracks were a frame ago
+(:func:`disparity_hints`), takes in the worker's latest result if there is one, carries the tracks into
+the frame (:class:`~ravencam.perception.tracking.Tracker`) and returns the tracked objects, each with
+the age of the detection behind it and its quality. It never waits for the detector.
 
 :func:`stereo_detect` wraps a :class:`~ravencam.perception.detector.Detector` for the ``perception.stereo``
-modes (both eyes and recovery of one-eye objects, or the left eye and the matcher).
+modes (both eyes and recovery of one-eye objects, or the left eye and the matcher); :func:`loop_detect`
+runs it where ``perception.worker`` says (:class:`~ravencam.pipeline.detect_process.DetectProcess`, or
+this process).
 """
 
 from __future__ import annotations
@@ -196,7 +200,8 @@ class AsyncPerceiver:
         track: carry objects between detections; False: the latest detection as it is (aged).
 
     A ``detect`` that takes two arguments (:func:`stereo_detect`'s) is called as ``detect(frame,
-    hints)`` with the :func:`disparity_hints` of the tracks carried into that frame, unless
+    hints)`` with the :func:`disparity_hints` of the tracks as the previous call returned them (a frame
+    ago: the frame is handed over before a new result is carried into it), unless
     ``perception.match_from_tracks`` is off.
     """
 
@@ -219,6 +224,7 @@ class AsyncPerceiver:
         self.tracker = Tracker(settings)
         self.detection_ages_s: list[float] = []  # per object and frame: the age of the detection behind it
         self._latest: tuple[StereoDetections, float] | None = None
+        self._tracked = StereoDetections((), ())  # what the last call returned
 
     def __enter__(self) -> AsyncPerceiver:
         return self
@@ -247,6 +253,9 @@ class AsyncPerceiver:
 
     def __call__(self, frame: StereoFrame) -> StereoDetections:
         result = self.worker.poll()
+        # the frame goes to the detector at once (carrying a new result into it can take a while), with
+        # where its objects were a frame ago
+        self.worker.submit(frame, disparity_hints(self._tracked) if self.hints else None)
         new = result.detections if result is not None else None
         detected_s = result.frame.t_s if result is not None else None
         if self.track:
@@ -255,8 +264,7 @@ class AsyncPerceiver:
             if new is not None:
                 self._latest = (new, detected_s)
             out = _aged(*self._latest, frame.t_s) if self._latest is not None else StereoDetections((), ())
-        # the frame goes to the detector with where its objects are now (the tracks, carried into it)
-        self.worker.submit(frame, disparity_hints(out) if self.hints else None)
+        self._tracked = out
         self.detection_ages_s += [d.age_s for d in out.left if d.age_s is not None]
         return out
 
