@@ -284,7 +284,7 @@ def test_demo_on_a_model_reports_its_accuracy_on_the_frames(tmp_path, tiny_check
 
 
 def test_demo_latency_faithful_short_form(tmp_path, tiny_checkpoint):
-    """The default demo: the scene runs on the clock while the model detects in its own thread; the
+    """The default demo: the scene runs on the clock while the model detects in a process of its own; the
     figures say which mode made them, how often it decided and detected, and how old detections were."""
     res = run("demo", "--steps", "15", "--out", str(tmp_path / "d"), "--weights", str(tiny_checkpoint), *SETS)
     assert res.exit_code == 0, res.output

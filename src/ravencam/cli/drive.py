@@ -92,7 +92,7 @@ def drive(
     lockstep: bool = typer.Option(
         False,
         "--lockstep",
-        help="detect every frame before the next (with --camera sim: the scene waits for perception); default: the detector runs in its own thread on the newest frame and the loop tracks in between",
+        help="detect every frame before the next (with --camera sim: the scene waits for perception); default: the detector runs in a process of its own on the newest frame and the loop tracks in between",
     ),
     view: str | None = typer.Option(None, "--view", metavar="[HOST:]PORT", help=_VIEW_HELP),
     view_token: str | None = typer.Option(None, "--view-token", help=_VIEW_TOKEN_HELP),

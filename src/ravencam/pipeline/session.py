@@ -156,7 +156,7 @@ def drive(
     perception label. SIGTERM ends the run as Ctrl-C does (the arm holds, the summary is made). An arm
     silent for more than :data:`SILENT_STALE_FACTOR` × ``arm.stale_after_s`` marks the result
     ``arm_silent``; a record that cannot be written ends the run with ``failure`` set.
-    Without ``lockstep`` a model detects in its own thread while the loop runs at camera rate
+    Without ``lockstep`` a model detects in a process of its own while the loop runs at camera rate
     (:func:`~ravencam.pipeline.perceiver.loop_perceiver`); ``result.timing`` says how it kept up.
 
     Raises:
