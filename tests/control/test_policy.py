@@ -200,6 +200,23 @@ def test_with_others_in_view_a_lost_object_only_zooms_out():
     assert (d.zoom, d.pan) == ("out", "none") and "find red_block" in d.reason
 
 
+def test_no_pan_or_tilt_turns_the_view_away_from_where_a_lost_object_left():
+    pol = quick(lost_after_s=10.0)  # not yet searched for: only the veto acts
+    both = (("left_grasper", -0.95, -0.9), ("right_grasper", 0.4, 0.4))
+    pol.step(Observation(0.0, P(n=2), both), 0.0)
+    # the left grasper left at the top left (image y down); the right one alone pulls the view right
+    # and down (the proposal's v is up)
+    d = pol.step(Observation(DT, P(u=0.6, v=-0.6, n=1), both[1:]), DT)
+    assert (d.pan, d.tilt) == ("none", "none")
+    assert "pan right held: left_grasper left the view on the other side" in d.reason
+    assert "tilt down held: left_grasper left the view on the other side" in d.reason
+    d = pol.step(Observation(2 * DT, P(u=-0.6, v=0.6, n=1), both[1:]), 2 * DT)  # toward it: allowed
+    assert (d.pan, d.tilt) == ("left", "up")
+    pol.step(Observation(3 * DT, P(u=0.6, v=-0.6, n=2), both), 3 * DT)  # back in view: no veto
+    d = pol.step(Observation(4 * DT, P(u=0.6, v=-0.6, n=2), both), 4 * DT)
+    assert (d.pan, d.tilt) == ("right", "down")
+
+
 def test_reset_forgets_state():
     pol = quick()
     run(pol, [(0.35, 0, 0.5)])

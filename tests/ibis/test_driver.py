@@ -123,6 +123,27 @@ def test_moves_that_would_clamp_are_refused_with_the_limit(framed_arm):
     assert framed_arm.sim.executed == []
 
 
+def test_at_limit_names_the_moves_that_would_clamp_and_the_loop_sends_the_rest(framed_arm):
+    from ravencam.control.policy import PolicyDecision
+    from ravencam.pipeline.loop import _within_limits
+
+    driver = framed_arm.connect()
+    blocked = driver.at_limit("UDLRU")  # the start pose: bottom servo at its maximum, top at its minimum
+    assert list(blocked) == ["U", "D"] and blocked["U"].startswith(
+        "it would clamp at bottom_max (limits: servos"
+    )
+    with pytest.raises(ValueError, match="X"):
+        driver.at_limit("X")
+    # a proposal whose tilt is at its limit: the pan still goes, and the sentence says what did not
+    send, why = _within_limits(driver, PolicyDecision(tilt="up", pan="left", reason="r"))
+    assert send.commands == "L" and send.reason == "r"
+    assert why.startswith("tilt up ×1 not sent: it would clamp at bottom_max")
+    driver.send(send)
+    assert framed_arm.sim.executed == ["L"]
+    unchanged = PolicyDecision(pan="right")
+    assert _within_limits(driver, unchanged) == (unchanged, "")
+
+
 def test_rate_limit_refuses_a_second_command_too_soon(framed_arm):
     driver = framed_arm.connect()
     driver.jog("L")

@@ -8,7 +8,10 @@ import pytest
 
 from ravencam.config import Settings
 from ravencam.geometry.detections import Detection, StereoDetections
-from ravencam.perception.tracking import Tracker, box_iou, flow_points
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ravencam.perception.tracking import Tracker, box_iou, camera_shift_px, flow_points, image_shift_px
 
 W, H = 640, 360
 
@@ -199,3 +202,51 @@ def test_points_lost_once_cost_quality_for_a_moment_not_for_the_tracks_life():
     left[150:210, 200:228] = 128
     right[150:210, 140:168] = 128
     assert tracker.update(left, right, 0.9).left == ()
+
+
+def shifted(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    """The whole view moved by ``(dx, dy)`` px, as a step of the camera's tilt or pan moves it."""
+    m = np.float32([[1, 0, dx], [0, 1, dy]])
+    return cv2.warpAffine(
+        img, m, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
+    )
+
+
+@settings(max_examples=25, deadline=None)
+@given(dx=st.floats(-60, 60), dy=st.floats(-60, 60))
+def test_image_shift_recovers_a_shift_of_the_whole_view(dx, dy):
+    a = cv2.cvtColor(render({1: (200.0, 150.0)}), cv2.COLOR_RGB2GRAY)
+    shift, response = image_shift_px(a, shifted(a, dx, dy))
+    assert response > 0.2
+    # measured at 1/4 size: within a pixel and a half, a start from which Lucas–Kanade refines
+    np.testing.assert_allclose(shift, [dx, dy], atol=1.5)
+
+
+def test_a_still_camera_has_no_camera_shift():
+    a, b = (cv2.cvtColor(render({1: (200.0, 150.0 + y)}), cv2.COLOR_RGB2GRAY) for y in (0.0, 6.0))
+    assert not camera_shift_px(a, b).any()  # the patch moved, the view did not
+
+
+@pytest.mark.parametrize("with_camera_shift", [True, False])
+def test_tracks_follow_a_jump_of_the_camera(with_camera_shift, monkeypatch):
+    import ravencam.perception.tracking as tracking
+
+    if not with_camera_shift:  # what the tracker did before it measured the camera's motion
+        monkeypatch.setattr(tracking, "camera_shift_px", lambda a, b: np.zeros(2))
+    objects = {1: (200.0, 150.0), 2: (400.0, 120.0)}
+    labels = {1: "left_grasper", 2: "right_grasper"}
+    tracker = Tracker(Settings())
+    left, right = pair(objects)
+    tracker.update(left, right, 0.0, detections(objects, labels), detected_s=0.0)
+    jump = (0.0, 55.0)  # one tilt step
+    out = tracker.update(shifted(left, *jump), shifted(right, *jump), 0.07)
+    if not with_camera_shift:
+        assert len(out.left) < 2  # Lucas–Kanade alone loses them
+        return
+    assert len(out.left) == 2
+    for det, (x, y) in zip(out.left, objects.values()):
+        np.testing.assert_allclose(det.box[:2], (x + jump[0], y + jump[1]), atol=1.0)
+    # the jump is the camera's, not the objects': the next, still frame does not carry them on
+    out = tracker.update(shifted(left, *jump), shifted(right, *jump), 0.14)
+    for det, (x, y) in zip(out.left, objects.values()):
+        np.testing.assert_allclose(det.box[:2], (x + jump[0], y + jump[1]), atol=1.0)

@@ -110,3 +110,32 @@ def test_no_pose_no_proposal():
 def test_bad_autonomy():
     with pytest.raises(ValueError, match="autonomy must be on, shadow or off, got 'maybe'"):
         DriveLoop(Settings(), None, autonomy="maybe")
+
+
+def test_an_object_one_eye_sees_cut_by_the_border_counts_as_at_the_edge(arm):
+    from dataclasses import replace
+
+    from ravencam.pipeline.frame import analyze_frame
+    from ravencam.pipeline.loop import _normalised_objects
+
+    sim, driver = arm
+    world = SimWorld.scenario("displaced", seed=3, frames=4, camera=SMALL, start="I" * 20)
+    frame = next(frames(world, sim, 1))
+    true = detect(frame)
+    grasper = next(d for d in true.left if "grasper" in d.label)
+    w = SMALL.width
+    cut = replace(grasper, box=(0.0, 40.0, 30.0, 90.0), point=(5.0, 60.0))  # cut by the left border
+    inside = replace(grasper, box=(100.0, 40.0, 130.0, 90.0), point=(110.0, 60.0))
+    right_cut = replace(grasper, box=(w - 30.0, 40.0, float(w), 90.0), point=(w - 5.0, 60.0))
+    for extra, expected in ((cut, -1.0), (inside, None), (right_cut, 1.0)):
+        dets = StereoDetections((*true.left, extra), true.right)
+        analysis = analyze_frame(dets, settings=Settings(camera=SMALL), camera_pose=world.anchor_arm)
+        paired = _normalised_objects(analysis, SMALL)
+        objects = _normalised_objects(analysis, SMALL, dets)
+        assert objects[: len(paired)] == paired
+        if expected is None:
+            assert objects == paired  # one eye's alone inside the view: no evidence it is leaving
+        else:
+            assert len(objects) == len(paired) + 1
+            label, x, y = objects[-1]
+            assert label == grasper.label and x == expected and -1 < y < 1

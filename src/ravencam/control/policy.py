@@ -16,7 +16,9 @@ and forth, and a single missed detection moves it. This policy adds, each switch
 - keep in view: an object nearer an image edge than ``edge_zoom_out`` zooms the camera out, whatever
   the centroid says;
 - lost-object recovery: an object that left the view near an edge is remembered; the camera zooms out
-  (and, with nothing in view, pans/tilts toward where it left) to find it, then the rules re-centre.
+  (and, with nothing in view, pans/tilts toward where it left) to find it, then the rules re-centre;
+  while it is remembered, no pan or tilt turns the view away from the edge where it left (the centroid
+  of the objects still in view would otherwise push it further out).
 
 Time is never read from a clock here: each :meth:`CameraPolicy.step` gets ``now_s``, the caller's clock.
 """
@@ -48,7 +50,9 @@ class Observation:
     ``(label, x, y)`` in normalised image coordinates (−1 … 1 from the centre to the edge, y down) of
     both eyes: x the eye in which the object lies further out (the left eye sees it furthest right, the
     right eye furthest left), y the mean of the eyes' rows; used to remember where an object left the
-    view. ``detection_age_s`` and ``quality``, per object of ``objects`` when they are tracked: the age at
+    view. After the paired objects it may list objects seen by one eye only where their box is cut by
+    the image's border (partly out of view: the other eye cannot see them), at ±1 on the axis they
+    cross. ``detection_age_s`` and ``quality``, per paired object of ``objects`` when they are tracked: the age at
     ``time_s`` of the detection behind it and its tracking quality (0 … 1); empty when every object was
     detected in this very frame.
     """
@@ -145,6 +149,10 @@ class CameraPolicy:
         if self._searching(obs.time_s) and self._s.recovery_moves < cfg.recovery_max_moves:
             want["zoom"] = "out"
             reasons.append(f"zoom out to find {', '.join(self._sought(obs.time_s))}")
+        for axis, move, label in self._away_from_lost():
+            if want[axis] == move:
+                want[axis] = "none"
+                reasons.append(f"{axis} {move} held: {label} left the view on the other side")
         moves = self._dwell(want, obs.time_s)
         decision = PolicyDecision(
             moves["zoom"], moves["tilt"], moves["pan"], "; ".join(reasons), self._s.smoothed
@@ -342,6 +350,19 @@ class CameraPolicy:
             k for k, since in self._s.missing.items() if t_s - since >= lag and k not in self._s.given_up
         }
         return sorted(labels)
+
+    def _away_from_lost(self) -> list[tuple[str, str, str]]:
+        """``(axis, move, label)``: the pans and tilts that would turn the view away from an edge where a
+        remembered object left it (pan right moves the view right, the image left)."""
+        out = []
+        edge = self.config.edge_fraction
+        for label, lost in sorted(self._s.lost.items()):
+            for x in lost:
+                if abs(x.x) > edge:
+                    out.append(("pan", "right" if x.x < 0 else "left", label))
+                if abs(x.y) > edge:
+                    out.append(("tilt", "down" if x.y < 0 else "up", label))
+        return out
 
     def _searching(self, t_s: float) -> bool:
         return bool(self._sought(t_s))

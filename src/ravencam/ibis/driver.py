@@ -530,19 +530,43 @@ class ArmDriver:
             )
         if state.pedals:
             raise ArmStateError(f"{name} refused: a foot pedal is pressed (pedals win)")
-        joints = self.link.joints_for_check(state)
-        geometry = self.settings.geometry
-        clamps = 0
-        for _ in range(steps):
-            joints, bits = kin.step(joints, move, self.link.variant, geometry)
-            clamps |= bits
+        clamps = self._clamps(state, move, steps)
         if clamps:
-            raise ArmStateError(
-                f"{name} refused: it would clamp at {', '.join(P.limit_names(clamps))} "
-                f"(limits: servos {geometry.servo_min_rad}…{geometry.servo_max_rad} rad, actuator "
-                f"{geometry.actuator_pos_min}…{geometry.actuator_pos_max}; settings arm.geometry.servo_min_rad, "
-                "servo_max_rad, actuator_pos_min, actuator_pos_max)"
-            )
+            raise ArmStateError(f"{name} refused: {self._clamp_text(clamps)}")
+
+    def _clamps(self, state: ArmState, move: str, steps: int) -> list[str]:
+        joints = self.link.joints_for_check(state)
+        bits = 0
+        for _ in range(steps):
+            joints, b = kin.step(joints, move, self.link.variant, self.settings.geometry)
+            bits |= b
+        return P.limit_names(bits)
+
+    def _clamp_text(self, clamps: list[str]) -> str:
+        geometry = self.settings.geometry
+        return (
+            f"it would clamp at {', '.join(clamps)} "
+            f"(limits: servos {geometry.servo_min_rad}…{geometry.servo_max_rad} rad, actuator "
+            f"{geometry.actuator_pos_min}…{geometry.actuator_pos_max}; settings arm.geometry.servo_min_rad, "
+            "servo_max_rad, actuator_pos_min, actuator_pos_max)"
+        )
+
+    def at_limit(self, moves: str) -> dict[str, str]:
+        """Of the letters ``moves`` (``I O U D L R``), those that one step from the arm's latest state
+        would clamp at a joint limit (and so would be refused), each with why: ``{"O": "it would clamp
+        at actuator_min (limits: …)"}``. Empty while the state is unknown (every move is refused then
+        anyway). The loop sends the rest of a proposal: at the end of the zoom, the tilt still goes."""
+        out: dict[str, str] = {}
+        with self._cond:
+            state = self._state
+            if state is None:
+                return out
+            for move in dict.fromkeys(moves):
+                P.check_move(move, 1)
+                clamps = self._clamps(state, move, 1)
+                if clamps:
+                    out[move] = self._clamp_text(clamps)
+        return out
 
     def _write(self, data: bytes, what: str | None) -> None:
         now = self.clock.now()

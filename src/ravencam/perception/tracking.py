@@ -25,6 +25,7 @@ row does not find them. A dropped track's id is kept for
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
@@ -37,7 +38,7 @@ from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.geometry.pairing import pair_stereo
 from ravencam.perception.stereo_match import RIM_PX, detection_mask
 
-__all__ = ["Track", "Tracker", "box_iou", "flow_points"]
+__all__ = ["Track", "Tracker", "box_iou", "camera_shift_px", "flow_points", "image_shift_px"]
 
 LK_WINDOW = (15, 15)  # larger windows take in the still background around thin instruments
 LK_LEVELS = 3
@@ -45,6 +46,9 @@ GUESSED_LEVELS = 1
 LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
 NEAR_POINT = 8  # the reference point moves with this many of its nearest tracked points
 QUALITY_TAU_S = 0.2  # after a frame that lost points, quality climbs back over this long, s
+SHIFT_SCALE = 4  # the whole image's shift is measured at 1/4 size (2 ms a pair at 1280 × 720)
+SHIFT_MIN_PX = 2.0  # a smaller whole-image shift is taken as none: a still camera tracks as before
+SHIFT_MIN_RESPONSE = 0.2  # phase correlation's peak below this: no clear shift of the whole image
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -79,6 +83,35 @@ def flow_points(
     return p1.reshape(-1, 2), ok
 
 
+@functools.lru_cache(maxsize=4)
+def _hanning(width: int, height: int) -> np.ndarray:
+    return cv2.createHanningWindow((width, height), cv2.CV_32F)
+
+
+def image_shift_px(prev_gray: np.ndarray, next_gray: np.ndarray) -> tuple[np.ndarray, float]:
+    """How far the whole image moved from ``prev_gray`` to ``next_gray`` (``(H, W)`` uint8): ``(2,)`` px
+    and the phase correlation's peak response (0 … 1, how clearly one shift explains the pair).
+
+    The camera's own motion: one step of the arm's tilt moves the view some 45 px at once, more than
+    Lucas–Kanade's pyramid follows on a thin instrument; the floor, which fills most of the view,
+    moves by it. Measured by :func:`cv2.phaseCorrelate` on 1/:data:`SHIFT_SCALE` size images."""
+    h, w = prev_gray.shape
+    size = (max(8, w // SHIFT_SCALE), max(8, h // SHIFT_SCALE))
+    a, b = (
+        cv2.resize(g, size, interpolation=cv2.INTER_AREA).astype(np.float32) for g in (prev_gray, next_gray)
+    )
+    (dx, dy), response = cv2.phaseCorrelate(a, b, _hanning(*size))
+    return np.array([dx * w / size[0], dy * h / size[1]]), float(response)
+
+
+def camera_shift_px(prev_gray: np.ndarray, next_gray: np.ndarray) -> np.ndarray:
+    """:func:`image_shift_px` where it is clear and at least :data:`SHIFT_MIN_PX`, else zero: ``(2,)`` px."""
+    shift, response = image_shift_px(prev_gray, next_gray)
+    if response < SHIFT_MIN_RESPONSE or np.hypot(*shift) < SHIFT_MIN_PX:
+        return np.zeros(2)
+    return shift
+
+
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Intersection over union of boxes ``a`` ``(N, 4)`` and ``b`` ``(M, 4)`` (x0, y0, x1, y1): ``(N, M)``."""
     a, b = np.asarray(a, float).reshape(-1, 4), np.asarray(b, float).reshape(-1, 4)
@@ -107,8 +140,11 @@ class _EyeTrack:
         """How far the track is to be trusted now, 0 … 1 (see the module doc)."""
         return self.kept
 
-    def moved(self, new_points: np.ndarray, ok: np.ndarray, dt_s: float) -> _EyeTrack:
-        """The track after its points moved to ``new_points`` (those with ``ok``) in ``dt_s``."""
+    def moved(
+        self, new_points: np.ndarray, ok: np.ndarray, dt_s: float, camera_px: np.ndarray | None = None
+    ) -> _EyeTrack:
+        """The track after its points moved to ``new_points`` (those with ``ok``) in ``dt_s``, while the
+        whole image moved by ``camera_px`` ``(2,)`` (the camera's motion, which its velocity leaves out)."""
         old, new = self.points[ok], new_points[ok].astype(np.float32)
         share = len(new) / max(1, len(self.points))  # what this frame kept of what the last one had
         a = 1.0 - np.exp(-max(dt_s, 0.0) / QUALITY_TAU_S)
@@ -118,8 +154,9 @@ class _EyeTrack:
             return _EyeTrack(self.det, new.reshape(0, 2), self.velocity, 0.0)
         shift = np.median(new - old, axis=0)
         velocity = self.velocity
+        own = shift if camera_px is None else shift - camera_px  # a jump of the camera is not the object's
         if dt_s > 0:
-            velocity = 0.5 * velocity + 0.5 * shift / dt_s if np.any(velocity) else shift / dt_s
+            velocity = 0.5 * velocity + 0.5 * own / dt_s if np.any(velocity) else own / dt_s
         x0, y0, x1, y1 = self.det.box
         box = (x0 + shift[0], y0 + shift[1], x1 + shift[0], y1 + shift[1])
         point = self.det.point
@@ -159,18 +196,24 @@ class Track:
 
 
 def _flow_many(
-    prev: np.ndarray, nxt: np.ndarray, eyes: Sequence[_EyeTrack], dt_s: float, fb_max_px: float
+    prev: np.ndarray,
+    nxt: np.ndarray,
+    eyes: Sequence[_EyeTrack],
+    dt_s: float,
+    fb_max_px: float,
+    camera_px: np.ndarray | None = None,
 ) -> list[_EyeTrack]:
     """All ``eyes`` (tracks of one eye) moved from ``prev`` to ``nxt``, each from its own predicted
-    motion, by Lucas–Kanade on a crop around its points (the pyramids of a crop cost a fraction of the
-    whole image's)."""
+    motion plus the camera's (``camera_px``, the whole image's shift), by Lucas–Kanade on a crop around
+    its points (the pyramids of a crop cost a fraction of the whole image's)."""
+    camera = np.zeros(2) if camera_px is None else np.asarray(camera_px, float)
     height, width = prev.shape
     out = []
     for e in eyes:
         if len(e.points) == 0:
             out.append(e.moved(e.points, np.zeros(0, bool), dt_s))
             continue
-        shift = (e.velocity * dt_s).astype(np.float32)
+        shift = (e.velocity * dt_s + camera).astype(np.float32)
         levels = GUESSED_LEVELS if np.any(shift) else LK_LEVELS
         margin = LK_WINDOW[0] * 2**levels + 8  # the window at the coarsest level, and some
         lo = np.minimum(e.points.min(axis=0), e.points.min(axis=0) + shift) - margin
@@ -186,7 +229,7 @@ def _flow_many(
             fb_max_px,
             levels,
         )
-        out.append(e.moved(new + offset, ok, dt_s))
+        out.append(e.moved(new + offset, ok, dt_s, camera))
     return out
 
 
@@ -247,7 +290,8 @@ class Tracker:
         self.history_s, self.lost_s, self.max_misses = history_s, lost_s, max_misses
         self.tracks: list[Track] = []
         self._eyes: dict[int, tuple[_EyeTrack, _EyeTrack]] = {}
-        self._frames: list[tuple[float, np.ndarray, np.ndarray]] = []  # (t_s, left gray, right gray)
+        # (t_s, left gray, right gray, and per eye the whole image's shift from the frame before, px)
+        self._frames: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._lost: list[tuple[Track, float]] = []  # dropped tracks and when, kept lost_s for their ids
         self._next_id = 1
 
@@ -270,9 +314,14 @@ class Tracker:
         gray = (_gray(left_rgb), _gray(right_rgb))
         if self._frames and self._frames[-1][1].shape != gray[0].shape:
             self.reset()
-        if self._frames:
-            self._carry(self._frames[-1], (t_s, *gray))
-        self._frames.append((t_s, *gray))
+        zero = np.zeros(2)
+        if self._frames:  # the camera's own motion since the last frame, per eye
+            prev = self._frames[-1]
+            now = (t_s, *gray, camera_shift_px(prev[1], gray[0]), camera_shift_px(prev[2], gray[1]))
+            self._carry(prev, now)
+        else:
+            now = (t_s, *gray, zero, zero)
+        self._frames.append(now)
         while self._frames and self._frames[0][0] < t_s - self.history_s:
             self._frames.pop(0)
         for track in self.tracks:
@@ -332,12 +381,12 @@ class Tracker:
         return (pts + np.array([x0, y0], np.float32)).astype(np.float32)
 
     def _carry(self, prev, now) -> None:
-        """Every track from frame ``prev`` into frame ``now`` (``(t_s, left, right)``); drop those whose
-        quality falls below ``min_quality`` or that leave the image."""
+        """Every track from frame ``prev`` into frame ``now`` (``(t_s, left, right, shift left, shift
+        right)``); drop those whose quality falls below ``min_quality`` or that leave the image."""
         dt = now[0] - prev[0]
         ids = [t.track_id for t in self.tracks]
-        left = _flow_many(prev[1], now[1], [self._eyes[i][0] for i in ids], dt, self.fb_max_px)
-        right = _flow_many(prev[2], now[2], [self._eyes[i][1] for i in ids], dt, self.fb_max_px)
+        left = _flow_many(prev[1], now[1], [self._eyes[i][0] for i in ids], dt, self.fb_max_px, now[3])
+        right = _flow_many(prev[2], now[2], [self._eyes[i][1] for i in ids], dt, self.fb_max_px, now[4])
         height, width = now[1].shape
         kept = []
         for track, el, er in zip(self.tracks, left, right):
@@ -370,8 +419,8 @@ class Tracker:
                 pts = self._seed(frame[eye], det)
                 out.append(_EyeTrack(det, pts))
         for prev, now in zip(self._frames[start:], self._frames[start + 1 :]):
-            fresh_l = _flow_many(prev[1], now[1], fresh_l, now[0] - prev[0], self.fb_max_px)
-            fresh_r = _flow_many(prev[2], now[2], fresh_r, now[0] - prev[0], self.fb_max_px)
+            fresh_l = _flow_many(prev[1], now[1], fresh_l, now[0] - prev[0], self.fb_max_px, now[3])
+            fresh_r = _flow_many(prev[2], now[2], fresh_r, now[0] - prev[0], self.fb_max_px, now[4])
         height, width = self._frames[-1][1].shape
         fresh = [
             (el, er, min(el.quality, er.quality))

@@ -11,16 +11,18 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from ravencam.config.settings import Settings
 from ravencam.control.policy import CameraPolicy, Observation, PolicyDecision
+from ravencam.control.proposal import COMMAND_LETTERS
 from ravencam.errors import ArmError
 from ravencam.geometry.detections import StereoDetections
 from ravencam.geometry.pose import CameraPose
+from ravencam.moves import NAME_OF
 from ravencam.pipeline.controls import Autonomy, LoopControls
 from ravencam.pipeline.frame import FrameAnalysis, analyze_frame, camera_pose_of
 
@@ -42,6 +44,8 @@ class ArmLink(Protocol):
     def state(self) -> Any: ...
 
     def send(self, proposal: Any) -> list: ...
+
+    # optional: ``at_limit(moves) -> {letter: why}``, the moves that would clamp at a joint limit now
 
 
 @dataclass
@@ -126,8 +130,15 @@ def _arm_json(state: Any) -> dict[str, Any]:
     }
 
 
-def _normalised_objects(analysis: FrameAnalysis, camera) -> tuple[tuple[str, float, float], ...]:
-    """Paired objects as (label, x, y) in the image, −1…1 from the centre to the edges."""
+BORDER_PX = 2.0  # a box this close to the image's border is cut by it
+
+
+def _normalised_objects(
+    analysis: FrameAnalysis, camera, detections: StereoDetections | None = None
+) -> tuple[tuple[str, float, float], ...]:
+    """Paired objects as (label, x, y) in the image, −1…1 from the centre to the edges; then the
+    objects only one eye sees where their box is cut by that eye's border (the other eye, a baseline
+    away, cannot see them: they are partly out of view), at the border they cross."""
     out = []
     for pair in analysis.pairing.pairs:
         # the left eye sees an object furthest right, the right eye furthest left: keep the extreme
@@ -135,6 +146,18 @@ def _normalised_objects(analysis: FrameAnalysis, camera) -> tuple[tuple[str, flo
         x = max(xs, key=abs)
         y = (0.5 * (pair.left_px[1] + pair.right_px[1]) - camera.cy) / camera.cy
         out.append((pair.label, x, y))
+    if detections is None:
+        return tuple(out)
+    for u in analysis.pairing.unmatched:
+        x0, y0, x1, y1 = getattr(detections, u.eye)[u.index].box
+        x, y = (0.5 * (x0 + x1) - camera.cx) / camera.cx, (0.5 * (y0 + y1) - camera.cy) / camera.cy
+        if x0 <= BORDER_PX or x1 >= camera.width - BORDER_PX:
+            x = -1.0 if x0 <= BORDER_PX else 1.0
+        elif y0 <= BORDER_PX or y1 >= camera.height - BORDER_PX:
+            y = -1.0 if y0 <= BORDER_PX else 1.0
+        else:
+            continue  # inside the view and yet one eye's alone: not evidence of leaving it
+        out.append((u.label, x, y))
     return tuple(out)
 
 
@@ -153,6 +176,22 @@ def _tracked(
     if not any(d.age_s is not None for d in (*detections.left, *detections.right)):
         return (), ()
     return tuple(ages), tuple(quality)
+
+
+def _within_limits(arm: ArmLink, decision: PolicyDecision) -> tuple[PolicyDecision, str]:
+    """The decision without the moves that would clamp at a joint limit (the driver would refuse them,
+    and the letters after them), and a sentence naming those; ``(decision, "")`` when none would, or
+    when the arm cannot say (``at_limit`` is optional in :class:`ArmLink`)."""
+    at_limit = getattr(arm, "at_limit", None)
+    blocked = at_limit(decision.commands) if at_limit is not None else {}
+    if not blocked:
+        return decision, ""
+    keep = {
+        axis: "none" if COMMAND_LETTERS.get(getattr(decision, axis)) in blocked else getattr(decision, axis)
+        for axis in ("zoom", "tilt", "pan")
+    }
+    names = "; ".join(f"{NAME_OF[m]} ×1 not sent: {why}" for m, why in blocked.items())
+    return replace(decision, **keep), names
 
 
 class DriveLoop:
@@ -244,7 +283,7 @@ class DriveLoop:
         obs = Observation(
             frame.t_s,
             analysis.proposal,
-            _normalised_objects(analysis, self.settings.camera),
+            _normalised_objects(analysis, self.settings.camera, detections),
             *_tracked(analysis, detections),
         )
         now = self.clock()
@@ -260,10 +299,14 @@ class DriveLoop:
         elif held is not None:
             record.refused = f"holding: {held}"
         elif autonomy == "on" and decision.commands and self.arm is not None:
-            try:
-                self.arm.send(decision)
-                record.sent = decision.commands
-            except ArmError as err:
-                record.refused = str(err)
+            send, at_limit = _within_limits(self.arm, decision)
+            if at_limit:
+                record.refused = at_limit
+            if send.commands:
+                try:
+                    self.arm.send(send)
+                    record.sent = send.commands
+                except ArmError as err:
+                    record.refused = str(err) if not at_limit else f"{at_limit}; {err}"
         latency["command"] = self.clock() - t3
         return record
