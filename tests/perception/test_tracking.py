@@ -5,12 +5,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-
-from ravencam.config import Settings
-from ravencam.geometry.detections import Detection, StereoDetections
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ravencam.config import Settings
+from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.perception.tracking import Tracker, box_iou, camera_shift_px, flow_points, image_shift_px
 
 W, H = 640, 360
