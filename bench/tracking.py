@@ -138,6 +138,61 @@ def tracker_part(args) -> None:
     per_object = {i: len(v) for i, v in sorted(ids_of.items())}
     print(f"identity: track ids per true object {per_object}; frames on another object of the class: {swaps}")
     print(f"tracker update: median {1000 * np.median(t_track):.1f} ms per frame (both eyes)")
+    camera_steps(settings, args)
+
+
+def camera_steps(settings: Settings, args) -> None:
+    """Tracks through one step of the arm: a detection (truth, with masks) on a frame, the next frame
+    seen after one move of the camera; per group of moves, the share of tracks kept and the error of
+    their reference points, with the camera's motion measured (the default) and without."""
+    from ravencam.ibis import kinematics as kin
+    from ravencam.pipeline.frame import camera_pose_of
+    from ravencam.sources.world import DEFAULT_START, anchor_joints
+
+    geometry = settings.arm.geometry
+    world = SimWorld.scenario(
+        "transfer", frames=args.frames, seed=args.seed, geometry=geometry, mount=settings.mount
+    )
+    joints = anchor_joints(world.start or DEFAULT_START, geometry)
+    pose = camera_pose_of(kin.pose_of_joints(joints, geometry), settings)
+    groups = {"zoom": "IO", "tilt": "UD", "pan": "LR"}
+    figures: dict[tuple[str, bool], tuple[list[int], list[float]]] = {}
+    for k in range(0, args.frames - 1, 20):
+        render0, truth0 = world.view(world.scene_at(k), pose, k)
+        dets = _with_masks(truth_detections(truth0), render0, truth0)
+        for move in "IOUDLR":
+            after, _ = kin.step(joints, move, kin.RAVENCAM, geometry)
+            render1, truth1 = world.view(
+                world.scene_at(k + 1), camera_pose_of(kin.pose_of_joints(after, geometry), settings), k + 1
+            )
+            group = next(g for g, letters in groups.items() if move in letters)
+            for measured in (True, False):
+                tracker = Tracker(settings, camera_motion=measured)
+                tracker.update(render0.left.image, render0.right.image, 0.0, dets, detected_s=0.0)
+                seeded = {t.track_id: t.label for t in tracker.tracks}
+                out = tracker.update(render1.left.image, render1.right.image, 0.1)
+                kept, errors = figures.setdefault((group, measured), ([0, 0], []))
+                kept[0] += len(out.left)
+                kept[1] += len(seeded)
+                for det in out.left:
+                    same = [o for o in truth1.objects if o.label == det.label and o.left.in_view]
+                    if same:
+                        point = np.asarray(det.point if det.point is not None else det.box_centre)
+                        errors.append(min(float(np.linalg.norm(_ref(o.left) - point)) for o in same))
+    print(
+        f"\none camera step between two frames (transfer, {len(range(0, args.frames - 1, 20))} scenes, truth with masks):"
+    )
+    for group in groups:
+        parts = []
+        for measured in (True, False):
+            (n, total), errors = figures[(group, measured)]
+            parts.append(
+                f"{'camera motion measured' if measured else 'without'}: {n}/{total} tracks kept, median error "
+                f"{np.median(errors):.2f} px"
+                if errors
+                else f"{n}/{total} kept"
+            )
+        print(f"  {group} step: " + "; ".join(parts))
 
 
 def loop_part(args) -> None:

@@ -84,6 +84,17 @@ def test_dwell_ignores_a_one_frame_spike_and_a_reversal_stops_first():
     assert pans == ["none", "none", "none", "right", "right", "none", "none", "none", "left", "left"]
 
 
+def test_a_zoom_out_to_keep_an_object_in_view_or_find_one_does_not_wait_its_dwell():
+    pol = quick(min_dwell_s=0.1)
+    at_edge = (("red_block", 0.9, 0.0),)
+    assert pol.step(Observation(0.0, P(r=0.5, n=1), at_edge), 0.0).zoom == "out"  # the edge guard, at once
+    pol = quick(min_dwell_s=0.1, expected=("left_grasper",), lost_after_s=0.0)
+    d = pol.step(Observation(0.0, P(r=0.5, n=1), (("red_block", 0.0, 0.0),)), 0.0)
+    assert d.zoom == "out" and "zoom out to find left_grasper" in d.reason
+    pol = quick(min_dwell_s=0.1)  # a zoom out the radius asks for still waits
+    assert [d.zoom for d in run(pol, [(0, 0, 0.9)] * 5)] == ["none"] * 3 + ["out"] * 2
+
+
 def test_smoothing_damps_a_single_outlier():
     pol = CameraPolicy(PolicyConfig(smoothing_tau_s=0.15, min_dwell_s=0.0, max_command_rate_hz=1000))
     ds = run(pol, [(0, 0, 0.5)] * 30 + [(1.0, 0, 0.5)])
@@ -212,9 +223,22 @@ def test_no_pan_or_tilt_turns_the_view_away_from_where_a_lost_object_left():
     assert "tilt down held: left_grasper left the view on the other side" in d.reason
     d = pol.step(Observation(2 * DT, P(u=-0.6, v=0.6, n=1), both[1:]), 2 * DT)  # toward it: allowed
     assert (d.pan, d.tilt) == ("left", "up")
-    pol.step(Observation(3 * DT, P(u=0.6, v=-0.6, n=2), both), 3 * DT)  # back in view: no veto
-    d = pol.step(Observation(4 * DT, P(u=0.6, v=-0.6, n=2), both), 4 * DT)
+    back = (("left_grasper", -0.5, -0.5), both[1])
+    pol.step(Observation(3 * DT, P(u=0.6, v=-0.6, n=2), back), 3 * DT)  # back in view: no veto
+    d = pol.step(Observation(4 * DT, P(u=0.6, v=-0.6, n=2), back), 4 * DT)
     assert (d.pan, d.tilt) == ("right", "down")
+
+
+def test_no_pan_or_tilt_pushes_an_object_at_the_edge_further_out():
+    pol = quick()
+    # a grasper at the bottom left, beyond the 0.8 line; the others above pull the view up and right
+    objects = (("left_grasper", -0.85, 0.9), ("red_block", 0.3, -0.5))
+    d = pol.step(Observation(0.0, P(u=0.5, v=0.5, r=0.5, n=2), objects), 0.0)
+    assert (d.zoom, d.pan, d.tilt) == ("out", "none", "none")
+    assert "tilt up held: left_grasper at the edge would leave the view" in d.reason
+    assert "pan right held: left_grasper at the edge would leave the view" in d.reason
+    d = pol.step(Observation(DT, P(u=-0.5, v=-0.5, r=0.5, n=2), objects), DT)  # toward it: allowed
+    assert (d.pan, d.tilt) == ("left", "down")
 
 
 def test_reset_forgets_state():

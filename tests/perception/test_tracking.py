@@ -227,14 +227,10 @@ def test_a_still_camera_has_no_camera_shift():
 
 
 @pytest.mark.parametrize("with_camera_shift", [True, False])
-def test_tracks_follow_a_jump_of_the_camera(with_camera_shift, monkeypatch):
-    import ravencam.perception.tracking as tracking
-
-    if not with_camera_shift:  # what the tracker did before it measured the camera's motion
-        monkeypatch.setattr(tracking, "camera_shift_px", lambda a, b: np.zeros(2))
+def test_tracks_follow_a_jump_of_the_camera(with_camera_shift):
     objects = {1: (200.0, 150.0), 2: (400.0, 120.0)}
     labels = {1: "left_grasper", 2: "right_grasper"}
-    tracker = Tracker(Settings())
+    tracker = Tracker(Settings(), camera_motion=with_camera_shift)
     left, right = pair(objects)
     tracker.update(left, right, 0.0, detections(objects, labels), detected_s=0.0)
     jump = (0.0, 55.0)  # one tilt step

@@ -6,9 +6,10 @@ and forth, and a single missed detection moves it. This policy adds, each switch
 
 - smoothing of the centroid (u, v) and mean radius, in units of h_visible, with time constant tau;
 - hysteresis: a started move goes on until its value is back well inside the threshold (enter > exit);
-- a minimum dwell: a new move (or a reversal) must be proposed for ``min_dwell_s`` before it is sent,
-  and no move undoes one sent on its axis less than ``min_reversal_s`` ago (zoom out excepted: it is
-  the safe way);
+- a minimum dwell: a new move (or a reversal) must be proposed for ``min_dwell_s`` before it is sent
+  (a zoom out to keep an object in view or to find one excepted: it is the safe way, and every frame
+  of waiting is a frame without the object), and no move undoes one sent on its axis less than
+  ``min_reversal_s`` ago (zoom out excepted);
 - a command-rate limit and a motion budget (moves per minute);
 - hold when perception is stale or sees too few objects: the frame is older than ``stale_after_s``, or
   the detection behind an object is, unless the object is tracked (docs/closed-loop.md, Tracking) with a
@@ -18,7 +19,8 @@ and forth, and a single missed detection moves it. This policy adds, each switch
 - lost-object recovery: an object that left the view near an edge is remembered; the camera zooms out
   (and, with nothing in view, pans/tilts toward where it left) to find it, then the rules re-centre;
   while it is remembered, no pan or tilt turns the view away from the edge where it left (the centroid
-  of the objects still in view would otherwise push it further out).
+  of the objects still in view would otherwise push it further out), as none pushes an object beyond
+  the ``edge_zoom_out`` line further out.
 
 Time is never read from a clock here: each :meth:`CameraPolicy.step` gets ``now_s``, the caller's clock.
 """
@@ -139,7 +141,7 @@ class CameraPolicy:
         self._remember(obs)
         if p.n_objects < cfg.min_objects or p.h_visible_mm is None:
             return self._recover_blind(obs, now_s)
-        want, reasons = self._want(obs)
+        want, reasons, urgent = self._want(obs)
         if self._s.recovery_moves >= cfg.recovery_max_moves:
             self._s.given_up |= set(self._s.missing)  # searched long enough: live without it
         held = sorted(set(self._s.missing) - self._s.given_up)
@@ -149,11 +151,12 @@ class CameraPolicy:
         if self._searching(obs.time_s) and self._s.recovery_moves < cfg.recovery_max_moves:
             want["zoom"] = "out"
             reasons.append(f"zoom out to find {', '.join(self._sought(obs.time_s))}")
-        for axis, move, label in self._away_from_lost():
+            urgent = True
+        for axis, move, why in self._pushing_out(obs):
             if want[axis] == move:
                 want[axis] = "none"
-                reasons.append(f"{axis} {move} held: {label} left the view on the other side")
-        moves = self._dwell(want, obs.time_s)
+                reasons.append(f"{axis} {move} held: {why}")
+        moves = self._dwell(want, obs.time_s, urgent_out=urgent)
         decision = PolicyDecision(
             moves["zoom"], moves["tilt"], moves["pan"], "; ".join(reasons), self._s.smoothed
         )
@@ -197,8 +200,9 @@ class CameraPolicy:
         s.smoothed_t = t_s
         return s.smoothed
 
-    def _want(self, obs: Observation) -> tuple[dict[str, str], list[str]]:
-        """Each axis's wanted move from smoothed values, with hysteresis on every threshold."""
+    def _want(self, obs: Observation) -> tuple[dict[str, str], list[str], bool]:
+        """Each axis's wanted move from smoothed values, with hysteresis on every threshold; the reasons;
+        and whether the zoom out is the edge guard's (to keep an object in view)."""
         p, r, h = obs.proposal, self.rules, self.config.hysteresis
         hv = p.h_visible_mm
         u, v, rad = self._smooth(
@@ -218,13 +222,13 @@ class CameraPolicy:
             if wants_in and guard:
                 reasons.append("zoom in refused: minimum working distance")
             zoom = "in" if wants_in and not guard else "none"
-        edge = self.config.edge_zoom_out
+        edge, edge_out = self.config.edge_zoom_out, False
         if edge < 1 and obs.objects:
             name, x, y = max(obs.objects, key=lambda o: max(abs(o[1]), abs(o[2])))
             reach = max(abs(x), abs(y))
             # the centroid rules let one object drift out while the others are centred: keep it in
             if reach > edge or (active["zoom"] == "out" and reach > edge - _EDGE_HYSTERESIS):
-                zoom = "out"
+                zoom, edge_out = "out", True
                 reasons.append(
                     f"{name} at {reach:.2f} of the half view > {edge:.2f}: zoom out to keep it in view"
                 )
@@ -242,14 +246,16 @@ class CameraPolicy:
         pan_dir, tilt_dir = ("right" if u > 0 else "left"), ("up" if v > 0 else "down")
         pan = pan_dir if (enter_u or (active["pan"] == pan_dir and abs(u) > leave)) else "none"
         tilt = tilt_dir if (enter_v or (active["tilt"] == tilt_dir and abs(v) > leave)) else "none"
-        return {"zoom": zoom, "tilt": tilt, "pan": pan}, reasons
+        return {"zoom": zoom, "tilt": tilt, "pan": pan}, reasons, edge_out
 
-    def _dwell(self, want: dict[str, str], t_s: float) -> dict[str, str]:
-        """A move that is not already going must be wanted for ``min_dwell_s`` before it starts."""
-        s, dwell = self._s, self.config.min_dwell_s
+    def _dwell(self, want: dict[str, str], t_s: float, urgent_out: bool = False) -> dict[str, str]:
+        """A move that is not already going must be wanted for ``min_dwell_s`` before it starts
+        (``urgent_out``: the zoom out, to keep an object in view or to find one, starts at once)."""
+        s = self._s
         out = {}
         for axis in _AXES:
             w = want[axis]
+            dwell = 0.0 if urgent_out and axis == "zoom" else self.config.min_dwell_s
             if w == "none":
                 s.pending.pop(axis, None)
                 s.active[axis] = "none"
@@ -351,17 +357,24 @@ class CameraPolicy:
         }
         return sorted(labels)
 
-    def _away_from_lost(self) -> list[tuple[str, str, str]]:
-        """``(axis, move, label)``: the pans and tilts that would turn the view away from an edge where a
-        remembered object left it (pan right moves the view right, the image left)."""
+    def _pushing_out(self, obs: Observation) -> list[tuple[str, str, str]]:
+        """``(axis, move, why)``: the pans and tilts that would push an object beyond the edge line
+        (``edge_zoom_out``) further out, or turn the view away from the edge where a remembered object
+        left it. Pan right moves the view right and the image left; tilt up moves the image down."""
         out = []
-        edge = self.config.edge_fraction
+
+        def away(x: float, y: float, edge: float, why: str) -> None:
+            if abs(x) > edge:
+                out.append(("pan", "right" if x < 0 else "left", why))
+            if abs(y) > edge:
+                out.append(("tilt", "down" if y < 0 else "up", why))
+
+        if self.config.edge_zoom_out < 1:
+            for label, x, y in obs.objects:
+                away(x, y, self.config.edge_zoom_out, f"{label} at the edge would leave the view")
         for label, lost in sorted(self._s.lost.items()):
             for x in lost:
-                if abs(x.x) > edge:
-                    out.append(("pan", "right" if x.x < 0 else "left", label))
-                if abs(x.y) > edge:
-                    out.append(("tilt", "down" if x.y < 0 else "up", label))
+                away(x.x, x.y, self.config.edge_fraction, f"{label} left the view on the other side")
         return out
 
     def _searching(self, t_s: float) -> bool:

@@ -271,6 +271,8 @@ class Tracker:
             one more, is dropped (the detector's word wins over a track that drifted or never was).
         lost_s: a dropped track's id is given back to a detection of its class near where it was lost
             within this long (a grasper whose points were lost as its jaws closed stays the same object).
+        camera_motion: measure the camera's own motion between frames (:func:`camera_shift_px`) and
+            start every track's Lucas–Kanade from it (off: each track's own predicted motion only).
     """
 
     def __init__(
@@ -283,11 +285,13 @@ class Tracker:
         history_s: float = 5.0,
         lost_s: float = 2.0,
         max_misses: int = 1,
+        camera_motion: bool = True,
     ) -> None:
         self.settings = settings
         self.min_quality = settings.perception.track_min_quality
         self.max_points, self.fb_max_px, self.max_centre_px = max_points, fb_max_px, max_centre_px
         self.history_s, self.lost_s, self.max_misses = history_s, lost_s, max_misses
+        self.camera_motion = camera_motion
         self.tracks: list[Track] = []
         self._eyes: dict[int, tuple[_EyeTrack, _EyeTrack]] = {}
         # (t_s, left gray, right gray, and per eye the whole image's shift from the frame before, px)
@@ -317,7 +321,12 @@ class Tracker:
         zero = np.zeros(2)
         if self._frames:  # the camera's own motion since the last frame, per eye
             prev = self._frames[-1]
-            now = (t_s, *gray, camera_shift_px(prev[1], gray[0]), camera_shift_px(prev[2], gray[1]))
+            shifts = (
+                (camera_shift_px(prev[1], gray[0]), camera_shift_px(prev[2], gray[1]))
+                if self.camera_motion
+                else (zero, zero)
+            )
+            now = (t_s, *gray, *shifts)
             self._carry(prev, now)
         else:
             now = (t_s, *gray, zero, zero)
