@@ -245,3 +245,18 @@ def test_tracks_follow_a_jump_of_the_camera(with_camera_shift):
     out = tracker.update(shifted(left, *jump), shifted(right, *jump), 0.14)
     for det, (x, y) in zip(out.left, objects.values()):
         np.testing.assert_allclose(det.box[:2], (x + jump[0], y + jump[1]), atol=1.0)
+
+
+def test_points_carried_off_the_image_do_not_count_against_quality():
+    labels = {1: "red_block"}
+    tracker = Tracker(Settings())
+    start = {1: (562.0, 150.0)}
+    tracker.update(*pair(start), 0.0, detections(start, labels), detected_s=0.0)
+    qualities = []
+    for k, x in enumerate((570.0, 578.0, 586.0, 594.0, 602.0), start=1):  # 8 px a frame, off the border
+        out = tracker.update(*pair({1: (x, 150.0)}), 0.1 * k)
+        qualities.append(out.left[0].quality)
+    # the last frames lose the points beyond x = 640 (a third of the patch); they left the view, so the
+    # track is trusted as before, not brought down as if the object were hidden
+    assert len(out.left) == 1 and min(qualities) > 0.85, qualities
+    np.testing.assert_allclose(out.left[0].box[0], 602.0, atol=1.0)

@@ -8,7 +8,8 @@ its points, the reference point (a grasper's jaw tip) with the median motion of 
 
 Each track carries ``detected_s``, when the detection behind it was captured, and a ``quality`` in 0 … 1,
 in the eye that does worse: the share of its points that the newest frame kept (of those the frame
-before had), where that is lower than before, else rising back towards it over ``QUALITY_TAU_S``. It
+before had, less those lost where their predicted place is off the image: the object is partly out of
+view, not lost), where that is lower than before, else rising back towards it over ``QUALITY_TAU_S``. It
 says how well tracking works now: a frame that loses most of the points (the object hidden, blurred,
 gone) brings it down at once, while points lost once, as a grasper's jaws open, do not count against the
 track for the rest of its life (the share of the points seeded would). A track whose quality falls below
@@ -141,12 +142,19 @@ class _EyeTrack:
         return self.kept
 
     def moved(
-        self, new_points: np.ndarray, ok: np.ndarray, dt_s: float, camera_px: np.ndarray | None = None
+        self,
+        new_points: np.ndarray,
+        ok: np.ndarray,
+        dt_s: float,
+        camera_px: np.ndarray | None = None,
+        left_view: int = 0,
     ) -> _EyeTrack:
         """The track after its points moved to ``new_points`` (those with ``ok``) in ``dt_s``, while the
-        whole image moved by ``camera_px`` ``(2,)`` (the camera's motion, which its velocity leaves out)."""
+        whole image moved by ``camera_px`` ``(2,)`` (the camera's motion, which its velocity leaves out);
+        ``left_view`` of the points lost were carried out of the image (they do not count against it)."""
         old, new = self.points[ok], new_points[ok].astype(np.float32)
-        share = len(new) / max(1, len(self.points))  # what this frame kept of what the last one had
+        # what this frame kept of what the last one had and could still show
+        share = len(new) / max(1, len(self.points) - left_view)
         a = 1.0 - np.exp(-max(dt_s, 0.0) / QUALITY_TAU_S)
         # a loss counts at once; trust comes back slowly
         kept = float(min(share, (1.0 - a) * self.kept + a * share))
@@ -229,7 +237,11 @@ def _flow_many(
             fb_max_px,
             levels,
         )
-        out.append(e.moved(new + offset, ok, dt_s, camera))
+        # a lost point whose predicted place is off the image left the view: the object is partly out
+        # (the track is dropped when most of it is), not lost by the tracker
+        ahead = e.points + shift
+        off = (ahead[:, 0] < 0) | (ahead[:, 1] < 0) | (ahead[:, 0] >= width) | (ahead[:, 1] >= height)
+        out.append(e.moved(new + offset, ok, dt_s, camera, int(np.count_nonzero(off & ~ok))))
     return out
 
 
