@@ -47,7 +47,7 @@ GUESSED_LEVELS = 1
 LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
 NEAR_POINT = 8  # the reference point moves with this many of its nearest tracked points
 QUALITY_TAU_S = 0.2  # after a frame that lost points, quality climbs back over this long, s
-SHIFT_SCALE = 4  # the whole image's shift is measured at 1/4 size (2 ms a pair at 1280 × 720)
+SHIFT_SCALE = 4  # the whole image's shift is measured at 1/4 size (1.3 ms an eye at 1280 × 720)
 SHIFT_MIN_PX = 2.0  # a smaller whole-image shift is taken as none: a still camera tracks as before
 SHIFT_MIN_RESPONSE = 0.2  # phase correlation's peak below this: no clear shift of the whole image
 
@@ -96,21 +96,29 @@ def image_shift_px(prev_gray: np.ndarray, next_gray: np.ndarray) -> tuple[np.nda
     The camera's own motion: one step of the arm's tilt moves the view some 45 px at once, more than
     Lucas–Kanade's pyramid follows on a thin instrument; the floor, which fills most of the view,
     moves by it. Measured by :func:`cv2.phaseCorrelate` on 1/:data:`SHIFT_SCALE` size images."""
-    h, w = prev_gray.shape
+    return _small_shift(_small(prev_gray), _small(next_gray), prev_gray.shape)
+
+
+def _small(gray: np.ndarray) -> np.ndarray:
+    h, w = gray.shape
     size = (max(8, w // SHIFT_SCALE), max(8, h // SHIFT_SCALE))
-    a, b = (
-        cv2.resize(g, size, interpolation=cv2.INTER_AREA).astype(np.float32) for g in (prev_gray, next_gray)
-    )
-    (dx, dy), response = cv2.phaseCorrelate(a, b, _hanning(*size))
-    return np.array([dx * w / size[0], dy * h / size[1]]), float(response)
+    return cv2.resize(gray, size, interpolation=cv2.INTER_AREA).astype(np.float32)
+
+
+def _small_shift(a: np.ndarray, b: np.ndarray, full_shape: tuple[int, ...]) -> tuple[np.ndarray, float]:
+    (dx, dy), response = cv2.phaseCorrelate(a, b, _hanning(a.shape[1], a.shape[0]))
+    return np.array([dx * full_shape[1] / a.shape[1], dy * full_shape[0] / a.shape[0]]), float(response)
+
+
+def _clear(shift: np.ndarray, response: float) -> np.ndarray:
+    if response < SHIFT_MIN_RESPONSE or np.hypot(*shift) < SHIFT_MIN_PX:
+        return np.zeros(2)
+    return shift
 
 
 def camera_shift_px(prev_gray: np.ndarray, next_gray: np.ndarray) -> np.ndarray:
     """:func:`image_shift_px` where it is clear and at least :data:`SHIFT_MIN_PX`, else zero: ``(2,)`` px."""
-    shift, response = image_shift_px(prev_gray, next_gray)
-    if response < SHIFT_MIN_RESPONSE or np.hypot(*shift) < SHIFT_MIN_PX:
-        return np.zeros(2)
-    return shift
+    return _clear(*image_shift_px(prev_gray, next_gray))
 
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -304,6 +312,7 @@ class Tracker:
         self.max_points, self.fb_max_px, self.max_centre_px = max_points, fb_max_px, max_centre_px
         self.history_s, self.lost_s, self.max_misses = history_s, lost_s, max_misses
         self.camera_motion = camera_motion
+        self._small: tuple[np.ndarray, np.ndarray] | None = None  # the last frame's eyes, 1/SHIFT_SCALE size
         self.tracks: list[Track] = []
         self._eyes: dict[int, tuple[_EyeTrack, _EyeTrack]] = {}
         # (t_s, left gray, right gray, and per eye the whole image's shift from the frame before, px)
@@ -331,11 +340,16 @@ class Tracker:
         if self._frames and self._frames[-1][1].shape != gray[0].shape:
             self.reset()
         zero = np.zeros(2)
-        if self._frames:  # the camera's own motion since the last frame, per eye
+        small = (_small(gray[0]), _small(gray[1])) if self.camera_motion else None
+        if self._frames:
             prev = self._frames[-1]
+            # the camera's own motion since the last frame, per eye (the small images kept from the last)
+            measured = (
+                small is not None and self._small is not None and self._small[0].shape == small[0].shape
+            )
             shifts = (
-                (camera_shift_px(prev[1], gray[0]), camera_shift_px(prev[2], gray[1]))
-                if self.camera_motion
+                tuple(_clear(*_small_shift(a, b, gray[0].shape)) for a, b in zip(self._small, small))
+                if measured
                 else (zero, zero)
             )
             now = (t_s, *gray, *shifts)
@@ -343,6 +357,7 @@ class Tracker:
         else:
             now = (t_s, *gray, zero, zero)
         self._frames.append(now)
+        self._small = small
         while self._frames and self._frames[0][0] < t_s - self.history_s:
             self._frames.pop(0)
         for track in self.tracks:
@@ -365,6 +380,7 @@ class Tracker:
         self._eyes.clear()
         self._frames.clear()
         self._lost.clear()
+        self._small = None
 
     # -- pieces ----------------------------------------------------------------------------------
 
