@@ -223,6 +223,10 @@ def test_no_pan_or_tilt_turns_the_view_away_from_where_a_lost_object_left():
     assert "tilt down held: left_grasper left the view on the other side" in d.reason
     d = pol.step(Observation(2 * DT, P(u=-0.6, v=0.6, n=1), both[1:]), 2 * DT)  # toward it: allowed
     assert (d.pan, d.tilt) == ("left", "up")
+    gave_up = quick(lost_after_s=10.0, recovery_max_moves=0)  # a search that has given up vetoes nothing
+    gave_up.step(Observation(0.0, P(n=2), both), 0.0)
+    d = gave_up.step(Observation(DT, P(u=0.6, v=-0.6, n=1), both[1:]), DT)
+    assert (d.pan, d.tilt) == ("right", "down")
     back = (("left_grasper", -0.5, -0.5), both[1])
     pol.step(Observation(3 * DT, P(u=0.6, v=-0.6, n=2), back), 3 * DT)  # back in view: no veto
     d = pol.step(Observation(4 * DT, P(u=0.6, v=-0.6, n=2), back), 4 * DT)

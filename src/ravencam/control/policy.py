@@ -18,9 +18,9 @@ and forth, and a single missed detection moves it. This policy adds, each switch
   the centroid says;
 - lost-object recovery: an object that left the view near an edge is remembered; the camera zooms out
   (and, with nothing in view, pans/tilts toward where it left) to find it, then the rules re-centre;
-  while it is remembered, no pan or tilt turns the view away from the edge where it left (the centroid
-  of the objects still in view would otherwise push it further out), as none pushes an object beyond
-  the ``edge_zoom_out`` line further out.
+  while it is searched for, no pan or tilt turns the view away from the edge where it left (the
+  centroid of the objects still in view would otherwise push it further out), as none pushes an
+  object beyond the ``edge_zoom_out`` line further out.
 
 Time is never read from a clock here: each :meth:`CameraPolicy.step` gets ``now_s``, the caller's clock.
 """
@@ -372,9 +372,10 @@ class CameraPolicy:
         if self.config.edge_zoom_out < 1:
             for label, x, y in obs.objects:
                 away(x, y, self.config.edge_zoom_out, f"{label} at the edge would leave the view")
-        for label, lost in sorted(self._s.lost.items()):
-            for x in lost:
-                away(x.x, x.y, self.config.edge_fraction, f"{label} left the view on the other side")
+        if self._s.recovery_moves < self.config.recovery_max_moves:  # until the search gives up
+            for label, lost in sorted(self._s.lost.items()):
+                for x in lost:
+                    away(x.x, x.y, self.config.edge_fraction, f"{label} left the view on the other side")
         return out
 
     def _searching(self, t_s: float) -> bool:
