@@ -106,7 +106,7 @@ def test_a_full_disk_stops_recording_holds_the_arm_and_says_so(url, tmp_path):
 
 def _start_sim(tmp_path):
     link = tmp_path / "arm.tty"
-    proc = subprocess.Popen(
+    proc = popen_interruptible(  # ended by SIGINT below, even where the test runner ignores it
         [sys.executable, "-m", "ravencam", "arm", "sim", "--link", str(link), "--reboot-delay", "0"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
