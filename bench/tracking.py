@@ -7,6 +7,9 @@ carries the objects through every frame. Printed: the tracked reference points (
 centres) against their true projections on the frames between detections (median and p90, px, per
 group, and by the track's quality), the graspers' image speed, and identity: per true object the number of track ids it had, and
 the frames on which a track sat on another object of its class than the one it started on (swaps).
+Then one step of the camera between two frames (every 20th scene, each move letter from the scenario's
+start pose): per group of moves (zoom, tilt, pan) the tracks kept and their reference points' median
+error, with the camera's own motion measured (the default) and without (``Tracker(camera_motion=False)``).
 
 Part 2, the loop (``--part loop``): ``run_simulated`` on the transfer scenario from the demo's displaced
 start (what ``make demo`` runs) with the shipped model (or ``--weights``), for each of ``--variants``
