@@ -160,6 +160,7 @@ def camera_steps(settings: Settings, args) -> None:
     pose = camera_pose_of(kin.pose_of_joints(joints, geometry), settings)
     groups = {"zoom": "IO", "tilt": "UD", "pan": "LR"}
     figures: dict[tuple[str, bool], tuple[list[int], list[float]]] = {}
+    by_quality: list[tuple[float, float]] = []  # (quality, error px) just after the step, measured
     for k in range(0, args.frames - 1, 20):
         render0, truth0 = world.view(world.scene_at(k), pose, k)
         dets = _with_masks(truth_detections(truth0), render0, truth0)
@@ -177,11 +178,13 @@ def camera_steps(settings: Settings, args) -> None:
                 kept, errors = figures.setdefault((group, measured), ([0, 0], []))
                 kept[0] += len(out.left)
                 kept[1] += len(seeded)
-                for det in out.left:
+                for track, det in zip(tracker.tracks, out.left):
                     same = [o for o in truth1.objects if o.label == det.label and o.left.in_view]
                     if same:
                         point = np.asarray(det.point if det.point is not None else det.box_centre)
                         errors.append(min(float(np.linalg.norm(_ref(o.left) - point)) for o in same))
+                        if measured:
+                            by_quality.append((track.quality, errors[-1]))
     print(
         f"\none camera step between two frames (transfer, {len(range(0, args.frames - 1, 20))} scenes, truth with masks):"
     )
@@ -196,6 +199,15 @@ def camera_steps(settings: Settings, args) -> None:
                 else f"{n}/{total} kept"
             )
         print(f"  {group} step: " + "; ".join(parts))
+    q, e = np.array(by_quality).reshape(-1, 2).T
+    print(
+        "  just after the step, by quality (the policy holds below 0.5 once the detection is old): "
+        + "; ".join(
+            f"{a:.2f}–{min(b, 1.0):.2f}: median {np.median(e[m]):.2f} px, p90 {np.percentile(e[m], 90):.2f} px ({m.sum()})"
+            for a, b in ((0.0, 0.5), (0.5, 0.75), (0.75, 1.01))
+            if (m := (q >= a) & (q < b)).any()
+        )
+    )
 
 
 def loop_part(args) -> None:
