@@ -81,6 +81,15 @@ class PolicyDecision:
         return "".join(COMMAND_LETTERS[a] for a in (self.zoom, self.tilt, self.pan) if a != "none")
 
 
+def _toward(x: float, y: float, edge: float) -> tuple[str, str]:
+    """The pan and the tilt that turn the view toward ``(x, y)`` (normalised, y down) beyond ``edge``
+    of the half view on that axis, else ``"none"``: pan right brings the right of the image in, tilt up
+    the top."""
+    pan = ("right" if x > 0 else "left") if abs(x) > edge else "none"
+    tilt = ("up" if y < 0 else "down") if abs(y) > edge else "none"
+    return pan, tilt
+
+
 @dataclass
 class _Lost:
     x: float
@@ -364,10 +373,9 @@ class CameraPolicy:
         out = []
 
         def away(x: float, y: float, edge: float, why: str) -> None:
-            if abs(x) > edge:
-                out.append(("pan", "right" if x < 0 else "left", why))
-            if abs(y) > edge:
-                out.append(("tilt", "down" if y < 0 else "up", why))
+            for axis, move in zip(("pan", "tilt"), _toward(x, y, edge)):
+                if move != "none":
+                    out.append((axis, WORD_OF[OPPOSITE[LETTER_OF[move]]], why))
 
         if self.config.edge_zoom_out < 1:
             for label, x, y in obs.objects:
@@ -396,8 +404,7 @@ class CameraPolicy:
         lost = [x for v in s.lost.values() for x in v]
         if lost:  # head toward where the last one left
             last = max(lost, key=lambda x: x.since_s)
-            pan = ("right" if last.x > 0 else "left") if abs(last.x) > cfg.edge_fraction else "none"
-            tilt = ("up" if last.y < 0 else "down") if abs(last.y) > cfg.edge_fraction else "none"
+            pan, tilt = _toward(last.x, last.y, cfg.edge_fraction)
         decision = PolicyDecision(
             "out", tilt, pan, f"recover: looking for {', '.join(self._sought(obs.time_s))}; zoom out"
         )

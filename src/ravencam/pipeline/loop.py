@@ -130,9 +130,6 @@ def _arm_json(state: Any) -> dict[str, Any]:
     }
 
 
-BORDER_PX = 2.0  # a box this close to the image's border is cut by it
-
-
 def _normalised_objects(
     analysis: FrameAnalysis, camera, detections: StereoDetections | None = None
 ) -> tuple[tuple[str, float, float], ...]:
@@ -149,14 +146,15 @@ def _normalised_objects(
     if detections is None:
         return tuple(out)
     for u in analysis.pairing.unmatched:
-        x0, y0, x1, y1 = getattr(detections, u.eye)[u.index].box
-        x, y = (0.5 * (x0 + x1) - camera.cx) / camera.cx, (0.5 * (y0 + y1) - camera.cy) / camera.cy
-        if x0 <= BORDER_PX or x1 >= camera.width - BORDER_PX:
-            x = -1.0 if x0 <= BORDER_PX else 1.0
-        elif y0 <= BORDER_PX or y1 >= camera.height - BORDER_PX:
-            y = -1.0 if y0 <= BORDER_PX else 1.0
-        else:
+        det = getattr(detections, u.eye)[u.index]
+        if not det.touches_border(camera.width, camera.height):
             continue  # inside the view and yet one eye's alone: not evidence of leaving it
+        x0, y0, x1, y1 = det.box
+        x, y = (0.5 * (x0 + x1) - camera.cx) / camera.cx, (0.5 * (y0 + y1) - camera.cy) / camera.cy
+        if x0 <= 1.0 or x1 >= camera.width - 1.0:  # the side it crosses (touches_border's margin)
+            x = -1.0 if x0 <= 1.0 else 1.0
+        else:
+            y = -1.0 if y0 <= 1.0 else 1.0
         out.append((u.label, x, y))
     return tuple(out)
 
