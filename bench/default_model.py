@@ -58,6 +58,7 @@ def main() -> None:
         "432 px": lambda: Detector.from_checkpoint(weights, short_side_px=432),
         "100 proposals + 480 px": lambda: Detector.from_checkpoint(weights, proposals=100, short_side_px=480),
         "100 proposals + 432 px": lambda: Detector.from_checkpoint(weights, proposals=100, short_side_px=432),
+        "100 proposals + bf16": lambda: Detector.from_checkpoint(weights, bf16=True, proposals=100),
         "bf16 + 300 proposals": lambda: Detector.from_checkpoint(weights, bf16=True, proposals=300),
         "native + 300 proposals": lambda: Detector.from_checkpoint(
             weights, native_resolution=True, proposals=300

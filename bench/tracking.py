@@ -217,6 +217,7 @@ def loop_part(args) -> None:
     from ravencam.pipeline.perceiver import (
         AsyncPerceiver,
         detector_for_loop,
+        detector_precision,
         loop_detect,
         set_threads,
         stereo_detect,
@@ -245,13 +246,14 @@ def loop_part(args) -> None:
             settings = settings_from_options(None, assignments, env={}).settings
             for threads in [int(t) for t in args.threads.split(",")]:
                 set_threads(None, 1)
-                detect, _ = loop_detect(weights, settings, lockstep=False, threads=threads)
+                detect, device = loop_detect(weights, settings, lockstep=False, threads=threads)
                 with AsyncPerceiver(detect, settings) as perceive:
                     run = transfer(args.frames, settings, perceive, lockstep=False)
-                rows.append((f"{variant}: latency-faithful, detector {threads} thread(s)", run))
+                precision = detector_precision(settings, device, lockstep=False)
+                rows.append((f"{variant}: latency-faithful, {precision}, detector {threads} thread(s)", run))
     if args.lockstep_steps:
         settings = Settings()
-        detect = stereo_detect(detector_for_loop(weights, settings), settings, lockstep=True)
+        detect = stereo_detect(detector_for_loop(weights, settings, lockstep=True), settings, lockstep=True)
         set_threads(2, None)
         slow = settings.model_copy(
             update={"policy": settings.policy.model_copy(update={"stale_after_s": DEMO_MODEL_STALE_S})}

@@ -11,6 +11,7 @@ import torch
 from ravencam.config.loader import settings_from_options
 from ravencam.errors import CheckpointError, PerceptionError
 from ravencam.pipeline.detect_process import DetectProcess
+from ravencam.perception.detector import cpu_has_bf16
 from ravencam.pipeline.perceiver import detector_for_loop, loop_perceiver, stereo_detect
 from ravencam.sources import StereoFrame
 
@@ -41,7 +42,7 @@ def test_the_detector_process_gives_the_detections_made_here_and_ends_with_the_p
     process.close()  # twice is fine
 
     perceive, label = loop_perceiver(weights, settings, lockstep=False)
-    assert label == "model best.pt (both)"
+    assert label == f"model best.pt (both, {'bfloat16' if cpu_has_bf16() else 'float32'})"
     child = perceive.worker.detect
     assert child.alive
     perceive.close()

@@ -158,7 +158,21 @@ def test_channels_last_gives_the_same_detections(tiny_run):
     assert np.allclose([d.box for d in fast.left], [d.box for d in plain.left], atol=1e-2)
 
 
+def test_bf16_autocast_gives_float32_detections_close_to_float32(tiny_run):
+    image = cv2.imread(str(tiny_run.train_file.parent / "images" / "002.png"))
+    kw = dict(score_thresh=0.0, device="cpu")
+    half = Detector.from_checkpoint(tiny_run.out / "best.pt", bf16=True, **kw).detect_pair(image, image)
+    full = Detector.from_checkpoint(tiny_run.out / "best.pt", **kw).detect_pair(image, image)
+    assert half.left and full.left
+    best_half, best_full = half.left[0], full.left[0]
+    assert best_half.label == best_full.label
+    assert all(type(v) is float for v in best_half.box) and type(best_half.score) is float
+    assert np.allclose(best_half.box, best_full.box, atol=2.0)  # px: bfloat16 keeps 8 bits of mantissa
+    assert abs(best_half.score - best_full.score) < 0.05
+
+
 def test_the_loops_detector_takes_perception_proposals_and_short_side(tiny_run):
+    from ravencam.config import Settings
     from ravencam.config.loader import settings_from_options
     from ravencam.pipeline.perceiver import detector_for_loop
 
@@ -171,3 +185,6 @@ def test_the_loops_detector_takes_perception_proposals_and_short_side(tiny_run):
     default = detector_for_loop(tiny_run.out / "best.pt", settings_from_options(None, env={}).settings)
     assert default.model.rpn.post_nms_top_n() == 100
     assert default.preprocess.min_size == 120  # the model's training size
+    assert not detector_for_loop(tiny_run.out / "best.pt", Settings(), lockstep=True).bf16  # auto in lockstep
+    chosen = settings_from_options(None, ["perception.precision=bfloat16"], env={}).settings
+    assert detector_for_loop(tiny_run.out / "best.pt", chosen, lockstep=True).bf16

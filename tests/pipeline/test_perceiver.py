@@ -10,6 +10,7 @@ import pytest
 from support.cameras import SMALL
 
 from ravencam.config import Settings
+from ravencam.errors import ConfigError
 from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.pipeline.demo import run_simulated
 from ravencam.pipeline.perceiver import AsyncPerceiver, DetectionWorker, timing_figures
@@ -200,6 +201,31 @@ def test_auto_stereo_is_one_eye_on_a_cpu_in_real_time_and_both_otherwise():
     assert stereo_mode(auto, "cuda:0", lockstep=False) == "both"
     both = settings_from_options(None, ["perception.stereo=both"], env={}).settings
     assert stereo_mode(both, "cpu", lockstep=False) == "both"
+
+
+def test_auto_precision_is_bfloat16_only_in_real_time_on_a_cpu_that_has_it():
+    from ravencam.config.loader import settings_from_options
+    from ravencam.pipeline.perceiver import detector_precision
+
+    auto = Settings()
+    assert auto.perception.precision == "auto"
+    assert detector_precision(auto, "cpu", lockstep=False, cpu_bf16=True) == "bfloat16"
+    assert detector_precision(auto, "cpu", lockstep=False, cpu_bf16=False) == "float32"
+    assert detector_precision(auto, "cpu", lockstep=True, cpu_bf16=True) == "float32"
+    assert detector_precision(auto, "cuda:0", lockstep=False, cpu_bf16=True) == "float32"
+    for chosen in ("float32", "bfloat16"):
+        s = settings_from_options(None, [f"perception.precision={chosen}"], env={}).settings
+        assert detector_precision(s, "cpu", lockstep=True, cpu_bf16=False) == chosen
+
+
+def test_a_precision_that_is_not_one_of_the_three_is_refused_with_the_choices():
+    from ravencam.config.loader import settings_from_options
+
+    with pytest.raises(
+        ConfigError,
+        match=r"perception\.precision = 'float16' from flag: input should be 'auto', 'float32' or 'bfloat16'",
+    ):
+        settings_from_options(None, ["perception.precision=float16"], env={})
 
 
 def test_each_frame_goes_to_the_detector_with_where_its_tracks_are():

@@ -23,7 +23,7 @@ from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoin
 from ravencam.perception.models import Preprocess, fuse_batch_norm
 from ravencam.perception.tips import jaw_tip
 
-__all__ = ["Detector", "bgr_to_rgb", "detect_pair", "encode_mask"]
+__all__ = ["Detector", "bgr_to_rgb", "cpu_has_bf16", "detect_pair", "encode_mask"]
 
 
 def encode_mask(mask: np.ndarray) -> dict[str, Any]:
@@ -40,6 +40,14 @@ def bgr_to_rgb(image: np.ndarray, what: str = "image") -> np.ndarray:
 
 
 NATIVE_TOLERANCE = 0.15  # relative difference of short sides up to which auto runs at native size
+
+
+def cpu_has_bf16() -> bool:
+    """Whether this CPU computes bfloat16 natively (AVX512-BF16 or AMX), where bfloat16 autocast speeds up
+    the convolutions (1.8× on a 64-channel 3 × 3 convolution, AVX512-BF16); elsewhere oneDNN emulates it,
+    up to 10× slower than float32 (docs/model-card.md)."""
+    checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")  # torch.cpu's, private since 2.1
+    return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in checks)
 
 
 class Detector:

@@ -61,7 +61,7 @@ def _serve(inbox: Connection, outbox: Connection) -> None:
     try:
         weights, settings, lockstep, threads = inbox.recv()
         set_threads(threads, LOOP_CV_THREADS)
-        detector = detector_for_loop(weights, settings)
+        detector = detector_for_loop(weights, settings, lockstep=lockstep)
         detect = stereo_detect(detector, settings, lockstep=lockstep)
         warm_up(detect, settings)
     except Exception as err:  # noqa: BLE001 - handed to the parent, which raises it
@@ -90,7 +90,8 @@ class DetectProcess:
         weights: the checkpoint.
         settings: camera, classes, pairing and ``perception`` (the detector's proposals, working size,
             stereo mode), as the loop has them.
-        lockstep: the stereo mode of a lockstep run (see :func:`~ravencam.pipeline.perceiver.stereo_mode`).
+        lockstep: the stereo mode and precision of a lockstep run (see
+            :func:`~ravencam.pipeline.perceiver.stereo_mode`, :func:`~ravencam.pipeline.perceiver.detector_precision`).
         threads: torch intra-op threads in the child.
         start_timeout_s: how long the child may take to load the model.
 

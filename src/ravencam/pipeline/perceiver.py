@@ -38,6 +38,7 @@ __all__ = [
     "DetectionWorker",
     "WorkerStats",
     "detector_for_loop",
+    "detector_precision",
     "disparity_hints",
     "loop_detect",
     "loop_perceiver",
@@ -315,6 +316,27 @@ def stereo_mode(settings: Settings, device: str, *, lockstep: bool) -> str:
     return "both" if lockstep or device.startswith("cuda") else "left+match"
 
 
+def detector_precision(
+    settings: Settings, device: str, *, lockstep: bool, cpu_bf16: bool | None = None
+) -> str:
+    """The number format, ``"float32"`` or ``"bfloat16"``, the loop's detector computes in
+    (``perception.precision``): ``auto`` is bfloat16 autocast in real time on a CPU with bfloat16
+    instructions (``cpu_bf16``; None: :func:`~ravencam.perception.detector.cpu_has_bf16` asks this one),
+    where it is 1.6× faster at the same detections on the test scenes (docs/closed-loop.md, The
+    detector's speed), and float32 in lockstep (the same figures on every machine), on CUDA and on CPUs
+    that would emulate bfloat16."""
+    precision = settings.perception.precision
+    if precision != "auto":
+        return precision
+    if lockstep or not device.startswith("cpu"):
+        return "float32"
+    if cpu_bf16 is None:
+        from ravencam.perception.detector import cpu_has_bf16
+
+        cpu_bf16 = cpu_has_bf16()
+    return "bfloat16" if cpu_bf16 else "float32"
+
+
 def stereo_detect(detector: Any, settings: Settings, *, lockstep: bool = False) -> Detect:
     """``detect(frame)`` of a :class:`~ravencam.perception.detector.Detector` in the ``perception.stereo``
     mode (:func:`stereo_mode`): ``both`` detects in both eyes (one batch) and finds objects seen in one
@@ -384,19 +406,25 @@ def timing_figures(records: list[dict[str, Any]], perceive: Any, mode: str) -> d
     return out
 
 
-def detector_for_loop(weights: Any, settings: Settings) -> Any:
+def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = False) -> Any:
     """The :class:`~ravencam.perception.detector.Detector` of ``weights`` with the configured class list
-    (heads remapped by class id, as ``propose`` and ``evaluate`` do) and the loop's
-    ``perception.proposals`` and ``perception.short_side_px`` (torch loaded here)."""
+    (heads remapped by class id, as ``propose`` and ``evaluate`` do), the loop's ``perception.proposals``
+    and ``perception.short_side_px``, on CUDA when present, in the :func:`detector_precision` of a
+    lockstep or real-time run (torch loaded here)."""
+    import torch
+
     from ravencam.perception.detector import Detector
 
     p = settings.perception
+    device = "cuda" if torch.cuda.is_available() else "cpu"
     return Detector.from_checkpoint(
         weights,
         classes=settings.classes,
+        device=device,
         proposals=p.proposals,
         max_detections=min(p.proposals, 50),
         short_side_px=p.short_side_px,
+        bf16=detector_precision(settings, device, lockstep=lockstep) == "bfloat16",
     )
 
 
@@ -428,7 +456,7 @@ def loop_detect(
 
         process = DetectProcess(weights, settings, lockstep=lockstep, threads=threads)
         return process, process.device
-    detector = detector_for_loop(weights, settings)
+    detector = detector_for_loop(weights, settings, lockstep=lockstep)
     if threads is not None:
         set_threads(threads, None)
     detect = stereo_detect(detector, settings, lockstep=lockstep)
@@ -451,11 +479,15 @@ def loop_perceiver(
     if weights is None:
         return truth_perceiver, TRUTH_LABEL
     if lockstep:
-        detector = detector_for_loop(weights, settings)
-        mode = stereo_mode(settings, str(detector.device), lockstep=True)
-        return stereo_detect(detector, settings, lockstep=True), f"model {Path(weights).name} ({mode})"
+        detector = detector_for_loop(weights, settings, lockstep=True)
+        device = str(detector.device)
+        mode = stereo_mode(settings, device, lockstep=True)
+        precision = detector_precision(settings, device, lockstep=True)
+        label = f"model {Path(weights).name} ({mode}, {precision})"
+        return stereo_detect(detector, settings, lockstep=True), label
     set_threads(None, LOOP_CV_THREADS)
     detect, device = loop_detect(weights, settings, lockstep=False)
     mode = stereo_mode(settings, device, lockstep=False)
-    label = f"model {Path(weights).name} ({mode})"
+    precision = detector_precision(settings, device, lockstep=False)
+    label = f"model {Path(weights).name} ({mode}, {precision})"
     return AsyncPerceiver(detect, settings, clock=clock), label
