@@ -10,8 +10,8 @@ import torch
 
 from ravencam.config.loader import settings_from_options
 from ravencam.errors import CheckpointError, PerceptionError
-from ravencam.pipeline.detect_process import DetectProcess
 from ravencam.perception.detector import cpu_has_bf16
+from ravencam.pipeline.detect_process import DetectProcess
 from ravencam.pipeline.perceiver import detector_for_loop, loop_perceiver, stereo_detect
 from ravencam.sources import StereoFrame
 
