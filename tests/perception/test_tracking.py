@@ -260,3 +260,75 @@ def test_points_carried_off_the_image_do_not_count_against_quality():
     # track is trusted as before, not brought down as if the object were hidden
     assert len(out.left) == 1 and min(qualities) > 0.85, qualities
     np.testing.assert_allclose(out.left[0].box[0], 602.0, atol=1.0)
+
+
+def _left_only(*boxes, label="red_block") -> StereoDetections:
+    return StereoDetections(tuple(Detection(label, 0.9, b) for b in boxes), ())
+
+
+def test_an_object_cut_by_the_border_seen_by_one_eye_is_tracked_in_that_eye_between_detections():
+    """A block coming in over the left border: its box is cut there (no pair: its centre is no physical
+    point) and the right eye, a baseline away, does not see it. It becomes a one-eye track, listed after
+    the paired ones in the left eye only, carried by the flow, and dropped when two detections in a row
+    do not find it."""
+    tracker = Tracker(Settings())
+    x = -20.0
+    out = tracker.update(*pair({1: (x, 150.0)}), 0.0, _left_only((0.0, 150.0, x + 60, 210.0)))
+    assert len(out.left) == 1 and out.right == ()
+    (track,) = tracker.tracks
+    assert track.right is None and track.quality == 1.0
+    for k in range(1, 5):
+        x += 3.0
+        out = tracker.update(*pair({1: (x, 150.0)}), 0.1 * k)
+        (left,) = out.left
+        assert out.right == ()
+        np.testing.assert_allclose(left.box[2], x + 60, atol=1.0)  # its right edge moves with it
+        assert left.age_s == pytest.approx(0.1 * k)
+    assert [t.track_id for t in tracker.tracks] == [track.track_id]
+    for k in range(5, 7):  # two detections that do not find it
+        tracker.update(*pair({1: (x, 150.0)}), 0.1 * k, StereoDetections((), ()))
+    assert tracker.tracks == []
+
+
+def test_a_left_eye_detection_without_a_partner_keeps_the_stereo_track_it_falls_on():
+    """The matcher (or the right eye's detector) misses an object the tracker holds in both eyes: the
+    left-eye detection still confirms the track (its id, a fresh detection age), whose right eye goes on
+    by tracking; without this the track would be dropped by the second such detection."""
+    labels = {1: "red_block"}
+    tracker = Tracker(Settings())
+    pos = np.array([200.0, 150.0])
+    tracker.update(*pair({1: tuple(pos)}), 0.0, detections({1: tuple(pos)}, labels))
+    (first,) = [t.track_id for t in tracker.tracks]
+    for k in range(1, 7):
+        pos = pos + (2.0, 1.0)
+        box = (*pos, *(pos + 60))
+        out = tracker.update(*pair({1: tuple(pos)}), 0.1 * k, _left_only(box))
+        (left,), (right,) = out.left, out.right
+        assert left.age_s == 0.0
+        np.testing.assert_allclose(right.box, [pos[0] - 60, pos[1], pos[0], pos[1] + 60], atol=0.5)
+    assert [t.track_id for t in tracker.tracks] == [first]
+
+
+def test_a_one_eye_track_gets_its_right_eye_from_a_paired_detection():
+    tracker = Tracker(Settings())
+    tracker.update(*pair({1: (-20.0, 150.0)}), 0.0, _left_only((0.0, 150.0, 40.0, 210.0)))
+    (one_eye,) = [t.track_id for t in tracker.tracks]
+    for k, x in enumerate((-10.0, 0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0), start=1):
+        tracker.update(*pair({1: (x, 150.0)}), 0.1 * k)
+    pos = (70.0, 150.0)
+    out = tracker.update(*pair({1: pos}), 1.0, detections({1: pos}, {1: "red_block"}))
+    assert len(out.left) == len(out.right) == 1
+    assert [t.track_id for t in tracker.tracks] == [one_eye] and tracker.tracks[0].right is not None
+
+
+def test_a_second_detection_of_a_paired_object_starts_no_one_eye_track():
+    """The detector gives a block at the top border twice: once with a reference point (paired), once
+    without (cut by the border, unpaired); the second is the same object, not a one-eye track."""
+    tracker = Tracker(Settings())
+    objects = {1: (200.0, 0.0)}
+    dets = detections(objects, {1: "red_block"})
+    twice = StereoDetections(
+        dets.left + (Detection("red_block", 0.8, (195.0, 0.0, 255.0, 55.0)),), dets.right
+    )
+    out = tracker.update(*pair(objects), 0.0, twice)
+    assert len(out.left) == len(out.right) == 1 and len(tracker.tracks) == 1

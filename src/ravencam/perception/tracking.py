@@ -22,6 +22,13 @@ object keeps its identity (``track_id``) through a crossing; the detections left
 the tracks left over keep being tracked until their quality falls, or until a second detection in a
 row does not find them. A dropped track's id is kept for
 ``lost_s``: a detection of its class near where it was lost takes it back.
+
+A left-eye detection that no right-eye one pairs with (the stereo matcher found nothing: a thin shaft,
+an object cut by the border; or the right eye's detector missed it) still counts: it confirms the track
+of its class it falls on, whose right eye is then carried by tracking alone, and where it is cut by the
+image border and no track is there it starts a **one-eye track** (``right`` None), so that an object
+leaving the view stays in the loop's sight between detections (the loop places it at the border,
+docs/closed-loop.md). A paired detection later gives a one-eye track its right eye.
 """
 
 from __future__ import annotations
@@ -191,7 +198,8 @@ class Track:
     """One object carried between detections.
 
     ``track_id`` stays the same for the object's life; ``left``/``right`` its detection in each eye as
-    carried to the newest frame (box clipped to the image); ``detected_s`` the capture time of the frame
+    carried to the newest frame (box clipped to the image; ``right`` None for a one-eye track, see the
+    module doc); ``detected_s`` the capture time of the frame
     its last detection was made on; ``quality`` 0 … 1 (see the module doc); ``t_s`` the newest frame's
     time.
     """
@@ -199,7 +207,7 @@ class Track:
     track_id: int
     label: str
     left: Detection
-    right: Detection
+    right: Detection | None
     detected_s: float
     quality: float
     t_s: float
@@ -270,6 +278,14 @@ def _clipped(det: Detection, width: int, height: int) -> Detection:
     return replace(det, box=(max(0.0, x0), max(0.0, y0), min(float(width), x1), min(float(height), y1)))
 
 
+def _covers(a: Sequence[float], b: Sequence[float], share: float = 0.5) -> bool:
+    """Whether box ``a`` covers at least ``share`` of box ``b`` (``x0, y0, x1, y1`` px)."""
+    iw = min(a[2], b[2]) - max(a[0], b[0])
+    ih = min(a[3], b[3]) - max(a[1], b[1])
+    area = (b[2] - b[0]) * (b[3] - b[1])
+    return iw > 0 and ih > 0 and area > 0 and iw * ih >= share * area
+
+
 def _inside(det: Detection, width: int, height: int) -> bool:
     """Enough of the box inside the image to be followed (a third of its width and height)."""
     x0, y0, x1, y1 = det.box
@@ -314,7 +330,7 @@ class Tracker:
         self.camera_motion = camera_motion
         self._small: tuple[np.ndarray, np.ndarray] | None = None  # the last frame's eyes, 1/SHIFT_SCALE size
         self.tracks: list[Track] = []
-        self._eyes: dict[int, tuple[_EyeTrack, _EyeTrack]] = {}
+        self._eyes: dict[int, tuple[_EyeTrack, _EyeTrack | None]] = {}
         # (t_s, left gray, right gray, and per eye the whole image's shift from the frame before, px)
         self._frames: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._lost: list[tuple[Track, float]] = []  # dropped tracks and when, kept lost_s for their ids
@@ -335,7 +351,7 @@ class Tracker:
         ``detections`` if there are new ones: of this frame, or of the earlier frame captured at
         ``detected_s`` (one this tracker was given; an older one than ``history_s`` is ignored). Returns
         the tracked objects as detections, left[i] and right[i] the same object, each with ``age_s`` and
-        ``quality``."""
+        ``quality``, then the one-eye tracks' left detections (more left than right ones)."""
         gray = (_gray(left_rgb), _gray(right_rgb))
         if self._frames and self._frames[-1][1].shape != gray[0].shape:
             self.reset()
@@ -364,14 +380,17 @@ class Tracker:
             track.t_s = t_s
         if detections is not None:
             self._take(detections, t_s if detected_s is None else detected_s, t_s)
+        self.tracks.sort(key=lambda t: t.right is None)  # stable: the one-eye tracks last
         return self.detections()
 
     def detections(self) -> StereoDetections:
-        """The tracked objects as stereo detections (left[i] and right[i] are track i)."""
+        """The tracked objects as stereo detections (left[i] and right[i] are track i), the one-eye
+        tracks' left detections after them."""
         left, right = [], []
-        for t in self.tracks:
+        for t in sorted(self.tracks, key=lambda t: t.right is None):
             left.append(replace(t.left, age_s=t.age_s, quality=t.quality))
-            right.append(replace(t.right, age_s=t.age_s, quality=t.quality))
+            if t.right is not None:
+                right.append(replace(t.right, age_s=t.age_s, quality=t.quality))
         return StereoDetections(tuple(left), tuple(right))
 
     def reset(self) -> None:
@@ -422,19 +441,25 @@ class Tracker:
         right)``); drop those whose quality falls below ``min_quality`` or that leave the image."""
         dt = now[0] - prev[0]
         ids = [t.track_id for t in self.tracks]
+        two = [i for i in ids if self._eyes[i][1] is not None]
         left = _flow_many(prev[1], now[1], [self._eyes[i][0] for i in ids], dt, self.fb_max_px, now[3])
-        right = _flow_many(prev[2], now[2], [self._eyes[i][1] for i in ids], dt, self.fb_max_px, now[4])
+        moved = _flow_many(prev[2], now[2], [self._eyes[i][1] for i in two], dt, self.fb_max_px, now[4])
+        right = dict(zip(two, moved))
         height, width = now[1].shape
         kept = []
-        for track, el, er in zip(self.tracks, left, right):
-            quality = min(el.quality, er.quality)
-            ok = quality >= self.min_quality and len(el.points) >= 3 and len(er.points) >= 3
-            if not (ok and _inside(el.det, width, height) and _inside(er.det, width, height)):
+        for track, el in zip(self.tracks, left):
+            er = right.get(track.track_id)
+            eyes = (el,) if er is None else (el, er)
+            quality = min(e.quality for e in eyes)
+            ok = quality >= self.min_quality and all(len(e.points) >= 3 for e in eyes)
+            if not (ok and all(_inside(e.det, width, height) for e in eyes)):
                 del self._eyes[track.track_id]
-                self._lost.append((track, now[0]))  # its id comes back if it is detected again soon
+                if er is not None:  # a one-eye track has no right eye to come back with
+                    self._lost.append((track, now[0]))  # its id comes back if it is detected again soon
                 continue
             self._eyes[track.track_id] = (el, er)
-            track.left, track.right = _clipped(el.det, width, height), _clipped(er.det, width, height)
+            track.left = _clipped(el.det, width, height)
+            track.right = None if er is None else _clipped(er.det, width, height)
             track.quality = quality
             kept.append(track)
         self.tracks = kept
@@ -442,7 +467,8 @@ class Tracker:
 
     def _take(self, detections: StereoDetections, detected_s: float, t_s: float) -> None:
         """Pair the new detections, carry them from their frame through the frames since to this one,
-        and associate them with the tracks of their class."""
+        and associate them with the tracks of their class; then the left-eye detections left unpaired
+        (see the module doc)."""
         start = next((k for k, f in enumerate(self._frames) if f[0] == detected_s), None)
         if start is None:  # a frame this tracker never saw, or one too old
             return
@@ -455,9 +481,17 @@ class Tracker:
                 det = replace(dets[p.left if eye == 1 else p.right], label=p.label)
                 pts = self._seed(frame[eye], det)
                 out.append(_EyeTrack(det, pts))
+        single = [
+            _EyeTrack(det, self._seed(frame[1], det))
+            for u in paired.unmatched
+            if u.eye == "left"
+            for det in [replace(detections.left[u.index], label=u.label)]
+        ]
         for prev, now in zip(self._frames[start:], self._frames[start + 1 :]):
-            fresh_l = _flow_many(prev[1], now[1], fresh_l, now[0] - prev[0], self.fb_max_px, now[3])
-            fresh_r = _flow_many(prev[2], now[2], fresh_r, now[0] - prev[0], self.fb_max_px, now[4])
+            dt = now[0] - prev[0]
+            fresh_l = _flow_many(prev[1], now[1], fresh_l, dt, self.fb_max_px, now[3])
+            fresh_r = _flow_many(prev[2], now[2], fresh_r, dt, self.fb_max_px, now[4])
+            single = _flow_many(prev[1], now[1], single, dt, self.fb_max_px, now[3])
         height, width = self._frames[-1][1].shape
         fresh = [
             (el, er, min(el.quality, er.quality))
@@ -492,18 +526,58 @@ class Tracker:
                 else:
                     track.detected_s = detected_s
                     old_l, old_r = self._eyes[track.track_id]
-                    el.velocity, er.velocity = old_l.velocity, old_r.velocity  # the track knows how it moves
+                    el.velocity = old_l.velocity  # the track knows how it moves
+                    er.velocity = old_r.velocity if old_r is not None else old_l.velocity
                 track.left, track.right = _clipped(el.det, width, height), _clipped(er.det, width, height)
                 track.quality = 1.0 if detected_s == t_s else quality
                 track.misses = 0
                 confirmed.add(track.track_id)
                 self._eyes[track.track_id] = (el, er)
+        self._take_single(single, confirmed, detected_s, t_s)
         for track in before:  # not found by this detection: once may be the detector, twice is the track
-            if track.track_id not in confirmed:
+            if track.track_id not in confirmed and track in self.tracks:
                 track.misses += 1
                 if track.misses > self.max_misses:
                     self.tracks.remove(track)
                     del self._eyes[track.track_id]
+
+    def _take_single(
+        self, single: Sequence[_EyeTrack], confirmed: set[int], detected_s: float, t_s: float
+    ) -> None:
+        """The unpaired left-eye detections (carried to the newest frame): each confirms the track of
+        its class it falls on that no paired detection confirmed (its right eye goes on by tracking),
+        or, cut by the image border, starts a one-eye track; one on an object that a paired detection
+        already stands for (a second detection of it) is left."""
+        height, width = self._frames[-1][1].shape
+        single = [e for e in single if len(e.points) >= 3 and e.quality >= self.min_quality]
+        for label in sorted({e.det.label for e in single}):
+            mine = [e for e in single if e.det.label == label]
+            cand = [t for t in self.tracks if t.label == label and t.track_id not in confirmed]
+            taken = set()
+            for a, b in self._associate([e.det for e in mine], cand):
+                el, track = mine[a], cand[b]
+                taken.add(a)
+                old_l, old_r = self._eyes[track.track_id]
+                el.velocity = old_l.velocity
+                track.detected_s, track.misses = detected_s, 0
+                track.left = _clipped(el.det, width, height)
+                quality = el.quality if old_r is None else min(el.quality, old_r.quality)
+                track.quality = 1.0 if detected_s == t_s and old_r is None else quality
+                confirmed.add(track.track_id)
+                self._eyes[track.track_id] = (el, old_r)
+            for a, el in enumerate(mine):
+                if a in taken or not el.det.touches_border(width, height):
+                    continue
+                if any(
+                    _covers(t.left.box, el.det.box) for t in self.tracks if t.label == label
+                ):  # the same object, detected twice
+                    continue
+                quality = 1.0 if detected_s == t_s else el.quality
+                track = Track(self._next_id, label, el.det, None, detected_s, quality, t_s)
+                self._next_id += 1
+                self.tracks.append(track)
+                confirmed.add(track.track_id)
+                self._eyes[track.track_id] = (el, None)
 
     def _associate(self, dets: Sequence[Detection], tracks: Sequence[Track]) -> list[tuple[int, int]]:
         """Minimum-cost assignment of detections to tracks of one class: cost 1 − IoU plus the centre
