@@ -269,8 +269,8 @@ def _left_only(*boxes, label="red_block") -> StereoDetections:
 def test_an_object_cut_by_the_border_seen_by_one_eye_is_tracked_in_that_eye_between_detections():
     """A block coming in over the left border: its box is cut there (no pair: its centre is no physical
     point) and the right eye, a baseline away, does not see it. It becomes a one-eye track, listed after
-    the paired ones in the left eye only, carried by the flow, and dropped when two detections in a row
-    do not find it."""
+    the paired ones in the left eye only, carried by the flow (the side on the border stays there), and
+    dropped when two detections in a row do not find it."""
     tracker = Tracker(Settings())
     x = -20.0
     out = tracker.update(*pair({1: (x, 150.0)}), 0.0, _left_only((0.0, 150.0, x + 60, 210.0)))
@@ -283,6 +283,7 @@ def test_an_object_cut_by_the_border_seen_by_one_eye_is_tracked_in_that_eye_betw
         (left,) = out.left
         assert out.right == ()
         np.testing.assert_allclose(left.box[2], x + 60, atol=1.0)  # its right edge moves with it
+        assert left.box[0] == 0.0  # and it is still cut by the border: more of it comes into view
         assert left.age_s == pytest.approx(0.1 * k)
     assert [t.track_id for t in tracker.tracks] == [track.track_id]
     for k in range(5, 7):  # two detections that do not find it
@@ -332,3 +333,15 @@ def test_a_second_detection_of_a_paired_object_starts_no_one_eye_track():
     )
     out = tracker.update(*pair(objects), 0.0, twice)
     assert len(out.left) == len(out.right) == 1 and len(tracker.tracks) == 1
+
+
+def test_a_stereo_track_that_loses_its_right_eye_goes_on_in_the_left():
+    labels = {1: "red_block"}
+    tracker = Tracker(Settings())
+    pos = (200.0, 150.0)
+    tracker.update(*pair({1: pos}), 0.0, detections({1: pos}, labels))
+    (first,) = [t.track_id for t in tracker.tracks]
+    out = tracker.update(render({1: (202.0, 150.0)}), render({}), 0.1)  # the right eye no longer sees it
+    (left,) = out.left
+    assert out.right == () and tracker.tracks[0].right is None and tracker.tracks[0].track_id == first
+    np.testing.assert_allclose(left.box[:2], (202.0, 150.0), atol=0.5)

@@ -28,7 +28,9 @@ an object cut by the border; or the right eye's detector missed it) still counts
 of its class it falls on, whose right eye is then carried by tracking alone, and where it is cut by the
 image border and no track is there it starts a **one-eye track** (``right`` None), so that an object
 leaving the view stays in the loop's sight between detections (the loop places it at the border,
-docs/closed-loop.md). A paired detection later gives a one-eye track its right eye.
+docs/closed-loop.md). A stereo track whose right eye is lost while its left eye holds (a zoom step on a
+large object at the border) goes on as a one-eye track; a paired detection later gives a one-eye track
+its right eye.
 """
 
 from __future__ import annotations
@@ -257,8 +259,27 @@ def _flow_many(
         # (the track is dropped when most of it is), not lost by the tracker
         ahead = e.points + shift
         off = (ahead[:, 0] < 0) | (ahead[:, 1] < 0) | (ahead[:, 0] >= width) | (ahead[:, 1] >= height)
-        out.append(e.moved(new + offset, ok, dt_s, camera, int(np.count_nonzero(off & ~ok))))
+        moved = e.moved(new + offset, ok, dt_s, camera, int(np.count_nonzero(off & ~ok)))
+        out.append(replace(moved, det=_pinned(moved.det, e.det.box, width, height)))
     return out
+
+
+def _pinned(det: Detection, before: Sequence[float], width: int, height: int) -> Detection:
+    """``det`` with each side of its box that lay on the image border (``before``, the box a frame ago,
+    within :meth:`~ravencam.geometry.detections.Detection.touches_border`'s 1 px) kept there: the object
+    is cut by the border, and as it moves in (or the camera zooms out) more of it comes into view, so
+    that side does not move in with the points."""
+    x0, y0, x1, y1 = det.box
+    if before[0] <= 1.0:
+        x0 = min(x0, 0.0)
+    if before[1] <= 1.0:
+        y0 = min(y0, 0.0)
+    if before[2] >= width - 1.0:
+        x1 = max(x1, float(width))
+    if before[3] >= height - 1.0:
+        y1 = max(y1, float(height))
+    box = (x0, y0, x1, y1)
+    return det if box == tuple(det.box) else replace(det, box=box)
 
 
 def _flow_guess(prev, nxt, pts, guess, fb_max_px, levels):
@@ -438,7 +459,8 @@ class Tracker:
 
     def _carry(self, prev, now) -> None:
         """Every track from frame ``prev`` into frame ``now`` (``(t_s, left, right, shift left, shift
-        right)``); drop those whose quality falls below ``min_quality`` or that leave the image."""
+        right)``); drop those whose left eye cannot be followed (:meth:`_holds`); one whose right eye
+        alone cannot goes on in the left eye."""
         dt = now[0] - prev[0]
         ids = [t.track_id for t in self.tracks]
         two = [i for i in ids if self._eyes[i][1] is not None]
@@ -449,14 +471,14 @@ class Tracker:
         kept = []
         for track, el in zip(self.tracks, left):
             er = right.get(track.track_id)
-            eyes = (el,) if er is None else (el, er)
-            quality = min(e.quality for e in eyes)
-            ok = quality >= self.min_quality and all(len(e.points) >= 3 for e in eyes)
-            if not (ok and all(_inside(e.det, width, height) for e in eyes)):
+            if not self._holds(el, width, height):
                 del self._eyes[track.track_id]
                 if er is not None:  # a one-eye track has no right eye to come back with
                     self._lost.append((track, now[0]))  # its id comes back if it is detected again soon
                 continue
+            if er is not None and not self._holds(er, width, height):
+                er = None  # the left eye holds: it goes on as a one-eye track (a paired detection mends it)
+            quality = el.quality if er is None else min(el.quality, er.quality)
             self._eyes[track.track_id] = (el, er)
             track.left = _clipped(el.det, width, height)
             track.right = None if er is None else _clipped(er.det, width, height)
@@ -464,6 +486,11 @@ class Tracker:
             kept.append(track)
         self.tracks = kept
         self._lost = [(t, when) for t, when in self._lost if now[0] - when <= self.lost_s]
+
+    def _holds(self, eye: _EyeTrack, width: int, height: int) -> bool:
+        """Whether one eye of a track can still be followed: quality at least ``min_quality``, three
+        points, a third of its box in the image."""
+        return eye.quality >= self.min_quality and len(eye.points) >= 3 and _inside(eye.det, width, height)
 
     def _take(self, detections: StereoDetections, detected_s: float, t_s: float) -> None:
         """Pair the new detections, carry them from their frame through the frames since to this one,
