@@ -562,7 +562,7 @@ class Tracker:
                 self._eyes[track.track_id] = (el, er)
         self._take_single(single, confirmed, detected_s, t_s)
         for track in before:  # not found by this detection: once may be the detector, twice is the track
-            if track.track_id not in confirmed and track in self.tracks:
+            if track.track_id not in confirmed:
                 track.misses += 1
                 if track.misses > self.max_misses:
                     self.tracks.remove(track)
