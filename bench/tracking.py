@@ -217,7 +217,6 @@ def loop_part(args) -> None:
     from ravencam.pipeline.perceiver import (
         AsyncPerceiver,
         detector_for_loop,
-        detector_precision,
         loop_detect,
         set_threads,
         stereo_detect,
@@ -246,10 +245,9 @@ def loop_part(args) -> None:
             settings = settings_from_options(None, assignments, env={}).settings
             for threads in [int(t) for t in args.threads.split(",")]:
                 set_threads(None, 1)
-                detect, device = loop_detect(weights, settings, lockstep=False, threads=threads)
+                detect, _, precision = loop_detect(weights, settings, lockstep=False, threads=threads)
                 with AsyncPerceiver(detect, settings) as perceive:
                     run = transfer(args.frames, settings, perceive, lockstep=False)
-                precision = detector_precision(settings, device, lockstep=False)
                 rows.append((f"{variant}: latency-faithful, {precision}, detector {threads} thread(s)", run))
     if args.lockstep_steps:
         settings = Settings()

@@ -30,6 +30,7 @@ def test_the_detector_process_gives_the_detections_made_here_and_ends_with_the_p
     here = stereo_detect(detector_for_loop(weights, settings), settings)(frame)
     with DetectProcess(weights, settings, threads=threads) as process:
         assert process.device == "cpu"
+        assert process.precision == ("bfloat16" if cpu_has_bf16() else "float32")
         there = process(frame)
         assert process(_frame(tiny_run, 1)) is not None  # it keeps answering
     assert [d.label for d in there.left] == [d.label for d in here.left]
@@ -57,3 +58,23 @@ def test_a_file_that_is_no_checkpoint_is_refused_by_the_detector_process_with_it
         CheckpointError, match=r"weights\.pt: not a ravencam checkpoint \(format 'something else'"
     ):
         DetectProcess(bad, settings)
+
+
+def test_the_real_time_loop_with_its_detector_in_a_process_loads_no_torch(tiny_run):
+    """The loop's process asks the child for its device and precision instead of loading torch itself
+    (seconds at start and hundreds of MB that the loop never uses)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from ravencam.config import Settings\n"
+        "from ravencam.pipeline.perceiver import loop_perceiver\n"
+        f"perceive, label = loop_perceiver({str(tiny_run.out / 'best.pt')!r}, Settings(), lockstep=False)\n"
+        "perceive.close()\n"
+        "print(label, 'torch' in sys.modules)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert out.stdout.strip().endswith("False"), out.stdout + out.stderr

@@ -67,7 +67,7 @@ def _serve(inbox: Connection, outbox: Connection) -> None:
     except Exception as err:  # noqa: BLE001 - handed to the parent, which raises it
         outbox.send(("error", _sendable(err)))
         return
-    outbox.send(("ready", str(detector.device)))
+    outbox.send(("ready", (str(detector.device), "bfloat16" if detector.bf16 else "float32")))
     while True:
         try:
             msg = inbox.recv()
@@ -134,8 +134,12 @@ class DetectProcess:
         self._closed = False
         try:
             self._outbox.send((str(weights), settings, lockstep, threads))
-            self.device: str = self._answer(start_timeout_s, "to load the model")
+            device, precision = self._answer(start_timeout_s, "to load the model")
+            self.device: str = device
             """The child's torch device (``cpu``, ``cuda:0``…)."""
+            self.precision: str = precision
+            """What the child's detector computes in: ``float32`` or ``bfloat16`` (its
+            :func:`~ravencam.pipeline.perceiver.detector_precision`; the parent loads no torch to ask)."""
         except BaseException:
             self.close()
             raise

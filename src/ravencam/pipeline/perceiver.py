@@ -445,9 +445,9 @@ def warm_up(detect: Detect, settings: Settings, passes: int = WARM_UP_PASSES) ->
 
 def loop_detect(
     weights: Any, settings: Settings, *, lockstep: bool, threads: int | None = DETECT_THREADS
-) -> tuple[Detect, str]:
-    """The real-time loop's ``detect(frame)`` of the model ``weights`` (:func:`stereo_detect`) and its
-    torch device: with ``perception.worker = "process"`` in a process of its own
+) -> tuple[Detect, str, str]:
+    """The real-time loop's ``detect(frame)`` of the model ``weights`` (:func:`stereo_detect`), its
+    torch device and its :func:`detector_precision` (``float32`` or ``bfloat16``): with ``perception.worker = "process"`` in a process of its own
     (:class:`~ravencam.pipeline.detect_process.DetectProcess`; close it after the run), else here, where
     the worker's thread runs it; ``threads`` torch threads for the detector. Either way :func:`warm_up`
     runs it first."""
@@ -455,13 +455,17 @@ def loop_detect(
         from ravencam.pipeline.detect_process import DetectProcess
 
         process = DetectProcess(weights, settings, lockstep=lockstep, threads=threads)
-        return process, process.device
+        return process, process.device, process.precision
     detector = detector_for_loop(weights, settings, lockstep=lockstep)
     if threads is not None:
         set_threads(threads, None)
     detect = stereo_detect(detector, settings, lockstep=lockstep)
     warm_up(detect, settings)
-    return detect, str(detector.device)
+    return detect, str(detector.device), _precision_of(detector)
+
+
+def _precision_of(detector: Any) -> str:
+    return "bfloat16" if detector.bf16 else "float32"
 
 
 def loop_perceiver(
@@ -480,14 +484,11 @@ def loop_perceiver(
         return truth_perceiver, TRUTH_LABEL
     if lockstep:
         detector = detector_for_loop(weights, settings, lockstep=True)
-        device = str(detector.device)
-        mode = stereo_mode(settings, device, lockstep=True)
-        precision = detector_precision(settings, device, lockstep=True)
-        label = f"model {Path(weights).name} ({mode}, {precision})"
+        mode = stereo_mode(settings, str(detector.device), lockstep=True)
+        label = f"model {Path(weights).name} ({mode}, {_precision_of(detector)})"
         return stereo_detect(detector, settings, lockstep=True), label
     set_threads(None, LOOP_CV_THREADS)
-    detect, device = loop_detect(weights, settings, lockstep=False)
+    detect, device, precision = loop_detect(weights, settings, lockstep=False)
     mode = stereo_mode(settings, device, lockstep=False)
-    precision = detector_precision(settings, device, lockstep=False)
     label = f"model {Path(weights).name} ({mode}, {precision})"
     return AsyncPerceiver(detect, settings, clock=clock), label
