@@ -52,6 +52,7 @@ def _serve(inbox: Connection, outbox: Connection) -> None:
     comes or the parent's end of the pipe closes."""
     from ravencam.pipeline.perceiver import (
         LOOP_CV_THREADS,
+        _precision_of,
         detector_for_loop,
         set_threads,
         stereo_detect,
@@ -67,7 +68,7 @@ def _serve(inbox: Connection, outbox: Connection) -> None:
     except Exception as err:  # noqa: BLE001 - handed to the parent, which raises it
         outbox.send(("error", _sendable(err)))
         return
-    outbox.send(("ready", (str(detector.device), "bfloat16" if detector.bf16 else "float32")))
+    outbox.send(("ready", (str(detector.device), _precision_of(detector))))
     while True:
         try:
             msg = inbox.recv()

@@ -447,7 +447,8 @@ def loop_detect(
     weights: Any, settings: Settings, *, lockstep: bool, threads: int | None = DETECT_THREADS
 ) -> tuple[Detect, str, str]:
     """The real-time loop's ``detect(frame)`` of the model ``weights`` (:func:`stereo_detect`), its
-    torch device and its :func:`detector_precision` (``float32`` or ``bfloat16``): with ``perception.worker = "process"`` in a process of its own
+    torch device and its :func:`detector_precision` (``float32`` or ``bfloat16``): with
+    ``perception.worker = "process"`` in a process of its own
     (:class:`~ravencam.pipeline.detect_process.DetectProcess`; close it after the run), else here, where
     the worker's thread runs it; ``threads`` torch threads for the detector. Either way :func:`warm_up`
     runs it first."""
@@ -465,6 +466,8 @@ def loop_detect(
 
 
 def _precision_of(detector: Any) -> str:
+    """What a :class:`~ravencam.perception.detector.Detector` computes in, as :func:`detector_precision`
+    names it."""
     return "bfloat16" if detector.bf16 else "float32"
 
 
