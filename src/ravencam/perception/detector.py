@@ -23,7 +23,7 @@ from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoin
 from ravencam.perception.models import Preprocess, fuse_batch_norm
 from ravencam.perception.tips import jaw_tip
 
-__all__ = ["Detector", "bgr_to_rgb", "cpu_has_bf16", "detect_pair", "encode_mask"]
+__all__ = ["Detector", "bgr_to_rgb", "cpu_has_bf16", "default_device", "detect_pair", "encode_mask"]
 
 
 def encode_mask(mask: np.ndarray) -> dict[str, Any]:
@@ -40,6 +40,11 @@ def bgr_to_rgb(image: np.ndarray, what: str = "image") -> np.ndarray:
 
 
 NATIVE_TOLERANCE = 0.15  # relative difference of short sides up to which auto runs at native size
+
+
+def default_device() -> str:
+    """The device ``device="auto"`` picks: ``cuda`` when torch sees one, else ``cpu``."""
+    return "cuda" if torch.cuda.is_available() else "cpu"
 
 
 def cpu_has_bf16() -> bool:
@@ -118,7 +123,7 @@ class Detector:
             long_px = round(preprocess.max_size * short_side_px / preprocess.min_size)
             preprocess = replace(preprocess, min_size=short_side_px, max_size=long_px)
         if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
+            device = default_device()
         self.device = torch.device(device)
         self.model = model.eval().to(self.device)
         if fuse_bn:

@@ -411,12 +411,10 @@ def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = Fals
     (heads remapped by class id, as ``propose`` and ``evaluate`` do), the loop's ``perception.proposals``
     and ``perception.short_side_px``, on CUDA when present, in the :func:`detector_precision` of a
     lockstep or real-time run (torch loaded here)."""
-    import torch
-
-    from ravencam.perception.detector import Detector
+    from ravencam.perception.detector import Detector, default_device
 
     p = settings.perception
-    device = "cuda" if torch.cuda.is_available() else "cpu"
+    device = default_device()
     return Detector.from_checkpoint(
         weights,
         classes=settings.classes,
