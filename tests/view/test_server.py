@@ -163,7 +163,12 @@ def test_websocket_sends_the_state_and_the_annotated_frame(live):
 
     async def run():
         origin = f"http://127.0.0.1:{server.port}"
-        async with aiohttp.ClientSession() as s, s.ws_connect(f"{origin}/ws", origin=origin) as ws:
+        # a browser asks for permessage-deflate; the view declines (JPEG frames gain nothing from it)
+        async with (
+            aiohttp.ClientSession() as s,
+            s.ws_connect(f"{origin}/ws", origin=origin, compress=15) as ws,
+        ):
+            assert ws.compress == 0
             texts, frames = await _ws_messages(ws, 1)
             hello = texts[0]
             assert hello["type"] == "hello" and hello["info"]["perception"] == "renderer ground truth"

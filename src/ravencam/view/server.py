@@ -390,7 +390,10 @@ class ViewServer:
             return self._refuse(
                 request, f"WebSocket origin {request.headers.get('Origin')!r} is not this view's"
             )
-        ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=64 * 1024)
+        # no permessage-deflate: the frames are JPEG already, and aiohttp sends a large compressed frame
+        # from a shielded task of its own whose error, when the viewer goes away mid-frame, nobody
+        # retrieves (asyncio then prints a traceback at shutdown)
+        ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=64 * 1024, compress=False)
         await ws.prepare(request)
         wake = asyncio.Event()
         want: dict[str, Any] = {"eye": "left", "seek": None, "authorised": self.loopback, "ready": True}
