@@ -406,9 +406,9 @@ class Tracker:
 
     def detections(self) -> StereoDetections:
         """The tracked objects as stereo detections (left[i] and right[i] are track i), the one-eye
-        tracks' left detections after them."""
+        tracks' left detections after them (:meth:`update` keeps them last)."""
         left, right = [], []
-        for t in sorted(self.tracks, key=lambda t: t.right is None):
+        for t in self.tracks:
             left.append(replace(t.left, age_s=t.age_s, quality=t.quality))
             if t.right is not None:
                 right.append(replace(t.right, age_s=t.age_s, quality=t.quality))
