@@ -233,6 +233,36 @@ def test_no_pan_or_tilt_turns_the_view_away_from_where_a_lost_object_left():
     assert (d.pan, d.tilt) == ("right", "down")
 
 
+def test_an_object_far_out_or_cut_by_the_border_zooms_out_two_steps_in_one_command():
+    def edge_decision(x, **kw):
+        return quick(**kw).step(Observation(0.0, P(r=0.5, n=1), (("left_grasper", x, 0.0),)), 0.0)
+
+    near = edge_decision(0.85)  # beyond the 0.8 line, well in view: one step
+    assert (near.zoom, near.zoom_steps, near.commands) == ("out", 1, "O")
+    assert "left_grasper at 0.85 of the half view > 0.80: zoom out to keep it in view" in near.reason
+    far = edge_decision(0.92)
+    assert (far.zoom_steps, far.commands) == (2, "OO")
+    assert "at 0.92 of the half view > 0.80: zoom out 2 steps to keep it in view" in far.reason
+    cut = edge_decision(-1.0)  # the loop places an object that one eye sees cut at the border
+    assert cut.commands == "OO" and "left_grasper cut by the border: zoom out 2 steps" in cut.reason
+    assert edge_decision(-1.0, far_zoom_out_steps=3).commands == "OOO"
+    assert edge_decision(-1.0, far_zoom_out_steps=1).commands == "O"  # as every other move
+    # the steps go in one command frame: the rate limit counts it once
+    pol = quick(max_command_rate_hz=5.0)
+    cut_obj = (("left_grasper", 1.0, 0.0),)
+    sent = [pol.step(Observation(t, P(r=0.5, n=1), cut_obj), t).commands for t in (0.0, 0.1, 0.2)]
+    assert sent == ["OO", "", "OO"]
+    # a search for a grasper not in view at all keeps one step a command (its place is unknown)
+    pol = quick(expected=("left_grasper",), lost_after_s=0.0)
+    d = pol.step(Observation(0.0, P(r=0.5, n=1), (("red_block", 0.0, 0.0),)), 0.0)
+    assert d.commands == "O" and "zoom out to find left_grasper" in d.reason
+
+
+def test_far_zoom_out_steps_is_checked():
+    with pytest.raises(ValueError, match="far_zoom_out_steps"):
+        PolicyConfig(far_zoom_out_steps=0)
+
+
 def test_no_pan_or_tilt_pushes_an_object_at_the_edge_further_out():
     pol = quick()
     # a grasper at the bottom left, beyond the 0.8 line; the others above pull the view up and right

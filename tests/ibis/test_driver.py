@@ -144,6 +144,23 @@ def test_at_limit_names_the_moves_that_would_clamp_and_the_loop_sends_the_rest(f
     assert _within_limits(driver, unchanged) == (unchanged, "")
 
 
+def test_a_zoom_of_two_steps_counts_both_against_the_limit_and_the_loop_sends_the_one_that_fits(framed_arm):
+    from ravencam.control.policy import PolicyDecision
+    from ravencam.pipeline.loop import _within_limits
+
+    driver = framed_arm.connect()
+    for _ in range(2):  # two steps in from the boot pose, where the actuator sits at its limit
+        driver.jog("I")  # +3 on the actuator; a zoom out step is -4
+        for _ in range(3):
+            framed_arm.fresh_state()
+    assert driver.at_limit("O") == {} and list(driver.at_limit("OO")) == ["O"]
+    send, why = _within_limits(driver, PolicyDecision(zoom="out", pan="left", zoom_steps=2, reason="r"))
+    assert send.commands == "OL" and why.startswith("zoom out ×2 not sent: it would clamp at")
+    assert why.endswith("; zoom out ×1 sent")
+    driver.send(send)
+    assert framed_arm.sim.executed == ["I", "I", "O", "L"]
+
+
 def test_rate_limit_refuses_a_second_command_too_soon(framed_arm):
     driver = framed_arm.connect()
     driver.jog("L")

@@ -10,7 +10,14 @@ from hypothesis import strategies as st
 
 from ravencam.config import Settings
 from ravencam.geometry.detections import Detection, StereoDetections
-from ravencam.perception.tracking import Tracker, box_iou, camera_shift_px, flow_points, image_shift_px
+from ravencam.perception.tracking import (
+    Tracker,
+    box_iou,
+    camera_motion,
+    camera_shift_px,
+    flow_points,
+    image_shift_px,
+)
 
 W, H = 640, 360
 
@@ -226,6 +233,62 @@ def test_a_still_camera_has_no_camera_shift():
     assert not camera_shift_px(a, b).any()  # the patch moved, the view did not
 
 
+def zoomed(img: np.ndarray, scale: float, dx: float = 0.0, dy: float = 0.0) -> np.ndarray:
+    """The whole view zoomed by ``scale`` about the image centre, then moved by ``(dx, dy)`` px."""
+    m = zoom_matrix(img, scale, dx, dy)
+    return cv2.warpAffine(
+        img, m, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
+    )
+
+
+def zoom_matrix(img, scale, dx=0.0, dy=0.0):
+    cx, cy = img.shape[1] / 2, img.shape[0] / 2
+    return np.float32([[scale, 0, (1 - scale) * cx + dx], [0, scale, (1 - scale) * cy + dy]])
+
+
+WIDE = texture(5, 720, 1280, 1.0).astype(np.uint8)  # a view of the camera's size
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    scale=st.one_of(st.floats(0.92, 0.95), st.floats(1.05, 1.08)),  # inside the ±10 % searched
+    dx=st.floats(-30, 30),
+    dy=st.floats(-30, 30),
+)
+def test_camera_motion_recovers_a_zoom_and_shift_that_no_shift_explains(scale, dx, dy):
+    moved = zoomed(WIDE, scale, dx, dy)
+    assert image_shift_px(WIDE, moved)[1] < 0.5  # the shift alone: a weak peak
+    motion = camera_motion(WIDE, moved)
+    grid = np.array([[x, y] for x in (80.0, 640.0, 1200.0) for y in (60.0, 360.0, 660.0)])
+    m = zoom_matrix(WIDE, scale, dx, dy)
+    true = grid @ m[:, :2].T + m[:, 2] - grid
+    # measured at 1/4 size on scales 1 % apart: within 8 px at the corners (1.5 % is 8 px there), a start
+    # that Lucas–Kanade's two guided pyramid levels refine
+    assert abs(motion.scale - scale) <= 0.015
+    np.testing.assert_allclose(motion.at(grid), true, atol=8.0)
+
+
+def test_a_view_that_a_shift_explains_has_no_zoom():
+    still = camera_motion(WIDE, WIDE)
+    assert still.scale == 1.0 and not still.shift_px.any()
+    tilt = camera_motion(WIDE, shifted(WIDE, 0.0, 45.0))  # one tilt step
+    assert tilt.scale == 1.0 and np.allclose(tilt.shift_px, [0.0, 45.0], atol=1.5)
+
+
+def test_tracks_follow_a_zoom_of_the_camera():
+    objects = {1: (60.0, 150.0), 2: (520.0, 250.0)}  # near the sides, where a zoom moves them most
+    labels = {1: "left_grasper", 2: "right_grasper"}
+    tracker = Tracker(Settings())
+    left, right = pair(objects)
+    tracker.update(left, right, 0.0, detections(objects, labels), detected_s=0.0)
+    m = zoom_matrix(left, 0.96)
+    out = tracker.update(zoomed(left, 0.96), zoomed(right, 0.96), 0.07)
+    assert len(out.left) == 2
+    for det, (x, y) in zip(out.left, objects.values()):
+        centre = m[:, :2] @ [x + 30, y + 30] + m[:, 2]  # where the zoom took the patch's centre
+        np.testing.assert_allclose(np.add(det.box[:2], det.box[2:]) / 2, centre, atol=1.5)
+
+
 @pytest.mark.parametrize("with_camera_shift", [True, False])
 def test_tracks_follow_a_jump_of_the_camera(with_camera_shift):
     objects = {1: (200.0, 150.0), 2: (400.0, 120.0)}
@@ -345,3 +408,53 @@ def test_a_stereo_track_that_loses_its_right_eye_goes_on_in_the_left():
     (left,) = out.left
     assert out.right == () and tracker.tracks[0].right is None and tracker.tracks[0].track_id == first
     np.testing.assert_allclose(left.box[:2], (202.0, 150.0), atol=0.5)
+
+
+@pytest.mark.parametrize("zoom_search", [True, False])
+def test_tracks_keep_two_zoom_out_steps_of_the_simulated_arm(zoom_search, monkeypatch):
+    """The demo's rendered start, a perfect detector, then the view after two zoom-out steps in one
+    command (the edge guard's for an object cut by the border). Without the zoom search (the code before
+    it) the shift alone peaks at some 72 px down, and Lucas–Kanade keeps few of the points."""
+    from ravencam.ibis import kinematics as kin
+    from ravencam.perception import tracking
+    from ravencam.pipeline.frame import camera_pose_of
+    from ravencam.scene import truth_detections
+    from ravencam.sources.world import DEMO_OFFSET, SimWorld, anchor_joints
+
+    if not zoom_search:
+        monkeypatch.setattr(tracking, "ZOOM_BELOW", 0.0)
+    cfg = Settings()
+    geometry = cfg.arm.geometry
+    world = SimWorld.scenario(
+        "transfer", frames=20, seed=0, geometry=geometry, mount=cfg.mount, offset=DEMO_OFFSET
+    )
+    joints = anchor_joints(world.start, geometry)
+    pose = camera_pose_of(kin.pose_of_joints(joints, geometry), cfg)
+    before, truth = world.view(world.scene_at(0), pose, 0)
+    for letter in "OO":
+        joints, _ = kin.step(joints, letter, kin.RAVENCAM, geometry)
+    pose = camera_pose_of(kin.pose_of_joints(joints, geometry), cfg)
+    after, truth_after = world.view(world.scene_at(0), pose, 1)
+    gray = [cv2.cvtColor(r.left.image, cv2.COLOR_RGB2GRAY) for r in (before, after)]
+    assert image_shift_px(*gray)[1] < 0.5
+    tracker = Tracker(cfg)
+    tracker.update(before.left.image, before.right.image, 0.0, truth_detections(truth), detected_s=0.0)
+    out = tracker.update(after.left.image, after.right.image, 0.1)
+    truth_left = truth_detections(truth_after).left
+    errors = {
+        d.label: min(np.hypot(*np.subtract(d.point, t.point)) for t in truth_left if t.label == d.label)
+        for d in out.left[: len(out.right)]
+    }
+    quality = {d.label: d.quality for d in out.left[: len(out.right)]}
+    assert {"red_block", "right_grasper"} <= set(errors) and errors["red_block"] < 1.0
+    if zoom_search:  # every track still trusted by the policy (policy.track_min_quality 0.5)
+        assert camera_motion(*gray).scale < 0.97 and min(quality.values()) >= 0.5
+    else:  # the right grasper's points mostly lost: the policy would hold for it
+        assert quality["right_grasper"] < 0.5
+
+
+def test_a_blank_view_has_no_camera_motion():
+    blank = np.zeros((180, 320), np.uint8)
+    for nxt in (blank, np.full_like(blank, 40)):
+        motion = camera_motion(blank, nxt)
+        assert motion.scale == 1.0 and not motion.shift_px.any()

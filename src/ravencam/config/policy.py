@@ -66,6 +66,13 @@ class PolicyConfig(BaseModel):
         le=1,
         description="zoom out when a paired object lies beyond this fraction of the half view (centre → edge); 1: off",
     )
+    far_zoom_out_steps: int = Field(
+        2,
+        ge=1,
+        le=10,
+        description="steps of the edge guard's zoom out, in one command frame, while the object it keeps lies "
+        "beyond 0.9 of the half view or is cut by the image border; 1: one step, as every other move",
+    )
     lost_after_s: float = Field(
         0.3, ge=0, le=60, description="an object missing this long near the edge counts as lost, s"
     )

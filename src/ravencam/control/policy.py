@@ -15,7 +15,8 @@ and forth, and a single missed detection moves it. This policy adds, each switch
   the detection behind an object is, unless the object is tracked (docs/closed-loop.md, Tracking) with a
   quality of at least ``track_min_quality`` and its detection is younger than ``track_max_age_s``;
 - keep in view: an object nearer an image edge than ``edge_zoom_out`` zooms the camera out, whatever
-  the centroid says;
+  the centroid says; by ``far_zoom_out_steps`` steps in one command where the object lies beyond 0.9 of
+  the half view or is cut by the border (partly out of view already, or about to be);
 - lost-object recovery: an object that left the view near an edge is remembered; the camera zooms out
   (and, with nothing in view, pans/tilts toward where it left) to find it, then the rules re-centre;
   while it is searched for, no pan or tilt turns the view away from the edge where it left (the
@@ -41,6 +42,8 @@ __all__ = ["Observation", "PolicyDecision", "CameraPolicy"]
 _AXES = ("zoom", "tilt", "pan")
 _EDGE_HYSTERESIS = 0.05  # an edge-triggered zoom out goes on until the object is this much further in
 _EDGE_ZOOM_IN_MARGIN = 0.2  # no zoom in while an object is this close to the edge-zoom-out line
+_CUT = 1.0 - 1e-6  # an object at the border (the loop places one that an eye sees cut there): partly out
+_FAR = 0.9  # an object this far out of the half view is out of it in one eye, or soon: the longer zoom out
 
 
 @dataclass(frozen=True)
@@ -75,10 +78,17 @@ class PolicyDecision:
     pan: str = "none"
     reason: str = ""
     smoothed: tuple[float, float, float] | None = None  # (u, v, r) / h_visible
+    zoom_steps: int = 1  # steps of the zoom in this one command (a zoom out for an object out of view)
 
     @property
     def commands(self) -> str:
-        return "".join(COMMAND_LETTERS[a] for a in (self.zoom, self.tilt, self.pan) if a != "none")
+        """The letters to send: one per step (``"OOD"``: two zoom-out steps and a tilt down)."""
+        steps = {"zoom": self.zoom_steps, "tilt": 1, "pan": 1}
+        return "".join(
+            COMMAND_LETTERS[m] * steps[a]
+            for a, m in zip(_AXES, (self.zoom, self.tilt, self.pan))
+            if m != "none"
+        )
 
 
 def _toward(x: float, y: float, edge: float) -> tuple[str, str]:
@@ -150,7 +160,7 @@ class CameraPolicy:
         self._remember(obs)
         if p.n_objects < cfg.min_objects or p.h_visible_mm is None:
             return self._recover_blind(obs, now_s)
-        want, reasons, urgent = self._want(obs)
+        want, reasons, urgent, far = self._want(obs)
         if self._s.recovery_moves >= cfg.recovery_max_moves:
             self._s.given_up |= set(self._s.missing)  # searched long enough: live without it
         held = sorted(set(self._s.missing) - self._s.given_up)
@@ -167,7 +177,12 @@ class CameraPolicy:
                 reasons.append(f"{axis} {move} held: {why}")
         moves = self._dwell(want, obs.time_s, urgent_out=urgent)
         decision = PolicyDecision(
-            moves["zoom"], moves["tilt"], moves["pan"], "; ".join(reasons), self._s.smoothed
+            moves["zoom"],
+            moves["tilt"],
+            moves["pan"],
+            "; ".join(reasons),
+            self._s.smoothed,
+            zoom_steps=cfg.far_zoom_out_steps if far and moves["zoom"] == "out" else 1,
         )
         return self._limited(decision, now_s)
 
@@ -209,9 +224,10 @@ class CameraPolicy:
         s.smoothed_t = t_s
         return s.smoothed
 
-    def _want(self, obs: Observation) -> tuple[dict[str, str], list[str], bool]:
+    def _want(self, obs: Observation) -> tuple[dict[str, str], list[str], bool, bool]:
         """Each axis's wanted move from smoothed values, with hysteresis on every threshold; the reasons;
-        and whether the zoom out is the edge guard's (to keep an object in view)."""
+        whether the zoom out is the edge guard's (to keep an object in view), and whether the object it
+        keeps lies beyond 0.9 of the half view (at the border, or cut by it: partly out of view)."""
         p, r, h = obs.proposal, self.rules, self.config.hysteresis
         hv = p.h_visible_mm
         u, v, rad = self._smooth(
@@ -231,15 +247,19 @@ class CameraPolicy:
             if wants_in and guard:
                 reasons.append("zoom in refused: minimum working distance")
             zoom = "in" if wants_in and not guard else "none"
-        edge, edge_out = self.config.edge_zoom_out, False
+        edge, edge_out, far = self.config.edge_zoom_out, False, False
         if edge < 1 and obs.objects:
             name, x, y = max(obs.objects, key=lambda o: max(abs(o[1]), abs(o[2])))
             reach = max(abs(x), abs(y))
             # the centroid rules let one object drift out while the others are centred: keep it in
             if reach > edge or (active["zoom"] == "out" and reach > edge - _EDGE_HYSTERESIS):
-                zoom, edge_out = "out", True
+                zoom, edge_out, far = "out", True, reach >= _FAR
+                where = (
+                    "cut by the border" if reach >= _CUT else f"at {reach:.2f} of the half view > {edge:.2f}"
+                )
+                steps = self.config.far_zoom_out_steps if far else 1
                 reasons.append(
-                    f"{name} at {reach:.2f} of the half view > {edge:.2f}: zoom out to keep it in view"
+                    f"{name} {where}: zoom out{f' {steps} steps' if steps > 1 else ''} to keep it in view"
                 )
             elif zoom == "in" and reach > edge - _EDGE_ZOOM_IN_MARGIN:
                 zoom = "none"
@@ -255,7 +275,7 @@ class CameraPolicy:
         pan_dir, tilt_dir = ("right" if u > 0 else "left"), ("up" if v > 0 else "down")
         pan = pan_dir if (enter_u or (active["pan"] == pan_dir and abs(u) > leave)) else "none"
         tilt = tilt_dir if (enter_v or (active["tilt"] == tilt_dir and abs(v) > leave)) else "none"
-        return {"zoom": zoom, "tilt": tilt, "pan": pan}, reasons, edge_out
+        return {"zoom": zoom, "tilt": tilt, "pan": pan}, reasons, edge_out, far
 
     def _dwell(self, want: dict[str, str], t_s: float, urgent_out: bool = False) -> dict[str, str]:
         """A move that is not already going must be wanted for ``min_dwell_s`` before it starts
@@ -315,7 +335,7 @@ class CameraPolicy:
                 if move != "none":
                     self._s.last_sent[axis] = (move, now_s)
             if decision.zoom == "out" and self._s.searching:
-                self._s.recovery_moves += 1
+                self._s.recovery_moves += decision.zoom_steps
         return decision
 
     # -- lost objects -----------------------------------------------------------------------------
@@ -406,6 +426,9 @@ class CameraPolicy:
             last = max(lost, key=lambda x: x.since_s)
             pan, tilt = _toward(last.x, last.y, cfg.edge_fraction)
         decision = PolicyDecision(
-            "out", tilt, pan, f"recover: looking for {', '.join(self._sought(obs.time_s))}; zoom out"
+            "out",
+            tilt,
+            pan,
+            f"recover: looking for {', '.join(self._sought(obs.time_s))}; zoom out",
         )
         return self._limited(decision, now_s)

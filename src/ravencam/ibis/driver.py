@@ -552,18 +552,20 @@ class ArmDriver:
         )
 
     def at_limit(self, moves: str) -> dict[str, str]:
-        """Of the letters ``moves`` (``I O U D L R``), those that one step from the arm's latest state
-        would clamp at a joint limit (and so would be refused), each with why: ``{"O": "it would clamp
-        at actuator_min (limits: …)"}``. Empty while the state is unknown (every move is refused then
-        anyway). The loop sends the rest of a proposal: at the end of the zoom, the tilt still goes."""
+        """Of the letters ``moves`` (``I O U D L R``), those whose steps from the arm's latest state
+        (as many as the letter occurs: ``"OO"`` is two zoom-out steps) would clamp at a joint limit (and so
+        would be refused), each with why: ``{"O": "it would clamp at actuator_min (limits: …)"}``. Empty
+        while the state is unknown (every move is refused then anyway). The loop sends the rest of a
+        proposal: at the end of the zoom, the tilt still goes."""
         out: dict[str, str] = {}
         with self._cond:
             state = self._state
             if state is None:
                 return out
             for move in dict.fromkeys(moves):
-                P.check_move(move, 1)
-                clamps = self._clamps(state, move, 1)
+                steps = moves.count(move)
+                P.check_move(move, steps)
+                clamps = self._clamps(state, move, steps)
                 if clamps:
                     out[move] = self._clamp_text(clamps)
         return out

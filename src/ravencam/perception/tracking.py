@@ -48,7 +48,16 @@ from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.geometry.pairing import pair_stereo
 from ravencam.perception.stereo_match import RIM_PX, detection_mask
 
-__all__ = ["Track", "Tracker", "box_iou", "camera_shift_px", "flow_points", "image_shift_px"]
+__all__ = [
+    "CameraMotion",
+    "Track",
+    "Tracker",
+    "box_iou",
+    "camera_motion",
+    "camera_shift_px",
+    "flow_points",
+    "image_shift_px",
+]
 
 LK_WINDOW = (15, 15)  # larger windows take in the still background around thin instruments
 LK_LEVELS = 3
@@ -59,6 +68,9 @@ QUALITY_TAU_S = 0.2  # after a frame that lost points, quality climbs back over 
 SHIFT_SCALE = 4  # the whole image's shift is measured at 1/4 size (1.3 ms an eye at 1280 × 720)
 SHIFT_MIN_PX = 2.0  # a smaller whole-image shift is taken as none: a still camera tracks as before
 SHIFT_MIN_RESPONSE = 0.2  # phase correlation's peak below this: no clear shift of the whole image
+ZOOM_BELOW = 0.5  # a weaker peak of the shift alone: the view may have zoomed, so scales are tried
+ZOOM_SCALES = tuple(1.0 + 0.02 * k for k in range(-5, 6) if k)  # a zoom step scales the view ~3 %
+ZOOM_FINE = 0.01  # then the scales this far either side of the best
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -128,6 +140,61 @@ def _clear(shift: np.ndarray, response: float) -> np.ndarray:
 def camera_shift_px(prev_gray: np.ndarray, next_gray: np.ndarray) -> np.ndarray:
     """:func:`image_shift_px` where it is clear and at least :data:`SHIFT_MIN_PX`, else zero: ``(2,)`` px."""
     return _clear(*image_shift_px(prev_gray, next_gray))
+
+
+@dataclass(frozen=True)
+class CameraMotion:
+    """The whole view's motion from one frame to the next, a zoom about ``centre_px`` and a shift: a
+    point ``p`` moves to ``centre_px + scale · (p − centre_px) + shift_px`` (px)."""
+
+    shift_px: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    scale: float = 1.0
+    centre_px: tuple[float, float] = (0.0, 0.0)
+
+    def at(self, points_px: np.ndarray) -> np.ndarray:
+        """How far the view moves points ``(N, 2)`` px: ``(N, 2)`` px."""
+        p = np.asarray(points_px, float).reshape(-1, 2)
+        return self.shift_px + (self.scale - 1.0) * (p - np.asarray(self.centre_px))
+
+
+def camera_motion(prev_gray: np.ndarray, next_gray: np.ndarray) -> CameraMotion:
+    """The camera's own motion from ``prev_gray`` to ``next_gray`` (``(H, W)`` uint8): the whole image's
+    shift (:func:`camera_shift_px`), or, where no shift alone explains the pair clearly (peak response
+    below :data:`ZOOM_BELOW`), the zoom of :data:`ZOOM_SCALES` about the centre and shift that do best.
+
+    A zoom step of the arm scales the view by about 3 % (at the demo's working distance); two in one
+    command give the shift alone a weak peak, at a shift that is no motion at all (72 px for two
+    zoom-out steps at the demo's start), from which Lucas–Kanade lost every track. Scales are tried
+    2 % apart over ±10 %, then 1 % either side of the best (about 8 ms an eye, on such frames only)."""
+    return _small_motion(_small(prev_gray), _small(next_gray), prev_gray.shape)
+
+
+def _small_motion(a: np.ndarray, b: np.ndarray, full_shape: tuple[int, ...]) -> CameraMotion:
+    height, width = full_shape[:2]
+    shift, response = _small_shift(a, b, full_shape)
+    scale = 1.0
+    if response < ZOOM_BELOW:
+        h, w = a.shape
+        window = _hanning(w, h)
+
+        def tried(s: float) -> tuple[float, np.ndarray, float]:
+            m = np.float32([[s, 0, (1 - s) * w / 2], [0, s, (1 - s) * h / 2]])
+            zoomed = cv2.warpAffine(a, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+            (dx, dy), r = cv2.phaseCorrelate(zoomed, b, window)
+            return r, np.array([dx * width / w, dy * height / h]), s
+
+        def peak(t: tuple[float, np.ndarray, float]) -> float:
+            return t[0] if np.isfinite(t[0]) else -1.0  # a blank view has no peak
+
+        best = max((tried(s) for s in ZOOM_SCALES), key=peak)
+        best = max([best, tried(best[2] - ZOOM_FINE), tried(best[2] + ZOOM_FINE)], key=peak)
+        if peak(best) > response:
+            response, shift, scale = best
+    if scale == 1.0:
+        shift = _clear(shift, response)
+    elif response < SHIFT_MIN_RESPONSE:
+        shift, scale = np.zeros(2), 1.0
+    return CameraMotion(shift, scale, (width / 2, height / 2))
 
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -227,23 +294,23 @@ def _flow_many(
     eyes: Sequence[_EyeTrack],
     dt_s: float,
     fb_max_px: float,
-    camera_px: np.ndarray | None = None,
+    camera: CameraMotion | None = None,
 ) -> list[_EyeTrack]:
-    """All ``eyes`` (tracks of one eye) moved from ``prev`` to ``nxt``, each from its own predicted
-    motion plus the camera's (``camera_px``, the whole image's shift), by Lucas–Kanade on a crop around
-    its points (the pyramids of a crop cost a fraction of the whole image's)."""
-    camera = np.zeros(2) if camera_px is None else np.asarray(camera_px, float)
+    """All ``eyes`` (tracks of one eye) moved from ``prev`` to ``nxt``, each point from its track's
+    predicted motion plus the camera's (``camera``, the whole view's motion), by Lucas–Kanade on a crop
+    around its points (the pyramids of a crop cost a fraction of the whole image's)."""
     height, width = prev.shape
     out = []
     for e in eyes:
         if len(e.points) == 0:
             out.append(e.moved(e.points, np.zeros(0, bool), dt_s))
             continue
-        shift = (e.velocity * dt_s + camera).astype(np.float32)
+        by_camera = camera.at(e.points) if camera is not None else np.zeros_like(e.points, float)
+        shift = (e.velocity * dt_s + by_camera).astype(np.float32)  # (K, 2) px
         levels = GUESSED_LEVELS if np.any(shift) else LK_LEVELS
         margin = LK_WINDOW[0] * 2**levels + 8  # the window at the coarsest level, and some
-        lo = np.minimum(e.points.min(axis=0), e.points.min(axis=0) + shift) - margin
-        hi = np.maximum(e.points.max(axis=0), e.points.max(axis=0) + shift) + margin
+        lo = np.minimum(e.points.min(axis=0), (e.points + shift).min(axis=0)) - margin
+        hi = np.maximum(e.points.max(axis=0), (e.points + shift).max(axis=0)) + margin
         x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
         x1, y1 = min(width, int(hi[0]) + 1), min(height, int(hi[1]) + 1)
         offset = np.array([x0, y0], np.float32)
@@ -251,7 +318,7 @@ def _flow_many(
             np.ascontiguousarray(prev[y0:y1, x0:x1]),
             np.ascontiguousarray(nxt[y0:y1, x0:x1]),
             e.points - offset,
-            np.broadcast_to(shift, e.points.shape),
+            shift,
             fb_max_px,
             levels,
         )
@@ -259,7 +326,13 @@ def _flow_many(
         # (the track is dropped when most of it is), not lost by the tracker
         ahead = e.points + shift
         off = (ahead[:, 0] < 0) | (ahead[:, 1] < 0) | (ahead[:, 0] >= width) | (ahead[:, 1] >= height)
-        moved = e.moved(new + offset, ok, dt_s, camera, int(np.count_nonzero(off & ~ok)))
+        moved = e.moved(
+            new + offset,
+            ok,
+            dt_s,
+            np.median(by_camera[ok] if ok.any() else by_camera, axis=0),
+            int(np.count_nonzero(off & ~ok)),
+        )
         out.append(replace(moved, det=_pinned(moved.det, e.det.box, width, height)))
     return out
 
@@ -328,7 +401,7 @@ class Tracker:
             one more, is dropped (the detector's word wins over a track that drifted or never was).
         lost_s: a dropped track's id is given back to a detection of its class near where it was lost
             within this long (a grasper whose points were lost as its jaws closed stays the same object).
-        camera_motion: measure the camera's own motion between frames (:func:`camera_shift_px`) and
+        camera_motion: measure the camera's own motion between frames (:func:`camera_motion`) and
             start every track's Lucas–Kanade from it (off: each track's own predicted motion only).
     """
 
@@ -376,7 +449,7 @@ class Tracker:
         gray = (_gray(left_rgb), _gray(right_rgb))
         if self._frames and self._frames[-1][1].shape != gray[0].shape:
             self.reset()
-        zero = np.zeros(2)
+        none = CameraMotion()
         small = (_small(gray[0]), _small(gray[1])) if self.camera_motion else None
         if self._frames:
             prev = self._frames[-1]
@@ -384,15 +457,15 @@ class Tracker:
             measured = (
                 small is not None and self._small is not None and self._small[0].shape == small[0].shape
             )
-            shifts = (
-                tuple(_clear(*_small_shift(a, b, gray[0].shape)) for a, b in zip(self._small, small))
+            motions = (
+                tuple(_small_motion(a, b, gray[0].shape) for a, b in zip(self._small, small))
                 if measured
-                else (zero, zero)
+                else (none, none)
             )
-            now = (t_s, *gray, *shifts)
+            now = (t_s, *gray, *motions)
             self._carry(prev, now)
         else:
-            now = (t_s, *gray, zero, zero)
+            now = (t_s, *gray, none, none)
         self._frames.append(now)
         self._small = small
         while self._frames and self._frames[0][0] < t_s - self.history_s:
@@ -458,7 +531,7 @@ class Tracker:
         return (pts + np.array([x0, y0], np.float32)).astype(np.float32)
 
     def _carry(self, prev, now) -> None:
-        """Every track from frame ``prev`` into frame ``now`` (``(t_s, left, right, shift left, shift
+        """Every track from frame ``prev`` into frame ``now`` (``(t_s, left, right, motion left, motion
         right)``); drop those whose left eye cannot be followed (:meth:`_holds`); one whose right eye
         alone cannot goes on in the left eye."""
         dt = now[0] - prev[0]

@@ -178,18 +178,24 @@ def _tracked(
 
 def _within_limits(arm: ArmLink, decision: PolicyDecision) -> tuple[PolicyDecision, str]:
     """The decision without the moves that would clamp at a joint limit (the driver would refuse them,
-    and the letters after them), and a sentence naming those; ``(decision, "")`` when none would, or
-    when the arm cannot say (``at_limit`` is optional in :class:`ArmLink`)."""
+    and the letters after them; of a zoom of several steps, the one step that would not clamp still
+    goes), and a sentence naming those; ``(decision, "")`` when none would, or when the arm cannot say
+    (``at_limit`` is optional in :class:`ArmLink`)."""
     at_limit = getattr(arm, "at_limit", None)
     blocked = at_limit(decision.commands) if at_limit is not None else {}
     if not blocked:
         return decision, ""
+    notes = [f"{NAME_OF[m]} ×{decision.commands.count(m)} not sent: {why}" for m, why in blocked.items()]
+    zoom = COMMAND_LETTERS.get(decision.zoom)
+    if zoom in blocked and decision.zoom_steps > 1 and zoom not in at_limit(zoom):
+        del blocked[zoom]  # the one step before the limit still goes
+        decision = replace(decision, zoom_steps=1)
+        notes[0] += f"; {NAME_OF[zoom]} ×1 sent"  # the zoom is a decision's first letter
     keep = {
         axis: "none" if COMMAND_LETTERS.get(getattr(decision, axis)) in blocked else getattr(decision, axis)
         for axis in ("zoom", "tilt", "pan")
     }
-    names = "; ".join(f"{NAME_OF[m]} ×1 not sent: {why}" for m, why in blocked.items())
-    return replace(decision, **keep), names
+    return replace(decision, **keep), "; ".join(notes)
 
 
 class DriveLoop:
