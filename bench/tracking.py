@@ -8,8 +8,10 @@ centres) against their true projections on the frames between detections (median
 group, and by the track's quality), the graspers' image speed, and identity: per true object the number of track ids it had, and
 the frames on which a track sat on another object of its class than the one it started on (swaps).
 Then one step of the camera between two frames (every 20th scene, each move letter from the scenario's
-start pose): per group of moves (zoom, tilt, pan) the tracks kept and their reference points' median
-error, with the camera's own motion measured (the default) and without (``Tracker(camera_motion=False)``).
+start pose, and two zoom steps in one command, as the policy's edge guard sends for an object far out):
+per group of moves (zoom, tilt, pan, two-zoom) the tracks kept, their reference points' median error and
+their quality, with the camera's own motion measured (the default) and without
+(``Tracker(camera_motion=False)``).
 
 Part 2, the loop (``--part loop``): ``run_simulated`` on the transfer scenario from the demo's displaced
 start (what ``make demo`` runs) with the shipped model (or ``--weights``), for each of ``--variants``
@@ -158,14 +160,16 @@ def camera_steps(settings: Settings, args) -> None:
     )
     joints = anchor_joints(world.start or DEFAULT_START, geometry)
     pose = camera_pose_of(kin.pose_of_joints(joints, geometry), settings)
-    groups = {"zoom": "IO", "tilt": "UD", "pan": "LR"}
-    figures: dict[tuple[str, bool], tuple[list[int], list[float]]] = {}
+    groups = {"zoom": ("I", "O"), "tilt": ("U", "D"), "pan": ("L", "R"), "two-zoom": ("II", "OO")}
+    figures: dict[tuple[str, bool], tuple[list[int], list[float], list[float]]] = {}
     by_quality: list[tuple[float, float]] = []  # (quality, error px) just after the step, measured
     for k in range(0, args.frames - 1, 20):
         render0, truth0 = world.view(world.scene_at(k), pose, k)
         dets = _with_masks(truth_detections(truth0), render0, truth0)
-        for move in "IOUDLR":
-            after, _ = kin.step(joints, move, kin.RAVENCAM, geometry)
+        for move in ("I", "O", "U", "D", "L", "R", "II", "OO"):
+            after = joints
+            for letter in move:  # two letters: two steps in one command (the policy's far zoom out)
+                after, _ = kin.step(after, letter, kin.RAVENCAM, geometry)
             render1, truth1 = world.view(
                 world.scene_at(k + 1), camera_pose_of(kin.pose_of_joints(after, geometry), settings), k + 1
             )
@@ -175,15 +179,16 @@ def camera_steps(settings: Settings, args) -> None:
                 tracker.update(render0.left.image, render0.right.image, 0.0, dets, detected_s=0.0)
                 seeded = {t.track_id: t.label for t in tracker.tracks}
                 out = tracker.update(render1.left.image, render1.right.image, 0.1)
-                kept, errors = figures.setdefault((group, measured), ([0, 0], []))
+                kept, errors, qualities = figures.setdefault((group, measured), ([0, 0], [], []))
                 kept[0] += len(out.left)
                 kept[1] += len(seeded)
+                qualities.extend(t.quality for t in tracker.tracks)
                 for track, det in zip(tracker.tracks, out.left):
                     same = [o for o in truth1.objects if o.label == det.label and o.left.in_view]
                     if same:
                         point = np.asarray(det.point if det.point is not None else det.box_centre)
                         errors.append(min(float(np.linalg.norm(_ref(o.left) - point)) for o in same))
-                        if measured:
+                        if measured and len(move) == 1:
                             by_quality.append((track.quality, errors[-1]))
     print(
         f"\none camera step between two frames (transfer, {len(range(0, args.frames - 1, 20))} scenes, truth with masks):"
@@ -191,17 +196,18 @@ def camera_steps(settings: Settings, args) -> None:
     for group in groups:
         parts = []
         for measured in (True, False):
-            (n, total), errors = figures[(group, measured)]
+            (n, total), errors, qualities = figures[(group, measured)]
             parts.append(
                 f"{'camera motion measured' if measured else 'without'}: {n}/{total} tracks kept, median error "
-                f"{np.median(errors):.2f} px"
+                f"{np.median(errors):.2f} px, quality {np.median(qualities):.2f} median, "
+                f"{sum(q < 0.5 for q in qualities)} below 0.5"
                 if errors
                 else f"{n}/{total} kept"
             )
-        print(f"  {group} step: " + "; ".join(parts))
+        print(f"  {group} step{'s' if group == 'two-zoom' else ''}: " + "; ".join(parts))
     q, e = np.array(by_quality).reshape(-1, 2).T
     print(
-        "  just after the step, by quality (the policy holds below 0.5 once the detection is old): "
+        "  just after one step, by quality (the policy holds below 0.5 once the detection is old): "
         + "; ".join(
             f"{a:.2f}–{min(b, 1.0):.2f}: median {np.median(e[m]):.2f} px, p90 {np.percentile(e[m], 90):.2f} px ({m.sum()})"
             for a, b in ((0.0, 0.5), (0.5, 0.75), (0.75, 1.01))
