@@ -426,9 +426,6 @@ class CameraPolicy:
             last = max(lost, key=lambda x: x.since_s)
             pan, tilt = _toward(last.x, last.y, cfg.edge_fraction)
         decision = PolicyDecision(
-            "out",
-            tilt,
-            pan,
-            f"recover: looking for {', '.join(self._sought(obs.time_s))}; zoom out",
+            "out", tilt, pan, f"recover: looking for {', '.join(self._sought(obs.time_s))}; zoom out"
         )
         return self._limited(decision, now_s)
