@@ -11,10 +11,11 @@ detections the matcher completed in the other eye, and the figures without that 
 way: such objects are dropped).
 
 First, the matcher alone on the renderer's objects (what a perfect detector would give it: box, jaw tip,
-visible mask): its disparity against the truth of the pixels it compared and of the reference points
-(``--matcher-only`` stops there; no model is loaded).
+visible mask): its disparity against the truth of the pixels it compared and of the reference points,
+on ``--seed``'s pairs and on those of ``--matcher-seeds`` (7 and 99), then pooled (``--matcher-only``
+stops there; no model is loaded).
 
-Run ``python bench/stereo_match.py [--pairs 12] [--threads 2] [--matcher-only]``.
+Run ``python bench/stereo_match.py [--pairs 12] [--threads 2] [--matcher-only] [--matcher-seeds 7,99]``.
 """
 
 from __future__ import annotations
@@ -54,7 +55,9 @@ def _ref(eye):
     return eye.tip_px if eye.tip_px is not None else eye.centre_px
 
 
-def matcher_on_truth(pairs: int, seed: int, config, renderer, settings) -> None:
+def matcher_on_truth(
+    pairs: int, seed: int, config, renderer, settings
+) -> tuple[list[float], dict[str, list[float]]]:
     """The matcher alone: each object in view in the left eye given as the renderer draws it (its box,
     reference point and visible mask, as a perfect detector would), matched into the right eye as
     ``left+match`` does; its disparity against the truth of the pixels it compared (the median of
@@ -89,11 +92,12 @@ def matcher_on_truth(pairs: int, seed: int, config, renderer, settings) -> None:
                 group = "grasper" if o.left.tip_px is not None else "block"
                 err_ref[group].append(abs(d - (_ref(o.left)[0] - _ref(o.right)[0])))
     print(
-        f"matcher on the renderer's objects ({pairs} pairs, {total} objects in the left eye, {found} matched): "
+        f"matcher on the renderer's objects (seed {seed}, {pairs} pairs, {total} objects in the left eye, {found} matched): "
         f"disparity error against the truth of the compared pixels median {np.median(err_window):.2f} px, "
         f"p90 {np.percentile(err_window, 90):.2f} px; against the reference point's: graspers' jaw tips "
         f"median {np.median(err_ref['grasper']):.2f} px, blocks' box centres {np.median(err_ref['block']):.2f} px"
     )
+    return err_window, err_ref
 
 
 def main() -> None:
@@ -103,12 +107,29 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--weights", type=Path, default=None, help="a checkpoint (default: the shipped model)")
     ap.add_argument("--matcher-only", action="store_true", help="the matcher on the renderer's objects only")
+    ap.add_argument(
+        "--matcher-seeds",
+        default="7,99",
+        help="more scene seeds for the matcher alone (scenes differ: one seed's figure can flatter it)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     config = load_scene_config(TEST_SCENES) if TEST_SCENES.is_file() else SceneConfig()
     renderer = Renderer(config.camera)
     settings = Settings(camera=config.camera)
-    matcher_on_truth(args.pairs, args.seed, config, renderer, settings)
+    seeds = [args.seed, *(int(s) for s in args.matcher_seeds.split(",") if s.strip())]
+    pooled, pooled_ref = [], {"grasper": [], "block": []}
+    for seed in seeds:
+        window, ref = matcher_on_truth(args.pairs, seed, config, renderer, settings)
+        pooled += window
+        for group in pooled_ref:
+            pooled_ref[group] += ref[group]
+    if len(seeds) > 1:
+        print(
+            f"matcher pooled over seeds {', '.join(map(str, seeds))}: compared pixels median {np.median(pooled):.2f} px "
+            f"({len(pooled)} objects), jaw tips {np.median(pooled_ref['grasper']):.2f} px, blocks' box centres "
+            f"{np.median(pooled_ref['block']):.2f} px"
+        )
     if args.matcher_only:
         return
     fb = settings.camera.fx * settings.camera.baseline_mm
