@@ -77,8 +77,8 @@ def matcher_on_truth(
             point = o.left.tip_px if o.left.tip_px is not None else None
             dets.append(Detection(o.label, 1.0, tuple(o.left.box), point, encode_rle(visible)))
         masks = [detection_mask(d, height, width, RIM_PX) for d in dets]
-        disparity, _, windows = match_detections(dets, masks, render.left.image, render.right.image, d_range)
-        for o, d, (x0, y0, x1, y1) in zip(objs, disparity, windows):
+        m = match_detections(dets, masks, render.left.image, render.right.image, d_range)
+        for o, d, (x0, y0, x1, y1), (ax, ay), (sx, sy) in zip(objs, *m[:1], *m[2:]):
             total += 1
             if np.isnan(d):
                 continue
@@ -87,7 +87,10 @@ def matcher_on_truth(
             inside = np.zeros_like(visible)
             inside[int(y0) : int(np.ceil(y1)), int(x0) : int(np.ceil(x1))] = True
             pix = visible & inside
-            err_window.append(abs(d - float(np.median(fb * render.left.inv_depth[pix]))))
+            # the matched plane at the compared pixels' median position, against their median truth
+            rows, cols = np.nonzero(pix)
+            d_pix = d + sx * (np.median(cols) - ax) + sy * (np.median(rows) - ay)
+            err_window.append(abs(d_pix - float(np.median(fb * render.left.inv_depth[pix]))))
             if o.right.in_view:
                 group = "grasper" if o.left.tip_px is not None else "block"
                 err_ref[group].append(abs(d - (_ref(o.left)[0] - _ref(o.right)[0])))
@@ -126,7 +129,7 @@ def main() -> None:
             pooled_ref[group] += ref[group]
     if len(seeds) > 1:
         print(
-            f"matcher pooled over seeds {', '.join(map(str, seeds))}: compared pixels median {np.median(pooled):.2f} px "
+            f"matcher pooled over seeds {', '.join(map(str, seeds))}: compared pixels median {np.median(pooled):.3f} px "
             f"({len(pooled)} objects), jaw tips {np.median(pooled_ref['grasper']):.2f} px, blocks' box centres "
             f"{np.median(pooled_ref['block']):.2f} px"
         )

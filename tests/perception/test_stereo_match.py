@@ -18,6 +18,7 @@ from ravencam.perception.stereo_match import (
     detection_mask,
     disparity_range_px,
     match_boxes,
+    match_detections,
 )
 from ravencam.scene import Renderer, pair_truth, random_scene
 from ravencam.scene.rle import encode_rle
@@ -209,6 +210,61 @@ def test_a_reference_point_gets_its_own_disparity_not_its_windows_mean():
     out, _ = complete_stereo(StereoDetections((det,), ()), left, right, cfg, mode="left+match")
     (found,) = out.right
     assert abs((x_ref - found.point[0]) - d0) < 0.5
+
+
+def slanted_pair(d0: float, slope_x: float, slope_y: float, centre: tuple[float, float], h=96, w=400):
+    """A texture on a surface slanted in depth: ``left(x, y) = right(x − D(x, y), y)`` with ``D(x, y) =
+    d0 + slope_x · (x − cx) + slope_y · (y − cy)`` px (the right eye drawn from the left by inverting
+    ``x_r = x_l − D(x_l, y)``, exact for a plane)."""
+    left, _ = shifted_texture(21, 0.0, 1.5, h=h, w=w)
+    cx, cy = centre
+    y = np.arange(h, dtype=np.float32)[:, None]
+    x_r = np.arange(w, dtype=np.float32)[None, :]
+    x_l = (x_r + d0 - slope_x * cx + slope_y * (y - cy)) / (1 - slope_x)
+    map_x = x_l.astype(np.float32)
+    map_y = np.repeat(y, w, axis=1)
+    right = cv2.remap(left, map_x, map_y, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    return left, right
+
+
+@pytest.mark.parametrize("slope_x, slope_y", [(0.06, 0.0), (-0.05, 0.04), (0.0, -0.08)])
+def test_a_slanted_surface_gets_the_disparity_at_the_boxs_centre_and_its_slopes(slope_x, slope_y):
+    """The search fits one shift to the window; the plane fitted around it gives the disparity at the
+    box's centre (what pairing triangulates) and the surface's slant."""
+    centre = (230.0, 48.0)
+    left, right = slanted_pair(40.3, slope_x, slope_y, centre)
+    box = [200.0, 18.0, 260.0, 78.0]
+    d, score = match_boxes(left, right, [box], disparity_range_px=(10.0, 80.0))
+    assert abs(d[0] - 40.3) < 0.1, d
+    det = Detection("red_block", 0.9, tuple(box), None, None)
+    m = match_detections([det], [None], left, right, (10.0, 80.0))
+    assert abs(m.disparity_px[0] - 40.3) < 0.1
+    assert m.at_px[0] == pytest.approx(centre)
+    assert m.slopes[0] == pytest.approx((slope_x, slope_y), abs=0.01)
+
+
+def test_the_rims_background_does_not_pull_the_disparity():
+    """A mask grown by a few pixels (as detections are matched, RIM_PX) takes in background at another
+    disparity; its residuals weigh nothing in the refinement."""
+    bg_left, bg_right = shifted_texture(5, 12.0, 2.0)
+    fg_left, fg_right = shifted_texture(6, 31.3, 1.5)
+    mask = np.zeros(bg_left.shape[:2], bool)
+    mask[20:44, 150:190] = True
+    left = np.where(mask[..., None], fg_left, bg_left)
+    mask_right = np.roll(mask, -31, axis=1) | np.roll(mask, -32, axis=1)
+    right = np.where(mask_right[..., None], fg_right, bg_right)
+    grown = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    d, _ = match_boxes(left, right, [[147, 17, 193, 47]], (2.0, 60.0), masks_left=[grown])
+    assert abs(d[0] - 31.3) < 0.1, d
+
+
+def test_a_window_too_small_to_fit_a_plane_keeps_the_searchs_answer():
+    """Under 20 compared pixels the plane is not fitted; the search's peak (parabola-refined) stands."""
+    left, right = shifted_texture(3, 17.4, 1.0)
+    mask = np.zeros(left.shape[:2], bool)
+    mask[30:33, 150:156] = True  # 18 pixels
+    d, score = match_boxes(left, right, [[150, 30, 156, 33]], (10.0, 25.0), masks_left=[mask])
+    assert abs(d[0] - 17.4) < 0.5 and score[0] > 0.9
 
 
 def test_both_mode_recovers_an_object_missed_in_one_eye(rendered):

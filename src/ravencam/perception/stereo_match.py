@@ -35,19 +35,24 @@ __all__ = [
     "disparity_range_px",
     "match_boxes",
     "match_detections",
+    "Matches",
+    "Plane",
     "shifted_detection",
 ]
 
 MIN_SCORE = 0.5  # zero-mean NCC below which a peak is not trusted
 MAX_TEMPLATE_ROWS = 96  # taller boxes are sampled on every k-th row: rows add no horizontal information
 TIP_WINDOW_PX = 32  # half size of the window matched around a reference point (a grasper's jaw tip)
-REFINE_WINDOW_PX = 12  # half size of the second, finer window around a reference point
-REFINE_RANGE_PX = 3.0  # how far from the first answer the second may move
 UNIQUE_MARGIN = 0.1  # a second peak (outside the best one's lobe) within this of its score: ambiguous
 RIM_PX = 3  # masks grow by this much: the silhouette's edge moves with the object, its inside is often flat
 HINT_MARGIN_PX = 10.0  # a hinted search spans the hint ± this, or ± HINT_MARGIN_SHARE of it if that is more
 HINT_MARGIN_SHARE = 0.1
 HINT_MIN_IOU = 0.3  # a hint belongs to a detection of its class whose box it overlaps this much
+PLANE_ITERATIONS = 15  # Gauss–Newton steps of the slanted-window refinement (it settles in 3–6)
+PLANE_MAX_SHIFT_PX = 6.0  # how far the refinement may move from the search's peak (else the peak stands)
+PLANE_MAX_SLOPE = 0.25  # px of disparity per px across the window: steeper is no surface the pair can show
+PLANE_MAX_PIXELS = 2048  # larger windows are refined on every k-th row and column
+TUKEY_C = 4.685  # Tukey's biweight: residuals beyond this many robust sigmas weigh nothing
 
 
 class DisparityHint(NamedTuple):
@@ -116,22 +121,122 @@ def _peak_subpixel(r: np.ndarray, k: int) -> float:
     return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
 
 
+class _Pair(NamedTuple):
+    """A rectified pair as the matcher reads it: grey ``(H, W)`` float32 for the search along the rows,
+    the RGB ``(H, W, 3)`` uint8 images for the slanted-window refinement (colour separates a red block
+    from the board better than grey does)."""
+
+    gl: np.ndarray
+    gr: np.ndarray
+    left_rgb: np.ndarray
+    right_rgb: np.ndarray
+
+
+def _pair(left_rgb: Any, right_rgb: Any) -> _Pair:
+    gl, gr = _gray_pair(left_rgb, right_rgb)
+    return _Pair(gl, gr, left_rgb, right_rgb)
+
+
+class Plane(NamedTuple):
+    """A window's disparity as a plane: ``d(x, y) = disparity_px + slope_x · (x − x_px) + slope_y ·
+    (y − y_px)`` px, slopes in px of disparity per px (a surface slanted in depth)."""
+
+    disparity_px: float
+    slope_x: float
+    slope_y: float
+    x_px: float
+    y_px: float
+
+    def at(self, x_px: float, y_px: float) -> float:
+        """The disparity px at ``(x_px, y_px)`` of the left image."""
+        return self.disparity_px + self.slope_x * (x_px - self.x_px) + self.slope_y * (y_px - self.y_px)
+
+
+def _refine_plane(
+    pair: _Pair, x0: int, y0: int, x1: int, y1: int, mask: np.ndarray | None, d_peak: float
+) -> Plane | None:
+    """The disparity plane of the window ``[x0, x1) × [y0, y1)`` (its ``mask``'s pixels) that best maps
+    the left eye onto the right, from the search's answer ``d_peak``: Gauss–Newton on
+    ``left(x, y) = gain_c · right(x − d(x, y), y) + offset_c`` per colour channel, residuals weighed by
+    Tukey's biweight (the rim's background and a glare seen by one eye weigh nothing). The search's
+    shift fits one disparity to a window whose surface spans several (a block's slanted face, a jaw): its
+    answer is the texture's average, not the disparity at a point; the plane gives the disparity at the
+    reference point. None where it fails (singular, moves more than ``PLANE_MAX_SHIFT_PX`` or slants
+    beyond ``PLANE_MAX_SLOPE``)."""
+    stride = max(1, math.ceil(math.sqrt((x1 - x0) * (y1 - y0) / PLANE_MAX_PIXELS)))
+    ys, xs = np.mgrid[y0:y1:stride, x0:x1:stride]
+    keep = np.ones(xs.shape, bool) if mask is None else mask[y0:y1:stride, x0:x1:stride].astype(bool)
+    xs, ys = xs[keep].astype(np.float32), ys[keep]
+    n = xs.size
+    if n < 20:
+        return None
+    left = pair.left_rgb[y0:y1:stride, x0:x1:stride][keep].astype(np.float32)  # (n, 3)
+    # the right eye's rows of the window, over the columns a plane within bounds can reach
+    width = pair.right_rgb.shape[1]
+    reach = PLANE_MAX_SHIFT_PX + PLANE_MAX_SLOPE * max(x1 - x0, y1 - y0) + 2.0
+    c0, c1 = max(0, math.floor(x0 - d_peak - reach)), min(width, math.ceil(x1 - d_peak + reach))
+    if c1 - c0 < 3:
+        return None
+    right = pair.right_rgb[y0:y1, c0:c1].astype(np.float32)
+    right_dx = np.gradient(right, axis=1)
+    row = (ys - y0).astype(np.float32)[None, :]
+    xc, yc = float(xs.mean()), float(ys.mean())
+    dx, dy = xs - xc, ys.astype(np.float32) - yc
+    d, slope_x, slope_y = d_peak, 0.0, 0.0
+    gain, offset = np.ones(3, np.float32), np.zeros(3, np.float32)
+    weight = np.ones((n, 3), np.float32)
+    jac = np.zeros((n, 3, 9), np.float32)
+    for step in range(PLANE_ITERATIONS):
+        col = (xs - (d + slope_x * dx + slope_y * dy) - c0)[None, :]
+        r_at = cv2.remap(right, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+        r_dx = cv2.remap(right_dx, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+        res = left - gain * r_at - offset  # (n, 3)
+        if step >= 2:  # the first steps bring the fit near; weighing its residuals before would judge noise
+            sigma = max(0.5, 1.4826 * float(np.median(np.abs(res))))
+            u = np.minimum(np.abs(res) / (TUKEY_C * sigma), 1.0)
+            weight = (1.0 - u * u) ** 2
+        g = gain * r_dx  # ∂res/∂d: res = left − gain · right(x − d) − offset
+        jac[:, :, 0] = g
+        jac[:, :, 1] = g * dx[:, None]
+        jac[:, :, 2] = g * dy[:, None]
+        for c in range(3):
+            jac[:, c, 3 + c] = -r_at[:, c]
+            jac[:, c, 6 + c] = -1.0
+        j = jac.reshape(3 * n, 9)
+        jw = j * weight.reshape(-1, 1)
+        try:
+            delta = -np.linalg.solve(jw.T @ j + 1e-6 * np.eye(9), jw.T @ res.reshape(-1))
+        except np.linalg.LinAlgError:
+            return None
+        d, slope_x, slope_y = d + float(delta[0]), slope_x + float(delta[1]), slope_y + float(delta[2])
+        gain, offset = gain + delta[3:6], offset + delta[6:9]
+        if not math.isfinite(d) or abs(d - d_peak) > PLANE_MAX_SHIFT_PX:
+            return None
+        if abs(delta[0]) < 1e-3 and abs(delta[1]) < 1e-5 and abs(delta[2]) < 1e-5:
+            break
+    if max(abs(slope_x), abs(slope_y)) > PLANE_MAX_SLOPE or float(gain.min()) <= 0.1:
+        return None
+    return Plane(d, slope_x, slope_y, xc, yc)
+
+
 def _match_one(
-    gl: np.ndarray,
-    gr: np.ndarray,
+    pair: _Pair,
     box: np.ndarray,
     mask: np.ndarray | None,
     lo: float,
     hi: float,
     min_score: float,
-) -> tuple[float, float]:
+) -> tuple[Plane | None, float]:
+    """The disparity plane of ``box`` (its mask's pixels) and the search's score; None where nothing
+    scores ``min_score``, the peak lies at the range's end or a second place fits alike."""
+    gl, gr = pair.gl, pair.gr
     height, width = gl.shape
     x0, y0 = math.floor(box[0]), math.floor(box[1])
     x1, y1 = min(width, math.ceil(box[2])), min(height, math.ceil(box[3]))
     x0, y0 = max(0, x0), max(0, y0)
     w = x1 - x0
     if w < 3 or y1 - y0 < 3:
-        return math.nan, 0.0
+        return None, 0.0
     step = max(1, math.ceil((y1 - y0) / MAX_TEMPLATE_ROWS))
     rows = slice(y0, y1, step)
     templ = gl[rows, x0:x1]
@@ -139,21 +244,21 @@ def _match_one(
     d_hi = min(math.floor(hi), x0)
     d_lo = max(math.ceil(lo), x0 + w - width)
     if d_hi - d_lo < 2:  # not even a peak with two neighbours fits
-        return math.nan, 0.0
+        return None, 0.0
     strip = gr[rows, x0 - d_hi : x0 - d_lo + w]
     m = None
     if mask is not None:
         m = mask[rows, x0:x1].astype(np.float32)
         if m.sum() < 9:
-            return math.nan, 0.0
+            return None, 0.0
     if templ.std() < 1e-3:  # a uniform patch matches everywhere and nowhere
-        return math.nan, 0.0
+        return None, 0.0
     r = cv2.matchTemplate(strip, templ, cv2.TM_CCOEFF_NORMED, mask=m)[0]
     r = np.nan_to_num(r, nan=-1.0, posinf=-1.0, neginf=-1.0)
     k = int(np.argmax(r))
     score = float(r[k])
     if score < min_score or k == 0 or k == len(r) - 1:  # below threshold, or at the range's end
-        return math.nan, score
+        return None, score
     # the peak's own lobe: from it down to the first rise on each side
     a, b = k, k
     while a > 0 and r[a - 1] <= r[a]:
@@ -162,9 +267,13 @@ def _match_one(
         b += 1
     away = np.concatenate([r[:a], r[b + 1 :]])
     if away.size and float(away.max()) > score - UNIQUE_MARGIN:  # two places fit alike: say neither
-        return math.nan, score
+        return None, score
     # index k puts the template's left edge at column x0 − d_hi + k
-    return float(d_hi - (k + _peak_subpixel(r, k))), score
+    d_peak = float(d_hi - (k + _peak_subpixel(r, k)))
+    plane = _refine_plane(pair, x0, y0, x1, y1, mask, d_peak)
+    if plane is None:  # the search's shift stands, as one disparity for the whole window
+        plane = Plane(d_peak, 0.0, 0.0, 0.5 * (x0 + x1), 0.5 * (y0 + y1))
+    return plane, score
 
 
 def match_boxes(
@@ -178,6 +287,9 @@ def match_boxes(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Disparity of each box of the left eye in the right eye of a rectified pair.
 
+    The search slides each box along its rows; around its peak a slanted window (a disparity plane,
+    :class:`Plane`) is fitted in colour, and the disparity is the plane's at the box's centre.
+
     Args:
         left_rgb, right_rgb: ``(H, W, 3)`` uint8, one size.
         boxes_left_px: ``(N, 4)`` ``x0, y0, x1, y1`` px in the left image, inside it.
@@ -188,14 +300,15 @@ def match_boxes(
         min_score: zero-mean normalised cross-correlation below which no disparity is given.
 
     Returns:
-        ``disparity_px`` ``(N,)`` (NaN where nothing scores ``min_score`` or the peak lies at the range's
-        end) and ``score`` ``(N,)`` (the correlation at the peak, −1 … 1; 0 where nothing was compared).
+        ``disparity_px`` ``(N,)`` at each box's centre (NaN where nothing scores ``min_score``, the peak
+        lies at the range's end or a second place fits alike) and ``score`` ``(N,)`` (the correlation at the peak, −1 … 1; 0 where nothing was compared).
 
     Raises:
         InputError: an image is empty or not ``(H, W, 3)`` uint8, the images differ in size, a box is
             not inside the left image, or ``lo ≥ hi``.
     """
-    gl, gr = _gray_pair(left_rgb, right_rgb)
+    pair = _pair(left_rgb, right_rgb)
+    gl = pair.gl
     try:
         lo, hi = (float(v) for v in disparity_range_px)
     except (TypeError, ValueError) as err:
@@ -213,7 +326,9 @@ def match_boxes(
         mask = None if masks_left is None else masks_left[k]
         if mask is not None and mask.shape != gl.shape:
             raise InputError(f"masks_left[{k}] is {mask.shape[::-1]} px; the images are {gl.shape[::-1]} px")
-        disparity[k], score[k] = _match_one(gl, gr, box, mask, lo, hi, min_score)
+        plane, score[k] = _match_one(pair, box, mask, lo, hi, min_score)
+        if plane is not None:  # at the box's centre: a box's point in pairing (docs/geometry.md)
+            disparity[k] = plane.at(0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3]))
     return disparity, score
 
 
@@ -301,6 +416,20 @@ def _hinted(det: Detection, hints: Sequence[DisparityHint]) -> float | None:
     return best
 
 
+class Matches(NamedTuple):
+    """What :func:`match_detections` finds for ``N`` detections: ``disparity_px`` ``(N,)`` at
+    ``at_px`` ``(N, 2)`` (the detection's reference point, else its box's centre; NaN where unmatched),
+    the search's ``score`` ``(N,)``, the ``windows_px`` ``(N, 4)`` compared, and the plane's
+    ``slopes`` ``(N, 2)`` px per px (``d(x, y) = disparity + slope_x · (x − at_x) + slope_y · (y − at_y)``
+    over the window)."""
+
+    disparity_px: np.ndarray
+    score: np.ndarray
+    windows_px: np.ndarray
+    at_px: np.ndarray
+    slopes: np.ndarray
+
+
 def match_detections(
     dets: Sequence[Detection],
     masks: Sequence[np.ndarray | None],
@@ -309,41 +438,42 @@ def match_detections(
     d_range: tuple[float, float],
     min_score: float = MIN_SCORE,
     hints: Sequence[DisparityHint] = (),
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> Matches:
     """What :func:`complete_stereo` matches for each of ``dets`` (seen in ``src_rgb``; ``masks`` grown as
-    :func:`detection_mask` with ``RIM_PX`` gives them, or None): ``disparity_px`` ``(N,)``, ``score``
-    ``(N,)`` as :func:`match_boxes` returns them, and the windows compared ``(N, 4)`` px (the box, or the
-    part of it around the reference point). A detection with a hint (:func:`_hinted`) is searched near
+    :func:`detection_mask` with ``RIM_PX`` gives them, or None). The window compared is the box, or the
+    part of it around the reference point; its disparity plane is read at that point (a jaw's tip lies
+    at the window's edge, often nearer or farther than the jaw's texture). A detection with a hint (:func:`_hinted`) is searched near
     the hint's disparity first (``± max(HINT_MARGIN_PX, HINT_MARGIN_SHARE · d)``, inside ``d_range``): a
     short search has fewer places that fit alike (another block of the same colour along the row); where
     it finds nothing, the whole range is searched."""
-    gl, gr = _gray_pair(src_rgb, dst_rgb)  # once for both passes: the worker's hot path
-    height, width = gl.shape
+    pair = _pair(src_rgb, dst_rgb)  # grey once for every detection: the worker's hot path
+    height, width = pair.gl.shape
     lo, hi = d_range
+    n = len(dets)
     windows = np.array([_match_window(d, m is not None, width, height) for d, m in zip(dets, masks)])
     windows = windows.reshape(-1, 4)
-    disparity, score = np.full(len(dets), np.nan), np.zeros(len(dets))
+    at = np.array(
+        [
+            d.point if d.point is not None else (0.5 * (d.box[0] + d.box[2]), 0.5 * (d.box[1] + d.box[3]))
+            for d in dets
+        ]
+    ).reshape(-1, 2)
+    disparity, score, slopes = np.full(n, np.nan), np.zeros(n), np.zeros((n, 2))
     for k, (det, mask) in enumerate(zip(dets, masks)):
         hint = _hinted(det, hints) if hints else None
+        plane = None
         if hint is not None:
             margin = max(HINT_MARGIN_PX, HINT_MARGIN_SHARE * abs(hint))
             h_lo, h_hi = max(lo, hint - margin), min(hi, hint + margin)
             if h_hi - h_lo >= 3:
-                disparity[k], score[k] = _match_one(gl, gr, windows[k], mask, h_lo, h_hi, min_score)
-        if np.isnan(disparity[k]):
-            disparity[k], score[k] = _match_one(gl, gr, windows[k], mask, lo, hi, min_score)
-        if det.point is None or np.isnan(disparity[k]):
+                plane, score[k] = _match_one(pair, windows[k], mask, h_lo, h_hi, min_score)
+        if plane is None:
+            plane, score[k] = _match_one(pair, windows[k], mask, lo, hi, min_score)
+        if plane is None:
             continue
-        # the reference point's own disparity: a smaller window around it, near the first answer (the
-        # larger window finds the object; its disparity is that of its texture, not the point's)
-        small = _around(windows[k], det.point, REFINE_WINDOW_PX)
-        if small is None:
-            continue
-        d = disparity[k]
-        fine, _ = _match_one(gl, gr, small, mask, d - REFINE_RANGE_PX, d + REFINE_RANGE_PX, min_score)
-        if not np.isnan(fine):
-            disparity[k], windows[k] = fine, small
-    return disparity, score, windows
+        disparity[k] = plane.at(*at[k])
+        slopes[k] = plane.slope_x, plane.slope_y
+    return Matches(disparity, score, windows, at, slopes)
 
 
 def _complete(
@@ -359,7 +489,7 @@ def _complete(
     if not dets:
         return []
     width = src_rgb.shape[1]
-    disparity, score, _ = match_detections(dets, masks, src_rgb, dst_rgb, d_range, min_score, hints)
+    disparity, score, *_ = match_detections(dets, masks, src_rgb, dst_rgb, d_range, min_score, hints)
     return [
         None if np.isnan(d) else shifted_detection(det, float(d), float(s), width)
         for det, d, s in zip(dets, disparity, score)
