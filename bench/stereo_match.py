@@ -6,9 +6,9 @@ recipes/model/test-scenes.toml when present), the two ways interleaved on each p
 both alike). Printed: perception time per pair (median) and their ratio; the paper's accuracy on both eyes;
 the stereo figures of ``evaluate perception`` (share of true objects triangulated within 30 mm, median
 3-D error); for ``left+match`` the matched disparity of each paired object against the renderer's truth
-(its reference point's, and the median over its visible pixels); for ``both`` how many one-eye
-detections the matcher completed in the other eye, and the figures without that recovery (the paper's
-way: such objects are dropped).
+(its reference point's, the median over its visible pixels, and the truth at the point the detection
+names); for ``both`` how many one-eye detections the matcher completed in the other eye, and the figures
+without that recovery (the paper's way: such objects are dropped).
 
 First, the matcher alone on the renderer's objects (what a perfect detector would give it: box, jaw tip,
 visible mask): its disparity against the truth of the pixels it compared and of the reference points,
@@ -144,7 +144,7 @@ def main() -> None:
     reports = {w: PerceptionReport(det.classes) for w in rows}
     found: dict[str, list[StereoDetections]] = {w: [] for w in rows}
     entries = []
-    err_ref, err_surface = [], []
+    err_ref, err_surface, err_at = [], [], []
     recovered = 0
     det.detect([np.zeros((config.camera.height, config.camera.width, 3), np.uint8)])  # warm-up
     for i in range(args.pairs):
@@ -184,6 +184,11 @@ def main() -> None:
                 continue
             d = p.left_px[0] - p.right_px[0]
             err_ref.append(abs(d - (_ref(o.left)[0] - _ref(o.right)[0])))
+            # the truth at the point the detection names (its tip or box centre), where that lies on it
+            px, py = (int(round(v)) for v in p.left_px)
+            if 0 <= py < render.left.instance_map.shape[0] and 0 <= px < render.left.instance_map.shape[1]:
+                if render.left.instance_map[py, px] == o.instance_id:
+                    err_at.append(abs(d - fb * float(render.left.inv_depth[py, px])))
             visible = render.left.instance_map == o.instance_id
             err_surface.append(abs(d - float(np.median(fb * render.left.inv_depth[visible]))))
         print(
@@ -210,7 +215,8 @@ def main() -> None:
         print(
             f"left+match matched disparity error: median {np.median(err_ref):.2f} px against the reference "
             f"point's truth, {np.median(err_surface):.2f} px against the visible surface's "
-            f"(median per-pixel truth), over {len(err_ref)} paired objects"
+            f"(median per-pixel truth), over {len(err_ref)} paired objects; {np.median(err_at):.2f} px against "
+            f"the truth at the point the detection names, over the {len(err_at)} whose point lies on the object"
         )
     print(f"both: {recovered} one-eye detections completed in the other eye by matching")
 
