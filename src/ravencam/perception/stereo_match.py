@@ -51,6 +51,7 @@ HINT_MIN_IOU = 0.3  # a hint belongs to a detection of its class whose box it ov
 PLANE_ITERATIONS = 15  # Gauss–Newton steps of the slanted-window refinement (it settles in 3–6)
 PLANE_MAX_SHIFT_PX = 6.0  # how far the refinement may move from the search's peak (else the peak stands)
 PLANE_MAX_SLOPE = 0.25  # px of disparity per px across the window: steeper is no surface the pair can show
+CONVERGED_PX = 0.001  # a step that moves the plane less than this anywhere in the window ends the fit
 PLANE_MAX_PIXELS = 2048  # larger windows are refined on every k-th row and column
 TUKEY_C = 4.685  # Tukey's biweight: residuals beyond this many robust sigmas weigh nothing
 
@@ -212,7 +213,10 @@ def _refine_plane(
         gain, offset = gain + delta[3:6], offset + delta[6:9]
         if not math.isfinite(d) or abs(d - d_peak) > PLANE_MAX_SHIFT_PX:
             return None
-        if abs(delta[0]) < 1e-3 and abs(delta[1]) < 1e-5 and abs(delta[2]) < 1e-5:
+        if (
+            abs(delta[0]) < CONVERGED_PX
+            and max(abs(delta[1]), abs(delta[2])) * (x1 - x0 + y1 - y0) < CONVERGED_PX
+        ):
             break
     if max(abs(slope_x), abs(slope_y)) > PLANE_MAX_SLOPE or float(gain.min()) <= 0.1:
         return None
