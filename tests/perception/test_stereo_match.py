@@ -93,16 +93,23 @@ def test_no_boxes_give_empty_outputs():
     assert d.shape == (0,) and score.shape == (0,)
 
 
-def test_a_mask_keeps_the_background_out_of_the_match():
-    """A patch in front of a background at another disparity: boxed alone it may follow the
-    background; with its mask it follows the patch."""
+def patch_on_background(disparity_px: float):
+    """A 40 × 24 px patch at ``disparity_px`` (31–32) in front of a background at 12 px: the pair and
+    the patch's mask in the left eye."""
     bg_left, bg_right = shifted_texture(5, 12.0, 2.0)
-    fg_left, fg_right = shifted_texture(6, 31.5, 1.5)
+    fg_left, fg_right = shifted_texture(6, disparity_px, 1.5)
     mask = np.zeros(bg_left.shape[:2], bool)
     mask[20:44, 150:190] = True
     left = np.where(mask[..., None], fg_left, bg_left)
     mask_right = np.roll(mask, -31, axis=1) | np.roll(mask, -32, axis=1)
     right = np.where(mask_right[..., None], fg_right, bg_right)
+    return left, right, mask
+
+
+def test_a_mask_keeps_the_background_out_of_the_match():
+    """A patch in front of a background at another disparity: boxed alone it may follow the
+    background; with its mask it follows the patch."""
+    left, right, mask = patch_on_background(31.5)
     d, _ = match_boxes(left, right, [[130, 4, 210, 60]], (2.0, 60.0), masks_left=[mask])
     assert abs(d[0] - 31.5) < 0.5
 
@@ -246,13 +253,7 @@ def test_a_slanted_surface_gets_the_disparity_at_the_boxs_centre_and_its_slopes(
 def test_the_rims_background_does_not_pull_the_disparity():
     """A mask grown by a few pixels (as detections are matched, RIM_PX) takes in background at another
     disparity; its residuals weigh nothing in the refinement."""
-    bg_left, bg_right = shifted_texture(5, 12.0, 2.0)
-    fg_left, fg_right = shifted_texture(6, 31.3, 1.5)
-    mask = np.zeros(bg_left.shape[:2], bool)
-    mask[20:44, 150:190] = True
-    left = np.where(mask[..., None], fg_left, bg_left)
-    mask_right = np.roll(mask, -31, axis=1) | np.roll(mask, -32, axis=1)
-    right = np.where(mask_right[..., None], fg_right, bg_right)
+    left, right, mask = patch_on_background(31.3)
     grown = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
     d, _ = match_boxes(left, right, [[147, 17, 193, 47]], (2.0, 60.0), masks_left=[grown])
     assert abs(d[0] - 31.3) < 0.1, d
