@@ -250,6 +250,20 @@ def test_a_slanted_surface_gets_the_disparity_at_the_boxs_centre_and_its_slopes(
     assert m.slopes[0] == pytest.approx((slope_x, slope_y), abs=0.01)
 
 
+@settings(max_examples=30, deadline=None)
+@given(
+    d0=st.floats(12.0, 60.0),
+    slope_x=st.floats(-0.08, 0.08),
+    slope_y=st.floats(-0.08, 0.08),
+)
+def test_any_slanted_plane_in_range_is_recovered_at_the_centre(d0, slope_x, slope_y):
+    left, right = slanted_pair(d0, slope_x, slope_y, (230.0, 48.0))
+    det = Detection("red_block", 0.9, (200.0, 18.0, 260.0, 78.0), None, None)
+    m = match_detections([det], [None], left, right, (5.0, 80.0))
+    assert abs(m.disparity_px[0] - d0) < 0.15, (m.disparity_px, d0)
+    assert m.slopes[0] == pytest.approx((slope_x, slope_y), abs=0.015)
+
+
 def test_the_rims_background_does_not_pull_the_disparity():
     """A mask grown by a few pixels (as detections are matched, RIM_PX) takes in background at another
     disparity; its residuals weigh nothing in the refinement."""

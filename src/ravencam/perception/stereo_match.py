@@ -218,7 +218,7 @@ def _refine_plane(
             and max(abs(delta[1]), abs(delta[2])) * (x1 - x0 + y1 - y0) < CONVERGED_PX
         ):
             break
-    if max(abs(slope_x), abs(slope_y)) > PLANE_MAX_SLOPE or float(gain.min()) <= 0.1:
+    if not (max(abs(slope_x), abs(slope_y)) <= PLANE_MAX_SLOPE and float(gain.min()) > 0.1):  # NaN fails
         return None
     return Plane(d, slope_x, slope_y, xc, yc)
 
