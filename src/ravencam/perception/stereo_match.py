@@ -5,8 +5,9 @@ In a rectified pair a point at column ``x_left`` of the left eye lies on the sam
 ``x_right = x_left − d``, with the disparity ``d = fx · baseline / depth`` (docs/design.md, Camera basis;
 docs/geometry.md). :func:`match_boxes` slides each left box (or its mask) along its rows of the right
 image over ``d ∈ [lo, hi]``; the correlation's peak, refined by a parabola through it and its two
-neighbours, is the disparity, the peak value its score. :func:`complete_stereo` uses it to build the other
-eye's detection of every object seen in one eye only (the ``perception.stereo`` modes of
+neighbours, places the object, the peak value is its score, and a slanted window fitted around the
+peak (a disparity plane, :class:`Plane`) gives the disparity at a point. :func:`complete_stereo` uses it
+to build the other eye's detection of every object seen in one eye only (the ``perception.stereo`` modes of
 docs/closed-loop.md); in the loop, a :class:`DisparityHint` per tracked object narrows each search to
 near where the object was.
 """
@@ -305,7 +306,8 @@ def match_boxes(
 
     Returns:
         ``disparity_px`` ``(N,)`` at each box's centre (NaN where nothing scores ``min_score``, the peak
-        lies at the range's end or a second place fits alike) and ``score`` ``(N,)`` (the correlation at the peak, −1 … 1; 0 where nothing was compared).
+        lies at the range's end or a second place fits alike) and ``score`` ``(N,)`` (the correlation
+        at the peak, −1 … 1; 0 where nothing was compared).
 
     Raises:
         InputError: an image is empty or not ``(H, W, 3)`` uint8, the images differ in size, a box is
@@ -423,9 +425,9 @@ def _hinted(det: Detection, hints: Sequence[DisparityHint]) -> float | None:
 class Matches(NamedTuple):
     """What :func:`match_detections` finds for ``N`` detections: ``disparity_px`` ``(N,)`` at
     ``at_px`` ``(N, 2)`` (the detection's reference point, else its box's centre; NaN where unmatched),
-    the search's ``score`` ``(N,)``, the ``windows_px`` ``(N, 4)`` compared, and the plane's
-    ``slopes`` ``(N, 2)`` px per px (``d(x, y) = disparity + slope_x · (x − at_x) + slope_y · (y − at_y)``
-    over the window)."""
+    the search's ``score`` ``(N,)``, the ``windows_px`` ``(N, 4)`` compared, and the plane's ``slopes``
+    ``(N, 2)`` px per px: ``d(x, y) = disparity + slope_x · (x − at_x) + slope_y · (y − at_y)`` over
+    the window."""
 
     disparity_px: np.ndarray
     score: np.ndarray
@@ -446,10 +448,11 @@ def match_detections(
     """What :func:`complete_stereo` matches for each of ``dets`` (seen in ``src_rgb``; ``masks`` grown as
     :func:`detection_mask` with ``RIM_PX`` gives them, or None). The window compared is the box, or the
     part of it around the reference point; its disparity plane is read at that point (a jaw's tip lies
-    at the window's edge, often nearer or farther than the jaw's texture). A detection with a hint (:func:`_hinted`) is searched near
-    the hint's disparity first (``± max(HINT_MARGIN_PX, HINT_MARGIN_SHARE · d)``, inside ``d_range``): a
-    short search has fewer places that fit alike (another block of the same colour along the row); where
-    it finds nothing, the whole range is searched."""
+    at the window's edge, often nearer or farther than the jaw's texture). A detection with a hint
+    (:func:`_hinted`) is searched near the hint's disparity first (``± max(HINT_MARGIN_PX,
+    HINT_MARGIN_SHARE · d)``, inside ``d_range``): a short search has fewer places that fit alike
+    (another block of the same colour along the row); where it finds nothing, the whole range is
+    searched."""
     pair = _pair(src_rgb, dst_rgb)  # grey once for every detection: the worker's hot path
     height, width = pair.gl.shape
     lo, hi = d_range
@@ -515,7 +518,8 @@ def complete_stereo(
     ``mode = "left+match"``: ``detections.right`` is ignored and every left detection is matched into
     the right eye. ``mode = "both"``: detections that :func:`~ravencam.geometry.pairing.pair_stereo`
     leaves unmatched (seen in one eye, or its partner outside the epipolar band; not those cut by the
-    border, whose box centre is no physical point) are matched into the other eye (the right eye's by flipping both images, which turns right → left into left → right).
+    border, whose box centre is no physical point) are matched into the other eye (the right eye's by
+    flipping both images, which turns right → left into left → right).
     ``hints`` (the loop's tracks, :class:`DisparityHint`) narrow each match to near where its object was
     (:func:`match_detections`).
 
