@@ -78,7 +78,9 @@ def matcher_on_truth(
             dets.append(Detection(o.label, 1.0, tuple(o.left.box), point, encode_rle(visible)))
         masks = [detection_mask(d, height, width, RIM_PX) for d in dets]
         m = match_detections(dets, masks, render.left.image, render.right.image, d_range)
-        for o, d, (x0, y0, x1, y1), (ax, ay), (sx, sy) in zip(objs, *m[:1], *m[2:]):
+        for o, d, (x0, y0, x1, y1), (ax, ay), (sx, sy) in zip(
+            objs, m.disparity_px, m.windows_px, m.at_px, m.slopes
+        ):
             total += 1
             if np.isnan(d):
                 continue

@@ -188,6 +188,8 @@ def _refine_plane(
     gain, offset = np.ones(3, np.float32), np.zeros(3, np.float32)
     weight = np.ones((n, 3), np.float32)
     jac = np.zeros((n, 3, 9), np.float32)
+    for c in range(3):
+        jac[:, c, 6 + c] = -1.0  # ∂res/∂offset_c
     for step in range(PLANE_ITERATIONS):
         col = (xs - (d + slope_x * dx + slope_y * dy) - c0)[None, :]
         r_at = cv2.remap(right, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
@@ -202,8 +204,7 @@ def _refine_plane(
         jac[:, :, 1] = g * dx[:, None]
         jac[:, :, 2] = g * dy[:, None]
         for c in range(3):
-            jac[:, c, 3 + c] = -r_at[:, c]
-            jac[:, c, 6 + c] = -1.0
+            jac[:, c, 3 + c] = -r_at[:, c]  # ∂res/∂gain_c
         j = jac.reshape(3 * n, 9)
         jw = j * weight.reshape(-1, 1)
         try:
