@@ -19,6 +19,7 @@ from ravencam.perception.stereo_match import (
     disparity_range_px,
     match_boxes,
     match_detections,
+    shifted_detection,
 )
 from ravencam.scene import Renderer, pair_truth, random_scene
 from ravencam.scene.rle import encode_rle
@@ -425,3 +426,23 @@ def test_a_tracks_disparity_picks_between_two_places_that_fit_alike():
     hints = [DisparityHint("red_block", (148.0, 4.0, 188.0, 60.0), 58.0)]
     out, n = complete_stereo(lonely, twice, right, cfg, mode="both", hints=hints)
     assert n == 1 and abs(out.left[0].box[0] - 150.0) < 0.25
+
+
+def test_the_other_eyes_box_is_the_left_box_moved_unless_part_of_the_object_leaves_the_image():
+    block = Detection("red_block", 0.8, (300.0, 40.0, 360.0, 90.0), None, None)
+    moved = shifted_detection(block, 100.0, 0.5, 640)
+    assert moved.box == (200.0, 40.0, 260.0, 90.0) and moved.score == pytest.approx(0.4)
+    # a shaft entering by the left border, rising to the right: its first 100 columns leave the right
+    # eye's view, and the rows they held go with them
+    shaft = np.zeros((240, 640), bool)
+    for x in range(200):
+        shaft[20 + x // 4 : 26 + x // 4, x] = True
+    tool = Detection("left_grasper", 0.9, (0.0, 20.0, 200.0, 75.0), (195.0, 70.0), encode_rle(shaft))
+    moved = shifted_detection(tool, 100.0, 1.0, 640, shaft)
+    assert moved.box == (0.0, 45.0, 100.0, 75.0) and moved.point == (95.0, 70.0)
+    assert shifted_detection(tool, 100.0, 1.0, 640).box == (0.0, 20.0, 100.0, 75.0)  # no mask: moved, clipped
+    # a tool cut by the far border runs on beyond it: the other eye sees it up to its own border
+    tool = Detection("right_grasper", 0.9, (500.0, 50.0, 640.0, 100.0), (510.0, 90.0), None)
+    assert shifted_detection(tool, 60.0, 1.0, 640).box == (440.0, 50.0, 640.0, 100.0)
+    block = Detection("red_block", 0.9, (500.0, 50.0, 640.0, 100.0), None, None)
+    assert shifted_detection(block, 60.0, 1.0, 640).box == (440.0, 50.0, 580.0, 100.0)  # how far: unknown

@@ -354,13 +354,21 @@ def detection_mask(det: Detection, height: int, width: int, rim_px: int = 0) -> 
     m = mask_utils.decode(rle).astype(bool)
     if m.shape != (height, width):
         return None
-    if rim_px:
-        cols, rows = np.flatnonzero(m.any(axis=0)), np.flatnonzero(m.any(axis=1))
-        if cols.size:  # dilated on the object's crop: the whole image costs ten times as much
-            x0, x1 = max(0, cols[0] - rim_px), min(width, cols[-1] + rim_px + 1)
-            y0, y1 = max(0, rows[0] - rim_px), min(height, rows[-1] + rim_px + 1)
-            kernel = np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)
-            m[y0:y1, x0:x1] = cv2.dilate(m[y0:y1, x0:x1].astype(np.uint8), kernel) > 0
+    return _grown(m, rim_px) if rim_px else m
+
+
+def _grown(mask: np.ndarray | None, rim_px: int = RIM_PX) -> np.ndarray | None:
+    """``mask`` ``(H, W)`` bool grown by ``rim_px`` (a copy), None for None."""
+    if mask is None:
+        return None
+    m = mask.copy()
+    height, width = m.shape
+    cols, rows = np.flatnonzero(m.any(axis=0)), np.flatnonzero(m.any(axis=1))
+    if cols.size:  # dilated on the object's crop: the whole image costs ten times as much
+        x0, x1 = max(0, cols[0] - rim_px), min(width, cols[-1] + rim_px + 1)
+        y0, y1 = max(0, rows[0] - rim_px), min(height, rows[-1] + rim_px + 1)
+        kernel = np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)
+        m[y0:y1, x0:x1] = cv2.dilate(m[y0:y1, x0:x1].astype(np.uint8), kernel) > 0
     return m
 
 
@@ -388,11 +396,30 @@ def _around(
     return (bx0, by0, bx1, by1) if bx1 - bx0 >= 8 and by1 - by0 >= 8 else None
 
 
-def shifted_detection(det: Detection, disparity_px: float, score: float, width: int) -> Detection:
+def shifted_detection(
+    det: Detection, disparity_px: float, score: float, width: int, mask: np.ndarray | None = None
+) -> Detection:
     """``det`` moved by ``−disparity_px`` along x (the other eye's view of it, left → right for a positive
-    disparity), its box clipped to the image; the score is the detection's times the match's; no mask."""
+    disparity); the score is the detection's times the match's; no mask.
+
+    The box is ``det``'s moved likewise and clipped to the image. Where that clips it (a part of the
+    object leaves the image by the near side), its rows are those of ``det``'s ``mask`` ``(H, W)`` bool
+    (not grown) that stay inside: a grasper's shaft leaving the view takes its rows with it. A detection
+    with a reference point (a tool: its shaft runs on out of the image) whose box reaches the image's far
+    side (x = ``width``) reaches it in the other eye too, which sees ``disparity_px`` more of it there."""
     x0, y0, x1, y1 = det.box
     box = (max(0.0, x0 - disparity_px), y0, min(float(width), x1 - disparity_px), y1)
+    cut = x0 - disparity_px < 0.0 or x1 - disparity_px > width
+    if cut and mask is not None and mask.shape[1] == width:
+        bx0, by0 = max(0, math.floor(x0)), max(0, math.floor(y0))
+        crop = mask[by0 : math.ceil(y1), bx0 : math.ceil(x1)]
+        cols = np.arange(bx0, bx0 + crop.shape[1])
+        inside = (cols - disparity_px >= 0.0) & (cols - disparity_px < width)
+        rows = np.flatnonzero(crop[:, inside].any(axis=1))
+        if rows.size:
+            box = (box[0], float(rows[0] + by0), box[2], float(rows[-1] + by0 + 1))
+    if det.point is not None and x1 >= width - 1.0 and disparity_px > 0:  # as Detection.touches_border
+        box = (box[0], box[1], float(width), box[3])
     point = None if det.point is None else (det.point[0] - disparity_px, det.point[1])
     return replace(det, box=box, point=point, score=det.score * max(0.0, score), mask=None)
 
@@ -487,20 +514,22 @@ def match_detections(
 def _complete(
     dets: Sequence[Detection],
     masks: Sequence[np.ndarray | None],
+    own_masks: Sequence[np.ndarray | None],
     src_rgb: np.ndarray,
     dst_rgb: np.ndarray,
     d_range: tuple[float, float],
     min_score: float,
     hints: Sequence[DisparityHint] = (),
 ) -> list[Detection | None]:
-    """Each of ``dets`` (seen in ``src_rgb``) found in ``dst_rgb``, None where the match fails."""
+    """Each of ``dets`` (seen in ``src_rgb``; ``masks`` grown by the rim, ``own_masks`` as drawn) found in
+    ``dst_rgb``, None where the match fails."""
     if not dets:
         return []
     width = src_rgb.shape[1]
     disparity, score, *_ = match_detections(dets, masks, src_rgb, dst_rgb, d_range, min_score, hints)
     return [
-        None if np.isnan(d) else shifted_detection(det, float(d), float(s), width)
-        for det, d, s in zip(dets, disparity, score)
+        None if np.isnan(d) else shifted_detection(det, float(d), float(s), width, own)
+        for det, own, d, s in zip(dets, own_masks, disparity, score)
     ]
 
 
@@ -533,8 +562,9 @@ def complete_stereo(
     width = left_rgb.shape[1]
     height = left_rgb.shape[0]
     if mode == "left+match":
-        masks = [detection_mask(d, height, width, RIM_PX) for d in detections.left]
-        found = _complete(detections.left, masks, left_rgb, right_rgb, d_range, min_score, hints)
+        own = [detection_mask(d, height, width) for d in detections.left]
+        masks = [_grown(m) for m in own]
+        found = _complete(detections.left, masks, own, left_rgb, right_rgb, d_range, min_score, hints)
         right = tuple(d for d in found if d is not None)
         return StereoDetections(detections.left, right), len(right)
 
@@ -546,13 +576,14 @@ def complete_stereo(
     lonely = [u for u in result.unmatched if u.reason != "truncated"]
     lonely_left = [detections.left[u.index] for u in lonely if u.eye == "left"]
     lonely_right = [detections.right[u.index] for u in lonely if u.eye == "right"]
-    masks = [detection_mask(d, height, width, RIM_PX) for d in lonely_left]
-    found = _complete(lonely_left, masks, left_rgb, right_rgb, d_range, min_score, hints)
+    own = [detection_mask(d, height, width) for d in lonely_left]
+    found = _complete(
+        lonely_left, [_grown(m) for m in own], own, left_rgb, right_rgb, d_range, min_score, hints
+    )
     new_right = [d for d in found if d is not None]
     flipped = [_flip_detection(d, width) for d in lonely_right]
-    masks = [
-        None if m is None else m[:, ::-1]
-        for m in (detection_mask(d, height, width, RIM_PX) for d in lonely_right)
+    own = [
+        None if m is None else m[:, ::-1] for m in (detection_mask(d, height, width) for d in lonely_right)
     ]
     # a hint's box seen from the right eye, mirrored as the right eye's detections are
     flipped_hints = [
@@ -561,7 +592,14 @@ def complete_stereo(
         for (x0, y0, x1, y1), d in [(h.box_left, h.disparity_px)]
     ]
     found = _complete(
-        flipped, masks, right_rgb[:, ::-1], left_rgb[:, ::-1], d_range, min_score, flipped_hints
+        flipped,
+        [_grown(m) for m in own],
+        own,
+        right_rgb[:, ::-1],
+        left_rgb[:, ::-1],
+        d_range,
+        min_score,
+        flipped_hints,
     )
     new_left = [_flip_detection(d, width) for d in found if d is not None]
     out = StereoDetections(detections.left + tuple(new_left), detections.right + tuple(new_right))
