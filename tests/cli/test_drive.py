@@ -147,7 +147,7 @@ def test_drive_with_a_model_on_a_video_and_frames_of_the_wrong_size(tmp_path, ti
     bad = _video(tmp_path / "bad.avi", 200, 100)
     res = run("drive", "--port", url, "--camera", f"video:{bad}", "--weights", str(tiny_checkpoint), *SETS)
     assert res.exit_code == 2 and "Traceback" not in res.output
-    assert "delivered a 400×100 px" in res.output and "two 320×180 eyes" in res.output
+    assert "is a video of 400×100 px frames" in res.output and "two 320×180 eyes" in res.output
 
 
 def test_drive_refuses_weights_that_are_no_checkpoint(tmp_path):

@@ -58,7 +58,10 @@ def test_new_training_options_are_checked(rendered):
 def test_bf16_frozen_bn_channels_last_train_and_freeze_the_statistics(rendered, tmp_path):
     data = load_annotations(rendered)
     result = train(
-        _kp_config(
+        tiny_config(  # at 90 px: a CPU without bfloat16 instructions emulates them, slowly
+            min_size=90,
+            max_size=160,
+            model_kwargs={**TINY_MODEL, "tip_keypoint": True},
             epochs=1,
             steps_per_epoch=2,
             batch_size=1,

@@ -22,6 +22,7 @@ from ravencam.sources import (
     SimCamera,
     StereoFrame,
     open_camera,
+    probe_camera,
 )
 
 EYE = StereoCamera().scaled(320, 180)
@@ -120,12 +121,31 @@ def test_rectifier_applies_and_gives_the_rectified_camera(tmp_path):
     np.testing.assert_array_equal(frame.right, source.rectifier.rectify_image(raw.right, "right"))
 
 
-def test_video_of_the_wrong_size_names_both_sizes(tmp_path):
+def test_video_of_the_wrong_size_names_both_sizes_when_it_opens(tmp_path):
     video = side_by_side_video(tmp_path / "small.avi", frames=1)
-    with open_camera(f"video:{video}") as source, pytest.raises(SourceError) as err:
-        source.read()
+    with pytest.raises(SourceError) as err:
+        open_camera(f"video:{video}")
     assert message(err) == (
-        f"camera 'video:{video}' delivered a 640×180 px frame, but a side-by-side frame of this camera is "
+        f"camera 'video:{video}' is a video of 640×180 px frames, but a side-by-side frame of this camera "
+        "is 2560×720 px (two 1280×720 eyes, colour); give the camera model or calibration of this stream "
+        "(ravencam config camera)"
+    )
+    with pytest.raises(SourceError, match="is a video of 640×180 px frames"):
+        probe_camera(f"video:{video}")  # what `drive` asks before it loads a model
+    probe_camera(f"video:{video}", camera=EYE)  # the right size: opened and closed
+    probe_camera("sim")  # needs the arm: not opened here
+    with pytest.raises(SourceError, match="is not a known source"):
+        probe_camera("usb:0")
+
+
+def test_a_frame_of_another_size_than_the_stream_said_is_refused_at_its_read(tmp_path):
+    # a live camera's mode can change under it; the header check cannot see that, the read must
+    capture = cv2.VideoCapture(str(side_by_side_video(tmp_path / "small.avi", frames=1)))
+    with SideBySideSource(capture, "zed:0", camera=StereoCamera(), live=True) as source:
+        with pytest.raises(SourceError) as err:
+            source.read()
+    assert message(err) == (
+        "camera 'zed:0' delivered a 640×180 px frame, but a side-by-side frame of this camera is "
         "2560×720 px (two 1280×720 eyes, colour); give the camera model or calibration of this stream "
         "(ravencam config camera)"
     )

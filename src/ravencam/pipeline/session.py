@@ -169,7 +169,11 @@ def drive(
     if weights is None and camera.strip() != "sim":
         raise SourceError(f"camera '{camera}' has no ground truth; give --weights W (a trained model)")
     from ravencam.pipeline.perceiver import loop_perceiver, timing_figures
+    from ravencam.sources.spec import probe_camera
 
+    # a video of the wrong size is refused in a moment, not after the model has loaded; the camera itself
+    # opens after the model, so that a live one has no frames waiting from before the loop starts
+    probe_camera(camera, camera=settings.camera, calibration=calibration)
     perceive, label = loop_perceiver(weights, settings, lockstep=lockstep)
     closing = contextlib.closing(perceive) if hasattr(perceive, "close") else contextlib.nullcontext()
     with interrupt_on_sigterm(), closing, ArmDriver(port, settings.arm) as driver:

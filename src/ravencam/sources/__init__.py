@@ -5,7 +5,7 @@ from ravencam.sources.pairs import PairFolderSource
 from ravencam.sources.rectify import Eye, Rectifier
 from ravencam.sources.sidebyside import SideBySideSource
 from ravencam.sources.sim import SimCamera
-from ravencam.sources.spec import open_camera
+from ravencam.sources.spec import open_camera, probe_camera
 
 __all__ = [
     "Rectifier",
@@ -13,6 +13,7 @@ __all__ = [
     "StereoFrame",
     "CameraSource",
     "open_camera",
+    "probe_camera",
     "SideBySideSource",
     "PairFolderSource",
     "SimCamera",

@@ -89,15 +89,19 @@ class SideBySideSource(SourceBase):
         eye_w, eye_h = self.raw_size
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.shape[:2] != (eye_h, 2 * eye_w):
             height, width = frame.shape[:2]
-            raise SourceError(
-                f"camera '{self.spec}' delivered a {width}×{height} px frame, but a side-by-side frame of "
-                f"this camera is {2 * eye_w}×{eye_h} px (two {eye_w}×{eye_h} eyes, colour); give the camera "
-                "model or calibration of this stream (ravencam config camera)"
-            )
+            raise self._size_error(f"delivered a {width}×{height} px frame")
         left, right = split_side_by_side(frame)
         if self.rectifier is not None:
             left, right = self.rectifier.rectify(left, right)
         return self._frame(left, right, t_s)
+
+    def _size_error(self, what: str) -> SourceError:
+        eye_w, eye_h = self.raw_size
+        return SourceError(
+            f"camera '{self.spec}' {what}, but a side-by-side frame of this camera is {2 * eye_w}×{eye_h} px "
+            f"(two {eye_w}×{eye_h} eyes, colour); give the camera model or calibration of this stream "
+            "(ravencam config camera)"
+        )
 
     def close(self) -> None:
         if not self.closed:
@@ -148,4 +152,11 @@ def open_video(
         raise SourceError(
             f"camera '{spec}': OpenCV cannot read {path} as a video; convert it to MJPG .avi or H.264 .mp4"
         )
-    return SideBySideSource(capture, spec, camera=camera, calibration=calibration, live=False, clock=clock)
+    source = SideBySideSource(capture, spec, camera=camera, calibration=calibration, live=False, clock=clock)
+    # the file says its frame size: a wrong one is refused now, not at the first frame
+    width, height = (round(capture.get(p)) for p in (cv2.CAP_PROP_FRAME_WIDTH, cv2.CAP_PROP_FRAME_HEIGHT))
+    eye_w, eye_h = source.raw_size
+    if width > 0 and height > 0 and (width, height) != (2 * eye_w, eye_h):
+        source.close()
+        raise source._size_error(f"is a video of {width}×{height} px frames")
+    return source

@@ -21,7 +21,7 @@ from ravencam.sources.sidebyside import open_video, open_zed
 from ravencam.sources.sim import PoseProvider, SceneProvider, SimCamera
 from ravencam.sources.world import SimWorld
 
-__all__ = ["open_camera", "SCHEMES"]
+__all__ = ["open_camera", "probe_camera", "SCHEMES"]
 
 SCHEMES = ("zed:INDEX", "video:FILE", "pairs:DIR", "sim")
 
@@ -80,3 +80,19 @@ def open_camera(
 
 def _scheme_form(scheme: str) -> str:
     return next(form for form in SCHEMES if form.startswith(scheme))
+
+
+def probe_camera(
+    spec: str, *, camera: StereoCamera | None = None, calibration: StereoCalibration | None = None
+) -> None:
+    """Open and close the source ``spec`` names, so that a bad spec, a missing file or a video of
+    another frame size is refused before anything slow starts (a model's load). ``sim`` (it needs the
+    arm) and live cameras (``zed``: opened twice, some drivers are slow; its frames are checked as they
+    come) are not opened.
+
+    Raises:
+        SourceError: as :func:`open_camera`.
+    """
+    scheme = spec.strip().partition(":")[0]
+    if scheme not in ("sim", "zed"):
+        open_camera(spec, camera=camera, calibration=calibration).close()
