@@ -274,3 +274,38 @@ def test_the_detector_is_warmed_up_on_grey_frames_of_the_cameras_size():
     warm_up(lambda f: seen.append((f.left.shape, int(f.left.mean()), f.source)), Settings())
     cam = Settings().camera
     assert seen == [((cam.height, cam.width, 3), 128, "warm-up")] * WARM_UP_PASSES
+
+
+def test_the_summary_counts_the_steps_held_for_staleness_after_the_first_detection():
+    from ravencam.pipeline.report import summary_lines
+
+    seen = {"left": [{"label": "left_grasper", "score": 0.9, "box": [0, 0, 9, 9]}], "right": []}
+    hold = {"reason": "hold: the detection behind left_grasper is 0.61 s old > 0.50 s and its tracking"}
+
+    def records(reasons):
+        return [
+            {"t_s": 0.1 * k, "detections": seen if k else {"left": [], "right": []}, "decision": d}
+            for k, d in enumerate(reasons)
+        ]
+
+    metrics = {
+        "steps": 4,
+        "duration_s": 0.3,
+        "commands": 0,
+        "moves_per_minute": 0.0,
+        "in_view_share": 1.0,
+        "centring_error_median": None,
+        "centring_error_p90": None,
+        "settle_step": None,
+        "reversals": 0,
+        "reversals_after_settle": 0,
+        "latency": {},
+    }
+    # steps up to the first detection's (step 1) hold at the start, not for staleness
+    for reasons, shown in (
+        ([hold, hold, hold, {}], "1 step after"),
+        ([hold, {}, hold, hold], "2 steps after"),
+    ):
+        timing = timing_figures(records(reasons), lambda frame: None, "lockstep")
+        (line,) = [row for row in summary_lines(metrics, timing=timing) if row.startswith("held for")]
+        assert line.split(None, 3)[-1] == f"{shown} the first detection"

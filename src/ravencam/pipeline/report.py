@@ -111,5 +111,12 @@ def _timing_rows(timing: dict[str, Any]) -> list[tuple[str, str]]:
             "detection age behind objects",
             f"median {_num(t['detection_age_median_s'])} s, p90 {_num(t['detection_age_p90_s'])} s",
         ),
-        ("held for staleness", f"{t['stale_holds_after_first_detection']} steps after the first detection"),
+        (
+            "held for staleness",
+            f"{_count(t['stale_holds_after_first_detection'], 'step')} after the first detection",
+        ),
     ]
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
