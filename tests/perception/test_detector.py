@@ -160,9 +160,8 @@ def test_channels_last_gives_the_same_detections(tiny_run):
 
 def test_bf16_autocast_gives_float32_detections_close_to_float32(tiny_run):
     image = cv2.imread(str(tiny_run.train_file.parent / "images" / "002.png"))
-    kw = dict(
-        score_thresh=0.0, device="cpu", max_detections=5
-    )  # few for the mask head: bf16 is emulated on some CPUs
+    # five detections for the mask head: a CPU without bfloat16 instructions emulates them, slowly
+    kw = dict(score_thresh=0.0, device="cpu", max_detections=5)
     half = Detector.from_checkpoint(tiny_run.out / "best.pt", bf16=True, **kw).detect_pair(image, image)
     full = Detector.from_checkpoint(tiny_run.out / "best.pt", **kw).detect_pair(image, image)
     assert half.left and full.left
