@@ -308,6 +308,8 @@ def test_demo_latency_faithful_short_form(tmp_path, tiny_checkpoint):
         str(tiny_checkpoint),
         "--json",
         *SETS,
+        "--set",
+        "perception.worker=thread",  # the JSON's figures alike, without a second process to start
     )
     payload = json.loads(res.output[res.output.index("{") :])
     timing = payload["timing"]
