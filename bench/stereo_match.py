@@ -3,8 +3,8 @@ matching) against ``both`` (detect in both eyes, recover one-eye objects by matc
 
 Same weights, same rendered pairs (seeds (``--seed``, i), the test-scene ranges of
 recipes/model/test-scenes.toml when present), the two ways interleaved on each pair (a change in load hits
-both alike). Printed: perception time per pair (median) and their ratio; the paper's accuracy on both eyes;
-the stereo figures of ``evaluate perception`` (share of true objects triangulated within 30 mm, median
+both alike). Printed: perception time per pair (median) and their ratio; the paper's accuracy on both eyes
+and on each eye alone; the stereo figures of ``evaluate perception`` (share of true objects triangulated within 30 mm, median
 3-D error); for ``left+match`` the matched disparity of each paired object against the renderer's truth
 (its reference point's, the median over its visible pixels, and the truth at the point the detection
 names); for ``both`` how many one-eye detections the matcher completed in the other eye, and the figures
@@ -144,6 +144,8 @@ def main() -> None:
     times: dict[str, list[float]] = {w: [] for w in ways}
     rows = ("both, no recovery", *ways)
     reports = {w: PerceptionReport(det.classes) for w in rows}
+    # each eye on its own: left+match's left eye is both's, its right eye what matching made of it
+    per_eye = {(w, eye): PerceptionReport(det.classes) for w in rows for eye in ("left", "right")}
     found: dict[str, list[StereoDetections]] = {w: [] for w in rows}
     entries = []
     err_ref, err_surface, err_at = [], [], []
@@ -167,13 +169,13 @@ def main() -> None:
             out, n = complete_stereo(dets, left_rgb, right_rgb, settings, mode=way)
             times[way].append(time.perf_counter() - t0)
             found[way].append(out)
-            reports[way].add_detections(true.left, out.left)
-            reports[way].add_detections(true.right, out.right)
+            for name, seen in ((way, out), *((("both, no recovery", dets),) if way == "both" else ())):
+                for eye in ("left", "right"):
+                    reports[name].add_detections(getattr(true, eye), getattr(seen, eye))
+                    per_eye[name, eye].add_detections(getattr(true, eye), getattr(seen, eye))
             if way == "both":
                 recovered += n
                 found["both, no recovery"].append(dets)
-                reports["both, no recovery"].add_detections(true.left, dets.left)
-                reports["both, no recovery"].add_detections(true.right, dets.right)
         # the matched disparity of each paired object against the truth of the nearest true object
         out = found["left+match"][-1]
         result = pair_stereo(out.left, out.right, settings.camera, settings.classes, settings.pairing)
@@ -209,6 +211,8 @@ def main() -> None:
         e = st["error_mm"]
         print(
             f"{w:<17} {f'perception {med[w]:.3f} s/pair (median)' if w in med else '':<35}  accuracy (paper's, both eyes) {100 * acc:.1f} %  "
+            f"(left eye {100 * per_eye[w, 'left'].accuracy():.1f} %, right eye "
+            f"{100 * per_eye[w, 'right'].accuracy():.1f} %)  "
             f"stereo found {100 * (st['found'] or 0):.1f} % of {st['expected']}, 3-D error median "
             f"{e['median'] if e['median'] is None else round(e['median'], 2)} mm"
         )
