@@ -4,10 +4,10 @@ matching) against ``both`` (detect in both eyes, recover one-eye objects by matc
 Same weights, same rendered pairs (seeds (``--seed``, i), the test-scene ranges of
 recipes/model/test-scenes.toml when present), the two ways interleaved on each pair (a change in load hits
 both alike). Printed: perception time per pair (median) and their ratio; the paper's accuracy on both eyes
-and on each eye alone; the stereo figures of ``evaluate perception`` (share of true objects triangulated within 30 mm, median
-3-D error); for ``left+match`` the matched disparity of each paired object against the renderer's truth
-(its reference point's, the median over its visible pixels, and the truth at the point the detection
-names); for ``both`` how many one-eye detections the matcher completed in the other eye, and the figures
+and on each eye alone; the stereo figures of ``evaluate perception`` (share of true objects triangulated
+within 30 mm, median 3-D error); for ``left+match`` the matched disparity of each paired object against
+the renderer's truth (its reference point's, the median over its visible pixels, and the truth at the
+point the detection names); for ``both`` how many one-eye detections the matcher completed in the other eye, and the figures
 without that recovery (the paper's way: such objects are dropped).
 
 First, the matcher alone on the renderer's objects (what a perfect detector would give it: box, jaw tip,
