@@ -185,17 +185,17 @@ def _within_limits(arm: ArmLink, decision: PolicyDecision) -> tuple[PolicyDecisi
     blocked = at_limit(decision.commands) if at_limit is not None else {}
     if not blocked:
         return decision, ""
-    notes = [f"{NAME_OF[m]} ×{decision.commands.count(m)} not sent: {why}" for m, why in blocked.items()]
+    notes = {m: f"{NAME_OF[m]} ×{decision.commands.count(m)} not sent: {why}" for m, why in blocked.items()}
     zoom = COMMAND_LETTERS.get(decision.zoom)
     if zoom in blocked and decision.zoom_steps > 1 and zoom not in at_limit(zoom):
         del blocked[zoom]  # the one step before the limit still goes
         decision = replace(decision, zoom_steps=1)
-        notes[0] += f"; {NAME_OF[zoom]} ×1 sent"  # the zoom is a decision's first letter
+        notes[zoom] += f"; {NAME_OF[zoom]} ×1 sent"
     keep = {
         axis: "none" if COMMAND_LETTERS.get(getattr(decision, axis)) in blocked else getattr(decision, axis)
         for axis in ("zoom", "tilt", "pan")
     }
-    return replace(decision, **keep), "; ".join(notes)
+    return replace(decision, **keep), "; ".join(notes.values())
 
 
 class DriveLoop:
