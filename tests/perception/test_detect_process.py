@@ -60,21 +60,30 @@ def test_a_file_that_is_no_checkpoint_is_refused_by_the_detector_process_with_it
         DetectProcess(bad, settings)
 
 
-def test_the_real_time_loop_with_its_detector_in_a_process_loads_no_torch(tiny_run):
+
+def test_the_real_time_loop_with_its_detector_in_a_process_loads_no_torch_and_a_killed_loop_leaves_no_traceback(
+    tiny_run,
+):
     """The loop's process asks the child for its device and precision instead of loading torch itself
-    (seconds at start and hundreds of MB that the loop never uses)."""
+    (seconds at start and hundreds of MB that the loop never uses). Then the loop is killed (SIGKILL, a
+    crash) while its detector works: the child's answer meets a closed pipe, and the child ends at once,
+    with no traceback in the terminal the loop ran in."""
     import subprocess
     import sys
 
+    image = tiny_run.train_file.parent / "images" / "000.png"
     code = (
-        "import sys\n"
+        "import os, signal, sys, cv2\n"
         "from ravencam.config import Settings\n"
         "from ravencam.pipeline.perceiver import loop_perceiver\n"
         f"perceive, label = loop_perceiver({str(tiny_run.out / 'best.pt')!r}, Settings(), lockstep=False)\n"
-        "perceive.close()\n"
-        "print(label, 'torch' in sys.modules)\n"
+        "print(label, 'torch' in sys.modules, flush=True)\n"
+        f"left = cv2.imread({str(image)!r})\n"
+        "perceive.worker.detect._outbox.send((left, left, 0.5, ()))  # a frame whose answer no one reads\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
-    )
+    # the child inherits the loop's stderr: run() returns once the child has ended too and closed it
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.stdout.strip().endswith("False"), out.stdout + out.stderr
+    assert out.returncode == -9
+    assert "Traceback" not in out.stderr and "Error" not in out.stderr, out.stderr

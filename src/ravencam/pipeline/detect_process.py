@@ -66,9 +66,10 @@ def _serve(inbox: Connection, outbox: Connection) -> None:
         detect = stereo_detect(detector, settings, lockstep=lockstep)
         warm_up(detect, settings)
     except Exception as err:  # noqa: BLE001 - handed to the parent, which raises it
-        outbox.send(("error", _sendable(err)))
+        _answer(outbox, ("error", _sendable(err)))
         return
-    outbox.send(("ready", (str(detector.device), _precision_of(detector))))
+    if not _answer(outbox, ("ready", (str(detector.device), _precision_of(detector)))):
+        return
     while True:
         try:
             msg = inbox.recv()
@@ -78,9 +79,21 @@ def _serve(inbox: Connection, outbox: Connection) -> None:
             return
         left, right, t_s, hints = msg
         try:
-            outbox.send(("ok", detect(_Frame(left, right, t_s), hints)))
+            answer = ("ok", detect(_Frame(left, right, t_s), hints))
         except Exception as err:  # noqa: BLE001 - raised again in the parent by __call__
-            outbox.send(("error", _sendable(err)))
+            answer = ("error", _sendable(err))
+        if not _answer(outbox, answer):
+            return
+
+
+def _answer(outbox: Connection, message: tuple[str, Any]) -> bool:
+    """Send ``message`` to the parent; False when its end of the pipe is closed (it ended, or was killed
+    while a detection ran: nobody is left to answer, and the child ends without a word)."""
+    try:
+        outbox.send(message)
+    except OSError:  # BrokenPipeError, or the pipe's descriptor gone
+        return False
+    return True
 
 
 class DetectProcess:
