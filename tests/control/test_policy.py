@@ -90,7 +90,7 @@ def test_a_zoom_out_to_keep_an_object_in_view_or_find_one_does_not_wait_its_dwel
     assert pol.step(Observation(0.0, P(r=0.5, n=1), at_edge), 0.0).zoom == "out"  # the edge guard, at once
     pol = quick(min_dwell_s=0.1, expected=("left_grasper",), lost_after_s=0.0)
     d = pol.step(Observation(0.0, P(r=0.5, n=1), (("red_block", 0.0, 0.0),)), 0.0)
-    assert d.zoom == "out" and "zoom out to find left_grasper" in d.reason
+    assert d.zoom == "out" and "zoom out 2 steps to find left_grasper" in d.reason
     pol = quick(min_dwell_s=0.1)  # a zoom out the radius asks for still waits
     assert [d.zoom for d in run(pol, [(0, 0, 0.9)] * 5)] == ["none"] * 3 + ["out"] * 2
 
@@ -189,9 +189,10 @@ def test_lost_object_recovery_zooms_out_toward_where_it_left_then_forgets():
     assert early and early[0].zoom == "out" and early[0].pan == "right"
     first_move_t = (decisions.index(early[0]) + 1) * DT
     assert first_move_t >= 0.2 - 1e-9
-    assert sum(bool(d.commands) for d in decisions) == 4  # recovery_max_moves
+    # recovery_max_moves: 4 steps, two a command (the object is out of view: the long zoom out)
+    assert [d.commands for d in decisions if d.commands] == ["OOR", "OOR"]
     assert decisions[-1].reason == "hold: lost objects not found"
-    assert "recover: looking for red_block; zoom out" in early[0].reason
+    assert "recover: looking for red_block; zoom out 2 steps" in early[0].reason
     t += DT
     pol.step(Observation(t, P(0, 0, 0.5, n=1), (("red_block", 0.5, 0.1),)), t)
     assert pol.lost_labels == ()
@@ -252,10 +253,17 @@ def test_an_object_far_out_or_cut_by_the_border_zooms_out_two_steps_in_one_comma
     cut_obj = (("left_grasper", 1.0, 0.0),)
     sent = [pol.step(Observation(t, P(r=0.5, n=1), cut_obj), t).commands for t in (0.0, 0.1, 0.2)]
     assert sent == ["OO", "", "OO"]
-    # a search for a grasper not in view at all keeps one step a command (its place is unknown)
-    pol = quick(expected=("left_grasper",), lost_after_s=0.0)
-    d = pol.step(Observation(0.0, P(r=0.5, n=1), (("red_block", 0.0, 0.0),)), 0.0)
-    assert d.commands == "O" and "zoom out to find left_grasper" in d.reason
+    # a search for a grasper not in view at all takes the long zoom out too (it is out of view already),
+    # within the search's budget: recovery_max_moves 3 is two steps, then one
+    pol = quick(expected=("left_grasper",), lost_after_s=0.0, recovery_max_moves=3)
+    alone = (("red_block", 0.0, 0.0),)
+    d = pol.step(Observation(0.0, P(r=0.5, n=1), alone), 0.0)
+    assert d.commands == "OO" and "zoom out 2 steps to find left_grasper" in d.reason
+    d = pol.step(Observation(DT, P(r=0.5, n=1), alone), DT)
+    assert d.commands == "O" and d.reason.endswith("zoom out to find left_grasper")
+    assert pol.step(Observation(2 * DT, P(r=0.5, n=1), alone), 2 * DT).commands == ""  # given up
+    pol = quick(expected=("left_grasper",), lost_after_s=0.0, far_zoom_out_steps=1)
+    assert pol.step(Observation(0.0, P(r=0.5, n=1), alone), 0.0).commands == "O"  # one step, as asked
 
 
 def test_far_zoom_out_steps_is_checked():
@@ -288,7 +296,8 @@ def test_a_missing_expected_grasper_is_looked_for_then_given_up():
     ds = [pol.step(Observation(k * DT, P(n=2), seen), k * DT) for k in range(30)]
     zooms = [d.zoom for d in ds]
     assert zooms[:6] == ["none"] * 6  # 0.2 s before it counts as missing
-    assert zooms.count("out") == 3 and "zoom out to find right_grasper" in ds[6].reason
+    assert [d.commands for d in ds if d.commands] == ["OO", "O"]  # 3 steps: the budget
+    assert "zoom out 2 steps to find right_grasper" in ds[6].reason
     both = seen + (("right_grasper", 0.4, 0.0),)
     pol.step(Observation(1.0, P(n=3), both), 1.0)
     assert pol.lost_labels == ()

@@ -60,7 +60,6 @@ def test_a_file_that_is_no_checkpoint_is_refused_by_the_detector_process_with_it
         DetectProcess(bad, settings)
 
 
-
 def test_the_real_time_loop_with_its_detector_in_a_process_loads_no_torch_and_a_killed_loop_leaves_no_traceback(
     tiny_run,
 ):

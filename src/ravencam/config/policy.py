@@ -70,8 +70,9 @@ class PolicyConfig(BaseModel):
         2,
         ge=1,
         le=10,
-        description="steps of the edge guard's zoom out, in one command frame, while the object it keeps lies "
-        "beyond 0.9 of the half view or is cut by the image border; 1: one step, as every other move",
+        description="steps of a zoom out in one command frame while the object it is for lies beyond 0.9 of the "
+        "half view, is cut by the image border or is out of view (a search for it); 1: one step, as every "
+        "other move",
     )
     lost_after_s: float = Field(
         0.3, ge=0, le=60, description="an object missing this long near the edge counts as lost, s"

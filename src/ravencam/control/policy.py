@@ -18,7 +18,8 @@ and forth, and a single missed detection moves it. This policy adds, each switch
   the centroid says; by ``far_zoom_out_steps`` steps in one command where the object lies beyond 0.9 of
   the half view or is cut by the border (partly out of view already, or about to be);
 - lost-object recovery: an object that left the view near an edge is remembered; the camera zooms out
-  (and, with nothing in view, pans/tilts toward where it left) to find it, then the rules re-centre;
+  (by ``far_zoom_out_steps`` a command: it is out of view; and, with nothing in view, pans/tilts toward
+  where it left) to find it, then the rules re-centre;
   while it is searched for, no pan or tilt turns the view away from the edge where it left (the
   centroid of the objects still in view would otherwise push it further out), as none pushes an
   object beyond the ``edge_zoom_out`` line further out.
@@ -44,6 +45,10 @@ _EDGE_HYSTERESIS = 0.05  # an edge-triggered zoom out goes on until the object i
 _EDGE_ZOOM_IN_MARGIN = 0.2  # no zoom in while an object is this close to the edge-zoom-out line
 _CUT = 1.0 - 1e-6  # an object at the border (the loop places one that an eye sees cut there): partly out
 _FAR = 0.9  # an object this far out of the half view is out of it in one eye, or soon: the longer zoom out
+
+
+def _steps(n: int) -> str:
+    return f" {n} steps" if n > 1 else ""
 
 
 @dataclass(frozen=True)
@@ -167,9 +172,12 @@ class CameraPolicy:
         if want["zoom"] == "in" and held:
             want["zoom"] = "none"  # zooming in can only push a missing grasper further out of view
             reasons.append(f"zoom in held: {', '.join(held)} not in view")
+        # the edge guard's long zoom out for an object about to leave, else a search's for one out of view
+        steps = cfg.far_zoom_out_steps if far else 1
         if self._searching(obs.time_s) and self._s.recovery_moves < cfg.recovery_max_moves:
             want["zoom"] = "out"
-            reasons.append(f"zoom out to find {', '.join(self._sought(obs.time_s))}")
+            steps = max(steps, self._search_steps())
+            reasons.append(f"zoom out{_steps(steps)} to find {', '.join(self._sought(obs.time_s))}")
             urgent = True
         for axis, move, why in self._pushing_out(obs):
             if want[axis] == move:
@@ -182,7 +190,7 @@ class CameraPolicy:
             moves["pan"],
             "; ".join(reasons),
             self._s.smoothed,
-            zoom_steps=cfg.far_zoom_out_steps if far and moves["zoom"] == "out" else 1,
+            zoom_steps=steps if moves["zoom"] == "out" else 1,
         )
         return self._limited(decision, now_s)
 
@@ -258,9 +266,7 @@ class CameraPolicy:
                     "cut by the border" if reach >= _CUT else f"at {reach:.2f} of the half view > {edge:.2f}"
                 )
                 steps = self.config.far_zoom_out_steps if far else 1
-                reasons.append(
-                    f"{name} {where}: zoom out{f' {steps} steps' if steps > 1 else ''} to keep it in view"
-                )
+                reasons.append(f"{name} {where}: zoom out{_steps(steps)} to keep it in view")
             elif zoom == "in" and reach > edge - _EDGE_ZOOM_IN_MARGIN:
                 zoom = "none"
                 reasons.append(f"zoom in held: {name} at {reach:.2f} of the half view would leave it")
@@ -425,7 +431,18 @@ class CameraPolicy:
         if lost:  # head toward where the last one left
             last = max(lost, key=lambda x: x.since_s)
             pan, tilt = _toward(last.x, last.y, cfg.edge_fraction)
+        steps = self._search_steps()
         decision = PolicyDecision(
-            "out", tilt, pan, f"recover: looking for {', '.join(self._sought(obs.time_s))}; zoom out"
+            "out",
+            tilt,
+            pan,
+            f"recover: looking for {', '.join(self._sought(obs.time_s))}; zoom out{_steps(steps)}",
+            zoom_steps=steps,
         )
         return self._limited(decision, now_s)
+
+    def _search_steps(self) -> int:
+        """Steps of a search's zoom out: the long one (``far_zoom_out_steps``: the object sought is out of
+        view), within what is left of the search's ``recovery_max_moves``."""
+        cfg = self.config
+        return max(1, min(cfg.far_zoom_out_steps, cfg.recovery_max_moves - self._s.recovery_moves))
