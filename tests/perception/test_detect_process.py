@@ -1,5 +1,5 @@
 """The loop's detector in a process of its own: the same detections as here, its errors raised here, and
-its process ended with the perceiver."""
+its process ended with it (tests/pipeline/test_perceiver.py: the perceiver closes it) or with the loop."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from ravencam.config.loader import settings_from_options
 from ravencam.errors import CheckpointError, PerceptionError
 from ravencam.perception.detector import cpu_has_bf16
 from ravencam.pipeline.detect_process import DetectProcess
-from ravencam.pipeline.perceiver import detector_for_loop, loop_perceiver, stereo_detect
+from ravencam.pipeline.perceiver import detector_for_loop, stereo_detect
 from ravencam.sources import StereoFrame
 
 
@@ -22,7 +22,7 @@ def _frame(tiny_run, k: int = 0) -> StereoFrame:
     return StereoFrame(left, right, 0.5, 0, "test")
 
 
-def test_the_detector_process_gives_the_detections_made_here_and_ends_with_the_perceiver(tiny_run):
+def test_the_detector_process_gives_the_detections_made_here_and_ends_when_closed(tiny_run):
     weights = tiny_run.out / "best.pt"
     settings = settings_from_options(None, ["perception.stereo=both"], env={}).settings
     frame = _frame(tiny_run)
@@ -41,13 +41,6 @@ def test_the_detector_process_gives_the_detections_made_here_and_ends_with_the_p
     with pytest.raises(PerceptionError, match=r"detector process: used after close\(\)"):
         process(frame)
     process.close()  # twice is fine
-
-    perceive, label = loop_perceiver(weights, settings, lockstep=False)
-    assert label == f"model best.pt (both, {'bfloat16' if cpu_has_bf16() else 'float32'})"
-    child = perceive.worker.detect
-    assert child.alive
-    perceive.close()
-    assert not child.alive
 
 
 def test_a_file_that_is_no_checkpoint_is_refused_by_the_detector_process_with_its_name(tmp_path):
@@ -83,6 +76,7 @@ def test_the_real_time_loop_with_its_detector_in_a_process_loads_no_torch_and_a_
     )
     # the child inherits the loop's stderr: run() returns once the child has ended too and closed it
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert out.stdout.strip().endswith("False"), out.stdout + out.stderr
+    precision = "bfloat16" if cpu_has_bf16() else "float32"
+    assert out.stdout.strip() == f"model best.pt (left+match, {precision}) False", out.stdout + out.stderr
     assert out.returncode == -9
     assert "Traceback" not in out.stderr and "Error" not in out.stderr, out.stderr

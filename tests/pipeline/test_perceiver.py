@@ -146,6 +146,23 @@ def test_the_perceiver_never_waits_and_tracks_between_detections():
         )
 
 
+def test_closing_the_perceiver_stops_the_worker_then_closes_its_detector():
+    """A detector with a ``close`` (the detector's process, DetectProcess) is closed with the perceiver,
+    after the worker's thread has stopped: also when the run's end closes it (on_end)."""
+    events = []
+
+    class Closing:
+        def __call__(self, f):
+            return StereoDetections((), ())
+
+        def close(self):
+            events.append(("close", perceive.worker._thread.is_alive()))
+
+    perceive = AsyncPerceiver(Closing(), Settings())
+    perceive.on_end({})
+    assert events == [("close", False)]
+
+
 def test_timed_scenes_follow_the_clock_not_the_frames_read():
     clock = FakeClock(100.0)
     world = SimWorld.scenario("transfer", frames=30, camera=SMALL)
