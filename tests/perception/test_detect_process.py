@@ -66,9 +66,10 @@ def test_the_real_time_loop_with_its_detector_in_a_process_loads_no_torch_and_a_
     image = tiny_run.train_file.parent / "images" / "000.png"
     code = (
         "import os, signal, sys, cv2\n"
-        "from ravencam.config import Settings\n"
+        "from ravencam.config.loader import settings_from_options\n"
         "from ravencam.pipeline.perceiver import loop_perceiver\n"
-        f"perceive, label = loop_perceiver({str(tiny_run.out / 'best.pt')!r}, Settings(), lockstep=False)\n"
+        "settings = settings_from_options(None, ['perception.stereo=left+match'], env={}).settings\n"
+        f"perceive, label = loop_perceiver({str(tiny_run.out / 'best.pt')!r}, settings, lockstep=False)\n"
         "print(label, 'torch' in sys.modules, flush=True)\n"
         f"left = cv2.imread({str(image)!r})\n"
         "perceive.worker.detect._outbox.send((left, left, 0.5, ()))  # a frame whose answer no one reads\n"
