@@ -191,6 +191,34 @@ def test_websocket_sends_the_state_and_the_annotated_frame(live):
     asyncio.run(run())
 
 
+def test_a_viewer_that_leaves_mid_frame_leaves_the_next_one_its_frame(live):
+    """A page reloaded while its frame is being made (the encoder busy): the work for that step is shared
+    by every viewer, and the one that left must not cancel it for the viewer that comes next, before the
+    loop's next step (that one got no frame, ever: a view that stays blank)."""
+    import threading
+    import time
+
+    server, _ = live
+    busy = threading.Event()
+    server._pool.submit(busy.wait, RECEIVE_TIMEOUT_S)  # the encoder thread, busy with another frame
+
+    async def run():
+        origin = f"http://127.0.0.1:{server.port}"
+        async with aiohttp.ClientSession() as s:
+            async with s.ws_connect(f"{origin}/ws", origin=origin) as first:
+                assert json.loads((await first.receive()).data)["type"] == "hello"
+                deadline = time.monotonic() + RECEIVE_TIMEOUT_S  # until its sender waits on step 3's work
+                while not server._states and time.monotonic() < deadline:
+                    await asyncio.sleep(0.01)
+                assert server._states, "the first viewer never asked for step 3"
+            busy.set()  # the first viewer has left; no loop step since
+            async with s.ws_connect(f"{origin}/ws", origin=origin) as second:
+                texts, frames = await _ws_messages(second, 1)
+                assert [t["version"] for t in texts if t["type"] == "state"] == [3] and frames
+
+    asyncio.run(run())
+
+
 def test_websocket_checks_its_origin(live, caplog):
     server, _ = live
     caplog.set_level(logging.WARNING, logger="ravencam.view")

@@ -304,12 +304,15 @@ class ViewServer:
     async def _shared(self, cache: dict, key: Any, fn) -> Any:
         """``fn()`` in the encoder thread, once per key however many viewers ask (only the newest kept)."""
         fut = cache.get(key)
-        if fut is None:
+        if fut is None or fut.cancelled():
             fut = asyncio.get_running_loop().run_in_executor(self._pool, fn)
             cache[key] = fut
             while len(cache) > 4:  # the newest few (two eyes of the last steps)
                 del cache[next(iter(cache))]
-        return await fut
+        # shielded: a viewer that leaves (its sender cancelled) stops waiting, but the work goes on for
+        # the viewers that share it; unshielded, the next page to ask before the loop's next step got
+        # the cancelled work, and its sender ended: a blank view
+        return await asyncio.shield(fut)
 
     async def _state_of(self, snap) -> dict[str, Any]:
         return await self._shared(self._states, snap.version, snap.state)
