@@ -7,8 +7,8 @@ both alike). Printed: perception time per pair (median) and their ratio; the pap
 and on each eye alone; the stereo figures of ``evaluate perception`` (share of true objects triangulated
 within 30 mm, median 3-D error); for ``left+match`` the matched disparity of each paired object against
 the renderer's truth (its reference point's, the median over its visible pixels, and the truth at the
-point the detection names); for ``both`` how many one-eye detections the matcher completed in the other eye, and the figures
-without that recovery (the paper's way: such objects are dropped).
+point the detection names); for ``both`` how many one-eye detections the matcher completed in the other
+eye, and the figures without that recovery (the paper's way: such objects are dropped).
 
 First, the matcher alone on the renderer's objects (what a perfect detector would give it: box, jaw tip,
 visible mask): its disparity against the truth of the pixels it compared and of the reference points,

@@ -513,7 +513,6 @@ def match_detections(
 
 def _complete(
     dets: Sequence[Detection],
-    masks: Sequence[np.ndarray | None],
     own_masks: Sequence[np.ndarray | None],
     src_rgb: np.ndarray,
     dst_rgb: np.ndarray,
@@ -521,11 +520,13 @@ def _complete(
     min_score: float,
     hints: Sequence[DisparityHint] = (),
 ) -> list[Detection | None]:
-    """Each of ``dets`` (seen in ``src_rgb``; ``masks`` grown by the rim, ``own_masks`` as drawn) found in
-    ``dst_rgb``, None where the match fails."""
+    """Each of ``dets`` (seen in ``src_rgb``, with their masks as drawn) found in ``dst_rgb``, None where the
+    match fails: the matcher compares the masks grown by the rim, the other eye's box keeps the drawn ones'
+    rows (:func:`shifted_detection`)."""
     if not dets:
         return []
     width = src_rgb.shape[1]
+    masks = [_grown(m) for m in own_masks]
     disparity, score, *_ = match_detections(dets, masks, src_rgb, dst_rgb, d_range, min_score, hints)
     return [
         None if np.isnan(d) else shifted_detection(det, float(d), float(s), width, own)
@@ -563,8 +564,7 @@ def complete_stereo(
     height = left_rgb.shape[0]
     if mode == "left+match":
         own = [detection_mask(d, height, width) for d in detections.left]
-        masks = [_grown(m) for m in own]
-        found = _complete(detections.left, masks, own, left_rgb, right_rgb, d_range, min_score, hints)
+        found = _complete(detections.left, own, left_rgb, right_rgb, d_range, min_score, hints)
         right = tuple(d for d in found if d is not None)
         return StereoDetections(detections.left, right), len(right)
 
@@ -577,9 +577,7 @@ def complete_stereo(
     lonely_left = [detections.left[u.index] for u in lonely if u.eye == "left"]
     lonely_right = [detections.right[u.index] for u in lonely if u.eye == "right"]
     own = [detection_mask(d, height, width) for d in lonely_left]
-    found = _complete(
-        lonely_left, [_grown(m) for m in own], own, left_rgb, right_rgb, d_range, min_score, hints
-    )
+    found = _complete(lonely_left, own, left_rgb, right_rgb, d_range, min_score, hints)
     new_right = [d for d in found if d is not None]
     flipped = [_flip_detection(d, width) for d in lonely_right]
     own = [
@@ -591,16 +589,7 @@ def complete_stereo(
         for h in hints
         for (x0, y0, x1, y1), d in [(h.box_left, h.disparity_px)]
     ]
-    found = _complete(
-        flipped,
-        [_grown(m) for m in own],
-        own,
-        right_rgb[:, ::-1],
-        left_rgb[:, ::-1],
-        d_range,
-        min_score,
-        flipped_hints,
-    )
+    found = _complete(flipped, own, right_rgb[:, ::-1], left_rgb[:, ::-1], d_range, min_score, flipped_hints)
     new_left = [_flip_detection(d, width) for d in found if d is not None]
     out = StereoDetections(detections.left + tuple(new_left), detections.right + tuple(new_right))
     return out, len(new_left) + len(new_right)
