@@ -224,3 +224,49 @@ def test_above_the_horizon_there_is_no_floor(small_camera):
     assert (inv[small_camera.height // 2 + 1 :] > 0).all()
     drape = pair.left.image[0, 0].astype(int)
     assert np.abs(pair.left.image[: small_camera.height // 2 - 1].astype(int) - drape).max() <= 12
+
+
+def test_sensor_noise_has_the_scene_sigma_frame_after_frame_and_after_a_change(small_camera):
+    from dataclasses import replace
+
+    from ravencam.scene import Imaging
+
+    renderer = Renderer(small_camera)
+    pose = looking_down(250.0)
+    quiet = renderer.render(scene_of([]), pose).left.image.astype(int)  # the floor alone, grey 180
+    for sigma in (2.0, 6.0, 2.0):
+        imaging = Imaging(exposure=1.0, vignetting=0.0, blur_sigma_px=0.0, noise_sigma=sigma)
+        scene = replace(scene_of([]), imaging=imaging)
+        # a new sigma's first pair mixes the noise in float, the pairs after it add the rounded noise
+        images = [renderer.render(scene, pose, noise_seed=seed).left.image for seed in (1, 1, 2)]
+        first, again, _ = (im.astype(int) for im in images)
+        assert np.abs(first - again).max() <= 1 and np.mean(first != again) < 1e-3  # ties round apart
+        for image in images:
+            noise = image.astype(int) - quiet
+            assert abs(noise.mean()) < 0.05 * sigma
+            # whole-pixel rounding of σ·N(0, 1) has variance σ² + 1/12
+            assert abs(noise.std() - np.sqrt(sigma**2 + 1 / 12)) < 0.04 * sigma, (sigma, noise.std())
+
+
+def test_a_part_casts_its_shadow_on_the_floor_away_from_the_light():
+    from dataclasses import replace
+
+    from ravencam.scene.model import Lighting
+
+    light = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)  # from arm +x, 45° up
+    blk = block_at((300.0, BOARD_Y, 0.0), side=20.0, height=15.0)
+    lit = replace(
+        scene_of([blk]), lighting=Lighting(direction=light, shadow_strength=0.5, shadow_blur_mm=0.5)
+    )
+    unlit = replace(lit, lighting=replace(lit.lighting, shadow_strength=0.0))
+    pose = looking_down(250.0)
+    a, b = (Renderer(CAM).render(s, pose).left for s in (lit, unlit))
+    floor = a.instance_map == 0
+    darker = floor & (a.image.astype(int).sum(axis=2) < b.image.astype(int).sum(axis=2) - 30)
+    assert darker.sum() > 200  # a shadow some 15 mm long beside a 20 mm block
+    # on the side away from the light: from the block's base toward arm −x, in the left image
+    ys, xs = np.nonzero(darker)
+    pts = project_points(np.array([[300.0, BOARD_Y, 0.0], [290.0, BOARD_Y, 0.0]]), pose, CAM)[0]
+    away = pts[1] - pts[0]
+    centre = np.array([xs.mean(), ys.mean()])
+    assert (centre - pts[0]) @ away > 0

@@ -64,6 +64,14 @@ def clip_near(poly_cam: np.ndarray, near_mm: float = NEAR_MM) -> np.ndarray:
     return np.array(out) if out else np.zeros((0, 3))
 
 
+def _fixed(points_px: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """``(K, 2)`` px → int32 with ``_SHIFT`` fractional bits, relative to ``offset``."""
+    fixed = np.round((points_px - offset) * _SCALE)
+    if np.abs(fixed).max() > 2**30:  # only near the near plane; keeps OpenCV's int32 sane
+        np.clip(fixed, -(2**30), 2**30, out=fixed)
+    return fixed.astype(np.int32)
+
+
 def rasterise(
     camera: StereoCamera,
     points_cam: np.ndarray,
@@ -136,7 +144,7 @@ def rasterise(
             y0 = max(0, int(np.floor(pv.min())))
             x1 = min(width, int(np.ceil(pu.max())) + 1)
             y1 = min(height, int(np.ceil(pv.max())) + 1)
-            polys = [(i, uv[faces[i]]) for i in range(start, stop) if front[i]]
+            polys = [(i, faces[i] - v0) for i in range(start, stop) if front[i]]  # the part's own vertices
         else:
             polys = []
             for i in range(start, stop):
@@ -162,11 +170,11 @@ def rasterise(
         drawn = [min(drawn[0], x0), min(drawn[1], y0), max(drawn[2], x1), max(drawn[3], y1)]
         labels = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
         offset = np.array([x0, y0], dtype=np.float64)
+        # fixed-point corners: once per part when every face's corners are its vertices, else per face
+        part_fixed = _fixed(uv[v0:v1], offset) if in_front else None
         for k, (_, pts) in enumerate(polys, start=1):
-            fixed = np.round((pts - offset) * _SCALE)
-            if np.abs(fixed).max() > 2**30:  # only near the near plane; keeps OpenCV's int32 sane
-                np.clip(fixed, -(2**30), 2**30, out=fixed)
-            cv2.fillConvexPoly(labels, fixed.astype(np.int32), k, lineType=cv2.LINE_8, shift=_SHIFT)
+            corners = part_fixed[pts] if part_fixed is not None else _fixed(pts, offset)
+            cv2.fillConvexPoly(labels, corners, k, lineType=cv2.LINE_8, shift=_SHIFT)
         face_of_label = np.array([-1] + [i for i, _ in polys], dtype=face_ids.dtype)
         gids = np.take(face_of_label, labels)  # global face index per pixel; -1 takes the appended 0s
         inv = np.take(lut_u, gids) * us_all[:, x0:x1]

@@ -138,6 +138,8 @@ class Renderer:
         bank_rng = np.random.default_rng(noise_bank_seed)
         self._noise = bank_rng.standard_normal((h + 64, w + 64, 3), dtype=np.float32)
         self._last_vignette: tuple[float, np.ndarray] | None = None
+        self._last_noise: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._noise_pairs: tuple[float, int] = (0.0, 0)  # the last pairs' noise sigma, how many in a row
 
     # -- public -------------------------------------------------------------------------------------
 
@@ -161,6 +163,8 @@ class Renderer:
         colours = self._shade_faces(scene, rot, compiled, normals_cam, gain)
         timings["floor+shade"] = time.perf_counter() - t0 - timings["compile"]
         eyes = pose.eye_positions_mm(self.camera.baseline_mm)
+        sigma, run = self._noise_pairs
+        self._noise_pairs = (im.noise_sigma, run + 1 if im.noise_sigma == sigma else 1)
         rng = np.random.default_rng(noise_seed)
         left, right = (
             self._render_eye(
@@ -277,17 +281,18 @@ class Renderer:
         au, aw = board.axes
         mask = np.zeros(board.texture.shape[:2], np.uint8)
         drawn = False
+        v = compiled.vertices
+        if not len(v):
+            return None
+        # every vertex along the light onto the board at once (per part, the loop was most of the cost)
+        above = v[:, 1] - board.height_mm
+        on_board = v - (np.maximum(above, 0.0) / light[1])[:, None] * light[None, :] - origin
+        px = (on_board @ np.column_stack([au, aw])) * ppm - 0.5  # OpenCV pixel indices
+        fixed = np.clip(np.round(px * 16), -(2**30), 2**30).astype(np.int32)
         for rp, (a, b) in zip(compiled.parts, compiled.part_vertices):
-            if not rp.casts_shadow:
+            if not rp.casts_shadow or b <= a or above[a:b].max() <= 0.05:
                 continue
-            v = compiled.vertices[a:b]
-            above = v[:, 1] - board.height_mm
-            if above.max() <= 0.05:
-                continue
-            on_board = v - (np.maximum(above, 0.0) / light[1])[:, None] * light[None, :] - origin
-            px = np.column_stack([on_board @ au, on_board @ aw]) * ppm - 0.5  # OpenCV pixel indices
-            hull = cv2.convexHull(np.clip(np.round(px * 16), -(2**30), 2**30).astype(np.int32))
-            cv2.fillConvexPoly(mask, hull, 255, lineType=cv2.LINE_8, shift=4)
+            cv2.fillConvexPoly(mask, cv2.convexHull(fixed[a:b]), 255, lineType=cv2.LINE_8, shift=4)
             drawn = True
         if not drawn:
             return None
@@ -403,7 +408,8 @@ class Renderer:
         cv2.copyTo(cv2.blur(view, (3, 3)), edge, view)
 
     def _sensor(self, scene: Scene, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Vignetting, optical blur and sensor noise, saturating to uint8 (gain is in the colours)."""
+        """Vignetting, optical blur and sensor noise, saturating to uint8 (gain is in the colours); may
+        write into ``image``."""
         im = scene.imaging
         out = (
             cv2.multiply(image, self._vignette(im.vignetting), scale=1.0 / 255.0)
@@ -415,10 +421,35 @@ class Renderer:
         if im.noise_sigma > 0:
             h, w = out.shape[:2]
             oy, ox = (int(x) for x in rng.integers(0, 64, size=2))
-            out = cv2.addWeighted(
-                out, 1.0, self._noise[oy : oy + h, ox : ox + w], float(im.noise_sigma), 0.0, dtype=cv2.CV_8U
-            )
+            steps = self._noise_steps(float(im.noise_sigma))
+            if steps is None:
+                out = cv2.addWeighted(
+                    out,
+                    1.0,
+                    self._noise[oy : oy + h, ox : ox + w],
+                    float(im.noise_sigma),
+                    0.0,
+                    dtype=cv2.CV_8U,
+                )
+            else:  # the same pixels: round(pixel + σ·n) = pixel + round(σ·n) for whole pixels
+                cv2.add(out, steps[0][oy : oy + h, ox : ox + w], dst=out)
+                cv2.subtract(out, steps[1][oy : oy + h, ox : ox + w], dst=out)
         return out
+
+    def _noise_steps(self, sigma: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The noise bank times ``sigma``, rounded, as two uint8 banks (its positive part and its negative
+        part's magnitude) once a second pair in a row has this ``sigma``, else None. Two saturating uint8
+        steps add the noise 8× faster than mixing it in float, but the banks cost what 3 pairs save: a
+        closed loop renders one scene's noise frame after frame, a dataset a new one every pair."""
+        if self._noise_pairs[0] != sigma or self._noise_pairs[1] < 2:
+            return None
+        if self._last_noise is None or self._last_noise[0] != sigma:
+            steps = np.rint(self._noise * np.float32(sigma))
+            np.clip(steps, -255, 255, out=steps)
+            up = np.maximum(steps, 0).astype(np.uint8)
+            down = np.maximum(-steps, 0).astype(np.uint8)
+            self._last_noise = (sigma, up, down)
+        return self._last_noise[1], self._last_noise[2]
 
     def _instance_coverage(
         self, compiled: _Compiled, coverage: list[PartCoverage | None]
