@@ -169,13 +169,15 @@ def main() -> None:
             out, n = complete_stereo(dets, left_rgb, right_rgb, settings, mode=way)
             times[way].append(time.perf_counter() - t0)
             found[way].append(out)
-            for name, seen in ((way, out), *((("both, no recovery", dets),) if way == "both" else ())):
-                for eye in ("left", "right"):
-                    reports[name].add_detections(getattr(true, eye), getattr(seen, eye))
-                    per_eye[name, eye].add_detections(getattr(true, eye), getattr(seen, eye))
+            scored = [(way, out)]
             if way == "both":
                 recovered += n
                 found["both, no recovery"].append(dets)
+                scored.append(("both, no recovery", dets))
+            for name, seen in scored:
+                for eye in ("left", "right"):
+                    reports[name].add_detections(getattr(true, eye), getattr(seen, eye))
+                    per_eye[name, eye].add_detections(getattr(true, eye), getattr(seen, eye))
         # the matched disparity of each paired object against the truth of the nearest true object
         out = found["left+match"][-1]
         result = pair_stereo(out.left, out.right, settings.camera, settings.classes, settings.pairing)
