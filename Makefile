@@ -81,6 +81,7 @@ model: model-eval
 model-ship: model-eval
 	mkdir -p $(dir $(MODEL_FILE)) docs/model
 	cp $(MODEL_DIR)/synthetic-mobilenet-v3.pt $(MODEL_FILE)
+	$(PY) recipes/model/int8_ranges.py $(MODEL_FILE)
 	cp $(MODEL_DIR)/run/metrics.csv docs/model/metrics.csv
 	cp $(MODEL_DIR)/test-eval.json $(MODEL_DIR)/val-eval.json $(MODEL_DIR)/learning-curve.png docs/model/
 

@@ -6,9 +6,11 @@ frames (``native_resolution=None``, auto) instead of at the frames' own size (``
 trained near 720 px gets). Every way but one folds the BatchNorms into the convolutions
 (``fuse_bn``, the default); "BatchNorm not folded" shows what that saves. The other ways (issue 14): bfloat16 autocast (``Detector(bf16=True)``), fewer
 RPN proposals for the box head (``proposals``; torchvision's default keeps 1000), a smaller working size
-(``short_side_px``: 480 and 432 px). All use the same weights, in the same run, on the same rendered pairs (seeds (``--seed``, i),
+(``short_side_px``: 480 and 432 px), int8 from the activation ranges recorded for the weights
+(``Detector.quantize``, ``ravencam.perception.int8``). All use the same weights, in the same run, on the same rendered pairs (seeds (``--seed``, i),
 test-scene ranges of recipes/model/test-scenes.toml when present): stereo-pair latency (median of
-``--repeats`` per pair, the ways interleaved) and the paper's accuracy on both eyes.
+``--repeats`` per pair, the ways interleaved), the paper's accuracy on both eyes, the RMS error of the
+matched boxes' centres and the median error of the graspers' jaw tips (px).
 Run ``python bench/default_model.py --help``.
 """
 
@@ -23,6 +25,7 @@ import torch
 
 from ravencam.perception.default_model import default_model_path
 from ravencam.perception.detector import Detector
+from ravencam.perception.int8 import ranges_for_weights
 from ravencam.perception.metrics import PerceptionReport
 from ravencam.scene import SceneConfig, load_scene_config, truth_detections
 from ravencam.scene.dataset import render_pair
@@ -30,6 +33,13 @@ from ravencam.scene.render import Renderer
 from ravencam.scene.truth import pair_truth
 
 TEST_SCENES = Path(__file__).resolve().parents[1] / "recipes" / "model" / "test-scenes.toml"
+
+
+def _int8(detector: Detector, weights: Path) -> Detector:
+    """``detector`` in int8, from the ranges beside ``weights`` (the shipped model's) or calibrated now."""
+    ranges, source = ranges_for_weights(detector, weights, log=print)
+    detector.quantize(ranges, source=str(source))
+    return detector
 
 
 def main() -> None:
@@ -66,6 +76,8 @@ def main() -> None:
         "native + bf16 + 300 proposals": lambda: Detector.from_checkpoint(
             weights, native_resolution=True, bf16=True, proposals=300
         ),
+        "int8": lambda: _int8(Detector.from_checkpoint(weights), weights),
+        "100 proposals + int8": lambda: _int8(Detector.from_checkpoint(weights, proposals=100), weights),
     }
     chosen = args.ways.split(",") if args.ways else list(makers)
     ways = {k: makers[k]() for k in makers if k in chosen or k == "native 720p"}
@@ -89,14 +101,19 @@ def main() -> None:
         f"{weights.name} on {args.pairs} rendered 1280×720 pairs, {args.threads} threads, "
         f"median of {args.repeats} calls per pair"
     )
-    print(f"{'way':<24} {'s/pair':>8} {'speed-up':>9} {'accuracy':>9} {'graspers':>9} {'blocks':>8}")
+    print(
+        f"{'way':<24} {'s/pair':>8} {'speed-up':>9} {'accuracy':>9} {'graspers':>9} {'blocks':>8} "
+        f"{'centre RMS px (h/v)':>20} {'tip px':>7}"
+    )
     for name in ways:
         t = float(np.median(times[name]))
         s = reports[name].summary()
-        g = s["per_group"]
+        g, rms, tip = s["per_group"], s["rms_centre_error_px"], s["tip_error_px"]
+        centre = f"{rms['horizontal']:.2f} / {rms['vertical']:.2f}" if rms["matches"] else "-"
+        tip_px = f"{tip['median']:.2f}" if tip["count"] else "-"
         print(
             f"{name:<24} {t:8.3f} {base / t:8.2f}× {100 * s['accuracy']:8.1f}% "
-            f"{100 * g['grasper']['accuracy']:8.1f}% {100 * g['block']['accuracy']:7.1f}%"
+            f"{100 * g['grasper']['accuracy']:8.1f}% {100 * g['block']['accuracy']:7.1f}% {centre:>20} {tip_px:>7}"
         )
 
 

@@ -1,4 +1,5 @@
-"""Suite-wide guard: a test that leaves something running fails (issue 15, habits).
+"""Suite-wide guards: a test that leaves something running fails (issue 15, habits); ravencam's cache
+lies in the session's temporary folder.
 
 After each test, whatever it started must be gone within a few seconds of real time (threads end,
 descriptors close): an ``ibissim://`` registration (:func:`ravencam.ibis.sim.serve_url` without
@@ -79,3 +80,16 @@ def _no_leaks(request):
         time.sleep(0.01)  # real I/O threads ending, not a wait for clock time
     if problems:
         pytest.fail(f"{request.node.nodeid} leaked " + "; ".join(problems), pytrace=False)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _own_cache(tmp_path_factory):
+    """ravencam's cache (int8 ranges of models calibrated on first use) in the session's temporary
+    folder, for this process and the subprocesses it starts, never in the user's home."""
+    before = os.environ.get("XDG_CACHE_HOME")
+    os.environ["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("cache"))
+    yield
+    if before is None:
+        os.environ.pop("XDG_CACHE_HOME", None)
+    else:
+        os.environ["XDG_CACHE_HOME"] = before

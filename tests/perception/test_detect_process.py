@@ -11,6 +11,7 @@ import torch
 from ravencam.config.loader import settings_from_options
 from ravencam.errors import CheckpointError, PerceptionError
 from ravencam.perception.detector import cpu_has_bf16
+from ravencam.perception.int8 import int8_available
 from ravencam.pipeline.detect_process import DetectProcess
 from ravencam.pipeline.perceiver import detector_for_loop, stereo_detect
 from ravencam.sources import StereoFrame
@@ -30,7 +31,9 @@ def test_the_detector_process_gives_the_detections_made_here_and_ends_when_close
     here = stereo_detect(detector_for_loop(weights, settings), settings)(frame)
     with DetectProcess(weights, settings, threads=threads) as process:
         assert process.device == "cpu"
-        assert process.precision == ("bfloat16" if cpu_has_bf16() else "float32")
+        assert process.precision == (
+            "bfloat16" if cpu_has_bf16() else "int8" if int8_available() else "float32"
+        )
         there = process(frame)
         assert process(_frame(tiny_run, 1)) is not None  # it keeps answering
     assert [d.label for d in there.left] == [d.label for d in here.left]
@@ -77,7 +80,7 @@ def test_the_real_time_loop_with_its_detector_in_a_process_loads_no_torch_and_a_
     )
     # the child inherits the loop's stderr: run() returns once the child has ended too and closed it
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    precision = "bfloat16" if cpu_has_bf16() else "float32"
+    precision = "bfloat16" if cpu_has_bf16() else "int8" if int8_available() else "float32"
     assert out.stdout.strip() == f"model best.pt (left+match, {precision}) False", out.stdout + out.stderr
     assert out.returncode == -9
     assert "Traceback" not in out.stderr and "Error" not in out.stderr, out.stderr

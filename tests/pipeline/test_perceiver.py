@@ -220,27 +220,44 @@ def test_auto_stereo_is_one_eye_on_a_cpu_in_real_time_and_both_otherwise():
     assert stereo_mode(both, "cpu", lockstep=False) == "both"
 
 
-def test_auto_precision_is_bfloat16_only_in_real_time_on_a_cpu_that_has_it():
+def test_auto_precision_is_bfloat16_or_int8_in_real_time_on_a_cpu_and_float32_elsewhere():
     from ravencam.config.loader import settings_from_options
     from ravencam.pipeline.perceiver import detector_precision
 
     auto = Settings()
     assert auto.perception.precision == "auto"
-    assert detector_precision(auto, "cpu", lockstep=False, cpu_bf16=True) == "bfloat16"
-    assert detector_precision(auto, "cpu", lockstep=False, cpu_bf16=False) == "float32"
-    assert detector_precision(auto, "cpu", lockstep=True, cpu_bf16=True) == "float32"
-    assert detector_precision(auto, "cuda:0", lockstep=False, cpu_bf16=True) == "float32"
-    for chosen in ("float32", "bfloat16"):
+    assert detector_precision(auto, "cpu", lockstep=False, cpu_bf16=True, int8=True) == "bfloat16"
+    assert detector_precision(auto, "cpu", lockstep=False, cpu_bf16=False, int8=True) == "int8"
+    assert detector_precision(auto, "cpu", lockstep=False, cpu_bf16=False, int8=False) == "float32"
+    assert detector_precision(auto, "cpu", lockstep=True, cpu_bf16=True, int8=True) == "float32"
+    assert detector_precision(auto, "cuda:0", lockstep=False, cpu_bf16=True, int8=True) == "float32"
+    for chosen in ("float32", "bfloat16", "int8"):
         s = settings_from_options(None, [f"perception.precision={chosen}"], env={}).settings
-        assert detector_precision(s, "cpu", lockstep=True, cpu_bf16=False) == chosen
+        assert detector_precision(s, "cpu", lockstep=True, cpu_bf16=False, int8=True) == chosen
 
 
-def test_a_precision_that_is_not_one_of_the_three_is_refused_with_the_choices():
+def test_int8_asked_for_where_it_cannot_run_is_one_sentence():
+    from ravencam.config.loader import settings_from_options
+    from ravencam.pipeline.perceiver import detector_precision
+
+    s = settings_from_options(None, ["perception.precision=int8"], env={}).settings
+    with pytest.raises(
+        ConfigError, match=r"^perception\.precision = int8 runs on the CPU; the detector is on cuda:0$"
+    ):
+        detector_precision(s, "cuda:0", lockstep=False, int8=True)
+    with pytest.raises(
+        ConfigError,
+        match=r"^perception\.precision = int8 needs torch's FX quantization .*use float32 or auto$",
+    ):
+        detector_precision(s, "cpu", lockstep=False, int8=False)
+
+
+def test_a_precision_that_is_not_one_of_the_four_is_refused_with_the_choices():
     from ravencam.config.loader import settings_from_options
 
     with pytest.raises(
         ConfigError,
-        match=r"perception\.precision = 'float16' from flag: input should be 'auto', 'float32' or 'bfloat16'",
+        match=r"perception\.precision = 'float16' from flag: input should be 'auto', 'float32', 'bfloat16' or 'int8'",
     ):
         settings_from_options(None, ["perception.precision=float16"], env={})
 

@@ -34,12 +34,13 @@ class PerceptionSettings(BaseModel):
         description="the model works at this short side in the loop (unset: its training size); fewer pixels "
         "are faster, smaller objects are harder",
     )
-    precision: Literal["auto", "float32", "bfloat16"] = Field(
+    precision: Literal["auto", "float32", "bfloat16", "int8"] = Field(
         "auto",
         description="the number format the detector's network computes in: bfloat16 autocast is faster on a "
-        "CPU with bfloat16 instructions (AVX512-BF16 or AMX) at the same detections on the test scenes; "
-        "auto: bfloat16 on such a CPU in real time, float32 in lockstep (figures alike on every machine), "
-        "on CUDA and on other CPUs (where bfloat16 is emulated and slower)",
+        "CPU with bfloat16 instructions (AVX512-BF16 or AMX), int8 (quantized from recorded activation "
+        "ranges) on other x86 CPUs, both at the same detections on the test scenes; auto: in real time "
+        "bfloat16 on such a CPU, int8 on other CPUs where torch quantizes; float32 in lockstep (figures "
+        "alike on every machine) and on CUDA",
     )
     worker: Literal["process", "thread"] = Field(
         "process",

@@ -138,6 +138,8 @@ class Detector:
         self.classes, self.preprocess = classes, preprocess
         self.mask_thresh, self.native_resolution, self.with_masks = mask_thresh, native_resolution, with_masks
         self.bf16 = bf16
+        self.int8 = False
+        """Whether the network runs in int8 (:meth:`quantize`)."""
         mean = torch.tensor(self.model.transform.image_mean, dtype=torch.float32).view(3, 1, 1)
         std = torch.tensor(self.model.transform.image_std, dtype=torch.float32).view(3, 1, 1)
         self._scale_c, self._offset_c = 1.0 / (255.0 * std), mean / std
@@ -160,6 +162,21 @@ class Detector:
         :func:`~ravencam.perception.checkpoint.model_from_checkpoint`)."""
         model, classes, preprocess = model_from_checkpoint(load_checkpoint(path), classes)
         return cls(model, classes, preprocess=preprocess, **kwargs)
+
+    @property
+    def precision(self) -> str:
+        """What the network computes in: ``float32``, ``bfloat16`` (autocast) or ``int8``."""
+        return "int8" if self.int8 else "bfloat16" if self.bf16 else "float32"
+
+    def quantize(self, ranges: Any, *, source: str = "the int8 ranges") -> None:
+        """Run the network in int8 from now on, from the activation ranges ``ranges`` (an
+        :class:`~ravencam.perception.int8.Int8Ranges`; ``source`` names them in errors; CPU only)."""
+        from ravencam.perception.int8 import quantize_detector
+
+        if self.bf16:
+            raise ConfigError("a detector runs in bfloat16 or in int8, not both")
+        quantize_detector(self, ranges, source=source)
+        self.int8 = True
 
     def detect_pair(self, left_bgr: np.ndarray, right_bgr: np.ndarray) -> StereoDetections:
         """Detections of both eyes of a rectified pair (OpenCV images, same size), one forward pass."""

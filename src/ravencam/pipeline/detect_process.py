@@ -152,7 +152,7 @@ class DetectProcess:
             self.device: str = device
             """The child's torch device (``cpu``, ``cuda:0``…)."""
             self.precision: str = precision
-            """What the child's detector computes in: ``float32`` or ``bfloat16`` (its
+            """What the child's detector computes in: ``float32``, ``bfloat16`` or ``int8`` (its
             :func:`~ravencam.pipeline.perceiver.detector_precision`; the parent loads no torch to ask)."""
         except BaseException:
             self.close()

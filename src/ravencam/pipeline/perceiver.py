@@ -20,6 +20,7 @@ this process).
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -27,6 +28,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from ravencam.config.settings import Settings
+from ravencam.errors import ConfigError
 from ravencam.geometry.detections import StereoDetections
 
 if TYPE_CHECKING:
@@ -317,15 +319,30 @@ def stereo_mode(settings: Settings, device: str, *, lockstep: bool) -> str:
 
 
 def detector_precision(
-    settings: Settings, device: str, *, lockstep: bool, cpu_bf16: bool | None = None
+    settings: Settings, device: str, *, lockstep: bool, cpu_bf16: bool | None = None, int8: bool | None = None
 ) -> str:
-    """The number format, ``"float32"`` or ``"bfloat16"``, the loop's detector computes in
-    (``perception.precision``): ``auto`` is bfloat16 autocast in real time on a CPU with bfloat16
+    """The number format, ``"float32"``, ``"bfloat16"`` or ``"int8"``, the loop's detector computes in
+    (``perception.precision``): ``auto`` in real time is bfloat16 autocast on a CPU with bfloat16
     instructions (``cpu_bf16``; None: :func:`~ravencam.perception.detector.cpu_has_bf16` asks this one),
-    where it is 1.6× faster at the same detections on the test scenes (docs/closed-loop.md, The
-    detector's speed), and float32 in lockstep (the same figures on every machine), on CUDA and on CPUs
-    that would emulate bfloat16."""
+    1.6× faster, and int8 on other CPUs where torch quantizes (``int8``; None:
+    :func:`~ravencam.perception.int8.int8_available`: the RoI heads in int8), 1.2× faster a pair, both
+    at the same accuracy on the test scenes (docs/closed-loop.md, The detector's speed); float32 in lockstep (the same figures on
+    every machine) and on CUDA.
+
+    Raises:
+        ConfigError: int8 asked for on CUDA or where torch cannot quantize.
+    """
     precision = settings.perception.precision
+    if precision == "int8" and not device.startswith("cpu"):
+        raise ConfigError(f"perception.precision = int8 runs on the CPU; the detector is on {device}")
+    if precision == "int8":
+        from ravencam.perception.int8 import int8_available
+
+        if not (int8_available() if int8 is None else int8):
+            raise ConfigError(
+                "perception.precision = int8 needs torch's FX quantization and its x86 engine, which this "
+                "torch lacks; use float32 or auto"
+            )
     if precision != "auto":
         return precision
     if lockstep or not device.startswith("cpu"):
@@ -334,7 +351,13 @@ def detector_precision(
         from ravencam.perception.detector import cpu_has_bf16
 
         cpu_bf16 = cpu_has_bf16()
-    return "bfloat16" if cpu_bf16 else "float32"
+    if cpu_bf16:
+        return "bfloat16"
+    if int8 is None:
+        from ravencam.perception.int8 import int8_available
+
+        int8 = int8_available()
+    return "int8" if int8 else "float32"
 
 
 def stereo_detect(detector: Any, settings: Settings, *, lockstep: bool = False) -> Detect:
@@ -415,15 +438,26 @@ def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = Fals
 
     p = settings.perception
     device = default_device()
-    return Detector.from_checkpoint(
+    precision = detector_precision(settings, device, lockstep=lockstep)
+    detector = Detector.from_checkpoint(
         weights,
         classes=settings.classes,
         device=device,
         proposals=p.proposals,
         max_detections=min(p.proposals, 50),
         short_side_px=p.short_side_px,
-        bf16=detector_precision(settings, device, lockstep=lockstep) == "bfloat16",
+        bf16=precision == "bfloat16",
     )
+    if precision == "int8":
+        from ravencam.perception.int8 import ranges_for_weights
+
+        ranges, source = ranges_for_weights(detector, weights, log=_tell)
+        detector.quantize(ranges, source=str(source))
+    return detector
+
+
+def _tell(message: str) -> None:
+    print(f"ravencam: {message}", file=sys.stderr, flush=True)
 
 
 WARM_UP_PASSES = 2  # torch's first passes set up its kernels: 0.41, 0.32, then 0.23–0.27 s on 2 cores
@@ -445,7 +479,7 @@ def loop_detect(
     weights: Any, settings: Settings, *, lockstep: bool, threads: int | None = DETECT_THREADS
 ) -> tuple[Detect, str, str]:
     """The real-time loop's ``detect(frame)`` of the model ``weights`` (:func:`stereo_detect`), its
-    torch device and its :func:`detector_precision` (``float32`` or ``bfloat16``): with
+    torch device and its :func:`detector_precision` (``float32``, ``bfloat16`` or ``int8``): with
     ``perception.worker = "process"`` in a process of its own
     (:class:`~ravencam.pipeline.detect_process.DetectProcess`; close it after the run), else here, where
     the worker's thread runs it; ``threads`` torch threads for the detector. Either way :func:`warm_up`
@@ -466,7 +500,7 @@ def loop_detect(
 def _precision_of(detector: Any) -> str:
     """What a :class:`~ravencam.perception.detector.Detector` computes in, as :func:`detector_precision`
     names it."""
-    return "bfloat16" if detector.bf16 else "float32"
+    return str(detector.precision)
 
 
 def loop_perceiver(
