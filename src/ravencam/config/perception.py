@@ -34,6 +34,11 @@ class PerceptionSettings(BaseModel):
         description="the model works at this short side in the loop (unset: its training size); fewer pixels "
         "are faster, smaller objects are harder",
     )
+    drop_nested: bool = Field(
+        True,
+        description="drop a detection whose box lies 70 % inside the box of a stronger detection of its "
+        "class (a part detected beside its whole, which NMS keeps when their IoU is small)",
+    )
     precision: Literal["auto", "float32", "bfloat16", "int8"] = Field(
         "auto",
         description="the number format the detector's network computes in: bfloat16 autocast is faster on a "

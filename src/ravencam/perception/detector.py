@@ -23,7 +23,15 @@ from ravencam.perception.checkpoint import load_checkpoint, model_from_checkpoin
 from ravencam.perception.models import Preprocess, fuse_batch_norm
 from ravencam.perception.tips import jaw_tip
 
-__all__ = ["Detector", "bgr_to_rgb", "cpu_has_bf16", "default_device", "detect_pair", "encode_mask"]
+__all__ = [
+    "Detector",
+    "bgr_to_rgb",
+    "cpu_has_bf16",
+    "default_device",
+    "detect_pair",
+    "encode_mask",
+    "nested_keep",
+]
 
 
 def encode_mask(mask: np.ndarray) -> dict[str, Any]:
@@ -40,6 +48,41 @@ def bgr_to_rgb(image: np.ndarray, what: str = "image") -> np.ndarray:
 
 
 NATIVE_TOLERANCE = 0.15  # relative difference of short sides up to which auto runs at native size
+
+NESTED_INSIDE = 0.7  # the share of a weaker box inside a stronger one above which it is a part of it
+
+
+def nested_keep(
+    boxes_px: np.ndarray, scores: np.ndarray, labels: np.ndarray, inside: float = NESTED_INSIDE
+) -> np.ndarray:
+    """Indices of the detections to keep when a part is detected beside its whole: a detection whose box
+    lies at least ``inside`` (a share of its area) within the box of a stronger detection of its class is
+    dropped (strongest first, as NMS goes). NMS alone keeps such a pair whenever the part is small enough
+    for their IoU to stay under its threshold (a grasper cut by the image border: its whole box and the
+    box of its jaws, IoU 0.48, in most of the demo's frames). A weaker box that holds a stronger one
+    stays: it may be the whole of a stronger part, or a loose box around two objects, whose own boxes
+    must not be lost to it.
+
+    ``boxes_px`` ``(N, 4)`` ``x0, y0, x1, y1``; ``scores``, ``labels`` ``(N,)``. Returns ``(K,)`` indices
+    in decreasing score.
+    """
+    boxes = np.asarray(boxes_px, dtype=np.float64).reshape(-1, 4)
+    order = np.argsort(-np.asarray(scores, dtype=np.float64), kind="stable")
+    area = np.clip(boxes[:, 2] - boxes[:, 0], 0, None) * np.clip(boxes[:, 3] - boxes[:, 1], 0, None)
+    kept: list[int] = []
+    for i in order:
+        inner = False
+        for k in kept:
+            if labels[k] != labels[i]:
+                continue
+            w = min(boxes[i, 2], boxes[k, 2]) - max(boxes[i, 0], boxes[k, 0])
+            h = min(boxes[i, 3], boxes[k, 3]) - max(boxes[i, 1], boxes[k, 1])
+            if w > 0 and h > 0 and area[i] > 0 and w * h >= inside * area[i]:
+                inner = True
+                break
+        if not inner:
+            kept.append(int(i))
+    return np.asarray(kept, dtype=np.int64)
 
 
 def default_device() -> str:
@@ -65,6 +108,9 @@ class Detector:
         device: ``"auto"`` (CUDA when present), ``"cpu"``, ``"cuda:0"``…
         score_thresh: detections scoring below are dropped.
         nms_iou: IoU above which the weaker of two same-class detections is suppressed (per class).
+        nested_inside: a detection whose box lies this share of its area inside a stronger same-class
+            detection's box is dropped too (:func:`nested_keep`: a part detected beside its whole); None
+            keeps them.
         mask_thresh: mask probability above which a pixel belongs to the object.
         max_detections: most detections per image.
         proposals: RPN proposals kept per image for the box head (None: the model's own, torchvision's
@@ -98,6 +144,7 @@ class Detector:
         device: str | torch.device = "auto",
         score_thresh: float = 0.5,
         nms_iou: float = 0.5,
+        nested_inside: float | None = NESTED_INSIDE,
         mask_thresh: float = 0.5,
         max_detections: int = 50,
         proposals: int | None = None,
@@ -112,6 +159,11 @@ class Detector:
         for name, v in (("score_thresh", score_thresh), ("nms_iou", nms_iou), ("mask_thresh", mask_thresh)):
             if not 0.0 <= v <= 1.0:
                 raise ConfigError(f"{name} = {v} must lie in [0, 1]")
+        if nested_inside is not None and not 0.0 < nested_inside <= 1.0:
+            raise ConfigError(
+                f"nested_inside = {nested_inside} must lie in (0, 1] (or None: keep nested boxes)"
+            )
+        self.nested_inside = nested_inside
         if max_detections < 1:
             raise ConfigError(f"max_detections = {max_detections} must be ≥ 1")
         if proposals is not None and proposals < max_detections:
@@ -264,7 +316,10 @@ class Detector:
             else None
         )
         dets = []
-        for k in range(len(boxes)):
+        keep = range(len(boxes))
+        if self.nested_inside is not None:
+            keep = sorted(nested_keep(boxes, scores, labels, self.nested_inside))  # in torchvision's order
+        for k in keep:
             label = self.classes.ids[int(labels[k]) - 1]
             x1, y1, x2, y2 = (float(v) for v in boxes[k])
             if not (x2 > x1 and y2 > y1):

@@ -431,10 +431,11 @@ def timing_figures(records: list[dict[str, Any]], perceive: Any, mode: str) -> d
 
 def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = False) -> Any:
     """The :class:`~ravencam.perception.detector.Detector` of ``weights`` with the configured class list
-    (heads remapped by class id, as ``propose`` and ``evaluate`` do), the loop's ``perception.proposals``
-    and ``perception.short_side_px``, on CUDA when present, in the :func:`detector_precision` of a
-    lockstep or real-time run (torch loaded here)."""
-    from ravencam.perception.detector import Detector, default_device
+    (heads remapped by class id, as ``propose`` and ``evaluate`` do), the loop's ``perception.proposals``,
+    ``perception.short_side_px`` and ``perception.drop_nested``, on CUDA when present, in the
+    :func:`detector_precision` of a lockstep or real-time run (torch loaded here; int8 from the model's
+    recorded activation ranges, :func:`~ravencam.perception.int8.ranges_for_weights`)."""
+    from ravencam.perception.detector import NESTED_INSIDE, Detector, default_device
 
     p = settings.perception
     device = default_device()
@@ -446,6 +447,7 @@ def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = Fals
         proposals=p.proposals,
         max_detections=min(p.proposals, 50),
         short_side_px=p.short_side_px,
+        nested_inside=NESTED_INSIDE if p.drop_nested else None,
         bf16=precision == "bfloat16",
     )
     if precision == "int8":
