@@ -68,7 +68,7 @@ def test_the_shipped_model_in_int8_finds_what_it_finds_in_float32(shipped, rende
     for want, got in zip(fp32.detect(list(rendered_pair)), q.detect(list(rendered_pair))):
         assert len(want) >= 2
         want_labels, got_labels = Counter(d.label for d in want), Counter(d.label for d in got)
-        # the same objects, give or take one a doubtful detection in an eye
+        # the same objects, give or take one doubtful detection in an eye
         assert sum((want_labels - got_labels).values()) + sum((got_labels - want_labels).values()) <= 1
         for d in got:
             best = max((_iou(d.box, w.box) for w in want if w.label == d.label), default=0.0)
