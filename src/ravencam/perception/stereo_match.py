@@ -179,9 +179,10 @@ def _refine_plane(
     c0, c1 = max(0, math.floor(x0 - d_peak - reach)), min(width, math.ceil(x1 - d_peak + reach))
     if c1 - c0 < 3:
         return None
-    right = pair.right_rgb[y0:y1, c0:c1].astype(np.float32)
+    # only the sampled rows: the remap reads whole rows, and the gradient runs along them
+    right = pair.right_rgb[y0:y1:stride, c0:c1].astype(np.float32)
     right_dx = np.gradient(right, axis=1)
-    row = (ys - y0).astype(np.float32)[None, :]
+    row = ((ys - y0) // stride).astype(np.float32)[None, :]
     xc, yc = float(xs.mean()), float(ys.mean())
     dx, dy = xs - xc, ys.astype(np.float32) - yc
     d, slope_x, slope_y = d_peak, 0.0, 0.0
