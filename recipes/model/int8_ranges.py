@@ -15,7 +15,8 @@ from pathlib import Path
 
 from ravencam.perception.default_model import default_model_path
 from ravencam.perception.detector import Detector
-from ravencam.perception.int8 import calibrate_ranges, calibration_images, file_sha256, ranges_path_beside
+from ravencam.perception.int8 import calibrate_ranges, calibration_images, ranges_path_beside
+from ravencam.perception.weights import file_sha256
 
 
 def main() -> None:

@@ -15,12 +15,12 @@ from ravencam.errors import CheckpointError, ConfigError
 from ravencam.perception.int8 import (
     Int8Ranges,
     calibrate_ranges,
-    file_sha256,
     int8_available,
     quantize_detector,
     ranges_for_weights,
     ranges_path_beside,
 )
+from ravencam.perception.weights import file_sha256
 
 pytestmark = pytest.mark.skipif(not int8_available(), reason="this torch has no x86 quantization engine")
 

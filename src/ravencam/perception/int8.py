@@ -20,7 +20,6 @@ path, which needs ``torch.compile`` to be fast; where it is gone, :func:`int8_av
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import warnings
@@ -34,6 +33,7 @@ import numpy as np
 import torch
 
 from ravencam.errors import CheckpointError, ConfigError, OutputError
+from ravencam.perception.weights import file_sha256
 
 __all__ = [
     "INT8_PARTS",
@@ -193,9 +193,7 @@ def _set(model: Any, path: str, value: Any) -> None:
 
 
 def _example(part: str, channels: int) -> tuple[Any, ...]:
-    """An input of the part's shape, for FX's tracing (the RoI heads take pooled 7 × 7 or 14 × 14 crops)."""
-    if part.startswith("backbone"):
-        return (torch.zeros(1, 3, 64, 64).contiguous(memory_format=torch.channels_last),)
+    """An input of the part's shape, for FX's tracing: pooled 7 × 7 (box head) or 14 × 14 crops."""
     size = 7 if part == "roi_heads.box_head" else 14
     return (torch.zeros(2, channels, size, size),)
 
@@ -218,26 +216,22 @@ def _prepare(model: Any) -> dict[str, Any]:
     from torch.ao.quantization.quantize_fx import prepare_fx
 
     prepared = {}
-    out_channels = model.backbone.out_channels
+    channels = model.backbone.out_channels
     with _quiet():
         mapping = _qconfig_mapping()
         for part in _parts(model):
-            prepared[part] = prepare_fx(_get(model, part), mapping, _example(part, out_channels))
+            prepared[part] = prepare_fx(_get(model, part), mapping, _example(part, channels))
             _set(model, part, prepared[part])
-    model.backbone.out_channels = out_channels  # the RPN and RoI heads read it; FX does not keep it
     return prepared
 
 
 def _convert(model: Any, prepared: dict[str, Any], floats: dict[str, Any]) -> None:
     from torch.ao.quantization.quantize_fx import convert_fx
 
-    out_channels = model.backbone.out_channels
     torch.backends.quantized.engine = ENGINE
     with _quiet():
         for part, module in prepared.items():
-            int8 = convert_fx(module)
-            _set(model, part, _RoIPart(int8, floats[part]) if part.startswith("roi_heads") else int8)
-    model.backbone.out_channels = out_channels
+            _set(model, part, _RoIPart(convert_fx(module), floats[part]))
 
 
 class _RoIPart(torch.nn.Module):
@@ -265,7 +259,6 @@ def calibrate_ranges(
 
     _require_int8(detector)
     model = detector.model
-    out_channels = model.backbone.out_channels
     original = {part: _get(model, part) for part in _parts(model)}
     work = {part: copy.deepcopy(m) for part, m in original.items()}
     for part, m in work.items():
@@ -291,7 +284,6 @@ def calibrate_ranges(
         model.roi_heads.score_thresh = score_thresh
         for part, m in original.items():
             _set(model, part, m)
-        model.backbone.out_channels = out_channels
     unseen = [f"{part} {name}" for part, obs in parts.items() for name, (lo, hi) in obs.items() if lo > hi]
     if unseen:
         raise ConfigError(
@@ -319,7 +311,6 @@ def quantize_detector(detector: Any, ranges: Int8Ranges, *, source: str = "the i
             f"{sorted(parts)}; record them again for this model"
         )
     floats = {part: _get(model, part) for part in parts}
-    out_channels = model.backbone.out_channels
     prepared = _prepare(model)
     try:
         for part, module in prepared.items():
@@ -337,7 +328,6 @@ def quantize_detector(detector: Any, ranges: Int8Ranges, *, source: str = "the i
     except BaseException:
         for part, m in floats.items():  # the detector stays as it was, in float
             _set(model, part, m)
-        model.backbone.out_channels = out_channels
         raise
     _convert(model, prepared, floats)
 
@@ -350,15 +340,6 @@ def _require_int8(detector: Any) -> None:
             "int8 inference needs torch's FX quantization and its x86 engine, which this torch lacks; "
             "use perception.precision = float32"
         )
-
-
-def file_sha256(path: str | Path) -> str:
-    """The SHA-256 of a file's bytes, as hex."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def ranges_path_beside(weights: str | Path) -> Path:
@@ -401,7 +382,7 @@ def ranges_for_weights(
     Raises:
         CheckpointError: a ranges file found for these weights cannot be read.
     """
-    sha = file_sha256(weights)
+    sha = file_sha256(Path(weights))
     for path in (ranges_path_beside(weights), cache_dir() / "int8" / f"{sha[:16]}.json"):
         if path.is_file():
             ranges = Int8Ranges.load(path)

@@ -326,18 +326,18 @@ def detector_precision(
     instructions (``cpu_bf16``; None: :func:`~ravencam.perception.detector.cpu_has_bf16` asks this one),
     1.6× faster, and int8 on other CPUs where torch quantizes (``int8``; None:
     :func:`~ravencam.perception.int8.int8_available`: the RoI heads in int8), 1.2× faster a pair, both
-    at the same accuracy on the test scenes (docs/closed-loop.md, The detector's speed); float32 in lockstep (the same figures on
-    every machine) and on CUDA.
+    at the same accuracy on the test scenes (docs/closed-loop.md, The detector's speed); float32 in
+    lockstep (the same figures on every machine) and on CUDA.
 
     Raises:
         ConfigError: int8 asked for on CUDA or where torch cannot quantize.
     """
     precision = settings.perception.precision
-    if precision == "int8" and not device.startswith("cpu"):
-        raise ConfigError(f"perception.precision = int8 runs on the CPU; the detector is on {device}")
     if precision == "int8":
         from ravencam.perception.int8 import int8_available
 
+        if not device.startswith("cpu"):
+            raise ConfigError(f"perception.precision = int8 runs on the CPU; the detector is on {device}")
         if not (int8_available() if int8 is None else int8):
             raise ConfigError(
                 "perception.precision = int8 needs torch's FX quantization and its x86 engine, which this "
