@@ -7,10 +7,12 @@ trained near 720 px gets). Every way but one folds the BatchNorms into the convo
 (``fuse_bn``, the default); "BatchNorm not folded" shows what that saves. The other ways (issue 14): bfloat16 autocast (``Detector(bf16=True)``), fewer
 RPN proposals for the box head (``proposals``; torchvision's default keeps 1000), a smaller working size
 (``short_side_px``: 480 and 432 px), int8 from the activation ranges recorded for the weights
-(``Detector.quantize``, ``ravencam.perception.int8``). All use the same weights, in the same run, on the same rendered pairs (seeds (``--seed``, i),
+(``Detector.quantize``, ``ravencam.perception.int8``), nested parts kept (``nested_inside=None``; every
+other way drops them). All use the same weights, in the same run, on the same rendered pairs (seeds (``--seed``, i),
 test-scene ranges of recipes/model/test-scenes.toml when present): stereo-pair latency (median of
 ``--repeats`` per pair, the ways interleaved), the paper's accuracy on both eyes, the RMS error of the
-matched boxes' centres and the median error of the graspers' jaw tips (px).
+matched boxes' centres, the median error of the graspers' jaw tips (px) and the detections that match
+no object (the confusion matrix's background row).
 Run ``python bench/default_model.py --help``.
 """
 
@@ -76,6 +78,9 @@ def main() -> None:
         "native + bf16 + 300 proposals": lambda: Detector.from_checkpoint(
             weights, native_resolution=True, bf16=True, proposals=300
         ),
+        "100 proposals (nested kept)": lambda: Detector.from_checkpoint(
+            weights, proposals=100, nested_inside=None
+        ),
         "int8": lambda: _int8(Detector.from_checkpoint(weights), weights),
         "100 proposals + int8": lambda: _int8(Detector.from_checkpoint(weights, proposals=100), weights),
     }
@@ -102,8 +107,8 @@ def main() -> None:
         f"median of {args.repeats} calls per pair"
     )
     print(
-        f"{'way':<24} {'s/pair':>8} {'speed-up':>9} {'accuracy':>9} {'graspers':>9} {'blocks':>8} "
-        f"{'centre RMS px (h/v)':>20} {'tip px':>7}"
+        f"{'way':<28} {'s/pair':>8} {'speed-up':>9} {'accuracy':>9} {'graspers':>9} {'blocks':>8} "
+        f"{'centre RMS px (h/v)':>20} {'tip px':>7} {'unmatched':>9}"
     )
     for name in ways:
         t = float(np.median(times[name]))
@@ -111,9 +116,10 @@ def main() -> None:
         g, rms, tip = s["per_group"], s["rms_centre_error_px"], s["tip_error_px"]
         centre = f"{rms['horizontal']:.2f} / {rms['vertical']:.2f}" if rms["matches"] else "-"
         tip_px = f"{tip['median']:.2f}" if tip["count"] else "-"
+        unmatched = int(np.sum(np.asarray(s["confusion"]["rows_true_cols_predicted"])[-1, :-1]))
         print(
-            f"{name:<24} {t:8.3f} {base / t:8.2f}× {100 * s['accuracy']:8.1f}% "
-            f"{100 * g['grasper']['accuracy']:8.1f}% {100 * g['block']['accuracy']:7.1f}% {centre:>20} {tip_px:>7}"
+            f"{name:<28} {t:8.3f} {base / t:8.2f}× {100 * s['accuracy']:8.1f}% "
+            f"{100 * g['grasper']['accuracy']:8.1f}% {100 * g['block']['accuracy']:7.1f}% {centre:>20} {tip_px:>7} {unmatched:>9}"
         )
 
 
