@@ -11,7 +11,9 @@ Then one step of the camera between two frames (every 20th scene, each move lett
 start pose, and two zoom steps in one command, as the policy's edge guard sends for an object far out):
 per group of moves (zoom, tilt, pan, two-zoom) the tracks kept, their reference points' median error and
 their quality, with the camera's own motion measured (the default) and without
-(``Tracker(camera_motion=False)``).
+(``Tracker(camera_motion=False)``); and per group, and for the next frame with the camera still, the peak
+response of the whole image's shift alone, below which the tracker tries zooms
+(``tracking.ZOOM_BELOW``).
 
 Part 2, the loop (``--part loop``): ``run_simulated`` on the transfer scenario from the demo's displaced
 start (what ``make demo`` runs) with the shipped model (or ``--weights``), for each of ``--variants``
@@ -38,7 +40,7 @@ import numpy as np
 
 from ravencam.config import Settings
 from ravencam.geometry.detections import Detection, StereoDetections
-from ravencam.perception.tracking import Tracker
+from ravencam.perception.tracking import ZOOM_BELOW, Tracker, image_shift_px
 from ravencam.scene import truth_detections
 from ravencam.scene.rle import encode_rle
 from ravencam.sources.world import SimWorld
@@ -55,6 +57,15 @@ def _with_masks(dets: StereoDetections, render, truth) -> StereoDetections:
             with_mask.append(Detection(d.label, d.score, d.box, d.point, encode_rle(emap == obj.instance_id)))
         out.append(tuple(with_mask))
     return StereoDetections(*out)
+
+
+def _add_responses(out: list[float], before, after) -> None:
+    """The peak response of the whole image's shift from render ``before`` to ``after``, each eye."""
+    import cv2
+
+    for eye in ("left", "right"):
+        a, b = (cv2.cvtColor(getattr(r, eye).image, cv2.COLOR_RGB2GRAY) for r in (before, after))
+        out.append(image_shift_px(a, b)[1])
 
 
 def _ref(eye):
@@ -163,9 +174,12 @@ def camera_steps(settings: Settings, args) -> None:
     groups = {"zoom": ("I", "O"), "tilt": ("U", "D"), "pan": ("L", "R"), "two-zoom": ("II", "OO")}
     figures: dict[tuple[str, bool], tuple[list[int], list[float], list[float]]] = {}
     by_quality: list[tuple[float, float]] = []  # (quality, error px) just after the step, measured
+    responses: dict[str, list[float]] = {}  # the whole image's shift alone: its peak, per group and eye
     for k in range(0, args.frames - 1, 20):
         render0, truth0 = world.view(world.scene_at(k), pose, k)
         dets = _with_masks(truth_detections(truth0), render0, truth0)
+        still, _ = world.view(world.scene_at(k + 1), pose, k + 1)
+        _add_responses(responses.setdefault("still", []), render0, still)
         for move in ("I", "O", "U", "D", "L", "R", "II", "OO"):
             after = joints
             for letter in move:  # two letters: two steps in one command (the policy's far zoom out)
@@ -174,6 +188,7 @@ def camera_steps(settings: Settings, args) -> None:
                 world.scene_at(k + 1), camera_pose_of(kin.pose_of_joints(after, geometry), settings), k + 1
             )
             group = next(g for g, letters in groups.items() if move in letters)
+            _add_responses(responses.setdefault(group, []), render0, render1)
             for measured in (True, False):
                 tracker = Tracker(settings, camera_motion=measured)
                 tracker.update(render0.left.image, render0.right.image, 0.0, dets, detected_s=0.0)
@@ -205,6 +220,13 @@ def camera_steps(settings: Settings, args) -> None:
                 else f"{n}/{total} kept"
             )
         print(f"  {group} step{'s' if group == 'two-zoom' else ''}: " + "; ".join(parts))
+    print(
+        f"  the whole image's shift alone, its phase correlation's peak (both eyes; zooms are tried below "
+        f"{ZOOM_BELOW}): "
+        + "; ".join(
+            f"{group} {np.median(r):.2f} ({np.min(r):.2f}–{np.max(r):.2f})" for group, r in responses.items()
+        )
+    )
     q, e = np.array(by_quality).reshape(-1, 2).T
     print(
         "  just after one step, by quality (the policy holds below 0.5 once the detection is old): "
