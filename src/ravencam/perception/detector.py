@@ -31,6 +31,7 @@ __all__ = [
     "detect_pair",
     "encode_mask",
     "nested_keep",
+    "paste_masks",
 ]
 
 
@@ -83,6 +84,36 @@ def nested_keep(
         if not inner:
             kept.append(int(i))
     return np.asarray(kept, dtype=np.int64)
+
+
+def paste_masks(
+    mask_probs: torch.Tensor, boxes_px: torch.Tensor, height: int, width: int, thresh: float = 0.5
+) -> list[np.ndarray]:
+    """The RoI mask branch's ``(N, 1, M, M)`` probabilities as ``(H, W)`` bool masks of the image, one per
+    box ``(N, 4)`` px (``x0, y0, x1, y1``): torchvision's ``paste_masks_in_image`` then ``> thresh``, the
+    same pixels, but each mask resized and thresholded on its own box only. torchvision builds an
+    ``(H, W)`` float image per mask and stacks them (11 ms for three detections at 1280 × 720 on one
+    thread, 5 % of a left-eye detection), then compares all of it."""
+    from torchvision.models.detection.roi_heads import expand_boxes, expand_masks
+
+    if len(mask_probs) == 0:
+        return []
+    padded, scale = expand_masks(mask_probs, padding=1)  # torchvision's one-cell border, and its scale
+    boxes = expand_boxes(boxes_px.to(padded.dtype), scale).to(dtype=torch.int64).tolist()
+    out = []
+    for prob, (x0, y0, x1, y1) in zip(padded[:, 0], boxes):
+        h, w = max(y1 - y0 + 1, 1), max(x1 - x0 + 1, 1)  # paste_mask_in_image's TO_REMOVE
+        crop = torch.nn.functional.interpolate(
+            prob[None, None], size=(h, w), mode="bilinear", align_corners=False
+        )
+        mask = np.zeros((height, width), dtype=bool)
+        cy0, cy1, cx0, cx1 = max(y0, 0), min(y1 + 1, height), max(x0, 0), min(x1 + 1, width)
+        if cy1 > cy0 and cx1 > cx0:
+            mask[cy0:cy1, cx0:cx1] = (
+                (crop[0, 0, cy0 - y0 : cy1 - y0, cx0 - x0 : cx1 - x0] > thresh).cpu().numpy()
+            )
+        out.append(mask)
+    return out
 
 
 def default_device() -> str:
@@ -262,7 +293,7 @@ class Detector:
             outputs = [{k: v.float() if v.is_floating_point() else v for k, v in o.items()} for o in outputs]
         else:
             outputs = self._forward(images, originals)
-        return [self._detections(o) for o in outputs]
+        return [self._detections(o, hw) for o, hw in zip(outputs, originals)]
 
     def _batch(self, images_rgb: Sequence[np.ndarray], native: bool) -> ImageList:
         """The network's input: each image resized by torchvision's rule (short side ``min_size`` unless
@@ -294,21 +325,24 @@ class Detector:
         return ImageList(batch, [tuple(im.shape[:2]) for im in work])
 
     def _forward(self, images: ImageList, originals: list[tuple[int, int]]) -> list[dict[str, torch.Tensor]]:
-        """torchvision's ``GeneralizedRCNN.forward`` after its transform: boxes, masks and keypoints in the
-        pixels of the ``originals`` ``(H, W)``."""
+        """torchvision's ``GeneralizedRCNN.forward`` after its transform: boxes and keypoints in the pixels
+        of the ``originals`` ``(H, W)``, and the mask branch's ``(N, 1, M, M)`` ``mask_probs``."""
         model = self.model
         features = model.backbone(images.tensors)
         if isinstance(features, torch.Tensor):
             features = OrderedDict([("0", features)])
         proposals, _ = model.rpn(images, features)
         detections, _ = model.roi_heads(features, proposals, images.image_sizes)
+        for d in detections:  # pasted by _detections, on each box only (paste_masks)
+            if "masks" in d:
+                d["mask_probs"] = d.pop("masks")
         return model.transform.postprocess(detections, images.image_sizes, originals)
 
-    def _detections(self, out: dict[str, torch.Tensor]) -> tuple[Detection, ...]:
+    def _detections(self, out: dict[str, torch.Tensor], size: tuple[int, int]) -> tuple[Detection, ...]:
+        """The detections of one image of ``size`` ``(H, W)`` from :meth:`_forward`'s output."""
         boxes = out["boxes"].cpu().numpy().astype(np.float64)
         labels = out["labels"].cpu().numpy()
         scores = out["scores"].cpu().numpy().astype(np.float64)
-        masks = (out["masks"][:, 0] > self.mask_thresh).cpu().numpy() if "masks" in out else None
         # the keypoint branch's jaw tip where the model has one (continuous px); else from the mask
         tips = (
             out["keypoints"][:, 0, :2].cpu().numpy().astype(np.float64)
@@ -316,9 +350,14 @@ class Detector:
             else None
         )
         dets = []
-        keep = range(len(boxes))
+        keep = list(range(len(boxes)))
         if self.nested_inside is not None:
             keep = sorted(nested_keep(boxes, scores, labels, self.nested_inside))  # in torchvision's order
+        masks = None  # pasted for the detections kept, where a mask is wanted
+        if "mask_probs" in out and (self.with_masks or tips is None) and keep:
+            idx = torch.as_tensor(keep, device=out["boxes"].device)
+            pasted = paste_masks(out["mask_probs"][idx], out["boxes"][idx], *size, self.mask_thresh)
+            masks = dict(zip(keep, pasted))
         for k in keep:
             label = self.classes.ids[int(labels[k]) - 1]
             x1, y1, x2, y2 = (float(v) for v in boxes[k])
