@@ -7,8 +7,9 @@ trained near 720 px gets). Every way but one folds the BatchNorms into the convo
 (``fuse_bn``, the default); "BatchNorm not folded" shows what that saves. The other ways (issue 14): bfloat16 autocast (``Detector(bf16=True)``), fewer
 RPN proposals for the box head (``proposals``; torchvision's default keeps 1000), a smaller working size
 (``short_side_px``: 480 and 432 px), int8 from the activation ranges recorded for the weights
-(``Detector.quantize``, ``ravencam.perception.int8``), nested parts kept (``nested_inside=None``; every
-other way drops them). All use the same weights, in the same run, on the same rendered pairs (seeds (``--seed``, i),
+(``Detector.quantize``, ``ravencam.perception.int8``), the backbone through torch.compile as well
+(``Detector.compile``, compiled on the way's first pair, which is not timed), nested parts kept
+(``nested_inside=None``; every other way drops them). All use the same weights, in the same run, on the same rendered pairs (seeds (``--seed``, i),
 test-scene ranges of recipes/model/test-scenes.toml when present): stereo-pair latency (median of
 ``--repeats`` per pair, the ways interleaved), the paper's accuracy on both eyes, the RMS error of the
 matched boxes' centres, the median error of the graspers' jaw tips (px) and the detections that match
@@ -41,6 +42,12 @@ def _int8(detector: Detector, weights: Path) -> Detector:
     """``detector`` in int8, from the ranges beside ``weights`` (the shipped model's) or calibrated now."""
     ranges, source = ranges_for_weights(detector, weights, log=print)
     detector.quantize(ranges, source=str(source))
+    return detector
+
+
+def _compiled(detector: Detector) -> Detector:
+    """``detector`` with its backbone through torch.compile (compiled on its first, untimed, pair)."""
+    detector.compile(log=print)
     return detector
 
 
@@ -83,6 +90,9 @@ def main() -> None:
         ),
         "int8": lambda: _int8(Detector.from_checkpoint(weights), weights),
         "100 proposals + int8": lambda: _int8(Detector.from_checkpoint(weights, proposals=100), weights),
+        "100 proposals + int8 + compiled": lambda: _compiled(
+            _int8(Detector.from_checkpoint(weights, proposals=100), weights)
+        ),
     }
     chosen = args.ways.split(",") if args.ways else list(makers)
     ways = {k: makers[k]() for k in makers if k in chosen or k == "native 720p"}

@@ -83,13 +83,32 @@ def _no_leaks(request):
 
 
 @pytest.fixture(scope="session", autouse=True)
-def _own_cache(tmp_path_factory):
-    """ravencam's cache (int8 ranges of models calibrated on first use) in the session's temporary
-    folder, for this process and the subprocesses it starts, never in the user's home."""
-    before = os.environ.get("XDG_CACHE_HOME")
-    os.environ["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("cache"))
+def _eager_backbone():
+    """The suite's real-time loops run the eager backbone (``perception.compile = off`` where settings
+    come from the environment): torch.compile costs some 10 s a process, paid back over a run but not
+    over a test's few frames. tests/perception/test_compile.py compiles, and so do the detector-process
+    tests, whose settings take no environment."""
+    before = os.environ.get("RAVENCAM_PERCEPTION__COMPILE")
+    os.environ["RAVENCAM_PERCEPTION__COMPILE"] = "off"
     yield
     if before is None:
-        os.environ.pop("XDG_CACHE_HOME", None)
+        os.environ.pop("RAVENCAM_PERCEPTION__COMPILE", None)
     else:
-        os.environ["XDG_CACHE_HOME"] = before
+        os.environ["RAVENCAM_PERCEPTION__COMPILE"] = before
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _own_cache(tmp_path_factory):
+    """ravencam's cache (int8 ranges of models calibrated on first use) and torch.compile's (the
+    backbone's compiled code) in the session's temporary folder, for this process and the subprocesses it
+    starts: never in the user's home or a /tmp that outlives the session, so every run starts cold."""
+    names = ("XDG_CACHE_HOME", "TORCHINDUCTOR_CACHE_DIR")
+    before = {name: os.environ.get(name) for name in names}
+    for name in names:
+        os.environ[name] = str(tmp_path_factory.mktemp(name.lower()))
+    yield
+    for name, value in before.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value

@@ -262,6 +262,57 @@ def test_a_precision_that_is_not_one_of_the_four_is_refused_with_the_choices():
         settings_from_options(None, ["perception.precision=float16"], env={})
 
 
+def test_auto_compiles_the_backbone_in_real_time_on_a_cpu_in_float32_or_int8_where_a_compiler_is():
+    from ravencam.config.loader import settings_from_options
+    from ravencam.pipeline.perceiver import backbone_compiled
+
+    auto = Settings()
+    assert auto.perception.compile == "auto"
+    gxx = "/usr/bin/g++"
+    assert backbone_compiled(auto, "cpu", "int8", lockstep=False, compiler=gxx)
+    assert backbone_compiled(auto, "cpu", "float32", lockstep=False, compiler=gxx)
+    assert not backbone_compiled(auto, "cpu", "bfloat16", lockstep=False, compiler=gxx)
+    assert not backbone_compiled(auto, "cpu", "int8", lockstep=True, compiler=gxx)  # lockstep: eager
+    assert not backbone_compiled(auto, "cuda:0", "float32", lockstep=False, compiler=gxx)
+    assert not backbone_compiled(auto, "cpu", "int8", lockstep=False, compiler=None)
+    on = settings_from_options(None, ["perception.compile=on"], env={}).settings
+    assert backbone_compiled(on, "cpu", "float32", lockstep=True, compiler=gxx)
+    off = settings_from_options(None, [], env={"RAVENCAM_PERCEPTION__COMPILE": "off"}).settings
+    assert not backbone_compiled(off, "cpu", "int8", lockstep=False, compiler=gxx)
+
+
+def test_compile_on_without_a_cxx_compiler_is_one_sentence_and_a_bad_value_names_the_choices():
+    from ravencam.config.loader import settings_from_options
+    from ravencam.pipeline.perceiver import backbone_compiled
+
+    on = settings_from_options(None, ["perception.compile=on"], env={}).settings
+    with pytest.raises(
+        ConfigError,
+        match=r"^perception\.compile = on needs a C\+\+ compiler for torch\.compile \(g\+\+, c\+\+ or "
+        r"clang\+\+ on the PATH, or \$CXX\); none found: install one, or use auto or off$",
+    ):
+        backbone_compiled(on, "cpu", "int8", lockstep=False, compiler=None)
+    with pytest.raises(
+        ConfigError, match=r"perception\.compile = 'yes' from flag: input should be 'auto', 'on' or 'off'"
+    ):
+        settings_from_options(None, ["perception.compile=yes"], env={})
+
+
+def test_the_cxx_compiler_is_cxx_else_the_first_found_on_the_path(tmp_path, monkeypatch):
+    from ravencam.pipeline.perceiver import cxx_compiler
+
+    mine = tmp_path / "my-c++"
+    mine.write_text("#!/bin/sh\n")
+    mine.chmod(0o755)
+    monkeypatch.setenv("PATH", str(tmp_path))
+    monkeypatch.setenv("CXX", "my-c++")
+    assert cxx_compiler() == str(mine)
+    monkeypatch.delenv("CXX")
+    assert cxx_compiler() is None  # nothing else on this PATH
+    (tmp_path / "clang++").symlink_to(mine)
+    assert cxx_compiler() == str(tmp_path / "clang++")
+
+
 def test_each_frame_goes_to_the_detector_with_where_its_tracks_are():
     """A ``detect(frame, hints)`` gets the tracks as the frame before left them: each object's left box
     and the disparity of its reference point; a one-argument ``detect`` is called without them."""

@@ -47,6 +47,12 @@ class PerceptionSettings(BaseModel):
         "bfloat16 on such a CPU, int8 on other CPUs where torch quantizes; float32 in lockstep (figures "
         "alike on every machine) and on CUDA",
     )
+    compile: Literal["auto", "on", "off"] = Field(
+        "auto",
+        description="run the detector's backbone through torch.compile (inductor, its weights frozen into "
+        "the compiled code; some 10 s before a run starts, needs a C++ compiler): 1.1x faster a detection "
+        "on the CPU; auto: in real time on a CPU in float32 or int8 where a C++ compiler is found",
+    )
     worker: Literal["process", "thread"] = Field(
         "process",
         description="where the real-time loop's detector runs: a process of its own (it shares no "

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -24,6 +26,7 @@ from ravencam.perception.models import Preprocess, fuse_batch_norm
 from ravencam.perception.tips import jaw_tip
 
 __all__ = [
+    "CompiledBackbone",
     "Detector",
     "bgr_to_rgb",
     "cpu_has_bf16",
@@ -114,6 +117,58 @@ def paste_masks(
             )
         out.append(mask)
     return out
+
+
+@contextmanager
+def _quiet_cpp_extension() -> Iterator[None]:
+    """torch's C++ builder warns on a CPU-only machine that it found no CUDA runtime: not the user's news."""
+    logger = logging.getLogger("torch.utils.cpp_extension")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+class CompiledBackbone(torch.nn.Module):
+    """A backbone through ``torch.compile`` (inductor, its weights frozen into the compiled code as
+    constants, which lets it fold and prepack them: 0.91-0.94x the time of a left-eye detection with the
+    shipped model on one thread, the same boxes within 0.5 px), and the eager one it runs when compiling
+    fails (no C++ compiler, an inductor error: ``log`` is told once). Compiling happens on the first call
+    and again for each new input size."""
+
+    def __init__(self, eager: torch.nn.Module, *, log: Callable[[str], None] | None = None) -> None:
+        super().__init__()
+        self.eager = eager
+        self.out_channels = eager.out_channels  # what MaskRCNN's heads read of a backbone
+        self.failed = False
+        self._ran = False
+        self._log = log
+        object.__setattr__(self, "_compiled", torch.compile(eager, dynamic=False))  # not a second copy
+
+    def forward(self, x: torch.Tensor) -> Any:
+        if self.failed:
+            return self.eager(x)
+        import torch._inductor.config as inductor_config
+
+        try:
+            # read when a graph compiles; one compiling thread: no pool of worker processes that outlives
+            # the compile (2 cores gain little from it)
+            with inductor_config.patch(freezing=True, compile_threads=1), _quiet_cpp_extension():
+                out = self._compiled(x)
+        except Exception as err:  # noqa: BLE001 - any failure to compile leaves the eager backbone
+            if self._ran:
+                raise  # compiled and run before: an error of the network, as the eager one would raise it
+            self.failed = True
+            first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+            if self._log is not None:
+                self._log(
+                    f"torch.compile of the backbone failed ({type(err).__name__}: {first[:200]}); it runs uncompiled"
+                )
+            return self.eager(x)
+        self._ran = True
+        return out
 
 
 def default_device() -> str:
@@ -260,6 +315,18 @@ class Detector:
             raise ConfigError("a detector runs in bfloat16 or in int8, not both")
         quantize_detector(self, ranges, source=source)
         self.int8 = True
+
+    @property
+    def compiled(self) -> bool:
+        """The backbone runs through torch.compile (:meth:`compile`), and compiling has not failed."""
+        backbone = self.model.backbone
+        return isinstance(backbone, CompiledBackbone) and not backbone.failed
+
+    def compile(self, *, log: Callable[[str], None] | None = None) -> None:
+        """Run the backbone through ``torch.compile`` from now on (:class:`CompiledBackbone`: compiled on
+        the next detection, which takes some seconds; ``log`` is told if compiling fails)."""
+        if not isinstance(self.model.backbone, CompiledBackbone):
+            self.model.backbone = CompiledBackbone(self.model.backbone, log=log)
 
     def detect_pair(self, left_bgr: np.ndarray, right_bgr: np.ndarray) -> StereoDetections:
         """Detections of both eyes of a rectified pair (OpenCV images, same size), one forward pass."""

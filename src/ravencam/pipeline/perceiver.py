@@ -360,6 +360,43 @@ def detector_precision(
     return "int8" if int8 else "float32"
 
 
+def cxx_compiler() -> str | None:
+    """The C++ compiler torch.compile's inductor would build with (``$CXX``, else ``g++``, ``c++`` or
+    ``clang++`` on the PATH), or None."""
+    import os
+    import shutil
+
+    for name in (os.environ.get("CXX"), "g++", "c++", "clang++"):
+        if name and (found := shutil.which(name)):
+            return found
+    return None
+
+
+def backbone_compiled(
+    settings: Settings, device: str, precision: str, *, lockstep: bool, compiler: str | None | bool = True
+) -> bool:
+    """Whether the loop's detector runs its backbone through torch.compile (``perception.compile``):
+    ``auto`` in real time on the CPU in float32 or int8 (bfloat16 autocast under it is not measured)
+    where a C++ compiler is found (``compiler``; True: :func:`cxx_compiler` looks), not in lockstep (its
+    figures stay those of the eager network), nor on CUDA (not measured).
+
+    Raises:
+        ConfigError: ``on`` where no C++ compiler is found.
+    """
+    mode = settings.perception.compile
+    if mode == "off":
+        return False
+    found = cxx_compiler() if compiler is True else compiler
+    if mode == "on":
+        if not found:
+            raise ConfigError(
+                "perception.compile = on needs a C++ compiler for torch.compile (g++, c++ or clang++ on the "
+                "PATH, or $CXX); none found: install one, or use auto or off"
+            )
+        return True
+    return bool(found) and not lockstep and device.startswith("cpu") and precision in ("float32", "int8")
+
+
 def stereo_detect(detector: Any, settings: Settings, *, lockstep: bool = False) -> Detect:
     """``detect(frame)`` of a :class:`~ravencam.perception.detector.Detector` in the ``perception.stereo``
     mode (:func:`stereo_mode`): ``both`` detects in both eyes (one batch) and finds objects seen in one
@@ -455,6 +492,9 @@ def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = Fals
 
         ranges, source = ranges_for_weights(detector, weights, log=_tell)
         detector.quantize(ranges, source=str(source))
+    if backbone_compiled(settings, device, precision, lockstep=lockstep):
+        _tell("compiling the detector's backbone with torch.compile (before the run, some 10 s)")
+        detector.compile(log=_tell)
     return detector
 
 
@@ -501,8 +541,8 @@ def loop_detect(
 
 def _precision_of(detector: Any) -> str:
     """What a :class:`~ravencam.perception.detector.Detector` computes in, as :func:`detector_precision`
-    names it."""
-    return str(detector.precision)
+    names it, and ``, compiled`` where its backbone runs through torch.compile."""
+    return str(detector.precision) + (", compiled" if getattr(detector, "compiled", False) else "")
 
 
 def loop_perceiver(
