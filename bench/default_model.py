@@ -117,7 +117,7 @@ def main() -> None:
         f"median of {args.repeats} calls per pair"
     )
     print(
-        f"{'way':<28} {'s/pair':>8} {'speed-up':>9} {'accuracy':>9} {'graspers':>9} {'blocks':>8} "
+        f"{'way':<32} {'s/pair':>8} {'speed-up':>9} {'accuracy':>9} {'graspers':>9} {'blocks':>8} "
         f"{'centre RMS px (h/v)':>20} {'tip px':>7} {'unmatched':>9}"
     )
     for name in ways:
@@ -128,7 +128,7 @@ def main() -> None:
         tip_px = f"{tip['median']:.2f}" if tip["count"] else "-"
         unmatched = int(np.sum(np.asarray(s["confusion"]["rows_true_cols_predicted"])[-1, :-1]))
         print(
-            f"{name:<28} {t:8.3f} {base / t:8.2f}× {100 * s['accuracy']:8.1f}% "
+            f"{name:<32} {t:8.3f} {base / t:8.2f}× {100 * s['accuracy']:8.1f}% "
             f"{100 * g['grasper']['accuracy']:8.1f}% {100 * g['block']['accuracy']:7.1f}% {centre:>20} {tip_px:>7} {unmatched:>9}"
         )
 
