@@ -86,8 +86,7 @@ def _no_leaks(request):
 def _eager_backbone():
     """The suite's real-time loops run the eager backbone (``perception.compile = off`` where settings
     come from the environment): torch.compile costs some 10 s a process, paid back over a run but not
-    over a test's few frames. tests/perception/test_compile.py compiles, and so do the detector-process
-    tests, whose settings take no environment."""
+    over a test's few frames. tests/perception/test_compile.py compiles."""
     before = os.environ.get("RAVENCAM_PERCEPTION__COMPILE")
     os.environ["RAVENCAM_PERCEPTION__COMPILE"] = "off"
     yield

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from ravencam.perception.detector import CompiledBackbone, Detector
+from ravencam.pipeline.perceiver import _precision_of
 
 
 def _image(tiny_run) -> np.ndarray:
@@ -30,6 +31,10 @@ def test_the_compiled_backbone_finds_what_the_eager_one_finds(tiny_run):
     assert [d.label for d in got] == [d.label for d in expected]
     np.testing.assert_allclose([d.box for d in got], [d.box for d in expected], atol=0.5)
     np.testing.assert_allclose([d.score for d in got], [d.score for d in expected], atol=1e-3)
+    assert (_precision_of(compiled), _precision_of(eager)) == (
+        "float32, compiled",
+        "float32",
+    )  # the run's label
     compiled.compile()  # twice: still one wrapper
     assert isinstance(compiled.model.backbone.eager, torch.nn.Module)
     assert not isinstance(compiled.model.backbone.eager, CompiledBackbone)
@@ -55,6 +60,6 @@ def test_a_backbone_that_cannot_be_compiled_runs_eager_and_says_so_once(tiny_run
     assert len(said) == 1
     assert said[0].startswith("torch.compile of the backbone failed (InductorError: ")
     assert "/nonexistent/c++" in said[0] and said[0].endswith("; it runs uncompiled")
-    assert not detector.compiled
+    assert not detector.compiled and _precision_of(detector) == "float32"
     for got in (first, second):
         assert [d.box for d in got] == [d.box for d in expected]  # the eager network, exactly

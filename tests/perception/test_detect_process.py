@@ -32,7 +32,7 @@ def _frame(tiny_run, k: int = 0) -> StereoFrame:
 
 def test_the_detector_process_gives_the_detections_made_here_and_ends_when_closed(tiny_run):
     weights = tiny_run.out / "best.pt"
-    # eager here and there: the compiled child is the next test's
+    # eager: a compile costs ~10 s a process (tests/perception/test_compile.py compiles)
     settings = settings_from_options(
         None, ["perception.stereo=both", "perception.compile=off"], env={}
     ).settings
@@ -67,8 +67,8 @@ def test_a_file_that_is_no_checkpoint_is_refused_by_the_detector_process_with_it
 def test_the_real_time_loop_with_its_detector_in_a_process_loads_no_torch_and_a_killed_loop_leaves_no_traceback(
     tiny_run,
 ):
-    """The loop's process asks the child for its device and precision (its backbone compiled there)
-    instead of loading torch itself (seconds at start and hundreds of MB that the loop never uses). Then the loop is killed (SIGKILL, a
+    """The loop's process asks the child for its device and precision instead of loading torch itself
+    (seconds at start and hundreds of MB that the loop never uses). Then the loop is killed (SIGKILL, a
     crash) while its detector works: the child's answer meets a closed pipe, and the child ends at once,
     with no traceback in the terminal the loop ran in."""
     import subprocess
@@ -79,7 +79,7 @@ def test_the_real_time_loop_with_its_detector_in_a_process_loads_no_torch_and_a_
         "import os, signal, sys, cv2\n"
         "from ravencam.config.loader import settings_from_options\n"
         "from ravencam.pipeline.perceiver import loop_perceiver\n"
-        "options = ['perception.stereo=left+match', 'perception.compile=on']\n"
+        "options = ['perception.stereo=left+match', 'perception.compile=off']\n"
         "settings = settings_from_options(None, options, env={}).settings\n"
         f"perceive, label = loop_perceiver({str(tiny_run.out / 'best.pt')!r}, settings, lockstep=False)\n"
         "print(label, 'torch' in sys.modules, flush=True)\n"
@@ -89,7 +89,7 @@ def test_the_real_time_loop_with_its_detector_in_a_process_loads_no_torch_and_a_
     )
     # the child inherits the loop's stderr: run() returns once the child has ended too and closed it
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    settings = settings_from_options(None, ["perception.compile=on"], env={}).settings
+    settings = settings_from_options(None, ["perception.compile=off"], env={}).settings
     assert out.stdout.strip() == f"model best.pt (left+match, {_label(settings)}) False", (
         out.stdout + out.stderr
     )

@@ -133,8 +133,8 @@ def _quiet_cpp_extension() -> Iterator[None]:
 
 class CompiledBackbone(torch.nn.Module):
     """A backbone through ``torch.compile`` (inductor, its weights frozen into the compiled code as
-    constants, which lets it fold and prepack them: 0.91-0.94x the time of a left-eye detection with the
-    shipped model on one thread, the same boxes within 0.5 px), and the eager one it runs when compiling
+    constants, which lets it fold and prepack them: 0.89-0.94x the time of a detection with the shipped
+    model on one thread, the same boxes within 0.5 px), and the eager one it runs when compiling
     fails (no C++ compiler, an inductor error: ``log`` is told once). Compiling happens on the first call
     and again for each new input size."""
 

@@ -471,7 +471,9 @@ def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = Fals
     (heads remapped by class id, as ``propose`` and ``evaluate`` do), the loop's ``perception.proposals``,
     ``perception.short_side_px`` and ``perception.drop_nested``, on CUDA when present, in the
     :func:`detector_precision` of a lockstep or real-time run (torch loaded here; int8 from the model's
-    recorded activation ranges, :func:`~ravencam.perception.int8.ranges_for_weights`)."""
+    recorded activation ranges, :func:`~ravencam.perception.int8.ranges_for_weights`), its backbone
+    through torch.compile where :func:`backbone_compiled` says so (compiled by its first detection: the
+    real-time loop's :func:`warm_up`, before the run)."""
     from ravencam.perception.detector import NESTED_INSIDE, Detector, default_device
 
     p = settings.perception
@@ -493,7 +495,7 @@ def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = Fals
         ranges, source = ranges_for_weights(detector, weights, log=_tell)
         detector.quantize(ranges, source=str(source))
     if backbone_compiled(settings, device, precision, lockstep=lockstep):
-        _tell("compiling the detector's backbone with torch.compile (before the run, some 10 s)")
+        _tell("compiling the detector's backbone with torch.compile (on its first detection, some 10 s)")
         detector.compile(log=_tell)
     return detector
 
