@@ -288,8 +288,8 @@ def test_compile_on_without_a_cxx_compiler_is_one_sentence_and_a_bad_value_names
     on = settings_from_options(None, ["perception.compile=on"], env={}).settings
     with pytest.raises(
         ConfigError,
-        match=r"^perception\.compile = on needs a C\+\+ compiler for torch\.compile \(g\+\+, c\+\+ or "
-        r"clang\+\+ on the PATH, or \$CXX\); none found: install one, or use auto or off$",
+        match=r"^perception\.compile = on needs the C\+\+ compiler torch\.compile builds with \(\$CXX, else "
+        r"g\+\+ on the PATH\); none found: install one, or use auto or off$",
     ):
         backbone_compiled(on, "cpu", "int8", lockstep=False, compiler=None)
     with pytest.raises(
@@ -298,7 +298,7 @@ def test_compile_on_without_a_cxx_compiler_is_one_sentence_and_a_bad_value_names
         settings_from_options(None, ["perception.compile=yes"], env={})
 
 
-def test_the_cxx_compiler_is_cxx_else_the_first_found_on_the_path(tmp_path, monkeypatch):
+def test_the_cxx_compiler_is_cxx_else_g_plus_plus_as_torch_compile_picks_it(tmp_path, monkeypatch):
     from ravencam.pipeline.perceiver import cxx_compiler
 
     mine = tmp_path / "my-c++"
@@ -307,10 +307,11 @@ def test_the_cxx_compiler_is_cxx_else_the_first_found_on_the_path(tmp_path, monk
     monkeypatch.setenv("PATH", str(tmp_path))
     monkeypatch.setenv("CXX", "my-c++")
     assert cxx_compiler() == str(mine)
+    (tmp_path / "g++").symlink_to(mine)
+    monkeypatch.setenv("CXX", "/nonexistent/c++")
+    assert cxx_compiler() is None  # torch.compile would build with $CXX alone, and fail
     monkeypatch.delenv("CXX")
-    assert cxx_compiler() is None  # nothing else on this PATH
-    (tmp_path / "clang++").symlink_to(mine)
-    assert cxx_compiler() == str(tmp_path / "clang++")
+    assert cxx_compiler() == str(tmp_path / "g++")
 
 
 def test_each_frame_goes_to_the_detector_with_where_its_tracks_are():

@@ -361,15 +361,12 @@ def detector_precision(
 
 
 def cxx_compiler() -> str | None:
-    """The C++ compiler torch.compile's inductor would build with (``$CXX``, else ``g++``, ``c++`` or
-    ``clang++`` on the PATH), or None."""
+    """The C++ compiler torch.compile's inductor builds with, as its ``cpp.cxx`` default picks it
+    (``$CXX``, else ``g++``; ``clang++`` on macOS), where it is found; else None."""
     import os
     import shutil
 
-    for name in (os.environ.get("CXX"), "g++", "c++", "clang++"):
-        if name and (found := shutil.which(name)):
-            return found
-    return None
+    return shutil.which(os.environ.get("CXX", "clang++" if sys.platform == "darwin" else "g++"))
 
 
 def backbone_compiled(
@@ -390,8 +387,8 @@ def backbone_compiled(
     if mode == "on":
         if not found:
             raise ConfigError(
-                "perception.compile = on needs a C++ compiler for torch.compile (g++, c++ or clang++ on the "
-                "PATH, or $CXX); none found: install one, or use auto or off"
+                "perception.compile = on needs the C++ compiler torch.compile builds with ($CXX, else g++ on "
+                "the PATH); none found: install one, or use auto or off"
             )
         return True
     return bool(found) and not lockstep and device.startswith("cpu") and precision in ("float32", "int8")
