@@ -10,7 +10,8 @@ import pytest
 
 from ravencam.config.policy import PolicyConfig
 from ravencam.config.rules import ControlRules
-from ravencam.control import CameraPolicy, Observation, Proposal
+from ravencam.control import CameraPolicy, Limit, Observation, Proposal
+
 
 DT = 1 / 30
 
@@ -264,6 +265,43 @@ def test_an_object_far_out_or_cut_by_the_border_zooms_out_two_steps_in_one_comma
     assert pol.step(Observation(2 * DT, P(r=0.5, n=1), alone), 2 * DT).commands == ""  # given up
     pol = quick(expected=("left_grasper",), lost_after_s=0.0, far_zoom_out_steps=1)
     assert pol.step(Observation(0.0, P(r=0.5, n=1), alone), 0.0).commands == "O"  # one step, as asked
+
+
+AT_ZOOM_END = {"O": Limit(0, "it would clamp at actuator_min (limits: actuator_min)")}
+
+
+def test_a_move_that_would_clamp_is_not_decided_and_spends_no_rate_slot_budget_or_search():
+    # the camera at the end of its zoom, a grasper cut by the border: the keep-in-view zoom out is
+    # wanted on every frame and cannot go; it must not use up the slots and the budget a pan needs
+    pol = quick(max_command_rate_hz=5.0, max_moves_per_minute=5)
+    cut = (("left_grasper", -1.0, 0.0),)
+    ds = [
+        pol.step(Observation(t, P(r=0.5, n=1), cut, limits=AT_ZOOM_END), t)
+        for t in [k * 0.1 for k in range(100)]
+    ]
+    assert all(d.commands == "" for d in ds)
+    assert ds[0].at_limit == "zoom out ×2 not sent: it would clamp at actuator_min (limits: actuator_min)"
+    assert "left_grasper cut by the border: zoom out 2 steps to keep it in view" in ds[0].reason
+    assert "rate limit" not in ds[-1].reason and "motion budget" not in ds[-1].reason
+    # the centroid moves left (toward the cut grasper): the pan goes at once, the zoom out still left out
+    d = pol.step(Observation(10.0, P(u=-0.5, r=0.5, n=1), cut, limits=AT_ZOOM_END), 10.0)
+    assert d.commands == "L" and d.at_limit.startswith("zoom out ×2 not sent")
+    # one step before the end: one of the two goes, and the rest is said
+    one_left = {"O": Limit(1, "it would clamp at actuator_min (limits: …)")}
+    d = quick().step(Observation(0.0, P(r=0.5, n=1), cut, limits=one_left), 0.0)
+    assert (d.commands, d.zoom_steps) == ("O", 1)
+    assert d.at_limit == "zoom out ×2 not sent: it would clamp at actuator_min (limits: …); zoom out ×1 sent"
+    # a search for a missing grasper at the zoom's end spends nothing of its budget
+    pol = quick(expected=("left_grasper",), lost_after_s=0.0, recovery_max_moves=3)
+    alone = (("red_block", 0.0, 0.0),)
+    for k in range(20):
+        assert pol.step(Observation(k * DT, P(r=0.5, n=1), alone, limits=AT_ZOOM_END), k * DT).commands == ""
+    d = pol.step(Observation(1.0, P(r=0.5, n=1), alone), 1.0)  # the zoom free again: the search goes on
+    assert d.commands == "OO" and "zoom out 2 steps to find left_grasper" in d.reason
+    # with the policy off (the paper's rules) a move at its limit is left out too
+    off = CameraPolicy(PolicyConfig(enabled=False))
+    d = off.step(Observation(0.0, P(zoom="out", pan="left"), limits=AT_ZOOM_END), 0.0)
+    assert d.commands == "L" and d.at_limit.startswith("zoom out ×1 not sent")
 
 
 def test_far_zoom_out_steps_is_checked():

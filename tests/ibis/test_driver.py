@@ -144,9 +144,20 @@ def test_at_limit_names_the_moves_that_would_clamp_and_the_loop_sends_the_rest(f
     assert _within_limits(driver, unchanged) == (unchanged, "")
 
 
+def test_the_policy_is_told_the_arm_s_limits_before_it_decides(framed_arm):
+    from ravencam.pipeline.loop import _arm_limits
+
+    driver = framed_arm.connect()
+    limits = _arm_limits(driver, 2)  # the boot pose: tilt both ways and zoom out at their limits
+    assert sorted(limits) == ["D", "O", "U"]
+    assert limits["U"].steps == 0 and limits["U"].why.startswith("it would clamp at bottom_max")
+    assert limits["O"].steps == 0 and "actuator_min" in limits["O"].why
+    assert _arm_limits(None, 2) == {} and _arm_limits(object(), 2) == {}  # no arm, or one that cannot say
+
+
 def test_a_zoom_of_two_steps_counts_both_against_the_limit_and_the_loop_sends_the_one_that_fits(framed_arm):
     from ravencam.control.policy import PolicyDecision
-    from ravencam.pipeline.loop import _within_limits
+    from ravencam.pipeline.loop import _arm_limits, _within_limits
 
     driver = framed_arm.connect()
     for _ in range(2):  # two steps in from the boot pose, where the actuator sits at its limit
@@ -154,6 +165,7 @@ def test_a_zoom_of_two_steps_counts_both_against_the_limit_and_the_loop_sends_th
         for _ in range(3):
             framed_arm.fresh_state()
     assert driver.at_limit("O") == {} and list(driver.at_limit("OO")) == ["O"]
+    assert _arm_limits(driver, 2)["O"].steps == 1  # of the policy's two steps, one still goes
     send, why = _within_limits(driver, PolicyDecision(zoom="out", pan="left", zoom_steps=2, reason="r"))
     assert send.commands == "OL" and why.startswith("zoom out ×2 not sent: it would clamp at")
     assert why.endswith("; zoom out ×1 sent")

@@ -139,3 +139,24 @@ def test_an_object_one_eye_sees_cut_by_the_border_counts_as_at_the_edge(arm):
             assert len(objects) == len(paired) + 1
             label, x, y = objects[-1]
             assert label == grasper.label and x == expected and -1 < y < 1
+
+
+def test_at_the_end_of_the_zoom_the_policy_leaves_the_zoom_out_and_the_loop_says_why(request):
+    # the boot pose: the actuator at its zoom-out limit. A zoom out wanted on every frame (to find the
+    # graspers, or to keep one in view) must not be decided, so that it spends no rate slot or budget
+    sim = ArmSimulator("framed", reboot_delay_s=0.0)
+    url = serve_url(sim, f"loop-{request.node.name}")
+    try:
+        with ArmDriver(url) as driver:
+            driver.wait_for_state()
+            world = SimWorld.scenario("transfer", seed=3, frames=8, camera=SMALL, start="")
+            loop = DriveLoop(settings_fast(), driver, autonomy="on")
+            records = [loop.step(f, detect) for f in frames(world, sim, 4)]
+    finally:
+        close_url(url)
+    wanted = [r for r in records if r.decision is not None and r.decision.at_limit]
+    assert wanted, "the boot pose must make the loop want a zoom out"
+    for r in wanted:
+        assert "O" not in r.decision.commands and "O" not in r.sent
+        assert r.refused.startswith("zoom out ×") and "not sent: it would clamp at" in r.refused
+    assert "O" not in sim.executed

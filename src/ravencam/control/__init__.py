@@ -1,6 +1,6 @@
 """Control: the paper's single-frame rules (zoom / tilt / pan) and the proposal they produce."""
 
-from ravencam.control.policy import CameraPolicy, Observation, PolicyDecision
+from ravencam.control.policy import CameraPolicy, Limit, Observation, PolicyDecision
 from ravencam.control.proposal import COMMAND_LETTERS, Pan, Proposal, Tilt, Zoom
 from ravencam.control.rules import (
     PAN_CODES,
@@ -26,6 +26,7 @@ __all__ = [
     "TILT_CODES",
     "PAN_CODES",
     "CameraPolicy",
+    "Limit",
     "Observation",
     "PolicyDecision",
 ]

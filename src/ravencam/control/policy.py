@@ -11,6 +11,11 @@ and forth, and a single missed detection moves it. This policy adds, each switch
   of waiting is a frame without the object), and no move undoes one sent on its axis less than
   ``min_reversal_s`` ago (zoom out excepted);
 - a command-rate limit and a motion budget (moves per minute);
+- the arm's joint limits: a move that would clamp at one now (``Observation.limits``) is not decided,
+  a zoom of several steps keeps the steps that fit, and what was dropped is said
+  (``PolicyDecision.at_limit``): the rate limit, the motion budget, the reversal rule and the search's
+  budget count only the moves that can go (at the end of the zoom, a keep-in-view zoom out wanted on
+  every frame would otherwise spend the budget that a pan needs);
 - hold when perception is stale or sees too few objects: the frame is older than ``stale_after_s``, or
   the detection behind an object is, unless the object is tracked (docs/closed-loop.md, Tracking) with a
   quality of at least ``track_min_quality`` and its detection is younger than ``track_max_age_s``;
@@ -31,14 +36,15 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 
 from ravencam.config.policy import PolicyConfig
 from ravencam.config.rules import ControlRules
 from ravencam.control.proposal import COMMAND_LETTERS, Proposal
-from ravencam.moves import LETTER_OF, OPPOSITE, WORD_OF
+from ravencam.moves import LETTER_OF, NAME_OF, OPPOSITE, WORD_OF
 
-__all__ = ["Observation", "PolicyDecision", "CameraPolicy"]
+__all__ = ["Limit", "Observation", "PolicyDecision", "CameraPolicy"]
 
 _AXES = ("zoom", "tilt", "pan")
 _EDGE_HYSTERESIS = 0.05  # an edge-triggered zoom out goes on until the object is this much further in
@@ -49,6 +55,15 @@ _FAR = 0.9  # an object this far out of the half view is out of it in one eye, o
 
 def _steps(n: int) -> str:
     return f" {n} steps" if n > 1 else ""
+
+
+@dataclass(frozen=True)
+class Limit:
+    """A move the arm cannot make in full from where it is: ``steps`` of it still go (0: none) before the
+    joint limit that ``why`` names (``"it would clamp at actuator_min (limits: …)"``)."""
+
+    steps: int
+    why: str
 
 
 @dataclass(frozen=True)
@@ -64,7 +79,8 @@ class Observation:
     the image's border (partly out of view: the other eye cannot see them), at ±1 on the axis they
     cross. ``detection_age_s`` and ``quality``, per paired object of ``objects`` when they are tracked: the age at
     ``time_s`` of the detection behind it and its tracking quality (0 … 1); empty when every object was
-    detected in this very frame.
+    detected in this very frame. ``limits``: per move letter (``I O U D L R``) that the arm cannot make
+    in full now, a :class:`Limit` (``ArmDriver.at_limit``; empty: none known).
     """
 
     time_s: float
@@ -72,6 +88,7 @@ class Observation:
     objects: tuple[tuple[str, float, float], ...] = ()
     detection_age_s: tuple[float, ...] = ()
     quality: tuple[float, ...] = ()
+    limits: Mapping[str, Limit] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -84,6 +101,7 @@ class PolicyDecision:
     reason: str = ""
     smoothed: tuple[float, float, float] | None = None  # (u, v, r) / h_visible
     zoom_steps: int = 1  # steps of the zoom in this one command (a zoom out for an object out of view)
+    at_limit: str = ""  # the moves wanted but not decided, as they would clamp at a joint limit, and why
 
     @property
     def commands(self) -> str:
@@ -103,6 +121,37 @@ def _toward(x: float, y: float, edge: float) -> tuple[str, str]:
     pan = ("right" if x > 0 else "left") if abs(x) > edge else "none"
     tilt = ("up" if y < 0 else "down") if abs(y) > edge else "none"
     return pan, tilt
+
+
+def _reachable(decision: PolicyDecision, limits: Mapping[str, Limit]) -> PolicyDecision:
+    """``decision`` without the moves that would clamp at a joint limit (``limits``), a zoom cut to the
+    steps that still go; ``at_limit`` says what was dropped and why, as the loop's refusal would have:
+    ``"zoom out ×2 not sent: it would clamp at actuator_min (…)"``."""
+    if not limits or not decision.commands:
+        return decision
+    moves = {axis: getattr(decision, axis) for axis in _AXES}
+    zoom_steps, notes = decision.zoom_steps, []
+    for axis, move in moves.items():
+        letter = COMMAND_LETTERS.get(move)
+        limit = limits.get(letter) if letter else None
+        steps = zoom_steps if axis == "zoom" else 1
+        if limit is None or limit.steps >= steps:
+            continue
+        note = f"{NAME_OF[letter]} ×{steps} not sent: {limit.why}"
+        if limit.steps > 0:  # the steps before the limit still go
+            zoom_steps = limit.steps
+            note += f"; {NAME_OF[letter]} ×{limit.steps} sent"
+        else:
+            moves[axis] = "none"
+        notes.append(note)
+    if not notes:
+        return decision
+    return replace(
+        decision,
+        **moves,
+        zoom_steps=zoom_steps if moves["zoom"] != "none" else 1,
+        at_limit="; ".join(filter(None, [decision.at_limit, *notes])),
+    )
 
 
 @dataclass
@@ -151,9 +200,8 @@ class CameraPolicy:
         """The moves to send at ``now_s`` for the newest observation."""
         p, cfg = obs.proposal, self.config
         if not cfg.enabled:
-            return self._sent(
-                PolicyDecision(p.zoom, p.tilt, p.pan, "policy off: the frame's proposal"), now_s
-            )
+            decision = PolicyDecision(p.zoom, p.tilt, p.pan, "policy off: the frame's proposal")
+            return self._sent(_reachable(decision, obs.limits), now_s)
         age = now_s - obs.time_s
         if age > cfg.stale_after_s:
             self._hold()
@@ -192,7 +240,7 @@ class CameraPolicy:
             self._s.smoothed,
             zoom_steps=steps if moves["zoom"] == "out" else 1,
         )
-        return self._limited(decision, now_s)
+        return self._limited(decision, now_s, obs.limits)
 
     # -- pieces ---------------------------------------------------------------------------------
 
@@ -314,8 +362,10 @@ class CameraPolicy:
             out[axis] = s.active[axis]
         return out
 
-    def _limited(self, decision: PolicyDecision, now_s: float) -> PolicyDecision:
-        """Apply the command-rate limit and the motion budget to a decision that moves."""
+    def _limited(self, decision: PolicyDecision, now_s: float, limits: Mapping[str, Limit]) -> PolicyDecision:
+        """Drop the moves that would clamp at a joint limit, then apply the command-rate limit and the
+        motion budget to a decision that still moves."""
+        decision = _reachable(decision, limits)
         if not decision.commands:
             return decision
         cfg, sent = self.config, self._s.sent
@@ -325,11 +375,13 @@ class CameraPolicy:
             return PolicyDecision(
                 reason=f"{decision.reason}; wait: rate limit {cfg.max_command_rate_hz:g} Hz",
                 smoothed=decision.smoothed,
+                at_limit=decision.at_limit,
             )
         if len(sent) >= cfg.max_moves_per_minute:
             return PolicyDecision(
                 reason=f"{decision.reason}; hold: motion budget {cfg.max_moves_per_minute}/min spent",
                 smoothed=decision.smoothed,
+                at_limit=decision.at_limit,
             )
         return self._sent(decision, now_s)
 
@@ -439,7 +491,7 @@ class CameraPolicy:
             f"recover: looking for {', '.join(self._sought(obs.time_s))}; zoom out{_steps(steps)}",
             zoom_steps=steps,
         )
-        return self._limited(decision, now_s)
+        return self._limited(decision, now_s, obs.limits)
 
     def _search_steps(self) -> int:
         """Steps of a search's zoom out: the long one (``far_zoom_out_steps``: the object sought is out of

@@ -17,12 +17,12 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from ravencam.config.settings import Settings
-from ravencam.control.policy import CameraPolicy, Observation, PolicyDecision
+from ravencam.control.policy import CameraPolicy, Limit, Observation, PolicyDecision
 from ravencam.control.proposal import COMMAND_LETTERS
 from ravencam.errors import ArmError
 from ravencam.geometry.detections import StereoDetections
 from ravencam.geometry.pose import CameraPose
-from ravencam.moves import NAME_OF
+from ravencam.moves import AXIS_OF, MOVES, NAME_OF
 from ravencam.pipeline.controls import Autonomy, LoopControls
 from ravencam.pipeline.frame import FrameAnalysis, analyze_frame, camera_pose_of
 
@@ -45,7 +45,8 @@ class ArmLink(Protocol):
 
     def send(self, proposal: Any) -> list: ...
 
-    # optional: ``at_limit(moves) -> {letter: why}``, the moves that would clamp at a joint limit now
+    # optional: ``at_limit(moves) -> {letter: why}``, the moves that would clamp at a joint limit now;
+    # the policy then leaves them out (``Observation.limits``) and the loop sends none of them
 
 
 @dataclass
@@ -176,6 +177,26 @@ def _tracked(
     return tuple(ages), tuple(quality)
 
 
+def _arm_limits(arm: ArmLink | None, most_steps: int) -> dict[str, Limit]:
+    """The moves the arm cannot make in full now, for the policy (:class:`Limit` per letter: how many
+    of ``most_steps`` steps of a zoom, or of the one step of a tilt or pan, still go); empty without an
+    arm, or one that cannot say."""
+    at_limit = getattr(arm, "at_limit", None)
+    if at_limit is None:
+        return {}
+    out = {}
+    for letter in MOVES:
+        steps = most_steps if AXIS_OF[letter] == "zoom" else 1
+        blocked = at_limit(letter * steps)
+        if letter not in blocked:
+            continue
+        go = steps - 1
+        while go > 0 and letter in at_limit(letter * go):
+            go -= 1
+        out[letter] = Limit(go, blocked[letter])
+    return out
+
+
 def _within_limits(arm: ArmLink, decision: PolicyDecision) -> tuple[PolicyDecision, str]:
     """The decision without the moves that would clamp at a joint limit (the driver would refuse them,
     and the letters after them; of a zoom of several steps, the one step that would not clamp still
@@ -289,6 +310,7 @@ class DriveLoop:
             analysis.proposal,
             _normalised_objects(analysis, self.settings.camera, detections),
             *_tracked(analysis, detections),
+            limits=_arm_limits(self.arm, max(1, self.settings.policy.far_zoom_out_steps)),
         )
         now = self.clock()
         if pedals:
@@ -302,15 +324,17 @@ class DriveLoop:
             record.refused = "a pedal is (or was just) pressed: autonomy paused"
         elif held is not None:
             record.refused = f"holding: {held}"
-        elif autonomy == "on" and decision.commands and self.arm is not None:
-            send, at_limit = _within_limits(self.arm, decision)
-            if at_limit:
-                record.refused = at_limit
+        elif autonomy == "on" and self.arm is not None:
+            # the policy left out the moves that would clamp (decision.at_limit); the arm may have moved
+            # since the policy read its limits, and the driver would refuse what clamps now
+            send, clamps = _within_limits(self.arm, decision)
+            notes = [decision.at_limit, clamps]
             if send.commands:
                 try:
                     self.arm.send(send)
                     record.sent = send.commands
                 except ArmError as err:
-                    record.refused = str(err) if not at_limit else f"{at_limit}; {err}"
+                    notes.append(str(err))
+            record.refused = "; ".join(filter(None, notes)) or None
         latency["command"] = self.clock() - t3
         return record
