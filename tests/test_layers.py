@@ -46,6 +46,7 @@ PUBLIC = {
         "TILT_CODES",
         "PAN_CODES",
         "CameraPolicy",
+        "Limit",
         "Observation",
         "PolicyDecision",
     ],

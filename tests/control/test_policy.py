@@ -12,7 +12,6 @@ from ravencam.config.policy import PolicyConfig
 from ravencam.config.rules import ControlRules
 from ravencam.control import CameraPolicy, Limit, Observation, Proposal
 
-
 DT = 1 / 30
 
 
