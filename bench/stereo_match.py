@@ -15,7 +15,8 @@ visible mask): its disparity against the truth of the pixels it compared and of 
 on ``--seed``'s pairs and on those of ``--matcher-seeds`` (7 and 99), then pooled (``--matcher-only``
 stops there; no model is loaded).
 
-Run ``python bench/stereo_match.py [--pairs 12] [--threads 2] [--matcher-only] [--matcher-seeds 7,99]``.
+Run ``python bench/stereo_match.py [--pairs 12] [--threads 2] [--matcher-only] [--matcher-seeds 7,99]
+[--set KEY=VALUE ...]`` (``--set``: the settings the model runs with, e.g. ``perception.precision=float32``).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ravencam.config import Settings
+from ravencam.config.loader import settings_from_options
 from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.geometry.pairing import pair_stereo
 from ravencam.perception.default_model import default_model_path
@@ -117,11 +118,20 @@ def main() -> None:
         default="7,99",
         help="more scene seeds for the matcher alone (scenes differ: one seed's figure can flatter it)",
     )
+    ap.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="settings of the model's runs (perception.precision=float32, perception.compile=off, …)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     config = load_scene_config(TEST_SCENES) if TEST_SCENES.is_file() else SceneConfig()
     renderer = Renderer(config.camera)
-    settings = Settings(camera=config.camera)
+    settings = settings_from_options(None, args.set, env={}).settings.model_copy(
+        update={"camera": config.camera}
+    )
     seeds = [args.seed, *(int(s) for s in args.matcher_seeds.split(",") if s.strip())]
     pooled, pooled_ref = [], {"grasper": [], "block": []}
     for seed in seeds:
@@ -205,7 +215,8 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.1f} on 2 cores")
     print(
         f"\n{args.pairs} pairs {config.camera.width}×{config.camera.height}, torch threads {args.threads}, "
-        f"model {weights.name}, {settings.perception.proposals} proposals"
+        f"model {weights.name}, {settings.perception.proposals} proposals, {det.precision}"
+        f"{', compiled' if det.compiled else ''}" + (f" ({' '.join(args.set)})" if args.set else "")
     )
     for w in rows:
         acc = reports[w].summary()["accuracy"]

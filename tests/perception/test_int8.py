@@ -75,6 +75,22 @@ def test_the_shipped_model_in_int8_finds_what_it_finds_in_float32(shipped, rende
             assert best > 0.8, (d.label, best)
 
 
+def test_the_int8_mask_branch_gives_each_detection_its_own_mask(shipped, rendered_pair):
+    """Each RoI of a batch gets the mask it gets alone, the same on every call: torch's quantized
+    transposed convolution did not (up to 44 in logits off for batches of two or more, and not the same
+    twice), so the mask predictor stays float32; the matcher compares each detection's mask."""
+    _, q = shipped
+    x = q._batch([rendered_pair[0]], False).tensors
+    boxes = [torch.tensor([[10.0, 10.0, 60.0, 60.0], [200.0, 100.0, 300.0, 180.0], [20.0, 5.0, 90.0, 70.0]])]
+    heads = q.model.roi_heads
+    with torch.inference_mode():
+        pooled = heads.mask_roi_pool(q.model.backbone(x), boxes, [tuple(x.shape[-2:])])
+        batch = [heads.mask_predictor(heads.mask_head(pooled)) for _ in range(3)]
+        alone = torch.cat([heads.mask_predictor(heads.mask_head(pooled[i : i + 1])) for i in range(3)])
+    assert all(torch.equal(batch[0], b) for b in batch[1:])
+    assert float((batch[0] - alone).abs().max()) < 1e-4
+
+
 def test_a_frame_without_objects_gives_no_detections_in_int8(shipped):
     """torch's quantized RoI heads crash the process on an empty batch; a frame with nothing in it
     (the loop's grey warm-up frames) takes their float form."""
@@ -182,6 +198,12 @@ def test_ranges_that_do_not_fit_the_network_are_refused_naming_the_file(tiny_run
         CheckpointError, match=r"^r\.json: ranges for the parts .* record them again for this model$"
     ):
         quantize_detector(_tiny(tiny_run), Int8Ranges(without), source="r.json")
+    # a file of an earlier version also holds the mask predictor's, which now stays float: not read
+    older = {**ranges.parts, "roi_heads.mask_predictor": {"activation_post_process_0": (0.0, 1.0)}}
+    kept = _tiny(tiny_run)
+    quantize_detector(kept, Int8Ranges(older), source="r.json")
+    assert type(kept.model.roi_heads.mask_predictor).__name__ == "MaskRCNNPredictor"
+    assert type(kept.model.roi_heads.mask_head).__name__ == "_RoIPart"
     with pytest.raises(ConfigError, match="int8 calibration needs at least one image; none given"):
         calibrate_ranges(_tiny(tiny_run), [])
     blind = _tiny(tiny_run)

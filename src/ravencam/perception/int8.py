@@ -52,10 +52,14 @@ VERSION = 1
 # (its depthwise and narrow 1 × 1 convolutions are bound by memory) and its coarser features moved the
 # boxes (centre RMS error 10.8 → 14.8 px on the test pairs) and the jaw tips (9.6 → 12.8 px). The RPN and
 # the box and tip predictors stay float32 too: small, and their outputs are the boxes' and tips' numbers.
+# So does the mask predictor (its 2 × 2 transposed convolution and the 1 × 1 to the classes): torch's
+# quantized transposed convolution (x86 engine, torch 2.14) gives each RoI of a batch of two or more a
+# mask that is not its own, up to 44 in logits from the one it gives that RoI alone, and not the same
+# from one call to the next (found 2026-12-22: the matcher, which compares each detection's mask, lost
+# objects that it found with float32 masks).
 INT8_PARTS = (
     "roi_heads.box_head",
     "roi_heads.mask_head",
-    "roi_heads.mask_predictor",
     "roi_heads.keypoint_head",
 )
 
@@ -235,8 +239,9 @@ def _convert(model: Any, prepared: dict[str, Any], floats: dict[str, Any]) -> No
 
 
 class _RoIPart(torch.nn.Module):
-    """An int8 RoI head, and its float form for a frame without detections: torch's quantized transposed
-    convolution crashes the process on an empty batch (torch 2.14)."""
+    """An int8 RoI head, and its float form for a frame without detections: torch's quantized kernels
+    are not to be trusted with an empty batch (the transposed convolution, int8 until 2026-12-22,
+    crashed the process on one; torch 2.14)."""
 
     def __init__(self, int8: torch.nn.Module, empty: torch.nn.Module) -> None:
         super().__init__()
@@ -305,7 +310,8 @@ def quantize_detector(detector: Any, ranges: Int8Ranges, *, source: str = "the i
     _require_int8(detector)
     model = detector.model
     parts = _parts(model)
-    if set(parts) != set(ranges.parts):
+    # ranges of a part that now stays float (recorded by an earlier ravencam) are not needed
+    if not set(parts) <= set(ranges.parts):
         raise CheckpointError(
             f"{source}: ranges for the parts {sorted(ranges.parts)}, but this model's int8 parts are "
             f"{sorted(parts)}; record them again for this model"
