@@ -3,9 +3,10 @@
 On a CPU without bfloat16 instructions (AVX2 only) float32 is the detector's only fast format, and a
 left-eye detection of the shipped model takes 0.25–0.35 s on one core: with the worker always busy that
 makes the detection behind the loop's objects 0.5–0.7 s old. Static post-training quantization (torch's
-FX graph mode, the ``x86`` engine: fbgemm's int8 kernels) computes the box head and the mask and tip
-branches, most of a detection's arithmetic after the backbone, in int8 with float scales: 0.82× the time
-of a pair at the same accuracy on the 16 test pairs (docs/model-card.md, Inference options).
+FX graph mode, the ``x86`` engine: fbgemm's int8 kernels) computes the box head and the convolutions of
+the mask and tip branches, most of a detection's arithmetic after the backbone, in int8 with float
+scales (the mask's upsampling stays float32: :data:`INT8_PARTS`): 0.82× the time of a pair at the same
+accuracy on the 16 test pairs (docs/model-card.md, Inference options).
 
 Quantizing needs each activation's range. :func:`calibrate_ranges` records them (min and max) over a
 few images; :func:`quantize_detector` builds the int8 network from them. The ranges are small (a pair
