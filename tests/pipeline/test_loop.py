@@ -159,4 +159,5 @@ def test_at_the_end_of_the_zoom_the_policy_leaves_the_zoom_out_and_the_loop_says
     for r in wanted:
         assert "O" not in r.decision.commands and "O" not in r.sent
         assert r.refused.startswith("zoom out ×") and "not sent: it would clamp at" in r.refused
+        assert r.to_json()["decision"]["at_limit"] == r.decision.at_limit  # in the run log, shadow or on
     assert "O" not in sim.executed

@@ -99,6 +99,8 @@ class StepRecord:
             )
         if self.decision is not None:
             out["decision"] = {"commands": self.decision.commands, "reason": self.decision.reason}
+            if self.decision.at_limit:  # wanted, but would clamp at a joint limit: shadow runs show it too
+                out["decision"]["at_limit"] = self.decision.at_limit
         out["sent"] = self.sent
         out["refused"] = self.refused
         out["latency_ms"] = {k: round(v * 1000, 3) for k, v in self.latency_s.items()}
