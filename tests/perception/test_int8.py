@@ -75,20 +75,28 @@ def test_the_shipped_model_in_int8_finds_what_it_finds_in_float32(shipped, rende
             assert best > 0.8, (d.label, best)
 
 
-def test_the_int8_mask_branch_gives_each_detection_its_own_mask(shipped, rendered_pair):
-    """Each RoI of a batch gets the mask it gets alone, the same on every call: torch's quantized
-    transposed convolution did not (up to 44 in logits off for batches of two or more, and not the same
-    twice), so the mask predictor stays float32; the matcher compares each detection's mask."""
+def test_the_int8_roi_heads_give_each_detection_its_own_mask_tip_and_box(shipped, rendered_pair):
+    """Each RoI of a batch gets from the int8 heads what it gets alone, the same on every call. torch's
+    quantized transposed convolution did not (up to 44 in logits off for batches of two or more, and not
+    the same twice), so the mask predictor stays float32: the matcher compares each detection's mask."""
     _, q = shipped
     x = q._batch([rendered_pair[0]], False).tensors
     boxes = [torch.tensor([[10.0, 10.0, 60.0, 60.0], [200.0, 100.0, 300.0, 180.0], [20.0, 5.0, 90.0, 70.0]])]
     heads = q.model.roi_heads
+    size = [tuple(x.shape[-2:])]
+    branches = {
+        "mask": (heads.mask_roi_pool, lambda p: heads.mask_predictor(heads.mask_head(p))),
+        "tip": (heads.keypoint_roi_pool, lambda p: heads.keypoint_predictor(heads.keypoint_head(p))),
+        "box": (heads.box_roi_pool, lambda p: torch.cat(heads.box_predictor(heads.box_head(p)), 1)),
+    }
     with torch.inference_mode():
-        pooled = heads.mask_roi_pool(q.model.backbone(x), boxes, [tuple(x.shape[-2:])])
-        batch = [heads.mask_predictor(heads.mask_head(pooled)) for _ in range(3)]
-        alone = torch.cat([heads.mask_predictor(heads.mask_head(pooled[i : i + 1])) for i in range(3)])
-    assert all(torch.equal(batch[0], b) for b in batch[1:])
-    assert float((batch[0] - alone).abs().max()) < 1e-4
+        features = q.model.backbone(x)
+        for name, (pool, branch) in branches.items():
+            pooled = pool(features, boxes, size)
+            batch = [branch(pooled) for _ in range(3)]
+            alone = torch.cat([branch(pooled[i : i + 1]) for i in range(len(pooled))])
+            assert all(torch.equal(batch[0], b) for b in batch[1:]), name
+            assert float((batch[0] - alone).abs().max()) < 1e-4, name
 
 
 def test_a_frame_without_objects_gives_no_detections_in_int8(shipped):
