@@ -7,6 +7,8 @@ defaults: ring 0.5 ± 0.1, tolerance 0.3, hysteresis 0.5 (pan exits at 0.15, zoo
 import math
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from ravencam.config.policy import PolicyConfig
 from ravencam.config.rules import ControlRules
@@ -365,3 +367,30 @@ def test_expected_classes_must_be_known():
 
     with pytest.raises(ValidationError, match=r"policy.expected names unknown classes \['scalpel'\]"):
         Settings(policy=PolicyConfig(expected=("scalpel",)))
+
+
+_MOVES = {"zoom": ("none", "in", "out"), "tilt": ("none", "up", "down"), "pan": ("none", "left", "right")}
+
+
+@given(
+    zoom=st.sampled_from(_MOVES["zoom"]),
+    tilt=st.sampled_from(_MOVES["tilt"]),
+    pan=st.sampled_from(_MOVES["pan"]),
+    zoom_steps=st.integers(1, 4),
+    limits=st.dictionaries(st.sampled_from("IOUDLR"), st.integers(0, 4), max_size=6),
+)
+def test_no_move_left_in_a_decision_would_clamp_and_what_was_left_out_is_said(
+    zoom, tilt, pan, zoom_steps, limits
+):
+    from ravencam.control.policy import PolicyDecision, _reachable
+
+    decision = PolicyDecision(zoom, tilt, pan, "r", zoom_steps=zoom_steps if zoom != "none" else 1)
+    out = _reachable(decision, {k: Limit(v, f"it would clamp at {k}") for k, v in limits.items()})
+    wanted = decision.commands
+    for letter in set(out.commands):
+        assert out.commands.count(letter) <= limits.get(letter, 99)  # none beyond the steps that fit
+        assert letter in wanted
+    cut = [m for m in dict.fromkeys(wanted) if wanted.count(m) > limits.get(m, 99)]
+    assert sorted(m for m in dict.fromkeys(wanted) if out.commands.count(m) < wanted.count(m)) == sorted(cut)
+    assert bool(out.at_limit) == bool(cut) and all(f"clamp at {m}" in out.at_limit for m in cut)
+    assert out.reason == "r" and (out.commands == wanted) == (not cut)
