@@ -11,7 +11,9 @@ from ravencam.geometry import StereoDetections
 from ravencam.ibis import kinematics as kin
 from ravencam.ibis.driver import ArmDriver
 from ravencam.ibis.sim import ArmSimulator, close_url, serve_url
+from ravencam.pipeline.drive import _Health
 from ravencam.pipeline.loop import DriveLoop
+from ravencam.pipeline.report import _health_rows
 from ravencam.scene import truth_detections
 from ravencam.sources import StereoFrame
 from ravencam.sources.world import SimWorld
@@ -151,7 +153,12 @@ def test_at_the_end_of_the_zoom_the_policy_leaves_the_zoom_out_and_the_loop_says
             driver.wait_for_state()
             world = SimWorld.scenario("transfer", seed=3, frames=8, camera=SMALL, start="")
             loop = DriveLoop(settings_fast(), driver, autonomy="on")
-            records = [loop.step(f, detect) for f in frames(world, sim, 4)]
+            health = _Health(2.0, time.monotonic())
+            records = []
+            for f in frames(world, sim, 4):
+                records.append(loop.step(f, detect))
+                health.see(driver, records[-1], time.monotonic())
+            summary = health.summary(driver)
     finally:
         close_url(url)
     wanted = [r for r in records if r.decision is not None and r.decision.at_limit]
@@ -161,3 +168,7 @@ def test_at_the_end_of_the_zoom_the_policy_leaves_the_zoom_out_and_the_loop_says
         assert r.refused.startswith("zoom out ×") and "not sent: it would clamp at" in r.refused
         assert r.to_json()["decision"]["at_limit"] == r.decision.at_limit  # in the run log, shadow or on
     assert "O" not in sim.executed
+    # the run's summary says how many of the refused steps wanted a move at a joint limit
+    assert summary["at_limit_steps"] == len(wanted) and summary["refused_steps"] >= len(wanted)
+    row = dict(_health_rows(summary))["steps refused or held"]
+    assert row == f"{summary['refused_steps']} ({len(wanted)} wanted a move at a joint limit)"

@@ -92,12 +92,14 @@ class _Health:
         self.limit_s, self.t0 = limit_s, t0
         self.longest_s = 0.0
         self.refused = 0
+        self.at_limit = 0
 
     def see(self, driver: Any, step: StepRecord, now: float) -> None:
         state = driver.state
         age = now - (state.t_s if state is not None else self.t0)
         self.longest_s = max(self.longest_s, age)
         self.refused += step.refused is not None
+        self.at_limit += step.decision is not None and bool(step.decision.at_limit)
 
     def summary(self, driver: Any) -> dict[str, Any]:
         return {
@@ -106,6 +108,7 @@ class _Health:
             "silent_limit_s": self.limit_s,
             "silent": self.longest_s > self.limit_s,
             "refused_steps": self.refused,
+            "at_limit_steps": self.at_limit,  # steps that wanted a move the arm's joint limits forbid
         }
 
 

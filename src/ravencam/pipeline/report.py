@@ -86,9 +86,16 @@ def _health_rows(health: dict[str, Any]) -> list[tuple[str, str]]:
             f"{'up' if health['link_up'] else 'DOWN'} at the end; longest silence "
             f"{health['longest_silence_s']:.2f} s (limit {health['silent_limit_s']:g} s){silent}",
         ),
-        ("steps refused or held", str(health["refused_steps"])),
+        ("steps refused or held", _refused(health)),
     ]
     return rows
+
+
+def _refused(health: dict[str, Any]) -> str:
+    """The steps refused or held, and how many of them wanted a move a joint limit forbids (a camera at
+    the end of its zoom with a grasper at the border wants one on nearly every step)."""
+    n, at_limit = health["refused_steps"], health.get("at_limit_steps", 0)
+    return f"{n} ({at_limit} wanted a move at a joint limit)" if at_limit else str(n)
 
 
 def _timing_rows(timing: dict[str, Any]) -> list[tuple[str, str]]:
