@@ -50,7 +50,7 @@ class DriveResult:
 
     ``records``: the run log's lines; ``metrics``: their figures (:func:`closed_loop_metrics`);
     ``link``: the driver's counters; ``health``: the arm link over the run (longest silence, steps
-    refused, whether it stayed silent past the limit); ``interrupted``: Ctrl-C, SIGTERM or the controls
+    refused, of them those that wanted a move at a joint limit, whether it stayed silent past the limit); ``interrupted``: Ctrl-C, SIGTERM or the controls
     ended it; ``failure``: the one sentence that stopped it early (recording failed), else None.
     """
 
