@@ -382,10 +382,10 @@ _MOVES = {"zoom": ("none", "in", "out"), "tilt": ("none", "up", "down"), "pan": 
 def test_no_move_left_in_a_decision_would_clamp_and_what_was_left_out_is_said(
     zoom, tilt, pan, zoom_steps, limits
 ):
-    from ravencam.control.policy import PolicyDecision, _reachable
+    from ravencam.control.policy import PolicyDecision, within_limits
 
     decision = PolicyDecision(zoom, tilt, pan, "r", zoom_steps=zoom_steps if zoom != "none" else 1)
-    out = _reachable(decision, {k: Limit(v, f"it would clamp at {k}") for k, v in limits.items()})
+    out = within_limits(decision, {k: Limit(v, f"it would clamp at {k}") for k, v in limits.items()})
     wanted = decision.commands
     for letter in set(out.commands):
         assert out.commands.count(letter) <= limits.get(letter, 99)  # none beyond the steps that fit

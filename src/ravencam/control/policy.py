@@ -44,7 +44,7 @@ from ravencam.config.rules import ControlRules
 from ravencam.control.proposal import COMMAND_LETTERS, Proposal
 from ravencam.moves import LETTER_OF, NAME_OF, OPPOSITE, WORD_OF
 
-__all__ = ["Limit", "Observation", "PolicyDecision", "CameraPolicy"]
+__all__ = ["Limit", "Observation", "PolicyDecision", "CameraPolicy", "within_limits"]
 
 _AXES = ("zoom", "tilt", "pan")
 _EDGE_HYSTERESIS = 0.05  # an edge-triggered zoom out goes on until the object is this much further in
@@ -123,7 +123,7 @@ def _toward(x: float, y: float, edge: float) -> tuple[str, str]:
     return pan, tilt
 
 
-def _reachable(decision: PolicyDecision, limits: Mapping[str, Limit]) -> PolicyDecision:
+def within_limits(decision: PolicyDecision, limits: Mapping[str, Limit]) -> PolicyDecision:
     """``decision`` without the moves that would clamp at a joint limit (``limits``), a zoom cut to the
     steps that still go; ``at_limit`` says what was dropped and why, as the loop's refusal would have:
     ``"zoom out ×2 not sent: it would clamp at actuator_min (…)"``."""
@@ -201,7 +201,7 @@ class CameraPolicy:
         p, cfg = obs.proposal, self.config
         if not cfg.enabled:
             decision = PolicyDecision(p.zoom, p.tilt, p.pan, "policy off: the frame's proposal")
-            return self._sent(_reachable(decision, obs.limits), now_s)
+            return self._sent(within_limits(decision, obs.limits), now_s)
         age = now_s - obs.time_s
         if age > cfg.stale_after_s:
             self._hold()
@@ -365,7 +365,7 @@ class CameraPolicy:
     def _limited(self, decision: PolicyDecision, now_s: float, limits: Mapping[str, Limit]) -> PolicyDecision:
         """Drop the moves that would clamp at a joint limit, then apply the command-rate limit and the
         motion budget to a decision that still moves."""
-        decision = _reachable(decision, limits)
+        decision = within_limits(decision, limits)
         if not decision.commands:
             return decision
         cfg, sent = self.config, self._s.sent

@@ -17,12 +17,11 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from ravencam.config.settings import Settings
-from ravencam.control.policy import CameraPolicy, Limit, Observation, PolicyDecision
-from ravencam.control.proposal import COMMAND_LETTERS
+from ravencam.control.policy import CameraPolicy, Limit, Observation, PolicyDecision, within_limits
 from ravencam.errors import ArmError
 from ravencam.geometry.detections import StereoDetections
 from ravencam.geometry.pose import CameraPose
-from ravencam.moves import AXIS_OF, MOVES, NAME_OF
+from ravencam.moves import AXIS_OF, MOVES
 from ravencam.pipeline.controls import Autonomy, LoopControls
 from ravencam.pipeline.frame import FrameAnalysis, analyze_frame, camera_pose_of
 
@@ -179,15 +178,15 @@ def _tracked(
     return tuple(ages), tuple(quality)
 
 
-def _arm_limits(arm: ArmLink | None, most_steps: int) -> dict[str, Limit]:
-    """The moves the arm cannot make in full now, for the policy (:class:`Limit` per letter: how many
-    of ``most_steps`` steps of a zoom, or of the one step of a tilt or pan, still go); empty without an
-    arm, or one that cannot say."""
+def _arm_limits(arm: ArmLink | None, most_steps: int, letters: str = MOVES) -> dict[str, Limit]:
+    """The moves of ``letters`` the arm cannot make in full now (:class:`Limit` per letter: how many of
+    ``most_steps`` steps of a zoom, or of the one step of a tilt or pan, still go); empty without an arm,
+    or one that cannot say."""
     at_limit = getattr(arm, "at_limit", None)
     if at_limit is None:
         return {}
     out = {}
-    for letter in MOVES:
+    for letter in dict.fromkeys(letters):
         steps = most_steps if AXIS_OF[letter] == "zoom" else 1
         blocked = at_limit(letter * steps)
         if letter not in blocked:
@@ -200,25 +199,16 @@ def _arm_limits(arm: ArmLink | None, most_steps: int) -> dict[str, Limit]:
 
 
 def _within_limits(arm: ArmLink, decision: PolicyDecision) -> tuple[PolicyDecision, str]:
-    """The decision without the moves that would clamp at a joint limit (the driver would refuse them,
-    and the letters after them; of a zoom of several steps, the one step that would not clamp still
-    goes), and a sentence naming those; ``(decision, "")`` when none would, or when the arm cannot say
-    (``at_limit`` is optional in :class:`ArmLink`)."""
-    at_limit = getattr(arm, "at_limit", None)
-    blocked = at_limit(decision.commands) if at_limit is not None else {}
-    if not blocked:
+    """The decision without the moves that would clamp at a joint limit now (the driver would refuse
+    them, and the letters after them; of a zoom of several steps, the steps that fit still go), and a
+    sentence naming those; ``(decision, "")`` when none would, or when the arm cannot say (``at_limit`` is
+    optional in :class:`ArmLink`). The policy's own filter (:func:`within_limits`) on limits read again:
+    the arm may have moved since the policy read them."""
+    if not decision.commands:
         return decision, ""
-    notes = {m: f"{NAME_OF[m]} ×{decision.commands.count(m)} not sent: {why}" for m, why in blocked.items()}
-    zoom = COMMAND_LETTERS.get(decision.zoom)
-    if zoom in blocked and decision.zoom_steps > 1 and zoom not in at_limit(zoom):
-        del blocked[zoom]  # the one step before the limit still goes
-        decision = replace(decision, zoom_steps=1)
-        notes[zoom] += f"; {NAME_OF[zoom]} ×1 sent"
-    keep = {
-        axis: "none" if COMMAND_LETTERS.get(getattr(decision, axis)) in blocked else getattr(decision, axis)
-        for axis in ("zoom", "tilt", "pan")
-    }
-    return replace(decision, **keep), "; ".join(notes.values())
+    limits = _arm_limits(arm, max(1, decision.zoom_steps), decision.commands)
+    checked = within_limits(replace(decision, at_limit=""), limits)
+    return replace(checked, at_limit=decision.at_limit), checked.at_limit
 
 
 class DriveLoop:
