@@ -99,7 +99,10 @@ class _Health:
         age = now - (state.t_s if state is not None else self.t0)
         self.longest_s = max(self.longest_s, age)
         self.refused += step.refused is not None
-        self.at_limit += step.decision is not None and bool(step.decision.at_limit)
+        # of those, the ones a joint limit stopped (a shadow run refuses nothing, so counts none)
+        self.at_limit += (
+            step.refused is not None and step.decision is not None and bool(step.decision.at_limit)
+        )
 
     def summary(self, driver: Any) -> dict[str, Any]:
         return {
