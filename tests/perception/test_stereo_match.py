@@ -88,6 +88,28 @@ def test_two_places_that_fit_alike_give_nan_not_a_guess():
     assert abs(d[0] - 60) < 0.25
 
 
+def _as_grey(rgb):
+    return np.repeat(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)[..., None], 3, axis=2)
+
+
+def test_colour_tells_a_red_block_from_a_green_one_of_the_same_grey():
+    red = np.array([200, 40, 40], np.uint8)
+    greens = np.array([[40, g, 40] for g in range(256)], np.uint8)
+    greys = cv2.cvtColor(greens[None], cv2.COLOR_RGB2GRAY)[0]
+    green = greens[int(np.argmax(greys == _as_grey(red[None, None])[0, 0, 0]))]
+    assert (_as_grey(green[None, None]) == _as_grey(red[None, None])).all()
+    left = np.full((64, 320, 3), 128, np.uint8)
+    right = left.copy()
+    left[20:44, 200:230] = red
+    right[20:44, 170:200] = red  # the red block at disparity 30 …
+    right[20:44, 100:130] = green  # … and a green one at 100, the same in grey
+    box = [[196, 16, 234, 48]]  # the block and a rim of the board
+    d, score = match_boxes(_as_grey(left), _as_grey(right), box, disparity_range_px=(10, 150))
+    assert np.isnan(d[0]) and score[0] > 0.9  # in grey the two fit alike
+    d, score = match_boxes(left, right, box, disparity_range_px=(10, 150))
+    assert abs(d[0] - 30) < 0.25 and score[0] > 0.9
+
+
 def test_no_boxes_give_empty_outputs():
     left, right = shifted_texture(1, 10.0, 2.0)
     d, score = match_boxes(left, right, np.zeros((0, 4)), (2.0, 80.0))

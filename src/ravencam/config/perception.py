@@ -64,7 +64,10 @@ class PerceptionSettings(BaseModel):
         "range (fewer places that fit alike, but a wrong match can then hold on)",
     )
     match_min_score: float = Field(
-        0.5, ge=-1, le=1, description="normalised cross-correlation below which a stereo match is not trusted"
+        0.4,
+        ge=-1,
+        le=1,
+        description="normalised cross-correlation (in colour) below which a stereo match is not trusted",
     )
     track: bool = Field(
         True, description="carry detected objects from frame to frame between detections (optical flow)"

@@ -41,7 +41,7 @@ __all__ = [
     "shifted_detection",
 ]
 
-MIN_SCORE = 0.5  # zero-mean NCC below which a peak is not trusted
+MIN_SCORE = 0.4  # zero-mean NCC (in colour) below which a peak is not trusted
 MAX_TEMPLATE_ROWS = 96  # taller boxes are sampled on every k-th row: rows add no horizontal information
 TIP_WINDOW_PX = 32  # half size of the window matched around a reference point (a grasper's jaw tip)
 UNIQUE_MARGIN = 0.1  # a second peak (outside the best one's lobe) within this of its score: ambiguous
@@ -73,23 +73,13 @@ def disparity_range_px(camera: StereoCamera, pairing: PairingConfig) -> tuple[fl
     return f_b / pairing.max_depth_mm, f_b / pairing.min_depth_mm
 
 
-def _gray(image: Any, what: str) -> np.ndarray:
+def _check_image(image: Any, what: str) -> np.ndarray:
     if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3 or image.size == 0:
         shape = getattr(image, "shape", None)
         raise InputError(f"{what}: expected a non-empty (H, W, 3) uint8 RGB image, got shape {shape}")
     if image.dtype != np.uint8:
         raise InputError(f"{what}: expected uint8 pixels, got {image.dtype}")
-    return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY).astype(np.float32)
-
-
-def _gray_pair(left_rgb: Any, right_rgb: Any) -> tuple[np.ndarray, np.ndarray]:
-    gl, gr = _gray(left_rgb, "left_rgb"), _gray(right_rgb, "right_rgb")
-    if gl.shape != gr.shape:
-        raise InputError(
-            f"left_rgb is {gl.shape[1]} × {gl.shape[0]} px, right_rgb {gr.shape[1]} × {gr.shape[0]} px; "
-            "a rectified pair has one size"
-        )
-    return gl, gr
+    return image
 
 
 def _check_boxes(boxes: Any, width: int, height: int) -> np.ndarray:
@@ -124,19 +114,26 @@ def _peak_subpixel(r: np.ndarray, k: int) -> float:
 
 
 class _Pair(NamedTuple):
-    """A rectified pair as the matcher reads it: grey ``(H, W)`` float32 for the search along the rows,
-    the RGB ``(H, W, 3)`` uint8 images for the slanted-window refinement (colour separates a red block
-    from the board better than grey does)."""
+    """A rectified pair as the matcher reads it: the RGB ``(H, W, 3)`` uint8 images (the search converts
+    its windows to grey, the slanted-window refinement compares colour)."""
 
-    gl: np.ndarray
-    gr: np.ndarray
     left_rgb: np.ndarray
     right_rgb: np.ndarray
 
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(H, W)`` px."""
+        return self.left_rgb.shape[:2]
+
 
 def _pair(left_rgb: Any, right_rgb: Any) -> _Pair:
-    gl, gr = _gray_pair(left_rgb, right_rgb)
-    return _Pair(gl, gr, left_rgb, right_rgb)
+    left, right = _check_image(left_rgb, "left_rgb"), _check_image(right_rgb, "right_rgb")
+    if left.shape != right.shape:
+        raise InputError(
+            f"left_rgb is {left.shape[1]} × {left.shape[0]} px, right_rgb {right.shape[1]} × "
+            f"{right.shape[0]} px; a rectified pair has one size"
+        )
+    return _Pair(left, right)
 
 
 class Plane(NamedTuple):
@@ -226,6 +223,29 @@ def _refine_plane(
     return Plane(d, slope_x, slope_y, xc, yc)
 
 
+def _grey(rgb: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+
+
+def _unique_peak(r: np.ndarray, min_score: float) -> int | None:
+    """The index of ``r``'s peak, None where it scores below ``min_score``, lies at the range's end or a
+    second peak (outside the best one's own lobe) comes within ``UNIQUE_MARGIN`` of it."""
+    k = int(np.argmax(r))
+    score = float(r[k])
+    if score < min_score or k == 0 or k == len(r) - 1:
+        return None
+    # the peak's own lobe: from it down to the first rise on each side
+    a, b = k, k
+    while a > 0 and r[a - 1] <= r[a]:
+        a -= 1
+    while b < len(r) - 1 and r[b + 1] <= r[b]:
+        b += 1
+    away = np.concatenate([r[:a], r[b + 1 :]])
+    if away.size and float(away.max()) > score - UNIQUE_MARGIN:  # two places fit alike: say neither
+        return None
+    return k
+
+
 def _match_one(
     pair: _Pair,
     box: np.ndarray,
@@ -235,9 +255,12 @@ def _match_one(
     min_score: float,
 ) -> tuple[Plane | None, float]:
     """The disparity plane of ``box`` (its mask's pixels) and the search's score; None where nothing
-    scores ``min_score``, the peak lies at the range's end or a second place fits alike."""
-    gl, gr = pair.gl, pair.gr
-    height, width = gl.shape
+    scores ``min_score``, the peak lies at the range's end or a second place fits alike.
+
+    The search runs in grey, and again in colour where grey finds no unique peak: colour tells apart
+    what grey finds alike (a red and a green block on one row, a block and the board), at three times
+    the cost, which most windows do not need."""
+    height, width = pair.shape
     x0, y0 = math.floor(box[0]), math.floor(box[1])
     x1, y1 = min(width, math.ceil(box[2])), min(height, math.ceil(box[3]))
     x0, y0 = max(0, x0), max(0, y0)
@@ -246,34 +269,30 @@ def _match_one(
         return None, 0.0
     step = max(1, math.ceil((y1 - y0) / MAX_TEMPLATE_ROWS))
     rows = slice(y0, y1, step)
-    templ = gl[rows, x0:x1]
     # the template's left edge x0 lands at x0 − d in the right eye; keep it inside the image
     d_hi = min(math.floor(hi), x0)
     d_lo = max(math.ceil(lo), x0 + w - width)
     if d_hi - d_lo < 2:  # not even a peak with two neighbours fits
         return None, 0.0
-    strip = gr[rows, x0 - d_hi : x0 - d_lo + w]
     m = None
     if mask is not None:
         m = mask[rows, x0:x1].astype(np.float32)
         if m.sum() < 9:
             return None, 0.0
-    if templ.std() < 1e-3:  # a uniform patch matches everywhere and nowhere
-        return None, 0.0
-    r = cv2.matchTemplate(strip, templ, cv2.TM_CCOEFF_NORMED, mask=m)[0]
-    r = np.nan_to_num(r, nan=-1.0, posinf=-1.0, neginf=-1.0)
-    k = int(np.argmax(r))
-    score = float(r[k])
-    if score < min_score or k == 0 or k == len(r) - 1:  # below threshold, or at the range's end
-        return None, score
-    # the peak's own lobe: from it down to the first rise on each side
-    a, b = k, k
-    while a > 0 and r[a - 1] <= r[a]:
-        a -= 1
-    while b < len(r) - 1 and r[b + 1] <= r[b]:
-        b += 1
-    away = np.concatenate([r[:a], r[b + 1 :]])
-    if away.size and float(away.max()) > score - UNIQUE_MARGIN:  # two places fit alike: say neither
+    templ_rgb = pair.left_rgb[rows, x0:x1]
+    strip_rgb = pair.right_rgb[rows, x0 - d_hi : x0 - d_lo + w]
+    k, score = None, 0.0
+    for templ, strip in ((_grey(templ_rgb), _grey(strip_rgb)), (templ_rgb, strip_rgb)):
+        templ = templ.astype(np.float32)
+        if templ.std() < 1e-3:  # a uniform patch matches everywhere and nowhere
+            continue
+        r = cv2.matchTemplate(strip.astype(np.float32), templ, cv2.TM_CCOEFF_NORMED, mask=m)[0]
+        r = np.nan_to_num(r, nan=-1.0, posinf=-1.0, neginf=-1.0)
+        score = float(r.max())
+        k = _unique_peak(r, min_score)
+        if k is not None:
+            break
+    if k is None:
         return None, score
     # index k puts the template's left edge at column x0 − d_hi + k
     d_peak = float(d_hi - (k + _peak_subpixel(r, k)))
@@ -316,7 +335,7 @@ def match_boxes(
             not inside the left image, or ``lo ≥ hi``.
     """
     pair = _pair(left_rgb, right_rgb)
-    gl = pair.gl
+    height, width = pair.shape
     try:
         lo, hi = (float(v) for v in disparity_range_px)
     except (TypeError, ValueError) as err:
@@ -325,15 +344,15 @@ def match_boxes(
         raise InputError(f"disparity_range_px = ({lo}, {hi}) must have lo < hi")
     if not -1.0 <= min_score <= 1.0:
         raise InputError(f"min_score = {min_score} must lie in [-1, 1]")
-    boxes = _check_boxes(boxes_left_px, gl.shape[1], gl.shape[0])
+    boxes = _check_boxes(boxes_left_px, width, height)
     if masks_left is not None and len(masks_left) != len(boxes):
         raise InputError(f"masks_left has {len(masks_left)} masks for {len(boxes)} boxes")
     disparity = np.full(len(boxes), np.nan)
     score = np.zeros(len(boxes))
     for k, box in enumerate(boxes):
         mask = None if masks_left is None else masks_left[k]
-        if mask is not None and mask.shape != gl.shape:
-            raise InputError(f"masks_left[{k}] is {mask.shape[::-1]} px; the images are {gl.shape[::-1]} px")
+        if mask is not None and mask.shape != (height, width):
+            raise InputError(f"masks_left[{k}] is {mask.shape[::-1]} px; the images are {(width, height)} px")
         plane, score[k] = _match_one(pair, box, mask, lo, hi, min_score)
         if plane is not None:  # at the box's centre: a box's point in pairing (docs/geometry.md)
             disparity[k] = plane.at(0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3]))
@@ -482,8 +501,8 @@ def match_detections(
     HINT_MARGIN_SHARE · d)``, inside ``d_range``): a short search has fewer places that fit alike
     (another block of the same colour along the row); where it finds nothing, the whole range is
     searched."""
-    pair = _pair(src_rgb, dst_rgb)  # grey once for every detection: the worker's hot path
-    height, width = pair.gl.shape
+    pair = _pair(src_rgb, dst_rgb)
+    height, width = pair.shape
     lo, hi = d_range
     n = len(dets)
     windows = np.array([_match_window(d, m is not None, width, height) for d, m in zip(dets, masks)])
