@@ -12,7 +12,8 @@ eye, and the figures without that recovery (the paper's way: such objects are dr
 
 First, the matcher alone on the renderer's objects (what a perfect detector would give it: box, jaw tip,
 visible mask): its disparity against the truth of the pixels it compared and of the reference points,
-on ``--seed``'s pairs and on those of ``--matcher-seeds`` (7 and 99), then pooled (``--matcher-only``
+and how many of the objects both eyes see it places in the right eye, by band of true disparity (near
+objects look different to the two eyes), on ``--seed``'s pairs and on those of ``--matcher-seeds`` (7 and 99), then pooled (``--matcher-only``
 stops there; no model is loaded).
 
 Run ``python bench/stereo_match.py [--pairs 12] [--threads 2] [--matcher-only] [--matcher-seeds 7,99]
@@ -22,6 +23,7 @@ Run ``python bench/stereo_match.py [--pairs 12] [--threads 2] [--matcher-only] [
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import time
 from pathlib import Path
@@ -49,11 +51,25 @@ from ravencam.scene.render import Renderer
 from ravencam.scene.rle import encode_rle
 from ravencam.scene.truth import pair_truth
 
+BANDS_PX = (
+    (-math.inf, 150.0),
+    (150.0, 250.0),
+    (250.0, math.inf),
+)  # true disparity bands of the matcher's figures
 TEST_SCENES = Path(__file__).resolve().parents[1] / "recipes" / "model" / "test-scenes.toml"
 
 
 def _ref(eye):
     return eye.tip_px if eye.tip_px is not None else eye.centre_px
+
+
+def _band(lo: float, hi: float, fb: float) -> str:
+    """A band of disparities px and the depths mm it spans (``fb`` = fx · baseline)."""
+    if not math.isfinite(lo):
+        return f"under {hi:.0f} px (beyond {fb / hi:.0f} mm)"
+    if not math.isfinite(hi):
+        return f"{lo:.0f} px and more (within {fb / lo:.0f} mm)"
+    return f"{lo:.0f}–{hi:.0f} px ({fb / hi:.0f}–{fb / lo:.0f} mm)"
 
 
 def matcher_on_truth(
@@ -67,6 +83,10 @@ def matcher_on_truth(
     fb = settings.camera.fx * settings.camera.baseline_mm
     d_range = disparity_range_px(settings.camera, settings.pairing)
     err_window, err_ref, found, total = [], {"grasper": [], "block": []}, 0, 0
+    # per band of true disparity: objects seen by both eyes, those placed within half their box's width
+    # of their right-eye reference point (where the other eye's box still holds its true centre), and the
+    # compared pixels' errors (banded by those pixels' true disparity)
+    bands = {band: [0, 0, []] for band in BANDS_PX}
     for i in range(pairs):
         scene, render = render_pair(renderer, config, seed, i)
         truth = pair_truth(scene, render)
@@ -83,6 +103,11 @@ def matcher_on_truth(
             objs, m.disparity_px, m.windows_px, m.at_px, m.slopes
         ):
             total += 1
+            if o.right.in_view:
+                d_true = _ref(o.left)[0] - _ref(o.right)[0]
+                band = next(b for b in BANDS_PX if b[0] <= d_true < b[1])
+                bands[band][0] += 1
+                bands[band][1] += bool(abs(d - d_true) < 0.5 * (o.left.box[2] - o.left.box[0]))  # NaN: False
             if np.isnan(d):
                 continue
             found += 1
@@ -93,7 +118,9 @@ def matcher_on_truth(
             # the matched plane at the compared pixels' median position, against their median truth
             rows, cols = np.nonzero(pix)
             d_pix = d + sx * (np.median(cols) - ax) + sy * (np.median(rows) - ay)
-            err_window.append(abs(d_pix - float(np.median(fb * render.left.inv_depth[pix]))))
+            d_pix_true = float(np.median(fb * render.left.inv_depth[pix]))
+            err_window.append(abs(d_pix - d_pix_true))
+            bands[next(b for b in BANDS_PX if b[0] <= d_pix_true < b[1])][2].append(err_window[-1])
             if o.right.in_view:
                 group = "grasper" if o.left.tip_px is not None else "block"
                 err_ref[group].append(abs(d - (_ref(o.left)[0] - _ref(o.right)[0])))
@@ -103,7 +130,19 @@ def matcher_on_truth(
         f"p90 {np.percentile(err_window, 90):.2f} px; against the reference point's: graspers' jaw tips "
         f"median {np.median(err_ref['grasper']):.2f} px, blocks' box centres {np.median(err_ref['block']):.2f} px"
     )
-    return err_window, err_ref
+    _print_bands(bands, fb)
+    return err_window, err_ref, bands
+
+
+def _print_bands(bands: dict, fb: float) -> None:
+    print(
+        "  by true disparity: "
+        + "; ".join(
+            f"{_band(lo, hi, fb)}: placed {n_in} of the {n} both eyes see, error median "
+            f"{np.median(errs) if errs else float('nan'):.2f} px over {len(errs)}"
+            for (lo, hi), (n, n_in, errs) in bands.items()
+        )
+    )
 
 
 def main() -> None:
@@ -134,17 +173,23 @@ def main() -> None:
     )
     seeds = [args.seed, *(int(s) for s in args.matcher_seeds.split(",") if s.strip())]
     pooled, pooled_ref = [], {"grasper": [], "block": []}
+    pooled_bands = {band: [0, 0, []] for band in BANDS_PX}
     for seed in seeds:
-        window, ref = matcher_on_truth(args.pairs, seed, config, renderer, settings)
+        window, ref, bands = matcher_on_truth(args.pairs, seed, config, renderer, settings)
         pooled += window
         for group in pooled_ref:
             pooled_ref[group] += ref[group]
+        for band, (n, n_in, errs) in bands.items():
+            pooled_bands[band][0] += n
+            pooled_bands[band][1] += n_in
+            pooled_bands[band][2] += errs
     if len(seeds) > 1:
         print(
             f"matcher pooled over seeds {', '.join(map(str, seeds))}: compared pixels median {np.median(pooled):.3f} px "
             f"({len(pooled)} objects), jaw tips {np.median(pooled_ref['grasper']):.2f} px, blocks' box centres "
             f"{np.median(pooled_ref['block']):.2f} px"
         )
+        _print_bands(pooled_bands, settings.camera.fx * settings.camera.baseline_mm)
     if args.matcher_only:
         return
     fb = settings.camera.fx * settings.camera.baseline_mm

@@ -67,7 +67,8 @@ class PerceptionSettings(BaseModel):
         0.4,
         ge=-1,
         le=1,
-        description="normalised cross-correlation (in colour) below which a stereo match is not trusted",
+        description="normalised cross-correlation below which a stereo match is not trusted (of the grey "
+        "search, or the colour one where grey finds no single place)",
     )
     track: bool = Field(
         True, description="carry detected objects from frame to frame between detections (optical flow)"

@@ -41,7 +41,7 @@ __all__ = [
     "shifted_detection",
 ]
 
-MIN_SCORE = 0.4  # zero-mean NCC (in colour) below which a peak is not trusted
+MIN_SCORE = 0.4  # zero-mean NCC below which a peak is not trusted
 MAX_TEMPLATE_ROWS = 96  # taller boxes are sampled on every k-th row: rows add no horizontal information
 TIP_WINDOW_PX = 32  # half size of the window matched around a reference point (a grasper's jaw tip)
 UNIQUE_MARGIN = 0.1  # a second peak (outside the best one's lobe) within this of its score: ambiguous
@@ -313,8 +313,9 @@ def match_boxes(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Disparity of each box of the left eye in the right eye of a rectified pair.
 
-    The search slides each box along its rows; around its peak a slanted window (a disparity plane,
-    :class:`Plane`) is fitted in colour, and the disparity is the plane's at the box's centre.
+    The search slides each box along its rows, in grey and, where grey finds no single peak, in colour;
+    around its peak a slanted window (a disparity plane, :class:`Plane`) is fitted in colour, and the
+    disparity is the plane's at the box's centre.
 
     Args:
         left_rgb, right_rgb: ``(H, W, 3)`` uint8, one size.
