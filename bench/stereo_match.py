@@ -13,8 +13,8 @@ eye, and the figures without that recovery (the paper's way: such objects are dr
 First, the matcher alone on the renderer's objects (what a perfect detector would give it: box, jaw tip,
 visible mask): its disparity against the truth of the pixels it compared and of the reference points,
 and how many of the objects both eyes see it places in the right eye, by band of true disparity (near
-objects look different to the two eyes), on ``--seed``'s pairs and on those of ``--matcher-seeds`` (7 and 99), then pooled (``--matcher-only``
-stops there; no model is loaded).
+objects look different to the two eyes), on ``--seed``'s pairs and on those of ``--matcher-seeds`` (7
+and 99), then pooled (``--matcher-only`` stops there; no model is loaded).
 
 Run ``python bench/stereo_match.py [--pairs 12] [--threads 2] [--matcher-only] [--matcher-seeds 7,99]
 [--set KEY=VALUE ...]`` (``--set``: the settings the model runs with, e.g. ``perception.precision=float32``).
@@ -51,11 +51,9 @@ from ravencam.scene.render import Renderer
 from ravencam.scene.rle import encode_rle
 from ravencam.scene.truth import pair_truth
 
-BANDS_PX = (
-    (-math.inf, 150.0),
-    (150.0, 250.0),
-    (250.0, math.inf),
-)  # true disparity bands of the matcher's figures
+# bands of true disparity px in which the matcher's figures are given (with the test scenes' camera:
+# beyond 294 mm, 176–294 mm, within 176 mm)
+BANDS_PX = ((-math.inf, 150.0), (150.0, 250.0), (250.0, math.inf))
 TEST_SCENES = Path(__file__).resolve().parents[1] / "recipes" / "model" / "test-scenes.toml"
 
 
@@ -74,12 +72,13 @@ def _band(lo: float, hi: float, fb: float) -> str:
 
 def matcher_on_truth(
     pairs: int, seed: int, config, renderer, settings
-) -> tuple[list[float], dict[str, list[float]]]:
+) -> tuple[list[float], dict[str, list[float]], dict[tuple[float, float], list]]:
     """The matcher alone: each object in view in the left eye given as the renderer draws it (its box,
     reference point and visible mask, as a perfect detector would), matched into the right eye as
     ``left+match`` does; its disparity against the truth of the pixels it compared (the median of
     ``fx · baseline / depth`` over the object's visible pixels inside the window) and of the reference
-    point (a grasper's jaw tip; a block's box centre, whose disparity differs from its faces')."""
+    point (a grasper's jaw tip; a block's box centre, whose disparity differs from its faces'); and per
+    band of ``BANDS_PX`` ``[objects both eyes see, those placed, compared-pixel errors]``."""
     fb = settings.camera.fx * settings.camera.baseline_mm
     d_range = disparity_range_px(settings.camera, settings.pairing)
     err_window, err_ref, found, total = [], {"grasper": [], "block": []}, 0, 0
