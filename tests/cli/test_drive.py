@@ -294,6 +294,7 @@ def test_demo_latency_faithful_short_form(tmp_path, tiny_checkpoint):
         "decisions",
         "detections",
         "frames skipped while the detector worked",
+        "objects detected per eye",
         "detection age behind objects",
         "held for staleness",
     ):

@@ -144,6 +144,8 @@ def test_the_perceiver_never_waits_and_tracks_between_detections():
         assert timing["mode"] == "latency-faithful" and timing["detection_age_median_s"] == pytest.approx(
             0.45
         )
+        # the detector's answers as they came (one, of frame 0), not the tracked objects of each frame
+        assert (timing["detected_left"], timing["detected_right"]) == (1, 1)
 
 
 def test_closing_the_perceiver_stops_the_worker_then_closes_its_detector():
@@ -395,3 +397,24 @@ def test_the_summary_counts_the_steps_held_for_staleness_after_the_first_detecti
         timing = timing_figures(records(reasons), lambda frame: None, "lockstep")
         (line,) = [row for row in summary_lines(metrics, timing=timing) if row.startswith("held for")]
         assert line.split(None, 3)[-1] == f"{shown} the first detection"
+
+
+def test_the_summary_says_how_many_objects_each_eye_found_and_the_right_eyes_share():
+    """In left+match the right eye holds what the matcher placed: the summary gives its share."""
+    from ravencam.pipeline.report import summary_lines
+
+    det = {"label": "red_block", "score": 0.9, "box": [0, 0, 9, 9]}
+    steps = [{"left": [det, det], "right": [det]}, {"left": [det, det], "right": []}]
+    records = [{"t_s": 0.1 * k, "detections": d, "decision": {}} for k, d in enumerate(steps)]
+    timing = timing_figures(records, lambda frame: None, "lockstep")  # every step detected its frame
+    assert (timing["detected_left"], timing["detected_right"]) == (4, 1)
+    metrics = {"steps": 2, "duration_s": 0.1, "commands": 0, "moves_per_minute": 0.0, "in_view_share": 1.0}
+    metrics |= {"centring_error_median": None, "centring_error_p90": None, "settle_step": None}
+    metrics |= {"reversals": 0, "reversals_after_settle": 0, "latency": {}}
+    (line,) = [row for row in summary_lines(metrics, timing=timing) if row.startswith("objects detected")]
+    assert line.split(None, 4)[-1] == "left 4, right 1 (25 % of the left eye's)"
+    none = timing_figures(
+        records[:0] + [{"t_s": 0.0, "detections": {"left": [], "right": []}}], None, "lockstep"
+    )
+    (line,) = [row for row in summary_lines(metrics, timing=none) if row.startswith("objects detected")]
+    assert line.split(None, 4)[-1] == "left 0, right 0"  # no share of nothing

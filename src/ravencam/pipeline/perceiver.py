@@ -226,6 +226,8 @@ class AsyncPerceiver:
         self.hints = self.track and settings.perception.match_from_tracks and _takes_hints(detect)
         self.tracker = Tracker(settings)
         self.detection_ages_s: list[float] = []  # per object and frame: the age of the detection behind it
+        # the detector's answers as they came, per eye (left+match: the right eye's are the matcher's)
+        self.detected_per_eye = {"left": 0, "right": 0}
         self._latest: tuple[StereoDetections, float] | None = None
         self._tracked = StereoDetections((), ())  # what the last call returned
 
@@ -261,6 +263,9 @@ class AsyncPerceiver:
         self.worker.submit(frame, disparity_hints(self._tracked) if self.hints else None)
         new = result.detections if result is not None else None
         detected_s = result.frame.t_s if result is not None else None
+        if new is not None:
+            self.detected_per_eye["left"] += len(new.left)
+            self.detected_per_eye["right"] += len(new.right)
         if self.track:
             out = self.tracker.update(frame.left, frame.right, frame.t_s, new, detected_s=detected_s)
         else:
@@ -426,9 +431,10 @@ STALE_HOLDS = ("hold: perception is", "hold: the detection behind")
 def timing_figures(records: list[dict[str, Any]], perceive: Any, mode: str) -> dict[str, Any]:
     """How a run kept up, from its log lines and its perceiver: the ``mode``; decisions per second
     (loop steps over the run's time); detections per second and frames dropped (an
-    :class:`AsyncPerceiver`; in lockstep every step detects); the median and 90th percentile age of the
-    detection behind the objects at each step; and the steps held for staleness after the first
-    detection."""
+    :class:`AsyncPerceiver`; in lockstep every step detects); the objects the detections found in each
+    eye (``detected_left``, ``detected_right``: in ``left+match`` the right eye's are those the matcher
+    placed, so their ratio is its share); the median and 90th percentile age of the detection behind the
+    objects at each step; and the steps held for staleness after the first detection."""
     import numpy as np
 
     ts = [r["t_s"] for r in records]
@@ -443,12 +449,16 @@ def timing_figures(records: list[dict[str, Any]], perceive: Any, mode: str) -> d
         out["dropped_frames"] = stats.dropped
         out["detection_latency_median_s"] = float(np.median(stats.latency_s)) if stats.latency_s else None
         ages = list(getattr(perceive, "detection_ages_s", []))
+        per_eye = getattr(perceive, "detected_per_eye", None) or {}
     else:  # synchronous: every step detects its own frame, the age is the perception latency
         out["detections"] = len(records)
         out["detections_hz"] = rate
         out["dropped_frames"] = 0
         ages = [r.get("latency_ms", {}).get("perception", 0.0) / 1000 for r in records]
         out["detection_latency_median_s"] = float(np.median(ages)) if ages else None
+        per_eye = {eye: sum(len(r["detections"][eye]) for r in records) for eye in ("left", "right")}
+    out["detected_left"] = per_eye.get("left")
+    out["detected_right"] = per_eye.get("right")
     out["detection_age_median_s"] = float(np.median(ages)) if ages else None
     out["detection_age_p90_s"] = float(np.percentile(ages, 90)) if ages else None
     first = next(

@@ -114,6 +114,7 @@ def _timing_rows(timing: dict[str, Any]) -> list[tuple[str, str]]:
             f"{_num(t['detections_hz'], '.2f')} Hz ({t['detections']}; {t['dropped_frames']} frames "
             "skipped while the detector worked)",
         ),
+        *_per_eye_row(t),
         (
             "detection age behind objects",
             f"median {_num(t['detection_age_median_s'])} s, p90 {_num(t['detection_age_p90_s'])} s",
@@ -123,6 +124,16 @@ def _timing_rows(timing: dict[str, Any]) -> list[tuple[str, str]]:
             f"{_count(t['stale_holds_after_first_detection'], 'step')} after the first detection",
         ),
     ]
+
+
+def _per_eye_row(t: dict[str, Any]) -> list[tuple[str, str]]:
+    """The objects the detections found in each eye, and the right eye's share of the left eye's (in
+    ``left+match``, the share of the left eye's objects the stereo matcher placed in the right)."""
+    left, right = t.get("detected_left"), t.get("detected_right")
+    if left is None or right is None:
+        return []
+    share = f" ({100 * right / left:.0f} % of the left eye's)" if left else ""
+    return [("objects detected per eye", f"left {left}, right {right}{share}")]
 
 
 def _count(n: int, noun: str) -> str:
