@@ -4,7 +4,8 @@ along the epipolar band, within a disparity range, with sub-pixel refinement and
 In a rectified pair a point at column ``x_left`` of the left eye lies on the same row of the right eye, at
 ``x_right = x_left − d``, with the disparity ``d = fx · baseline / depth`` (docs/design.md, Camera basis;
 docs/geometry.md). :func:`match_boxes` slides each left box (or its mask) along its rows of the right
-image over ``d ∈ [lo, hi]``; the correlation's peak, refined by a parabola through it and its two
+image over ``d ∈ [lo, hi]``, in grey and, where grey finds no single peak, in colour; the correlation's
+peak, refined by a parabola through it and its two
 neighbours, places the object, the peak value is its score, and a slanted window fitted around the
 peak (a disparity plane, :class:`Plane`) gives the disparity at a point. :func:`complete_stereo` uses it
 to build the other eye's detection of every object seen in one eye only (the ``perception.stereo`` modes of
