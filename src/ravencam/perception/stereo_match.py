@@ -5,9 +5,9 @@ In a rectified pair a point at column ``x_left`` of the left eye lies on the sam
 ``x_right = x_left − d``, with the disparity ``d = fx · baseline / depth`` (docs/design.md, Camera basis;
 docs/geometry.md). :func:`match_boxes` slides each left box (or its mask) along its rows of the right
 image over ``d ∈ [lo, hi]``, in grey and, where grey finds no single peak, in colour; the correlation's
-peak, refined by a parabola through it and its two
-neighbours, places the object, the peak value is its score, and a slanted window fitted around the
-peak (a disparity plane, :class:`Plane`) gives the disparity at a point. :func:`complete_stereo` uses it
+peak, refined by a parabola through it and its two neighbours, places the object, the peak value is its
+score, and a slanted window fitted around the peak (a disparity plane, :class:`Plane`) gives the
+disparity at a point. :func:`complete_stereo` uses it
 to build the other eye's detection of every object seen in one eye only (the ``perception.stereo`` modes of
 docs/closed-loop.md); in the loop, a :class:`DisparityHint` per tracked object narrows each search to
 near where the object was.
