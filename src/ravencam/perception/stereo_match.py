@@ -9,8 +9,8 @@ peak, refined by a parabola through it and its two neighbours, places the object
 score, and a slanted window fitted around the peak (a disparity plane, :class:`Plane`) gives the
 disparity at a point. :func:`complete_stereo` uses it
 to build the other eye's detection of every object seen in one eye only (the ``perception.stereo`` modes of
-docs/closed-loop.md); in the loop, a :class:`DisparityHint` per tracked object narrows each search to
-near where the object was.
+docs/closed-loop.md); in the loop with ``perception.match_from_tracks``, a :class:`DisparityHint` per
+tracked object narrows each search to near where the object was.
 """
 
 from __future__ import annotations
