@@ -12,6 +12,7 @@ from ravencam.config import Settings, StereoCamera
 from ravencam.errors import InputError
 from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.geometry.pairing import pair_stereo
+from ravencam.perception import stereo_match
 from ravencam.perception.stereo_match import (
     DisparityHint,
     complete_stereo,
@@ -108,6 +109,38 @@ def test_colour_tells_a_red_block_from_a_green_one_of_the_same_grey():
     assert np.isnan(d[0]) and score[0] > 0.9  # in grey the two fit alike
     d, score = match_boxes(left, right, box, disparity_range_px=(10, 150))
     assert abs(d[0] - 30) < 0.25 and score[0] > 0.9
+
+
+def _part_seen_alike(rows_alike: slice, cols_alike: slice, seed: int = 4):
+    """A pair in which only the part ``rows_alike × cols_alike`` of the window [100, 164) × [8, 56) is
+    seen alike by both eyes (moved 20 px); the rest of the window differs between the eyes, with three
+    times the contrast (a near block's side faces, each seen by one eye)."""
+    left, right = shifted_texture(seed, 20.0, 1.5, h=64, w=320)
+    rng = np.random.default_rng(seed + 1)
+    alike = np.zeros((64, 320), bool)
+    alike[rows_alike, cols_alike] = True
+    for image, shift in ((left, 0), (right, 20)):
+        other = np.clip(128 + 120 * rng.standard_normal((64, 320)), 0, 255).astype(np.uint8)
+        window = np.zeros((64, 320), bool)
+        window[8:56, 100 - shift : 164 - shift] = True
+        seen_alike = np.roll(alike, -shift, axis=1)
+        image[window & ~seen_alike] = other[window & ~seen_alike, None]
+    return left, right
+
+
+def test_a_window_seen_alike_only_in_part_is_placed_where_two_quadrants_agree():
+    box = [[100, 8, 164, 56]]
+    left, right = _part_seen_alike(slice(8, 32), slice(100, 164))  # the top half: two quadrants
+    d, score = match_boxes(left, right, box, disparity_range_px=(2.0, 80.0))
+    assert abs(d[0] - 20.0) < 0.5 and score[0] > 0.9
+    # the whole window alone finds nothing: the quadrants are what placed it
+    whole = stereo_match._match_whole(
+        stereo_match._pair(left, right), np.array(box[0], float), None, 2.0, 80.0, 0.4
+    )
+    assert whole[0] is None
+    left, right = _part_seen_alike(slice(8, 32), slice(100, 132))  # one quadrant alone: not trusted
+    d, _ = match_boxes(left, right, box, disparity_range_px=(2.0, 80.0))
+    assert np.isnan(d[0])
 
 
 def test_no_boxes_give_empty_outputs():

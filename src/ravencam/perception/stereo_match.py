@@ -50,6 +50,9 @@ RIM_PX = 3  # masks grow by this much: the silhouette's edge moves with the obje
 HINT_MARGIN_PX = 10.0  # a hinted search spans the hint ± this, or ± HINT_MARGIN_SHARE of it if that is more
 HINT_MARGIN_SHARE = 0.1
 HINT_MIN_IOU = 0.3  # a hint belongs to a detection of its class whose box it overlaps this much
+SPLIT_MIN_PX = 8.0  # a window whose quadrants would be narrower than this is not split
+SPLIT_AGREE_PX = 5.0  # two quadrants agree within this, or SPLIT_AGREE_SHARE of their disparity if more
+SPLIT_AGREE_SHARE = 0.1
 PLANE_ITERATIONS = 15  # Gauss–Newton steps of the slanted-window refinement (it settles in 3–6)
 PLANE_MAX_SHIFT_PX = 6.0  # how far the refinement may move from the search's peak (else the peak stands)
 PLANE_MAX_SLOPE = 0.25  # px of disparity per px across the window: steeper is no surface the pair can show
@@ -257,6 +260,45 @@ def _match_one(
 ) -> tuple[Plane | None, float]:
     """The disparity plane of ``box`` (its mask's pixels) and the search's score; None where nothing
     scores ``min_score``, the peak lies at the range's end or a second place fits alike.
+
+    Where the whole window finds nothing, its four quadrants are matched alone, and two of them that
+    agree (their planes within ``max(SPLIT_AGREE_PX, SPLIT_AGREE_SHARE · d)`` at the window's centre) give
+    the better one's plane: a near object shows each eye other faces, so no window of one eye is the
+    other's as a whole, while a part of it (a block's top face) still is; one quadrant alone is not
+    trusted (a part finds more places that fit alike than the whole)."""
+    plane, score = _match_whole(pair, box, mask, lo, hi, min_score)
+    if plane is not None:
+        return plane, score
+    x0, y0, x1, y1 = (float(v) for v in box)
+    xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    if xm - x0 < SPLIT_MIN_PX or ym - y0 < SPLIT_MIN_PX:
+        return None, score
+    found = []
+    for quarter in ((x0, y0, xm, ym), (xm, y0, x1, ym), (x0, ym, xm, y1), (xm, ym, x1, y1)):
+        q_plane, q_score = _match_whole(pair, np.array(quarter), mask, lo, hi, min_score)
+        if q_plane is not None:
+            found.append((q_score, q_plane.at(xm, ym), q_plane))
+    best = None
+    for k, (s_a, d_a, p_a) in enumerate(found):
+        for s_b, d_b, p_b in found[k + 1 :]:
+            if abs(d_a - d_b) <= max(SPLIT_AGREE_PX, SPLIT_AGREE_SHARE * max(d_a, d_b)):
+                pick = (s_a, p_a) if s_a >= s_b else (s_b, p_b)
+                if best is None or pick[0] > best[0]:
+                    best = pick
+    if best is None:
+        return None, score
+    return best[1], best[0]
+
+
+def _match_whole(
+    pair: _Pair,
+    box: np.ndarray,
+    mask: np.ndarray | None,
+    lo: float,
+    hi: float,
+    min_score: float,
+) -> tuple[Plane | None, float]:
+    """:func:`_match_one` on the whole window.
 
     The search runs in grey, and again in colour where grey finds no unique peak: colour tells apart
     what grey finds alike (a red and a green block on one row, a block and the board), at three times
