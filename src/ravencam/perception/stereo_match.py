@@ -4,10 +4,10 @@ along the epipolar band, within a disparity range, with sub-pixel refinement and
 In a rectified pair a point at column ``x_left`` of the left eye lies on the same row of the right eye, at
 ``x_right = x_left − d``, with the disparity ``d = fx · baseline / depth`` (docs/design.md, Camera basis;
 docs/geometry.md). :func:`match_boxes` slides each left box (or its mask) along its rows of the right
-image over ``d ∈ [lo, hi]``, in grey and, where grey finds no single peak, in colour; the correlation's
-peak, refined by a parabola through it and its two neighbours, places the object, the peak value is its
-score, and a slanted window fitted around the peak (a disparity plane, :class:`Plane`) gives the
-disparity at a point. :func:`complete_stereo` uses it
+image over ``d ∈ [lo, hi]``, in grey and, where grey finds no single peak, in colour (and where the
+whole window finds nothing, its quadrants: two that agree place it); the correlation's peak, refined by
+a parabola through it and its two neighbours, places the object, the peak value is its score, and a
+slanted window fitted around the peak (a disparity plane, :class:`Plane`) gives the disparity at a point. :func:`complete_stereo` uses it
 to build the other eye's detection of every object seen in one eye only (the ``perception.stereo`` modes of
 docs/closed-loop.md); in the loop with ``perception.match_from_tracks``, a :class:`DisparityHint` per
 tracked object narrows each search to near where the object was.
@@ -356,9 +356,10 @@ def match_boxes(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Disparity of each box of the left eye in the right eye of a rectified pair.
 
-    The search slides each box along its rows, in grey and, where grey finds no single peak, in colour;
-    around its peak a slanted window (a disparity plane, :class:`Plane`) is fitted in colour, and the
-    disparity is the plane's at the box's centre.
+    The search slides each box along its rows, in grey and, where grey finds no single peak, in colour
+    (where the whole box finds nothing, two of its quadrants that agree place it); around its peak a
+    slanted window (a disparity plane, :class:`Plane`) is fitted in colour, and the disparity is the
+    plane's at the box's centre.
 
     Args:
         left_rgb, right_rgb: ``(H, W, 3)`` uint8, one size.
