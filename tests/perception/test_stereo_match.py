@@ -135,7 +135,7 @@ def test_a_window_seen_alike_only_in_part_is_placed_where_two_quadrants_agree():
     assert abs(d[0] - 20.0) < 0.5 and score[0] > 0.9
     # the whole window alone finds nothing: the quadrants are what placed it
     whole = stereo_match._match_whole(
-        stereo_match._pair(left, right), np.array(box[0], float), None, 2.0, 80.0, 0.4
+        stereo_match._pair(left, right), np.array(box[0], float), None, (2.0, 80.0), 0.4
     )
     assert whole[0] is None
     left, right = _part_seen_alike(slice(8, 32), slice(100, 132))  # one quadrant alone: not trusted

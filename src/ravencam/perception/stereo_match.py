@@ -266,7 +266,7 @@ def _match_one(
     the better one's plane: a near object shows each eye other faces, so no window of one eye is the
     other's as a whole, while a part of it (a block's top face) still is; one quadrant alone is not
     trusted (a part finds more places that fit alike than the whole)."""
-    plane, score = _match_whole(pair, box, mask, lo, hi, min_score)
+    plane, score = _match_whole(pair, box, mask, (lo, hi), min_score)
     if plane is not None:
         return plane, score
     x0, y0, x1, y1 = (float(v) for v in box)
@@ -275,7 +275,7 @@ def _match_one(
         return None, score
     found = []
     for quarter in ((x0, y0, xm, ym), (xm, y0, x1, ym), (x0, ym, xm, y1), (xm, ym, x1, y1)):
-        q_plane, q_score = _match_whole(pair, np.array(quarter), mask, lo, hi, min_score)
+        q_plane, q_score = _match_whole(pair, np.array(quarter), mask, (lo, hi), min_score)
         if q_plane is not None:
             found.append((q_score, q_plane.at(xm, ym), q_plane))
     best = None
@@ -291,18 +291,14 @@ def _match_one(
 
 
 def _match_whole(
-    pair: _Pair,
-    box: np.ndarray,
-    mask: np.ndarray | None,
-    lo: float,
-    hi: float,
-    min_score: float,
+    pair: _Pair, box: np.ndarray, mask: np.ndarray | None, d_range: tuple[float, float], min_score: float
 ) -> tuple[Plane | None, float]:
-    """:func:`_match_one` on the whole window.
+    """:func:`_match_one` on the whole window, over disparities ``d_range`` ``(lo, hi)`` px.
 
     The search runs in grey, and again in colour where grey finds no unique peak: colour tells apart
     what grey finds alike (a red and a green block on one row, a block and the board), at three times
     the cost, which most windows do not need."""
+    lo, hi = d_range
     height, width = pair.shape
     x0, y0 = math.floor(box[0]), math.floor(box[1])
     x1, y1 = min(width, math.ceil(box[2])), min(height, math.ceil(box[3]))
