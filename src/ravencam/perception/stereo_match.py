@@ -7,9 +7,9 @@ docs/geometry.md). :func:`match_boxes` slides each left box (or its mask) along 
 image over ``d ∈ [lo, hi]``, in grey and, where grey finds no single peak, in colour (and where the
 whole window finds nothing, its quadrants: two that agree place it); the correlation's peak, refined by
 a parabola through it and its two neighbours, places the object, the peak value is its score, and a
-slanted window fitted around the peak (a disparity plane, :class:`Plane`) gives the disparity at a point. :func:`complete_stereo` uses it
-to build the other eye's detection of every object seen in one eye only (the ``perception.stereo`` modes of
-docs/closed-loop.md); in the loop with ``perception.match_from_tracks``, a :class:`DisparityHint` per
+slanted window fitted around the peak (a disparity plane, :class:`Plane`) gives the disparity at a
+point. :func:`complete_stereo` uses it to build the other eye's detection of every object seen in one
+eye only (the ``perception.stereo`` modes of docs/closed-loop.md); in the loop with ``perception.match_from_tracks``, a :class:`DisparityHint` per
 tracked object narrows each search to near where the object was.
 """
 
@@ -50,7 +50,7 @@ RIM_PX = 3  # masks grow by this much: the silhouette's edge moves with the obje
 HINT_MARGIN_PX = 10.0  # a hinted search spans the hint ± this, or ± HINT_MARGIN_SHARE of it if that is more
 HINT_MARGIN_SHARE = 0.1
 HINT_MIN_IOU = 0.3  # a hint belongs to a detection of its class whose box it overlaps this much
-SPLIT_MIN_PX = 8.0  # a window whose quadrants would be narrower than this is not split
+SPLIT_MIN_PX = 8.0  # a window whose quadrants would have a side shorter than this is not split
 SPLIT_AGREE_PX = 5.0  # two quadrants agree within this, or SPLIT_AGREE_SHARE of their disparity if more
 SPLIT_AGREE_SHARE = 0.1
 PLANE_ITERATIONS = 15  # Gauss–Newton steps of the slanted-window refinement (it settles in 3–6)
