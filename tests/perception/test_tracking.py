@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from ravencam.config import Settings
 from ravencam.geometry.detections import Detection, StereoDetections
+from ravencam.perception.detector import encode_mask
 from ravencam.perception.tracking import (
     Tracker,
     box_iou,
@@ -458,3 +459,61 @@ def test_a_blank_view_has_no_camera_motion():
     for nxt in (blank, np.full_like(blank, 40)):
         motion = camera_motion(blank, nxt)
         assert motion.scale == 1.0 and not motion.shift_px.any()
+
+
+def test_a_block_under_a_tools_shaft_keeps_its_points_off_the_shaft():
+    """A plain block with a strongly textured shaft lying across it (the transfer scene's red block
+    under the left grasper); the shaft slides along its length, the block stays. The corners on the
+    shaft's edge are the strongest in the block's grown mask: seeded there, the block's track slid with
+    the shaft. Kept clear of the shaft's mask, it stays on the block; the shaft's own track follows it."""
+    rng = np.random.default_rng(5)
+    block = (200, 150, 290, 230)  # x0, y0, x1, y1 px
+    shaft_x = (180, 215)  # the shaft covers the block's left strip, x 200 … 215
+    shaft = cv2.GaussianBlur(rng.uniform(0, 255, (H + 200, 35)).astype(np.float32), (0, 0), 1.5)
+    shaft = np.clip(128 + 110 * (shaft - shaft.mean()) / shaft.std(), 0, 255)
+
+    def view(dy: float, disparity_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The image, the block's visible mask and the shaft's mask ``(H, W)`` bool."""
+        img = BACKGROUND.copy()
+        d = round(disparity_px)
+        x0, y0, x1, y1 = block
+        img[y0:y1, x0 - d : x1 - d] = 100 + (texture(7, y1 - y0, x1 - x0) - 128) / 8  # faint texture
+        m = np.float32([[1, 0, shaft_x[0] - d], [0, 1, dy - 100]])
+        drawn = cv2.warpAffine(shaft, m, (W, H), flags=cv2.INTER_LINEAR, borderValue=-1)
+        img = np.where(drawn >= 0, drawn, img)
+        shaft_mask = np.zeros((H, W), bool)
+        shaft_mask[:, shaft_x[0] - d : shaft_x[1] - d] = True
+        block_mask = np.zeros((H, W), bool)
+        block_mask[y0:y1, x0 - d : x1 - d] = True
+        block_mask &= ~shaft_mask
+        g = np.clip(img, 0, 255).astype(np.uint8)
+        return np.repeat(g[..., None], 3, axis=2), block_mask, shaft_mask
+
+    dets = {}
+    for eye, d in (("left", 0.0), ("right", 60.0)):
+        _, block_mask, shaft_mask = view(0.0, d)
+        x0, y0, x1, y1 = block
+        dets[eye] = (
+            Detection(
+                "red_block",
+                0.9,
+                (x0 - d, y0, x1 - d, y1),
+                (0.5 * (x0 + x1) - d, 0.5 * (y0 + y1)),
+                mask=encode_mask(block_mask),
+            ),
+            Detection(
+                "left_grasper",
+                0.9,
+                (shaft_x[0] - d, 0, shaft_x[1] - d, H),
+                (197.5 - d, 300.0),
+                mask=encode_mask(shaft_mask),
+            ),
+        )
+    tracker = Tracker(Settings())
+    tracker.update(view(0.0, 0.0)[0], view(0.0, 60.0)[0], 0.0, StereoDetections(dets["left"], dets["right"]))
+    for k in range(1, 7):
+        dy = 3.0 * k
+        out = tracker.update(view(dy, 0.0)[0], view(dy, 60.0)[0], 0.1 * k)
+        by_label = {d.label: d for d in out.left}
+        np.testing.assert_allclose(by_label["red_block"].point, (245.0, 190.0), atol=1.0, err_msg=str(k))
+        np.testing.assert_allclose(by_label["left_grasper"].point, (197.5, 300.0 + dy), atol=1.0)

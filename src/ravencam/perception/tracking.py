@@ -5,6 +5,8 @@ A detector that answers in 0.5 s sees a world that has moved on. The :class:`Tra
 in each eye, followed by OpenCV's pyramidal Lucas–Kanade with a forward–backward check (a point that does
 not come back to where it started within ``fb_max_px`` is dropped). The box moves with the median motion of
 its points, the reference point (a grasper's jaw tip) with the median motion of the points nearest it.
+An object that is not a tool keeps its points off the other objects' masks (a shaft lying across a block
+would otherwise lend the block the strongest corners, which move with the shaft).
 
 Each track carries ``detected_s``, when the detection behind it was captured, and a ``quality`` in 0 … 1,
 in the eye that does worse: the share of its points that the newest frame kept (of those the frame
@@ -64,6 +66,9 @@ LK_LEVELS = 3
 GUESSED_LEVELS = 1
 LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
 NEAR_POINT = 8  # the reference point moves with this many of its nearest tracked points
+# an object's points keep this far (px) from the masks of the other objects of its frame (their rim,
+# as its own mask is grown by RIM_PX): a corner on another object's edge moves with that object
+OTHERS_CLEAR_PX = RIM_PX
 QUALITY_TAU_S = 0.2  # after a frame that lost points, quality climbs back over this long, s
 SHIFT_SCALE = 4  # the whole image's shift is measured at 1/4 size (1.3 ms an eye at 1280 × 720)
 SHIFT_MIN_PX = 2.0  # a smaller whole-image shift is taken as none: a still camera tracks as before
@@ -422,6 +427,7 @@ class Tracker:
         self.max_points, self.fb_max_px, self.max_centre_px = max_points, fb_max_px, max_centre_px
         self.history_s, self.lost_s, self.max_misses = history_s, lost_s, max_misses
         self.camera_motion = camera_motion
+        self._tools = frozenset(settings.classes.members("grasper"))
         self._small: tuple[np.ndarray, np.ndarray] | None = None  # the last frame's eyes, 1/SHIFT_SCALE size
         self.tracks: list[Track] = []
         self._eyes: dict[int, tuple[_EyeTrack, _EyeTrack | None]] = {}
@@ -497,10 +503,21 @@ class Tracker:
 
     # -- pieces ----------------------------------------------------------------------------------
 
-    def _seed(self, gray: np.ndarray, det: Detection) -> np.ndarray:
-        """Good features to track inside the detection's mask (grown a little: its silhouette's edge moves
-        with it) or the inner part of its box; more near its reference point, which is what is
-        triangulated. Worked out on the box's crop: a whole-image search costs ten times as much."""
+    def _seed(
+        self,
+        gray: np.ndarray,
+        det: Detection,
+        mask: np.ndarray | None = None,
+        others: Sequence[np.ndarray] = (),
+    ) -> np.ndarray:
+        """Good features to track inside the detection's ``mask`` ``(H, W)`` bool (grown a little: its
+        silhouette's edge moves with it; None: the detection's own, decoded) or the inner part of its
+        box; more near its reference point, which is what is triangulated. An object that is not a tool
+        keeps ``OTHERS_CLEAR_PX`` from ``others``, the masks ``(H, W)`` bool of the other objects of its
+        frame: where a shaft lies across a block, the corners on the shaft's edge are the strongest in
+        the block's rim, and they move with the shaft (a tool keeps them: its jaws hold what it carries,
+        which moves with them). Worked out on the box's crop: a whole-image search costs ten times as
+        much."""
         height, width = gray.shape
         pad = RIM_PX + 3
         x0, y0, x1, y1 = (round(v) for v in det.box)
@@ -508,10 +525,15 @@ class Tracker:
         if x1 - x0 < 2 * pad + 2 or y1 - y0 < 2 * pad + 2:
             return np.zeros((0, 2), np.float32)
         crop = np.ascontiguousarray(gray[y0:y1, x0:x1])
-        mask = detection_mask(det, height, width)
+        if mask is None:
+            mask = detection_mask(det, height, width)
         if mask is not None:
             k = 2 * RIM_PX + 1
             region = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), np.ones((k, k), np.uint8))
+            if others and det.label not in self._tools:
+                near = np.logical_or.reduce([o[y0:y1, x0:x1] for o in others]).astype(np.uint8)
+                k = 2 * OTHERS_CLEAR_PX + 1
+                region[cv2.dilate(near, np.ones((k, k), np.uint8)) > 0] = 0
         else:  # without a mask, keep off the box's border, where the background shows
             region = np.zeros(crop.shape, np.uint8)
             h, w = crop.shape
@@ -575,17 +597,24 @@ class Tracker:
         cfg = self.settings
         paired = pair_stereo(detections.left, detections.right, cfg.camera, cfg.classes, cfg.pairing)
         frame = self._frames[start]
+        height, width = frame[1].shape
+        masks = {
+            eye: [detection_mask(d, height, width) for d in dets]
+            for eye, dets in ((1, detections.left), (2, detections.right))
+        }
+
+        def seeded(eye: int, k: int, det: Detection) -> _EyeTrack:
+            others = [m for i, m in enumerate(masks[eye]) if i != k and m is not None]
+            return _EyeTrack(det, self._seed(frame[eye], det, masks[eye][k], others))
+
         fresh_l, fresh_r = [], []
         for p in paired.pairs:
-            for eye, dets, out in ((1, detections.left, fresh_l), (2, detections.right, fresh_r)):
-                det = replace(dets[p.left if eye == 1 else p.right], label=p.label)
-                pts = self._seed(frame[eye], det)
-                out.append(_EyeTrack(det, pts))
+            fresh_l.append(seeded(1, p.left, replace(detections.left[p.left], label=p.label)))
+            fresh_r.append(seeded(2, p.right, replace(detections.right[p.right], label=p.label)))
         single = [
-            _EyeTrack(det, self._seed(frame[1], det))
+            seeded(1, u.index, replace(detections.left[u.index], label=u.label))
             for u in paired.unmatched
             if u.eye == "left"
-            for det in [replace(detections.left[u.index], label=u.label)]
         ]
         for prev, now in zip(self._frames[start:], self._frames[start + 1 :]):
             dt = now[0] - prev[0]
