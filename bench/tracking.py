@@ -300,7 +300,8 @@ def loop_part(args) -> None:
             f"({t['detections']}, {t['dropped_frames']} frames skipped, each took {_s(t['detection_latency_median_s'])} "
             f"(median)); detection age median "
             f"{_s(t['detection_age_median_s'])}, p90 {_s(t['detection_age_p90_s'])}; stale holds after the first "
-            f"detection {t['stale_holds_after_first_detection']}; commands {m['commands']}; every object in "
+            f"detection {t['stale_holds_after_first_detection']} ({t.get('stale_holds_in_rate_wait')} within the "
+            f"rate limit's wait); commands {m['commands']}; every object in "
             f"view {100 * m['in_view_share']:.1f} % of {m['steps']} frames; perception accuracy on the frames "
             f"{'n/a' if acc is None else f'{100 * acc:.1f} %'}",
             flush=True,

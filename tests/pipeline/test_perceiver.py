@@ -399,6 +399,30 @@ def test_the_summary_counts_the_steps_held_for_staleness_after_the_first_detecti
         assert line.split(None, 3)[-1] == f"{shown} the first detection"
 
 
+def test_stale_holds_within_the_rate_limits_wait_after_a_command_are_counted_apart():
+    """A stale hold 0.1 s after a command (the policy's 5 Hz rate limit would have sent nothing then)
+    kept the arm from no move; one 0.3 s after did. Both count as held; the first also as in the wait."""
+    from ravencam.pipeline.report import summary_lines
+
+    seen = {"left": [{"label": "left_grasper", "score": 0.9, "box": [0, 0, 9, 9]}], "right": []}
+    hold = {"reason": "hold: the detection behind left_grasper is 0.61 s old > 0.50 s and its tracking"}
+    steps = [({}, ""), ({}, "OO"), (hold, ""), ({}, ""), ({}, "O"), ({}, ""), ({}, ""), (hold, "")]
+    records = [
+        {"t_s": 0.1 * k, "detections": seen, "decision": d, "sent": sent} for k, (d, sent) in enumerate(steps)
+    ]
+    timing = timing_figures(records, lambda frame: None, "lockstep", command_rate_hz=5.0)
+    assert timing["stale_holds_after_first_detection"] == 2 and timing["stale_holds_in_rate_wait"] == 1
+    metrics = {"steps": 8, "duration_s": 0.7, "commands": 2, "moves_per_minute": 0.0, "in_view_share": 1.0}
+    metrics |= {"centring_error_median": None, "centring_error_p90": None, "settle_step": None}
+    metrics |= {"reversals": 0, "reversals_after_settle": 0, "latency": {}}
+    (line,) = [row for row in summary_lines(metrics, timing=timing) if row.startswith("held for")]
+    assert line.split(None, 3)[-1] == (
+        "2 steps after the first detection (1 within the rate limit's wait after a command)"
+    )
+    without = timing_figures(records, lambda frame: None, "lockstep")  # no rate given: no split
+    assert without["stale_holds_in_rate_wait"] is None
+
+
 def test_the_summary_says_how_many_objects_each_eye_found_and_the_right_eyes_share():
     """In left+match the right eye holds what the matcher placed: the summary gives its share."""
     from ravencam.pipeline.report import summary_lines

@@ -228,5 +228,5 @@ def run_simulated(
         result.interrupted,
         result.failure,
         mode,
-        timing_figures(result.records, perceive, mode),
+        timing_figures(result.records, perceive, mode, settings.policy.max_command_rate_hz),
     )

@@ -428,13 +428,18 @@ def stereo_detect(detector: Any, settings: Settings, *, lockstep: bool = False) 
 STALE_HOLDS = ("hold: perception is", "hold: the detection behind")
 
 
-def timing_figures(records: list[dict[str, Any]], perceive: Any, mode: str) -> dict[str, Any]:
+def timing_figures(
+    records: list[dict[str, Any]], perceive: Any, mode: str, command_rate_hz: float | None = None
+) -> dict[str, Any]:
     """How a run kept up, from its log lines and its perceiver: the ``mode``; decisions per second
     (loop steps over the run's time); detections per second and frames dropped (an
     :class:`AsyncPerceiver`; in lockstep every step detects); the objects the detections found in each
     eye (``detected_left``, ``detected_right``: in ``left+match`` the right eye's are those the matcher
     placed, so their ratio is its share); the median and 90th percentile age of the detection behind the
-    objects at each step; and the steps held for staleness after the first detection."""
+    objects at each step; and the steps held for staleness after the first detection. With
+    ``command_rate_hz`` (the policy's ``max_command_rate_hz``), also how many of those holds came within
+    the rate limit's wait after a command was sent (``stale_holds_in_rate_wait``): on such a step the
+    policy would have sent nothing anyway, so the hold kept the arm from no move."""
     import numpy as np
 
     ts = [r["t_s"] for r in records]
@@ -464,12 +469,19 @@ def timing_figures(records: list[dict[str, Any]], perceive: Any, mode: str) -> d
     first = next(
         (k for k, r in enumerate(records) if r["detections"]["left"] or r["detections"]["right"]), None
     )
-    held = 0
-    if first is not None:
-        for r in records[first + 1 :]:
+    held = in_wait = 0
+    last_sent_s: float | None = None
+    for k, r in enumerate(records):
+        if first is not None and k > first:
             reason = (r.get("decision") or {}).get("reason", "")
-            held += reason.startswith(STALE_HOLDS)
+            if reason.startswith(STALE_HOLDS):
+                held += 1
+                wait_s = 1.0 / command_rate_hz if command_rate_hz else 0.0
+                in_wait += last_sent_s is not None and r["t_s"] - last_sent_s < wait_s
+        if r.get("sent"):
+            last_sent_s = r["t_s"]
     out["stale_holds_after_first_detection"] = held
+    out["stale_holds_in_rate_wait"] = in_wait if command_rate_hz else None
     return out
 
 

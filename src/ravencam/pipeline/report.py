@@ -119,11 +119,18 @@ def _timing_rows(timing: dict[str, Any]) -> list[tuple[str, str]]:
             "detection age behind objects",
             f"median {_num(t['detection_age_median_s'])} s, p90 {_num(t['detection_age_p90_s'])} s",
         ),
-        (
-            "held for staleness",
-            f"{_count(t['stale_holds_after_first_detection'], 'step')} after the first detection",
-        ),
+        ("held for staleness", _stale_holds(t)),
     ]
+
+
+def _stale_holds(t: dict[str, Any]) -> str:
+    """The steps held for staleness after the first detection, and how many of them came while the
+    policy's rate limit would have sent nothing anyway (a hold that kept the arm from no move)."""
+    held, in_wait = t["stale_holds_after_first_detection"], t.get("stale_holds_in_rate_wait")
+    line = f"{_count(held, 'step')} after the first detection"
+    if held and in_wait is not None:
+        line += f" ({in_wait} within the rate limit's wait after a command)"
+    return line
 
 
 def _per_eye_row(t: dict[str, Any]) -> list[tuple[str, str]]:

@@ -207,5 +207,10 @@ def drive(
                 perception=label,
                 silent_limit_s=SILENT_STALE_FACTOR * settings.arm.stale_after_s,
             )
-    result.timing = timing_figures(result.records, perceive, "lockstep" if lockstep else "latency-faithful")
+    result.timing = timing_figures(
+        result.records,
+        perceive,
+        "lockstep" if lockstep else "latency-faithful",
+        settings.policy.max_command_rate_hz,
+    )
     return result, label
