@@ -93,6 +93,9 @@ def main() -> None:
         "100 proposals + int8 + compiled": lambda: _compiled(
             _int8(Detector.from_checkpoint(weights, proposals=100), weights)
         ),
+        "100 proposals + bf16 + compiled": lambda: _compiled(
+            Detector.from_checkpoint(weights, bf16=True, proposals=100)
+        ),
     }
     chosen = args.ways.split(",") if args.ways else list(makers)
     ways = {k: makers[k]() for k in makers if k in chosen or k == "native 720p"}

@@ -44,6 +44,24 @@ def test_the_compiled_backbone_finds_what_the_eager_one_finds(tiny_run):
     assert compiled.compiled
 
 
+def test_the_compiled_backbone_under_bfloat16_autocast_finds_what_the_eager_one_finds(tiny_run):
+    weights = tiny_run.out / "best.pt"
+    image = _image(tiny_run)
+    # five detections for the mask head: a CPU without bfloat16 instructions emulates them, slowly
+    kw = dict(score_thresh=0.05, bf16=True, max_detections=5)
+    eager, compiled = Detector.from_checkpoint(weights, **kw), Detector.from_checkpoint(weights, **kw)
+    said: list[str] = []
+    compiled.compile(log=said.append)
+    expected, got = eager.detect([image])[0], compiled.detect([image])[0]
+    assert compiled.compiled and said == []
+    assert expected, "the tiny model found nothing to compare"
+    assert [d.label for d in got] == [d.label for d in expected]
+    # px: the compiled code rounds to bfloat16 where the eager one does, not always at the same steps
+    np.testing.assert_allclose([d.box for d in got], [d.box for d in expected], atol=2.0)
+    assert all(type(v) is float for v in got[0].box)  # float32 detections, as the eager bf16 gives
+    assert _precision_of(compiled) == "bfloat16, compiled"
+
+
 def test_a_backbone_that_cannot_be_compiled_runs_eager_and_says_so_once(tiny_run):
     import torch._inductor.config as inductor_config
 

@@ -264,7 +264,7 @@ def test_a_precision_that_is_not_one_of_the_four_is_refused_with_the_choices():
         settings_from_options(None, ["perception.precision=float16"], env={})
 
 
-def test_auto_compiles_the_backbone_in_real_time_on_a_cpu_in_float32_or_int8_where_a_compiler_is():
+def test_auto_compiles_the_backbone_in_real_time_on_a_cpu_in_every_precision_where_a_compiler_is():
     from ravencam.config.loader import settings_from_options
     from ravencam.pipeline.perceiver import backbone_compiled
 
@@ -273,7 +273,8 @@ def test_auto_compiles_the_backbone_in_real_time_on_a_cpu_in_float32_or_int8_whe
     gxx = "/usr/bin/g++"
     assert backbone_compiled(auto, "cpu", "int8", lockstep=False, compiler=gxx)
     assert backbone_compiled(auto, "cpu", "float32", lockstep=False, compiler=gxx)
-    assert not backbone_compiled(auto, "cpu", "bfloat16", lockstep=False, compiler=gxx)
+    assert backbone_compiled(auto, "cpu", "bfloat16", lockstep=False, compiler=gxx)
+    assert not backbone_compiled(auto, "cpu", "bfloat16", lockstep=True, compiler=gxx)
     assert not backbone_compiled(auto, "cpu", "int8", lockstep=True, compiler=gxx)  # lockstep: eager
     assert not backbone_compiled(auto, "cuda:0", "float32", lockstep=False, compiler=gxx)
     assert not backbone_compiled(auto, "cpu", "int8", lockstep=False, compiler=None)

@@ -51,7 +51,7 @@ class PerceptionSettings(BaseModel):
         "auto",
         description="run the detector's backbone through torch.compile (inductor, its weights frozen into "
         "the compiled code; some 10 s before a run starts, needs a C++ compiler): 1.1x faster a detection "
-        "on the CPU; auto: in real time on a CPU in float32 or int8 where a C++ compiler is found",
+        "on the CPU; auto: in real time on a CPU where a C++ compiler is found",
     )
     worker: Literal["process", "thread"] = Field(
         "process",

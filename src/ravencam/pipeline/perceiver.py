@@ -378,9 +378,10 @@ def backbone_compiled(
     settings: Settings, device: str, precision: str, *, lockstep: bool, compiler: str | None | bool = True
 ) -> bool:
     """Whether the loop's detector runs its backbone through torch.compile (``perception.compile``):
-    ``auto`` in real time on the CPU in float32 or int8 (bfloat16 autocast under it is not measured)
-    where a C++ compiler is found (``compiler``; True: :func:`cxx_compiler` looks), not in lockstep (its
-    figures stay those of the eager network), nor on CUDA (not measured).
+    ``auto`` in real time on the CPU, in each of its precisions (float32, int8 and bfloat16 autocast: 1.07–1.12× a
+    pair in int8, 1.12–1.22× in bfloat16, docs/closed-loop.md, The detector's speed), where a C++ compiler is found
+    (``compiler``; True: :func:`cxx_compiler` looks), not in lockstep (its figures stay those of the eager
+    network), nor on CUDA (not measured).
 
     Raises:
         ConfigError: ``on`` where no C++ compiler is found.
@@ -396,7 +397,12 @@ def backbone_compiled(
                 "the PATH); none found: install one, or use auto or off"
             )
         return True
-    return bool(found) and not lockstep and device.startswith("cpu") and precision in ("float32", "int8")
+    return (
+        bool(found)
+        and not lockstep
+        and device.startswith("cpu")
+        and precision in ("float32", "int8", "bfloat16")
+    )
 
 
 def stereo_detect(detector: Any, settings: Settings, *, lockstep: bool = False) -> Detect:
