@@ -141,6 +141,24 @@ def test_an_object_one_eye_sees_cut_by_the_border_counts_as_at_the_edge(arm):
             assert len(objects) == len(paired) + 1
             label, x, y = objects[-1]
             assert label == grasper.label and x == expected and -1 < y < 1
+    # the same grasper cut by the left border in both eyes, paired in neither: one object, not two (two
+    # that pair into one a frame later would be one that left the view, and the policy would search)
+    right_eye_cut = replace(grasper, box=(0.0, 40.0, 20.0, 90.0), point=(3.0, 60.0))
+    dets = StereoDetections((*true.left, cut), (*true.right, right_eye_cut))
+    analysis = analyze_frame(dets, settings=Settings(camera=SMALL), camera_pose=world.anchor_arm)
+    alone = [u for u in analysis.pairing.unmatched if u.label == grasper.label]
+    assert sorted(u.eye for u in alone) == ["left", "right"]
+    paired = _normalised_objects(analysis, SMALL)
+    assert _normalised_objects(analysis, SMALL, dets) == (
+        *paired,
+        (grasper.label, -1.0, 65.0 / SMALL.cy - 1.0),
+    )
+    # cut by other borders, they are two objects
+    dets = StereoDetections(
+        (*true.left, cut), (*true.right, replace(right_eye_cut, box=(w - 20.0, 40.0, w, 90.0)))
+    )
+    analysis = analyze_frame(dets, settings=Settings(camera=SMALL), camera_pose=world.anchor_arm)
+    assert len(_normalised_objects(analysis, SMALL, dets)) == len(_normalised_objects(analysis, SMALL)) + 2
 
 
 def test_at_the_end_of_the_zoom_the_policy_leaves_the_zoom_out_and_the_loop_says_why(request):

@@ -137,7 +137,9 @@ def _normalised_objects(
 ) -> tuple[tuple[str, float, float], ...]:
     """Paired objects as (label, x, y) in the image, −1…1 from the centre to the edges; then the
     objects only one eye sees where their box is cut by that eye's border (the other eye, a baseline
-    away, cannot see them: they are partly out of view), at the border they cross."""
+    away, cannot see them: they are partly out of view), at the border they cross. Both eyes' unpaired
+    objects of one class cut by the same border are the same objects: each counts once (the eye with
+    more of them gives them; the left on a tie)."""
     out = []
     for pair in analysis.pairing.pairs:
         # the left eye sees an object furthest right, the right eye furthest left: keep the extreme
@@ -147,6 +149,7 @@ def _normalised_objects(
         out.append((pair.label, x, y))
     if detections is None:
         return tuple(out)
+    cut: dict[tuple[str, str], dict[str, list[tuple[str, float, float]]]] = {}
     for u in analysis.pairing.unmatched:
         det = getattr(detections, u.eye)[u.index]
         if not det.touches_border(camera.width, camera.height):
@@ -155,9 +158,15 @@ def _normalised_objects(
         x, y = (0.5 * (x0 + x1) - camera.cx) / camera.cx, (0.5 * (y0 + y1) - camera.cy) / camera.cy
         if x0 <= 1.0 or x1 >= camera.width - 1.0:  # the side it crosses (touches_border's margin)
             x = -1.0 if x0 <= 1.0 else 1.0
+            side = "x-" if x0 <= 1.0 else "x+"
         else:
             y = -1.0 if y0 <= 1.0 else 1.0
-        out.append((u.label, x, y))
+            side = "y-" if y0 <= 1.0 else "y+"
+        cut.setdefault((u.label, side), {"left": [], "right": []})[u.eye].append((u.label, x, y))
+    # counted in both eyes, a grasper that pairs again a frame later would seem to have left the view
+    # (one of two gone, near the edge) and start the policy's search for it
+    for eyes in cut.values():
+        out.extend(eyes["left"] if len(eyes["left"]) >= len(eyes["right"]) else eyes["right"])
     return tuple(out)
 
 
