@@ -153,12 +153,61 @@ def test_an_object_one_eye_sees_cut_by_the_border_counts_as_at_the_edge(arm):
         *paired,
         (grasper.label, -1.0, 65.0 / SMALL.cy - 1.0),
     )
-    # cut by other borders, they are two objects
-    dets = StereoDetections(
-        (*true.left, cut), (*true.right, replace(right_eye_cut, box=(w - 20.0, 40.0, w, 90.0)))
-    )
+    # cut by another border in the other eye (a near grasper's box in the left eye reaches the left
+    # border, in the right eye the top): one object still, the left eye's
+    top_cut = replace(right_eye_cut, box=(60.0, 0.0, 90.0, 30.0), point=(70.0, 3.0))
+    dets = StereoDetections((*true.left, cut), (*true.right, top_cut))
     analysis = analyze_frame(dets, settings=Settings(camera=SMALL), camera_pose=world.anchor_arm)
-    assert len(_normalised_objects(analysis, SMALL, dets)) == len(_normalised_objects(analysis, SMALL)) + 2
+    assert len([u for u in analysis.pairing.unmatched if u.label == grasper.label]) == 2
+    objects = _normalised_objects(analysis, SMALL, dets)
+    assert objects[-1][:2] == (grasper.label, -1.0) and len(objects) == len(paired) + 1
+    # two of the class in one eye, one in the other: the two
+    dets = StereoDetections((*true.left, cut, right_cut), (*true.right, top_cut))
+    analysis = analyze_frame(dets, settings=Settings(camera=SMALL), camera_pose=world.anchor_arm)
+    objects = _normalised_objects(analysis, SMALL, dets)
+    assert [o[1] for o in objects[len(paired) :]] == [-1.0, 1.0]
+
+
+def test_a_second_box_of_a_paired_object_cut_by_the_border_is_that_object(arm):
+    from dataclasses import replace
+
+    from ravencam.pipeline.frame import analyze_frame
+    from ravencam.pipeline.loop import _normalised_objects
+
+    sim, driver = arm
+    world = SimWorld.scenario("displaced", seed=3, frames=4, camera=SMALL, start="I" * 20)
+    true = detect(next(frames(world, sim, 1)))
+    settings = Settings(camera=SMALL)
+    pair = next(
+        p
+        for p in analyze_frame(true, settings=settings, camera_pose=world.anchor_arm).pairing.pairs
+        if "grasper" in p.label
+    )
+
+    def moved(d, dx):  # the grasper dx px to the left, cut by the left border
+        x0, y0, x1, y1 = d.box
+        point = None if d.point is None else (d.point[0] - dx, d.point[1])
+        return replace(d, box=(max(x0 - dx, 0.0), y0, x1 - dx, y1), point=point)
+
+    dx = true.left[pair.left].box[0]
+    left = tuple(moved(d, dx) if k == pair.left else d for k, d in enumerate(true.left))
+    right = tuple(moved(d, dx) if k == pair.right else d for k, d in enumerate(true.right))
+    grasper = left[pair.left]
+    _, y0, x1, y1 = grasper.box
+    # both mode's matcher found it from the right eye's box too: the matched box paired, the detector's
+    # own stayed alone. Over IoU 0.5 with the paired box it is that object (listed, it would be one of
+    # two graspers a frame later gone near the edge, and searched for)
+    same = replace(grasper, box=(0.0, y0, 0.85 * x1, y1))
+    other = replace(grasper, box=(0.0, y1 + 5.0, 20.0, y1 + 25.0))  # cut by the border elsewhere
+    for extra, listed in ((same, 0), (other, 1)):
+        dets = StereoDetections((*left, extra), right)
+        analysis = analyze_frame(dets, settings=settings, camera_pose=world.anchor_arm)
+        paired_boxes = {dets.left[p.left].box for p in analysis.pairing.pairs if p.label == grasper.label}
+        alone = [dets.left[u.index].box for u in analysis.pairing.unmatched]
+        assert len(paired_boxes) == 1 and len(alone) == 1  # one of the two pairs, the other stays alone
+        assert paired_boxes | set(alone) == {grasper.box, extra.box}
+        objects = _normalised_objects(analysis, SMALL, dets)
+        assert len(objects) == len(_normalised_objects(analysis, SMALL)) + listed
 
 
 def test_at_the_end_of_the_zoom_the_policy_leaves_the_zoom_out_and_the_loop_says_why(request):

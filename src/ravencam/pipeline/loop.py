@@ -137,9 +137,12 @@ def _normalised_objects(
 ) -> tuple[tuple[str, float, float], ...]:
     """Paired objects as (label, x, y) in the image, −1…1 from the centre to the edges; then the
     objects only one eye sees where their box is cut by that eye's border (the other eye, a baseline
-    away, cannot see them: they are partly out of view), at the border they cross. Both eyes' unpaired
-    objects of one class cut by the same border are the same objects: each counts once (the eye with
-    more of them gives them; the left on a tie)."""
+    away, cannot see them: they are partly out of view), at the border they cross. Each object once (the
+    policy counts each class's objects from frame to frame: one listed twice and then once would seem to
+    have left the view): both eyes' unpaired objects of one class cut by the border are the same objects,
+    by the same border or not (a grasper cut by the right border in the left eye may be cut by the top in
+    the right eye), given by the eye with more of them (the left on a tie); and one that overlaps a paired
+    detection of its class in its eye is that paired object."""
     out = []
     for pair in analysis.pairing.pairs:
         # the left eye sees an object furthest right, the right eye furthest left: keep the extreme
@@ -149,25 +152,42 @@ def _normalised_objects(
         out.append((pair.label, x, y))
     if detections is None:
         return tuple(out)
-    cut: dict[tuple[str, str], dict[str, list[tuple[str, float, float]]]] = {}
+    cut: dict[str, dict[str, list[tuple[str, float, float]]]] = {}
     for u in analysis.pairing.unmatched:
         det = getattr(detections, u.eye)[u.index]
         if not det.touches_border(camera.width, camera.height):
             continue  # inside the view and yet one eye's alone: not evidence of leaving it
+        if _is_paired_object(det, u.eye, analysis, detections):
+            continue  # a second box of a paired object (the matcher's, beside the detector's own)
         x0, y0, x1, y1 = det.box
         x, y = (0.5 * (x0 + x1) - camera.cx) / camera.cx, (0.5 * (y0 + y1) - camera.cy) / camera.cy
         if x0 <= 1.0 or x1 >= camera.width - 1.0:  # the side it crosses (touches_border's margin)
             x = -1.0 if x0 <= 1.0 else 1.0
-            side = "x-" if x0 <= 1.0 else "x+"
         else:
             y = -1.0 if y0 <= 1.0 else 1.0
-            side = "y-" if y0 <= 1.0 else "y+"
-        cut.setdefault((u.label, side), {"left": [], "right": []})[u.eye].append((u.label, x, y))
+        cut.setdefault(u.label, {"left": [], "right": []})[u.eye].append((u.label, x, y))
     # counted in both eyes, a grasper that pairs again a frame later would seem to have left the view
     # (one of two gone, near the edge) and start the policy's search for it
     for eyes in cut.values():
         out.extend(eyes["left"] if len(eyes["left"]) >= len(eyes["right"]) else eyes["right"])
     return tuple(out)
+
+
+SAME_OBJECT_IOU = 0.5  # two boxes of a class in one eye overlapping this much are one object (NMS's)
+
+
+def _is_paired_object(det: Any, eye: str, analysis: FrameAnalysis, detections: StereoDetections) -> bool:
+    """Whether ``det``, unpaired in ``eye``, overlaps a paired detection of its class in that eye by
+    :data:`SAME_OBJECT_IOU`: ``both`` mode's matcher finds a grasper cut by the border in one eye from the
+    other eye's detection, and that box pairs while the eye's own stays alone."""
+    from ravencam.perception.metrics import box_iou
+
+    boxes = [
+        getattr(detections, eye)[getattr(pair, eye)].box
+        for pair in analysis.pairing.pairs
+        if pair.label == det.label
+    ]
+    return bool(boxes) and float(box_iou(np.array([det.box]), np.array(boxes)).max()) >= SAME_OBJECT_IOU
 
 
 def _tracked(
