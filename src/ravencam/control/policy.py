@@ -78,9 +78,10 @@ class Observation:
     view. After the paired objects it may list objects seen by one eye only where their box is cut by
     the image's border (partly out of view: the other eye cannot see them), at ±1 on the axis they
     cross, each object once (the policy counts each class's objects from frame to frame: one listed
-    twice that is then paired once would seem to have left the view). ``detection_age_s`` and ``quality``, per paired object of ``objects`` when they are tracked: the age at
-    ``time_s`` of the detection behind it and its tracking quality (0 … 1); empty when every object was
-    detected in this very frame. ``limits``: per move letter (``I O U D L R``) that the arm cannot make
+    twice that is then paired once would seem to have left the view). ``detection_age_s`` and
+    ``quality``, per paired object of ``objects`` when they are tracked: the age at ``time_s`` of the
+    detection behind it and its tracking quality (0 … 1); empty when every object was detected in this
+    very frame. ``limits``: per move letter (``I O U D L R``) that the arm cannot make
     in full now, a :class:`Limit` (``ArmDriver.at_limit``; empty: none known).
     """
 

@@ -378,10 +378,10 @@ def backbone_compiled(
     settings: Settings, device: str, precision: str, *, lockstep: bool, compiler: str | None | bool = True
 ) -> bool:
     """Whether the loop's detector runs its backbone through torch.compile (``perception.compile``):
-    ``auto`` in real time on the CPU, in each of its precisions (float32, int8 and bfloat16 autocast: 1.07–1.12× a
-    pair in int8, 1.12–1.22× in bfloat16, docs/closed-loop.md, The detector's speed), where a C++ compiler is found
-    (``compiler``; True: :func:`cxx_compiler` looks), not in lockstep (its figures stay those of the eager
-    network), nor on CUDA (not measured).
+    ``auto`` in real time on the CPU in each of its precisions (1.07–1.12× a pair in int8, 1.12–1.22× in
+    bfloat16 autocast: docs/closed-loop.md, The detector's speed) where a C++ compiler is found
+    (``compiler``; True: :func:`cxx_compiler` looks), not in lockstep (its figures stay those of the
+    eager network), nor on CUDA (not measured).
 
     Raises:
         ConfigError: ``on`` where no C++ compiler is found.
