@@ -3,7 +3,7 @@ matching) against ``both`` (detect in both eyes, recover one-eye objects by matc
 
 Same weights, same rendered pairs (seeds (``--seed``, i), the test-scene ranges of
 recipes/model/test-scenes.toml when present), the two ways interleaved on each pair (a change in load hits
-both alike). Printed: perception time per pair (median) and their ratio; the paper's accuracy on both eyes
+both alike). Printed: perception time per pair (median), their ratio and the matching's share of it; the paper's accuracy on both eyes
 and on each eye alone; the stereo figures of ``evaluate perception`` (share of true objects triangulated
 within 30 mm, median 3-D error); for ``left+match`` the matched disparity of each paired object against
 the renderer's truth (its reference point's, the median over its visible pixels, and the truth at the
@@ -196,6 +196,7 @@ def main() -> None:
     det = detector_for_loop(weights, settings)  # as the loop runs it (perception.proposals)
     ways = ("both", "left+match")
     times: dict[str, list[float]] = {w: [] for w in ways}
+    match_times: dict[str, list[float]] = {w: [] for w in ways}  # of which complete_stereo
     rows = ("both, no recovery", *ways)
     reports = {w: PerceptionReport(det.classes) for w in rows}
     # each eye on its own: left+match's left eye is both's, its right eye what matching made of it
@@ -220,8 +221,10 @@ def main() -> None:
             else:
                 (left,) = det.detect([left_rgb])
                 dets = StereoDetections(tuple(left), ())
+            t1 = time.perf_counter()
             out, n = complete_stereo(dets, left_rgb, right_rgb, settings, mode=way)
             times[way].append(time.perf_counter() - t0)
+            match_times[way].append(time.perf_counter() - t1)
             found[way].append(out)
             scored = [(way, out)]
             if way == "both":
@@ -274,6 +277,10 @@ def main() -> None:
             f"{e['median'] if e['median'] is None else round(e['median'], 2)} mm"
         )
     print(f"speed-up left+match / both: {med['both'] / med['left+match']:.2f}×")
+    print(
+        "of which matching (complete_stereo; the rest is the network): "
+        + ", ".join(f"{w} {float(np.median(match_times[w])):.3f} s/pair (median)" for w in ways)
+    )
     if err_ref:
         print(
             f"left+match matched disparity error: median {np.median(err_ref):.2f} px against the reference "
