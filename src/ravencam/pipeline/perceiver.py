@@ -476,13 +476,13 @@ def timing_figures(
         (k for k, r in enumerate(records) if r["detections"]["left"] or r["detections"]["right"]), None
     )
     held = in_wait = 0
+    wait_s = 1.0 / command_rate_hz if command_rate_hz else 0.0
     last_sent_s: float | None = None
     for k, r in enumerate(records):
         if first is not None and k > first:
             reason = (r.get("decision") or {}).get("reason", "")
             if reason.startswith(STALE_HOLDS):
                 held += 1
-                wait_s = 1.0 / command_rate_hz if command_rate_hz else 0.0
                 in_wait += last_sent_s is not None and r["t_s"] - last_sent_s < wait_s
         if r.get("sent"):
             last_sent_s = r["t_s"]
