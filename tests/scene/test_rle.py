@@ -24,6 +24,16 @@ def test_rle_matches_pycocotools_and_round_trips(mask):
     cols = np.flatnonzero(mask.any(axis=0))
     if cols.size:  # the column hint changes nothing
         assert encode_rle(mask, (int(cols[0]), int(cols[-1]) + 1)) == ours
+    assert np.array_equal(decode_rle({"size": theirs["size"], "counts": theirs["counts"]}), mask)  # bytes
+
+
+@settings(max_examples=200, derandomize=True, deadline=None)
+@given(mask=masks, a=st.integers(-3, 33), b=st.integers(-3, 33))
+def test_decoding_some_columns_decodes_just_those(mask, a, b):
+    x0, x1 = min(a, b), max(a, b)
+    expected = np.zeros_like(mask)
+    expected[:, max(0, x0) : max(0, x1)] = mask[:, max(0, x0) : max(0, x1)]
+    assert np.array_equal(decode_rle(encode_rle(mask), (x0, x1)), expected)
 
 
 def test_uncompressed_counts_decode_too():

@@ -28,6 +28,7 @@ from ravencam.config.rules import PairingConfig
 from ravencam.config.settings import Settings
 from ravencam.errors import InputError
 from ravencam.geometry.detections import Detection, StereoDetections
+from ravencam.scene.rle import decode_rle
 
 __all__ = [
     "MIN_SCORE",
@@ -403,19 +404,25 @@ def match_boxes(
 # --- one-eye detections completed by matching -------------------------------------------------------
 
 
-def detection_mask(det: Detection, height: int, width: int, rim_px: int = 0) -> np.ndarray | None:
-    """The detection's mask ``(H, W)`` bool, grown by ``rim_px``; None without one (or of another size)."""
+def detection_mask(
+    det: Detection, height: int, width: int, rim_px: int = 0, columns: tuple[int, int] | None = None
+) -> np.ndarray | None:
+    """The detection's mask ``(H, W)`` bool, grown by ``rim_px``; None without one (or of another size).
+    ``columns = (x0, x1)``: only those columns are decoded (the others are empty), which costs the
+    crop, not the image."""
     if det.mask is None:
         return None
-    from pycocotools import mask as mask_utils
-
-    rle = dict(det.mask)
-    if isinstance(rle.get("counts"), str):
-        rle["counts"] = rle["counts"].encode("ascii")
-    m = mask_utils.decode(rle).astype(bool)
-    if m.shape != (height, width):
+    if [int(v) for v in det.mask.get("size", ())] != [height, width]:
         return None
+    m = decode_rle(det.mask, columns)
     return _grown(m, rim_px) if rim_px else m
+
+
+def _box_columns(det: Detection, width: int) -> tuple[int, int]:
+    """The columns of ``det``'s box and ``2 · RIM_PX + 1`` beside it: all that matching reads of its mask
+    (a window reaches ``RIM_PX`` beyond the box, and growing by ``RIM_PX`` reads as far again)."""
+    margin = 2 * RIM_PX + 1
+    return max(0, math.floor(det.box[0]) - margin), min(width, math.ceil(det.box[2]) + margin)
 
 
 def _grown(mask: np.ndarray | None, rim_px: int = RIM_PX) -> np.ndarray | None:
@@ -424,8 +431,9 @@ def _grown(mask: np.ndarray | None, rim_px: int = RIM_PX) -> np.ndarray | None:
         return None
     m = mask.copy()
     height, width = m.shape
-    cols, rows = np.flatnonzero(m.any(axis=0)), np.flatnonzero(m.any(axis=1))
+    cols = np.flatnonzero(m.any(axis=0))
     if cols.size:  # dilated on the object's crop: the whole image costs ten times as much
+        rows = np.flatnonzero(m[:, cols[0] : cols[-1] + 1].any(axis=1))
         x0, x1 = max(0, cols[0] - rim_px), min(width, cols[-1] + rim_px + 1)
         y0, y1 = max(0, rows[0] - rim_px), min(height, rows[-1] + rim_px + 1)
         kernel = np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)
@@ -624,7 +632,7 @@ def complete_stereo(
     width = left_rgb.shape[1]
     height = left_rgb.shape[0]
     if mode == "left+match":
-        own = [detection_mask(d, height, width) for d in detections.left]
+        own = [detection_mask(d, height, width, columns=_box_columns(d, width)) for d in detections.left]
         found = _complete(detections.left, own, left_rgb, right_rgb, d_range, min_score, hints)
         right = tuple(d for d in found if d is not None)
         return StereoDetections(detections.left, right), len(right)
@@ -637,12 +645,13 @@ def complete_stereo(
     lonely = [u for u in result.unmatched if u.reason != "truncated"]
     lonely_left = [detections.left[u.index] for u in lonely if u.eye == "left"]
     lonely_right = [detections.right[u.index] for u in lonely if u.eye == "right"]
-    own = [detection_mask(d, height, width) for d in lonely_left]
+    own = [detection_mask(d, height, width, columns=_box_columns(d, width)) for d in lonely_left]
     found = _complete(lonely_left, own, left_rgb, right_rgb, d_range, min_score, hints)
     new_right = [d for d in found if d is not None]
     flipped = [_flip_detection(d, width) for d in lonely_right]
     own = [
-        None if m is None else m[:, ::-1] for m in (detection_mask(d, height, width) for d in lonely_right)
+        None if m is None else m[:, ::-1]
+        for m in (detection_mask(d, height, width, columns=_box_columns(d, width)) for d in lonely_right)
     ]
     # a hint's box seen from the right eye, mirrored as the right eye's detections are
     flipped_hints = [

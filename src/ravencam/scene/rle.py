@@ -49,34 +49,54 @@ def encode_rle(mask: np.ndarray, columns: tuple[int, int] | None = None) -> dict
     return {"size": [int(mask.shape[0]), int(mask.shape[1])], "counts": "".join(out)}
 
 
-def decode_rle(rle: dict) -> np.ndarray:
-    """The ``(H, W)`` bool mask of a compressed (string) or uncompressed (list) COCO RLE."""
-    height, width = rle["size"]
+def _parse_counts(counts: str) -> np.ndarray:
+    """The run lengths of a compressed COCO counts string (pycocotools' ``rleFrString``), vectorised:
+    5 bits a character, the 0x20 bit marks more characters of one number, the last one's 0x10 bit its
+    sign; from the third number on, each is stored as its difference from the one two before it."""
+    c = np.frombuffer(counts.encode("ascii"), np.uint8).astype(np.int64) - 48
+    if c.size == 0:
+        return np.zeros(0, np.int64)
+    ends = np.flatnonzero((c & 0x20) == 0)  # the last character of each number
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    digit = np.arange(c.size) - np.repeat(starts, ends - starts + 1)  # each character's place in its number
+    x = np.add.reduceat((c & 0x1F) << (5 * digit), starts)
+    negative = (c[ends] & 0x10) != 0
+    x[negative] -= np.int64(1) << (5 * (ends[negative] - starts[negative] + 1))
+    # undo the differences: x[i] += x[i − 2] for i > 2, i.e. a running sum over each parity from 1 and 2
+    x[1::2] = np.cumsum(x[1::2])
+    x[2::2] = np.cumsum(x[2::2])
+    return x
+
+
+def decode_rle(rle: dict, columns: tuple[int, int] | None = None) -> np.ndarray:
+    """The ``(H, W)`` bool mask of a compressed (string) or uncompressed (list) COCO RLE.
+
+    ``columns = (x0, x1)``: only those columns are decoded, the others are left empty (a mask's crop at
+    the cost of the crop, not of the image).
+    """
+    height, width = (int(v) for v in rle["size"])
     counts = rle["counts"]
-    if isinstance(counts, str):
-        parsed: list[int] = []
-        p = 0
-        while p < len(counts):
-            x, k, more = 0, 0, True
-            while more:
-                c = ord(counts[p]) - 48
-                x |= (c & 0x1F) << (5 * k)
-                more = bool(c & 0x20)
-                p += 1
-                k += 1
-                if not more and (c & 0x10):
-                    x |= -1 << (5 * k)
-            if len(parsed) > 2:
-                x += parsed[-2]
-            parsed.append(x)
-        counts = parsed
-    flat = np.zeros(height * width, bool)
-    pos = 0
-    for i, run in enumerate(counts):
-        if i % 2:
-            flat[pos : pos + run] = True
-        pos += run
-    return flat.reshape(width, height).T
+    if isinstance(counts, bytes):
+        counts = counts.decode("ascii")
+    runs = _parse_counts(counts) if isinstance(counts, str) else np.asarray(counts, np.int64)
+    out = np.zeros((height, width), bool)
+    if runs.size < 2 or height == 0:
+        return out
+    bounds = np.cumsum(runs)  # column-major: runs of ones are [bounds[2i], bounds[2i + 1])
+    # the columns from the first run of ones to the last: the work is the object's, not the image's
+    x0, x1 = int(bounds[0]) // height, -(-int(bounds[2 * (runs.size // 2) - 1]) // height)
+    if columns is not None:
+        x0, x1 = max(x0, columns[0]), min(x1, columns[1])
+    if x1 <= x0:
+        return out
+    lo, hi = x0 * height, x1 * height
+    first = np.clip(bounds[0::2][: runs.size // 2], lo, hi) - lo
+    last = np.clip(bounds[1::2], lo, hi) - lo
+    edges = np.zeros(hi - lo + 1, np.int32)
+    np.add.at(edges, first, 1)
+    np.add.at(edges, last, -1)
+    out[:, x0:x1] = (np.cumsum(edges[:-1]) > 0).reshape(x1 - x0, height).T
+    return out
 
 
 def mask_polygons(mask: np.ndarray, min_points: int = 3) -> list[np.ndarray]:
