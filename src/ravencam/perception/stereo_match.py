@@ -46,6 +46,8 @@ __all__ = [
 MIN_SCORE = 0.4  # zero-mean NCC below which a peak is not trusted
 MAX_TEMPLATE_ROWS = 96  # taller boxes are sampled on every k-th row: rows add no horizontal information
 TIP_WINDOW_PX = 32  # half size of the window matched around a reference point (a grasper's jaw tip)
+COARSE_MIN_PX = 16  # a window or range of shifts under this is searched at full size only
+COARSE_REFINE_PX = 3  # the full-size search spans the coarse peak's shift ± this
 UNIQUE_MARGIN = 0.1  # a second peak (outside the best one's lobe) within this of its score: ambiguous
 RIM_PX = 3  # masks grow by this much: the silhouette's edge moves with the object, its inside is often flat
 HINT_MARGIN_PX = 10.0  # a hinted search spans the hint ± this, or ± HINT_MARGIN_SHARE of it if that is more
@@ -54,11 +56,13 @@ HINT_MIN_IOU = 0.3  # a hint belongs to a detection of its class whose box it ov
 SPLIT_MIN_PX = 8.0  # a window whose quadrants would have a side shorter than this is not split
 SPLIT_AGREE_PX = 5.0  # two quadrants agree within this, or SPLIT_AGREE_SHARE of their disparity if more
 SPLIT_AGREE_SHARE = 0.1
-PLANE_ITERATIONS = 15  # Gauss–Newton steps of the slanted-window refinement (it settles in 3–6)
+PLANE_ITERATIONS = 15  # at most this many Gauss–Newton steps of the slanted-window refinement
+REWEIGHT_STEPS = (2, 5)  # the steps [from, to) on which the refinement's robust weights are renewed
 PLANE_MAX_SHIFT_PX = 6.0  # how far the refinement may move from the search's peak (else the peak stands)
 PLANE_MAX_SLOPE = 0.25  # px of disparity per px across the window: steeper is no surface the pair can show
-CONVERGED_PX = 0.001  # a step that moves the plane less than this anywhere in the window ends the fit
+CONVERGED_PX = 0.01  # a step that moves the plane less than this anywhere in the window ends the fit
 PLANE_MAX_PIXELS = 2048  # larger windows are refined on every k-th row and column
+
 TUKEY_C = 4.685  # Tukey's biweight: residuals beyond this many robust sigmas weigh nothing
 
 
@@ -190,28 +194,53 @@ def _refine_plane(
     d, slope_x, slope_y = d_peak, 0.0, 0.0
     gain, offset = np.ones(3, np.float32), np.zeros(3, np.float32)
     weight = np.ones((n, 3), np.float32)
-    jac = np.zeros((n, 3, 9), np.float32)
-    for c in range(3):
-        jac[:, c, 6 + c] = -1.0  # ∂res/∂offset_c
+    basis = np.stack([np.ones_like(dx), dx, dy], axis=1)  # (n, 3): ∂d(x, y)/∂(d, slope_x, slope_y)
+    half = n * 3 // 2  # the robust sigma's median: the middle one or two of the 3n residuals
+    cols = np.empty((n, 25), np.float32)  # the normal equations' columns, filled on each step
+    diag = np.arange(3, 6)  # the gains' rows; the offsets' are 3 further
     for step in range(PLANE_ITERATIONS):
         col = (xs - (d + slope_x * dx + slope_y * dy) - c0)[None, :]
         r_at = cv2.remap(right, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
         r_dx = cv2.remap(right_dx, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
         res = left - gain * r_at - offset  # (n, 3)
-        if step >= 2:  # the first steps bring the fit near; weighing its residuals before would judge noise
-            sigma = max(0.5, 1.4826 * float(np.median(np.abs(res))))
-            u = np.minimum(np.abs(res) / (TUKEY_C * sigma), 1.0)
+        # the first steps bring the fit near (weighing its residuals before would judge noise); the
+        # weights then settle and are held, since a fit whose weights change on every step wanders
+        # (0.1 px after 15 steps) where one with held weights converges in a few more
+        if REWEIGHT_STEPS[0] <= step < REWEIGHT_STEPS[1]:
+            a = np.abs(res)
+            mid = np.partition(a.reshape(-1), (half - 1, half))[half - 1 : half + 1]
+            sigma = max(0.5, 1.4826 * float(mid[1] if (3 * n) % 2 else mid.mean()))
+            u = np.minimum(a / (TUKEY_C * sigma), 1.0)
             weight = (1.0 - u * u) ** 2
-        g = gain * r_dx  # ∂res/∂d: res = left − gain · right(x − d) − offset
-        jac[:, :, 0] = g
-        jac[:, :, 1] = g * dx[:, None]
-        jac[:, :, 2] = g * dy[:, None]
-        for c in range(3):
-            jac[:, c, 3 + c] = -r_at[:, c]  # ∂res/∂gain_c
-        j = jac.reshape(3 * n, 9)
-        jw = j * weight.reshape(-1, 1)
+        # the normal equations JᵀWJ δ = −JᵀW res of the 9 parameters (d, slopes, gain_c, offset_c), by
+        # blocks: ∂res/∂(d, slopes) = g · basis with g = gain · ∂right/∂x, ∂res/∂gain_c = −right_c,
+        # ∂res/∂offset_c = −1, and the channels' gains and offsets do not meet; every block is a sum over
+        # pixels of basis × a column, so one product gives them all (basis's first column sums)
+        g = gain * r_dx
+        wg = weight * g
+        wr = weight * r_at
+        cols[:, 0:3] = np.einsum("ij,ij->i", wg, g)[:, None] * basis
+        np.multiply(wg, r_at, out=cols[:, 3:6])
+        cols[:, 6:9] = wg
+        cols[:, 9] = np.einsum("ij,ij->i", wg, res)
+        np.multiply(wr, r_at, out=cols[:, 10:13])
+        cols[:, 13:16] = wr
+        cols[:, 16:19] = weight
+        np.multiply(wr, res, out=cols[:, 19:22])
+        np.multiply(weight, res, out=cols[:, 22:25])
+        blocks = (basis.T @ cols).astype(np.float64)  # (3, 25)
+        total = blocks[0]
+        h = np.zeros((9, 9))
+        h[:3, :3] = blocks[:, 0:3]
+        h[:3, 3:6] = -blocks[:, 3:6]
+        h[:3, 6:9] = -blocks[:, 6:9]
+        h[3:, :3] = h[:3, 3:].T
+        h[diag, diag] = total[10:13]
+        h[diag, diag + 3] = h[diag + 3, diag] = total[13:16]
+        h[diag + 3, diag + 3] = total[16:19]
+        b = np.concatenate([blocks[:, 9], -total[19:22], -total[22:25]])
         try:
-            delta = -np.linalg.solve(jw.T @ j + 1e-6 * np.eye(9), jw.T @ res.reshape(-1))
+            delta = -np.linalg.solve(h + 1e-6 * np.eye(9), b)
         except np.linalg.LinAlgError:
             return None
         d, slope_x, slope_y = d + float(delta[0]), slope_x + float(delta[1]), slope_y + float(delta[2])
@@ -291,6 +320,50 @@ def _match_one(
     return best[1], best[0]
 
 
+def _ncc(strip: np.ndarray, templ: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """The zero-mean normalised cross-correlation of ``templ`` (``(h, w)`` or ``(h, w, 3)``; its ``mask``
+    ``(h, w)`` float32 weighs its pixels) at each shift along ``strip`` (``h`` rows, as many channels):
+    ``(strip width − w + 1,)``, −1 where it is undefined (a flat stretch)."""
+    r = cv2.matchTemplate(strip, templ, cv2.TM_CCOEFF_NORMED, mask=mask)[0]
+    return np.nan_to_num(r, nan=-1.0, posinf=-1.0, neginf=-1.0)
+
+
+def _search(
+    strip: np.ndarray, templ: np.ndarray, mask: np.ndarray | None, min_score: float
+) -> tuple[float | None, float]:
+    """The shift px (sub-pixel) of ``templ`` along ``strip`` (float32, as :func:`_ncc` takes them) where
+    it fits uniquely (:func:`_unique_peak`), None where it fits nowhere or in two places alike; and the
+    correlation there.
+
+    Coarse to fine: the search runs on both halved in each direction (a quarter of the pixels at half
+    the shifts, an eighth of the work), and at full size only within ``COARSE_REFINE_PX`` of the coarse
+    peak; the score and the sub-pixel peak are the full size's. Windows or ranges too small to halve
+    (``COARSE_MIN_PX``) are searched at full size."""
+    height, width = templ.shape[:2]
+    shifts = strip.shape[1] - width + 1
+    if min(height, width) < COARSE_MIN_PX or shifts < COARSE_MIN_PX:
+        r = _ncc(strip, templ, mask)
+        k = _unique_peak(r, min_score)
+        return (None if k is None else k + _peak_subpixel(r, k)), float(r.max())
+
+    def halved(a: np.ndarray) -> np.ndarray:
+        return cv2.resize(a, (a.shape[1] // 2, a.shape[0] // 2), interpolation=cv2.INTER_AREA)
+
+    r_coarse = _ncc(halved(strip), halved(templ), None if mask is None else halved(mask))
+    k_coarse = _unique_peak(r_coarse, min_score)
+    if k_coarse is None:
+        return None, float(r_coarse.max())
+    # coarse shift j is the full size's 2j (both halve from column 0)
+    first = max(0, 2 * k_coarse - COARSE_REFINE_PX)
+    last = min(shifts - 1, 2 * k_coarse + COARSE_REFINE_PX)
+    r = _ncc(strip[:, first : last + width], templ, mask)
+    j = int(np.argmax(r))
+    k, score = first + j, float(r[j])
+    if score < min_score or k == 0 or k == shifts - 1:  # as _unique_peak: the range's end is no peak
+        return None, score
+    return k + _peak_subpixel(r, j), score
+
+
 def _match_whole(
     pair: _Pair, box: np.ndarray, mask: np.ndarray | None, d_range: tuple[float, float], min_score: float
 ) -> tuple[Plane | None, float]:
@@ -321,21 +394,18 @@ def _match_whole(
             return None, 0.0
     templ_rgb = pair.left_rgb[rows, x0:x1]
     strip_rgb = pair.right_rgb[rows, x0 - d_hi : x0 - d_lo + w]
-    k, score = None, 0.0
+    found, score = None, 0.0
     for templ, strip in ((_grey(templ_rgb), _grey(strip_rgb)), (templ_rgb, strip_rgb)):
         templ = templ.astype(np.float32)
         if templ.std() < 1e-3:  # a uniform patch matches everywhere and nowhere
             continue
-        r = cv2.matchTemplate(strip.astype(np.float32), templ, cv2.TM_CCOEFF_NORMED, mask=m)[0]
-        r = np.nan_to_num(r, nan=-1.0, posinf=-1.0, neginf=-1.0)
-        score = float(r.max())
-        k = _unique_peak(r, min_score)
-        if k is not None:
+        found, score = _search(strip.astype(np.float32), templ, m, min_score)
+        if found is not None:
             break
-    if k is None:
+    if found is None:
         return None, score
-    # index k puts the template's left edge at column x0 − d_hi + k
-    d_peak = float(d_hi - (k + _peak_subpixel(r, k)))
+    # the shift k puts the template's left edge at column x0 − d_hi + k
+    d_peak = float(d_hi - found)
     plane = _refine_plane(pair, x0, y0, x1, y1, mask, d_peak)
     if plane is None:  # the search's shift stands, as one disparity for the whole window
         plane = Plane(d_peak, 0.0, 0.0, 0.5 * (x0 + x1), 0.5 * (y0 + y1))
@@ -429,15 +499,15 @@ def _grown(mask: np.ndarray | None, rim_px: int = RIM_PX) -> np.ndarray | None:
     """``mask`` ``(H, W)`` bool grown by ``rim_px`` (a copy), None for None."""
     if mask is None:
         return None
-    m = mask.copy()
-    height, width = m.shape
-    cols = np.flatnonzero(m.any(axis=0))
+    height, width = mask.shape
+    m = np.zeros((height, width), bool)
+    cols = np.flatnonzero(mask.any(axis=0))
     if cols.size:  # dilated on the object's crop: the whole image costs ten times as much
-        rows = np.flatnonzero(m[:, cols[0] : cols[-1] + 1].any(axis=1))
+        rows = np.flatnonzero(mask[:, cols[0] : cols[-1] + 1].any(axis=1))
         x0, x1 = max(0, cols[0] - rim_px), min(width, cols[-1] + rim_px + 1)
         y0, y1 = max(0, rows[0] - rim_px), min(height, rows[-1] + rim_px + 1)
         kernel = np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)
-        m[y0:y1, x0:x1] = cv2.dilate(m[y0:y1, x0:x1].astype(np.uint8), kernel) > 0
+        m[y0:y1, x0:x1] = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), kernel) > 0
     return m
 
 

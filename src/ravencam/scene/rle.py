@@ -90,12 +90,12 @@ def decode_rle(rle: dict, columns: tuple[int, int] | None = None) -> np.ndarray:
     if x1 <= x0:
         return out
     lo, hi = x0 * height, x1 * height
-    first = np.clip(bounds[0::2][: runs.size // 2], lo, hi) - lo
-    last = np.clip(bounds[1::2], lo, hi) - lo
-    edges = np.zeros(hi - lo + 1, np.int32)
-    np.add.at(edges, first, 1)
-    np.add.at(edges, last, -1)
-    out[:, x0:x1] = (np.cumsum(edges[:-1]) > 0).reshape(x1 - x0, height).T
+    starts = np.clip(bounds - runs, lo, hi)  # the runs cut to the columns, alternately zeros and ones
+    lengths = np.clip(bounds, lo, hi) - starts
+    ones = np.repeat(np.arange(runs.size) % 2 == 1, lengths)
+    crop = np.zeros(hi - lo, bool)
+    crop[: ones.size] = ones
+    out[:, x0:x1] = crop.reshape(x1 - x0, height).T
     return out
 
 
