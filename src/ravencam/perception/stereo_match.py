@@ -61,7 +61,7 @@ REWEIGHT_STEPS = (2, 5)  # the steps [from, to) on which the refinement's robust
 PLANE_MAX_SHIFT_PX = 6.0  # how far the refinement may move from the search's peak (else the peak stands)
 PLANE_MAX_SLOPE = 0.25  # px of disparity per px across the window: steeper is no surface the pair can show
 CONVERGED_PX = 0.01  # a step that moves the plane less than this anywhere in the window ends the fit
-PLANE_MAX_PIXELS = 2048  # larger windows are refined on every k-th row and column
+PLANE_MAX_PIXELS = 1024  # larger windows are refined on every k-th row and column
 
 TUKEY_C = 4.685  # Tukey's biweight: residuals beyond this many robust sigmas weigh nothing
 
