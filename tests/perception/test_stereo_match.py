@@ -501,3 +501,58 @@ def test_the_other_eyes_box_is_the_left_box_moved_unless_part_of_the_object_leav
     assert shifted_detection(tool, 60.0, 1.0, 640).box == (440.0, 50.0, 640.0, 100.0)
     block = Detection("red_block", 0.9, (500.0, 50.0, 640.0, 100.0), None, None)
     assert shifted_detection(block, 60.0, 1.0, 640).box == (440.0, 50.0, 580.0, 100.0)  # how far: unknown
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    disparity_px=st.floats(4.0, 70.0),
+    sigma_px=st.floats(1.0, 3.0),
+    width=st.integers(16, 120),
+    masked=st.booleans(),
+)
+def test_the_coarse_to_fine_search_finds_the_full_size_searchs_peak(
+    seed, disparity_px, sigma_px, width, masked
+):
+    """Searching halved images and then the full size near the coarse peak gives the peak, sub-pixel
+    offset and score that the search over every shift at full size gives."""
+    left, right = shifted_texture(seed, disparity_px, sigma_px)
+    grey_l = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    grey_r = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    x0, d_hi, d_lo = 150, 80, 2
+    templ, strip = grey_l[8:56, x0 : x0 + width], grey_r[8:56, x0 - d_hi : x0 - d_lo + width]
+    mask = None
+    if masked:  # a disc: the mask's weights are halved with the images
+        yy, xx = np.mgrid[:48, :width]
+        mask = (((yy - 24) / 24) ** 2 + ((xx - width / 2) / (width / 2)) ** 2 <= 1).astype(np.float32)
+    found, score = stereo_match._search(strip, templ, mask, stereo_match.MIN_SCORE)
+    r = stereo_match._ncc(strip, templ, mask)
+    k = stereo_match._unique_peak(r, stereo_match.MIN_SCORE)
+    assert k is not None and found is not None
+    # (to float32 rounding: the correlation of a shorter strip sums in another order)
+    assert found == pytest.approx(k + stereo_match._peak_subpixel(r, k), abs=1e-3)
+    assert score == pytest.approx(float(r[k]), abs=1e-4)
+
+
+def test_the_plane_fit_has_settled_when_it_stops(rendered, monkeypatch):
+    """The slanted-window fit renews its robust weights on its first steps only and then converges: given
+    three times the steps it ends where it ended (a fit that reweighs on every step wanders by tenths of
+    a pixel on rendered objects, whose rims hold background)."""
+    cfg = Settings()
+    d_range = disparity_range_px(cfg.camera, cfg.pairing)
+
+    def disparities():
+        out = []
+        for pair, truth in rendered:
+            dets = _truth_detections(pair, truth, "left")
+            masks = [detection_mask(d, 720, 1280, stereo_match.RIM_PX) for d in dets]
+            out.append(match_detections(dets, masks, pair.left.image, pair.right.image, d_range).disparity_px)
+        return np.concatenate(out)
+
+    settled = disparities()
+    monkeypatch.setattr(stereo_match, "PLANE_ITERATIONS", 3 * stereo_match.PLANE_ITERATIONS)
+    monkeypatch.setattr(stereo_match, "CONVERGED_PX", 1e-4)
+    longer = disparities()
+    assert np.array_equal(np.isnan(settled), np.isnan(longer))
+    assert np.isfinite(settled).sum() >= 20
+    assert np.nanmax(np.abs(settled - longer)) < 0.05
