@@ -438,7 +438,13 @@ def test_the_grown_mask_is_the_whole_image_dilation(y, x, h, w, rim, seed):
     m &= np.random.default_rng(seed).random(m.shape) > 0.3
     grown = detection_mask(Detection("red_block", 1.0, (0, 0, 1, 1), None, encode_rle(m)), 72, 128, rim)
     k = np.ones((2 * rim + 1, 2 * rim + 1), np.uint8)
-    assert np.array_equal(grown, cv2.dilate(m.astype(np.uint8), k) > 0)
+    expected = cv2.dilate(m.astype(np.uint8), k) > 0
+    assert np.array_equal(grown, expected)
+    # decoded and grown on the box's columns only, as matching does: the same mask
+    det = Detection("red_block", 1.0, (x, y, min(128, x + w), min(72, y + h)), None, encode_rle(m))
+    columns = stereo_match._box_columns(det, 128)
+    assert np.array_equal(detection_mask(det, 72, 128, rim, columns=columns), expected)
+    assert np.array_equal(stereo_match._grown(m, rim, columns), expected)
 
 
 def _two_places():

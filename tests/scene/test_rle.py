@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from pycocotools import mask as coco_mask
 
-from ravencam.scene.rle import decode_rle, encode_rle, mask_polygons
+from ravencam.scene.rle import decode_rle, decode_rle_crop, encode_rle, mask_polygons
 
 masks = st.tuples(st.integers(1, 30), st.integers(1, 30)).flatmap(
     lambda hw: arrays(np.bool_, hw, elements=st.booleans())
@@ -34,6 +34,13 @@ def test_decoding_some_columns_decodes_just_those(mask, a, b):
     expected = np.zeros_like(mask)
     expected[:, max(0, x0) : max(0, x1)] = mask[:, max(0, x0) : max(0, x1)]
     assert np.array_equal(decode_rle(encode_rle(mask), (x0, x1)), expected)
+    crop, (cx, cy) = decode_rle_crop(encode_rle(mask), (x0, x1))
+    rows, cols = np.nonzero(expected)
+    if rows.size:  # the smallest crop that holds the mask
+        assert (cx, cy) == (cols.min(), rows.min())
+        assert np.array_equal(crop, expected[rows.min() : rows.max() + 1, cols.min() : cols.max() + 1])
+    else:
+        assert crop.size == 0
 
 
 def test_uncompressed_counts_decode_too():

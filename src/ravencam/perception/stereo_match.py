@@ -28,7 +28,7 @@ from ravencam.config.rules import PairingConfig
 from ravencam.config.settings import Settings
 from ravencam.errors import InputError
 from ravencam.geometry.detections import Detection, StereoDetections
-from ravencam.scene.rle import decode_rle
+from ravencam.scene.rle import decode_rle_crop
 
 __all__ = [
     "MIN_SCORE",
@@ -484,8 +484,23 @@ def detection_mask(
         return None
     if [int(v) for v in det.mask.get("size", ())] != [height, width]:
         return None
-    m = decode_rle(det.mask, columns)
-    return _grown(m, rim_px) if rim_px else m
+    crop, (x0, y0) = decode_rle_crop(det.mask, columns)
+    m = np.zeros((height, width), bool)
+    if crop.size == 0:
+        return m
+    if rim_px:  # grown on the crop and its rim: the whole image costs ten times as much
+        crop = _dilated(np.pad(crop, rim_px), rim_px)
+        x0, y0 = x0 - rim_px, y0 - rim_px
+    # the crop may reach past the image by the rim
+    cx0, cy0 = max(0, -x0), max(0, -y0)
+    x1, y1 = min(width, x0 + crop.shape[1]), min(height, y0 + crop.shape[0])
+    m[y0 + cy0 : y1, x0 + cx0 : x1] = crop[cy0 : cy0 + y1 - y0 - cy0, cx0 : cx0 + x1 - x0 - cx0]
+    return m
+
+
+def _dilated(crop: np.ndarray, rim_px: int) -> np.ndarray:
+    kernel = np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)
+    return cv2.dilate(crop.astype(np.uint8), kernel) > 0
 
 
 def _box_columns(det: Detection, width: int) -> tuple[int, int]:
@@ -495,19 +510,22 @@ def _box_columns(det: Detection, width: int) -> tuple[int, int]:
     return max(0, math.floor(det.box[0]) - margin), min(width, math.ceil(det.box[2]) + margin)
 
 
-def _grown(mask: np.ndarray | None, rim_px: int = RIM_PX) -> np.ndarray | None:
-    """``mask`` ``(H, W)`` bool grown by ``rim_px`` (a copy), None for None."""
+def _grown(
+    mask: np.ndarray | None, rim_px: int = RIM_PX, columns: tuple[int, int] | None = None
+) -> np.ndarray | None:
+    """``mask`` ``(H, W)`` bool grown by ``rim_px`` (a copy), None for None; ``columns = (x0, x1)``
+    promises the mask is empty outside those columns (a speed-up only)."""
     if mask is None:
         return None
     height, width = mask.shape
+    c0, c1 = columns if columns is not None else (0, width)
     m = np.zeros((height, width), bool)
-    cols = np.flatnonzero(mask.any(axis=0))
+    cols = np.flatnonzero(mask[:, c0:c1].any(axis=0)) + c0
     if cols.size:  # dilated on the object's crop: the whole image costs ten times as much
         rows = np.flatnonzero(mask[:, cols[0] : cols[-1] + 1].any(axis=1))
         x0, x1 = max(0, cols[0] - rim_px), min(width, cols[-1] + rim_px + 1)
         y0, y1 = max(0, rows[0] - rim_px), min(height, rows[-1] + rim_px + 1)
-        kernel = np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)
-        m[y0:y1, x0:x1] = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), kernel) > 0
+        m[y0:y1, x0:x1] = _dilated(mask[y0:y1, x0:x1], rim_px)
     return m
 
 
@@ -665,7 +683,7 @@ def _complete(
     if not dets:
         return []
     width = src_rgb.shape[1]
-    masks = [_grown(m) for m in own_masks]
+    masks = [_grown(m, RIM_PX, _box_columns(d, width)) for d, m in zip(dets, own_masks)]
     disparity, score, *_ = match_detections(dets, masks, src_rgb, dst_rgb, d_range, min_score, hints)
     return [
         None if np.isnan(d) else shifted_detection(det, float(d), float(s), width, own)

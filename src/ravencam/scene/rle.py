@@ -9,7 +9,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["encode_rle", "decode_rle", "rle_counts", "mask_polygons"]
+__all__ = ["encode_rle", "decode_rle", "decode_rle_crop", "rle_counts", "mask_polygons"]
 
 
 def rle_counts(mask: np.ndarray, columns: tuple[int, int] | None = None) -> list[int]:
@@ -75,28 +75,43 @@ def decode_rle(rle: dict, columns: tuple[int, int] | None = None) -> np.ndarray:
     the cost of the crop, not of the image).
     """
     height, width = (int(v) for v in rle["size"])
+    out = np.zeros((height, width), bool)
+    crop, (x0, y0) = decode_rle_crop(rle, columns)
+    out[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
+    return out
+
+
+def decode_rle_crop(rle: dict, columns: tuple[int, int] | None = None) -> tuple[np.ndarray, tuple[int, int]]:
+    """The smallest crop ``(h, w)`` bool holding all of the RLE's mask (within ``columns = (x0, x1)``
+    where given) and its top-left corner ``(x, y)`` px in the image; ``(0, 0)`` at ``(0, 0)`` for an
+    empty mask. It costs the object's columns, not the image."""
+    height = int(rle["size"][0])
     counts = rle["counts"]
     if isinstance(counts, bytes):
         counts = counts.decode("ascii")
     runs = _parse_counts(counts) if isinstance(counts, str) else np.asarray(counts, np.int64)
-    out = np.zeros((height, width), bool)
+    empty = np.zeros((0, 0), bool), (0, 0)
     if runs.size < 2 or height == 0:
-        return out
+        return empty
     bounds = np.cumsum(runs)  # column-major: runs of ones are [bounds[2i], bounds[2i + 1])
-    # the columns from the first run of ones to the last: the work is the object's, not the image's
+    # the columns from the first run of ones to the last
     x0, x1 = int(bounds[0]) // height, -(-int(bounds[2 * (runs.size // 2) - 1]) // height)
     if columns is not None:
         x0, x1 = max(x0, columns[0]), min(x1, columns[1])
     if x1 <= x0:
-        return out
+        return empty
     lo, hi = x0 * height, x1 * height
     starts = np.clip(bounds - runs, lo, hi)  # the runs cut to the columns, alternately zeros and ones
     lengths = np.clip(bounds, lo, hi) - starts
     ones = np.repeat(np.arange(runs.size) % 2 == 1, lengths)
-    crop = np.zeros(hi - lo, bool)
-    crop[: ones.size] = ones
-    out[:, x0:x1] = crop.reshape(x1 - x0, height).T
-    return out
+    flat = np.zeros(hi - lo, bool)
+    flat[: ones.size] = ones
+    crop = flat.reshape(x1 - x0, height).T
+    rows = np.flatnonzero(crop.any(axis=1))
+    cols = np.flatnonzero(crop.any(axis=0))
+    if rows.size == 0:
+        return empty
+    return crop[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1], (x0 + int(cols[0]), int(rows[0]))
 
 
 def mask_polygons(mask: np.ndarray, min_points: int = 3) -> list[np.ndarray]:
