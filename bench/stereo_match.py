@@ -7,8 +7,10 @@ both alike). Printed: perception time per pair (median), their ratio and the mat
 and on each eye alone; the stereo figures of ``evaluate perception`` (share of true objects triangulated
 within 30 mm, median 3-D error); for ``left+match`` the matched disparity of each paired object against
 the renderer's truth (its reference point's, the median over its visible pixels, and the truth at the
-point the detection names); for ``both`` how many one-eye detections the matcher completed in the other
-eye, and the figures without that recovery (the paper's way: such objects are dropped).
+point the detection names) and where its right eye loses objects (not in the left eye's view, missed
+by the left eye's detector, or not placed by matching); for ``both`` how many one-eye detections the
+matcher completed in the other eye, and the figures without that recovery (the paper's way: such
+objects are dropped).
 
 First, the matcher alone on the renderer's objects (what a perfect detector would give it: box, jaw tip,
 visible mask): its disparity against the truth of the pixels it compared and of the reference points,
@@ -59,6 +61,13 @@ TEST_SCENES = Path(__file__).resolve().parents[1] / "recipes" / "model" / "test-
 
 def _ref(eye):
     return eye.tip_px if eye.tip_px is not None else eye.centre_px
+
+
+def _centre_in(box, label: str, found) -> bool:
+    """Whether the centre of the true ``box`` lies inside a box of ``label`` among ``found`` (the paper's
+    test of a detection, as :func:`~ravencam.perception.metrics.centre_matches` applies it)."""
+    cx, cy = 0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3])
+    return any(d.label == label and d.box[0] <= cx <= d.box[2] and d.box[1] <= cy <= d.box[3] for d in found)
 
 
 def _band(lo: float, hi: float, fb: float) -> str:
@@ -205,6 +214,15 @@ def main() -> None:
     entries = []
     err_ref, err_surface, err_at = [], [], []
     recovered = 0
+    losses = dict.fromkeys(
+        (
+            "right eye's objects",
+            "not in the left eye's view",
+            "missed by the left eye's detector",
+            "detected in the left eye, not placed by matching",
+        ),
+        0,
+    )
     det.detect([np.zeros((config.camera.height, config.camera.width, 3), np.uint8)])  # warm-up
     for i in range(args.pairs):
         scene, render = render_pair(renderer, config, args.seed, i)
@@ -235,8 +253,22 @@ def main() -> None:
                 for eye in ("left", "right"):
                     reports[name].add_detections(getattr(true, eye), getattr(seen, eye))
                     per_eye[name, eye].add_detections(getattr(true, eye), getattr(seen, eye))
-        # the matched disparity of each paired object against the truth of the nearest true object
+        # where left+match's right eye loses objects: those the left eye does not see, those its
+        # detector missed, those the matcher did not place on the right eye's centre
         out = found["left+match"][-1]
+        for o in truth.objects:
+            if o.right.box is None or o.right.visible_px < 20:
+                continue
+            losses["right eye's objects"] += 1
+            if _centre_in(o.right.box, o.label, out.right):
+                continue
+            if o.left.box is None or o.left.visible_px < 20:
+                losses["not in the left eye's view"] += 1
+            elif not _centre_in(o.left.box, o.label, out.left):
+                losses["missed by the left eye's detector"] += 1
+            else:
+                losses["detected in the left eye, not placed by matching"] += 1
+        # the matched disparity of each paired object against the truth of the nearest true object
         result = pair_stereo(out.left, out.right, settings.camera, settings.classes, settings.pairing)
         for p in result.pairs:
             cands = [o for o in truth.objects if o.label == p.label and o.left.in_view]
@@ -289,6 +321,11 @@ def main() -> None:
             f"the truth at the point the detection names, over the {len(err_at)} whose point lies on the object"
         )
     print(f"both: {recovered} one-eye detections completed in the other eye by matching")
+    total, *why = losses.items()
+    print(
+        f"left+match's right eye: of the {total[1]} objects it sees, not found "
+        f"{sum(n for _, n in why)}: " + ", ".join(f"{name} {n}" for name, n in why)
+    )
 
 
 if __name__ == "__main__":

@@ -562,3 +562,60 @@ def test_the_plane_fit_has_settled_when_it_stops(rendered, monkeypatch):
     assert np.array_equal(np.isnan(settled), np.isnan(longer))
     assert np.isfinite(settled).sum() >= 20
     assert np.nanmax(np.abs(settled - longer)) < 0.05
+
+
+def _one_box_per_object(dets) -> bool:
+    return not any(stereo_match._same_object(a, b) for k, a in enumerate(dets) for b in dets[k + 1 :])
+
+
+def _moved_down(det: Detection, dy: float) -> Detection:
+    x0, y0, x1, y1 = det.box
+    point = None if det.point is None else (det.point[0], det.point[1] + dy)
+    return Detection(det.label, det.score, (x0, y0 + dy, x1, y1 + dy), point, None)
+
+
+def test_both_mode_replaces_an_unpaired_box_of_the_object_it_matched(rendered):
+    """An object both eyes detected that pairing could not join (here its right box sits rows off): the
+    left box's match takes the right box's place, and pairs; neither eye holds the object twice."""
+    cfg = Settings()
+    cfg = cfg.model_copy(update={"pairing": cfg.pairing.model_copy(update={"vertical_tolerance_px": 5.0})})
+    pair, truth = rendered[0]
+    left, right = _truth_detections(pair, truth, "left"), _truth_detections(pair, truth, "right")
+    target = next(
+        p for p in pair_stereo(left, right, cfg.camera, cfg.classes, cfg.pairing).pairs if "block" in p.label
+    )
+    moved = tuple(_moved_down(d, 8.0) if k == target.right else d for k, d in enumerate(right))
+    before = pair_stereo(left, moved, cfg.camera, cfg.classes, cfg.pairing)
+    assert target.left not in {p.left for p in before.pairs}  # the rows keep them apart
+    completed, recovered = complete_stereo(
+        StereoDetections(left, moved), pair.left.image, pair.right.image, cfg
+    )
+    assert recovered >= 1
+    assert len(completed.left) == len(left) and len(completed.right) == len(right)
+    assert _one_box_per_object(completed.left) and _one_box_per_object(completed.right)
+    again = pair_stereo(completed.left, completed.right, cfg.camera, cfg.classes, cfg.pairing)
+    found = [p for p in again.pairs if completed.left[p.left] is left[target.left]]
+    assert len(found) == 1 and abs(found[0].right_px[0] - target.right_px[0]) < 4.0
+
+
+def test_both_mode_drops_a_match_onto_an_object_already_paired(rendered):
+    """A second left box of a paired object (a detector's duplicate, left unassigned by pairing): its
+    match lands on the right box that is paired already, and is dropped."""
+    cfg = Settings()
+    pair, truth = rendered[0]
+    left, right = _truth_detections(pair, truth, "left"), _truth_detections(pair, truth, "right")
+    target = next(
+        p for p in pair_stereo(left, right, cfg.camera, cfg.classes, cfg.pairing).pairs if "block" in p.label
+    )
+    x0, y0, x1, y1 = left[target.left].box
+    twin = Detection(
+        left[target.left].label, 0.5, (x0 + 2, y0 + 1, x1 - 1, y1 - 2), None, left[target.left].mask
+    )
+    result = pair_stereo(left + (twin,), right, cfg.camera, cfg.classes, cfg.pairing)
+    assert len(left) not in {p.left for p in result.pairs}  # the twin is alone
+    without, _ = complete_stereo(StereoDetections(left, right), pair.left.image, pair.right.image, cfg)
+    completed, _ = complete_stereo(
+        StereoDetections(left + (twin,), right), pair.left.image, pair.right.image, cfg
+    )
+    assert len(completed.right) == len(without.right)  # the twin's match added nothing
+    assert _one_box_per_object(completed.right)

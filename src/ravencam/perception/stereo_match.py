@@ -32,6 +32,7 @@ from ravencam.scene.rle import decode_rle_crop
 
 __all__ = [
     "MIN_SCORE",
+    "SAME_OBJECT_IOU",
     "complete_stereo",
     "DisparityHint",
     "detection_mask",
@@ -52,6 +53,7 @@ UNIQUE_MARGIN = 0.1  # a second peak (outside the best one's lobe) within this o
 RIM_PX = 3  # masks grow by this much: the silhouette's edge moves with the object, its inside is often flat
 HINT_MARGIN_PX = 10.0  # a hinted search spans the hint ± this, or ± HINT_MARGIN_SHARE of it if that is more
 HINT_MARGIN_SHARE = 0.1
+SAME_OBJECT_IOU = 0.5  # two boxes of a class in one eye overlapping this much are one object (NMS's)
 HINT_MIN_IOU = 0.3  # a hint belongs to a detection of its class whose box it overlaps this much
 SPLIT_MIN_PX = 8.0  # a window whose quadrants would have a side shorter than this is not split
 SPLIT_AGREE_PX = 5.0  # two quadrants agree within this, or SPLIT_AGREE_SHARE of their disparity if more
@@ -727,19 +729,35 @@ def complete_stereo(
 
     from ravencam.geometry.pairing import pair_stereo
 
-    result = pair_stereo(
-        detections.left, detections.right, settings.camera, settings.classes, settings.pairing
-    )
+    left, right = detections.left, detections.right
+    result = pair_stereo(left, right, settings.camera, settings.classes, settings.pairing)
+    paired_left, paired_right = {p.left for p in result.pairs}, {p.right for p in result.pairs}
     lonely = [u for u in result.unmatched if u.reason != "truncated"]
-    lonely_left = [detections.left[u.index] for u in lonely if u.eye == "left"]
-    lonely_right = [detections.right[u.index] for u in lonely if u.eye == "right"]
-    own = [detection_mask(d, height, width, columns=_box_columns(d, width)) for d in lonely_left]
-    found = _complete(lonely_left, own, left_rgb, right_rgb, d_range, min_score, hints)
-    new_right = [d for d in found if d is not None]
-    flipped = [_flip_detection(d, width) for d in lonely_right]
+    lonely_left = [u.index for u in lonely if u.eye == "left"]
+    own = [detection_mask(left[i], height, width, columns=_box_columns(left[i], width)) for i in lonely_left]
+    found = _complete([left[i] for i in lonely_left], own, left_rgb, right_rgb, d_range, min_score, hints)
+    # a match onto a box of its class that the right eye has already (IoU ≥ SAME_OBJECT_IOU) is that
+    # object: where that box is paired the object is in stereo already and the match is dropped; where
+    # it is not (its rows or its cut kept pairing from seeing them as one), the match takes its place,
+    # consistent with the left box by construction, and it is not matched back into the left eye
+    keep_right, new_right, completed_left = set(range(len(right))), [], set()
+    for i, det in zip(lonely_left, found):
+        if det is None:
+            continue
+        same = {j for j in keep_right if _same_object(right[j], det)}
+        if same & paired_right:
+            continue
+        keep_right -= same
+        new_right.append(det)
+        completed_left.add(i)
+    lonely_right = [u.index for u in lonely if u.eye == "right" and u.index in keep_right]
+    flipped = [_flip_detection(right[j], width) for j in lonely_right]
     own = [
         None if m is None else m[:, ::-1]
-        for m in (detection_mask(d, height, width, columns=_box_columns(d, width)) for d in lonely_right)
+        for m in (
+            detection_mask(right[j], height, width, columns=_box_columns(right[j], width))
+            for j in lonely_right
+        )
     ]
     # a hint's box seen from the right eye, mirrored as the right eye's detections are
     flipped_hints = [
@@ -748,6 +766,30 @@ def complete_stereo(
         for (x0, y0, x1, y1), d in [(h.box_left, h.disparity_px)]
     ]
     found = _complete(flipped, own, right_rgb[:, ::-1], left_rgb[:, ::-1], d_range, min_score, flipped_hints)
-    new_left = [_flip_detection(d, width) for d in found if d is not None]
-    out = StereoDetections(detections.left + tuple(new_left), detections.right + tuple(new_right))
+    keep_left, new_left = set(range(len(left))), []
+    for det in (_flip_detection(d, width) for d in found if d is not None):
+        same = {i for i in keep_left if _same_object(left[i], det)}
+        if same & (paired_left | completed_left):
+            continue
+        keep_left -= same
+        new_left.append(det)
+    out = StereoDetections(
+        tuple(left[i] for i in sorted(keep_left)) + tuple(new_left),
+        tuple(right[j] for j in sorted(keep_right)) + tuple(new_right),
+    )
     return out, len(new_left) + len(new_right)
+
+
+def _same_object(a: Detection, b: Detection) -> bool:
+    """Two detections of one eye are one object: one class, boxes overlapping by ``SAME_OBJECT_IOU``."""
+    if a.label != b.label:
+        return False
+    iw = min(a.box[2], b.box[2]) - max(a.box[0], b.box[0])
+    ih = min(a.box[3], b.box[3]) - max(a.box[1], b.box[1])
+    if iw <= 0 or ih <= 0:
+        return False
+    inter = iw * ih
+    union = (
+        (a.box[2] - a.box[0]) * (a.box[3] - a.box[1]) + (b.box[2] - b.box[0]) * (b.box[3] - b.box[1]) - inter
+    )
+    return inter >= SAME_OBJECT_IOU * union

@@ -173,14 +173,13 @@ def _normalised_objects(
     return tuple(out)
 
 
-SAME_OBJECT_IOU = 0.5  # two boxes of a class in one eye overlapping this much are one object (NMS's)
-
-
 def _is_paired_object(det: Any, eye: str, analysis: FrameAnalysis, detections: StereoDetections) -> bool:
     """Whether ``det``, unpaired in ``eye``, overlaps a paired detection of its class in that eye by
-    :data:`SAME_OBJECT_IOU`: ``both`` mode's matcher finds a grasper cut by the border in one eye from the
-    other eye's detection, and that box pairs while the eye's own stays alone."""
+    :data:`~ravencam.perception.stereo_match.SAME_OBJECT_IOU`: a box matched from the other eye can pair
+    while the eye's own box of that object stays alone (``complete_stereo`` replaces such a box where it
+    sees both; detections from elsewhere may still hold two)."""
     from ravencam.perception.metrics import box_iou
+    from ravencam.perception.stereo_match import SAME_OBJECT_IOU
 
     boxes = [
         getattr(detections, eye)[getattr(pair, eye)].box
