@@ -509,35 +509,46 @@ def test_the_other_eyes_box_is_the_left_box_moved_unless_part_of_the_object_leav
     assert shifted_detection(block, 60.0, 1.0, 640).box == (440.0, 50.0, 580.0, 100.0)  # how far: unknown
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(
     seed=st.integers(0, 2**31),
-    disparity_px=st.floats(4.0, 70.0),
+    disparity_px=st.floats(0.0, 82.0),
     sigma_px=st.floats(1.0, 3.0),
-    width=st.integers(16, 120),
+    width=st.integers(16, 121),
+    rows=st.integers(16, 49),
+    colour=st.booleans(),
     masked=st.booleans(),
 )
 def test_the_coarse_to_fine_search_finds_the_full_size_searchs_peak(
-    seed, disparity_px, sigma_px, width, masked
+    seed, disparity_px, sigma_px, width, rows, colour, masked
 ):
     """Searching halved images and then the full size near the coarse peak gives the peak, sub-pixel
-    offset and score that the search over every shift at full size gives."""
+    offset and score that the search over every shift at full size gives, odd sizes, colour and peaks
+    near the range's ends (2–80 px) included; beyond them (no true peak) neither may find one, and
+    where both find one it is the same."""
     left, right = shifted_texture(seed, disparity_px, sigma_px)
-    grey_l = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY).astype(np.float32)
-    grey_r = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    if colour:  # the channels differ: a colour texture, not grey thrice
+        left[..., 1], right[..., 1] = np.roll(left[..., 1], 7, axis=0), np.roll(right[..., 1], 7, axis=0)
+        left, right = left.astype(np.float32), right.astype(np.float32)
+    else:
+        left = cv2.cvtColor(left, cv2.COLOR_RGB2GRAY).astype(np.float32)
+        right = cv2.cvtColor(right, cv2.COLOR_RGB2GRAY).astype(np.float32)
     x0, d_hi, d_lo = 150, 80, 2
-    templ, strip = grey_l[8:56, x0 : x0 + width], grey_r[8:56, x0 - d_hi : x0 - d_lo + width]
+    templ, strip = left[8 : 8 + rows, x0 : x0 + width], right[8 : 8 + rows, x0 - d_hi : x0 - d_lo + width]
     mask = None
     if masked:  # a disc: the mask's weights are halved with the images
-        yy, xx = np.mgrid[:48, :width]
-        mask = (((yy - 24) / 24) ** 2 + ((xx - width / 2) / (width / 2)) ** 2 <= 1).astype(np.float32)
+        yy, xx = np.mgrid[:rows, :width]
+        mask = (((yy - rows / 2) / (rows / 2)) ** 2 + ((xx - width / 2) / (width / 2)) ** 2 <= 1).astype(
+            np.float32
+        )
     found, score = stereo_match._search(strip, templ, mask, stereo_match.MIN_SCORE)
     r = stereo_match._ncc(strip, templ, mask)
     k = stereo_match._unique_peak(r, stereo_match.MIN_SCORE)
-    assert k is not None and found is not None
-    # (to float32 rounding: the correlation of a shorter strip sums in another order)
-    assert found == pytest.approx(k + stereo_match._peak_subpixel(r, k), abs=1e-3)
-    assert score == pytest.approx(float(r[k]), abs=1e-4)
+    if 2.5 < disparity_px < 79.5:  # inside the range: found, where the full search finds it
+        assert k is not None and found is not None, (found, k)
+    if k is not None and found is not None:  # (to float32 rounding: a shorter strip sums in another order)
+        assert found == pytest.approx(k + stereo_match._peak_subpixel(r, k), abs=1e-3)
+        assert score == pytest.approx(float(r[k]), abs=1e-4)
 
 
 def test_the_plane_fit_has_settled_when_it_stops(rendered, monkeypatch):
@@ -613,9 +624,32 @@ def test_both_mode_drops_a_match_onto_an_object_already_paired(rendered):
     )
     result = pair_stereo(left + (twin,), right, cfg.camera, cfg.classes, cfg.pairing)
     assert len(left) not in {p.left for p in result.pairs}  # the twin is alone
+    alone, recovered = complete_stereo(StereoDetections((twin,), ()), pair.left.image, pair.right.image, cfg)
+    assert recovered == 1 and stereo_match._same_object(alone.right[0], right[target.right])  # it matches
     without, _ = complete_stereo(StereoDetections(left, right), pair.left.image, pair.right.image, cfg)
     completed, _ = complete_stereo(
         StereoDetections(left + (twin,), right), pair.left.image, pair.right.image, cfg
     )
     assert len(completed.right) == len(without.right)  # the twin's match added nothing
+    assert _one_box_per_object(completed.right)
+
+
+def test_both_mode_matches_two_lone_boxes_of_one_object_once(rendered):
+    """Two left boxes of one object (a detector's duplicate) whose right box is missing: both match to
+    one place, and the right eye gains one box, the better match's."""
+    cfg = Settings()
+    pair, truth = rendered[0]
+    left, right = _truth_detections(pair, truth, "left"), _truth_detections(pair, truth, "right")
+    target = next(
+        p for p in pair_stereo(left, right, cfg.camera, cfg.classes, cfg.pairing).pairs if "block" in p.label
+    )
+    x0, y0, x1, y1 = left[target.left].box
+    twin = Detection(
+        left[target.left].label, 0.5, (x0 + 2, y0 + 1, x1 - 1, y1 - 2), None, left[target.left].mask
+    )
+    without = tuple(d for k, d in enumerate(right) if k != target.right)
+    completed, _ = complete_stereo(
+        StereoDetections(left + (twin,), without), pair.left.image, pair.right.image, cfg
+    )
+    assert len(completed.right) == len(right)  # the one box back, not two
     assert _one_box_per_object(completed.right)

@@ -1,11 +1,15 @@
 """COCO RLE written by the scene layer equals pycocotools' own, and decodes back."""
 
+import re
+
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from pycocotools import mask as coco_mask
 
+from ravencam.errors import InputError
 from ravencam.scene.rle import decode_rle, decode_rle_crop, encode_rle, mask_polygons
 
 masks = st.tuples(st.integers(1, 30), st.integers(1, 30)).flatmap(
@@ -59,3 +63,18 @@ def test_polygons_outline_each_connected_part():
         assert np.all(poly % 1 == 0.5)
         xs, ys = (poly - 0.5).astype(int).T
         assert mask[ys, xs].all()
+
+
+@pytest.mark.parametrize(
+    "counts, message",
+    [
+        ([2, 20], "the runs sum to 22 px, more than the 12 px of its size [3, 4]"),
+        ([3, -1, 2], "a run of -1 px; runs are lengths, 0 or more"),
+        ("a", "the string ends inside a number"),
+        ("0~", "a character outside '0'…'o'"),
+        ("0é", "not a COCO counts string"),
+    ],
+)
+def test_malformed_counts_are_one_sentence(counts, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        decode_rle({"size": [3, 4], "counts": counts})

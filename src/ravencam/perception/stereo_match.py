@@ -64,7 +64,6 @@ PLANE_MAX_SHIFT_PX = 6.0  # how far the refinement may move from the search's pe
 PLANE_MAX_SLOPE = 0.25  # px of disparity per px across the window: steeper is no surface the pair can show
 CONVERGED_PX = 0.01  # a step that moves the plane less than this anywhere in the window ends the fit
 PLANE_MAX_PIXELS = 1024  # larger windows are refined on every k-th row and column
-
 TUKEY_C = 4.685  # Tukey's biweight: residuals beyond this many robust sigmas weigh nothing
 
 
@@ -250,7 +249,8 @@ def _refine_plane(
         if not math.isfinite(d) or abs(d - d_peak) > PLANE_MAX_SHIFT_PX:
             return None
         if (
-            abs(delta[0]) < CONVERGED_PX
+            step >= REWEIGHT_STEPS[1] - 1  # a fit whose weights will still change has not converged
+            and abs(delta[0]) < CONVERGED_PX
             and max(abs(delta[1]), abs(delta[2])) * (x1 - x0 + y1 - y0) < CONVERGED_PX
         ):
             break
@@ -335,25 +335,34 @@ def _search(
 ) -> tuple[float | None, float]:
     """The shift px (sub-pixel) of ``templ`` along ``strip`` (float32, as :func:`_ncc` takes them) where
     it fits uniquely (:func:`_unique_peak`), None where it fits nowhere or in two places alike; and the
-    correlation there.
+    correlation there (the best one found, where none is taken).
 
     Coarse to fine: the search runs on both halved in each direction (a quarter of the pixels at half
     the shifts, an eighth of the work), and at full size only within ``COARSE_REFINE_PX`` of the coarse
-    peak; the score and the sub-pixel peak are the full size's. Windows or ranges too small to halve
-    (``COARSE_MIN_PX``) are searched at full size."""
+    peak; the score and the sub-pixel peak are then the full size's. Windows or ranges too small to
+    halve (``COARSE_MIN_PX``) are searched at full size, and so is every shift where the coarse peak
+    lies at its range's end (the full size's may lie a shift or two within it) or the full size's at
+    the end of the shifts it compared (the peak may lie beyond them)."""
     height, width = templ.shape[:2]
     shifts = strip.shape[1] - width + 1
-    if min(height, width) < COARSE_MIN_PX or shifts < COARSE_MIN_PX:
+
+    def full() -> tuple[float | None, float]:
         r = _ncc(strip, templ, mask)
         k = _unique_peak(r, min_score)
         return (None if k is None else k + _peak_subpixel(r, k)), float(r.max())
 
-    def halved(a: np.ndarray) -> np.ndarray:
-        return cv2.resize(a, (a.shape[1] // 2, a.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    if min(height, width) < COARSE_MIN_PX or shifts < COARSE_MIN_PX:
+        return full()
+
+    def halved(a: np.ndarray) -> np.ndarray:  # 2 × 2 means, an odd last row or column dropped
+        h, w = a.shape[0] // 2, a.shape[1] // 2
+        return cv2.resize(a[: 2 * h, : 2 * w], (w, h), interpolation=cv2.INTER_AREA)
 
     r_coarse = _ncc(halved(strip), halved(templ), None if mask is None else halved(mask))
     k_coarse = _unique_peak(r_coarse, min_score)
     if k_coarse is None:
+        if int(np.argmax(r_coarse)) in (0, len(r_coarse) - 1):
+            return full()
         return None, float(r_coarse.max())
     # coarse shift j is the full size's 2j (both halve from column 0)
     first = max(0, 2 * k_coarse - COARSE_REFINE_PX)
@@ -361,7 +370,11 @@ def _search(
     r = _ncc(strip[:, first : last + width], templ, mask)
     j = int(np.argmax(r))
     k, score = first + j, float(r[j])
-    if score < min_score or k == 0 or k == shifts - 1:  # as _unique_peak: the range's end is no peak
+    if k == 0 or k == shifts - 1:  # as _unique_peak: the range's end is no peak
+        return None, score
+    if j == 0 or j == len(r) - 1:
+        return full()
+    if score < min_score:
         return None, score
     return k + _peak_subpixel(r, j), score
 
@@ -501,6 +514,7 @@ def detection_mask(
 
 
 def _dilated(crop: np.ndarray, rim_px: int) -> np.ndarray:
+    """``crop`` ``(h, w)`` bool dilated by a ``(2 · rim_px + 1)``-square (as bool)."""
     kernel = np.ones((2 * rim_px + 1, 2 * rim_px + 1), np.uint8)
     return cv2.dilate(crop.astype(np.uint8), kernel) > 0
 
@@ -709,12 +723,17 @@ def complete_stereo(
     the right eye. ``mode = "both"``: detections that :func:`~ravencam.geometry.pairing.pair_stereo`
     leaves unmatched (seen in one eye, or its partner outside the epipolar band; not those cut by the
     border, whose box centre is no physical point) are matched into the other eye (the right eye's by
-    flipping both images, which turns right → left into left → right).
+    flipping both images, which turns right → left into left → right). Each eye then holds each object
+    once: a match onto a box of its class that the eye holds already (IoU ≥ ``SAME_OBJECT_IOU``) is
+    dropped where that box is paired (or is another match), and replaces it where it is not (the box
+    leaves with its mask and score; the match, consistent with its source box, pairs), and a box so
+    replaced is not matched back; the eyes' detections keep their order, the matches follow them.
     ``hints`` (the loop's tracks, :class:`DisparityHint`) narrow each match to near where its object was
     (:func:`match_detections`).
 
     Returns:
-        the completed detections and how many detections were recovered by matching.
+        the completed detections and how many matches they hold (in ``both`` mode, those that complete
+        an object seen alone, or take the place of its unpaired box in the other eye).
     """
     if mode not in ("both", "left+match"):
         raise InputError(f"perception.stereo = {mode!r}; expected 'both' or 'left+match'")
@@ -740,12 +759,13 @@ def complete_stereo(
     # object: where that box is paired the object is in stereo already and the match is dropped; where
     # it is not (its rows or its cut kept pairing from seeing them as one), the match takes its place,
     # consistent with the left box by construction, and it is not matched back into the left eye
+    # (the best matches first: of two boxes of one object seen alone, the better one's match stays)
     keep_right, new_right, completed_left = set(range(len(right))), [], set()
-    for i, det in zip(lonely_left, found):
-        if det is None:
-            continue
+    for i, det in sorted(
+        ((i, d) for i, d in zip(lonely_left, found) if d is not None), key=lambda m: -m[1].score
+    ):
         same = {j for j in keep_right if _same_object(right[j], det)}
-        if same & paired_right:
+        if same & paired_right or any(_same_object(n, det) for n in new_right):
             continue
         keep_right -= same
         new_right.append(det)
@@ -767,9 +787,9 @@ def complete_stereo(
     ]
     found = _complete(flipped, own, right_rgb[:, ::-1], left_rgb[:, ::-1], d_range, min_score, flipped_hints)
     keep_left, new_left = set(range(len(left))), []
-    for det in (_flip_detection(d, width) for d in found if d is not None):
+    for det in sorted((_flip_detection(d, width) for d in found if d is not None), key=lambda d: -d.score):
         same = {i for i in keep_left if _same_object(left[i], det)}
-        if same & (paired_left | completed_left):
+        if same & (paired_left | completed_left) or any(_same_object(n, det) for n in new_left):
             continue
         keep_left -= same
         new_left.append(det)
@@ -782,14 +802,8 @@ def complete_stereo(
 
 def _same_object(a: Detection, b: Detection) -> bool:
     """Two detections of one eye are one object: one class, boxes overlapping by ``SAME_OBJECT_IOU``."""
-    if a.label != b.label:
-        return False
-    iw = min(a.box[2], b.box[2]) - max(a.box[0], b.box[0])
-    ih = min(a.box[3], b.box[3]) - max(a.box[1], b.box[1])
-    if iw <= 0 or ih <= 0:
-        return False
-    inter = iw * ih
-    union = (
-        (a.box[2] - a.box[0]) * (a.box[3] - a.box[1]) + (b.box[2] - b.box[0]) * (b.box[3] - b.box[1]) - inter
+    from ravencam.perception.metrics import box_iou
+
+    return (
+        a.label == b.label and float(box_iou(np.array([a.box]), np.array([b.box]))[0, 0]) >= SAME_OBJECT_IOU
     )
-    return inter >= SAME_OBJECT_IOU * union

@@ -9,6 +9,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ravencam.errors import InputError
+
 __all__ = ["encode_rle", "decode_rle", "decode_rle_crop", "rle_counts", "mask_polygons"]
 
 
@@ -52,10 +54,21 @@ def encode_rle(mask: np.ndarray, columns: tuple[int, int] | None = None) -> dict
 def _parse_counts(counts: str) -> np.ndarray:
     """The run lengths of a compressed COCO counts string (pycocotools' ``rleFrString``), vectorised:
     5 bits a character, the 0x20 bit marks more characters of one number, the last one's 0x10 bit its
-    sign; from the third number on, each is stored as its difference from the one two before it."""
-    c = np.frombuffer(counts.encode("ascii"), np.uint8).astype(np.int64) - 48
+    sign; from the fourth number on, each is stored as its difference from the one two before it.
+
+    Raises:
+        InputError: a character outside the code, or the string ends inside a number.
+    """
+    try:
+        c = np.frombuffer(counts.encode("ascii"), np.uint8).astype(np.int64) - 48
+    except UnicodeEncodeError as err:
+        raise InputError(f"RLE counts {counts[:20]!r}…: not a COCO counts string (ASCII '0'…'o')") from err
     if c.size == 0:
         return np.zeros(0, np.int64)
+    if c.min() < 0 or c.max() > 63:
+        raise InputError(f"RLE counts {counts[:20]!r}: a character outside '0'…'o', not a COCO counts string")
+    if c[-1] & 0x20:
+        raise InputError(f"RLE counts {counts[-20:]!r}: the string ends inside a number (cut short?)")
     ends = np.flatnonzero((c & 0x20) == 0)  # the last character of each number
     starts = np.concatenate([[0], ends[:-1] + 1])
     digit = np.arange(c.size) - np.repeat(starts, ends - starts + 1)  # each character's place in its number
@@ -73,6 +86,9 @@ def decode_rle(rle: dict, columns: tuple[int, int] | None = None) -> np.ndarray:
 
     ``columns = (x0, x1)``: only those columns are decoded, the others are left empty (a mask's crop at
     the cost of the crop, not of the image).
+
+    Raises:
+        InputError: the counts are no COCO RLE of that size (see :func:`decode_rle_crop`).
     """
     height, width = (int(v) for v in rle["size"])
     out = np.zeros((height, width), bool)
@@ -84,12 +100,25 @@ def decode_rle(rle: dict, columns: tuple[int, int] | None = None) -> np.ndarray:
 def decode_rle_crop(rle: dict, columns: tuple[int, int] | None = None) -> tuple[np.ndarray, tuple[int, int]]:
     """The smallest crop ``(h, w)`` bool holding all of the RLE's mask (within ``columns = (x0, x1)``
     where given) and its top-left corner ``(x, y)`` px in the image; ``(0, 0)`` at ``(0, 0)`` for an
-    empty mask. It costs the object's columns, not the image."""
+    empty mask. It costs the object's columns, not the image.
+
+    Raises:
+        InputError: a counts string that is not COCO's code or ends inside a number, a negative run, or
+            runs that sum to more than the size's ``H · W`` pixels.
+    """
     height = int(rle["size"][0])
     counts = rle["counts"]
     if isinstance(counts, bytes):
         counts = counts.decode("ascii")
-    runs = _parse_counts(counts) if isinstance(counts, str) else np.asarray(counts, np.int64)
+    runs = _parse_counts(counts) if isinstance(counts, str) else np.asarray(counts, np.int64).reshape(-1)
+    total = height * int(rle["size"][1])
+    if runs.size and (int(runs.min()) < 0 or int(runs.sum()) > total):
+        raise InputError(
+            f"RLE counts: a run of {int(runs.min())} px; runs are lengths, 0 or more"
+            if int(runs.min()) < 0
+            else f"RLE counts: the runs sum to {int(runs.sum())} px, more than the {total} px of its size "
+            f"{list(rle['size'])}"
+        )
     empty = np.zeros((0, 0), bool), (0, 0)
     if runs.size < 2 or height == 0:
         return empty
