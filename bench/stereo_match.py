@@ -18,8 +18,9 @@ and how many of the objects both eyes see it places in the right eye, by band of
 objects look different to the two eyes), on ``--seed``'s pairs and on those of ``--matcher-seeds`` (7
 and 99), then pooled (``--matcher-only`` stops there; no model is loaded).
 
-Run ``python bench/stereo_match.py [--pairs 12] [--threads 2] [--matcher-only] [--matcher-seeds 7,99]
-[--set KEY=VALUE ...]`` (``--set``: the settings the model runs with, e.g. ``perception.precision=float32``).
+Run ``python bench/stereo_match.py [--pairs 12] [--threads 2] [--repeats 1] [--matcher-only]
+[--matcher-seeds 7,99] [--set KEY=VALUE ...]`` (``--repeats R``: each way is timed R times on each pair,
+alternating, and its fastest time counts: the median over pairs of those) (``--set``: the settings the model runs with, e.g. ``perception.precision=float32``).
 """
 
 from __future__ import annotations
@@ -158,6 +159,12 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=12, help="rendered pairs")
     ap.add_argument("--seed", type=int, default=77)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="time each way this many times on each pair and keep the fastest (load spikes say nothing of the way)",
+    )
     ap.add_argument("--weights", type=Path, default=None, help="a checkpoint (default: the shipped model)")
     ap.add_argument("--matcher-only", action="store_true", help="the matcher on the renderer's objects only")
     ap.add_argument(
@@ -214,6 +221,7 @@ def main() -> None:
     entries = []
     err_ref, err_surface, err_at = [], [], []
     recovered = 0
+    outs: dict[str, tuple] = {}
     losses = dict.fromkeys(
         (
             "right eye's objects",
@@ -231,18 +239,25 @@ def main() -> None:
         entries.append(truth.to_json())
         left_rgb, right_rgb = render.left.image, render.right.image
         order = ways if i % 2 == 0 else ways[::-1]
+        runs: dict[str, list[tuple[float, float]]] = {w: [] for w in ways}
+        for _ in range(args.repeats):  # the ways alternate within each repeat too
+            for way in order:
+                t0 = time.perf_counter()
+                if way == "both":
+                    left, right = det.detect([left_rgb, right_rgb])
+                    dets = StereoDetections(tuple(left), tuple(right))
+                else:
+                    (left,) = det.detect([left_rgb])
+                    dets = StereoDetections(tuple(left), ())
+                t1 = time.perf_counter()
+                out, n = complete_stereo(dets, left_rgb, right_rgb, settings, mode=way)
+                runs[way].append((time.perf_counter() - t0, time.perf_counter() - t1))
+                outs[way] = dets, out, n
         for way in order:
-            t0 = time.perf_counter()
-            if way == "both":
-                left, right = det.detect([left_rgb, right_rgb])
-                dets = StereoDetections(tuple(left), tuple(right))
-            else:
-                (left,) = det.detect([left_rgb])
-                dets = StereoDetections(tuple(left), ())
-            t1 = time.perf_counter()
-            out, n = complete_stereo(dets, left_rgb, right_rgb, settings, mode=way)
-            times[way].append(time.perf_counter() - t0)
-            match_times[way].append(time.perf_counter() - t1)
+            total, matching = min(runs[way])  # the least load's: a repeat a spike of load hit says nothing
+            times[way].append(total)
+            match_times[way].append(matching)
+            dets, out, n = outs[way]
             found[way].append(out)
             scored = [(way, out)]
             if way == "both":
@@ -295,7 +310,9 @@ def main() -> None:
     print(
         f"\n{args.pairs} pairs {config.camera.width}×{config.camera.height}, torch threads {args.threads}, "
         f"model {weights.name}, {settings.perception.proposals} proposals, {det.precision}"
-        f"{', compiled' if det.compiled else ''}" + (f" ({' '.join(args.set)})" if args.set else "")
+        f"{', compiled' if det.compiled else ''}"
+        + (f" ({' '.join(args.set)})" if args.set else "")
+        + (f", the fastest of {args.repeats} timings a pair" if args.repeats > 1 else "")
     )
     for w in rows:
         acc = reports[w].summary()["accuracy"]

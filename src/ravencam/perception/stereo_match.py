@@ -341,8 +341,8 @@ def _search(
     the shifts, an eighth of the work), and at full size only within ``COARSE_REFINE_PX`` of the coarse
     peak; the score and the sub-pixel peak are then the full size's. Windows or ranges too small to
     halve (``COARSE_MIN_PX``) are searched at full size, and so is every shift where the coarse peak
-    lies at its range's end (the full size's may lie a shift or two within it) or the full size's at
-    the end of the shifts it compared (the peak may lie beyond them)."""
+    scores ``min_score`` at its range's end (the full size's may lie a shift or two within it) or the
+    full size's lies at the end of the shifts it compared (the peak may lie beyond them)."""
     height, width = templ.shape[:2]
     shifts = strip.shape[1] - width + 1
 
@@ -361,9 +361,10 @@ def _search(
     r_coarse = _ncc(halved(strip), halved(templ), None if mask is None else halved(mask))
     k_coarse = _unique_peak(r_coarse, min_score)
     if k_coarse is None:
-        if int(np.argmax(r_coarse)) in (0, len(r_coarse) - 1):
+        best = int(np.argmax(r_coarse))
+        if best in (0, len(r_coarse) - 1) and r_coarse[best] >= min_score:
             return full()
-        return None, float(r_coarse.max())
+        return None, float(r_coarse[best])
     # coarse shift j is the full size's 2j (both halve from column 0)
     first = max(0, 2 * k_coarse - COARSE_REFINE_PX)
     last = min(shifts - 1, 2 * k_coarse + COARSE_REFINE_PX)
