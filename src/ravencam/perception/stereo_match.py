@@ -53,8 +53,8 @@ UNIQUE_MARGIN = 0.1  # a second peak (outside the best one's lobe) within this o
 RIM_PX = 3  # masks grow by this much: the silhouette's edge moves with the object, its inside is often flat
 HINT_MARGIN_PX = 10.0  # a hinted search spans the hint ± this, or ± HINT_MARGIN_SHARE of it if that is more
 HINT_MARGIN_SHARE = 0.1
-SAME_OBJECT_IOU = 0.5  # two boxes of a class in one eye overlapping this much are one object (NMS's)
 HINT_MIN_IOU = 0.3  # a hint belongs to a detection of its class whose box it overlaps this much
+SAME_OBJECT_IOU = 0.5  # two boxes of a class in one eye overlapping this much are one object (NMS's)
 SPLIT_MIN_PX = 8.0  # a window whose quadrants would have a side shorter than this is not split
 SPLIT_AGREE_PX = 5.0  # two quadrants agree within this, or SPLIT_AGREE_SHARE of their disparity if more
 SPLIT_AGREE_SHARE = 0.1
@@ -205,8 +205,8 @@ def _refine_plane(
         r_dx = cv2.remap(right_dx, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
         res = left - gain * r_at - offset  # (n, 3)
         # the first steps bring the fit near (weighing its residuals before would judge noise); the
-        # weights then settle and are held, since a fit whose weights change on every step wanders
-        # (0.1 px after 15 steps) where one with held weights converges in a few more
+        # weights then settle and are held, since a fit whose weights change on every step wanders (its
+        # answer moved by 0.1 px from step 5 to 15) where one with held weights converges in a few more
         if REWEIGHT_STEPS[0] <= step < REWEIGHT_STEPS[1]:
             a = np.abs(res)
             mid = np.partition(a.reshape(-1), (half - 1, half))[half - 1 : half + 1]
