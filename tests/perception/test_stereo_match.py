@@ -609,9 +609,9 @@ def test_both_mode_replaces_an_unpaired_box_of_the_object_it_matched(rendered):
     assert len(found) == 1 and abs(found[0].right_px[0] - target.right_px[0]) < 4.0
 
 
-def test_both_mode_drops_a_match_onto_an_object_already_paired(rendered):
-    """A second left box of a paired object (a detector's duplicate, left unassigned by pairing): its
-    match lands on the right box that is paired already, and is dropped."""
+def _block_and_twin(rendered):
+    """The first rendered pair's truth detections, a block both eyes pair, and a second left box of it
+    (a detector's duplicate: a little smaller, a lower score)."""
     cfg = Settings()
     pair, truth = rendered[0]
     left, right = _truth_detections(pair, truth, "left"), _truth_detections(pair, truth, "right")
@@ -622,6 +622,13 @@ def test_both_mode_drops_a_match_onto_an_object_already_paired(rendered):
     twin = Detection(
         left[target.left].label, 0.5, (x0 + 2, y0 + 1, x1 - 1, y1 - 2), None, left[target.left].mask
     )
+    return cfg, pair, left, right, target, twin
+
+
+def test_both_mode_drops_a_match_onto_an_object_already_paired(rendered):
+    """A second left box of a paired object (a detector's duplicate, left unassigned by pairing): its
+    match lands on the right box that is paired already, and is dropped."""
+    cfg, pair, left, right, target, twin = _block_and_twin(rendered)
     result = pair_stereo(left + (twin,), right, cfg.camera, cfg.classes, cfg.pairing)
     assert len(left) not in {p.left for p in result.pairs}  # the twin is alone
     alone, recovered = complete_stereo(StereoDetections((twin,), ()), pair.left.image, pair.right.image, cfg)
@@ -637,16 +644,7 @@ def test_both_mode_drops_a_match_onto_an_object_already_paired(rendered):
 def test_both_mode_matches_two_lone_boxes_of_one_object_once(rendered):
     """Two left boxes of one object (a detector's duplicate) whose right box is missing: both match to
     one place, and the right eye gains one box, the better match's."""
-    cfg = Settings()
-    pair, truth = rendered[0]
-    left, right = _truth_detections(pair, truth, "left"), _truth_detections(pair, truth, "right")
-    target = next(
-        p for p in pair_stereo(left, right, cfg.camera, cfg.classes, cfg.pairing).pairs if "block" in p.label
-    )
-    x0, y0, x1, y1 = left[target.left].box
-    twin = Detection(
-        left[target.left].label, 0.5, (x0 + 2, y0 + 1, x1 - 1, y1 - 2), None, left[target.left].mask
-    )
+    cfg, pair, left, right, target, twin = _block_and_twin(rendered)
     without = tuple(d for k, d in enumerate(right) if k != target.right)
     completed, _ = complete_stereo(
         StereoDetections(left + (twin,), without), pair.left.image, pair.right.image, cfg
