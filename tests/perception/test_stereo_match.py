@@ -60,6 +60,35 @@ def test_a_texture_shifted_by_a_subpixel_disparity_is_recovered_within_a_quarter
     assert score[0] > 0.9
 
 
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    disparity_px=st.floats(30.0, 70.0),
+    sigma_px=st.floats(1.0, 3.0),
+    data=st.data(),
+)
+def test_a_window_cut_by_the_right_eyes_left_border_is_recovered_within_a_quarter_pixel(
+    seed, disparity_px, sigma_px, data
+):
+    """The window's left edge lands left of the right eye's border (x0 < d); 24–56 of its 64 columns
+    are seen by the right eye. Searched whole, only disparities up to x0 fit inside."""
+    x0 = data.draw(st.integers(max(0, int(disparity_px) - 40), int(disparity_px) - 8), label="x0")
+    left, right = shifted_texture(seed, disparity_px, sigma_px)
+    d, score = match_boxes(left, right, [[x0, 8, x0 + 64, 56]], disparity_range_px=(2.0, 80.0))
+    assert abs(d[0] - disparity_px) <= 0.25, (d, disparity_px)
+    assert score[0] > 0.9
+
+
+def test_a_cut_window_too_narrow_inside_the_right_eye_is_not_placed():
+    """Under ``CUT_MIN_PX`` columns seen by the right eye: a part that narrow fits too many places."""
+    left, right = shifted_texture(8, 60.0, 2.0)
+    d, _ = match_boxes(left, right, [[50, 8, 50 + 64, 56]], disparity_range_px=(2.0, 80.0))
+    assert abs(d[0] - 60.0) <= 0.25  # 54 columns inside
+    x0 = 60 - 64 + stereo_match.CUT_MIN_PX - 2  # 14 columns inside
+    d, _ = match_boxes(left, right, [[x0, 8, x0 + 64, 56]], disparity_range_px=(2.0, 80.0))
+    assert np.isnan(d[0])
+
+
 def test_a_disparity_outside_the_range_is_not_reported():
     left, right = shifted_texture(3, 40.3, 2.0)
     d, _ = match_boxes(left, right, [[120, 8, 184, 56]], disparity_range_px=(2.0, 30.0))

@@ -58,6 +58,9 @@ SAME_OBJECT_IOU = 0.5  # two boxes of a class in one eye overlapping this much a
 SPLIT_MIN_PX = 8.0  # a window whose quadrants would have a side shorter than this is not split
 SPLIT_AGREE_PX = 5.0  # two quadrants agree within this, or SPLIT_AGREE_SHARE of their disparity if more
 SPLIT_AGREE_SHARE = 0.1
+CUT_MIN_PX = 16  # a window cut by the right eye's left border is searched in parts at least this wide
+CUT_OVERLAP_PX = 4  # a part's peak counts this far into the disparities the larger window searched
+CUT_AGREE_PX = 3.0  # a part's answer stands where all the columns inside at it find it within this
 PLANE_ITERATIONS = 15  # at most this many Gauss–Newton steps of the slanted-window refinement
 REWEIGHT_STEPS = (2, 5)  # the steps [from, to) on which the refinement's robust weights are renewed
 PLANE_MAX_SHIFT_PX = 6.0  # how far the refinement may move from the search's peak (else the peak stands)
@@ -393,11 +396,60 @@ def _match_whole(
     x0, y0 = math.floor(box[0]), math.floor(box[1])
     x1, y1 = min(width, math.ceil(box[2])), min(height, math.ceil(box[3]))
     x0, y0 = max(0, x0), max(0, y0)
-    w = x1 - x0
-    if w < 3 or y1 - y0 < 3:
+    if x1 - x0 < 3 or y1 - y0 < 3:
         return None, 0.0
     step = max(1, math.ceil((y1 - y0) / MAX_TEMPLATE_ROWS))
     rows = slice(y0, y1, step)
+    found, score = _search_columns(pair, x0, x1, rows, mask, (lo, hi), min_score)
+    # the window's left edge x0 lands at x0 − d in the right eye, outside it beyond d = x0: an object near
+    # the left eye's left border is cut by the right eye's, and the disparities beyond x0 were not
+    # searched. Where nothing within them fit (a window that fits two places alike lies within them),
+    # the right half of the window's columns that land inside at those searched so far (columns ≥
+    # searched) lands inside up to its own left edge: it is searched over every disparity up to there (a
+    # peak only counts beyond what the larger window searched), then its right half, …; at each
+    # disparity it reaches, the half holds at least half of what the right eye sees of the window
+    searched = min(math.floor(hi), x0) if score < min_score else math.floor(hi)
+    while found is None and searched < math.floor(hi):
+        x_cut = min(math.floor(hi), searched + (x1 - searched) // 2)
+        if x1 - x_cut < CUT_MIN_PX:
+            break
+        found, cut_score = _search_columns(pair, x_cut, x1, rows, mask, (lo, hi), min_score)
+        if found is not None and found <= searched - CUT_OVERLAP_PX:
+            found = None  # the larger window searched there and found nothing unique
+        searched = x_cut
+        if found is not None:
+            # a narrow part fits more places: all the columns that land inside at its answer (from
+            # ceil(found) + 2 on, so that the answer is no end of their range) must fit there alike
+            x_wide = math.ceil(found) + 2
+            if x_wide < x_cut:
+                again, cut_score = _search_columns(pair, x_wide, x1, rows, mask, (lo, hi), min_score)
+                found = again if again is not None and abs(again - found) <= CUT_AGREE_PX else None
+                x_cut = x_wide
+            x0 = x_cut
+        score = max(score, cut_score)
+    if found is None:
+        return None, score
+    plane = _refine_plane(pair, x0, y0, x1, y1, mask, found)
+    if plane is None:  # the search's shift stands, as one disparity for the whole window
+        plane = Plane(found, 0.0, 0.0, 0.5 * (x0 + x1), 0.5 * (y0 + y1))
+    return plane, score
+
+
+def _search_columns(
+    pair: _Pair,
+    x0: int,
+    x1: int,
+    rows: slice,
+    mask: np.ndarray | None,
+    d_range: tuple[float, float],
+    min_score: float,
+) -> tuple[float | None, float]:
+    """The disparity px at which the left eye's columns ``[x0, x1)`` of ``rows`` (``mask``'s pixels) fit
+    the right eye uniquely, over ``d_range`` ``(lo, hi)`` where the window stays inside the right eye;
+    None where nothing fits. And the search's score."""
+    lo, hi = d_range
+    width = pair.shape[1]
+    w = x1 - x0
     # the template's left edge x0 lands at x0 − d in the right eye; keep it inside the image
     d_hi = min(math.floor(hi), x0)
     d_lo = max(math.ceil(lo), x0 + w - width)
@@ -421,11 +473,7 @@ def _match_whole(
     if found is None:
         return None, score
     # the shift k puts the template's left edge at column x0 − d_hi + k
-    d_peak = float(d_hi - found)
-    plane = _refine_plane(pair, x0, y0, x1, y1, mask, d_peak)
-    if plane is None:  # the search's shift stands, as one disparity for the whole window
-        plane = Plane(d_peak, 0.0, 0.0, 0.5 * (x0 + x1), 0.5 * (y0 + y1))
-    return plane, score
+    return float(d_hi - found), score
 
 
 def match_boxes(
