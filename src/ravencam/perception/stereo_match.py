@@ -5,7 +5,8 @@ In a rectified pair a point at column ``x_left`` of the left eye lies on the sam
 ``x_right = x_left − d``, with the disparity ``d = fx · baseline / depth`` (docs/design.md, Camera basis;
 docs/geometry.md). :func:`match_boxes` slides each left box (or its mask) along its rows of the right
 image over ``d ∈ [lo, hi]``, in grey and, where grey finds no single peak, in colour (and where the
-whole window finds nothing, its quadrants: two that agree place it); the correlation's peak, refined by
+whole window finds nothing, its part that the right eye sees where the right eye's border cuts it, or
+its quadrants: two that agree place it); the correlation's peak, refined by
 a parabola through it and its two neighbours, places the object, the peak value is its score, and a
 slanted window fitted around the peak (a disparity plane, :class:`Plane`) gives the disparity at a
 point. :func:`complete_stereo` uses it to build the other eye's detection of every object seen in one
@@ -386,7 +387,8 @@ def _search(
 def _match_whole(
     pair: _Pair, box: np.ndarray, mask: np.ndarray | None, d_range: tuple[float, float], min_score: float
 ) -> tuple[Plane | None, float]:
-    """:func:`_match_one` on the whole window, over disparities ``d_range`` ``(lo, hi)`` px.
+    """:func:`_match_one` on the whole window, over disparities ``d_range`` ``(lo, hi)`` px, or on its
+    part that lands inside the right eye where the right eye's left border cuts it.
 
     The search runs in grey, and again in colour where grey finds no unique peak: colour tells apart
     what grey finds alike (a red and a green block on one row, a block and the board), at three times
@@ -488,7 +490,8 @@ def match_boxes(
     """Disparity of each box of the left eye in the right eye of a rectified pair.
 
     The search slides each box along its rows, in grey and, where grey finds no single peak, in colour
-    (where the whole box finds nothing, two of its quadrants that agree place it); around its peak a
+    (where the whole box finds nothing, its part inside the right eye where the right eye's left border
+    cuts it, or two of its quadrants that agree, place it); around its peak a
     slanted window (a disparity plane, :class:`Plane`) is fitted in colour, and the disparity is the
     plane's at the box's centre.
 
