@@ -70,22 +70,55 @@ def test_a_texture_shifted_by_a_subpixel_disparity_is_recovered_within_a_quarter
 def test_a_window_cut_by_the_right_eyes_left_border_is_recovered_within_a_quarter_pixel(
     seed, disparity_px, sigma_px, data
 ):
-    """The window's left edge lands left of the right eye's border (x0 < d); 24–56 of its 64 columns
-    are seen by the right eye. Searched whole, only disparities up to x0 fit inside."""
-    x0 = data.draw(st.integers(max(0, int(disparity_px) - 40), int(disparity_px) - 8), label="x0")
+    """The window's left edge lands left of the right eye's border (x0 < d): the right eye sees all but
+    1–40 of its 64 columns. Searched whole, only disparities up to x0 fit inside."""
+    x0 = data.draw(st.integers(max(0, int(disparity_px) - 40), int(disparity_px) - 1), label="x0")
     left, right = shifted_texture(seed, disparity_px, sigma_px)
     d, score = match_boxes(left, right, [[x0, 8, x0 + 64, 56]], disparity_range_px=(2.0, 80.0))
     assert abs(d[0] - disparity_px) <= 0.25, (d, disparity_px)
     assert score[0] > 0.9
 
 
-def test_a_cut_window_too_narrow_inside_the_right_eye_is_not_placed():
-    """Under ``CUT_MIN_PX`` columns seen by the right eye: a part that narrow fits too many places."""
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("gap_px", [1, 2, 3])
+def test_a_window_just_past_the_border_is_recovered(seed, gap_px):
+    """1–3 px past d = x0 the whole window fits well at the end of what it can search, d = x0, which is
+    refused as the range's end: that sends it to the cut search, as a window that fits nowhere does. 14
+    rows: too short for quadrants, which would hide a miss."""
+    left, right = shifted_texture(seed, 50.4, 2.0)
+    x0 = 50 - gap_px
+    d, score = match_boxes(left, right, [[x0, 8, x0 + 64, 22]], disparity_range_px=(2.0, 80.0))
+    assert abs(d[0] - 50.4) <= 0.25, d
+    assert score[0] > 0.9
+
+
+def test_a_cut_windows_answer_is_the_best_of_its_parts():
+    """A wider part, which cannot reach the true disparity (61.9 px, beyond its own left edge), finds a
+    chance fit at 42 px that the columns inside there confirm weakly (0.45); the narrower part finds the
+    true one, which scores best."""
+    left, right = shifted_texture(1985255483, 61.93, 2.68)
+    d, score = match_boxes(left, right, [[22, 8, 86, 56]], disparity_range_px=(2.0, 80.0))
+    assert abs(d[0] - 61.93) <= 0.25, d
+    assert score[0] > 0.9
+
+
+def test_a_weak_whole_window_fit_gives_way_to_a_cut_part_that_fits_far_better():
+    """The whole window's best place within d ≤ x0 = 17 is a chance one (5.4 px, score 0.42, under
+    ``CUT_RETRY_SCORE``); its part inside the right eye at the true 36.9 px scores over 0.9."""
+    left, right = shifted_texture(1645142140, 36.93, 2.67)
+    d, score = match_boxes(left, right, [[17, 8, 81, 56]], disparity_range_px=(2.0, 80.0))
+    assert abs(d[0] - 36.93) <= 0.25, d
+    assert score[0] > stereo_match.CUT_RETRY_SCORE + stereo_match.CUT_BETTER
+
+
+def test_a_window_the_right_eye_sees_less_than_cut_min_px_of_is_not_placed():
+    """The cut search's parts keep ``CUT_MIN_PX`` columns (a part narrower fits too many places): with
+    54 columns inside it places the window, with 14 it does not. 14 rows: no quadrants."""
     left, right = shifted_texture(8, 60.0, 2.0)
-    d, _ = match_boxes(left, right, [[50, 8, 50 + 64, 56]], disparity_range_px=(2.0, 80.0))
+    d, _ = match_boxes(left, right, [[50, 8, 50 + 64, 22]], disparity_range_px=(2.0, 80.0))
     assert abs(d[0] - 60.0) <= 0.25  # 54 columns inside
     x0 = 60 - 64 + stereo_match.CUT_MIN_PX - 2  # 14 columns inside
-    d, _ = match_boxes(left, right, [[x0, 8, x0 + 64, 56]], disparity_range_px=(2.0, 80.0))
+    d, _ = match_boxes(left, right, [[x0, 8, x0 + 64, 22]], disparity_range_px=(2.0, 80.0))
     assert np.isnan(d[0])
 
 
@@ -570,7 +603,7 @@ def test_the_coarse_to_fine_search_finds_the_full_size_searchs_peak(
         mask = (((yy - rows / 2) / (rows / 2)) ** 2 + ((xx - width / 2) / (width / 2)) ** 2 <= 1).astype(
             np.float32
         )
-    found, score = stereo_match._search(strip, templ, mask, stereo_match.MIN_SCORE)
+    found, score, _ = stereo_match._search(strip, templ, mask, stereo_match.MIN_SCORE)
     r = stereo_match._ncc(strip, templ, mask)
     k = stereo_match._unique_peak(r, stereo_match.MIN_SCORE)
     if 2.5 < disparity_px < 79.5:  # inside the range: found, where the full search finds it

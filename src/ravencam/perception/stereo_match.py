@@ -62,6 +62,8 @@ SPLIT_AGREE_SHARE = 0.1
 CUT_MIN_PX = 16  # a window cut by the right eye's left border is searched in parts at least this wide
 CUT_OVERLAP_PX = 4  # a part's peak counts this far into the disparities the larger window searched
 CUT_AGREE_PX = 3.0  # a part's answer stands where all the columns inside at it find it within this
+CUT_RETRY_SCORE = 0.6  # a window whose range the border cut, placed below this score, is searched cut too, …
+CUT_BETTER = 0.2  # … and its cut part's answer taken where it scores this much more
 PLANE_ITERATIONS = 15  # at most this many Gauss–Newton steps of the slanted-window refinement
 REWEIGHT_STEPS = (2, 5)  # the steps [from, to) on which the refinement's robust weights are renewed
 PLANE_MAX_SHIFT_PX = 6.0  # how far the refinement may move from the search's peak (else the peak stands)
@@ -336,10 +338,11 @@ def _ncc(strip: np.ndarray, templ: np.ndarray, mask: np.ndarray | None) -> np.nd
 
 def _search(
     strip: np.ndarray, templ: np.ndarray, mask: np.ndarray | None, min_score: float
-) -> tuple[float | None, float]:
+) -> tuple[float | None, float, bool]:
     """The shift px (sub-pixel) of ``templ`` along ``strip`` (float32, as :func:`_ncc` takes them) where
-    it fits uniquely (:func:`_unique_peak`), None where it fits nowhere or in two places alike; and the
-    correlation there (the best one found, where none is taken).
+    it fits uniquely (:func:`_unique_peak`), None where it fits nowhere or in two places alike; the
+    correlation there (the best one found, where none is taken); and whether the best fit lay at shift 0,
+    the strip's start (refused as the range's end: the true peak may lie beyond it).
 
     Coarse to fine: the search runs on both halved in each direction (a quarter of the pixels at half
     the shifts, an eighth of the work), and at full size only within ``COARSE_REFINE_PX`` of the coarse
@@ -350,10 +353,10 @@ def _search(
     height, width = templ.shape[:2]
     shifts = strip.shape[1] - width + 1
 
-    def full() -> tuple[float | None, float]:
+    def full() -> tuple[float | None, float, bool]:
         r = _ncc(strip, templ, mask)
         k = _unique_peak(r, min_score)
-        return (None if k is None else k + _peak_subpixel(r, k)), float(r.max())
+        return (None if k is None else k + _peak_subpixel(r, k)), float(r.max()), int(np.argmax(r)) == 0
 
     if min(height, width) < COARSE_MIN_PX or shifts < COARSE_MIN_PX:
         return full()
@@ -368,7 +371,7 @@ def _search(
         best = int(np.argmax(r_coarse))
         if best in (0, len(r_coarse) - 1) and r_coarse[best] >= min_score:
             return full()
-        return None, float(r_coarse[best])
+        return None, float(r_coarse[best]), best == 0
     # coarse shift j is the full size's 2j (both halve from column 0)
     first = max(0, 2 * k_coarse - COARSE_REFINE_PX)
     last = min(shifts - 1, 2 * k_coarse + COARSE_REFINE_PX)
@@ -376,12 +379,12 @@ def _search(
     j = int(np.argmax(r))
     k, score = first + j, float(r[j])
     if k == 0 or k == shifts - 1:  # as _unique_peak: the range's end is no peak
-        return None, score
+        return None, score, k == 0
     if j == 0 or j == len(r) - 1:
         return full()
     if score < min_score:
-        return None, score
-    return k + _peak_subpixel(r, j), score
+        return None, score, False
+    return k + _peak_subpixel(r, j), score, False
 
 
 def _match_whole(
@@ -402,39 +405,78 @@ def _match_whole(
         return None, 0.0
     step = max(1, math.ceil((y1 - y0) / MAX_TEMPLATE_ROWS))
     rows = slice(y0, y1, step)
-    found, score = _search_columns(pair, x0, x1, rows, mask, (lo, hi), min_score)
-    # the window's left edge x0 lands at x0 − d in the right eye, outside it beyond d = x0: an object near
-    # the left eye's left border is cut by the right eye's, and the disparities beyond x0 were not
-    # searched. Where nothing within them fit (a window that fits two places alike lies within them),
-    # the right half of the window's columns that land inside at those searched so far (columns ≥
-    # searched) lands inside up to its own left edge: it is searched over every disparity up to there (a
-    # peak only counts beyond what the larger window searched), then its right half, …; at each
-    # disparity it reaches, the half holds at least half of what the right eye sees of the window
-    searched = min(math.floor(hi), x0) if score < min_score else math.floor(hi)
-    while found is None and searched < math.floor(hi):
+    found, score, beyond = _search_columns(pair, x0, x1, rows, mask, (lo, hi), min_score)
+    x_fit = x0  # the columns fitted: a cut window's are those the right eye sees
+    # the disparities beyond d = x0 take the window's left edge out of the right eye; the part that
+    # stays inside is searched there where the whole window found nothing within them, or its best fit
+    # lay at their end (one that fits two places alike lies within them, and stays refused), or it fit
+    # weakly: where its true place lies beyond, a weak peak within them may be a chance one
+    if x0 < math.floor(hi):
+        if found is None and (score < min_score or beyond):
+            found, score, x_fit = _search_cut(pair, x0, x1, rows, mask, (lo, hi), min_score, score)
+        elif found is not None and score < CUT_RETRY_SCORE:
+            cut, cut_score, cut_x = _search_cut(pair, x0, x1, rows, mask, (lo, hi), min_score, 0.0)
+            if cut is not None and cut_score >= score + CUT_BETTER:
+                found, score, x_fit = cut, cut_score, cut_x
+    if found is None:
+        return None, score
+    # a cut window's plane is fitted on its columns inside the right eye and read beyond them (at the
+    # box's centre or reference point), where the right eye does not see the object
+    plane = _refine_plane(pair, x_fit, y0, x1, y1, mask, found)
+    if plane is None:  # the search's shift stands, as one disparity for the whole window
+        plane = Plane(found, 0.0, 0.0, 0.5 * (x_fit + x1), 0.5 * (y0 + y1))
+    return plane, score
+
+
+def _search_cut(
+    pair: _Pair,
+    x0: int,
+    x1: int,
+    rows: slice,
+    mask: np.ndarray | None,
+    d_range: tuple[float, float],
+    min_score: float,
+    score: float,
+) -> tuple[float | None, float, int]:
+    """The disparity px of the window ``[x0, x1)`` beyond ``d = x0``, where the right eye's left border
+    cuts it, from its columns that land inside; the score of the search that placed it (``score``, the
+    whole window's, or better, where none did); the first column of those that placed it."""
+    hi = d_range[1]
+    # the window's left edge x0 lands at x0 − d in the right eye, outside it beyond d = x0: an object
+    # near the left eye's left border is cut by the right eye's, and the whole window was searched only
+    # up to d = x0. The right half of the window's columns that land inside at those searched so far
+    # (columns ≥ searched) lands inside up to its own left edge: it is searched over every disparity up
+    # to there (a peak only counts beyond what the larger window searched), then its right half, …; at
+    # each disparity it reaches, the half holds at least half of what the right eye sees of the window
+    searched, best_score = x0, score
+    placed: tuple[float, float, int] | None = None  # the best answer, its score, its first column
+    while searched < math.floor(hi):
         x_cut = min(math.floor(hi), searched + (x1 - searched) // 2)
         if x1 - x_cut < CUT_MIN_PX:
             break
-        found, cut_score = _search_columns(pair, x_cut, x1, rows, mask, (lo, hi), min_score)
+        found, cut_score, beyond = _search_columns(pair, x_cut, x1, rows, mask, d_range, min_score)
+        best_score = max(best_score, cut_score)
+        if found is None and cut_score >= min_score and not beyond:
+            break  # the part fits two places alike: a narrower one fits more
         if found is not None and found <= searched - CUT_OVERLAP_PX:
             found = None  # the larger window searched there and found nothing unique
         searched = x_cut
-        if found is not None:
-            # a narrow part fits more places: all the columns that land inside at its answer (from
-            # ceil(found) + 2 on, so that the answer is no end of their range) must fit there alike
-            x_wide = math.ceil(found) + 2
-            if x_wide < x_cut:
-                again, cut_score = _search_columns(pair, x_wide, x1, rows, mask, (lo, hi), min_score)
-                found = again if again is not None and abs(again - found) <= CUT_AGREE_PX else None
-                x_cut = x_wide
-            x0 = x_cut
-        score = max(score, cut_score)
-    if found is None:
-        return None, score
-    plane = _refine_plane(pair, x0, y0, x1, y1, mask, found)
-    if plane is None:  # the search's shift stands, as one disparity for the whole window
-        plane = Plane(found, 0.0, 0.0, 0.5 * (x0 + x1), 0.5 * (y0 + y1))
-    return plane, score
+        if found is None:
+            continue
+        # a narrow part fits more places: all the columns that land inside at its answer (from
+        # ceil(found) + 2 on, so that the answer is no end of their range) must fit there alike; an
+        # answer within 2 px of the part's own end has no more columns inside to ask
+        x_wide = max(x0, math.ceil(found) + 2)
+        if x_wide < x_cut:
+            again, cut_score, _ = _search_columns(pair, x_wide, x1, rows, mask, d_range, min_score)
+            if again is None or abs(again - found) > CUT_AGREE_PX:
+                continue
+            found, x_cut = again, x_wide
+        # a chance fit of a wider part, which cannot reach the true place beyond its own left edge, may
+        # pass that check: the narrower parts are searched too, and the best answer stands
+        if placed is None or cut_score > placed[1]:
+            placed = (found, cut_score, x_cut)
+    return placed if placed is not None else (None, best_score, x0)
 
 
 def _search_columns(
@@ -445,10 +487,11 @@ def _search_columns(
     mask: np.ndarray | None,
     d_range: tuple[float, float],
     min_score: float,
-) -> tuple[float | None, float]:
+) -> tuple[float | None, float, bool]:
     """The disparity px at which the left eye's columns ``[x0, x1)`` of ``rows`` (``mask``'s pixels) fit
     the right eye uniquely, over ``d_range`` ``(lo, hi)`` where the window stays inside the right eye;
-    None where nothing fits. And the search's score."""
+    None where nothing fits. The search's score, and whether the best fit lay at the largest disparity
+    searched (:func:`_search`)."""
     lo, hi = d_range
     width = pair.shape[1]
     w = x1 - x0
@@ -456,26 +499,26 @@ def _search_columns(
     d_hi = min(math.floor(hi), x0)
     d_lo = max(math.ceil(lo), x0 + w - width)
     if d_hi - d_lo < 2:  # not even a peak with two neighbours fits
-        return None, 0.0
+        return None, 0.0, False
     m = None
     if mask is not None:
         m = mask[rows, x0:x1].astype(np.float32)
         if m.sum() < 9:
-            return None, 0.0
+            return None, 0.0, False
     templ_rgb = pair.left_rgb[rows, x0:x1]
     strip_rgb = pair.right_rgb[rows, x0 - d_hi : x0 - d_lo + w]
-    found, score = None, 0.0
+    found, score, beyond = None, 0.0, False
     for templ, strip in ((_grey(templ_rgb), _grey(strip_rgb)), (templ_rgb, strip_rgb)):
         templ = templ.astype(np.float32)
         if templ.std() < 1e-3:  # a uniform patch matches everywhere and nowhere
             continue
-        found, score = _search(strip.astype(np.float32), templ, m, min_score)
+        found, score, beyond = _search(strip.astype(np.float32), templ, m, min_score)
         if found is not None:
             break
     if found is None:
-        return None, score
+        return None, score, beyond
     # the shift k puts the template's left edge at column x0 − d_hi + k
-    return float(d_hi - found), score
+    return float(d_hi - found), score, False
 
 
 def match_boxes(
