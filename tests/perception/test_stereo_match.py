@@ -111,6 +111,16 @@ def test_a_weak_whole_window_fit_gives_way_to_a_cut_part_that_fits_far_better():
     assert score[0] > stereo_match.CUT_RETRY_SCORE + stereo_match.CUT_BETTER
 
 
+@pytest.mark.parametrize("seed", [3, 8, 25])
+def test_a_cut_window_that_the_right_eye_does_not_hold_is_not_placed(seed):
+    """Against an unrelated right image a cut window's parts, 32 columns and 14 rows, find chance fits
+    scoring 0.60–0.64: under ``CUT_MIN_SCORE``, they are refused."""
+    left, _ = shifted_texture(seed, 50.0, 2.0)
+    _, unrelated = shifted_texture(seed + 1000, 50.0, 2.0)
+    d, _ = match_boxes(left, unrelated, [[20, 8, 84, 22]], disparity_range_px=(2.0, 80.0))
+    assert np.isnan(d[0]), d
+
+
 def test_a_window_the_right_eye_sees_less_than_cut_min_px_of_is_not_placed():
     """The cut search's parts keep ``CUT_MIN_PX`` columns (a part narrower fits too many places): with
     54 columns inside it places the window, with 14 it does not. 14 rows: no quadrants."""

@@ -62,6 +62,7 @@ SPLIT_AGREE_SHARE = 0.1
 CUT_MIN_PX = 16  # a window cut by the right eye's left border is searched in parts at least this wide
 CUT_OVERLAP_PX = 4  # a part's peak counts this far into the disparities the larger window searched
 CUT_AGREE_PX = 3.0  # a part's answer stands where all the columns inside at it find it within this
+CUT_MIN_SCORE = 0.7  # and where it scores this: a part of a window fits chance places more often
 CUT_RETRY_SCORE = 0.6  # a window whose range the border cut, placed below this score, is searched cut too, …
 CUT_BETTER = 0.2  # … and its cut part's answer taken where it scores this much more
 PLANE_ITERATIONS = 15  # at most this many Gauss–Newton steps of the slanted-window refinement
@@ -449,6 +450,7 @@ def _search_cut(
     # to there (a peak only counts beyond what the larger window searched), then its right half, …; at
     # each disparity it reaches, the half holds at least half of what the right eye sees of the window
     searched, best_score = x0, score
+    min_score = max(min_score, CUT_MIN_SCORE)
     placed: tuple[float, float, int] | None = None  # the best answer, its score, its first column
     while searched < math.floor(hi):
         x_cut = min(math.floor(hi), searched + (x1 - searched) // 2)
