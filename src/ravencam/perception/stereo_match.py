@@ -314,7 +314,7 @@ def _match_one(
         return None, score
     found = []
     for quarter in ((x0, y0, xm, ym), (xm, y0, x1, ym), (x0, ym, xm, y1), (xm, ym, x1, y1)):
-        q_plane, q_score = _match_whole(pair, np.array(quarter), mask, (lo, hi), min_score)
+        q_plane, q_score = _match_whole(pair, np.array(quarter), mask, (lo, hi), min_score, cut=False)
         if q_plane is not None:
             found.append((q_score, q_plane.at(xm, ym), q_plane))
     best = None
@@ -389,7 +389,13 @@ def _search(
 
 
 def _match_whole(
-    pair: _Pair, box: np.ndarray, mask: np.ndarray | None, d_range: tuple[float, float], min_score: float
+    pair: _Pair,
+    box: np.ndarray,
+    mask: np.ndarray | None,
+    d_range: tuple[float, float],
+    min_score: float,
+    *,
+    cut: bool = True,
 ) -> tuple[Plane | None, float]:
     """:func:`_match_one` on the whole window, over disparities ``d_range`` ``(lo, hi)`` px, or on its
     part that lands inside the right eye where the right eye's left border cuts it.
@@ -412,7 +418,7 @@ def _match_whole(
     # stays inside is searched there where the whole window found nothing within them, or its best fit
     # lay at their end (one that fits two places alike lies within them, and stays refused), or it fit
     # weakly: where its true place lies beyond, a weak peak within them may be a chance one
-    if x0 < math.floor(hi):
+    if cut and x0 < math.floor(hi):
         if found is None and (score < min_score or beyond):
             found, score, x_fit = _search_cut(pair, x0, x1, rows, mask, (lo, hi), min_score, score)
         elif found is not None and score < CUT_RETRY_SCORE:
