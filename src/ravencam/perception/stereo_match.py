@@ -422,9 +422,9 @@ def _match_whole(
         if found is None and (score < min_score or beyond):
             found, score, x_fit = _search_cut(pair, x0, x1, rows, mask, (lo, hi), min_score, score)
         elif found is not None and score < CUT_RETRY_SCORE:
-            cut, cut_score, cut_x = _search_cut(pair, x0, x1, rows, mask, (lo, hi), min_score, 0.0)
-            if cut is not None and cut_score >= score + CUT_BETTER:
-                found, score, x_fit = cut, cut_score, cut_x
+            d_cut, cut_score, cut_x = _search_cut(pair, x0, x1, rows, mask, (lo, hi), min_score, 0.0)
+            if d_cut is not None and cut_score >= score + CUT_BETTER:
+                found, score, x_fit = d_cut, cut_score, cut_x
     if found is None:
         return None, score
     # a cut window's plane is fitted on its columns inside the right eye and read beyond them (at the
@@ -449,12 +449,11 @@ def _search_cut(
     cuts it, from its columns that land inside; the score of the search that placed it (``score``, the
     whole window's, or better, where none did); the first column of those that placed it."""
     hi = d_range[1]
-    # the window's left edge x0 lands at x0 − d in the right eye, outside it beyond d = x0: an object
-    # near the left eye's left border is cut by the right eye's, and the whole window was searched only
-    # up to d = x0. The right half of the window's columns that land inside at those searched so far
-    # (columns ≥ searched) lands inside up to its own left edge: it is searched over every disparity up
-    # to there (a peak only counts beyond what the larger window searched), then its right half, …; at
-    # each disparity it reaches, the half holds at least half of what the right eye sees of the window
+    # the whole window was searched up to d = x0 (:func:`_match_whole`). The right half of the window's
+    # columns that land inside at the disparities searched so far (columns ≥ searched) lands inside up
+    # to its own left edge: it is searched over every disparity up to there (a peak only counts beyond
+    # what the larger window searched), then its right half, …; at each disparity it reaches, the half
+    # holds at least half of what the right eye sees of the window
     searched, best_score = x0, score
     min_score = max(min_score, CUT_MIN_SCORE)
     placed: tuple[float, float, int] | None = None  # the best answer, its score, its first column
