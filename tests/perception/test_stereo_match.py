@@ -561,6 +561,59 @@ def test_a_tracks_disparity_picks_between_two_places_that_fit_alike():
     assert n == 1 and abs(out.left[0].box[0] - 150.0) < 0.25
 
 
+def _shaft_pair(seed: int = 3):
+    """A tool's shaft (rows 24…40, columns 150…200 of the left eye, its jaw tip at x = 151) on a board
+    at disparity 60 whose rows 16…48 are flat grey, and in the right eye the shaft at disparity 60 and a
+    second one like it at 120 (the same shaft further along the row): the pair and the shaft's mask."""
+    bg_left, bg_right = shifted_texture(seed, 60.0, 2.0)
+    bg_left[16:48] = bg_right[16:48] = 128
+    shaft, _ = shifted_texture(seed + 1, 0.0, 1.5)
+    left, right = bg_left.copy(), bg_right.copy()
+    left[24:40, 150:200] = shaft[24:40, 150:200]
+    right[24:40, 90:140] = right[24:40, 30:80] = shaft[24:40, 150:200]
+    mask = np.zeros(left.shape[:2], bool)
+    mask[24:40, 150:200] = True
+    return left, right, mask
+
+
+def test_a_jaw_tip_window_that_fits_two_places_alike_is_placed_by_its_context():
+    """The tip's window, cut to the box and masked to the shaft, fits both shafts alike; the square
+    around the tip also holds the textured board beyond the shaft, which only one place fits."""
+    left, right, mask = _shaft_pair()
+    det = Detection("left_grasper", 0.9, (150.0, 24.0, 200.0, 40.0), (151.0, 32.0), None)
+    grown = stereo_match._grown(mask, stereo_match.RIM_PX)
+    m = match_detections([det], [grown], left, right, (2.0, 160.0))
+    assert abs(m.disparity_px[0] - 60.0) < 0.25 and m.score[0] > 0.9
+    # a box without a point has no context to ask: two places alike stay refused
+    box = Detection("red_block", 0.9, det.box, None, None)
+    assert np.isnan(match_detections([box], [grown], left, right, (2.0, 160.0)).disparity_px[0])
+
+
+def test_a_jaw_tips_context_that_fits_weakly_does_not_place_it(monkeypatch):
+    """A rendered pair (the test scenes' seed 99, pair 22) whose left grasper's tip window fits nowhere
+    alone, and its context best 100 px from the truth at a correlation under ``CONTEXT_MIN_SCORE``."""
+    from pathlib import Path
+
+    from ravencam.scene import load_scene_config
+    from ravencam.scene.dataset import render_pair
+
+    config = load_scene_config(Path(__file__).resolve().parents[2] / "recipes/model/test-scenes.toml")
+    scene, render = render_pair(Renderer(config.camera), config, 99, 22)
+    o = next(o for o in pair_truth(scene, render).objects if o.label == "left_grasper")
+    height, width = render.left.image.shape[:2]
+    visible = render.left.instance_map == o.instance_id
+    det = Detection(o.label, 1.0, tuple(o.left.box), o.left.tip_px, encode_rle(visible))
+    masks = [detection_mask(det, height, width, stereo_match.RIM_PX)]
+    cfg = Settings().model_copy(update={"camera": config.camera})
+    d_range = disparity_range_px(cfg.camera, cfg.pairing)
+    d_true = o.left.tip_px[0] - o.right.tip_px[0]
+    m = match_detections([det], masks, render.left.image, render.right.image, d_range)
+    assert np.isnan(m.disparity_px[0])
+    monkeypatch.setattr(stereo_match, "CONTEXT_MIN_SCORE", -1.0)  # the case still tests the gate:
+    m = match_detections([det], masks, render.left.image, render.right.image, d_range)
+    assert abs(m.disparity_px[0] - d_true) > 50.0  # without it, the weak context misplaces the tip
+
+
 def test_the_other_eyes_box_is_the_left_box_moved_unless_part_of_the_object_leaves_the_image():
     block = Detection("red_block", 0.8, (300.0, 40.0, 360.0, 90.0), None, None)
     moved = shifted_detection(block, 100.0, 0.5, 640)

@@ -6,11 +6,13 @@ In a rectified pair a point at column ``x_left`` of the left eye lies on the sam
 docs/geometry.md). :func:`match_boxes` slides each left box (or its mask) along its rows of the right
 image over ``d ∈ [lo, hi]``, in grey and, where grey finds no single peak, in colour (and where the
 whole window finds nothing, its part that the right eye sees where the right eye's border cuts it, or
-its quadrants: two that agree place it); the correlation's peak, refined by
-a parabola through it and its two neighbours, places the object, the peak value is its score, and a
-slanted window fitted around the peak (a disparity plane, :class:`Plane`) gives the disparity at a
-point. :func:`complete_stereo` uses it to build the other eye's detection of every object seen in one
-eye only (the ``perception.stereo`` modes of docs/closed-loop.md); in the loop with ``perception.match_from_tracks``, a :class:`DisparityHint` per
+its quadrants: two that agree place it); the correlation's peak, refined by a parabola through it and
+its two neighbours, places the object, the peak value is its score, and a slanted window fitted around
+the peak (a disparity plane, :class:`Plane`) gives the disparity at a point. :func:`complete_stereo`
+uses it to build the other eye's detection of every object seen in one eye only (the
+``perception.stereo`` modes of docs/closed-loop.md), matching a tool by the window around its jaw tip
+(placed by the square around the tip where that window fits two places alike); in the loop with
+``perception.match_from_tracks``, a :class:`DisparityHint` per
 tracked object narrows each search to near where the object was.
 """
 
@@ -65,6 +67,7 @@ CUT_AGREE_PX = 3.0  # a part's answer stands where all the columns inside at it 
 CUT_MIN_SCORE = 0.7  # and where it scores this: a part of a window fits chance places more often
 CUT_RETRY_SCORE = 0.6  # a window whose range the border cut, placed below this score, is searched cut too, …
 CUT_BETTER = 0.2  # … and its cut part's answer taken where it scores this much more
+CONTEXT_MIN_SCORE = 0.7  # a jaw tip's context (other depths' background too) is trusted from this
 PLANE_ITERATIONS = 15  # at most this many Gauss–Newton steps of the slanted-window refinement
 REWEIGHT_STEPS = (2, 5)  # the steps [from, to) on which the refinement's robust weights are renewed
 PLANE_MAX_SHIFT_PX = 6.0  # how far the refinement may move from the search's peak (else the peak stands)
@@ -725,6 +728,39 @@ def _hinted(det: Detection, hints: Sequence[DisparityHint]) -> float | None:
     return best
 
 
+def _in_context(
+    pair: _Pair,
+    point: tuple[float, float],
+    window: np.ndarray,
+    mask: np.ndarray | None,
+    d_range: tuple[float, float],
+    min_score: float,
+) -> tuple[Plane | None, float]:
+    """The plane of a reference point's ``window`` (and ``mask``) that its search over ``d_range`` did
+    not place, placed by its context: the square of ``TIP_WINDOW_PX`` around ``point``, unmasked and
+    not cut to the box, is matched (where it scores ``CONTEXT_MIN_SCORE``), and ``window`` searched
+    again within ``± max(HINT_MARGIN_PX, HINT_MARGIN_SHARE · d)`` of its disparity at the point.
+
+    A jaw-tip window cut to its box and masked to the tool shows the jaw and the shaft behind it: along
+    a shaft that lies along the rows it fits several places alike. What lies beyond the jaw's end (the
+    board, another object) tells them apart; its disparity is not the jaw's, so it only narrows the
+    search, and the masked window gives the answer."""
+    lo, hi = d_range
+    height, width = pair.shape
+    square = _around((0.0, 0.0, float(width), float(height)), point, TIP_WINDOW_PX)
+    if square is None:
+        return None, 0.0
+    context, score = _match_whole(pair, np.array(square), None, d_range, min_score)
+    if context is None or score < CONTEXT_MIN_SCORE:
+        return None, 0.0
+    d = context.at(*point)
+    margin = max(HINT_MARGIN_PX, HINT_MARGIN_SHARE * abs(d))
+    c_lo, c_hi = max(lo, d - margin), min(hi, d + margin)
+    if c_hi - c_lo < 3:
+        return None, 0.0
+    return _match_one(pair, window, mask, c_lo, c_hi, min_score)
+
+
 class Matches(NamedTuple):
     """What :func:`match_detections` finds for ``N`` detections: ``disparity_px`` ``(N,)`` at
     ``at_px`` ``(N, 2)`` (the detection's reference point, else its box's centre; NaN where unmatched),
@@ -755,7 +791,8 @@ def match_detections(
     (:func:`_hinted`) is searched near the hint's disparity first (``± max(HINT_MARGIN_PX,
     HINT_MARGIN_SHARE · d)``, inside ``d_range``): a short search has fewer places that fit alike
     (another block of the same colour along the row); where it finds nothing, the whole range is
-    searched."""
+    searched. A reference point's window that the whole range does not place is placed by its context
+    (:func:`_in_context`)."""
     pair = _pair(src_rgb, dst_rgb)
     height, width = pair.shape
     lo, hi = d_range
@@ -779,6 +816,10 @@ def match_detections(
                 plane, score[k] = _match_one(pair, windows[k], mask, h_lo, h_hi, min_score)
         if plane is None:
             plane, score[k] = _match_one(pair, windows[k], mask, lo, hi, min_score)
+        if plane is None and det.point is not None:
+            plane, context_score = _in_context(pair, det.point, windows[k], mask, (lo, hi), min_score)
+            if plane is not None:
+                score[k] = context_score
         if plane is None:
             continue
         disparity[k] = plane.at(*at[k])
