@@ -1,31 +1,42 @@
 """``perception.stereo``: ``left+match`` (detect in the left eye, find each object in the right by
 matching) against ``both`` (detect in both eyes, recover one-eye objects by matching), the shipped model.
 
-Same weights, same rendered pairs (seeds (``--seed``, i), the test-scene ranges of
-recipes/model/test-scenes.toml when present), the two ways interleaved on each pair (a change in load hits
-both alike). Printed: perception time per pair (median), their ratio and the matching's share of it; the paper's accuracy on both eyes
-and on each eye alone; the stereo figures of ``evaluate perception`` (share of true objects triangulated
-within 30 mm, median 3-D error); for ``left+match`` the matched disparity of each paired object against
-the renderer's truth (its reference point's, the median over its visible pixels, and the truth at the
-point the detection names) and where its right eye loses objects (not in the left eye's view, missed
-by the left eye's detector, or not placed by matching); for ``both`` how many one-eye detections the
-matcher completed in the other eye, and the figures without that recovery (the paper's way: such
-objects are dropped).
+Same weights, same rendered pairs, the two ways interleaved on each pair (a change in load hits both
+alike). The pairs (``--views``): ``test``, the test scenes' (seeds (``--seed``, i), the ranges of
+recipes/model/test-scenes.toml when present: wider than the loop's views, nearer and farther); ``loop``,
+the closed loop's own views (:func:`loop_pairs`: the demo's four scenarios run on the renderer's truth
+from the scene of ``--seed``, ``--loop-steps`` steps each, frames taken at even steps; their poses kept
+in ``--views-file`` to compare two versions of the code on the same views). ``--seed`` may list seeds
+(``0,1``): ``--pairs`` of each, pooled.
+
+Printed: perception time per pair (median), their ratio and the matching's share of it; the paper's
+accuracy on both eyes and on each eye alone; the stereo figures of ``evaluate perception`` (share of
+true objects triangulated within 30 mm, median 3-D error); for ``left+match`` the matched disparity of
+each paired object against the renderer's truth (its reference point's, the median over its visible
+pixels, and the truth at the point the detection names) and where its right eye loses objects (not in
+the left eye's view, missed by the left eye's detector, or not placed by matching); for ``both`` how
+many one-eye detections the matcher completed in the other eye, and the figures without that recovery
+(the paper's way: such objects are dropped).
 
 First, the matcher alone on the renderer's objects (what a perfect detector would give it: box, jaw tip,
-visible mask): its disparity against the truth of the pixels it compared and of the reference points,
-and how many of the objects both eyes see it places in the right eye, by band of true disparity (near
-objects look different to the two eyes), on ``--seed``'s pairs and on those of ``--matcher-seeds`` (7
-and 99), then pooled (``--matcher-only`` stops there; no model is loaded).
+visible mask): its disparity against the truth of the pixels it compared and of the reference points
+(a grasper's jaw tip, a block's centroid), and how many of the objects both eyes see it places in the
+right eye, by band of true disparity (near objects look different to the two eyes), on ``--seed``'s
+pairs and on those of ``--matcher-seeds`` (7 and 99), then pooled (``--matcher-only`` stops there; no
+model is loaded).
 
-Run ``python bench/stereo_match.py [--pairs 12] [--threads 2] [--repeats 1] [--matcher-only]
-[--matcher-seeds 7,99] [--set KEY=VALUE ...]`` (``--repeats R``: each way is timed R times on each pair,
-alternating, and its fastest time counts: the median over pairs of those) (``--set``: the settings the model runs with, e.g. ``perception.precision=float32``).
+Run ``python bench/stereo_match.py [--pairs 12] [--views test|loop] [--seed 77] [--loop-steps 60]
+[--views-file F] [--threads 2] [--repeats 1] [--matcher-only] [--matcher-seeds 7,99] [--set KEY=VALUE ...]``
+(``--repeats R``: each way is timed R times on each pair, alternating, and its fastest time counts: the
+median over pairs of those) (``--set``: the settings the model runs with, e.g.
+``perception.precision=float32``).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import json
 import math
 import os
 import time
@@ -37,6 +48,7 @@ import torch
 from ravencam.config.loader import settings_from_options
 from ravencam.geometry.detections import Detection, StereoDetections
 from ravencam.geometry.pairing import pair_stereo
+from ravencam.geometry.pose import CameraPose
 from ravencam.perception.default_model import default_model_path
 from ravencam.perception.metrics import PerceptionReport
 from ravencam.perception.stereo import stereo_errors
@@ -47,12 +59,14 @@ from ravencam.perception.stereo_match import (
     disparity_range_px,
     match_detections,
 )
+from ravencam.pipeline.demo import run_simulated
 from ravencam.pipeline.perceiver import detector_for_loop
 from ravencam.scene import SceneConfig, load_scene_config, truth_detections
 from ravencam.scene.dataset import render_pair
 from ravencam.scene.render import Renderer
 from ravencam.scene.rle import encode_rle
 from ravencam.scene.truth import pair_truth
+from ravencam.sources.world import DEMO_OFFSET, SCENARIOS, SimWorld
 
 # bands of true disparity px in which the matcher's figures are given (with the test scenes' camera:
 # beyond 294 mm, 176–294 mm, within 176 mm)
@@ -80,15 +94,93 @@ def _band(lo: float, hi: float, fb: float) -> str:
     return f"{lo:.0f}–{hi:.0f} px ({fb / hi:.0f}–{fb / lo:.0f} mm)"
 
 
+def scene_pairs(config: SceneConfig, renderer: Renderer, seed: int, n: int):
+    """The rendered pairs ``(seed, 0 … n − 1)`` of ``config``: ``(render, truth)`` each."""
+    for i in range(n):
+        scene, render = render_pair(renderer, config, seed, i)
+        yield render, pair_truth(scene, render)
+
+
+def loop_pairs(settings, seed: int, n: int, steps: int, views_file: Path | None = None):
+    """``n`` views of the closed loop: each scenario of the demo (:data:`SCENARIOS`, from the demo's
+    poorly placed camera; ``displaced`` from its own start) run on the scene of ``seed`` for ``steps``
+    steps on the renderer's truth, in lockstep, on the simulated arm, and its frames taken at even
+    steps, ``n / 4`` a scenario (rounded up): ``(render, truth)`` each, rendered again from the pose the
+    loop had there. These are the views ``left+match`` meets in the loop, where the test scenes range
+    wider (nearer and farther, more cut by the border).
+
+    The simulated arm moves on the host clock while the loop waits for its frames, so two runs' views
+    differ a little (a slower machine's arm gets further between frames). ``views_file``: JSON lines of
+    the views' poses (``scenario``, ``seed``, ``steps``, ``n``, ``index``, ``pose``); views of this
+    ``(seed, steps, n)`` found there are rendered again instead of run, those not found are run and
+    added, so that two versions of the code can be compared on the same views."""
+    key = {"seed": seed, "steps": steps, "n": n}
+    views: list[tuple[str, int, CameraPose]] = []
+    if views_file is not None and views_file.is_file():
+        for line in views_file.read_text(encoding="utf-8").splitlines():
+            v = json.loads(line)
+            if all(v[k] == key[k] for k in key):
+                p = v["pose"]
+                pose = CameraPose(
+                    np.asarray(p["position_mm"]),
+                    np.asarray(p["optical_axis"]),
+                    np.asarray(p["horizontal"]) if p.get("horizontal") else None,
+                )
+                views.append((v["scenario"], v["index"], pose))
+    if not views:
+        per = math.ceil(n / len(SCENARIOS))
+        every = max(1, steps // per)
+        for scenario in SCENARIOS:
+            offset = DEMO_OFFSET if scenario != "displaced" else None
+            poses: list[tuple[int, CameraPose]] = []
+
+            class Taker:
+                def on_start(self, info) -> None:
+                    pass
+
+                def on_step(self, record, frame, poses=poses) -> None:
+                    if record.index % every == every - 1 and len(poses) < per:
+                        poses.append((record.index, record.truth.pose))
+
+                def on_end(self, summary) -> None:
+                    pass
+
+            run_simulated(
+                scenario, steps=steps, seed=seed, settings=settings, offset=offset, observers=[Taker()]
+            )
+            views += [(scenario, index, pose) for index, pose in poses]
+        views = views[:n]
+        if views_file is not None:
+            with open(views_file, "a", encoding="utf-8") as f:
+                for scenario, index, pose in views:
+                    f.write(
+                        json.dumps({**key, "scenario": scenario, "index": index, "pose": pose.to_json()})
+                        + "\n"
+                    )
+    worlds: dict[str, SimWorld] = {}
+    for scenario, index, pose in views:
+        if scenario not in worlds:
+            worlds[scenario] = SimWorld.scenario(
+                scenario,
+                seed=seed,
+                frames=steps,
+                camera=settings.camera,
+                offset=DEMO_OFFSET if scenario != "displaced" else None,
+                geometry=settings.arm.geometry,
+            )
+        yield worlds[scenario].render(index, pose)
+
+
 def matcher_on_truth(
-    pairs: int, seed: int, config, renderer, settings
+    pairs, label: str, settings
 ) -> tuple[list[float], dict[str, list[float]], dict[tuple[float, float], list]]:
     """The matcher alone: each object in view in the left eye given as the renderer draws it (its box,
     reference point and visible mask, as a perfect detector would), matched into the right eye as
     ``left+match`` does; its disparity against the truth of the pixels it compared (the median of
     ``fx · baseline / depth`` over the object's visible pixels inside the window) and of the reference
-    point (a grasper's jaw tip; a block's box centre, whose disparity differs from its faces'); and per
-    band of ``BANDS_PX`` ``[objects both eyes see, those placed, compared-pixel errors]``."""
+    point (a grasper's jaw tip; a block's centroid, whose disparity differs from its faces'); and per
+    band of ``BANDS_PX`` ``[objects both eyes see, those placed, compared-pixel errors]``. ``pairs``:
+    ``(render, truth)`` each; ``label`` names them in the printed line."""
     fb = settings.camera.fx * settings.camera.baseline_mm
     d_range = disparity_range_px(settings.camera, settings.pairing)
     err_window, err_ref, found, total = [], {"grasper": [], "block": []}, 0, 0
@@ -96,9 +188,9 @@ def matcher_on_truth(
     # of their right-eye reference point (where the other eye's box still holds its true centre), and the
     # compared pixels' errors (banded by those pixels' true disparity)
     bands = {band: [0, 0, []] for band in BANDS_PX}
-    for i in range(pairs):
-        scene, render = render_pair(renderer, config, seed, i)
-        truth = pair_truth(scene, render)
+    n_pairs = 0
+    for render, truth in pairs:
+        n_pairs += 1
         height, width = render.left.image.shape[:2]
         objs = [o for o in truth.objects if o.left.in_view and o.left.box is not None]
         dets = []
@@ -134,10 +226,10 @@ def matcher_on_truth(
                 group = "grasper" if o.left.tip_px is not None else "block"
                 err_ref[group].append(abs(d - (_ref(o.left)[0] - _ref(o.right)[0])))
     print(
-        f"matcher on the renderer's objects (seed {seed}, {pairs} pairs, {total} objects in the left eye, {found} matched): "
+        f"matcher on the renderer's objects ({label}, {n_pairs} pairs, {total} objects in the left eye, {found} matched): "
         f"disparity error against the truth of the compared pixels median {np.median(err_window):.2f} px, "
         f"p90 {np.percentile(err_window, 90):.2f} px; against the reference point's: graspers' jaw tips "
-        f"median {np.median(err_ref['grasper']):.2f} px, blocks' box centres {np.median(err_ref['block']):.2f} px"
+        f"median {np.median(err_ref['grasper']):.2f} px, blocks' centroids {np.median(err_ref['block']):.2f} px"
     )
     _print_bands(bands, fb)
     return err_window, err_ref, bands
@@ -157,7 +249,11 @@ def _print_bands(bands: dict, fb: float) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=12, help="rendered pairs")
-    ap.add_argument("--seed", type=int, default=77)
+    ap.add_argument(
+        "--seed",
+        default="77",
+        help="the scene seed of the pairs (comma-separated: --pairs of each, pooled; with --views loop, e.g. 0,1)",
+    )
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument(
         "--repeats",
@@ -173,6 +269,19 @@ def main() -> None:
         help="more scene seeds for the matcher alone (scenes differ: one seed's figure can flatter it)",
     )
     ap.add_argument(
+        "--views",
+        choices=("test", "loop"),
+        default="test",
+        help="test: the test scenes' rendered pairs; loop: the closed loop's own views (loop_pairs)",
+    )
+    ap.add_argument("--loop-steps", type=int, default=60, help="with --views loop: each scenario's run")
+    ap.add_argument(
+        "--views-file",
+        type=Path,
+        default=None,
+        help="with --views loop: the views' poses, read where there, written where not (the same views for two runs)",
+    )
+    ap.add_argument(
         "--set",
         nargs="*",
         default=[],
@@ -186,11 +295,26 @@ def main() -> None:
     settings = settings_from_options(None, args.set, env={}).settings.model_copy(
         update={"camera": config.camera}
     )
-    seeds = [args.seed, *(int(s) for s in args.matcher_seeds.split(",") if s.strip())]
+    if args.views == "loop":  # the loop's own camera and settings (its scenes are its own)
+        settings = settings_from_options(None, args.set, env={}).settings
+        settings = settings.model_copy(
+            update={"policy": settings.policy.model_copy(update={"stale_after_s": 3.0})}  # as loop_views.py
+        )
+
+    def pairs_of(seed: int):
+        if args.views == "loop":
+            return loop_pairs(settings, seed, args.pairs, args.loop_steps, args.views_file)
+        return scene_pairs(config, renderer, seed, args.pairs)
+
+    views = (
+        "test scenes" if args.views == "test" else f"the loop's views, {args.loop_steps}-step runs on truth"
+    )
+    model_seeds = [int(s) for s in str(args.seed).split(",") if s.strip()]
+    seeds = [*model_seeds, *(int(s) for s in args.matcher_seeds.split(",") if s.strip())]
     pooled, pooled_ref = [], {"grasper": [], "block": []}
     pooled_bands = {band: [0, 0, []] for band in BANDS_PX}
     for seed in seeds:
-        window, ref, bands = matcher_on_truth(args.pairs, seed, config, renderer, settings)
+        window, ref, bands = matcher_on_truth(pairs_of(seed), f"{views}, seed {seed}", settings)
         pooled += window
         for group in pooled_ref:
             pooled_ref[group] += ref[group]
@@ -201,7 +325,7 @@ def main() -> None:
     if len(seeds) > 1:
         print(
             f"matcher pooled over seeds {', '.join(map(str, seeds))}: compared pixels median {np.median(pooled):.3f} px "
-            f"({len(pooled)} objects), jaw tips {np.median(pooled_ref['grasper']):.2f} px, blocks' box centres "
+            f"({len(pooled)} objects), jaw tips {np.median(pooled_ref['grasper']):.2f} px, blocks' centroids "
             f"{np.median(pooled_ref['block']):.2f} px"
         )
         _print_bands(pooled_bands, settings.camera.fx * settings.camera.baseline_mm)
@@ -231,10 +355,8 @@ def main() -> None:
         ),
         0,
     )
-    det.detect([np.zeros((config.camera.height, config.camera.width, 3), np.uint8)])  # warm-up
-    for i in range(args.pairs):
-        scene, render = render_pair(renderer, config, args.seed, i)
-        truth = pair_truth(scene, render)
+    det.detect([np.zeros((settings.camera.height, settings.camera.width, 3), np.uint8)])  # warm-up
+    for i, (render, truth) in enumerate(itertools.chain.from_iterable(map(pairs_of, model_seeds))):
         true = truth_detections(truth)
         entries.append(truth.to_json())
         left_rgb, right_rgb = render.left.image, render.right.image
@@ -308,7 +430,8 @@ def main() -> None:
     med = {w: float(np.median(times[w])) for w in ways}
     print(f"load average {os.getloadavg()[0]:.1f} on 2 cores")
     print(
-        f"\n{args.pairs} pairs {config.camera.width}×{config.camera.height}, torch threads {args.threads}, "
+        f"\n{len(times['both'])} pairs {settings.camera.width}×{settings.camera.height} ({views}, seed{'s' if len(model_seeds) > 1 else ''} {args.seed}), "
+        f"torch threads {args.threads}, "
         f"model {weights.name}, {settings.perception.proposals} proposals, {det.precision}"
         f"{', compiled' if det.compiled else ''}"
         + (f" ({' '.join(args.set)})" if args.set else "")
