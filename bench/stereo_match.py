@@ -5,7 +5,7 @@ Same weights, same rendered pairs, the two ways interleaved on each pair (a chan
 alike). The pairs (``--views``): ``test``, the test scenes' (seeds (``--seed``, i), the ranges of
 recipes/model/test-scenes.toml when present: wider than the loop's views, nearer and farther); ``loop``,
 the closed loop's own views (:func:`loop_pairs`: the demo's four scenarios run on the renderer's truth
-from the scene of ``--seed``, ``--loop-steps`` steps each, frames taken at even steps; their poses kept
+from the scene of ``--seed``, ``--loop-steps`` steps each, frames taken at evenly spaced steps; their poses kept
 in ``--views-file`` to compare two versions of the code on the same views). ``--seed`` may list seeds
 (``0,1``): ``--pairs`` of each, pooled.
 
@@ -66,7 +66,7 @@ from ravencam.scene.dataset import render_pair
 from ravencam.scene.render import Renderer
 from ravencam.scene.rle import encode_rle
 from ravencam.scene.truth import pair_truth
-from ravencam.sources.world import DEMO_OFFSET, SCENARIOS, SimWorld
+from ravencam.sources.world import DEFAULT_START, DEMO_OFFSET, SCENARIOS, SimWorld
 
 # bands of true disparity px in which the matcher's figures are given (with the test scenes' camera:
 # beyond 294 mm, 176–294 mm, within 176 mm)
@@ -101,37 +101,56 @@ def scene_pairs(config: SceneConfig, renderer: Renderer, seed: int, n: int):
         yield render, pair_truth(scene, render)
 
 
+_LOOP_VIEWS: dict[tuple[int, int, int], list[tuple[str, int, CameraPose]]] = {}  # one run per invocation
+
+
+def _read_views(views_file: Path, key: dict[str, int]) -> list[tuple[str, int, CameraPose]]:
+    """The views of ``key`` (``seed``, ``steps``, ``n``) in ``views_file``, each once, at most ``n``;
+    lines of other keys, other frames or no JSON are passed over."""
+    views: dict[tuple[str, int], CameraPose] = {}
+    for line in views_file.read_text(encoding="utf-8").splitlines():
+        try:
+            v = json.loads(line)
+            if v.get("frame") != "arm" or any(v.get(k) != key[k] for k in key):
+                continue
+            p = v["pose"]
+            pose = CameraPose(
+                np.asarray(p["position_mm"]),
+                np.asarray(p["optical_axis"]),
+                np.asarray(p["horizontal"]) if p.get("horizontal") else None,
+            )
+            views.setdefault((str(v["scenario"]), int(v["index"])), pose)
+        except (ValueError, KeyError, TypeError, AttributeError):
+            continue
+    return [(scenario, index, pose) for (scenario, index), pose in views.items()][: key["n"]]
+
+
 def loop_pairs(settings, seed: int, n: int, steps: int, views_file: Path | None = None):
     """``n`` views of the closed loop: each scenario of the demo (:data:`SCENARIOS`, from the demo's
     poorly placed camera; ``displaced`` from its own start) run on the scene of ``seed`` for ``steps``
-    steps on the renderer's truth, in lockstep, on the simulated arm, and its frames taken at even
-    steps, ``n / 4`` a scenario (rounded up): ``(render, truth)`` each, rendered again from the pose the
-    loop had there. These are the views ``left+match`` meets in the loop, where the test scenes range
-    wider (nearer and farther, more cut by the border).
+    steps on the renderer's truth, in lockstep, on the simulated arm, ``ceil(n / 4)`` frames a scenario
+    taken at evenly spaced steps (the last of every ``steps // ceil(n / 4)``), cut to ``n``: ``(render,
+    truth)`` each, rendered again from the arm's pose the loop had there. These are the views
+    ``left+match`` meets in the loop, where the test scenes range wider (nearer and farther, more cut
+    by the border).
 
     The simulated arm moves on the host clock while the loop waits for its frames, so two runs' views
-    differ a little (a slower machine's arm gets further between frames). ``views_file``: JSON lines of
-    the views' poses (``scenario``, ``seed``, ``steps``, ``n``, ``index``, ``pose``); views of this
-    ``(seed, steps, n)`` found there are rendered again instead of run, those not found are run and
-    added, so that two versions of the code can be compared on the same views."""
+    differ a little (a slower machine's arm gets further between frames); within one invocation each
+    ``(seed, steps, n)`` is run once. ``views_file``: JSON lines of the views' arm-frame poses
+    (``frame`` ``"arm"``, ``seed``, ``steps``, ``n``, ``scenario``, ``index``, ``pose``); where it holds
+    views of this ``(seed, steps, n)`` those are rendered again instead of running the loop (all or
+    nothing), where it holds none the loop runs and they are added, so that two versions of the code
+    are compared on the same views."""
     key = {"seed": seed, "steps": steps, "n": n}
-    views: list[tuple[str, int, CameraPose]] = []
-    if views_file is not None and views_file.is_file():
-        for line in views_file.read_text(encoding="utf-8").splitlines():
-            v = json.loads(line)
-            if all(v[k] == key[k] for k in key):
-                p = v["pose"]
-                pose = CameraPose(
-                    np.asarray(p["position_mm"]),
-                    np.asarray(p["optical_axis"]),
-                    np.asarray(p["horizontal"]) if p.get("horizontal") else None,
-                )
-                views.append((v["scenario"], v["index"], pose))
-    if not views:
+    cache = (seed, steps, n)
+    if cache not in _LOOP_VIEWS and views_file is not None and views_file.is_file():
+        if found := _read_views(views_file, key):
+            _LOOP_VIEWS[cache] = found
+    if cache not in _LOOP_VIEWS:
         per = math.ceil(n / len(SCENARIOS))
         every = max(1, steps // per)
+        views: list[tuple[str, int, CameraPose]] = []
         for scenario in SCENARIOS:
-            offset = DEMO_OFFSET if scenario != "displaced" else None
             poses: list[tuple[int, CameraPose]] = []
 
             class Taker:
@@ -146,29 +165,45 @@ def loop_pairs(settings, seed: int, n: int, steps: int, views_file: Path | None 
                     pass
 
             run_simulated(
-                scenario, steps=steps, seed=seed, settings=settings, offset=offset, observers=[Taker()]
+                scenario,
+                steps=steps,
+                seed=seed,
+                settings=settings,
+                offset=_offset(scenario),
+                observers=[Taker()],
             )
             views += [(scenario, index, pose) for index, pose in poses]
-        views = views[:n]
+        _LOOP_VIEWS[cache] = views[:n]
         if views_file is not None:
             with open(views_file, "a", encoding="utf-8") as f:
-                for scenario, index, pose in views:
-                    f.write(
-                        json.dumps({**key, "scenario": scenario, "index": index, "pose": pose.to_json()})
-                        + "\n"
-                    )
+                for scenario, index, pose in _LOOP_VIEWS[cache]:
+                    line = {
+                        "frame": "arm",
+                        **key,
+                        "scenario": scenario,
+                        "index": index,
+                        "pose": pose.to_json(),
+                    }
+                    f.write(json.dumps(line) + "\n")
     worlds: dict[str, SimWorld] = {}
-    for scenario, index, pose in views:
-        if scenario not in worlds:
+    for scenario, index, pose in _LOOP_VIEWS[cache]:
+        if scenario not in worlds:  # as run_simulated builds it
             worlds[scenario] = SimWorld.scenario(
                 scenario,
                 seed=seed,
                 frames=steps,
                 camera=settings.camera,
-                offset=DEMO_OFFSET if scenario != "displaced" else None,
+                start=DEFAULT_START,
+                offset=_offset(scenario),
                 geometry=settings.arm.geometry,
+                mount=settings.mount,
             )
         yield worlds[scenario].render(index, pose)
+
+
+def _offset(scenario: str) -> str | None:
+    """The demo's poorly placed start, but for ``displaced``, which has its own."""
+    return DEMO_OFFSET if scenario != "displaced" else None
 
 
 def matcher_on_truth(
@@ -247,8 +282,13 @@ def _print_bands(bands: dict, fb: float) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--pairs", type=int, default=12, help="rendered pairs")
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0].replace("\n", " "))
+    ap.add_argument(
+        "--pairs",
+        type=int,
+        default=12,
+        help="pairs a seed (with --views loop: ceil(n / 4) a scenario, cut to n)",
+    )
     ap.add_argument(
         "--seed",
         default="77",
@@ -289,6 +329,8 @@ def main() -> None:
         help="settings of the model's runs (perception.precision=float32, perception.compile=off, …)",
     )
     args = ap.parse_args()
+    if args.views_file is not None and args.views != "loop":
+        ap.error("--views-file keeps the loop's views: it goes with --views loop")
     torch.set_num_threads(args.threads)
     config = load_scene_config(TEST_SCENES) if TEST_SCENES.is_file() else SceneConfig()
     renderer = Renderer(config.camera)

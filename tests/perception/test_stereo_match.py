@@ -562,10 +562,10 @@ def test_a_tracks_disparity_picks_between_two_places_that_fit_alike():
 
 
 def _shaft_pair(seed: int = 3):
-    """A tool's shaft (rows 24…40, columns 150…200 of the left eye, its jaw tip at x = 151) on a board
-    at disparity 60 whose rows 16…48 are flat grey, and in the right eye the shaft at disparity 60 and a
+    """A tool's shaft (rows 24…40, columns 150…200 of the left eye, its jaw tip at x = 151) at disparity
+    60 over a board at 54 whose rows 16…48 are flat grey, and in the right eye the shaft at 60 and a
     second one like it at 120 (the same shaft further along the row): the pair and the shaft's mask."""
-    bg_left, bg_right = shifted_texture(seed, 60.0, 2.0)
+    bg_left, bg_right = shifted_texture(seed, 54.0, 2.0)
     bg_left[16:48] = bg_right[16:48] = 128
     shaft, _ = shifted_texture(seed + 1, 0.0, 1.5)
     left, right = bg_left.copy(), bg_right.copy()
@@ -578,7 +578,8 @@ def _shaft_pair(seed: int = 3):
 
 def test_a_jaw_tip_window_that_fits_two_places_alike_is_placed_by_its_context():
     """The tip's window, cut to the box and masked to the shaft, fits both shafts alike; the square
-    around the tip also holds the textured board beyond the shaft, which only one place fits."""
+    around the tip also holds the textured board beyond the shaft, which only one place fits. The
+    square's own disparity mixes the board's 54 px with the shaft's: the answer is the masked window's."""
     left, right, mask = _shaft_pair()
     det = Detection("left_grasper", 0.9, (150.0, 24.0, 200.0, 40.0), (151.0, 32.0), None)
     grown = stereo_match._grown(mask, stereo_match.RIM_PX)
@@ -587,11 +588,15 @@ def test_a_jaw_tip_window_that_fits_two_places_alike_is_placed_by_its_context():
     # a box without a point has no context to ask: two places alike stay refused
     box = Detection("red_block", 0.9, det.box, None, None)
     assert np.isnan(match_detections([box], [grown], left, right, (2.0, 160.0)).disparity_px[0])
+    # nor has a point outside the image (its window is the whole box)
+    outside = Detection("left_grasper", 0.9, det.box, (-5.0, 32.0), None)
+    assert np.isnan(match_detections([outside], [grown], left, right, (2.0, 160.0)).disparity_px[0])
 
 
 def test_a_jaw_tips_context_that_fits_weakly_does_not_place_it(monkeypatch):
-    """A rendered pair (the test scenes' seed 99, pair 22) whose left grasper's tip window fits nowhere
-    alone, and its context best 100 px from the truth at a correlation under ``CONTEXT_MIN_SCORE``."""
+    """A rendered pair (the test scenes' seed 99, pair 22) whose left grasper's tip window fits two
+    places alike, and whose square around the tip fits best 100 px from the truth, under
+    ``CONTEXT_MIN_SCORE``: the tip is not placed."""
     from pathlib import Path
 
     from ravencam.scene import load_scene_config
@@ -607,11 +612,18 @@ def test_a_jaw_tips_context_that_fits_weakly_does_not_place_it(monkeypatch):
     cfg = Settings().model_copy(update={"camera": config.camera})
     d_range = disparity_range_px(cfg.camera, cfg.pairing)
     d_true = o.left.tip_px[0] - o.right.tip_px[0]
+    # the case as described (a change of the renderer that ends it fails here, not silently below)
+    pair = stereo_match._pair(render.left.image, render.right.image)
+    square = stereo_match._around((0.0, 0.0, float(width), float(height)), o.left.tip_px, 32.0)
+    context, context_score = stereo_match._match_whole(pair, np.array(square), None, d_range, 0.4)
+    assert context_score < stereo_match.CONTEXT_MIN_SCORE
+    assert abs(context.at(*o.left.tip_px) - d_true) > 50.0
     m = match_detections([det], masks, render.left.image, render.right.image, d_range)
     assert np.isnan(m.disparity_px[0])
-    monkeypatch.setattr(stereo_match, "CONTEXT_MIN_SCORE", -1.0)  # the case still tests the gate:
+    # without the score floor the weak context misplaces the tip
+    monkeypatch.setattr(stereo_match, "CONTEXT_MIN_SCORE", -1.0)
     m = match_detections([det], masks, render.left.image, render.right.image, d_range)
-    assert abs(m.disparity_px[0] - d_true) > 50.0  # without it, the weak context misplaces the tip
+    assert abs(m.disparity_px[0] - d_true) > 50.0
 
 
 def test_the_other_eyes_box_is_the_left_box_moved_unless_part_of_the_object_leaves_the_image():

@@ -11,7 +11,7 @@ its two neighbours, places the object, the peak value is its score, and a slante
 the peak (a disparity plane, :class:`Plane`) gives the disparity at a point. :func:`complete_stereo`
 uses it to build the other eye's detection of every object seen in one eye only (the
 ``perception.stereo`` modes of docs/closed-loop.md), matching a tool by the window around its jaw tip
-(placed by the square around the tip where that window fits two places alike); in the loop with
+(placed by the square around the tip where that window is not placed alone); in the loop with
 ``perception.match_from_tracks``, a :class:`DisparityHint` per
 tracked object narrows each search to near where the object was.
 """
@@ -67,7 +67,7 @@ CUT_AGREE_PX = 3.0  # a part's answer stands where all the columns inside at it 
 CUT_MIN_SCORE = 0.7  # and where it scores this: a part of a window fits chance places more often
 CUT_RETRY_SCORE = 0.6  # a window whose range the border cut, placed below this score, is searched cut too, …
 CUT_BETTER = 0.2  # … and its cut part's answer taken where it scores this much more
-CONTEXT_MIN_SCORE = 0.7  # a jaw tip's context (other depths' background too) is trusted from this
+CONTEXT_MIN_SCORE = 0.7  # a jaw tip's context holds other depths' background: trusted from this only
 PLANE_ITERATIONS = 15  # at most this many Gauss–Newton steps of the slanted-window refinement
 REWEIGHT_STEPS = (2, 5)  # the steps [from, to) on which the refinement's robust weights are renewed
 PLANE_MAX_SHIFT_PX = 6.0  # how far the refinement may move from the search's peak (else the peak stands)
@@ -736,10 +736,14 @@ def _in_context(
     d_range: tuple[float, float],
     min_score: float,
 ) -> tuple[Plane | None, float]:
-    """The plane of a reference point's ``window`` (and ``mask``) that its search over ``d_range`` did
-    not place, placed by its context: the square of ``TIP_WINDOW_PX`` around ``point``, unmasked and
-    not cut to the box, is matched (where it scores ``CONTEXT_MIN_SCORE``), and ``window`` searched
-    again within ``± max(HINT_MARGIN_PX, HINT_MARGIN_SHARE · d)`` of its disparity at the point.
+    """The plane of a reference point's ``window`` (``(4,)`` ``x0, y0, x1, y1`` px, the part of its box
+    around ``point`` ``(x, y)`` px; its ``mask`` ``(H, W)`` bool) where its search over ``d_range`` did
+    not place it, placed by its context: the square of half side ``TIP_WINDOW_PX`` around ``point``,
+    unmasked and not cut to the box, is matched, and where it scores at least ``CONTEXT_MIN_SCORE``,
+    ``window`` is searched again within ``± max(HINT_MARGIN_PX, HINT_MARGIN_SHARE · d)`` of the square's
+    disparity ``d`` at the point. Returns that search's plane and score; None and 0 where the context
+    does not place it, and for a point outside the image or a window not cut around it (the whole box,
+    where the point lies far from it: the square would tell nothing of the window).
 
     A jaw-tip window cut to its box and masked to the tool shows the jaw and the shaft behind it: along
     a shaft that lies along the rows it fits several places alike. What lies beyond the jaw's end (the
@@ -747,13 +751,19 @@ def _in_context(
     search, and the masked window gives the answer."""
     lo, hi = d_range
     height, width = pair.shape
+    px, py = point
+    if not (0.0 <= px < width and 0.0 <= py < height):
+        return None, 0.0
+    x0, y0, x1, y1 = (float(v) for v in window)
+    if min(x0 - px, y0 - py, px - x1, py - y1) < -TIP_WINDOW_PX - 0.5:  # beyond the square: the whole box
+        return None, 0.0
     square = _around((0.0, 0.0, float(width), float(height)), point, TIP_WINDOW_PX)
     if square is None:
         return None, 0.0
     context, score = _match_whole(pair, np.array(square), None, d_range, min_score)
     if context is None or score < CONTEXT_MIN_SCORE:
         return None, 0.0
-    d = context.at(*point)
+    d = context.at(px, py)
     margin = max(HINT_MARGIN_PX, HINT_MARGIN_SHARE * abs(d))
     c_lo, c_hi = max(lo, d - margin), min(hi, d + margin)
     if c_hi - c_lo < 3:
@@ -817,9 +827,9 @@ def match_detections(
         if plane is None:
             plane, score[k] = _match_one(pair, windows[k], mask, lo, hi, min_score)
         if plane is None and det.point is not None:
-            plane, context_score = _in_context(pair, det.point, windows[k], mask, (lo, hi), min_score)
+            plane, tip_score = _in_context(pair, det.point, windows[k], mask, (lo, hi), min_score)
             if plane is not None:
-                score[k] = context_score
+                score[k] = tip_score
         if plane is None:
             continue
         disparity[k] = plane.at(*at[k])
