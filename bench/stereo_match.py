@@ -5,9 +5,9 @@ Same weights, same rendered pairs, the two ways interleaved on each pair (a chan
 alike). The pairs (``--views``): ``test``, the test scenes' (seeds (``--seed``, i), the ranges of
 recipes/model/test-scenes.toml when present: wider than the loop's views, nearer and farther); ``loop``,
 the closed loop's own views (:func:`loop_pairs`: the demo's four scenarios run on the renderer's truth
-from the scene of ``--seed``, ``--loop-steps`` steps each, frames taken at evenly spaced steps; their poses kept
-in ``--views-file`` to compare two versions of the code on the same views). ``--seed`` may list seeds
-(``0,1``): ``--pairs`` of each, pooled.
+from the scene of ``--seed``, ``--loop-steps`` steps each, frames taken at evenly spaced steps; their
+poses kept in ``--views-file`` to compare two versions of the code on the same views). ``--seed`` may
+list seeds (``0,1``): ``--pairs`` of each, pooled.
 
 Printed: perception time per pair (median), their ratio and the matching's share of it; the paper's
 accuracy on both eyes and on each eye alone; the stereo figures of ``evaluate perception`` (share of

@@ -12,8 +12,8 @@ the peak (a disparity plane, :class:`Plane`) gives the disparity at a point. :fu
 uses it to build the other eye's detection of every object seen in one eye only (the
 ``perception.stereo`` modes of docs/closed-loop.md), matching a tool by the window around its jaw tip
 (placed by the square around the tip where that window is not placed alone); in the loop with
-``perception.match_from_tracks``, a :class:`DisparityHint` per
-tracked object narrows each search to near where the object was.
+``perception.match_from_tracks``, a :class:`DisparityHint` per tracked object narrows each search to
+near where the object was.
 """
 
 from __future__ import annotations
