@@ -44,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from loop_views import Observer  # bench/loop_views.py, beside this script: a loop observer of each step
 
 from ravencam.config.loader import settings_from_options
 from ravencam.geometry.detections import Detection, StereoDetections
@@ -153,16 +154,9 @@ def loop_pairs(settings, seed: int, n: int, steps: int, views_file: Path | None 
         for scenario in SCENARIOS:
             poses: list[tuple[int, CameraPose]] = []
 
-            class Taker:
-                def on_start(self, info) -> None:
-                    pass
-
-                def on_step(self, record, frame, poses=poses) -> None:
-                    if record.index % every == every - 1 and len(poses) < per:
-                        poses.append((record.index, record.truth.pose))
-
-                def on_end(self, summary) -> None:
-                    pass
+            def take(record, frame, poses=poses) -> None:
+                if record.index % every == every - 1 and len(poses) < per:
+                    poses.append((record.index, record.truth.pose))
 
             run_simulated(
                 scenario,
@@ -170,7 +164,7 @@ def loop_pairs(settings, seed: int, n: int, steps: int, views_file: Path | None 
                 seed=seed,
                 settings=settings,
                 offset=_offset(scenario),
-                observers=[Taker()],
+                observers=[Observer(take)],
             )
             views += [(scenario, index, pose) for index, pose in poses]
         _LOOP_VIEWS[cache] = views[:n]

@@ -614,8 +614,11 @@ def test_a_jaw_tips_context_that_fits_weakly_does_not_place_it(monkeypatch):
     d_true = o.left.tip_px[0] - o.right.tip_px[0]
     # the case as described (a change of the renderer that ends it fails here, not silently below)
     pair = stereo_match._pair(render.left.image, render.right.image)
-    square = stereo_match._around((0.0, 0.0, float(width), float(height)), o.left.tip_px, 32.0)
-    context, context_score = stereo_match._match_whole(pair, np.array(square), None, d_range, 0.4)
+    half = stereo_match.TIP_WINDOW_PX
+    square = stereo_match._around((0.0, 0.0, float(width), float(height)), o.left.tip_px, half)
+    context, context_score = stereo_match._match_whole(
+        pair, np.array(square), None, d_range, stereo_match.MIN_SCORE
+    )
     assert context_score < stereo_match.CONTEXT_MIN_SCORE
     assert abs(context.at(*o.left.tip_px) - d_true) > 50.0
     m = match_detections([det], masks, render.left.image, render.right.image, d_range)

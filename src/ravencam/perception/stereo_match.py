@@ -749,7 +749,6 @@ def _in_context(
     a shaft that lies along the rows it fits several places alike. What lies beyond the jaw's end (the
     board, another object) tells them apart; its disparity is not the jaw's, so it only narrows the
     search, and the masked window gives the answer."""
-    lo, hi = d_range
     height, width = pair.shape
     px, py = point
     if not (0.0 <= px < width and 0.0 <= py < height):
@@ -763,12 +762,25 @@ def _in_context(
     context, score = _match_whole(pair, np.array(square), None, d_range, min_score)
     if context is None or score < CONTEXT_MIN_SCORE:
         return None, 0.0
-    d = context.at(px, py)
-    margin = max(HINT_MARGIN_PX, HINT_MARGIN_SHARE * abs(d))
-    c_lo, c_hi = max(lo, d - margin), min(hi, d + margin)
-    if c_hi - c_lo < 3:
+    return _match_near(pair, window, mask, context.at(px, py), d_range, min_score)
+
+
+def _match_near(
+    pair: _Pair,
+    window: np.ndarray,
+    mask: np.ndarray | None,
+    d_px: float,
+    d_range: tuple[float, float],
+    min_score: float,
+) -> tuple[Plane | None, float]:
+    """:func:`_match_one` of ``window`` within ``± max(HINT_MARGIN_PX, HINT_MARGIN_SHARE · d_px)`` of
+    ``d_px``, inside ``d_range``: a short search has fewer places that fit alike. None and 0 where that
+    leaves under 3 px."""
+    margin = max(HINT_MARGIN_PX, HINT_MARGIN_SHARE * abs(d_px))
+    lo, hi = max(d_range[0], d_px - margin), min(d_range[1], d_px + margin)
+    if hi - lo < 3:
         return None, 0.0
-    return _match_one(pair, window, mask, c_lo, c_hi, min_score)
+    return _match_one(pair, window, mask, lo, hi, min_score)
 
 
 class Matches(NamedTuple):
@@ -820,10 +832,7 @@ def match_detections(
         hint = _hinted(det, hints) if hints else None
         plane = None
         if hint is not None:
-            margin = max(HINT_MARGIN_PX, HINT_MARGIN_SHARE * abs(hint))
-            h_lo, h_hi = max(lo, hint - margin), min(hi, hint + margin)
-            if h_hi - h_lo >= 3:
-                plane, score[k] = _match_one(pair, windows[k], mask, h_lo, h_hi, min_score)
+            plane, score[k] = _match_near(pair, windows[k], mask, hint, (lo, hi), min_score)
         if plane is None:
             plane, score[k] = _match_one(pair, windows[k], mask, lo, hi, min_score)
         if plane is None and det.point is not None:
