@@ -54,7 +54,6 @@ from ravencam.perception.default_model import default_model_path
 from ravencam.perception.metrics import PerceptionReport
 from ravencam.perception.stereo import stereo_errors
 from ravencam.perception.stereo_match import (
-    RIM_PX,
     complete_stereo,
     detection_mask,
     disparity_range_px,
@@ -227,7 +226,7 @@ def matcher_on_truth(
             visible = render.left.instance_map == o.instance_id
             point = o.left.tip_px if o.left.tip_px is not None else None
             dets.append(Detection(o.label, 1.0, tuple(o.left.box), point, encode_rle(visible)))
-        masks = [detection_mask(d, height, width, RIM_PX) for d in dets]
+        masks = [detection_mask(d, height, width) for d in dets]  # as drawn: match_detections grows them
         m = match_detections(dets, masks, render.left.image, render.right.image, d_range)
         for o, d, (x0, y0, x1, y1), (ax, ay), (sx, sy) in zip(
             objs, m.disparity_px, m.windows_px, m.at_px, m.slopes

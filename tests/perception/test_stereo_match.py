@@ -401,6 +401,37 @@ def test_the_rims_background_does_not_pull_the_disparity():
     assert abs(d[0] - 31.3) < 0.1, d
 
 
+def _flat_patch_on_background():
+    """A bright, faintly shaded 46 × 28 px patch at 31 px in front of a darker textured background at
+    12 px (as a rendered block on the board): the pair and the patch's mask in the left eye."""
+    bg_left, bg_right = shifted_texture(5, 12.0, 1.5)
+    fg_left, fg_right = shifted_texture(6, 31.0, 4.0)
+
+    def level(a, gain, mean):
+        return np.clip(mean + gain * (a.astype(float) - 128), 0, 255).astype(np.uint8)
+
+    mask = np.zeros(bg_left.shape[:2], bool)
+    mask[18:46, 150:196] = True
+    left = np.where(mask[..., None], level(fg_left, 0.3, 190), level(bg_left, 0.5, 110))
+    right = np.where(
+        np.roll(mask, -31, axis=1)[..., None], level(fg_right, 0.3, 190), level(bg_right, 0.5, 110)
+    )
+    return left, right, mask
+
+
+def test_a_flat_objects_plane_is_fitted_on_its_silhouette_as_drawn():
+    """The search compares the mask grown by its rim (the silhouette's edge places a flat patch), the
+    plane is fitted on the mask as drawn: fitted on the rim too, the background pulls it 0.4 px off."""
+    left, right, mask = _flat_patch_on_background()
+    det = Detection("red_block", 0.9, (150.0, 18.0, 196.0, 46.0), None, None)
+    m = match_detections([det], [mask], left, right, (2.0, 60.0))
+    assert abs(m.disparity_px[0] - 31.0) < 0.05 and m.score[0] > 0.85
+    pair = stereo_match._pair(left, right)
+    grown = stereo_match._grown(mask, stereo_match.RIM_PX)
+    on_rim, _ = stereo_match._match_one(pair, m.windows_px[0], grown, 2.0, 60.0, stereo_match.MIN_SCORE)
+    assert abs(on_rim.at(*m.at_px[0]) - 31.0) > 0.2
+
+
 def test_a_window_too_small_to_fit_a_plane_keeps_the_searchs_answer():
     """Under 20 compared pixels the plane is not fitted; the search's peak (parabola-refined) stands."""
     left, right = shifted_texture(3, 17.4, 1.0)
@@ -582,15 +613,14 @@ def test_a_jaw_tip_window_that_fits_two_places_alike_is_placed_by_its_context():
     square's own disparity mixes the board's 54 px with the shaft's: the answer is the masked window's."""
     left, right, mask = _shaft_pair()
     det = Detection("left_grasper", 0.9, (150.0, 24.0, 200.0, 40.0), (151.0, 32.0), None)
-    grown = stereo_match._grown(mask, stereo_match.RIM_PX)
-    m = match_detections([det], [grown], left, right, (2.0, 160.0))
+    m = match_detections([det], [mask], left, right, (2.0, 160.0))
     assert abs(m.disparity_px[0] - 60.0) < 0.25 and m.score[0] > 0.9
     # a box without a point has no context to ask: two places alike stay refused
     box = Detection("red_block", 0.9, det.box, None, None)
-    assert np.isnan(match_detections([box], [grown], left, right, (2.0, 160.0)).disparity_px[0])
+    assert np.isnan(match_detections([box], [mask], left, right, (2.0, 160.0)).disparity_px[0])
     # nor has a point outside the image (its window is the whole box)
     outside = Detection("left_grasper", 0.9, det.box, (-5.0, 32.0), None)
-    assert np.isnan(match_detections([outside], [grown], left, right, (2.0, 160.0)).disparity_px[0])
+    assert np.isnan(match_detections([outside], [mask], left, right, (2.0, 160.0)).disparity_px[0])
 
 
 def test_a_jaw_tips_context_that_fits_weakly_does_not_place_it(monkeypatch):
@@ -608,7 +638,7 @@ def test_a_jaw_tips_context_that_fits_weakly_does_not_place_it(monkeypatch):
     height, width = render.left.image.shape[:2]
     visible = render.left.instance_map == o.instance_id
     det = Detection(o.label, 1.0, tuple(o.left.box), o.left.tip_px, encode_rle(visible))
-    masks = [detection_mask(det, height, width, stereo_match.RIM_PX)]
+    masks = [detection_mask(det, height, width)]
     cfg = Settings().model_copy(update={"camera": config.camera})
     d_range = disparity_range_px(cfg.camera, cfg.pairing)
     d_true = o.left.tip_px[0] - o.right.tip_px[0]
@@ -702,7 +732,7 @@ def test_the_plane_fit_has_settled_when_it_stops(rendered, monkeypatch):
         out = []
         for pair, truth in rendered:
             dets = _truth_detections(pair, truth, "left")
-            masks = [detection_mask(d, 720, 1280, stereo_match.RIM_PX) for d in dets]
+            masks = [detection_mask(d, 720, 1280) for d in dets]
             out.append(match_detections(dets, masks, pair.left.image, pair.right.image, d_range).disparity_px)
         return np.concatenate(out)
 

@@ -299,16 +299,18 @@ def _match_one(
     lo: float,
     hi: float,
     min_score: float,
+    fit_mask: np.ndarray | None = None,
 ) -> tuple[Plane | None, float]:
     """The disparity plane of ``box`` (its mask's pixels) and the search's score; None where nothing
-    scores ``min_score``, the peak lies at the range's end or a second place fits alike.
+    scores ``min_score``, the peak lies at the range's end or a second place fits alike. ``fit_mask``:
+    the pixels the plane is fitted on, where not ``mask``'s (:func:`_match_whole`).
 
     Where the whole window finds nothing, its four quadrants are matched alone, and two of them that
     agree (their planes within ``max(SPLIT_AGREE_PX, SPLIT_AGREE_SHARE · d)`` at the window's centre) give
     the better one's plane: a near object shows each eye other faces, so no window of one eye is the
     other's as a whole, while a part of it (a block's top face) still is; one quadrant alone is not
     trusted (a part finds more places that fit alike than the whole)."""
-    plane, score = _match_whole(pair, box, mask, (lo, hi), min_score)
+    plane, score = _match_whole(pair, box, mask, (lo, hi), min_score, fit_mask=fit_mask)
     if plane is not None:
         return plane, score
     x0, y0, x1, y1 = (float(v) for v in box)
@@ -317,7 +319,9 @@ def _match_one(
         return None, score
     found = []
     for quarter in ((x0, y0, xm, ym), (xm, y0, x1, ym), (x0, ym, xm, y1), (xm, ym, x1, y1)):
-        q_plane, q_score = _match_whole(pair, np.array(quarter), mask, (lo, hi), min_score, cut=False)
+        q_plane, q_score = _match_whole(
+            pair, np.array(quarter), mask, (lo, hi), min_score, cut=False, fit_mask=fit_mask
+        )
         if q_plane is not None:
             found.append((q_score, q_plane.at(xm, ym), q_plane))
     best = None
@@ -399,9 +403,13 @@ def _match_whole(
     min_score: float,
     *,
     cut: bool = True,
+    fit_mask: np.ndarray | None = None,
 ) -> tuple[Plane | None, float]:
     """:func:`_match_one` on the whole window, over disparities ``d_range`` ``(lo, hi)`` px, or on its
-    part that lands inside the right eye where the right eye's left border cuts it.
+    part that lands inside the right eye where the right eye's left border cuts it. The search compares
+    ``mask``'s pixels, the plane is fitted on ``fit_mask``'s where given: the object's silhouette as
+    drawn, where ``mask`` is grown by its rim (the rim's edge places the search, whose background lies
+    at another depth and pulls a plane fitted on it toward that depth).
 
     The search runs in grey, and again in colour where grey finds no unique peak: colour tells apart
     what grey finds alike (a red and a green block on one row, a block and the board), at three times
@@ -432,7 +440,7 @@ def _match_whole(
         return None, score
     # a cut window's plane is fitted on its columns inside the right eye and read beyond them (at the
     # box's centre or reference point), where the right eye does not see the object
-    plane = _refine_plane(pair, x_fit, y0, x1, y1, mask, found)
+    plane = _refine_plane(pair, x_fit, y0, x1, y1, mask if fit_mask is None else fit_mask, found)
     if plane is None:  # the search's shift stands, as one disparity for the whole window
         plane = Plane(found, 0.0, 0.0, 0.5 * (x_fit + x1), 0.5 * (y0 + y1))
     return plane, score
@@ -735,9 +743,11 @@ def _in_context(
     mask: np.ndarray | None,
     d_range: tuple[float, float],
     min_score: float,
+    fit_mask: np.ndarray | None = None,
 ) -> tuple[Plane | None, float]:
     """The plane of a reference point's ``window`` (``(4,)`` ``x0, y0, x1, y1`` px, the part of its box
-    around ``point`` ``(x, y)`` px; its ``mask`` ``(H, W)`` bool) where its search over ``d_range`` did
+    around ``point`` ``(x, y)`` px; its ``mask`` ``(H, W)`` bool, and ``fit_mask`` as
+    :func:`_match_whole` takes them) where its search over ``d_range`` did
     not place it, placed by its context: the square of half side ``TIP_WINDOW_PX`` around ``point``,
     unmasked and not cut to the box, is matched, and where it scores at least ``CONTEXT_MIN_SCORE``,
     ``window`` is searched again within ``± max(HINT_MARGIN_PX, HINT_MARGIN_SHARE · d)`` of the square's
@@ -762,7 +772,7 @@ def _in_context(
     context, score = _match_whole(pair, np.array(square), None, d_range, min_score)
     if context is None or score < CONTEXT_MIN_SCORE:
         return None, 0.0
-    return _match_near(pair, window, mask, context.at(px, py), d_range, min_score)
+    return _match_near(pair, window, mask, context.at(px, py), d_range, min_score, fit_mask)
 
 
 def _match_near(
@@ -772,6 +782,7 @@ def _match_near(
     d_px: float,
     d_range: tuple[float, float],
     min_score: float,
+    fit_mask: np.ndarray | None = None,
 ) -> tuple[Plane | None, float]:
     """:func:`_match_one` of ``window`` within ``± max(HINT_MARGIN_PX, HINT_MARGIN_SHARE · d_px)`` of
     ``d_px``, inside ``d_range``: a short search has fewer places that fit alike. None and 0 where that
@@ -780,7 +791,7 @@ def _match_near(
     lo, hi = max(d_range[0], d_px - margin), min(d_range[1], d_px + margin)
     if hi - lo < 3:
         return None, 0.0
-    return _match_one(pair, window, mask, lo, hi, min_score)
+    return _match_one(pair, window, mask, lo, hi, min_score, fit_mask)
 
 
 class Matches(NamedTuple):
@@ -806,10 +817,13 @@ def match_detections(
     min_score: float = MIN_SCORE,
     hints: Sequence[DisparityHint] = (),
 ) -> Matches:
-    """What :func:`complete_stereo` matches for each of ``dets`` (seen in ``src_rgb``; ``masks`` grown as
-    :func:`detection_mask` with ``RIM_PX`` gives them, or None). The window compared is the box, or the
-    part of it around the reference point; its disparity plane is read at that point (a jaw's tip lies
-    at the window's edge, often nearer or farther than the jaw's texture). A detection with a hint
+    """What :func:`complete_stereo` matches for each of ``dets`` (seen in ``src_rgb``; ``masks`` ``(H,
+    W)`` bool as drawn, :func:`detection_mask` without a rim, or None). The window compared is the box,
+    or the part of it around the reference point; the search compares its mask grown by ``RIM_PX`` (the
+    silhouette's edge places an object whose inside is flat), the disparity plane is fitted on the mask
+    as drawn (the rim's background lies farther, and a plane fitted on it reads the object too far:
+    0.8 px too little disparity at 176–294 mm, docs/closed-loop.md) and read at the reference point (a
+    jaw's tip lies at the window's edge, often nearer or farther than the jaw's texture). A detection with a hint
     (:func:`_hinted`) is searched near the hint's disparity first (``± max(HINT_MARGIN_PX,
     HINT_MARGIN_SHARE · d)``, inside ``d_range``): a short search has fewer places that fit alike
     (another block of the same colour along the row); where it finds nothing, the whole range is
@@ -828,15 +842,16 @@ def match_detections(
         ]
     ).reshape(-1, 2)
     disparity, score, slopes = np.full(n, np.nan), np.zeros(n), np.zeros((n, 2))
-    for k, (det, mask) in enumerate(zip(dets, masks)):
+    for k, (det, drawn) in enumerate(zip(dets, masks)):
+        mask = _grown(drawn, RIM_PX, _box_columns(det, width))
         hint = _hinted(det, hints) if hints else None
         plane = None
         if hint is not None:
-            plane, score[k] = _match_near(pair, windows[k], mask, hint, (lo, hi), min_score)
+            plane, score[k] = _match_near(pair, windows[k], mask, hint, (lo, hi), min_score, drawn)
         if plane is None:
-            plane, score[k] = _match_one(pair, windows[k], mask, lo, hi, min_score)
+            plane, score[k] = _match_one(pair, windows[k], mask, lo, hi, min_score, drawn)
         if plane is None and det.point is not None:
-            plane, tip_score = _in_context(pair, det.point, windows[k], mask, (lo, hi), min_score)
+            plane, tip_score = _in_context(pair, det.point, windows[k], mask, (lo, hi), min_score, drawn)
             if plane is not None:
                 score[k] = tip_score
         if plane is None:
@@ -856,13 +871,12 @@ def _complete(
     hints: Sequence[DisparityHint] = (),
 ) -> list[Detection | None]:
     """Each of ``dets`` (seen in ``src_rgb``, with their masks as drawn) found in ``dst_rgb``, None where the
-    match fails: the matcher compares the masks grown by the rim, the other eye's box keeps the drawn ones'
-    rows (:func:`shifted_detection`)."""
+    match fails (:func:`match_detections`); the other eye's box keeps the drawn masks' rows
+    (:func:`shifted_detection`)."""
     if not dets:
         return []
     width = src_rgb.shape[1]
-    masks = [_grown(m, RIM_PX, _box_columns(d, width)) for d, m in zip(dets, own_masks)]
-    disparity, score, *_ = match_detections(dets, masks, src_rgb, dst_rgb, d_range, min_score, hints)
+    disparity, score, *_ = match_detections(dets, own_masks, src_rgb, dst_rgb, d_range, min_score, hints)
     return [
         None if np.isnan(d) else shifted_detection(det, float(d), float(s), width, own)
         for det, own, d, s in zip(dets, own_masks, disparity, score)
