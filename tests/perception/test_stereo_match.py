@@ -402,10 +402,10 @@ def test_the_rims_background_does_not_pull_the_disparity():
 
 
 def _flat_patch_on_background():
-    """A bright, faintly shaded 46 × 28 px patch at 31 px in front of a darker textured background at
-    12 px (as a rendered block on the board): the pair and the patch's mask in the left eye."""
-    bg_left, bg_right = shifted_texture(5, 12.0, 1.5)
-    fg_left, fg_right = shifted_texture(6, 31.0, 4.0)
+    """A bright, faintly shaded 46 × 28 px patch at 70 px in front of a darker textured background at
+    50 px (as a rendered block on the board): the pair and the patch's mask in the left eye."""
+    bg_left, bg_right = shifted_texture(5, 50.0, 1.5)
+    fg_left, fg_right = shifted_texture(6, 70.0, 4.0)
 
     def level(a, gain, mean):
         return np.clip(mean + gain * (a.astype(float) - 128), 0, 255).astype(np.uint8)
@@ -414,22 +414,25 @@ def _flat_patch_on_background():
     mask[18:46, 150:196] = True
     left = np.where(mask[..., None], level(fg_left, 0.3, 190), level(bg_left, 0.5, 110))
     right = np.where(
-        np.roll(mask, -31, axis=1)[..., None], level(fg_right, 0.3, 190), level(bg_right, 0.5, 110)
+        np.roll(mask, -70, axis=1)[..., None], level(fg_right, 0.3, 190), level(bg_right, 0.5, 110)
     )
     return left, right, mask
 
 
 def test_a_flat_objects_plane_is_fitted_on_its_silhouette_as_drawn():
-    """The search compares the mask grown by its rim (the silhouette's edge places a flat patch), the
-    plane is fitted on the mask as drawn: fitted on the rim too, the background pulls it 0.4 px off."""
+    """``left+match`` searches with the mask grown by its rim (the silhouette's edge places a flat
+    patch) and fits the plane on the mask as drawn: fitted on the rim too, whose background lies at
+    another disparity, it lies half a pixel off."""
     left, right, mask = _flat_patch_on_background()
-    det = Detection("red_block", 0.9, (150.0, 18.0, 196.0, 46.0), None, None)
-    m = match_detections([det], [mask], left, right, (2.0, 60.0))
-    assert abs(m.disparity_px[0] - 31.0) < 0.05 and m.score[0] > 0.85
+    det = Detection("red_block", 0.9, (150.0, 18.0, 196.0, 46.0), None, encode_rle(mask))
+    out, n = complete_stereo(StereoDetections((det,), ()), left, right, Settings(), mode="left+match")
+    assert n == 1 and abs((det.box[0] - out.right[0].box[0]) - 70.0) < 0.05
+    # the same search with the plane fitted on the grown mask
     pair = stereo_match._pair(left, right)
     grown = stereo_match._grown(mask, stereo_match.RIM_PX)
-    on_rim, _ = stereo_match._match_one(pair, m.windows_px[0], grown, 2.0, 60.0, stereo_match.MIN_SCORE)
-    assert abs(on_rim.at(*m.at_px[0]) - 31.0) > 0.2
+    window = np.array(stereo_match._match_window(det, True, 320, 64))
+    on_rim, _ = stereo_match._match_one(pair, window, grown, 44.0, 100.0, stereo_match.MIN_SCORE)
+    assert abs(on_rim.at(173.0, 32.0) - 70.0) > 0.3
 
 
 def test_a_window_too_small_to_fit_a_plane_keeps_the_searchs_answer():

@@ -408,8 +408,8 @@ def _match_whole(
     """:func:`_match_one` on the whole window, over disparities ``d_range`` ``(lo, hi)`` px, or on its
     part that lands inside the right eye where the right eye's left border cuts it. The search compares
     ``mask``'s pixels, the plane is fitted on ``fit_mask``'s where given: the object's silhouette as
-    drawn, where ``mask`` is grown by its rim (the rim's edge places the search, whose background lies
-    at another depth and pulls a plane fitted on it toward that depth).
+    drawn, where ``mask`` is grown by its rim (the rim's edge places the search; its background lies
+    at another depth, half hidden from one eye, and biases a plane fitted on it).
 
     The search runs in grey, and again in colour where grey finds no unique peak: colour tells apart
     what grey finds alike (a red and a green block on one row, a block and the board), at three times
@@ -821,8 +821,8 @@ def match_detections(
     W)`` bool as drawn, :func:`detection_mask` without a rim, or None). The window compared is the box,
     or the part of it around the reference point; the search compares its mask grown by ``RIM_PX`` (the
     silhouette's edge places an object whose inside is flat), the disparity plane is fitted on the mask
-    as drawn (the rim's background lies farther, and a plane fitted on it reads the object too far:
-    0.8 px too little disparity at 176–294 mm, docs/closed-loop.md) and read at the reference point (a
+    as drawn (the rim's background lies farther, and a plane fitted on it read the objects too far:
+    0.84 px too little disparity at 176–294 mm, docs/closed-loop.md) and read at the reference point (a
     jaw's tip lies at the window's edge, often nearer or farther than the jaw's texture). A detection with a hint
     (:func:`_hinted`) is searched near the hint's disparity first (``± max(HINT_MARGIN_PX,
     HINT_MARGIN_SHARE · d)``, inside ``d_range``): a short search has fewer places that fit alike
