@@ -435,6 +435,65 @@ def test_a_flat_objects_plane_is_fitted_on_its_silhouette_as_drawn():
     assert abs(on_rim.at(173.0, 32.0) - 70.0) > 0.3
 
 
+def _masks_seen(monkeypatch):
+    """Record the masks each search (``_search_columns``) and each plane fit (``_refine_plane``) is given,
+    the real functions running: ``(searched, fitted)``."""
+    searched, fitted = [], []
+    search, refine = stereo_match._search_columns, stereo_match._refine_plane
+
+    def searching(pair, x0, x1, rows, mask, *args):
+        searched.append(mask)
+        return search(pair, x0, x1, rows, mask, *args)
+
+    def refining(pair, x0, y0, x1, y1, mask, d_peak):
+        fitted.append(mask)
+        return refine(pair, x0, y0, x1, y1, mask, d_peak)
+
+    monkeypatch.setattr(stereo_match, "_search_columns", searching)
+    monkeypatch.setattr(stereo_match, "_refine_plane", refining)
+    return searched, fitted
+
+
+def _ellipse(height: int, width: int, box) -> np.ndarray:
+    x0, y0, x1, y1 = box
+    rows, cols = np.mgrid[0:height, 0:width]
+    cx, cy, ax, ay = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * (x1 - x0), 0.5 * (y1 - y0)
+    return ((cols + 0.5 - cx) / ax) ** 2 + ((rows + 0.5 - cy) / ay) ** 2 <= 1.0
+
+
+@pytest.mark.parametrize("path", ["whole", "hint", "quadrants", "context"])
+def test_every_search_compares_the_grown_mask_and_every_plane_the_drawn_one(monkeypatch, path):
+    """On each way ``match_detections`` places a detection (its window, a track's hint, two agreeing
+    quadrants, a jaw tip's context), the search compares the mask grown once by ``RIM_PX`` and the
+    plane is fitted on the mask as drawn (the context's own square: unmasked)."""
+    d_range = (2.0, 160.0)
+    hints = ()
+    if path in ("whole", "hint"):
+        left, right, _ = _flat_patch_on_background()
+        box, point, d_true = (150.0, 18.0, 196.0, 46.0), None, 70.0
+        hints = [DisparityHint("red_block", box, 68.0)] if path == "hint" else ()
+    elif path == "quadrants":
+        left, right = _part_seen_alike(slice(8, 32), slice(100, 164))
+        box, point, d_true, d_range = (100.0, 8.0, 164.0, 56.0), None, 20.0, (2.0, 80.0)
+    else:
+        left, right, _ = _shaft_pair()
+        box, point, d_true = (150.0, 24.0, 200.0, 40.0), (151.0, 32.0), 60.0
+    drawn = _ellipse(*left.shape[:2], box)
+    grown = stereo_match._grown(drawn, stereo_match.RIM_PX)
+    searched, fitted = _masks_seen(monkeypatch)
+    m = match_detections(
+        [Detection("red_block", 0.9, box, point, None)], [drawn], left, right, d_range, hints=hints
+    )
+    assert abs(m.disparity_px[0] - d_true) < 0.5
+    assert searched and all(s is None or np.array_equal(s, grown) for s in searched)
+    assert fitted and all(f is None or f is drawn for f in fitted)
+    assert any(s is not None for s in searched) and any(f is drawn for f in fitted)
+    if path == "quadrants":  # the whole window, then its four quarters, two of which place it
+        assert len(searched) == 5 and len(fitted) >= 2
+    if path == "context":
+        assert any(s is None for s in searched)  # the square around the tip
+
+
 def test_a_window_too_small_to_fit_a_plane_keeps_the_searchs_answer():
     """Under 20 compared pixels the plane is not fitted; the search's peak (parabola-refined) stands."""
     left, right = shifted_texture(3, 17.4, 1.0)

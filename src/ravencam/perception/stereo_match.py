@@ -177,7 +177,8 @@ def _refine_plane(
     """The disparity plane of the window ``[x0, x1) × [y0, y1)`` (its ``mask``'s pixels) that best maps
     the left eye onto the right, from the search's answer ``d_peak``: Gauss–Newton on
     ``left(x, y) = gain_c · right(x − d(x, y), y) + offset_c`` per colour channel, residuals weighed by
-    Tukey's biweight (the rim's background and a glare seen by one eye weigh nothing). The search's
+    Tukey's biweight (a glare seen by one eye weighs nothing; a rim of background would still bias the
+    plane through its small residuals, so detections are fitted on their mask as drawn). The search's
     shift fits one disparity to a window whose surface spans several (a block's slanted face, a jaw): its
     answer is the texture's average, not the disparity at a point; the plane gives the disparity at the
     reference point. None where it fails (singular, moves more than ``PLANE_MAX_SHIFT_PX`` or slants
@@ -562,7 +563,8 @@ def match_boxes(
         disparity_range_px: ``(lo, hi)`` px, ``lo < hi``: the object lies at ``x_left − d`` in the right
             eye for some ``d`` in it.
         masks_left: per box an optional ``(H, W)`` bool mask of the object; only its pixels are compared
-            (the background inside a box lies at another depth).
+            and fitted, as given (the background inside a box lies at another depth; detections are
+            matched by :func:`match_detections`, which grows their masks for the search).
         min_score: zero-mean normalised cross-correlation below which no disparity is given.
 
     Returns:
@@ -642,8 +644,9 @@ def _box_columns(det: Detection, width: int) -> tuple[int, int]:
 def _grown(
     mask: np.ndarray | None, rim_px: int = RIM_PX, columns: tuple[int, int] | None = None
 ) -> np.ndarray | None:
-    """``mask`` ``(H, W)`` bool grown by ``rim_px`` (a copy), None for None; ``columns = (x0, x1)``
-    promises the mask is empty outside those columns (a speed-up only)."""
+    """``mask`` ``(H, W)`` bool grown by ``rim_px`` (a copy), None for None; with ``columns = (x0, x1)``
+    only those columns of ``mask`` are read (a speed-up): the result is exact within ``[x0 + rim_px,
+    x1 − rim_px)`` and holds nothing of what lies beyond ``columns``."""
     if mask is None:
         return None
     height, width = mask.shape
