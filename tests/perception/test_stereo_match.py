@@ -392,9 +392,10 @@ def test_any_slanted_plane_in_range_is_recovered_at_the_centre(d0, slope_x, slop
     assert m.slopes[0] == pytest.approx((slope_x, slope_y), abs=0.015)
 
 
-def test_the_rims_background_does_not_pull_the_disparity():
-    """A mask grown by a few pixels (as detections are matched, RIM_PX) takes in background at another
-    disparity; its residuals weigh nothing in the refinement."""
+def test_a_textured_patchs_grown_mask_keeps_the_disparity_within_a_tenth_of_a_pixel():
+    """``match_boxes`` compares and fits a mask as given: grown by a few pixels, it takes in background at
+    another disparity, whose large residuals weigh nothing; on a textured patch the small ones move the
+    plane by under 0.1 px (on a flat one they move it further: the next test)."""
     left, right, mask = patch_on_background(31.3)
     grown = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
     d, _ = match_boxes(left, right, [[147, 17, 193, 47]], (2.0, 60.0), masks_left=[grown])
@@ -420,9 +421,8 @@ def _flat_patch_on_background():
 
 
 def test_a_flat_objects_plane_is_fitted_on_its_silhouette_as_drawn():
-    """``left+match`` searches with the mask grown by its rim (the silhouette's edge places a flat
-    patch) and fits the plane on the mask as drawn: fitted on the rim too, whose background lies at
-    another disparity, it lies half a pixel off."""
+    """``left+match`` searches with the mask grown by its rim and fits the plane on the mask as drawn:
+    fitted on the rim too, whose background lies at another disparity, the plane lies half a pixel off."""
     left, right, mask = _flat_patch_on_background()
     det = Detection("red_block", 0.9, (150.0, 18.0, 196.0, 46.0), None, encode_rle(mask))
     out, n = complete_stereo(StereoDetections((det,), ()), left, right, Settings(), mode="left+match")
@@ -786,7 +786,7 @@ def test_the_coarse_to_fine_search_finds_the_full_size_searchs_peak(
 def test_the_plane_fit_has_settled_when_it_stops(rendered, monkeypatch):
     """The slanted-window fit renews its robust weights on its first steps only and then converges: given
     three times the steps it ends where it ended (a fit that reweighs on every step wanders by tenths of
-    a pixel on rendered objects, whose rims hold background)."""
+    a pixel on rendered objects)."""
     cfg = Settings()
     d_range = disparity_range_px(cfg.camera, cfg.pairing)
 
