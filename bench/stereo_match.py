@@ -26,8 +26,8 @@ pairs and on those of ``--matcher-seeds`` (7 and 99), then pooled (``--matcher-o
 model is loaded).
 
 Run ``python bench/stereo_match.py [--pairs 12] [--views test|loop] [--seed 77] [--loop-steps 60]
-[--views-file F] [--threads 2] [--repeats 1] [--matcher-only] [--matcher-seeds 7,99] [--set KEY=VALUE ...]``
-(``--repeats R``: each way is timed R times on each pair, alternating, and its fastest time counts: the
+[--views-file F] [--threads 2] [--repeats 1] [--matcher-only] [--matcher-seeds 7,99] [--losses]
+[--set KEY=VALUE ...]`` (``--losses``: each object ``left+match``'s right eye loses, with the reason) (``--repeats R``: each way is timed R times on each pair, alternating, and its fastest time counts: the
 median over pairs of those) (``--set``: the settings the model runs with, e.g.
 ``perception.precision=float32``).
 """
@@ -297,6 +297,11 @@ def main() -> None:
     ap.add_argument("--weights", type=Path, default=None, help="a checkpoint (default: the shipped model)")
     ap.add_argument("--matcher-only", action="store_true", help="the matcher on the renderer's objects only")
     ap.add_argument(
+        "--losses",
+        action="store_true",
+        help="list each object left+match's right eye loses (pair, class, true right box, why)",
+    )
+    ap.add_argument(
         "--matcher-seeds",
         default="7,99",
         help="more scene seeds for the matcher alone (scenes differ: one seed's figure can flatter it)",
@@ -435,11 +440,15 @@ def main() -> None:
             if _centre_in(o.right.box, o.label, out.right):
                 continue
             if o.left.box is None or o.left.visible_px < 20:
-                losses["not in the left eye's view"] += 1
+                why = "not in the left eye's view"
             elif not _centre_in(o.left.box, o.label, out.left):
-                losses["missed by the left eye's detector"] += 1
+                why = "missed by the left eye's detector"
             else:
-                losses["detected in the left eye, not placed by matching"] += 1
+                why = "detected in the left eye, not placed by matching"
+            losses[why] += 1
+            if args.losses:
+                box = ", ".join(f"{v:.0f}" for v in o.right.box)
+                print(f"  lost: pair {i}, {o.label}, right box ({box}): {why}")
         # the matched disparity of each paired object against the truth of the nearest true object
         result = pair_stereo(out.left, out.right, settings.camera, settings.classes, settings.pairing)
         for p in result.pairs:

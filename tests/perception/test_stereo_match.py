@@ -463,9 +463,10 @@ def _ellipse(height: int, width: int, box) -> np.ndarray:
 
 @pytest.mark.parametrize("path", ["whole", "hint", "quadrants", "context"])
 def test_every_search_compares_the_grown_mask_and_every_plane_the_drawn_one(monkeypatch, path):
-    """On each way ``match_detections`` places a detection (its window, a track's hint, two agreeing
-    quadrants, a jaw tip's context), the search compares the mask grown once by ``RIM_PX`` and the
-    plane is fitted on the mask as drawn (the context's own square: unmasked)."""
+    """On each way ``match_detections`` places a detection (its window, a track's hint, a jaw tip's
+    context), the search compares the mask grown once by ``RIM_PX`` and the plane is fitted on the mask
+    as drawn (the context's own square: unmasked); two agreeing quadrants are fitted on the grown mask,
+    as their planes are what must agree."""
     d_range = (2.0, 160.0)
     hints = ()
     if path in ("whole", "hint"):
@@ -486,10 +487,12 @@ def test_every_search_compares_the_grown_mask_and_every_plane_the_drawn_one(monk
     )
     assert abs(m.disparity_px[0] - d_true) < 0.5
     assert searched and all(s is None or np.array_equal(s, grown) for s in searched)
-    assert fitted and all(f is None or f is drawn for f in fitted)
-    assert any(s is not None for s in searched) and any(f is drawn for f in fitted)
     if path == "quadrants":  # the whole window, then its four quarters, two of which place it
         assert len(searched) == 5 and len(fitted) >= 2
+        assert all(np.array_equal(f, grown) for f in fitted)
+        return
+    assert fitted and all(f is None or f is drawn for f in fitted)
+    assert any(s is not None for s in searched) and any(f is drawn for f in fitted)
     if path == "context":
         assert any(s is None for s in searched)  # the square around the tip
 

@@ -304,13 +304,15 @@ def _match_one(
 ) -> tuple[Plane | None, float]:
     """The disparity plane of ``box`` (its mask's pixels) and the search's score; None where nothing
     scores ``min_score``, the peak lies at the range's end or a second place fits alike. ``fit_mask``:
-    the pixels the plane is fitted on, where not ``mask``'s (:func:`_match_whole`).
+    the pixels the whole window's plane is fitted on, where not ``mask``'s (:func:`_match_whole`).
 
     Where the whole window finds nothing, its four quadrants are matched alone, and two of them that
     agree (their planes within ``max(SPLIT_AGREE_PX, SPLIT_AGREE_SHARE · d)`` at the window's centre) give
     the better one's plane: a near object shows each eye other faces, so no window of one eye is the
     other's as a whole, while a part of it (a block's top face) still is; one quadrant alone is not
-    trusted (a part finds more places that fit alike than the whole)."""
+    trusted (a part finds more places that fit alike than the whole). The quadrants' planes are fitted on
+    ``mask``: they are what must agree, and a quarter of a thin jaw holds few of its drawn pixels (fitted
+    on those, two quadrants of a grasper that agreed no longer did, and it went unplaced)."""
     plane, score = _match_whole(pair, box, mask, (lo, hi), min_score, fit_mask=fit_mask)
     if plane is not None:
         return plane, score
@@ -320,9 +322,7 @@ def _match_one(
         return None, score
     found = []
     for quarter in ((x0, y0, xm, ym), (xm, y0, x1, ym), (x0, ym, xm, y1), (xm, ym, x1, y1)):
-        q_plane, q_score = _match_whole(
-            pair, np.array(quarter), mask, (lo, hi), min_score, cut=False, fit_mask=fit_mask
-        )
+        q_plane, q_score = _match_whole(pair, np.array(quarter), mask, (lo, hi), min_score, cut=False)
         if q_plane is not None:
             found.append((q_score, q_plane.at(xm, ym), q_plane))
     best = None
