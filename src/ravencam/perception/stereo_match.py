@@ -825,8 +825,9 @@ def match_detections(
     or the part of it around the reference point; the search compares its mask grown by ``RIM_PX`` (the
     silhouette's edge places an object whose inside is flat), the disparity plane is fitted on the mask
     as drawn (the rim's background lies farther, and a plane fitted on it read the objects too far:
-    0.84 px too little disparity at 176–294 mm, docs/closed-loop.md) and read at the reference point (a
-    jaw's tip lies at the window's edge, often nearer or farther than the jaw's texture). A detection with a hint
+    0.84 px too little disparity at 176–294 mm, docs/closed-loop.md; two agreeing quadrants' planes
+    stay on the grown mask, :func:`_match_one`) and read at the reference point (a jaw's tip lies at the
+    window's edge, often nearer or farther than the jaw's texture). A detection with a hint
     (:func:`_hinted`) is searched near the hint's disparity first (``± max(HINT_MARGIN_PX,
     HINT_MARGIN_SHARE · d)``, inside ``d_range``): a short search has fewer places that fit alike
     (another block of the same colour along the row); where it finds nothing, the whole range is
