@@ -19,7 +19,7 @@ from ravencam.perception.default_model import default_model_path
 from ravencam.pipeline.demo import run_simulated
 from ravencam.pipeline.perceive import model_perceiver
 from ravencam.pipeline.report import summary_lines
-from ravencam.sources.world import DEMO_OFFSET
+from ravencam.sources.world import demo_offset
 
 
 def main() -> None:
@@ -47,7 +47,7 @@ def main() -> None:
         + (f" {args.proposals} proposals" if args.proposals else "")
         + (" bf16" if args.bf16 else "")
     )
-    offset = DEMO_OFFSET if args.scenario != "displaced" else None
+    offset = demo_offset(args.scenario)
     run = run_simulated(
         args.scenario,
         steps=args.steps,

@@ -27,7 +27,7 @@ import numpy as np
 from ravencam.config.loader import load_settings
 from ravencam.pipeline.demo import run_simulated
 from ravencam.scene.onpolicy import view_of_pose
-from ravencam.sources.world import DEMO_OFFSET, SCENARIOS, SimWorld
+from ravencam.sources.world import SCENARIOS, SimWorld, demo_offset
 
 FIELDS = (
     "distance_mm",
@@ -98,7 +98,7 @@ def main() -> None:
     totals: dict[str, list[float]] = {k: [] for k in FIELDS}
     poses = open(args.poses_out, "w", encoding="utf-8") if args.poses_out else None
     for scenario in args.scenarios.split(","):
-        offset = DEMO_OFFSET if scenario != "displaced" else None  # the demo's start: poorly placed
+        offset = demo_offset(scenario)  # the demo's start: poorly placed
         for seed in (int(s) for s in args.seeds.split(",")):
             world = SimWorld.scenario(
                 scenario,

@@ -59,14 +59,14 @@ from ravencam.perception.stereo_match import (
     disparity_range_px,
     match_detections,
 )
-from ravencam.pipeline.demo import run_simulated
+from ravencam.pipeline.demo import run_simulated, scenario_world
 from ravencam.pipeline.perceiver import detector_for_loop
 from ravencam.scene import SceneConfig, load_scene_config, truth_detections
 from ravencam.scene.dataset import render_pair
 from ravencam.scene.render import Renderer
 from ravencam.scene.rle import encode_rle
 from ravencam.scene.truth import pair_truth
-from ravencam.sources.world import DEFAULT_START, DEMO_OFFSET, SCENARIOS, SimWorld
+from ravencam.sources.world import SCENARIOS, SimWorld, demo_offset
 
 # bands of true disparity px in which the matcher's figures are given (with the test scenes' camera:
 # beyond 294 mm, 176–294 mm, within 176 mm)
@@ -162,7 +162,7 @@ def loop_pairs(settings, seed: int, n: int, steps: int, views_file: Path | None 
                 steps=steps,
                 seed=seed,
                 settings=settings,
-                offset=_offset(scenario),
+                offset=demo_offset(scenario),
                 observers=[Observer(take)],
             )
             views += [(scenario, index, pose) for index, pose in poses]
@@ -180,23 +180,11 @@ def loop_pairs(settings, seed: int, n: int, steps: int, views_file: Path | None 
                     f.write(json.dumps(line) + "\n")
     worlds: dict[str, SimWorld] = {}
     for scenario, index, pose in _LOOP_VIEWS[cache]:
-        if scenario not in worlds:  # as run_simulated builds it
-            worlds[scenario] = SimWorld.scenario(
-                scenario,
-                seed=seed,
-                frames=steps,
-                camera=settings.camera,
-                start=DEFAULT_START,
-                offset=_offset(scenario),
-                geometry=settings.arm.geometry,
-                mount=settings.mount,
+        if scenario not in worlds:
+            worlds[scenario] = scenario_world(
+                scenario, steps=steps, seed=seed, settings=settings, offset=demo_offset(scenario)
             )
         yield worlds[scenario].render(index, pose)
-
-
-def _offset(scenario: str) -> str | None:
-    """The demo's poorly placed start, but for ``displaced``, which has its own."""
-    return DEMO_OFFSET if scenario != "displaced" else None
 
 
 def matcher_on_truth(

@@ -210,7 +210,7 @@ def demo(
 ) -> None:
     """The whole system with no hardware: simulated arm on a pty, rendered scene, closed loop."""
     from ravencam.config.loader import settings_from_options
-    from ravencam.sources.world import DEMO_OFFSET, SCENARIOS
+    from ravencam.sources.world import SCENARIOS, demo_offset
 
     _view_options(view, view_token)
     if scenario not in SCENARIOS:
@@ -238,7 +238,7 @@ def demo(
         f"perception: {label}",
         err=True,
     )
-    offset = DEMO_OFFSET if displaced and scenario != "displaced" else None  # "displaced" has its own
+    offset = demo_offset(scenario, displaced)
     try:
         with _live_view(view, view_token) as hub:
             run = run_simulated(

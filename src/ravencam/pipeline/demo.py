@@ -25,7 +25,15 @@ from ravencam.pipeline.frame import camera_pose_of
 from ravencam.pipeline.loop import Perceive, StepRecord
 from ravencam.pipeline.perceive import TRUTH_LABEL, truth_perceiver
 
-__all__ = ["SimRun", "run_simulated", "PerceptionScore", "sim_pose", "demo_settings", "DEMO_MODEL_STALE_S"]
+__all__ = [
+    "SimRun",
+    "run_simulated",
+    "scenario_world",
+    "PerceptionScore",
+    "sim_pose",
+    "demo_settings",
+    "DEMO_MODEL_STALE_S",
+]
 
 DEMO_MODEL_STALE_S = 3.0  # the demo's hold-on-stale limit with a model (the default is 0.5 s)
 
@@ -108,6 +116,32 @@ class PerceptionScore:
         }
 
 
+def scenario_world(
+    scenario: str,
+    *,
+    steps: int,
+    seed: int,
+    settings: Settings,
+    start: str | None = None,
+    offset: str | None = None,
+) -> Any:
+    """The :class:`~ravencam.sources.world.SimWorld` that :func:`run_simulated` runs ``scenario`` in
+    (``steps`` frames of the scene of ``seed``, seen by ``settings``' camera on its mount and arm), to
+    render its views again from recorded poses."""
+    from ravencam.sources.world import DEFAULT_START, SimWorld
+
+    return SimWorld.scenario(
+        scenario,
+        seed=seed,
+        frames=steps,
+        camera=settings.camera,
+        start=DEFAULT_START if start is None else start,
+        offset=offset,
+        geometry=settings.arm.geometry,
+        mount=settings.mount,
+    )
+
+
 def run_simulated(
     scenario: str = "transfer",
     *,
@@ -145,20 +179,10 @@ def run_simulated(
     from ravencam.pipeline.runlog import AnnotatedFrames, RunLog
     from ravencam.sources.sim import SIM_FPS, timed_scenes
     from ravencam.sources.spec import open_camera
-    from ravencam.sources.world import DEFAULT_START, SimWorld
 
     settings = settings or Settings()
     score = PerceptionScore(settings) if perceive is not None else None
-    world = SimWorld.scenario(
-        scenario,
-        seed=seed,
-        frames=steps,
-        camera=settings.camera,
-        start=DEFAULT_START if start is None else start,
-        offset=offset,
-        geometry=settings.arm.geometry,
-        mount=settings.mount,
-    )
+    world = scenario_world(scenario, steps=steps, seed=seed, settings=settings, start=start, offset=offset)
     observers = list(observers)
     if score is not None:
         observers.append(score)

@@ -40,6 +40,7 @@ __all__ = [
     "DEFAULT_OFFSET",
     "SCENARIO_OFFSETS",
     "DEMO_OFFSET",
+    "demo_offset",
     "anchor_joints",
     "objects_in_view",
     "run_poses",
@@ -56,6 +57,13 @@ SCENARIO_OFFSETS = {"displaced": DEFAULT_OFFSET, "transfer": "", "leaving": "", 
 # The demo: a block transfer seen from a poorly placed camera (a grasper tip starts out of view).
 DEMO_OFFSET = "DDD" + "R" * 5
 SCENARIOS: tuple[str, ...] = ("displaced", "transfer", "leaving", "one_grasper")
+
+
+def demo_offset(scenario: str, displaced: bool = True) -> str | None:
+    """The pose offset the demo composes ``scenario``'s scene for: :data:`DEMO_OFFSET` from a poorly placed
+    camera (``displaced``), but for ``displaced``, which has its own (:data:`SCENARIO_OFFSETS`); None for
+    the scenario's own."""
+    return DEMO_OFFSET if displaced and scenario != "displaced" else None
 
 
 @dataclass(frozen=True)
@@ -274,6 +282,7 @@ def run_poses(
         return [RecordedPose(str(path), n, p, p) for n, p in poses]
     if scenario not in SCENARIOS:
         raise SceneError(f"run scenario {scenario!r}: expected one of {', '.join(SCENARIOS)}")
-    offset = DEMO_OFFSET if displaced and scenario != "displaced" else None
-    world = SimWorld.scenario(scenario, seed=seed, frames=240, offset=offset)  # the map needs no frames
+    world = SimWorld.scenario(
+        scenario, seed=seed, frames=240, offset=demo_offset(scenario, displaced)
+    )  # the map needs no frames
     return [RecordedPose(str(path), n, p, world.scene_pose(p)) for n, p in poses]
