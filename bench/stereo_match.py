@@ -85,6 +85,12 @@ def _centre_in(box, label: str, found) -> bool:
     return any(d.label == label and d.box[0] <= cx <= d.box[2] and d.box[1] <= cy <= d.box[3] for d in found)
 
 
+def _phantoms(truth, found) -> int:
+    """How many of ``found`` hold no true object's centre of their class in their box (a detection of
+    nothing, by the paper's test of a detection turned round)."""
+    return sum(not any(_centre_in(t.box, t.label, [d]) for t in truth) for d in found)
+
+
 def _band(lo: float, hi: float, fb: float) -> str:
     """A band of disparities px and the depths mm it spans (``fb`` = fx · baseline)."""
     if not math.isfinite(lo):
@@ -314,6 +320,13 @@ def main() -> None:
         metavar="KEY=VALUE",
         help="settings of the model's runs (perception.precision=float32, perception.compile=off, …)",
     )
+    ap.add_argument(
+        "--min-score",
+        default="",
+        metavar="[WAY=]SCORE,…",
+        help="the detector's score threshold of each way (e.g. left+match=0.3; a bare number sets both ways; "
+        "default: perception.min_score, as the loop runs it)",
+    )
     args = ap.parse_args()
     if args.views_file is not None and args.views != "loop":
         ap.error("--views-file keeps the loop's views: it goes with --views loop")
@@ -370,6 +383,7 @@ def main() -> None:
     # each eye on its own: left+match's left eye is both's, its right eye what matching made of it
     per_eye = {(w, eye): PerceptionReport(det.classes) for w in rows for eye in ("left", "right")}
     found: dict[str, list[StereoDetections]] = {w: [] for w in rows}
+    phantoms = dict.fromkeys(rows, 0)  # detections of nothing, both eyes
     entries = []
     err_ref, err_surface, err_at = [], [], []
     recovered = 0
@@ -383,6 +397,17 @@ def main() -> None:
         ),
         0,
     )
+    min_score = dict.fromkeys(ways, settings.perception.min_score)
+    for item in filter(None, (v.strip() for v in args.min_score.split(","))):
+        way, _, value = item.rpartition("=")
+        if way and way not in ways:
+            ap.error(f"--min-score {item}: the way is both or left+match, not {way!r}")
+        try:
+            score = float(value)
+        except ValueError:
+            ap.error(f"--min-score {item}: the score is a number in [0, 1], not {value!r}")
+        for w in [way] if way else ways:
+            min_score[w] = score
     det.detect([np.zeros((settings.camera.height, settings.camera.width, 3), np.uint8)])  # warm-up
     for i, (render, truth) in enumerate(itertools.chain.from_iterable(map(pairs_of, model_seeds))):
         true = truth_detections(truth)
@@ -392,6 +417,7 @@ def main() -> None:
         runs: dict[str, list[tuple[float, float]]] = {w: [] for w in ways}
         for _ in range(args.repeats):  # the ways alternate within each repeat too
             for way in order:
+                det.score_thresh = min_score[way]
                 t0 = time.perf_counter()
                 if way == "both":
                     left, right = det.detect([left_rgb, right_rgb])
@@ -418,6 +444,7 @@ def main() -> None:
                 for eye in ("left", "right"):
                     reports[name].add_detections(getattr(true, eye), getattr(seen, eye))
                     per_eye[name, eye].add_detections(getattr(true, eye), getattr(seen, eye))
+                    phantoms[name] += _phantoms(getattr(true, eye), getattr(seen, eye))
         # where left+match's right eye loses objects: those the left eye does not see, those its
         # detector missed, those the matcher did not place on the right eye's centre
         out = found["left+match"][-1]
@@ -478,7 +505,9 @@ def main() -> None:
             f"(left eye {100 * per_eye[w, 'left'].accuracy():.1f} %, right eye "
             f"{100 * per_eye[w, 'right'].accuracy():.1f} %)  "
             f"stereo found {100 * (st['found'] or 0):.1f} % of {st['expected']}, 3-D error median "
-            f"{e['median'] if e['median'] is None else round(e['median'], 2)} mm"
+            f"{e['median'] if e['median'] is None else round(e['median'], 2)} mm  "
+            f"detections of nothing {phantoms[w]}"
+            + (f"  (min score {min_score[w]:g})" if w in min_score else "")
         )
     print(f"speed-up left+match / both: {med['both'] / med['left+match']:.2f}×")
     print(

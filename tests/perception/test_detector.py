@@ -75,6 +75,23 @@ def test_thresholds_are_checked(tiny_run):
         Detector.from_checkpoint(tiny_run.out / "best.pt", score_thresh=1.5)
 
 
+def test_the_score_threshold_changes_between_detections(detector, tiny_run):
+    image = cv2.imread(str(tiny_run.train_file.parent / "images" / "000.png"))
+    assert detector.score_thresh == 0.0
+    (every,) = detector.detect([image])
+    cut = float(np.median([d.score for d in every]))
+    try:
+        detector.score_thresh = cut
+        (kept,) = detector.detect([image])
+        with pytest.raises(ConfigError, match=r"score_thresh = -0.1 must lie in \[0, 1\]"):
+            detector.score_thresh = -0.1
+        assert detector.score_thresh == cut  # a refused value leaves it as it was
+    finally:
+        detector.score_thresh = 0.0
+    assert kept and all(d.score >= cut for d in kept)
+    assert len(kept) < len(every)
+
+
 def _detect_first_image(det, tiny_run):
     """The detections of the tiny run's first image and the input shapes the backbone saw."""
     image = cv2.cvtColor(
@@ -172,20 +189,22 @@ def test_bf16_autocast_gives_float32_detections_close_to_float32(tiny_run):
     assert abs(best_half.score - best_full.score) < 0.05
 
 
-def test_the_loops_detector_takes_perception_proposals_and_short_side(tiny_run):
+def test_the_loops_detector_takes_perception_proposals_min_score_and_short_side(tiny_run):
     from ravencam.config import Settings
     from ravencam.config.loader import settings_from_options
     from ravencam.pipeline.perceiver import detector_for_loop
 
     settings = settings_from_options(
-        None, ["perception.proposals=20", "perception.short_side_px=64"], env={}
+        None, ["perception.proposals=20", "perception.short_side_px=64", "perception.min_score=0.25"], env={}
     ).settings
     det = detector_for_loop(tiny_run.out / "best.pt", settings)
     assert det.model.rpn.post_nms_top_n() == 20 and det.model.roi_heads.detections_per_img == 20
+    assert det.score_thresh == det.model.roi_heads.score_thresh == 0.25
     assert det.preprocess.min_size == 64
     default = detector_for_loop(tiny_run.out / "best.pt", settings_from_options(None, env={}).settings)
     assert default.model.rpn.post_nms_top_n() == 100
     assert default.preprocess.min_size == 120  # the model's training size
+    assert default.score_thresh == 0.5
     assert not detector_for_loop(tiny_run.out / "best.pt", Settings(), lockstep=True).bf16  # auto in lockstep
     chosen = settings_from_options(None, ["perception.precision=bfloat16"], env={}).settings
     assert detector_for_loop(tiny_run.out / "best.pt", chosen, lockstep=True).bf16

@@ -34,6 +34,13 @@ class PerceptionSettings(BaseModel):
         description="the model works at this short side in the loop (unset: its training size); fewer pixels "
         "are faster, smaller objects are harder",
     )
+    min_score: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="detections the model scores below this are dropped in the loop; lower finds more "
+        "objects, more of nothing and costs time for each detection kept (docs/closed-loop.md)",
+    )
     drop_nested: bool = Field(
         True,
         description="drop a detection whose box lies 70 % inside the box of a stronger detection of its "

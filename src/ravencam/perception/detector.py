@@ -302,6 +302,18 @@ class Detector:
         return cls(model, classes, preprocess=preprocess, **kwargs)
 
     @property
+    def score_thresh(self) -> float:
+        """Detections scoring below are dropped (the box head's threshold; it may change between
+        detections)."""
+        return float(self.model.roi_heads.score_thresh)
+
+    @score_thresh.setter
+    def score_thresh(self, value: float) -> None:
+        if not 0.0 <= value <= 1.0:
+            raise ConfigError(f"score_thresh = {value} must lie in [0, 1]")
+        self.model.roi_heads.score_thresh = float(value)
+
+    @property
     def precision(self) -> str:
         """What the network computes in: ``float32``, ``bfloat16`` (autocast) or ``int8``."""
         return "int8" if self.int8 else "bfloat16" if self.bf16 else "float32"

@@ -494,8 +494,8 @@ def timing_figures(
 def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = False) -> Any:
     """The :class:`~ravencam.perception.detector.Detector` of ``weights`` with the configured class list
     (heads remapped by class id, as ``propose`` and ``evaluate`` do), the loop's ``perception.proposals``,
-    ``perception.short_side_px`` and ``perception.drop_nested``, on CUDA when present, in the
-    :func:`detector_precision` of a lockstep or real-time run (torch loaded here; int8 from the model's
+    ``perception.min_score``, ``perception.short_side_px`` and ``perception.drop_nested``, on CUDA when
+    present, in the :func:`detector_precision` of a lockstep or real-time run (torch loaded here; int8 from the model's
     recorded activation ranges, :func:`~ravencam.perception.int8.ranges_for_weights`), its backbone
     through torch.compile where :func:`backbone_compiled` says so (compiled by its first detection: the
     real-time loop's :func:`warm_up`, before the run)."""
@@ -510,6 +510,7 @@ def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = Fals
         device=device,
         proposals=p.proposals,
         max_detections=min(p.proposals, 50),
+        score_thresh=p.min_score,
         short_side_px=p.short_side_px,
         nested_inside=NESTED_INSIDE if p.drop_nested else None,
         bf16=precision == "bfloat16",
