@@ -10,7 +10,8 @@ poses kept in ``--views-file`` to compare two versions of the code on the same v
 list seeds (``0,1``): ``--pairs`` of each, pooled.
 
 Printed: perception time per pair (median), their ratio and the matching's share of it; the paper's
-accuracy on both eyes and on each eye alone; the stereo figures of ``evaluate perception`` (share of
+accuracy on both eyes and on each eye alone, and the detections of nothing (boxes that hold no true
+object's centre of their class); the stereo figures of ``evaluate perception`` (share of
 true objects triangulated within 30 mm, median 3-D error); for ``left+match`` the matched disparity of
 each paired object against the renderer's truth (its reference point's, the median over its visible
 pixels, and the truth at the point the detection names) and where its right eye loses objects (not in
@@ -27,9 +28,11 @@ model is loaded).
 
 Run ``python bench/stereo_match.py [--pairs 12] [--views test|loop] [--seed 77] [--loop-steps 60]
 [--views-file F] [--threads 2] [--repeats 1] [--matcher-only] [--matcher-seeds 7,99] [--losses]
-[--set KEY=VALUE ...]`` (``--losses``: each object ``left+match``'s right eye loses, with the reason) (``--repeats R``: each way is timed R times on each pair, alternating, and its fastest time counts: the
-median over pairs of those) (``--set``: the settings the model runs with, e.g.
-``perception.precision=float32``).
+[--min-score [WAY=]SCORE,...] [--set KEY=VALUE ...]``. ``--min-score``: the detector's threshold of each
+way, e.g. ``left+match=0.2`` (default ``perception.min_score``). ``--losses``: each object
+``left+match``'s right eye loses, with the reason. ``--repeats R``: each way is timed R times on each
+pair, alternating, and its fastest time counts: the median over pairs of those. ``--set``: the settings
+the model runs with, e.g. ``perception.precision=float32``.
 """
 
 from __future__ import annotations
