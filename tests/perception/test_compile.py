@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from ravencam.perception.detector import CompiledBackbone, Detector
+from ravencam.perception.detector import CompiledBackbone, Detector, cpu_has_bf16
 from ravencam.pipeline.perceiver import _precision_of
 
 
@@ -44,6 +44,11 @@ def test_the_compiled_backbone_finds_what_the_eager_one_finds(tiny_run):
     assert compiled.compiled
 
 
+@pytest.mark.skipif(
+    not torch.cuda.is_available() and not cpu_has_bf16(),
+    reason="this CPU emulates bfloat16 (no AVX512-BF16 or AMX): the loop runs int8 here and compiles no "
+    "bfloat16 backbone, and compiling one takes some 50 s (the eager bfloat16 detector is tested here)",
+)
 def test_the_compiled_backbone_under_bfloat16_autocast_finds_what_the_eager_one_finds(tiny_run):
     weights = tiny_run.out / "best.pt"
     image = _image(tiny_run)
