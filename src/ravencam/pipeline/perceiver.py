@@ -497,8 +497,8 @@ def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = Fals
     ``perception.min_score``, ``perception.short_side_px`` and ``perception.drop_nested``, on CUDA when
     present, in the :func:`detector_precision` of a lockstep or real-time run (torch loaded here; int8
     from the model's recorded activation ranges, :func:`~ravencam.perception.int8.ranges_for_weights`),
-    its backbone through torch.compile where :func:`backbone_compiled` says so (compiled by its first detection: the
-    real-time loop's :func:`warm_up`, before the run)."""
+    its backbone through torch.compile where :func:`backbone_compiled` says so (compiled by its first
+    detection: the real-time loop's :func:`warm_up`, before the run)."""
     from ravencam.perception.detector import NESTED_INSIDE, Detector, default_device
 
     p = settings.perception
