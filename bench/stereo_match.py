@@ -74,6 +74,7 @@ from ravencam.sources.world import SCENARIOS, SimWorld, demo_offset
 # bands of true disparity px in which the matcher's figures are given (with the test scenes' camera:
 # beyond 294 mm, 176–294 mm, within 176 mm)
 BANDS_PX = ((-math.inf, 150.0), (150.0, 250.0), (250.0, math.inf))
+WAYS = ("both", "left+match")  # perception.stereo's two ways, in the order of the printed rows
 TEST_SCENES = Path(__file__).resolve().parents[1] / "recipes" / "model" / "test-scenes.toml"
 
 
@@ -92,6 +93,24 @@ def _phantoms(truth, found) -> int:
     """How many of ``found`` hold no true object's centre of their class in their box (a detection of
     nothing, by the paper's test of a detection turned round)."""
     return sum(not any(_centre_in(t.box, t.label, [d]) for t in truth) for d in found)
+
+
+def _min_scores(ap: argparse.ArgumentParser, spec: str, default: float) -> dict[str, float]:
+    """Each way's detector threshold from ``--min-score`` (``[WAY=]SCORE,…``; a bare score sets both)."""
+    min_score = dict.fromkeys(WAYS, default)
+    for item in filter(None, (v.strip() for v in spec.split(","))):
+        way, _, value = item.rpartition("=")
+        if way and way not in WAYS:
+            ap.error(f"--min-score {item}: the way is both or left+match, not {way!r}")
+        try:
+            score = float(value)
+        except ValueError:
+            score = math.nan
+        if not 0.0 <= score <= 1.0:
+            ap.error(f"--min-score {item}: the score is a number in [0, 1], not {value!r}")
+        for w in [way] if way else WAYS:
+            min_score[w] = score
+    return min_score
 
 
 def _band(lo: float, hi: float, fb: float) -> str:
@@ -345,6 +364,8 @@ def main() -> None:
             update={"policy": settings.policy.model_copy(update={"stale_after_s": 3.0})}  # as loop_views.py
         )
 
+    min_score = _min_scores(ap, args.min_score, settings.perception.min_score)  # refused before any work
+
     def pairs_of(seed: int):
         if args.views == "loop":
             return loop_pairs(settings, seed, args.pairs, args.loop_steps, args.views_file)
@@ -378,7 +399,7 @@ def main() -> None:
     fb = settings.camera.fx * settings.camera.baseline_mm
     weights = args.weights or default_model_path()
     det = detector_for_loop(weights, settings)  # as the loop runs it (perception.proposals)
-    ways = ("both", "left+match")
+    ways = WAYS
     times: dict[str, list[float]] = {w: [] for w in ways}
     match_times: dict[str, list[float]] = {w: [] for w in ways}  # of which complete_stereo
     rows = ("both, no recovery", *ways)
@@ -400,17 +421,6 @@ def main() -> None:
         ),
         0,
     )
-    min_score = dict.fromkeys(ways, settings.perception.min_score)
-    for item in filter(None, (v.strip() for v in args.min_score.split(","))):
-        way, _, value = item.rpartition("=")
-        if way and way not in ways:
-            ap.error(f"--min-score {item}: the way is both or left+match, not {way!r}")
-        try:
-            score = float(value)
-        except ValueError:
-            ap.error(f"--min-score {item}: the score is a number in [0, 1], not {value!r}")
-        for w in [way] if way else ways:
-            min_score[w] = score
     det.detect([np.zeros((settings.camera.height, settings.camera.width, 3), np.uint8)])  # warm-up
     for i, (render, truth) in enumerate(itertools.chain.from_iterable(map(pairs_of, model_seeds))):
         true = truth_detections(truth)

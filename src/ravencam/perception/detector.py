@@ -184,6 +184,12 @@ def cpu_has_bf16() -> bool:
     return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in checks)
 
 
+def _check_unit(name: str, value: float) -> None:
+    """Refuse a threshold outside [0, 1], naming it."""
+    if not 0.0 <= value <= 1.0:
+        raise ConfigError(f"{name} = {value} must lie in [0, 1]")
+
+
 class Detector:
     """A trained Mask R-CNN that detects in both eyes of a stereo pair with one batched forward pass.
 
@@ -243,8 +249,7 @@ class Detector:
         fuse_bn: bool = True,
     ) -> None:
         for name, v in (("score_thresh", score_thresh), ("nms_iou", nms_iou), ("mask_thresh", mask_thresh)):
-            if not 0.0 <= v <= 1.0:
-                raise ConfigError(f"{name} = {v} must lie in [0, 1]")
+            _check_unit(name, v)
         if nested_inside is not None and not 0.0 < nested_inside <= 1.0:
             raise ConfigError(
                 f"nested_inside = {nested_inside} must lie in (0, 1] (or None: keep nested boxes)"
@@ -309,8 +314,7 @@ class Detector:
 
     @score_thresh.setter
     def score_thresh(self, value: float) -> None:
-        if not 0.0 <= value <= 1.0:
-            raise ConfigError(f"score_thresh = {value} must lie in [0, 1]")
+        _check_unit("score_thresh", value)
         self.model.roi_heads.score_thresh = float(value)
 
     @property
