@@ -422,7 +422,8 @@ def _flat_patch_on_background():
 
 def test_a_flat_objects_plane_is_fitted_on_its_silhouette_as_drawn():
     """``left+match`` searches with the mask grown by its rim and fits the plane on the mask as drawn:
-    fitted on the rim too, whose background lies at another disparity, the plane lies half a pixel off."""
+    fitted on the rim too, whose background lies at another disparity, one plane lies half a pixel off,
+    and a fifth of a pixel with the rim weighed as a face of its own (:func:`_faces`)."""
     left, right, mask = _flat_patch_on_background()
     det = Detection("red_block", 0.9, (150.0, 18.0, 196.0, 46.0), None, encode_rle(mask))
     out, n = complete_stereo(StereoDetections((det,), ()), left, right, Settings(), mode="left+match")
@@ -431,8 +432,11 @@ def test_a_flat_objects_plane_is_fitted_on_its_silhouette_as_drawn():
     pair = stereo_match._pair(left, right)
     grown = stereo_match._grown(mask, stereo_match.RIM_PX)
     window = np.array(stereo_match._match_window(det, True, 320, 64))
-    on_rim, _ = stereo_match._match_one(pair, window, grown, 44.0, 100.0, stereo_match.MIN_SCORE)
-    assert abs(on_rim.at(173.0, 32.0) - 70.0) > 0.3
+    args = (pair, window, grown, (44.0, 100.0), stereo_match.MIN_SCORE)
+    one_plane, _ = stereo_match._match_whole(*args, faces=False)
+    assert abs(one_plane.at(173.0, 32.0) - 70.0) > 0.3
+    by_faces, _ = stereo_match._match_whole(*args)
+    assert abs(by_faces.at(173.0, 32.0) - 70.0) > 0.15
 
 
 def _masks_seen(monkeypatch):
@@ -445,9 +449,9 @@ def _masks_seen(monkeypatch):
         searched.append(mask)
         return search(pair, x0, x1, rows, mask, *args)
 
-    def refining(pair, x0, y0, x1, y1, mask, d_peak):
+    def refining(pair, x0, y0, x1, y1, mask, d_peak, *faces):
         fitted.append(mask)
-        return refine(pair, x0, y0, x1, y1, mask, d_peak)
+        return refine(pair, x0, y0, x1, y1, mask, d_peak, *faces)
 
     monkeypatch.setattr(stereo_match, "_search_columns", searching)
     monkeypatch.setattr(stereo_match, "_refine_plane", refining)
@@ -886,3 +890,62 @@ def test_both_mode_matches_two_lone_boxes_of_one_object_once(rendered):
     )
     assert len(completed.right) == len(right)  # the one box back, not two
     assert _one_box_per_object(completed.right)
+
+
+def _ridge_pair(d0: float = 40.0, slope: float = 0.06, ridge_x: float = 230.0, h: int = 96, w: int = 400):
+    """Two faces meeting at a ridge at column ``ridge_x`` (nearest there, ``D = d0 − slope · |x − ridge_x|``
+    px), the left face red and strongly textured, the right one green and faint (as a block's lit top and
+    its shaded side): ``left(x, y) = right(x − D(x), y)``, the right eye drawn from the left by inverting
+    ``x_r = x_l − D(x_l)`` on each face (exact for planes). The pair and ``D`` ``(W,)`` px per column."""
+    grey, _ = shifted_texture(23, 0.0, 1.5, h=h, w=w)
+    t = grey[..., 0].astype(np.float32) - 128.0
+    x = np.arange(w, dtype=np.float32)
+    on_left_face = x < ridge_x
+    tint = np.where(on_left_face[:, None], [[1.0, 0.25, 0.2]], [[0.2, 0.9, 0.3]]).astype(np.float32)
+    contrast = np.where(on_left_face, 1.0, 0.3).astype(np.float32)
+    left = np.clip(tint[None] * (150.0 + contrast[None, :, None] * t[..., None]), 0, 255).astype(np.uint8)
+    # x_r = x_l − d0 + slope · |x_l − ridge_x|: on the left face x_l = (x_r + d0 − slope · ridge_x) / (1 − slope)
+    x_r = x
+    x_on_left = (x_r + d0 - slope * ridge_x) / (1.0 - slope)
+    x_on_right = (x_r + d0 + slope * ridge_x) / (1.0 + slope)
+    x_l = np.where(x_on_left < ridge_x, x_on_left, x_on_right).astype(np.float32)
+    map_x = np.repeat(x_l[None, :], h, axis=0)
+    map_y = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
+    right = cv2.remap(left, map_x, map_y, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    return left, right, d0 - slope * np.abs(x - ridge_x)
+
+
+def test_a_window_of_two_faces_gets_the_least_squares_plane_of_both_not_the_textured_ones():
+    """One plane fitted to a window of two faces follows the face with more contrast (the fit weighs
+    pixels by their gradients); refitted face by face (``_refine_faces``: split by colour, each part
+    fitted alone) the window's plane is the least-squares plane of the disparity over all its pixels,
+    its area's, as the renderer's truth of a surface is."""
+    left, right, d_true = _ridge_pair()
+    box = (190, 20, 270, 76)
+    xs = np.arange(box[0], box[2])
+    ls_slope, ls_at_centre = np.polyfit(xs - 230.0, d_true[xs], 1)
+    pair = stereo_match._pair(left, right)
+    alone = stereo_match._refine_plane(pair, *box, None, 38.0)
+    assert abs(alone.at(230.0, 48.0) - ls_at_centre) > 0.8  # the red face's plane, read at the ridge
+    d, _ = match_boxes(left, right, [box], disparity_range_px=(10.0, 80.0))
+    assert abs(d[0] - ls_at_centre) < 0.15, (d, ls_at_centre, alone)
+
+
+def test_a_window_of_two_colours_holds_two_faces_and_one_of_one_flat_colour_none():
+    """``_faces`` splits a window by colour (Otsu's threshold on the colours' principal axis) into its
+    connected parts, the same way every time, and no face crosses from one colour to the other; a
+    window of one flat colour has nothing to split."""
+    rng = np.random.default_rng(0)
+    rgb = np.empty((40, 60, 3), np.uint8)
+    rgb[:, :25] = np.clip(rng.normal([60, 40, 40], 5, (40, 25, 3)), 0, 255)
+    rgb[:, 25:] = np.clip(rng.normal([200, 120, 110], 5, (40, 35, 3)), 0, 255)
+    pair = stereo_match._pair(rgb, rgb)
+    labels, step = stereo_match._faces(pair, 0, 0, 60, 40, None)
+    assert step == 1 and labels.shape == (40, 60)
+    # no face holds both colours (each colour's own noise may split it again: FACE_DEPTH levels)
+    assert not set(np.unique(labels[:, :25])) & set(np.unique(labels[:, 25:]))
+    assert labels.min() >= 1
+    again, _ = stereo_match._faces(pair, 0, 0, 60, 40, None)
+    assert np.array_equal(labels, again)
+    flat = np.full((40, 60, 3), 128, np.uint8)
+    assert stereo_match._faces(stereo_match._pair(flat, flat), 0, 0, 60, 40, None) is None

@@ -8,7 +8,8 @@ image over ``d ∈ [lo, hi]``, in grey and, where grey finds no single peak, in 
 whole window finds nothing, its part that the right eye sees where the right eye's border cuts it, or
 its quadrants: two that agree place it); the correlation's peak, refined by a parabola through it and
 its two neighbours, places the object, the peak value is its score, and a slanted window fitted around
-the peak (a disparity plane, :class:`Plane`) gives the disparity at a point. :func:`complete_stereo`
+the peak (a disparity plane, :class:`Plane`, each of the window's faces by colour weighed by its area)
+gives the disparity at a point. :func:`complete_stereo`
 uses it to build the other eye's detection of every object seen in one eye only (the
 ``perception.stereo`` modes of docs/closed-loop.md), matching a tool by the window around its jaw tip
 (placed by the square around the tip where that window is not placed alone); in the loop with
@@ -68,13 +69,16 @@ CUT_MIN_SCORE = 0.7  # and where it scores this: a part of a window fits chance 
 CUT_RETRY_SCORE = 0.6  # a window whose range the border cut, placed below this score, is searched cut too, …
 CUT_BETTER = 0.2  # … and its cut part's answer taken where it scores this much more
 CONTEXT_MIN_SCORE = 0.7  # a jaw tip's context holds other depths' background: trusted from this only
-PLANE_ITERATIONS = 15  # at most this many Gauss–Newton steps of the slanted-window refinement
+PLANE_ITERATIONS = 20  # at most this many Gauss–Newton steps of the slanted-window refinement
 REWEIGHT_STEPS = (2, 5)  # the steps [from, to) on which the refinement's robust weights are renewed
 PLANE_MAX_SHIFT_PX = 6.0  # how far the refinement may move from the search's peak (else the peak stands)
 PLANE_MAX_SLOPE = 0.25  # px of disparity per px across the window: steeper is no surface the pair can show
 CONVERGED_PX = 0.01  # a step that moves the plane less than this anywhere in the window ends the fit
 PLANE_MAX_PIXELS = 1024  # larger windows are refined on every k-th row and column
 TUKEY_C = 4.685  # Tukey's biweight: residuals beyond this many robust sigmas weigh nothing
+FACE_MIN_PX = 60  # a part of a window in one colour counts as a face from this many pixels on
+FACE_DEPTH = 2  # a window is split by colour into faces, and each face again: two levels
+FACE_MAX_SCALE = 8.0  # a face's weight in the plane's fit moves by at most this factor either way
 
 
 class DisparityHint(NamedTuple):
@@ -172,7 +176,14 @@ class Plane(NamedTuple):
 
 
 def _refine_plane(
-    pair: _Pair, x0: int, y0: int, x1: int, y1: int, mask: np.ndarray | None, d_peak: float
+    pair: _Pair,
+    x0: int,
+    y0: int,
+    x1: int,
+    y1: int,
+    mask: np.ndarray | None,
+    d_peak: float,
+    parts: np.ndarray | None = None,
 ) -> Plane | None:
     """The disparity plane of the window ``[x0, x1) × [y0, y1)`` (its ``mask``'s pixels) that best maps
     the left eye onto the right, from the search's answer ``d_peak``: Gauss–Newton on
@@ -181,15 +192,21 @@ def _refine_plane(
     plane through its small residuals, so detections are fitted on their mask as drawn). The search's
     shift fits one disparity to a window whose surface spans several (a block's slanted face, a jaw): its
     answer is the texture's average, not the disparity at a point; the plane gives the disparity at the
-    reference point. None where it fails (singular, moves more than ``PLANE_MAX_SHIFT_PX`` or slants
-    beyond ``PLANE_MAX_SLOPE``)."""
-    stride = max(1, math.ceil(math.sqrt((x1 - x0) * (y1 - y0) / PLANE_MAX_PIXELS)))
+    reference point. ``parts``: the window's faces (:func:`_faces`: labels and the step of their grid),
+    or None; each face then counts by its area, not its contrast (:func:`_balanced`).
+    None where it fails (singular, moves more than ``PLANE_MAX_SHIFT_PX`` or slants beyond
+    ``PLANE_MAX_SLOPE``)."""
+    stride = _stride(x0, y0, x1, y1)
     ys, xs = np.mgrid[y0:y1:stride, x0:x1:stride]
     keep = np.ones(xs.shape, bool) if mask is None else mask[y0:y1:stride, x0:x1:stride].astype(bool)
     xs, ys = xs[keep].astype(np.float32), ys[keep]
     n = xs.size
     if n < 20:
         return None
+    group = None
+    if parts is not None:  # each sampled pixel's face, on the labels' grid
+        labels, face_step = parts
+        group = labels[(ys - y0) // face_step, (xs.astype(np.int64) - x0) // face_step]
     left = pair.left_rgb[y0:y1:stride, x0:x1:stride][keep].astype(np.float32)  # (n, 3)
     # the right eye's rows of the window, over the columns a plane within bounds can reach
     width = pair.right_rgb.shape[1]
@@ -224,6 +241,8 @@ def _refine_plane(
             sigma = max(0.5, 1.4826 * float(mid[1] if (3 * n) % 2 else mid.mean()))
             u = np.minimum(a / (TUKEY_C * sigma), 1.0)
             weight = (1.0 - u * u) ** 2
+        if group is not None and (step == 0 or REWEIGHT_STEPS[0] <= step < REWEIGHT_STEPS[1]):
+            weight = _balanced(weight, gain * r_dx, group)
         # the normal equations JᵀWJ δ = −JᵀW res of the 9 parameters (d, slopes, gain_c, offset_c), by
         # blocks: ∂res/∂(d, slopes) = g · basis with g = gain · ∂right/∂x, ∂res/∂gain_c = −right_c,
         # ∂res/∂offset_c = −1, and the channels' gains and offsets do not meet; every block is a sum over
@@ -268,6 +287,90 @@ def _refine_plane(
     if not (max(abs(slope_x), abs(slope_y)) <= PLANE_MAX_SLOPE and float(gain.min()) > 0.1):  # NaN fails
         return None
     return Plane(d, slope_x, slope_y, xc, yc)
+
+
+def _balanced(weight: np.ndarray, g: np.ndarray, group: np.ndarray) -> np.ndarray:
+    """``weight`` ``(n, 3)`` rescaled per ``group`` ``(n,)`` int (a face of the window) so that each
+    group's share of what places the plane (its sum of ``weight · g²``, ``g`` ``(n, 3)`` the gradients
+    along x) is its share of the pixels, within ``FACE_MAX_SCALE`` either way (a face nearly flat
+    stays a weak voice: its noise would place the plane).
+
+    One plane fitted to a window of two surfaces (a block's lit top and its shaded side, a ring's inner
+    wall) is the one that best aligns their texture and edges: it follows the face with the most
+    contrast, and its disparity at the window's centre is that face's, read beyond it. The renderer's
+    truth of an object's disparity (and a depth an object is placed at) is its visible surface's, every
+    pixel alike: weighed so, the plane is near the least-squares plane of the surface (test scenes,
+    the renderer's objects: 0.576 → 0.476 px median, docs/closed-loop.md)."""
+    info = (weight * g * g).sum(axis=1)
+    n_of = np.bincount(group).astype(np.float64)
+    info_of = np.bincount(group, weights=info)
+    total, n = float(info_of.sum()), float(group.size)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(info_of > 0, (n_of / n) * total / info_of, 1.0)
+    scale = np.clip(scale, 1.0 / FACE_MAX_SCALE, FACE_MAX_SCALE).astype(np.float32)
+    return weight * scale[group][:, None]
+
+
+def _two_colours(rgb: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """The pixels ``keep`` ``(h, w)`` bool of ``rgb`` ``(h, w, 3)`` uint8 split in two by colour: Otsu's
+    threshold (the split with the least variance within its two sides, two-means' aim, found at once)
+    on the colours' principal axis; ``(h, w)`` bool, True for the side beyond it (False outside
+    ``keep``). Deterministic, and one dimension: a window's faces differ most in their shade."""
+    sample = rgb[keep][:: max(1, int(np.count_nonzero(keep)) // 2048)].astype(np.float32)
+    mean = sample.mean(axis=0)
+    _, _, vt = np.linalg.svd(sample - mean, full_matrices=False)
+    t = (rgb.astype(np.float32) - mean) @ vt[0]  # (h, w)
+    inside = t[keep]
+    lo, span = float(inside.min()), float(inside.max() - inside.min())
+    if span < 1e-3:  # one colour
+        return np.zeros(keep.shape, bool)
+    t8 = np.clip(np.round((t - lo) * (255.0 / span)), 0, 255).astype(np.uint8)
+    threshold, _ = cv2.threshold(t8[keep].reshape(1, -1), 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    return (t8 > threshold) & keep
+
+
+def _stride(x0: int, y0: int, x1: int, y1: int) -> int:
+    """The step between the rows and columns that the plane's fit samples of the window ``[x0, x1) ×
+    [y0, y1)``: about ``PLANE_MAX_PIXELS`` of them in all."""
+    return max(1, math.ceil(math.sqrt((x1 - x0) * (y1 - y0) / PLANE_MAX_PIXELS)))
+
+
+def _faces(
+    pair: _Pair, x0: int, y0: int, x1: int, y1: int, mask: np.ndarray | None
+) -> tuple[np.ndarray, int] | None:
+    """The window ``[x0, x1) × [y0, y1)``'s parts by colour, as its faces: int32 labels on its every
+    ``step``-th row and column (twice as fine as the plane's fit samples it, :func:`_stride`), 0 outside
+    ``mask`` ``(H, W)`` bool (or None: the whole window), and ``step``. The window's pixels are split in
+    two by colour (:func:`_two_colours`); each connected part of at least ``FACE_MIN_PX`` is a face, and
+    is split so again, ``FACE_DEPTH`` times in all (smaller parts stay with the part they came from).
+    None where the window holds a single face."""
+    step = max(1, _stride(x0, y0, x1, y1) // 2)
+    keep = (
+        np.ones(((y1 - y0 + step - 1) // step, (x1 - x0 + step - 1) // step), bool)
+        if mask is None
+        else mask[y0:y1:step, x0:x1:step].astype(bool)
+    )
+    rgb = pair.left_rgb[y0:y1:step, x0:x1:step]
+    min_px = FACE_MIN_PX / step**2
+    label = keep.astype(np.int32)
+    count = 1
+    todo = [((0, 0, keep.shape[1], keep.shape[0]), keep, FACE_DEPTH)]  # (bounds in the window, pixels)
+    while todo:
+        (bx, by, bw, bh), part, depth = todo.pop()
+        if depth <= 0 or np.count_nonzero(part) < 2 * min_px:
+            continue
+        beyond = _two_colours(rgb[by : by + bh, bx : bx + bw], part)
+        if not beyond.any():  # one colour: nothing to split
+            continue
+        for side in (beyond, part & ~beyond):
+            n, parts, stats, _ = cv2.connectedComponentsWithStats(side.astype(np.uint8), connectivity=8)
+            for k in np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] >= min_px) + 1:
+                sx, sy, sw, sh = (int(v) for v in stats[k, :4])
+                piece = parts[sy : sy + sh, sx : sx + sw] == k  # the crumbs stay where they were
+                count += 1
+                label[by + sy : by + sy + sh, bx + sx : bx + sx + sw][piece] = count
+                todo.append(((bx + sx, by + sy, sw, sh), piece, depth - 1))
+    return (label, step) if count > 1 else None
 
 
 def _grey(rgb: np.ndarray) -> np.ndarray:
@@ -322,7 +425,9 @@ def _match_one(
         return None, score
     found = []
     for quarter in ((x0, y0, xm, ym), (xm, y0, x1, ym), (x0, ym, xm, y1), (xm, ym, x1, y1)):
-        q_plane, q_score = _match_whole(pair, np.array(quarter), mask, (lo, hi), min_score, cut=False)
+        q_plane, q_score = _match_whole(
+            pair, np.array(quarter), mask, (lo, hi), min_score, cut=False, faces=False
+        )
         if q_plane is not None:
             found.append((q_score, q_plane.at(xm, ym), q_plane))
     best = None
@@ -405,12 +510,15 @@ def _match_whole(
     *,
     cut: bool = True,
     fit_mask: np.ndarray | None = None,
+    faces: bool = True,
 ) -> tuple[Plane | None, float]:
     """:func:`_match_one` on the whole window, over disparities ``d_range`` ``(lo, hi)`` px, or on its
     part that lands inside the right eye where the right eye's left border cuts it. The search compares
     ``mask``'s pixels, the plane is fitted on ``fit_mask``'s where given: the object's silhouette as
     drawn, where ``mask`` is grown by its rim (the rim's edge places the search; its background lies
-    at another depth, half hidden from one eye, and biases a plane fitted on it).
+    at another depth, half hidden from one eye, and biases a plane fitted on it). With ``faces``, the
+    plane's fit weighs the window's faces (:func:`_faces`) by their area; where that fit fails, one
+    that weighs them as they show is tried.
 
     The search runs in grey, and again in colour where grey finds no unique peak: colour tells apart
     what grey finds alike (a red and a green block on one row, a block and the board), at three times
@@ -441,7 +549,11 @@ def _match_whole(
         return None, score
     # a cut window's plane is fitted on its columns inside the right eye and read beyond them (at the
     # box's centre or reference point), where the right eye does not see the object
-    plane = _refine_plane(pair, x_fit, y0, x1, y1, mask if fit_mask is None else fit_mask, found)
+    fit_on = mask if fit_mask is None else fit_mask
+    labels = _faces(pair, x_fit, y0, x1, y1, fit_on) if faces else None
+    plane = _refine_plane(pair, x_fit, y0, x1, y1, fit_on, found, labels)
+    if plane is None and labels is not None:  # the faces weighed as they show
+        plane = _refine_plane(pair, x_fit, y0, x1, y1, fit_on, found)
     if plane is None:  # the search's shift stands, as one disparity for the whole window
         plane = Plane(found, 0.0, 0.0, 0.5 * (x_fit + x1), 0.5 * (y0 + y1))
     return plane, score
@@ -554,8 +666,8 @@ def match_boxes(
     The search slides each box along its rows, in grey and, where grey finds no single peak, in colour
     (where the whole box finds nothing, its part inside the right eye where the right eye's left border
     cuts it, or two of its quadrants that agree, place it); around its peak a
-    slanted window (a disparity plane, :class:`Plane`) is fitted in colour, and the disparity is the
-    plane's at the box's centre.
+    slanted window (a disparity plane, :class:`Plane`) is fitted in colour, each of its faces (its parts
+    by colour) weighed by its area, and the disparity is the plane's at the box's centre.
 
     Args:
         left_rgb, right_rgb: ``(H, W, 3)`` uint8, one size.
@@ -772,7 +884,7 @@ def _in_context(
     square = _around((0.0, 0.0, float(width), float(height)), point, TIP_WINDOW_PX)
     if square is None:
         return None, 0.0
-    context, score = _match_whole(pair, np.array(square), None, d_range, min_score)
+    context, score = _match_whole(pair, np.array(square), None, d_range, min_score, faces=False)
     if context is None or score < CONTEXT_MIN_SCORE:
         return None, 0.0
     return _match_near(pair, window, mask, context.at(px, py), d_range, min_score, fit_mask)
