@@ -183,7 +183,7 @@ def _refine_plane(
     y1: int,
     mask: np.ndarray | None,
     d_peak: float,
-    parts: np.ndarray | None = None,
+    parts: tuple[np.ndarray, int] | None = None,
 ) -> Plane | None:
     """The disparity plane of the window ``[x0, x1) × [y0, y1)`` (its ``mask``'s pixels) that best maps
     the left eye onto the right, from the search's answer ``d_peak``: Gauss–Newton on
@@ -300,7 +300,7 @@ def _balanced(weight: np.ndarray, g: np.ndarray, group: np.ndarray) -> np.ndarra
     contrast, and its disparity at the window's centre is that face's, read beyond it. The renderer's
     truth of an object's disparity (and a depth an object is placed at) is its visible surface's, every
     pixel alike: weighed so, the plane is near the least-squares plane of the surface (test scenes,
-    the renderer's objects: 0.576 → 0.476 px median, docs/closed-loop.md)."""
+    the renderer's objects: 0.576 → 0.483 px median, docs/closed-loop-log.md)."""
     info = (weight * g * g).sum(axis=1)
     n_of = np.bincount(group).astype(np.float64)
     info_of = np.bincount(group, weights=info)
@@ -363,7 +363,7 @@ def _faces(
         if not beyond.any():  # one colour: nothing to split
             continue
         for side in (beyond, part & ~beyond):
-            n, parts, stats, _ = cv2.connectedComponentsWithStats(side.astype(np.uint8), connectivity=8)
+            _, parts, stats, _ = cv2.connectedComponentsWithStats(side.astype(np.uint8), connectivity=8)
             for k in np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] >= min_px) + 1:
                 sx, sy, sw, sh = (int(v) for v in stats[k, :4])
                 piece = parts[sy : sy + sh, sx : sx + sw] == k  # the crumbs stay where they were
