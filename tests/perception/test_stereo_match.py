@@ -949,3 +949,44 @@ def test_a_window_of_two_colours_holds_two_faces_and_one_of_one_flat_colour_none
     assert np.array_equal(labels, again)
     flat = np.full((40, 60, 3), 128, np.uint8)
     assert stereo_match._faces(stereo_match._pair(flat, flat), 0, 0, 60, 40, None) is None
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31), h=st.integers(8, 90), w=st.integers(8, 90), blobs=st.integers(1, 4))
+def test_faces_label_only_the_masks_pixels_and_the_same_way_every_time(seed, h, w, blobs):
+    """On any image and mask, ``_faces`` labels the mask's pixels (on its grid) and nothing else, each
+    label ≥ 1, and gives the same labels twice."""
+    rng = np.random.default_rng(seed)
+    rgb = np.clip(rng.normal(128, 60, (100, 100, 3)), 0, 255).astype(np.uint8)
+    for _ in range(blobs):  # flat patches of a colour each, as a rendered block's faces
+        y, x = rng.integers(0, 90, 2)
+        rgb[y : y + rng.integers(5, 40), x : x + rng.integers(5, 40)] = rng.integers(0, 255, 3)
+    mask = rng.random((100, 100)) < 0.8
+    pair = stereo_match._pair(rgb, rgb)
+    out = stereo_match._faces(pair, 5, 5, 5 + w, 5 + h, mask)
+    if out is None:
+        return
+    labels, step = out
+    inside = mask[5 : 5 + h : step, 5 : 5 + w : step]
+    assert labels.shape == inside.shape
+    assert np.array_equal(labels > 0, inside)
+    again, _ = stereo_match._faces(pair, 5, 5, 5 + w, 5 + h, mask)
+    assert np.array_equal(labels, again)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31), n_groups=st.integers(2, 5))
+def test_balanced_weights_give_each_face_its_share_of_the_pixels(seed, n_groups):
+    """Rescaled by ``_balanced``, each face's share of the fit's information (weight · gradient²) is its
+    share of the pixels, where no face needs more than ``FACE_MAX_SCALE``."""
+    rng = np.random.default_rng(seed)
+    group = rng.integers(1, n_groups + 1, 400)
+    # the faces' contrasts differ by at most 2× in gradient, 4× in information: no clip
+    g = rng.normal(0.0, 1.0, (400, 3)) * rng.uniform(1.0, 2.0, n_groups + 1)[group][:, None]
+    weight = rng.uniform(0.5, 1.0, (400, 3))
+    out = stereo_match._balanced(weight, g, group)
+    info = (out * g * g).sum(axis=1)
+    for k in np.unique(group):
+        share_info = info[group == k].sum() / info.sum()
+        share_px = np.mean(group == k)
+        assert share_info == pytest.approx(share_px, rel=1e-4)
