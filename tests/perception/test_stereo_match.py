@@ -917,9 +917,9 @@ def _ridge_pair(d0: float = 40.0, slope: float = 0.06, ridge_x: float = 230.0, h
 
 def test_a_window_of_two_faces_gets_the_least_squares_plane_of_both_not_the_textured_ones():
     """One plane fitted to a window of two faces follows the face with more contrast (the fit weighs
-    pixels by their gradients); refitted face by face (``_refine_faces``: split by colour, each part
-    fitted alone) the window's plane is the least-squares plane of the disparity over all its pixels,
-    its area's, as the renderer's truth of a surface is."""
+    pixels by their gradients); with the faces weighed by their area (``_faces`` splits the window by
+    colour, ``_balanced`` scales each face's weights) the window's plane is the least-squares plane of
+    the disparity over all its pixels, as the renderer's truth of a surface is."""
     left, right, d_true = _ridge_pair()
     box = (190, 20, 270, 76)
     xs = np.arange(box[0], box[2])
