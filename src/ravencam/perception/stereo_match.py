@@ -345,12 +345,8 @@ def _faces(
     is split so again, ``FACE_DEPTH`` times in all (smaller parts stay with the part they came from).
     None where the window holds a single face."""
     step = max(1, _stride(x0, y0, x1, y1) // 2)
-    keep = (
-        np.ones(((y1 - y0 + step - 1) // step, (x1 - x0 + step - 1) // step), bool)
-        if mask is None
-        else mask[y0:y1:step, x0:x1:step].astype(bool)
-    )
     rgb = pair.left_rgb[y0:y1:step, x0:x1:step]
+    keep = np.ones(rgb.shape[:2], bool) if mask is None else mask[y0:y1:step, x0:x1:step].astype(bool)
     min_px = FACE_MIN_PX / step**2
     label = keep.astype(np.int32)
     count = 1
