@@ -29,7 +29,9 @@ model is loaded).
 Run ``python bench/stereo_match.py [--pairs 12] [--views test|loop] [--seed 77] [--loop-steps 60]
 [--views-file F] [--threads 2] [--repeats 1] [--matcher-only] [--matcher-seeds 7,99] [--losses]
 [--min-score [WAY=]SCORE,...] [--set KEY=VALUE ...]``. ``--min-score``: the detector's threshold of each
-way, e.g. ``left+match=0.2`` (default ``perception.min_score``). ``--losses``: each object
+way, e.g. ``left+match=0.2`` (default ``perception.min_score``); ``left+match``'s graspers and blocks keep
+``perception.one_look_min_score_grasper`` / ``_block`` where set, as the loop runs it (``--set
+perception.one_look_min_score_block=0.5``: the blocks at 0.5 too). ``--losses``: each object
 ``left+match``'s right eye loses, with the reason. ``--repeats R``: each way is timed R times on each
 pair, alternating, and its fastest time counts: the median over pairs of those. ``--set``: the settings
 the model runs with, e.g. ``perception.precision=float32``.
@@ -63,7 +65,7 @@ from ravencam.perception.stereo_match import (
     match_detections,
 )
 from ravencam.pipeline.demo import run_simulated, scenario_world
-from ravencam.pipeline.perceiver import detector_for_loop
+from ravencam.pipeline.perceiver import class_min_scores, detector_for_loop
 from ravencam.scene import SceneConfig, load_scene_config, truth_detections
 from ravencam.scene.dataset import render_pair
 from ravencam.scene.render import Renderer
@@ -111,6 +113,11 @@ def _min_scores(ap: argparse.ArgumentParser, spec: str, default: float) -> dict[
         for w in [way] if way else WAYS:
             min_score[w] = score
     return min_score
+
+
+def _bars_text(bars: dict[str, float]) -> str:
+    """``, red_block 0.2, green_block 0.2``: the classes whose threshold is their own."""
+    return "".join(f", {label} {bar:g}" for label, bar in bars.items())
 
 
 def _band(lo: float, hi: float, fb: float) -> str:
@@ -347,7 +354,8 @@ def main() -> None:
         default="",
         metavar="[WAY=]SCORE,…",
         help="the detector's score threshold of each way (e.g. left+match=0.3; a bare number sets both ways; "
-        "default: perception.min_score, as the loop runs it)",
+        "default: perception.min_score, as the loop runs it; left+match's blocks and graspers keep "
+        "perception.one_look_min_score_block / _grasper where set)",
     )
     args = ap.parse_args()
     if args.views_file is not None and args.views != "loop":
@@ -365,6 +373,7 @@ def main() -> None:
         )
 
     min_score = _min_scores(ap, args.min_score, settings.perception.min_score)  # refused before any work
+    bars = {w: class_min_scores(settings, w) for w in WAYS}  # the classes whose bar is their own, per way
 
     def pairs_of(seed: int):
         if args.views == "loop":
@@ -431,6 +440,7 @@ def main() -> None:
         for _ in range(args.repeats):  # the ways alternate within each repeat too
             for way in order:
                 det.score_thresh = min_score[way]
+                det.class_score_thresh = bars[way]
                 t0 = time.perf_counter()
                 if way == "both":
                     left, right = det.detect([left_rgb, right_rgb])
@@ -520,7 +530,7 @@ def main() -> None:
             f"stereo found {100 * (st['found'] or 0):.1f} % of {st['expected']}, 3-D error median "
             f"{e['median'] if e['median'] is None else round(e['median'], 2)} mm  "
             f"detections of nothing {phantoms[w]}"
-            + (f"  (min score {min_score[w]:g})" if w in min_score else "")
+            + (f"  (min score {min_score[w]:g}{_bars_text(bars[w])})" if w in min_score else "")
         )
     print(f"speed-up left+match / both: {med['both'] / med['left+match']:.2f}×")
     print(

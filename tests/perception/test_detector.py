@@ -92,6 +92,58 @@ def test_the_score_threshold_changes_between_detections(detector, tiny_run):
     assert len(kept) < len(every)
 
 
+def test_a_class_of_its_own_threshold_is_dropped_before_the_mask_branch(detector, tiny_run):
+    image = cv2.imread(str(tiny_run.train_file.parent / "images" / "000.png"))
+    rois: list[int] = []
+    hook = detector.model.roi_heads.mask_roi_pool.register_forward_hook(
+        lambda m, inp, out: rois.append(int(out.shape[0]))
+    )
+    try:
+        (every,) = detector.detect([image])
+        labels = [d.label for d in every]
+        label = max(set(labels), key=labels.count)  # the class detected most
+        cut = float(np.median([d.score for d in every if d.label == label]))
+        detector.class_score_thresh = {label: cut}
+        assert detector.score_thresh == 0.0 and detector.class_score_thresh == {label: cut}
+        (kept,) = detector.detect([image])
+    finally:
+        hook.remove()
+        detector.class_score_thresh = {}
+    own = [d for d in kept if d.label == label]
+    assert own and all(d.score > cut for d in own) and len(own) < labels.count(label)
+    assert [d for d in kept if d.label != label] == [d for d in every if d.label != label]
+    assert rois[1] < rois[0]  # the boxes dropped never reached the mask branch
+    (again,) = detector.detect([image])
+    assert again == every  # cleared: the one threshold again
+
+
+def test_a_class_threshold_names_a_known_class_and_lies_in_0_1(detector):
+    with pytest.raises(
+        ConfigError,
+        match=r"class_score_thresh names the class 'scalpel'; the model's classes are \['left_grasper', ",
+    ):
+        detector.class_score_thresh = {"scalpel": 0.2}
+    with pytest.raises(ConfigError, match=r"class_score_thresh\['red_block'\] = 1.2 must lie in \[0, 1\]"):
+        detector.class_score_thresh = {"red_block": 1.2}
+    assert detector.class_score_thresh == {}  # a refused table leaves it as it was
+
+
+def test_keeping_every_box_lets_every_box_through_and_restores_the_thresholds(detector, tiny_run):
+    image = cv2.imread(str(tiny_run.train_file.parent / "images" / "000.png"))
+    (every,) = detector.detect([image])
+    try:
+        detector.score_thresh = 1.0
+        detector.class_score_thresh = {"red_block": 0.99}
+        with detector.keeping_every_box():
+            (inside,) = detector.detect([image])
+        (after,) = detector.detect([image])
+    finally:
+        detector.score_thresh = 0.0
+        detector.class_score_thresh = {}
+    assert inside == every and after == ()
+    assert detector.detect([image])[0] == every
+
+
 def _detect_first_image(det, tiny_run):
     """The detections of the tiny run's first image and the input shapes the backbone saw."""
     image = cv2.cvtColor(
@@ -189,7 +241,7 @@ def test_bf16_autocast_gives_float32_detections_close_to_float32(tiny_run):
     assert abs(best_half.score - best_full.score) < 0.05
 
 
-def test_the_loops_detector_takes_perception_proposals_min_score_and_short_side(tiny_run):
+def test_the_loops_detector_takes_perception_proposals_min_scores_and_short_side(tiny_run):
     from ravencam.config import Settings
     from ravencam.config.loader import settings_from_options
     from ravencam.pipeline.perceiver import detector_for_loop
@@ -199,12 +251,26 @@ def test_the_loops_detector_takes_perception_proposals_min_score_and_short_side(
     ).settings
     det = detector_for_loop(tiny_run.out / "best.pt", settings)
     assert det.model.rpn.post_nms_top_n() == 20 and det.model.roi_heads.detections_per_img == 20
-    assert det.score_thresh == det.model.roi_heads.score_thresh == 0.25
+    assert det.score_thresh == 0.25
+    # real time on a CPU: left+match, whose blocks have their own threshold (perception.one_look_min_score_block)
+    assert det.class_score_thresh == {"red_block": 0.2, "green_block": 0.2}
+    assert det.model.roi_heads.score_thresh == 0.2  # the box head keeps the lowest; the classes' follow
     assert det.preprocess.min_size == 64
     default = detector_for_loop(tiny_run.out / "best.pt", settings_from_options(None, env={}).settings)
     assert default.model.rpn.post_nms_top_n() == 100
     assert default.preprocess.min_size == 120  # the model's training size
     assert default.score_thresh == 0.5
-    assert not detector_for_loop(tiny_run.out / "best.pt", Settings(), lockstep=True).bf16  # auto in lockstep
+    lockstep = detector_for_loop(tiny_run.out / "best.pt", Settings(), lockstep=True)
+    assert not lockstep.bf16  # auto in lockstep
+    assert lockstep.class_score_thresh == {} and lockstep.model.roi_heads.score_thresh == 0.5  # both eyes
+    graspers = settings_from_options(
+        None, ["perception.one_look_min_score_grasper=0.3", "perception.stereo=left+match"], env={}
+    ).settings
+    assert detector_for_loop(tiny_run.out / "best.pt", graspers, lockstep=True).class_score_thresh == {
+        "left_grasper": 0.3,
+        "right_grasper": 0.3,
+        "red_block": 0.2,
+        "green_block": 0.2,
+    }
     chosen = settings_from_options(None, ["perception.precision=bfloat16"], env={}).settings
     assert detector_for_loop(tiny_run.out / "best.pt", chosen, lockstep=True).bf16

@@ -159,6 +159,16 @@ def test_calibration_records_every_activation_leaves_the_network_float_and_the_f
     assert empty.shape == (0, *before.shape[1:])  # a frame without detections
 
 
+def test_calibration_records_what_the_detector_s_thresholds_would_drop(tiny_run):
+    detector = _tiny(tiny_run)
+    detector.score_thresh = 1.0  # the box head keeps nothing, nor does the red blocks' own bar
+    detector.class_score_thresh = {"red_block": 0.99}
+    ranges = calibrate_ranges(detector, _images(tiny_run, 1))
+    assert {"roi_heads.box_head", "roi_heads.mask_head"} <= set(ranges.parts)
+    assert detector.score_thresh == 1.0 and detector.class_score_thresh == {"red_block": 0.99}
+    assert detector.model.roi_heads.score_thresh == 0.99  # the thresholds are back after calibrating
+
+
 def test_a_model_of_ones_own_is_calibrated_once_and_then_read_from_the_cache(tiny_run, tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     weights = tmp_path / "mine.pt"

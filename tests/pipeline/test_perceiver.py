@@ -222,6 +222,28 @@ def test_auto_stereo_is_one_eye_on_a_cpu_in_real_time_and_both_otherwise():
     assert stereo_mode(both, "cpu", lockstep=False) == "both"
 
 
+def test_one_look_has_its_own_thresholds_of_the_blocks_and_graspers_where_set():
+    from ravencam.config.loader import settings_from_options
+    from ravencam.pipeline.perceiver import class_min_scores
+
+    default = Settings()
+    assert default.perception.one_look_min_score_block == 0.2
+    assert default.perception.one_look_min_score_grasper is None  # min_score
+    assert class_min_scores(default, "left+match") == {"red_block": 0.2, "green_block": 0.2}
+    assert class_min_scores(default, "both") == {}  # two looks: min_score in either eye
+    both = settings_from_options(
+        None, ["perception.one_look_min_score_grasper=0.4", "perception.one_look_min_score_block=0.5"], env={}
+    ).settings
+    assert class_min_scores(both, "left+match") == {
+        "left_grasper": 0.4,
+        "right_grasper": 0.4,
+        "red_block": 0.5,
+        "green_block": 0.5,
+    }
+    with pytest.raises(ConfigError, match=r"perception\.one_look_min_score_block.*1\.5"):
+        settings_from_options(None, ["perception.one_look_min_score_block=1.5"], env={})
+
+
 def test_auto_precision_is_bfloat16_or_int8_in_real_time_on_a_cpu_and_float32_elsewhere():
     from ravencam.config.loader import settings_from_options
     from ravencam.pipeline.perceiver import detector_precision

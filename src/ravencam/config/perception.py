@@ -38,8 +38,25 @@ class PerceptionSettings(BaseModel):
         0.5,
         ge=0,
         le=1,
-        description="detections the model scores below this are dropped in the loop; lower finds more "
-        "objects, more of nothing and costs time for each detection kept (docs/closed-loop.md)",
+        description="detections the model scores below this are dropped in the loop (in left+match the "
+        "classes of one_look_min_score_grasper / _block have their own); lower finds more objects, more of "
+        "nothing and costs time for each detection kept (docs/closed-loop.md)",
+    )
+    one_look_min_score_grasper: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="in left+match, the score below which a grasper's detection is dropped, in place of "
+        "min_score (unset: min_score)",
+    )
+    one_look_min_score_block: float | None = Field(
+        0.2,
+        ge=0,
+        le=1,
+        description="in left+match, the score below which a block's detection is dropped, in place of "
+        "min_score (unset: min_score): with both eyes detected an object needs min_score in one of two looks, "
+        "so one look needs a lower threshold to find as much, and blocks score lower and more unevenly than "
+        "graspers (docs/closed-loop.md)",
     )
     drop_nested: bool = Field(
         True,

@@ -190,6 +190,27 @@ def _check_unit(name: str, value: float) -> None:
         raise ConfigError(f"{name} = {value} must lie in [0, 1]")
 
 
+class _ClassBars:
+    """torchvision's ``RoIHeads.postprocess_detections``, then each class's own score threshold (the
+    detector's, by label): before the mask and tip branches, which run on what it returns. NMS is per
+    class, so keeping a class's boxes over its bar after NMS keeps what the bar before NMS would."""
+
+    def __init__(self, postprocess: Callable[..., Any], detector: Detector) -> None:
+        self.postprocess, self.detector = postprocess, detector
+
+    def __call__(self, *args: Any) -> tuple[list[torch.Tensor], list[torch.Tensor], list[torch.Tensor]]:
+        boxes, scores, labels = self.postprocess(*args)
+        bars = self.detector._label_thresh
+        if bars is None:
+            return boxes, scores, labels
+        keep = [s > bars[lab] for s, lab in zip(scores, labels)]  # torchvision keeps what scores over its bar
+        return (
+            [b[k] for b, k in zip(boxes, keep)],
+            [s[k] for s, k in zip(scores, keep)],
+            [lab[k] for lab, k in zip(labels, keep)],
+        )
+
+
 class Detector:
     """A trained Mask R-CNN that detects in both eyes of a stereo pair with one batched forward pass.
 
@@ -199,6 +220,8 @@ class Detector:
         preprocess: the model's preprocessing (used when ``native_resolution`` is off).
         device: ``"auto"`` (CUDA when present), ``"cpu"``, ``"cuda:0"``…
         score_thresh: detections scoring below are dropped.
+        class_score_thresh: per class id, the threshold of that class instead of ``score_thresh``
+            (:attr:`class_score_thresh`).
         nms_iou: IoU above which the weaker of two same-class detections is suppressed (per class).
         nested_inside: a detection whose box lies this share of its area inside a stronger same-class
             detection's box is dropped too (:func:`nested_keep`: a part detected beside its whole); None
@@ -235,6 +258,7 @@ class Detector:
         preprocess: Preprocess = Preprocess(),
         device: str | torch.device = "auto",
         score_thresh: float = 0.5,
+        class_score_thresh: dict[str, float] | None = None,
         nms_iou: float = 0.5,
         nested_inside: float | None = NESTED_INSIDE,
         mask_thresh: float = 0.5,
@@ -273,12 +297,20 @@ class Detector:
             fuse_batch_norm(self.model)
         if channels_last:
             self.model.to(memory_format=torch.channels_last)
-        self.model.roi_heads.score_thresh = score_thresh
         self.model.roi_heads.nms_thresh = nms_iou
         self.model.roi_heads.detections_per_img = max_detections
         if proposals is not None:
             self.model.rpn._post_nms_top_n["testing"] = proposals  # torchvision keeps it in this dict
         self.classes, self.preprocess = classes, preprocess
+        self._score_thresh, self._class_thresh = float(score_thresh), {}
+        self._label_thresh: torch.Tensor | None = (
+            None  # by the model's label (1 … K), where a class's differs
+        )
+        postprocess = self.model.roi_heads.postprocess_detections
+        if isinstance(postprocess, _ClassBars):  # the model was another detector's: this one's bars hold now
+            postprocess = postprocess.postprocess
+        self.model.roi_heads.postprocess_detections = _ClassBars(postprocess, self)
+        self.class_score_thresh = class_score_thresh or {}
         self.mask_thresh, self.native_resolution, self.with_masks = mask_thresh, native_resolution, with_masks
         self.bf16 = bf16
         self.int8 = False
@@ -308,14 +340,55 @@ class Detector:
 
     @property
     def score_thresh(self) -> float:
-        """Detections scoring below are dropped (the box head's threshold; it may change between
-        detections)."""
-        return float(self.model.roi_heads.score_thresh)
+        """Detections scoring below are dropped, in the classes :attr:`class_score_thresh` does not name
+        (it may change between detections)."""
+        return self._score_thresh
 
     @score_thresh.setter
     def score_thresh(self, value: float) -> None:
         _check_unit("score_thresh", value)
-        self.model.roi_heads.score_thresh = float(value)
+        self._score_thresh = float(value)
+        self._set_bars()
+
+    @property
+    def class_score_thresh(self) -> dict[str, float]:
+        """Per class id, the score below which that class's detections are dropped instead of
+        :attr:`score_thresh` (the loop's ``perception.one_look_min_score``; it may change between
+        detections). Applied before the mask and tip branches, so a dropped box costs them nothing."""
+        return dict(self._class_thresh)
+
+    @class_score_thresh.setter
+    def class_score_thresh(self, value: dict[str, float]) -> None:
+        for label, v in value.items():
+            if label not in self.classes.ids:
+                raise ConfigError(
+                    f"class_score_thresh names the class {label!r}; the model's classes are "
+                    f"{list(self.classes.ids)}"
+                )
+            _check_unit(f"class_score_thresh[{label!r}]", v)
+        self._class_thresh = {label: float(v) for label, v in value.items()}
+        self._set_bars()
+
+    def _set_bars(self) -> None:
+        """torchvision's box head keeps what scores over its one threshold: the lowest of them all; each
+        class's own is then applied by :class:`_ClassBars`."""
+        bars = [self._class_thresh.get(label, self._score_thresh) for label in self.classes.ids]
+        self.model.roi_heads.score_thresh = min(bars, default=self._score_thresh)
+        differs = any(b != self.model.roi_heads.score_thresh for b in bars)
+        self._label_thresh = (
+            torch.tensor([0.0, *bars], device=self.device) if differs else None  # index 0: background
+        )
+
+    @contextmanager
+    def keeping_every_box(self) -> Iterator[None]:
+        """Within: every box the box head makes reaches the mask and tip branches, whatever its score
+        (int8 calibration records their activations)."""
+        saved_thresh, saved_bars = self.model.roi_heads.score_thresh, self._label_thresh
+        self.model.roi_heads.score_thresh, self._label_thresh = 0.0, None
+        try:
+            yield
+        finally:
+            self.model.roi_heads.score_thresh, self._label_thresh = saved_thresh, saved_bars
 
     @property
     def precision(self) -> str:

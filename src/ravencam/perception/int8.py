@@ -270,16 +270,15 @@ def calibrate_ranges(
     for part, m in work.items():
         _set(model, part, m)
     n = 0
-    score_thresh = model.roi_heads.score_thresh
     # every box the box head keeps reaches the mask and tip branches, whatever its score: their ranges
     # are recorded even where the model finds nothing it is sure of (a model of real images on rendered
     # scenes), and cover the activations of the boxes a scene's clutter makes too
-    model.roi_heads.score_thresh = 0.0
     try:
         prepared = _prepare(model)
-        for image in images_rgb:
-            detector.detect([image])
-            n += 1
+        with detector.keeping_every_box():
+            for image in images_rgb:
+                detector.detect([image])
+                n += 1
         if n == 0:
             raise ConfigError("int8 calibration needs at least one image; none given")
         parts = {
@@ -287,7 +286,6 @@ def calibrate_ranges(
             for part, module in prepared.items()
         }
     finally:
-        model.roi_heads.score_thresh = score_thresh
         for part, m in original.items():
             _set(model, part, m)
     unseen = [f"{part} {name}" for part, obs in parts.items() for name, (lo, hi) in obs.items() if lo > hi]

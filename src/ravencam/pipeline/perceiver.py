@@ -323,6 +323,22 @@ def stereo_mode(settings: Settings, device: str, *, lockstep: bool) -> str:
     return "both" if lockstep or device.startswith("cuda") else "left+match"
 
 
+def class_min_scores(settings: Settings, mode: str) -> dict[str, float]:
+    """Per class id, the detector's score threshold where it is not ``perception.min_score``: in
+    ``left+match`` the ``perception.one_look_min_score_grasper`` / ``_block`` of each class's group, where
+    set. Where both eyes are detected an object need only score ``min_score`` in one of them; one look
+    finds as much at a lower threshold (docs/closed-loop.md, Stereo matching, "One look's threshold")."""
+    if mode != "left+match":
+        return {}
+    p = settings.perception
+    bars = {"grasper": p.one_look_min_score_grasper, "block": p.one_look_min_score_block}
+    return {
+        label: bar
+        for label in settings.classes.ids
+        if (bar := bars.get(settings.classes.group_of(label))) is not None
+    }
+
+
 def detector_precision(
     settings: Settings, device: str, *, lockstep: bool, cpu_bf16: bool | None = None, int8: bool | None = None
 ) -> str:
@@ -494,11 +510,12 @@ def timing_figures(
 def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = False) -> Any:
     """The :class:`~ravencam.perception.detector.Detector` of ``weights`` with the configured class list
     (heads remapped by class id, as ``propose`` and ``evaluate`` do), the loop's ``perception.proposals``,
-    ``perception.min_score``, ``perception.short_side_px`` and ``perception.drop_nested``, on CUDA when
-    present, in the :func:`detector_precision` of a lockstep or real-time run (torch loaded here; int8
-    from the model's recorded activation ranges, :func:`~ravencam.perception.int8.ranges_for_weights`),
-    its backbone through torch.compile where :func:`backbone_compiled` says so (compiled by its first
-    detection: the real-time loop's :func:`warm_up`, before the run)."""
+    ``perception.min_score`` (and the :func:`class_min_scores` of its :func:`stereo_mode`),
+    ``perception.short_side_px`` and ``perception.drop_nested``, on CUDA when present, in the
+    :func:`detector_precision` of a lockstep or real-time run (torch loaded here; int8 from the model's
+    recorded activation ranges, :func:`~ravencam.perception.int8.ranges_for_weights`), its backbone
+    through torch.compile where :func:`backbone_compiled` says so (compiled by its first detection: the
+    real-time loop's :func:`warm_up`, before the run)."""
     from ravencam.perception.detector import NESTED_INSIDE, Detector, default_device
 
     p = settings.perception
@@ -514,6 +531,9 @@ def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = Fals
         short_side_px=p.short_side_px,
         nested_inside=NESTED_INSIDE if p.drop_nested else None,
         bf16=precision == "bfloat16",
+    )
+    detector.class_score_thresh = class_min_scores(
+        settings, stereo_mode(settings, str(detector.device), lockstep=lockstep)
     )
     if precision == "int8":
         from ravencam.perception.int8 import ranges_for_weights
