@@ -692,6 +692,38 @@ def test_a_jaw_tip_window_that_fits_two_places_alike_is_placed_by_its_context():
     assert np.isnan(match_detections([outside], [mask], left, right, (2.0, 160.0)).disparity_px[0])
 
 
+def _tool_beside_its_tip():
+    """A tool (rows 20…44, columns 200…300 of the left eye) at disparity 40 over a board at 20, and its
+    detection as the model can give it: a box reaching 50 px left of the tool, and the jaw tip at the
+    box's corner, off the mask (the tip and the mask come from two branches)."""
+    bg_left, bg_right = shifted_texture(7, 20.0, 2.0)
+    fg_left, fg_right = shifted_texture(8, 40.0, 1.5)
+    mask = np.zeros(bg_left.shape[:2], bool)
+    mask[20:44, 200:300] = True
+    left = np.where(mask[..., None], fg_left, bg_left)
+    right = np.where(np.roll(mask, -40, axis=1)[..., None], fg_right, bg_right)
+    det = Detection("left_grasper", 0.9, (150.0, 20.0, 300.0, 44.0), (152.0, 40.0), None)
+    return left, right, mask, det
+
+
+def test_a_jaw_tip_off_its_mask_is_matched_on_the_mask_nearest_it(monkeypatch):
+    """The window around such a tip holds none of the tool's mask: matched there, nothing is compared.
+    Moved onto the mask's pixel nearest the tip, the window finds the tool's disparity, read at the tip."""
+    left, right, mask, det = _tool_beside_its_tip()
+    m = match_detections([det], [mask], left, right, (2.0, 100.0))
+    assert abs(m.disparity_px[0] - 40.0) < 0.25
+    x0, _, x1, _ = m.windows_px[0]
+    assert x0 < 200.0 < x1 and x1 - x0 <= 2 * stereo_match.TIP_WINDOW_PX  # a tip's square, on the tool
+    monkeypatch.setattr(stereo_match, "TIP_MIN_MASK_SHARE", 0.0)  # the window stays at the tip
+    assert np.isnan(match_detections([det], [mask], left, right, (2.0, 100.0)).disparity_px[0])
+    # a tip on its mask keeps its window
+    on = Detection("left_grasper", 0.9, det.box, (296.0, 32.0), None)
+    monkeypatch.undo()
+    kept = match_detections([on], [mask], left, right, (2.0, 100.0))
+    assert kept.windows_px[0][0] == pytest.approx(296.0 - stereo_match.TIP_WINDOW_PX)
+    assert abs(kept.disparity_px[0] - 40.0) < 0.25
+
+
 def test_a_jaw_tips_context_that_fits_weakly_does_not_place_it(monkeypatch):
     """A rendered pair (the test scenes' seed 99, pair 22) whose left grasper's tip window fits two
     places alike, and whose square around the tip fits best 100 px from the truth, under

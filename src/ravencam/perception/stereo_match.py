@@ -51,6 +51,7 @@ __all__ = [
 MIN_SCORE = 0.4  # zero-mean NCC below which a peak is not trusted
 MAX_TEMPLATE_ROWS = 96  # taller boxes are sampled on every k-th row: rows add no horizontal information
 TIP_WINDOW_PX = 32  # half size of the window matched around a reference point (a grasper's jaw tip)
+TIP_MIN_MASK_SHARE = 0.2  # a tip window whose mask covers less than this moves onto the mask
 COARSE_MIN_PX = 16  # a window or range of shifts under this is searched at full size only
 COARSE_REFINE_PX = 3  # the full-size search spans the coarse peak's shift ± this
 UNIQUE_MARGIN = 0.1  # a second peak (outside the best one's lobe) within this of its score: ambiguous
@@ -782,6 +783,33 @@ def _match_window(
     return _around((x0, y0, x1, y1), det.point, TIP_WINDOW_PX) or (x0, y0, x1, y1)
 
 
+def _onto_mask(
+    det: Detection,
+    window: tuple[float, float, float, float],
+    mask: np.ndarray | None,
+    drawn: np.ndarray | None,
+    width: int,
+    height: int,
+) -> tuple[float, float, float, float]:
+    """``window`` (:func:`_match_window`'s, around ``det``'s reference point), or where ``mask`` ``(H, W)``
+    bool (the search's, grown by its rim) covers under ``TIP_MIN_MASK_SHARE`` of it, the square of the
+    box around the pixel of ``drawn`` (the mask as drawn) nearest the point. The model's jaw tip and its
+    mask come from two branches, and the tip can lie off the mask (beyond the jaw's end, at the box's
+    corner): a window there compares little or nothing of the tool, and is refused."""
+    if det.point is None or mask is None or drawn is None:
+        return window
+    x0, y0, x1, y1 = (int(v) for v in window)
+    if mask[y0:y1, x0:x1].sum() >= TIP_MIN_MASK_SHARE * max(1, (x1 - x0) * (y1 - y0)):
+        return window
+    bx0, by0, bx1, by1 = _match_window(replace(det, point=None), True, width, height)
+    c0, r0 = max(0, math.floor(bx0)), max(0, math.floor(by0))
+    ys, xs = np.nonzero(drawn[r0 : math.ceil(by1), c0 : math.ceil(bx1)])
+    if not xs.size:
+        return window
+    j = int(np.argmin((xs + c0 - det.point[0]) ** 2 + (ys + r0 - det.point[1]) ** 2))
+    return _around((bx0, by0, bx1, by1), (float(xs[j] + c0), float(ys[j] + r0)), TIP_WINDOW_PX) or window
+
+
 def _around(
     bounds: Sequence[float], point: tuple[float, float], half_px: float
 ) -> tuple[float, float, float, float] | None:
@@ -930,7 +958,8 @@ def match_detections(
 ) -> Matches:
     """What :func:`complete_stereo` matches for each of ``dets`` (seen in ``src_rgb``; ``masks`` ``(H,
     W)`` bool as drawn, :func:`detection_mask` without a rim, or None). The window compared is the box,
-    or the part of it around the reference point; the search compares its mask grown by ``RIM_PX`` (the
+    or the part of it around the reference point (moved onto the mask where the point lies off it,
+    :func:`_onto_mask`); the search compares its mask grown by ``RIM_PX`` (the
     silhouette's edge places an object whose inside is flat), the disparity plane is fitted on the mask
     as drawn (the rim's background lies farther, and a plane fitted on it read the objects too far:
     0.84 px too little disparity at 176–294 mm, docs/closed-loop.md; two agreeing quadrants' planes
@@ -956,6 +985,7 @@ def match_detections(
     disparity, score, slopes = np.full(n, np.nan), np.zeros(n), np.zeros((n, 2))
     for k, (det, drawn) in enumerate(zip(dets, masks)):
         mask = _grown(drawn, RIM_PX, _box_columns(det, width))
+        windows[k] = _onto_mask(det, tuple(windows[k]), mask, drawn, width, height)
         hint = _hinted(det, hints) if hints else None
         plane = None
         if hint is not None:
