@@ -115,9 +115,9 @@ def _min_scores(ap: argparse.ArgumentParser, spec: str, default: float) -> dict[
     return min_score
 
 
-def _bars_text(bars: dict[str, float]) -> str:
+def _thresholds_text(class_thresh: dict[str, float]) -> str:
     """``, red_block 0.2, green_block 0.2``: the classes whose threshold is their own."""
-    return "".join(f", {label} {bar:g}" for label, bar in bars.items())
+    return "".join(f", {label} {v:g}" for label, v in class_thresh.items())
 
 
 def _band(lo: float, hi: float, fb: float) -> str:
@@ -373,7 +373,9 @@ def main() -> None:
         )
 
     min_score = _min_scores(ap, args.min_score, settings.perception.min_score)  # refused before any work
-    bars = {w: class_min_scores(settings, w) for w in WAYS}  # the classes whose bar is their own, per way
+    class_thresh = {
+        w: class_min_scores(settings, w) for w in WAYS
+    }  # classes with their own threshold, per way
 
     def pairs_of(seed: int):
         if args.views == "loop":
@@ -440,7 +442,7 @@ def main() -> None:
         for _ in range(args.repeats):  # the ways alternate within each repeat too
             for way in order:
                 det.score_thresh = min_score[way]
-                det.class_score_thresh = bars[way]
+                det.class_score_thresh = class_thresh[way]
                 t0 = time.perf_counter()
                 if way == "both":
                     left, right = det.detect([left_rgb, right_rgb])
@@ -530,7 +532,7 @@ def main() -> None:
             f"stereo found {100 * (st['found'] or 0):.1f} % of {st['expected']}, 3-D error median "
             f"{e['median'] if e['median'] is None else round(e['median'], 2)} mm  "
             f"detections of nothing {phantoms[w]}"
-            + (f"  (min score {min_score[w]:g}{_bars_text(bars[w])})" if w in min_score else "")
+            + (f"  (min score {min_score[w]:g}{_thresholds_text(class_thresh[w])})" if w in min_score else "")
         )
     print(f"speed-up left+match / both: {med['both'] / med['left+match']:.2f}×")
     print(

@@ -190,20 +190,21 @@ def _check_unit(name: str, value: float) -> None:
         raise ConfigError(f"{name} = {value} must lie in [0, 1]")
 
 
-class _ClassBars:
+class _ClassThresholds:
     """torchvision's ``RoIHeads.postprocess_detections``, then each class's own score threshold (the
     detector's, by label): before the mask and tip branches, which run on what it returns. NMS is per
-    class, so keeping a class's boxes over its bar after NMS keeps what the bar before NMS would."""
+    class, so keeping a class's boxes over its threshold after NMS keeps what the threshold before NMS
+    would."""
 
     def __init__(self, postprocess: Callable[..., Any], detector: Detector) -> None:
         self.postprocess, self.detector = postprocess, detector
 
     def __call__(self, *args: Any) -> tuple[list[torch.Tensor], list[torch.Tensor], list[torch.Tensor]]:
         boxes, scores, labels = self.postprocess(*args)
-        bars = self.detector._label_thresh
-        if bars is None:
+        thresholds = self.detector._label_thresh  # by label
+        if thresholds is None:
             return boxes, scores, labels
-        keep = [s > bars[lab] for s, lab in zip(scores, labels)]  # torchvision keeps what scores over its bar
+        keep = [s > thresholds[lab] for s, lab in zip(scores, labels)]  # as torchvision: over the threshold
         return (
             [b[k] for b, k in zip(boxes, keep)],
             [s[k] for s, k in zip(scores, keep)],
@@ -303,13 +304,14 @@ class Detector:
             self.model.rpn._post_nms_top_n["testing"] = proposals  # torchvision keeps it in this dict
         self.classes, self.preprocess = classes, preprocess
         self._score_thresh, self._class_thresh = float(score_thresh), {}
-        self._label_thresh: torch.Tensor | None = (
-            None  # by the model's label (1 … K), where a class's differs
-        )
+        # the threshold by the model's label (1 … K, 0 the background), where a class's differs
+        self._label_thresh: torch.Tensor | None = None
         postprocess = self.model.roi_heads.postprocess_detections
-        if isinstance(postprocess, _ClassBars):  # the model was another detector's: this one's bars hold now
+        if isinstance(
+            postprocess, _ClassThresholds
+        ):  # another detector's model: this one's thresholds hold now
             postprocess = postprocess.postprocess
-        self.model.roi_heads.postprocess_detections = _ClassBars(postprocess, self)
+        self.model.roi_heads.postprocess_detections = _ClassThresholds(postprocess, self)
         self.class_score_thresh = class_score_thresh or {}
         self.mask_thresh, self.native_resolution, self.with_masks = mask_thresh, native_resolution, with_masks
         self.bf16 = bf16
@@ -348,13 +350,13 @@ class Detector:
     def score_thresh(self, value: float) -> None:
         _check_unit("score_thresh", value)
         self._score_thresh = float(value)
-        self._set_bars()
+        self._set_thresholds()
 
     @property
     def class_score_thresh(self) -> dict[str, float]:
         """Per class id, the score below which that class's detections are dropped instead of
-        :attr:`score_thresh` (the loop's ``perception.one_look_min_score``; it may change between
-        detections). Applied before the mask and tip branches, so a dropped box costs them nothing."""
+        :attr:`score_thresh` (in the loop's ``left+match``, ``perception.one_look_min_score_grasper`` /
+        ``_block``; it may change between detections). Applied before the mask and tip branches, so a dropped box costs them nothing."""
         return dict(self._class_thresh)
 
     @class_score_thresh.setter
@@ -367,28 +369,28 @@ class Detector:
                 )
             _check_unit(f"class_score_thresh[{label!r}]", v)
         self._class_thresh = {label: float(v) for label, v in value.items()}
-        self._set_bars()
+        self._set_thresholds()
 
-    def _set_bars(self) -> None:
+    def _set_thresholds(self) -> None:
         """torchvision's box head keeps what scores over its one threshold: the lowest of them all; each
-        class's own is then applied by :class:`_ClassBars`."""
-        bars = [self._class_thresh.get(label, self._score_thresh) for label in self.classes.ids]
-        self.model.roi_heads.score_thresh = min(bars, default=self._score_thresh)
-        differs = any(b != self.model.roi_heads.score_thresh for b in bars)
+        class's own is then applied by :class:`_ClassThresholds`."""
+        thresholds = [self._class_thresh.get(label, self._score_thresh) for label in self.classes.ids]
+        self.model.roi_heads.score_thresh = min(thresholds, default=self._score_thresh)
+        differs = any(b != self.model.roi_heads.score_thresh for b in thresholds)
         self._label_thresh = (
-            torch.tensor([0.0, *bars], device=self.device) if differs else None  # index 0: background
+            torch.tensor([0.0, *thresholds], device=self.device) if differs else None  # index 0: background
         )
 
     @contextmanager
     def keeping_every_box(self) -> Iterator[None]:
         """Within: every box the box head makes reaches the mask and tip branches, whatever its score
         (int8 calibration records their activations)."""
-        saved_thresh, saved_bars = self.model.roi_heads.score_thresh, self._label_thresh
+        saved_thresh, saved_labels = self.model.roi_heads.score_thresh, self._label_thresh
         self.model.roi_heads.score_thresh, self._label_thresh = 0.0, None
         try:
             yield
         finally:
-            self.model.roi_heads.score_thresh, self._label_thresh = saved_thresh, saved_bars
+            self.model.roi_heads.score_thresh, self._label_thresh = saved_thresh, saved_labels
 
     @property
     def precision(self) -> str:

@@ -331,11 +331,11 @@ def class_min_scores(settings: Settings, mode: str) -> dict[str, float]:
     if mode != "left+match":
         return {}
     p = settings.perception
-    bars = {"grasper": p.one_look_min_score_grasper, "block": p.one_look_min_score_block}
+    thresholds = {"grasper": p.one_look_min_score_grasper, "block": p.one_look_min_score_block}
     return {
         label: bar
         for label in settings.classes.ids
-        if (bar := bars.get(settings.classes.group_of(label))) is not None
+        if (bar := thresholds.get(settings.classes.group_of(label))) is not None
     }
 
 
