@@ -252,7 +252,7 @@ def test_the_loops_detector_takes_perception_proposals_min_scores_and_short_side
     det = detector_for_loop(tiny_run.out / "best.pt", settings)
     assert det.model.rpn.post_nms_top_n() == 20 and det.model.roi_heads.detections_per_img == 20
     assert det.score_thresh == 0.25
-    # real time on a CPU: left+match, whose blocks have their own threshold (perception.one_look_min_score_block)
+    # real time on a CPU: left+match, whose blocks have their own (perception.one_look_min_score_block)
     assert det.class_score_thresh == {"red_block": 0.2, "green_block": 0.2}
     assert det.model.roi_heads.score_thresh == 0.2  # the box head keeps the lowest; the classes' follow
     assert det.preprocess.min_size == 64

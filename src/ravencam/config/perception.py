@@ -54,9 +54,9 @@ class PerceptionSettings(BaseModel):
         ge=0,
         le=1,
         description="in left+match, the score below which a block's detection is dropped, in place of "
-        "min_score (unset: min_score): with both eyes detected an object needs min_score in one of two looks, "
-        "so one look needs a lower threshold to find as much, and blocks score lower and more unevenly than "
-        "graspers (docs/closed-loop.md)",
+        "min_score (unset: min_score): with both eyes detected an object needs min_score in one of two "
+        "looks, so one look needs a lower threshold to find as much, and blocks score lower and more "
+        "unevenly than graspers (docs/closed-loop.md)",
     )
     drop_nested: bool = Field(
         True,

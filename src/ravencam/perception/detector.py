@@ -307,9 +307,7 @@ class Detector:
         # the threshold by the model's label (1 … K, 0 the background), where a class's differs
         self._label_thresh: torch.Tensor | None = None
         postprocess = self.model.roi_heads.postprocess_detections
-        if isinstance(
-            postprocess, _ClassThresholds
-        ):  # another detector's model: this one's thresholds hold now
+        if isinstance(postprocess, _ClassThresholds):  # another detector's model: this one's hold now
             postprocess = postprocess.postprocess
         self.model.roi_heads.postprocess_detections = _ClassThresholds(postprocess, self)
         self.class_score_thresh = class_score_thresh or {}
@@ -356,7 +354,8 @@ class Detector:
     def class_score_thresh(self) -> dict[str, float]:
         """Per class id, the score below which that class's detections are dropped instead of
         :attr:`score_thresh` (in the loop's ``left+match``, ``perception.one_look_min_score_grasper`` /
-        ``_block``; it may change between detections). Applied before the mask and tip branches, so a dropped box costs them nothing."""
+        ``_block``; it may change between detections). Applied before the mask and tip branches, so a
+        dropped box costs them nothing."""
         return dict(self._class_thresh)
 
     @class_score_thresh.setter
