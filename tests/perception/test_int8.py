@@ -161,7 +161,7 @@ def test_calibration_records_every_activation_leaves_the_network_float_and_the_f
 
 def test_calibration_records_what_the_detector_s_thresholds_would_drop(tiny_run):
     detector = _tiny(tiny_run)
-    detector.score_thresh = 1.0  # the box head keeps nothing, nor does the red blocks' own bar
+    detector.score_thresh = 1.0  # the box head keeps nothing, nor does the red blocks' own threshold
     detector.class_score_thresh = {"red_block": 0.99}
     ranges = calibrate_ranges(detector, _images(tiny_run, 1))
     assert {"roi_heads.box_head", "roi_heads.mask_head"} <= set(ranges.parts)

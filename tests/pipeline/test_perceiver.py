@@ -231,10 +231,10 @@ def test_one_look_has_its_own_thresholds_of_the_blocks_and_graspers_where_set():
     assert default.perception.one_look_min_score_grasper is None  # min_score
     assert class_min_scores(default, "left+match") == {"red_block": 0.2, "green_block": 0.2}
     assert class_min_scores(default, "both") == {}  # two looks: min_score in either eye
-    both = settings_from_options(
+    each = settings_from_options(
         None, ["perception.one_look_min_score_grasper=0.4", "perception.one_look_min_score_block=0.5"], env={}
     ).settings
-    assert class_min_scores(both, "left+match") == {
+    assert class_min_scores(each, "left+match") == {
         "left_grasper": 0.4,
         "right_grasper": 0.4,
         "red_block": 0.5,
