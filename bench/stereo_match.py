@@ -15,7 +15,9 @@ object's centre of their class); the stereo figures of ``evaluate perception`` (
 true objects triangulated within 30 mm, median 3-D error); for ``left+match`` the matched disparity of
 each paired object against the renderer's truth (its reference point's, the median over its visible
 pixels, and the truth at the point the detection names) and where its right eye loses objects (not in
-the left eye's view, missed by the left eye's detector, or not placed by matching); for ``both`` how
+the left eye's view, missed by the left eye's detector, or not placed by matching) and the accuracy it
+would have with every object its left eye's detector found placed (a perfect matcher: the most matching
+can add); for ``both`` how
 many one-eye detections the matcher completed in the other eye, and the figures without that recovery
 (the paper's way: such objects are dropped).
 
@@ -551,6 +553,18 @@ def main() -> None:
     print(
         f"left+match's right eye: of the {total[1]} objects it sees, not found "
         f"{sum(n for _, n in why)}: " + ", ".join(f"{name} {n}" for name, n in why)
+    )
+    # what matching could add at most: every object the left eye's detector found placed in the right
+    # eye; the rest of the gap to both is the detector's (and the eye it did not look with)
+    unplaced = losses["detected in the left eye, not placed by matching"]
+    eyes = [per_eye["left+match", eye] for eye in ("left", "right")]
+    found_n = [sum(r.found.values()) for r in eyes]
+    total_n = [sum(r.total.values()) for r in eyes]
+    print(
+        "left+match with every object its left eye's detector found placed in the right eye (a perfect "
+        f"matcher): right eye {100 * (found_n[1] + unplaced) / max(1, total_n[1]):.1f} %, both eyes "
+        f"{100 * (sum(found_n) + unplaced) / max(1, sum(total_n)):.1f} % (both: "
+        f"{100 * reports['both'].summary()['accuracy']:.1f} %)"
     )
 
 
