@@ -241,6 +241,31 @@ def test_images_without_weights_use_the_shipped_model_and_match_the_truth(tmp_pa
     }
 
 
+def test_images_run_through_the_loops_detector_and_its_thresholds(tmp_path):
+    """propose detects as the lockstep loop does (detector_for_loop): ``perception.min_score`` and, in
+    ``left+match``, the one look's thresholds of each class reach the model."""
+    pair = EXAMPLES / "synthetic-pair"
+    images = [str(pair / "left" / "000000.jpg"), str(pair / "right" / "000000.jpg")]
+
+    def left_scores(*settings):
+        res = run("propose", *images, "--pose", str(pair / "pose.json"), "--json", *settings)
+        assert res.exit_code == 0, res.output
+        found = json.loads(res.output[res.output.index("{") :])["detections"]["left"]
+        return [(d["label"], d["score"]) for d in found]
+
+    loose, strict = (
+        left_scores("--set", "perception.min_score=0.05"),
+        left_scores("--set", "perception.min_score=0.98"),
+    )
+    assert len(strict) < len(loose) and min(score for _, score in strict) >= 0.98
+    one_look = left_scores(
+        "--set", "perception.min_score=0.98", "--set", "perception.stereo=left+match",
+        "--set", "perception.one_look_min_score_block=0.05",
+    )  # fmt: skip
+    assert all(score >= 0.98 for label, score in one_look if label.endswith("grasper"))
+    assert any(score < 0.98 for label, score in one_look if label.endswith("block"))
+
+
 def test_a_grey_or_mixed_pair_is_warned_about(tmp_path, tiny_checkpoint):
     colour, grey = _png(tmp_path / "c.png"), _png(tmp_path / "g.png", channels=1)
     res = run("propose", str(grey), str(colour), "--weights", str(tiny_checkpoint), *SMALL)

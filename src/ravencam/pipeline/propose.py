@@ -69,14 +69,15 @@ def fit_camera(
 
 
 def detect_pair(images: tuple[np.ndarray, np.ndarray], weights: Path, settings: Settings) -> StereoDetections:
-    """The checkpoint ``weights`` run on a pair as the loop runs it in the ``perception.stereo`` mode
-    (``auto`` is ``both`` for one pair: no clock to keep up with), so an object that pairing leaves
-    seen in one eye only is found in the other by stereo matching (torch loaded here)."""
-    from ravencam.perception.detector import Detector
-    from ravencam.pipeline.perceiver import stereo_detect
+    """The checkpoint ``weights`` run on a pair as the lockstep loop runs it (no clock to keep up with):
+    the loop's detector (:func:`~ravencam.pipeline.perceiver.detector_for_loop`: ``perception.proposals``,
+    ``min_score``, in ``left+match`` the one look's thresholds, float32 under ``precision = auto``) in the
+    ``perception.stereo`` mode (``auto`` is ``both`` here), so an object that pairing leaves seen in one
+    eye only is found in the other by stereo matching (torch loaded here)."""
+    from ravencam.pipeline.perceiver import detector_for_loop, stereo_detect
     from ravencam.sources.frames import StereoFrame
 
-    detector = Detector.from_checkpoint(weights, classes=settings.classes)
+    detector = detector_for_loop(weights, settings, lockstep=True)
     detect = stereo_detect(detector, settings, lockstep=True)
     return detect(StereoFrame(images[0], images[1], 0.0, 0, "pair"))
 
