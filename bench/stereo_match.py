@@ -9,7 +9,7 @@ from the scene of ``--seed``, ``--loop-steps`` steps each, frames taken at evenl
 poses kept in ``--views-file`` to compare two versions of the code on the same views). ``--seed`` may
 list seeds (``0,1``): ``--pairs`` of each, pooled.
 
-Printed: perception time per pair (median), their ratio and the matching's share of it; the paper's
+Printed: perception time per pair (median), their ratio and how much of it is matching; the paper's
 accuracy on both eyes and on each eye alone, and the detections of nothing (boxes that hold no true
 object's centre of their class); the stereo figures of ``evaluate perception`` (share of
 true objects triangulated within 30 mm, median 3-D error); for ``left+match`` the matched disparity of
@@ -36,7 +36,8 @@ way, e.g. ``left+match=0.2`` (default ``perception.min_score``); ``left+match``'
 perception.one_look_min_score_block=0.5``: the blocks at 0.5 too). ``--losses``: each object
 ``left+match``'s right eye loses, with the reason. ``--repeats R``: each way is timed R times on each
 pair, alternating, and its fastest time counts: the median over pairs of those. ``--set``: the settings
-the model runs with, e.g. ``perception.precision=float32``.
+the model and the matcher run with, e.g. ``perception.precision=float32`` or
+``perception.match_min_score=0.5``.
 """
 
 from __future__ import annotations
@@ -252,7 +253,9 @@ def matcher_on_truth(
             point = o.left.tip_px if o.left.tip_px is not None else None
             dets.append(Detection(o.label, 1.0, tuple(o.left.box), point, encode_rle(visible)))
         masks = [detection_mask(d, height, width) for d in dets]  # as drawn: match_detections grows them
-        m = match_detections(dets, masks, render.left.image, render.right.image, d_range)
+        m = match_detections(
+            dets, masks, render.left.image, render.right.image, d_range, settings.perception.match_min_score
+        )
         for o, d, (x0, y0, x1, y1), (ax, ay), (sx, sy) in zip(
             objs, m.disparity_px, m.windows_px, m.at_px, m.slopes
         ):
@@ -453,7 +456,14 @@ def main() -> None:
                     (left,) = det.detect([left_rgb])
                     dets = StereoDetections(tuple(left), ())
                 t1 = time.perf_counter()
-                out, n = complete_stereo(dets, left_rgb, right_rgb, settings, mode=way)
+                out, n = complete_stereo(
+                    dets,
+                    left_rgb,
+                    right_rgb,
+                    settings,
+                    mode=way,
+                    min_score=settings.perception.match_min_score,
+                )
                 runs[way].append((time.perf_counter() - t0, time.perf_counter() - t1))
                 outs[way] = dets, out, n
         for way in order:
