@@ -509,7 +509,7 @@ def timing_figures(
 
 def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = False) -> Any:
     """The :class:`~ravencam.perception.detector.Detector` of ``weights`` with the configured class list
-    (heads remapped by class id, as ``propose`` and ``evaluate`` do), the loop's ``perception.proposals``,
+    (heads remapped by class id, as ``evaluate`` does too), the loop's ``perception.proposals``,
     ``perception.min_score`` (and the :func:`class_min_scores` of its :func:`stereo_mode`),
     ``perception.short_side_px`` and ``perception.drop_nested``, on CUDA when present, in the
     :func:`detector_precision` of a lockstep or real-time run (torch loaded here; int8 from the model's
@@ -531,9 +531,7 @@ def detector_for_loop(weights: Any, settings: Settings, *, lockstep: bool = Fals
         short_side_px=p.short_side_px,
         nested_inside=NESTED_INSIDE if p.drop_nested else None,
         bf16=precision == "bfloat16",
-    )
-    detector.class_score_thresh = class_min_scores(
-        settings, stereo_mode(settings, str(detector.device), lockstep=lockstep)
+        class_score_thresh=class_min_scores(settings, stereo_mode(settings, str(device), lockstep=lockstep)),
     )
     if precision == "int8":
         from ravencam.perception.int8 import ranges_for_weights
